@@ -1,0 +1,128 @@
+"""Aircraft models: the built-in F-16 and Aerosonde, and loading of user models.
+
+A model reference is a built-in name (``"f16"``, ``"aerosonde"``), ``"package.module:factory"``
+or ``"path/to/file.py:factory"``. A factory is a callable ``factory(**parameters) -> Model``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import inspect
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from schedgen.errors import ModelError
+from schedgen.models.base import CONDITION, Model, TrimFormulation
+
+__all__ = ["BUILTIN", "CONDITION", "Model", "TrimFormulation", "load", "resolve_factory", "available"]
+
+#: Built-in model names -> factory references.
+BUILTIN: dict[str, str] = {
+    "f16": "schedgen.models.f16:build",
+    "aerosonde": "schedgen.models.aerosonde:build",
+}
+
+
+def available() -> list[str]:
+    """Names of the built-in models."""
+    return sorted(BUILTIN)
+
+
+def _import_file(path: Path) -> Any:
+    module_name = f"schedgen_user_model_{abs(hash(str(path.resolve())))}"
+    spec = importlib.util.spec_from_file_location(module_name, path)
+    if spec is None or spec.loader is None:
+        raise ModelError(f"model: cannot import '{path}' as a Python file")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[module_name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def resolve_factory(reference: str, base_dir: Path | None = None) -> Callable[..., Model]:
+    """Find the factory a model reference names.
+
+    Parameters
+    ----------
+    reference : str
+        Built-in name, ``"package.module:factory"`` or ``"path/file.py:factory"``.
+    base_dir : Path, optional
+        Directory that relative file paths are taken from (the config file's directory).
+
+    Raises
+    ------
+    ModelError
+        Unknown name (the message lists the built-in ones), import failure, or missing factory.
+    """
+    target = BUILTIN.get(reference, reference)
+    if ":" not in target:
+        raise ModelError(
+            f"model.name: unknown model '{reference}'; expected one of {available()}, "
+            "'package.module:factory' or 'path/to/file.py:factory'"
+        )
+    module_ref, _, attr = target.rpartition(":")
+    try:
+        if module_ref.endswith(".py"):
+            path = Path(module_ref)
+            if not path.is_absolute() and base_dir is not None:
+                path = base_dir / path
+            if not path.is_file():
+                raise ModelError(f"model.name: file '{path}' of model '{reference}' does not exist")
+            module = _import_file(path)
+        else:
+            module = importlib.import_module(module_ref)
+    except ModelError:
+        raise
+    except Exception as exc:  # a user model may raise anything while importing
+        raise ModelError(f"model.name: importing '{module_ref}' failed: {type(exc).__name__}: {exc}") from exc
+    factory = getattr(module, attr, None)
+    if factory is None or not callable(factory):
+        raise ModelError(f"model.name: '{module_ref}' has no callable '{attr}'")
+    return factory
+
+
+def load(name: str, base_dir: Path | None = None, **parameters: float) -> Model:
+    """Load a model and bind its parameters.
+
+    Parameters
+    ----------
+    name : str
+        Built-in model name or factory reference (see module docstring).
+    base_dir : Path, optional
+        Directory relative file references are resolved against.
+    **parameters
+        Model parameters (e.g. ``xcg=0.3`` for the F-16).
+
+    Returns
+    -------
+    Model
+
+    Examples
+    --------
+    >>> from schedgen import models
+    >>> f16 = models.load("f16", xcg=0.35)
+    >>> f16.states[:3]
+    ['vt', 'alpha', 'beta']
+    """
+    factory = resolve_factory(name, base_dir)
+    try:
+        sig = inspect.signature(factory)
+        accepts_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.parameters.values())
+        known = [p for p in sig.parameters if sig.parameters[p].kind in (inspect.Parameter.KEYWORD_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD)]
+    except (TypeError, ValueError):
+        accepts_any, known = True, []
+    unknown = [k for k in parameters if not accepts_any and k not in known]
+    if unknown:
+        raise ModelError(f"model.parameters: unknown parameter(s) {unknown} for model '{name}'; expected some of {known}")
+    try:
+        model = factory(**parameters)
+    except ModelError:
+        raise
+    except Exception as exc:
+        raise ModelError(f"model '{name}': factory failed: {type(exc).__name__}: {exc}") from exc
+    if not isinstance(model, Model):
+        raise ModelError(f"model '{name}': factory returned {type(model).__name__}, expected schedgen.models.Model")
+    return model

@@ -1,0 +1,175 @@
+"""The model contract: named states, inputs, outputs and parameters with units, and CasADi dynamics.
+
+A :class:`Model` is what every stage of schedgen consumes. It is immutable; parameters are bound
+when the model is built (``schedgen.models.load(name, **parameters)``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from schedgen.errors import ModelError
+
+__all__ = ["CONDITION", "Model", "TrimFormulation"]
+
+#: Names and order of the flight-condition vector ``c`` handed to a trim formulation.
+#: Angles are in rad and rates in rad/s here (the config takes the flight path angle in deg).
+CONDITION: tuple[str, ...] = ("altitude", "airspeed", "flight_path_angle", "turn_rate", "pitch_rate")
+
+
+@dataclass(frozen=True)
+class TrimFormulation:
+    """How a model is trimmed at a flight condition.
+
+    Parameters
+    ----------
+    free : list of str
+        Names of the free trim variables ``z`` (e.g. alpha, beta and the inputs).
+    build : casadi.Function
+        ``(z, c) -> (x, u)``: the full state and input vectors from the free variables and the
+        flight condition ``c`` (ordered as :data:`CONDITION`).
+    residuals : list of str
+        State names whose derivatives must vanish at a trim (as many as ``free``).
+    guess : numpy.ndarray
+        Default starting value of ``z``.
+    lower, upper : numpy.ndarray
+        Bounds on ``z`` used by the bounded NLP fallback.
+    """
+
+    free: list[str]
+    build: ca.Function
+    residuals: list[str]
+    guess: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def __post_init__(self) -> None:
+        nz = len(self.free)
+        if len(self.residuals) != nz:
+            raise ModelError(
+                f"trim formulation: {len(self.residuals)} residuals for {nz} free variables; "
+                "a square Newton trim needs as many residuals as free variables"
+            )
+        for label, arr in (("guess", self.guess), ("lower", self.lower), ("upper", self.upper)):
+            if np.shape(arr) != (nz,):
+                raise ModelError(f"trim formulation: '{label}' has shape {np.shape(arr)}, expected ({nz},)")
+
+
+@dataclass(frozen=True)
+class Model:
+    """A nonlinear aircraft model ``xdot = f(x, u)``, ``y = h(x, u)``.
+
+    Parameters
+    ----------
+    name : str
+        Model name (``"f16"``, ``"aerosonde"`` or the user's factory reference).
+    states, inputs, outputs : list of str
+        Names, in vector order.
+    units : dict
+        Unit string for every state, input, output and parameter name.
+    dynamics : casadi.Function
+        ``(x, u) -> xdot`` with parameters bound.
+    output_function : casadi.Function
+        ``(x, u) -> y``.
+    input_limits : dict
+        ``input name -> (lower, upper)`` in the input's unit.
+    validity : dict
+        ``state or output name -> (lower, upper)``: where the model's data hold. A trim outside
+        is reported infeasible.
+    trim : TrimFormulation
+        How to trim the model at a flight condition.
+    parameters : dict
+        Bound parameter values.
+    long_names : dict
+        Human-readable description per name (optional, defaults to the name).
+    airspeed_unit, altitude_unit : str
+        Units of the grid axes ``airspeed`` and ``altitude``.
+    citation : str
+        Where the model and its data come from.
+    """
+
+    name: str
+    states: list[str]
+    inputs: list[str]
+    outputs: list[str]
+    units: dict[str, str]
+    dynamics: ca.Function
+    output_function: ca.Function
+    input_limits: dict[str, tuple[float, float]]
+    validity: dict[str, tuple[float, float]]
+    trim: TrimFormulation
+    parameters: dict[str, float] = field(default_factory=dict)
+    long_names: dict[str, str] = field(default_factory=dict)
+    airspeed_unit: str = "m/s"
+    altitude_unit: str = "m"
+    citation: str = ""
+
+    def __post_init__(self) -> None:
+        self.check()
+
+    @property
+    def nx(self) -> int:
+        """Number of states."""
+        return len(self.states)
+
+    @property
+    def nu(self) -> int:
+        """Number of inputs."""
+        return len(self.inputs)
+
+    @property
+    def ny(self) -> int:
+        """Number of outputs."""
+        return len(self.outputs)
+
+    def long_name(self, name: str) -> str:
+        """Description of a state, input, output or parameter (the name when none is given)."""
+        return self.long_names.get(name, name)
+
+    def check(self) -> None:
+        """Verify the model contract: shapes of the functions, units and limits for every name.
+
+        Raises
+        ------
+        ModelError
+            Naming the first inconsistency found.
+        """
+        where = f"model '{self.name}'"
+        for label, names in (("states", self.states), ("inputs", self.inputs), ("outputs", self.outputs)):
+            if len(set(names)) != len(names):
+                raise ModelError(f"{where}: duplicate names in {label}: {names}")
+        for label, fn, n_out in (("dynamics", self.dynamics, self.nx), ("output_function", self.output_function, self.ny)):
+            if not isinstance(fn, ca.Function):
+                raise ModelError(f"{where}: {label} is {type(fn).__name__}, expected a casadi.Function (x, u) -> ...")
+            if fn.n_in() != 2 or fn.n_out() != 1:
+                raise ModelError(f"{where}: {label} has {fn.n_in()} inputs and {fn.n_out()} outputs, expected (x, u) -> one vector")
+            shapes = [fn.size_in(0), fn.size_in(1), fn.size_out(0)]
+            expected = [(self.nx, 1), (self.nu, 1), (n_out, 1)]
+            if shapes != expected:
+                raise ModelError(f"{where}: {label} has shapes (x {shapes[0]}, u {shapes[1]}) -> {shapes[2]}, expected {expected}")
+        missing = [n for n in self.states + self.inputs + self.outputs if n not in self.units]
+        if missing:
+            raise ModelError(f"{where}: no unit for {missing}")
+        missing = [n for n in self.inputs if n not in self.input_limits]
+        if missing:
+            raise ModelError(f"{where}: no input limits for {missing}")
+        unknown = [n for n in self.validity if n not in self.states and n not in self.outputs]
+        if unknown:
+            raise ModelError(f"{where}: validity range for unknown names {unknown}")
+        bad = [n for n in self.trim.residuals if n not in self.states]
+        if bad:
+            raise ModelError(f"{where}: trim residuals name unknown states {bad}")
+        b = self.trim.build
+        if b.n_in() != 2 or b.n_out() != 2 or b.size_out(0) != (self.nx, 1) or b.size_out(1) != (self.nu, 1):
+            raise ModelError(f"{where}: trim.build must be (z, c) -> (x[{self.nx}], u[{self.nu}])")
+
+    def evaluate(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Evaluate ``xdot = f(x, u)`` numerically at one point."""
+        return np.asarray(self.dynamics(x, u), dtype=float).ravel()
+
+    def evaluate_outputs(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Evaluate ``y = h(x, u)`` numerically at one point."""
+        return np.asarray(self.output_function(x, u), dtype=float).ravel()
