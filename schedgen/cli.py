@@ -1,0 +1,108 @@
+"""The ``schedgen`` command line: thin typer commands over :mod:`schedgen.pipeline`.
+
+Every :class:`~schedgen.errors.SchedgenError` becomes one line on stderr and exit code 1.
+"""
+
+from __future__ import annotations
+
+import collections
+import re
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from schedgen import __version__
+from schedgen.errors import SchedgenError
+
+app = typer.Typer(
+    name="schedgen",
+    help="Gain-scheduled model-following LQR PI design over a flight envelope.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"schedgen {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(
+    version: Annotated[
+        Optional[bool], typer.Option("--version", callback=_version, is_eager=True, help="Show the version and exit.")
+    ] = None,
+) -> None:
+    """Trim, linearize, design, analyse and look up gain schedules."""
+
+
+class _Progress:
+    """A one-line progress indicator on stderr, redrawn at most five times a second."""
+
+    def __init__(self, label: str, quiet: bool) -> None:
+        self.label, self.quiet, self.last = label, quiet, 0.0
+
+    def __call__(self, done: int, total: int) -> None:
+        now = time.monotonic()
+        if self.quiet or (now - self.last < 0.2 and done < total):
+            return
+        self.last = now
+        sys.stderr.write(f"\r{self.label}: {done}/{total} points")
+        if done >= total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _fail(exc: SchedgenError) -> None:
+    typer.echo(f"error: {exc}", err=True)
+    raise typer.Exit(1)
+
+
+def _reason_classes(reasons: list[str]) -> list[tuple[str, int]]:
+    """Count infeasibility reasons with the numbers masked, most common first."""
+    counter: collections.Counter[str] = collections.Counter()
+    for text in reasons:
+        for part in text.split("; "):
+            counter[re.sub(r"-?\d+(\.\d+)?(e[-+]?\d+)?", "#", part)] += 1
+    return counter.most_common()
+
+
+def _trim_summary(env, seconds: float) -> None:  # type: ignore[no-untyped-def]
+    total = env.feasible.size
+    ok = int(env.feasible.sum())
+    typer.echo(f"trim: {ok}/{total} points feasible in {seconds:.2f} s ({total / max(seconds, 1e-9):.0f} points/s)")
+    reasons = [r for r, f in zip(env.reason.ravel(), env.feasible.ravel()) if not f]
+    for text, count in _reason_classes(reasons)[:8]:
+        typer.echo(f"  {count:6d} x {text}")
+
+
+Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")]
+
+
+@app.command()
+def trim(
+    config: Annotated[Path, typer.Argument(help="Configuration file (TOML).")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="Schedule file to write (HDF5).")],
+    quiet: Quiet = False,
+) -> None:
+    """Trim and linearize the model over the envelope grid and write FILE.h5."""
+    from schedgen import pipeline
+
+    try:
+        cfg = pipeline.load_config(config)
+        t0 = time.perf_counter()
+        env = pipeline.trim_envelope(cfg, progress=_Progress("trim", quiet))
+        pipeline.write_trim(env, output)
+    except SchedgenError as exc:
+        _fail(exc)
+    _trim_summary(env, time.perf_counter() - t0)
+    typer.echo(f"wrote {output}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    app()
