@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 from typing import Annotated, Optional
 
+import numpy as np
 import typer
 
 from schedgen import __version__
@@ -102,6 +103,54 @@ def trim(
         _fail(exc)
     _trim_summary(env, time.perf_counter() - t0)
     typer.echo(f"wrote {output}")
+
+
+ConfigOption = Annotated[
+    Optional[Path], typer.Option("--config", "-c", help="Config whose [[design]]/[margins] replace the one stored in the file.")
+]
+
+
+def _analysis(path: Path, config: Optional[Path]):  # type: ignore[no-untyped-def]
+    from schedgen import pipeline
+    from schedgen.config import read_text
+
+    env = pipeline.read_envelope(path)
+    text = read_text(config) if config is not None else env.config_text
+    loops, margins = pipeline.parse_analysis(text, env)
+    return env, loops, margins
+
+
+def _design_summary(designs, seconds: float) -> None:  # type: ignore[no-untyped-def]
+    for d in designs:
+        r = d.result
+        typer.echo(f"design '{r.name}': {int(r.designed.sum())}/{r.n_points} points designed"
+                   f" (max Riccati residual {float(np.nanmax(r.riccati_residual, initial=0.0)):.1e})")
+        reasons = [x for x, ok in zip(r.reason, r.designed) if not ok and x != "trim infeasible"]
+        for text, count in _reason_classes(reasons)[:5]:
+            typer.echo(f"  {count:6d} x {text}")
+    n = sum(int(d.result.designed.sum()) for d in designs)
+    typer.echo(f"design: {len(designs)} loop(s) in {seconds:.2f} s ({n / max(seconds, 1e-9):.0f} loop-points/s)")
+
+
+@app.command()
+def design(
+    schedule_file: Annotated[Path, typer.Argument(help="Schedule file written by 'schedgen trim'.")],
+    config: ConfigOption = None,
+) -> None:
+    """Design the LQR PI loops at every feasible point and add them to FILE.h5 (replacing any)."""
+    from schedgen import pipeline
+
+    try:
+        env, loops, _ = _analysis(schedule_file, config)
+        if not loops:
+            raise SchedgenError("design: the config has no [[design]] tables; nothing to design")
+        t0 = time.perf_counter()
+        designs = pipeline.design_envelope(env, loops)
+        pipeline.write_design(schedule_file, env, designs)
+    except SchedgenError as exc:
+        _fail(exc)
+    _design_summary(designs, time.perf_counter() - t0)
+    typer.echo(f"wrote {schedule_file}")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -19,7 +19,7 @@ from schedgen import _validate as v
 from schedgen.errors import ConfigError, SchedgenError
 from schedgen.models import Model, load
 
-__all__ = ["Axis", "Condition", "TrimOptions", "Config", "load_config", "parse_config"]
+__all__ = ["Axis", "Condition", "TrimOptions", "Config", "load_config", "parse_config", "parse_analysis", "read_text"]
 
 TOP_LEVEL_KEYS = ("model", "grid", "condition", "trim", "design", "margins")
 
@@ -180,11 +180,7 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
     from schedgen.margins import parse_margins
 
     base_dir = base_dir or Path(".")
-    try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config: not valid TOML: {exc}") from exc
-    v.check_keys(raw, TOP_LEVEL_KEYS, "")
+    raw = _parse_toml(text)
 
     model_t = v.as_table(v.require(raw, "model", ""), "model")
     v.check_keys(model_t, ("name", "parameters"), "model")
@@ -261,6 +257,48 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
     )
 
 
+def _parse_toml(text: str) -> dict[str, Any]:
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config: not valid TOML: {exc}") from exc
+    v.check_keys(raw, TOP_LEVEL_KEYS, "")
+    return raw
+
+
+def parse_analysis(text: str, labels: Any) -> tuple[list[Any], Any]:
+    """Parse only the ``[[design]]`` and ``[margins]`` sections against given names.
+
+    This is what ``schedgen design`` and ``schedgen margins`` need: the names come from the
+    schedule file (``labels`` has ``states``, ``inputs`` and ``outputs``), so linear models made
+    elsewhere can be designed without the nonlinear model.
+
+    Returns
+    -------
+    design : list of DesignLoop
+    margins : MarginsSpec
+    """
+    from schedgen.design import parse_design
+    from schedgen.margins import parse_margins
+
+    raw = _parse_toml(text)
+    design_raw = raw.get("design", [])
+    if not isinstance(design_raw, list):
+        raise ConfigError("design: expected [[design]] tables (an array of tables)")
+    return parse_design(design_raw, labels), parse_margins(raw.get("margins"), labels)
+
+
+def read_text(path: str | Path) -> str:
+    """Read a configuration file's text, as a :class:`ConfigError` if it cannot be read."""
+    path = Path(path)
+    try:
+        return path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"config: cannot read '{path}': {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"config: '{path}' is not a UTF-8 text file") from exc
+
+
 def load_config(path: str | Path) -> Config:
     """Read and validate a configuration file.
 
@@ -275,10 +313,4 @@ def load_config(path: str | Path) -> Config:
         If the file cannot be read or is invalid.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ConfigError(f"config: cannot read '{path}': {exc.strerror or exc}") from exc
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"config: '{path}' is not a UTF-8 text file") from exc
-    return parse_config(text, base_dir=path.parent)
+    return parse_config(read_text(path), base_dir=path.parent)

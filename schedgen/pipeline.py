@@ -10,6 +10,7 @@ Each function here is what one CLI command does, usable from a notebook just the
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import time
 from collections.abc import Callable
@@ -18,12 +19,25 @@ from pathlib import Path
 
 import numpy as np
 
-from schedgen.config import Config, load_config, parse_config
+from schedgen import schedule
+from schedgen.config import Config, load_config, parse_analysis, parse_config
+from schedgen.design import CONTROL_LAW, DesignLoop, DesignResult, cut_plant, design_points
 from schedgen.linearize import linearize
-from schedgen.schedule import EnvelopeData, atomic_new_file, write_envelope
+from schedgen.schedule import EnvelopeData, atomic_new_file, atomic_update, read_envelope, write_envelope
 from schedgen.trim import trim_grid
 
-__all__ = ["StageTiming", "load_config", "parse_config", "trim_envelope", "write_trim"]
+__all__ = [
+    "StageTiming",
+    "LoopDesign",
+    "load_config",
+    "parse_config",
+    "parse_analysis",
+    "read_envelope",
+    "trim_envelope",
+    "write_trim",
+    "design_envelope",
+    "write_design",
+]
 
 Progress = Callable[[int, int], None]
 
@@ -125,3 +139,63 @@ def write_trim(env: EnvelopeData, path: str | Path) -> Path:
     with atomic_new_file(path) as f:
         write_envelope(f, env)
     return path
+
+
+@dataclass(frozen=True)
+class LoopDesign:
+    """One loop's design over the grid (flattened points) with its design plant and trim values."""
+
+    result: DesignResult
+    A_p: np.ndarray
+    B_p: np.ndarray
+    C_p: np.ndarray
+    D_p: np.ndarray
+    x_trim: np.ndarray
+    u_trim: np.ndarray
+    y_trim: np.ndarray
+
+
+def design_envelope(env: EnvelopeData, loops: list[DesignLoop], timings: list[StageTiming] | None = None) -> list[LoopDesign]:
+    """Design every loop at every feasible point of ``env`` (reads only feasibility and linear models).
+
+    Parameters
+    ----------
+    env : EnvelopeData
+    loops : list of DesignLoop
+    timings : list, optional
+        Receives one :class:`StageTiming` ``design`` over all loops.
+
+    Returns
+    -------
+    list of LoopDesign
+        One per loop, in order; arrays flattened over the grid (C order).
+    """
+    n = env.feasible.size
+    flat = lambda a: a.reshape(n, *a.shape[env.feasible.ndim:])  # noqa: E731
+    A, B, C, D = flat(env.A), flat(env.B), flat(env.C), flat(env.D)
+    x, u, y = flat(env.x), flat(env.u), flat(env.y)
+    infeasible = flat(env.feasible) == 0
+    t0 = time.perf_counter()
+    out = []
+    for loop in loops:
+        A_p, B_p, C_p, D_p = cut_plant(A, B, C, D, env, loop)
+        for M in (A_p, B_p, C_p, D_p):
+            M[infeasible] = np.nan  # infeasible points are holes, never designs
+        res = design_points(A_p, B_p, C_p, D_p, loop)
+        reason = ["trim infeasible" if infeasible[k] else r for k, r in enumerate(res.reason)]
+        res = dataclasses.replace(res, reason=reason)
+        si = [env.states.index(s) for s in loop.states]
+        ui = [env.inputs.index(i) for i in loop.inputs]
+        y_trim = np.stack([y[:, env.outputs.index(o)] if kind == "output" else x[:, env.states.index(o)]
+                           for o, kind in zip(loop.outputs, loop.output_kinds)], axis=1)
+        out.append(LoopDesign(res, A_p, B_p, C_p, D_p, x[:, si], u[:, ui], y_trim))
+    if timings is not None:
+        timings.append(StageTiming("design", time.perf_counter() - t0, int((~infeasible).sum()) * len(loops),
+                                   {"loops": len(loops)}))
+    return out
+
+
+def write_design(path: str | Path, env: EnvelopeData, designs: list[LoopDesign]) -> None:
+    """Replace the design groups of an existing schedule file (atomically)."""
+    with atomic_update(path) as f:
+        schedule.write_design(f, env, designs, CONTROL_LAW)

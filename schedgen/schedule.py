@@ -37,7 +37,9 @@ __all__ = [
     "write_envelope",
     "read_envelope",
     "write_variable",
+    "write_design",
     "ensure_scale",
+    "grid_scales",
     "check_schedule_file",
 ]
 
@@ -159,7 +161,8 @@ def ensure_scale(group: h5py.Group, name: str, values: Sequence[Any] | np.ndarra
         return group[name]
     values = np.asarray(values)
     if values.dtype.kind in "OUS":
-        ds = group.create_dataset(name, data=np.array([str(s) for s in values], dtype=object), dtype=STR)
+        text = [s.decode() if isinstance(s, bytes) else str(s) for s in values]
+        ds = group.create_dataset(name, data=np.array(text, dtype=object), dtype=STR)
     else:
         ds = group.create_dataset(name, data=values)
     ds.make_scale(name)
@@ -207,6 +210,16 @@ def write_variable(
 # --------------------------------------------------------------------------- the envelope (trim + linear)
 
 
+def grid_scales(group: h5py.Group, env: EnvelopeData, labels: Sequence[str] = ()) -> None:
+    """Give ``group`` its own copies of the grid axes (and of the root ``labels`` scales), so that
+    it opens on its own (xarray ``group=...``) with coordinates, not bare dimensions."""
+    for name, values, unit in env.axes:
+        ensure_scale(group, name, values, unit, f"grid axis: {name}")
+    root = group.file
+    for name in labels:
+        ensure_scale(group, name, root[name][()].astype(object), "1", str(root[name].attrs["long_name"]))
+
+
 def write_envelope(f: h5py.File, env: EnvelopeData) -> None:
     """Write root metadata, ``/trim`` and ``/linear`` into an open (new) file."""
     f.attrs["format"] = FORMAT
@@ -231,6 +244,7 @@ def write_envelope(f: h5py.File, env: EnvelopeData) -> None:
     grid = env.axis_names
     trim = f.create_group("trim")
     trim.attrs["long_name"] = "trim points over the envelope grid"
+    grid_scales(trim, env, ["state", "input", "output"])
     write_variable(trim, "x", env.x, [*grid, "state"], "see /state_units", "trimmed state vector (NaN where infeasible)")
     write_variable(trim, "u", env.u, [*grid, "input"], "see /input_units", "trimmed input vector (NaN where infeasible)")
     write_variable(trim, "y", env.y, [*grid, "output"], "see /output_units", "model outputs at trim (NaN where infeasible)")
@@ -241,6 +255,7 @@ def write_envelope(f: h5py.File, env: EnvelopeData) -> None:
     write_variable(trim, "method", env.method, grid, "1", "solver that found the trim (newton, continuation, ipopt)")
     lin = f.create_group("linear")
     lin.attrs["long_name"] = "linear models at the trim points: xdot = A dx + B du, y = C dx + D du (deviations from trim)"
+    grid_scales(lin, env, ["state", "state_wrt", "input", "output"])
     write_variable(lin, "A", env.A, [*grid, "state", "state_wrt"], "mixed (see /state_units)", "df/dx at trim")
     write_variable(lin, "B", env.B, [*grid, "state", "input"], "mixed (see /state_units, /input_units)", "df/du at trim")
     write_variable(lin, "C", env.C, [*grid, "output", "state_wrt"], "mixed (see /output_units)", "dh/dx at trim")
@@ -306,3 +321,84 @@ def read_envelope(path: str | Path) -> EnvelopeData:
             model=str(f.attrs.get("model", "")), config_text=str(f.attrs.get("config", "")),
             config_sha256=str(f.attrs.get("config_sha256", "")),
         )
+
+
+# --------------------------------------------------------------------------- design
+
+
+def _unit_labels(group: h5py.Group, dim: str, names: Sequence[str], units: dict[str, str], what: str) -> None:
+    ensure_scale(group, dim, list(names), "1", f"{what} names")
+    ds = group.create_dataset(f"{dim}_units", data=np.array([units.get(n, "") for n in names], dtype=object), dtype=STR)
+    ds.dims[0].attach_scale(group[dim])
+    ds.attrs["units"] = "1"
+    ds.attrs["long_name"] = f"units of each {what}"
+
+
+def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], control_law: str) -> None:
+    """Replace ``/design`` with one group per loop (``designs``: :class:`schedgen.pipeline.LoopDesign`).
+
+    Gains are grid-shaped: ``K_I`` (*grid, loop_input, loop_output), ``K_Px`` (*grid, loop_input,
+    loop_state), ``K_Pxref`` (*grid, loop_input, ref_state).
+    """
+    if "design" in f:
+        del f["design"]
+    top = f.create_group("design")
+    top.attrs["control_law"] = control_law
+    top.attrs["long_name"] = "model-following LQR PI designs, one group per loop"
+    top.attrs["loops"] = ",".join(d.result.name for d in designs)
+    grid, shape = env.axis_names, env.shape
+    units = dict(env.units)
+    for d in designs:
+        res = d.result
+        g = top.create_group(res.name)
+        g.attrs["control_law"] = control_law
+        grid_scales(g, env)
+        ref_units = {}
+        for name in res.ref_states:
+            base = name[:-4] if name.endswith("_ref") else name
+            base = base[:-4] if base.endswith("_dot") else base
+            ref_units[name] = units.get(base[2:] if base.startswith("e_") and base[2:] in units else base, "")
+        _unit_labels(g, "loop_state", res.loop_states, units, "loop plant state")
+        ensure_scale(g, "loop_state_wrt", list(res.loop_states), "1", "loop plant state (with respect to) names")
+        _unit_labels(g, "loop_input", res.loop_inputs, units, "loop input")
+        _unit_labels(g, "loop_output", res.loop_outputs, units, "regulated output")
+        ensure_scale(g, "command", [f"{y}_cmd" for y in res.loop_outputs], "1", "command (one per regulated output) names")
+        _unit_labels(g, "ref_state", res.ref_states, ref_units, "reference-model state")
+        ensure_scale(g, "ref_state_wrt", list(res.ref_states), "1", "reference-model state (with respect to) names")
+        servo = [f"e_{y}" for y in res.loop_outputs] + list(res.loop_states)
+        ensure_scale(g, "servo_state", servo, "1", "servomechanism extended state (e_yI, x_p) names")
+        ensure_scale(g, "servo_state_wrt", servo, "1", "servomechanism extended state (with respect to) names")
+        n_poles = res.poles.shape[-1]
+        ensure_scale(g, "pole", np.arange(n_poles), "1", "closed-loop pole index (sorted by real part)")
+
+        def grid_shaped(a: np.ndarray) -> np.ndarray:
+            return np.asarray(a).reshape(*shape, *np.asarray(a).shape[1:])
+
+        def put(name: str, data: np.ndarray, dims: list[str], unit: str, long_name: str) -> None:
+            write_variable(g, name, grid_shaped(data), [*grid, *dims], unit, long_name)
+
+        put("K_I", res.K_I, ["loop_input", "loop_output"], "loop_input unit / (loop_output unit * s)",
+            "integral gain on the integrated tracking error e_yI")
+        put("K_Px", res.K_Px, ["loop_input", "loop_state"], "loop_input unit / loop_state unit",
+            "proportional gain on the plant state deviation from trim")
+        put("K_Pxref", res.K_Pxref, ["loop_input", "ref_state"], "loop_input unit / ref_state unit",
+            "feedforward gain on the reference-model state")
+        put("A_ref", res.A_ref, ["ref_state", "ref_state_wrt"], "1/s", "reference model state matrix")
+        put("B_ref", res.B_ref, ["ref_state", "command"], "mixed", "reference model command input matrix")
+        put("C_ref", res.C_ref, ["loop_output", "ref_state"], "mixed", "reference model output matrix")
+        put("D_ref", res.D_ref, ["loop_output", "command"], "1", "reference model feedthrough")
+        put("poles_real", res.poles.real, ["pole"], "1/s", "closed-loop poles, real part (eig of A~ - B~K)")
+        put("poles_imag", res.poles.imag, ["pole"], "rad/s", "closed-loop poles, imaginary part")
+        put("riccati_residual", res.riccati_residual, [], "1", "relative residual of the CARE (30.25)")
+        put("designed", res.designed.astype(np.int8), [], "1", "1 where a design exists and was computed")
+        put("reason", np.array(res.reason, dtype=object), [], "1", "why no design ('' where designed)")
+        put("A_cl", res.A_cl, ["servo_state", "servo_state_wrt"], "1/s",
+            "ideal closed loop of the servomechanism design, A~ - B~K (30.84-30.86)")
+        put("B_cl", res.B_cl, ["servo_state", "command"], "1", "command input of the ideal closed loop")
+        put("K_servo", res.K_servo, ["loop_input", "servo_state"], "mixed", "servomechanism gain (K_I, K_Px)")
+        for name, data, dims in (("A_p", d.A_p, ["loop_state", "loop_state_wrt"]), ("B_p", d.B_p, ["loop_state", "loop_input"]),
+                                 ("C_p", d.C_p, ["loop_output", "loop_state"]), ("D_p", d.D_p, ["loop_output", "loop_input"])):
+            put(name, data, dims, "mixed", f"design plant {name[0]} matrix (deviations from trim)")
+        for name, data, dims in (("x_trim", d.x_trim, ["loop_state"]), ("u_trim", d.u_trim, ["loop_input"]),
+                                 ("y_trim", d.y_trim, ["loop_output"])):
+            put(name, data, dims, f"see {dims[0]}_units", f"trim value of the loop's {dims[0].split('_')[1]}s")
