@@ -153,5 +153,16 @@ def design(
     typer.echo(f"wrote {schedule_file}")
 
 
+def _register_consumers() -> None:
+    """Add the commands that consume a finished schedule (lookup, check, plot, export-c)."""
+    try:
+        from schedgen import cli_consumers
+    except ImportError:  # pragma: no cover - module not present in a partial checkout
+        return
+    cli_consumers.register(app)
+
+
+_register_consumers()
+
 if __name__ == "__main__":  # pragma: no cover
     app()
