@@ -1,0 +1,840 @@
+"""Model-following LQR PI design per grid point (chapter 30.4, equations 30.11–30.41, 30.81–30.86).
+
+For every design loop of the configuration this module
+
+1. cuts the loop plant ``(A_p, B_p, C_p, D_p)`` (30.11) out of the full linear model
+   (:func:`cut_plant`),
+2. builds the reference model ``(A_ref, B_ref, C_ref, D_ref)`` (30.12), with unity DC gain (30.13)
+   (:func:`reference_model`),
+3. checks the existence conditions — ``(A_p, B_p)`` stabilizable and the rank condition (30.83) —
+   and solves the LQR problem on the extended system (30.14)–(30.21) with the CARE (30.25);
+   ``K = R^-1 B~^T P`` (30.26, 30.37) is partitioned as ``(K_I, K_P^x, K_P^xref)`` (30.28, 30.39)
+   (:func:`design_points`).
+
+Everything is batched over grid points (leading dimension ``N``); a point where the design does
+not exist is marked ``designed = 0`` with a reason and NaN gains, never an exception.
+
+How the CARE is solved
+----------------------
+The extended state is ``x~ = (e_yI, x_p, x_ref)``. The reference-model states are not driven by
+``u`` and do not feed back into ``(e_yI, x_p)``, so ``A~`` is block upper triangular and
+``B~ = [B~_s; 0]`` where ``(A~_s, B~_s)`` is the servomechanism system (Fig. 30.3, 30.81). Writing
+``P = [[P11, P12], [P12^T, P22]]`` the CARE (30.25) splits exactly into
+
+* ``P11``: the servomechanism CARE on ``(A~_s, B~_s)`` with ``blkdiag(Q_I, Q_x)``, ``R``
+  (solved with :func:`scipy.linalg.solve_continuous_are`);
+* ``P12``: the Sylvester equation ``A_cl^T P12 + P12 A_ref = -P11 A12``, ``A12 = [-C_ref; 0]``,
+  ``A_cl = A~_s - B~_s K_servo`` (30.85);
+* ``P22``: a Lyapunov equation in ``A_ref`` (the only place ``Q_ref`` enters).
+
+Hence ``K_I`` and ``K_P^x`` of the model-following design equal the servomechanism gains, and the
+reference weight ``Q_ref`` changes ``P`` but never ``K``. One small CARE per point instead of two
+(and no CARE with the doubled Hamiltonian spectrum the ``lqr_servo`` reference model would give).
+The residual of the *full* CARE is reported per point, so the shortcut is checked every time.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from schedgen._validate import (
+    as_float_list,
+    as_matrix_or_diagonal,
+    as_str,
+    as_str_list,
+    as_table,
+    check_keys,
+    require,
+)
+from schedgen.errors import ConfigError, DesignError
+
+__all__ = [
+    "CONTROL_LAW",
+    "REFERENCE_TYPES",
+    "EXISTENCE_TOL",
+    "RESIDUAL_TOL",
+    "ReferenceModelSpec",
+    "DesignLoop",
+    "DesignResult",
+    "parse_design",
+    "cut_plant",
+    "reference_model",
+    "extended_system",
+    "design_points",
+]
+
+#: The control law and sign convention of the stored gains (30.27, 30.38, 30.18).
+CONTROL_LAW: str = (
+    "u = u_trim - K_I e_yI - K_Px (x_p - x_p_trim) - K_Pxref x_ref,  d/dt e_yI = y_p - y_ref; "
+    "d/dt x_ref = A_ref x_ref + B_ref r,  y_ref = C_ref x_ref + D_ref r; "
+    "y_p = C_p (x_p - x_p_trim) + D_p (u - u_trim) is the regulated output as deviation from its "
+    "trim value, r the command as deviation from trim (schedgen design, chapter eqs. 30.11-30.41)"
+)
+
+#: Reference-model types accepted in ``[design].reference_model.type``.
+REFERENCE_TYPES: tuple[str, ...] = ("first_order", "second_order", "none", "lqr_servo")
+
+#: Relative tolerance of the existence tests. PBH (stabilizability): every eigenvalue ``lam`` of
+#: ``A_p`` with ``Re lam >= -EXISTENCE_TOL * max(1, ||A_p||_F)`` must have
+#: ``sigma_min([A_p - lam I, B_p]) > EXISTENCE_TOL * max(1, ||[A_p, B_p]||_F)``. Rank condition
+#: (30.83): singular values below ``EXISTENCE_TOL * sigma_max`` count as zero. AD linearizations are
+#: exact to round-off (~1e-15), so 1e-8 separates structural defects from data; nearly defective
+#: plants that pass get huge gains, which the margins stage shows.
+EXISTENCE_TOL: float = 1e-8
+
+#: A point whose relative Riccati residual exceeds this is marked not designed.
+RESIDUAL_TOL: float = 1e-8
+
+_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
+
+
+# --------------------------------------------------------------------------------------------
+# Configuration
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ReferenceModelSpec:
+    """The reference model of a design loop, as configured (30.12).
+
+    Parameters
+    ----------
+    type : str
+        One of :data:`REFERENCE_TYPES`:
+
+        ``"first_order"``
+            ``A_ref = -diag(1/tau)``, ``B_ref = diag(1/tau)``, ``C_ref = I``, ``D_ref = 0`` (30.30).
+        ``"second_order"``
+            Per output ``y_ref'' + 2 zeta w y_ref' + w^2 y_ref = w^2 r``, states
+            ``(y_ref, y_ref')`` per output, unity DC gain.
+        ``"none"``
+            Servomechanism (Fig. 30.3): no reference states, ``y_ref = r`` (``D_ref = I``).
+        ``"lqr_servo"``
+            The ideal closed loop of the servomechanism LQR PI design (30.84)–(30.86); it
+            depends on the grid point.
+    time_constants : tuple of float, optional
+        ``tau`` per output, s (``first_order`` only).
+    natural_frequency : tuple of float, optional
+        ``w`` per output, rad/s (``second_order`` only).
+    damping : tuple of float, optional
+        ``zeta`` per output, dimensionless (``second_order`` only).
+    """
+
+    type: str
+    time_constants: tuple[float, ...] | None = None
+    natural_frequency: tuple[float, ...] | None = None
+    damping: tuple[float, ...] | None = None
+
+    def n_states(self, n_outputs: int, n_plant_states: int) -> int:
+        """Number of reference-model states for ``n_outputs`` outputs and ``n_plant_states``."""
+        return {
+            "first_order": n_outputs,
+            "second_order": 2 * n_outputs,
+            "none": 0,
+            "lqr_servo": n_outputs + n_plant_states,
+        }[self.type]
+
+    def state_names(self, outputs: Sequence[str], plant_states: Sequence[str]) -> tuple[str, ...]:
+        """Labels of the reference-model states (``"p_stab_ref"``, ``"e_beta_ref"``, ...)."""
+        if self.type == "first_order":
+            return tuple(f"{y}_ref" for y in outputs)
+        if self.type == "second_order":
+            return tuple(n for y in outputs for n in (f"{y}_ref", f"{y}_ref_dot"))
+        if self.type == "lqr_servo":
+            # the ideal closed loop's state (e_yI, x_p); "_ref" keeps them apart from plant labels
+            return tuple(f"e_{y}_ref" for y in outputs) + tuple(f"{x}_ref" for x in plant_states)
+        return ()
+
+
+@dataclass(frozen=True, eq=False)
+class DesignLoop:
+    """One validated ``[[design]]`` table.
+
+    Parameters
+    ----------
+    name : str
+        Loop name, unique in the configuration.
+    states : tuple of str
+        Model state names fed back (the loop plant's ``x_p``, incremental about trim).
+    inputs : tuple of str
+        Model input names the loop drives (``u``).
+    outputs : tuple of str
+        Regulated outputs ``y_p``: model output or model state names.
+    output_kinds : tuple of str
+        ``"output"`` or ``"state"`` per regulated output: where the name was found (model
+        outputs are looked up first).
+    reference : ReferenceModelSpec
+        The reference model.
+    Q_I : numpy.ndarray
+        ``(p, p)`` weight on the integrated tracking errors, positive definite.
+    Q_x : numpy.ndarray
+        ``(n_p, n_p)`` weight on the plant states, positive semidefinite.
+    Q_ref : numpy.ndarray
+        ``(n_ref, n_ref)`` weight on the reference-model states, positive semidefinite. It
+        changes the Riccati solution but not the gains (see the module docstring).
+    R : numpy.ndarray
+        ``(m, m)`` input weight, positive definite.
+
+    Notes
+    -----
+    The weight arrays are read-only; equality is identity (arrays do not compare as booleans).
+    """
+
+    name: str
+    states: tuple[str, ...]
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    output_kinds: tuple[str, ...]
+    reference: ReferenceModelSpec
+    Q_I: np.ndarray
+    Q_x: np.ndarray
+    Q_ref: np.ndarray
+    R: np.ndarray
+
+    @property
+    def n_ref(self) -> int:
+        """Number of reference-model states."""
+        return self.reference.n_states(len(self.outputs), len(self.states))
+
+    @property
+    def ref_states(self) -> tuple[str, ...]:
+        """Labels of the reference-model states."""
+        return self.reference.state_names(self.outputs, self.states)
+
+
+def _readonly(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.setflags(write=False)
+    return a
+
+
+def _parse_reference(value: Any, where: str, p: int) -> ReferenceModelSpec:
+    table = as_table(value, where)
+    kind = as_str(require(table, "type", where), f"{where}.type", REFERENCE_TYPES)
+    extra = {"first_order": ["time_constants"], "second_order": ["natural_frequency", "damping"]}.get(kind, [])
+    check_keys(table, ["type", *extra], where)
+    if kind == "first_order":
+        tau = as_float_list(require(table, "time_constants", where), f"{where}.time_constants", length=p, positive=True)
+        return ReferenceModelSpec(kind, time_constants=tuple(tau))
+    if kind == "second_order":
+        w = as_float_list(require(table, "natural_frequency", where), f"{where}.natural_frequency", length=p, positive=True)
+        z = as_float_list(require(table, "damping", where), f"{where}.damping", length=p, positive=True)
+        return ReferenceModelSpec(kind, natural_frequency=tuple(w), damping=tuple(z))
+    return ReferenceModelSpec(kind)
+
+
+def _parse_outputs(value: Any, where: str, model: Any, states: list[str]) -> tuple[list[str], list[str]]:
+    if not isinstance(value, list) or not value:
+        raise ConfigError(f"{where}: got {value!r}, expected a non-empty list of model output or state names")
+    names = as_str_list(value, where)
+    kinds = []
+    for i, name in enumerate(names):
+        if name in model.outputs:
+            kinds.append("output")
+        elif name in model.states:
+            if name not in states:
+                raise ConfigError(
+                    f"{where}[{i}]: '{name}' is a model state but not one of this loop's states {states}; "
+                    "add it to states (a regulated state must be fed back)"
+                )
+            kinds.append("state")
+        else:
+            raise ConfigError(
+                f"{where}[{i}]: got '{name}', expected a model output {list(model.outputs)} "
+                f"or a model state {list(model.states)}"
+            )
+    return names, kinds
+
+
+def _parse_loop(table: Mapping[str, Any], where: str, model: Any) -> DesignLoop:
+    check_keys(table, ["name", "states", "inputs", "outputs", "reference_model", "weights"], where)
+    name = as_str(require(table, "name", where), f"{where}.name")
+    if not _NAME_RE.match(name):
+        raise ConfigError(
+            f"{where}.name: got {name!r}, expected a name of letters, digits, '_' or '-' not starting "
+            "with a digit (it names a group in the schedule file)"
+        )
+    states = as_str_list(require(table, "states", where), f"{where}.states", choices=list(model.states))
+    inputs = as_str_list(require(table, "inputs", where), f"{where}.inputs", choices=list(model.inputs))
+    outputs, kinds = _parse_outputs(require(table, "outputs", where), f"{where}.outputs", model, states)
+    n_p, m, p = len(states), len(inputs), len(outputs)
+    if p > m:
+        raise ConfigError(
+            f"{where}.outputs: got {p} outputs {outputs} for {m} inputs {inputs}, expected at most {m}: "
+            "the rank condition (30.83) rank [[A_p, B_p], [C_p, D_p]] = n_p + p needs p <= m"
+        )
+    spec = _parse_reference(require(table, "reference_model", where), f"{where}.reference_model", p)
+    n_ref = spec.n_states(p, n_p)
+
+    w_where = f"{where}.weights"
+    weights = as_table(require(table, "weights", where), w_where)
+    check_keys(weights, ["integral", "state", "reference", "input"], w_where)
+    try:
+        q_i = as_matrix_or_diagonal(require(weights, "integral", w_where), f"{w_where}.integral", p, positive_definite=True)
+    except ConfigError as exc:
+        if "positive definite" not in str(exc):
+            raise
+        raise ConfigError(
+            f"{exc}: an unweighted integrator is an unobservable mode at s = 0 and the Riccati equation has "
+            "no stabilizing solution"
+        ) from None
+    q_x = as_matrix_or_diagonal(require(weights, "state", w_where), f"{w_where}.state", n_p)
+    raw_ref = weights.get("reference", [0.0] * n_ref)
+    q_ref = as_matrix_or_diagonal(raw_ref, f"{w_where}.reference", n_ref)
+    r = as_matrix_or_diagonal(require(weights, "input", w_where), f"{w_where}.input", m, positive_definite=True)
+    return DesignLoop(
+        name=name,
+        states=tuple(states),
+        inputs=tuple(inputs),
+        outputs=tuple(outputs),
+        output_kinds=tuple(kinds),
+        reference=spec,
+        Q_I=_readonly(q_i),
+        Q_x=_readonly(q_x),
+        Q_ref=_readonly(q_ref),
+        R=_readonly(r),
+    )
+
+
+def parse_design(raw: list, model: Any) -> list[DesignLoop]:
+    """Validate the ``[[design]]`` tables of a configuration.
+
+    Parameters
+    ----------
+    raw : list of dict
+        The parsed ``[[design]]`` array of tables (``[]`` when the section is absent).
+    model : schedgen.models.Model
+        The aircraft model; only its ``states``, ``inputs`` and ``outputs`` name lists are used.
+
+    Returns
+    -------
+    list of DesignLoop
+        One per table, in order.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the field (``design[1].weights.input``), the bad value and what is
+        expected: unknown keys, wrong types, unknown names (listing the available ones), duplicate
+        loop names, wrong lengths, non-positive time constants, a weight that is not positive
+        (semi)definite, more outputs than inputs.
+    """
+    if not isinstance(raw, list):
+        raise ConfigError(f"design: got {type(raw).__name__}, expected an array of tables ([[design]])")
+    loops: list[DesignLoop] = []
+    seen: dict[str, int] = {}
+    for i, table in enumerate(raw):
+        where = f"design[{i}]"
+        loop = _parse_loop(as_table(table, where), where, model)
+        if loop.name in seen:
+            raise ConfigError(
+                f"{where}.name: got '{loop.name}', already used by design[{seen[loop.name]}]; expected a unique loop name"
+            )
+        seen[loop.name] = i
+        loops.append(loop)
+    return loops
+
+
+# --------------------------------------------------------------------------------------------
+# Plant, reference model, extended system
+# --------------------------------------------------------------------------------------------
+
+
+def _check_shape(name: str, a: np.ndarray, tail: tuple[int, ...]) -> None:
+    if a.ndim < len(tail) or a.shape[a.ndim - len(tail):] != tail:
+        raise DesignError(f"{name}: got shape {a.shape}, expected (..., {', '.join(map(str, tail))})")
+
+
+def cut_plant(
+    A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, model: Any, loop: DesignLoop
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Cut the loop plant (30.11) out of the full linear model.
+
+    Parameters
+    ----------
+    A, B, C, D : numpy.ndarray
+        Full linearization about trim, shapes ``(..., nx, nx)``, ``(..., nx, nu)``,
+        ``(..., ny, nx)``, ``(..., ny, nu)``; rows of ``C``/``D`` follow ``model.outputs``.
+    model : schedgen.models.Model
+        Supplies the ``states``, ``inputs`` and ``outputs`` orderings.
+    loop : DesignLoop
+        The loop whose states, inputs and outputs are selected.
+
+    Returns
+    -------
+    A_p, B_p, C_p, D_p : numpy.ndarray
+        ``(..., n_p, n_p)``, ``(..., n_p, m)``, ``(..., p, n_p)``, ``(..., p, m)``. An output that
+        is a model state gets a unit row in ``C_p`` and a zero row in ``D_p``.
+
+    Notes
+    -----
+    The loop plant is the *incremental* plant about trim (``x_p - x_p_trim``,
+    ``u - u_trim``); couplings to states and inputs outside the loop are dropped, which is the
+    usual decoupling (e.g. lateral-directional, 30.5–30.6).
+    """
+    A, B, C, D = (np.asarray(a, dtype=float) for a in (A, B, C, D))
+    nx, nu, ny = len(model.states), len(model.inputs), len(model.outputs)
+    _check_shape("A", A, (nx, nx))
+    _check_shape("B", B, (nx, nu))
+    _check_shape("C", C, (ny, nx))
+    _check_shape("D", D, (ny, nu))
+    si = np.array([model.states.index(s) for s in loop.states])
+    ui = np.array([model.inputs.index(u) for u in loop.inputs])
+    A_p = A[..., si[:, None], si[None, :]]
+    B_p = B[..., si[:, None], ui[None, :]]
+    lead = A.shape[:-2]
+    p, n_p, m = len(loop.outputs), len(si), len(ui)
+    C_p = np.zeros(lead + (p, n_p))
+    D_p = np.zeros(lead + (p, m))
+    for k, (name, kind) in enumerate(zip(loop.outputs, loop.output_kinds)):
+        if kind == "output":
+            j = model.outputs.index(name)
+            C_p[..., k, :] = C[..., j, si]
+            D_p[..., k, :] = D[..., j, ui]
+        else:
+            C_p[..., k, loop.states.index(name)] = 1.0
+    return A_p, B_p, C_p, D_p
+
+
+def _servo_system(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``A~_s = [[0, C_p], [0, A_p]]``, ``B~_s = [D_p; B_p]`` (30.19, 30.81), batched."""
+    p, n_p = C_p.shape[-2:]
+    lead = A_p.shape[:-2]
+    At = np.zeros(lead + (p + n_p, p + n_p))
+    At[..., :p, p:] = C_p
+    At[..., p:, p:] = A_p
+    return At, np.concatenate([D_p, B_p], axis=-2)
+
+
+def reference_model(
+    spec: ReferenceModelSpec,
+    n_outputs: int,
+    plant: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None,
+    K_servo: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The reference model ``(A_ref, B_ref, C_ref, D_ref)`` (30.12), with unity DC gain (30.13).
+
+    Parameters
+    ----------
+    spec : ReferenceModelSpec
+        The configured reference model.
+    n_outputs : int
+        Number of regulated outputs ``p``.
+    plant : tuple of numpy.ndarray, optional
+        ``(A_p, B_p, C_p, D_p)`` with any leading dimensions; required for ``lqr_servo``.
+    K_servo : numpy.ndarray, optional
+        ``(..., m, p + n_p)`` servomechanism gain ``(K_I, K_P^x)``; required for ``lqr_servo``.
+
+    Returns
+    -------
+    A_ref, B_ref, C_ref, D_ref : numpy.ndarray
+        ``(n_ref, n_ref)``, ``(n_ref, p)``, ``(p, n_ref)``, ``(p, p)``; with the plant's leading
+        dimensions for ``lqr_servo``.
+
+    Notes
+    -----
+    ``lqr_servo`` is the ideal closed loop (30.84)–(30.85) of the servomechanism design with
+    state ``(e_yI, x_p)``: ``A_ref = A~_s - B~_s K_servo``, ``B_ref = [-I; 0]``,
+    ``C_ref = [0, C_p] - D_p K_servo`` (the closed-loop regulated output ``C_p x_p + D_p u``; it
+    reduces to ``[0, C_p]`` for ``D_p = 0``), ``D_ref = 0``. In steady state ``d/dt e_yI = 0``
+    forces ``y_ref = r``: unity DC gain.
+    """
+    p = n_outputs
+    if spec.type == "first_order":
+        inv_tau = 1.0 / np.asarray(spec.time_constants, dtype=float)
+        return -np.diag(inv_tau), np.diag(inv_tau), np.eye(p), np.zeros((p, p))
+    if spec.type == "second_order":
+        A = np.zeros((2 * p, 2 * p))
+        B = np.zeros((2 * p, p))
+        C = np.zeros((p, 2 * p))
+        for i, (w, z) in enumerate(zip(spec.natural_frequency, spec.damping)):
+            k = 2 * i
+            A[k, k + 1] = 1.0
+            A[k + 1, k] = -w * w
+            A[k + 1, k + 1] = -2.0 * z * w
+            B[k + 1, i] = w * w
+            C[i, k] = 1.0
+        return A, B, C, np.zeros((p, p))
+    if spec.type == "none":
+        return np.zeros((0, 0)), np.zeros((0, p)), np.zeros((p, 0)), np.eye(p)
+    if spec.type == "lqr_servo":
+        if plant is None or K_servo is None:
+            raise DesignError("reference_model: type 'lqr_servo' needs plant=(A_p, B_p, C_p, D_p) and K_servo")
+        A_p, B_p, C_p, D_p = (np.asarray(a, dtype=float) for a in plant)
+        At, Bt = _servo_system(A_p, B_p, C_p, D_p)
+        n = At.shape[-1]
+        A_ref = At - Bt @ K_servo
+        B_ref = np.zeros(At.shape[:-2] + (n, p))
+        B_ref[..., :p, :] = -np.eye(p)
+        C_ref = np.concatenate([np.zeros(C_p.shape[:-1] + (p,)), C_p], axis=-1) - D_p @ K_servo
+        return A_ref, B_ref, C_ref, np.zeros(At.shape[:-2] + (p, p))
+    raise DesignError(f"reference_model: unknown type {spec.type!r}, expected one of {list(REFERENCE_TYPES)}")
+
+
+def extended_system(
+    A_p: np.ndarray,
+    B_p: np.ndarray,
+    C_p: np.ndarray,
+    D_p: np.ndarray,
+    A_ref: np.ndarray,
+    B_ref: np.ndarray,
+    C_ref: np.ndarray,
+    D_ref: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The extended open loop (30.14)–(30.21) on ``x~ = (e_yI, x_p, x_ref)``.
+
+    Parameters
+    ----------
+    A_p, B_p, C_p, D_p : numpy.ndarray
+        Loop plant, any common leading dimensions.
+    A_ref, B_ref, C_ref, D_ref : numpy.ndarray
+        Reference model, broadcastable to the same leading dimensions.
+
+    Returns
+    -------
+    A_t, B_t, B_r : numpy.ndarray
+        ``A~ = [[0, C_p, -C_ref], [0, A_p, 0], [0, 0, A_ref]]``, ``B~ = [D_p; B_p; 0]`` and the
+        command input ``B~_r = [-D_ref; 0; B_ref]``, so that ``d/dt x~ = A~ x~ + B~ u + B~_r r``.
+    """
+    p, n_p = C_p.shape[-2:]
+    m = B_p.shape[-1]
+    n_ref = np.shape(A_ref)[-1]
+    lead = np.broadcast_shapes(A_p.shape[:-2], np.shape(A_ref)[:-2])
+    n = p + n_p + n_ref
+    A_t = np.zeros(lead + (n, n))
+    A_t[..., :p, p : p + n_p] = C_p
+    A_t[..., :p, p + n_p :] = -np.asarray(C_ref)
+    A_t[..., p : p + n_p, p : p + n_p] = A_p
+    A_t[..., p + n_p :, p + n_p :] = A_ref
+    B_t = np.zeros(lead + (n, m))
+    B_t[..., :p, :] = D_p
+    B_t[..., p : p + n_p, :] = B_p
+    B_r = np.zeros(lead + (n, p))
+    B_r[..., :p, :] = -np.asarray(D_ref)
+    B_r[..., p + n_p :, :] = B_ref
+    return A_t, B_t, B_r
+
+
+# --------------------------------------------------------------------------------------------
+# Design
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class DesignResult:
+    """Model-following LQR PI design of one loop at ``N`` grid points.
+
+    Gains follow :data:`CONTROL_LAW`. Where ``designed[i] == 0`` the gains, poles and residual are
+    NaN and ``reason[i]`` says why.
+
+    Parameters
+    ----------
+    name : str
+        Loop name.
+    K_I : numpy.ndarray
+        ``(N, m, p)`` integral gains (30.39).
+    K_Px : numpy.ndarray
+        ``(N, m, n_p)`` plant-state gains.
+    K_Pxref : numpy.ndarray
+        ``(N, m, n_ref)`` reference-state gains.
+    A_ref, B_ref, C_ref, D_ref : numpy.ndarray
+        ``(N, n_ref, n_ref)``, ``(N, n_ref, p)``, ``(N, p, n_ref)``, ``(N, p, p)`` reference model.
+    poles : numpy.ndarray
+        ``(N, p + n_p + n_ref)`` complex eigenvalues of ``A~ - B~ K``, sorted by real then
+        imaginary part (the reference-model eigenvalues are among them: those modes are
+        uncontrollable).
+    riccati_residual : numpy.ndarray
+        ``(N,)`` ``||A~'P + P A~ + Q - P B~ R^-1 B~' P||_F / max(1, ||Q||_F + ||A~'P + P A~||_F +
+        ||P B~ R^-1 B~' P||_F)`` of the full CARE (30.25).
+    designed : numpy.ndarray
+        ``(N,)`` int8, 1 where a design exists and was computed.
+    reason : list of str
+        Per point, ``''`` where designed, otherwise why not.
+    A_cl : numpy.ndarray
+        ``(N, p + n_p, p + n_p)`` ideal closed loop ``A~_s - B~_s K_servo`` of the
+        servomechanism design on ``(e_yI, x_p)`` (30.84)–(30.86).
+    B_cl : numpy.ndarray
+        ``(N, p + n_p, p)`` its command input ``[-I; 0]``.
+    K_servo : numpy.ndarray
+        ``(N, m, p + n_p)`` servomechanism gain ``(K_I, K_P^x)``; equal to ``[K_I, K_Px]`` of the
+        model-following design (block-triangular CARE, module docstring).
+    loop_states, loop_inputs, loop_outputs, ref_states : tuple of str
+        Labels of ``x_p``, ``u``, ``y_p`` and ``x_ref``.
+    """
+
+    name: str
+    K_I: np.ndarray
+    K_Px: np.ndarray
+    K_Pxref: np.ndarray
+    A_ref: np.ndarray
+    B_ref: np.ndarray
+    C_ref: np.ndarray
+    D_ref: np.ndarray
+    poles: np.ndarray
+    riccati_residual: np.ndarray
+    designed: np.ndarray
+    reason: list[str]
+    A_cl: np.ndarray
+    B_cl: np.ndarray
+    K_servo: np.ndarray
+    loop_states: tuple[str, ...]
+    loop_inputs: tuple[str, ...]
+    loop_outputs: tuple[str, ...]
+    ref_states: tuple[str, ...]
+
+    @property
+    def n_points(self) -> int:
+        """Number of grid points ``N``."""
+        return len(self.designed)
+
+
+def _dominant(vec: np.ndarray, names: Sequence[str], frac: float = 0.3) -> list[str]:
+    mag = np.abs(vec)
+    if not mag.size or mag.max() == 0:
+        return []
+    return [names[i] for i in np.argsort(-mag) if mag[i] >= frac * mag.max()]
+
+
+def _stabilizability(A_p: np.ndarray, B_p: np.ndarray, states: Sequence[str], inputs: Sequence[str]) -> str:
+    """PBH test on the unstable and marginal eigenvalues; '' or a reason."""
+    scale_a = max(1.0, np.linalg.norm(A_p))
+    scale = max(1.0, np.linalg.norm(np.hstack([A_p, B_p])))
+    n = A_p.shape[0]
+    for lam in np.linalg.eigvals(A_p):
+        if lam.real < -EXISTENCE_TOL * scale_a:
+            continue
+        M = np.hstack([A_p - lam * np.eye(n), B_p.astype(complex)])
+        u, s, _ = np.linalg.svd(M)
+        if s[-1] <= EXISTENCE_TOL * scale:
+            involved = _dominant(u[:, -1], states)
+            return (
+                f"(A_p, B_p) not stabilizable: mode {lam:.4g} (mostly {involved}) is not moved by inputs "
+                f"{list(inputs)} (PBH: sigma_min/scale = {s[-1] / scale:.2g} <= {EXISTENCE_TOL:g}); "
+                "add an input that acts on it or drop the states from the loop"
+            )
+    return ""
+
+
+def _rank_reason(M: np.ndarray, s: np.ndarray, n_p: int, outputs: Sequence[str], inputs: Sequence[str]) -> str:
+    rank = int((s > EXISTENCE_TOL * s[0]).sum()) if s[0] > 0 else 0
+    need = M.shape[0]
+    u, _, _ = np.linalg.svd(M)
+    involved = _dominant(u[n_p:, -1], outputs)
+    what = f"output(s) {involved}" if involved else "the plant (a mode at s = 0)"
+    return (
+        f"rank condition (30.83) fails: rank {rank} < {need}: {what} not independently controllable at "
+        f"steady state by inputs {list(inputs)} (dependent outputs or a transmission zero at s = 0); "
+        "choose other regulated outputs"
+    )
+
+
+def _care_hint(At: np.ndarray, Q: np.ndarray, labels: Sequence[str]) -> str:
+    """Name imaginary-axis modes of A~ that the weights do not see (no stabilizing CARE solution)."""
+    n = At.shape[0]
+    scale = max(1.0, np.linalg.norm(At))
+    for lam in np.linalg.eigvals(At):
+        if abs(lam.real) > 1e-6 * scale:
+            continue
+        M = np.vstack([At - lam * np.eye(n), Q.astype(complex)])
+        _, s, vh = np.linalg.svd(M)
+        if s[-1] <= 1e-6 * scale:
+            return (
+                f"; mode {lam:.4g} (mostly {_dominant(vh[-1].conj(), labels)}) is on the imaginary axis and "
+                "unweighted: weight it in weights.state or regulate it"
+            )
+    return ""
+
+
+def _kron_solve(A1: np.ndarray, A2: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve ``A1 X + X A2 = rhs`` for X, batched, by the Kronecker form (small sizes only)."""
+    N, n1, _ = A1.shape
+    n2 = A2.shape[-1]
+    I1, I2 = np.eye(n1), np.eye(n2)
+    # row-major vec: vec(A1 X) = (A1 kron I) vec X, vec(X A2) = (I kron A2^T) vec X
+    K = np.einsum("nij,kl->nikjl", A1, I2) + np.einsum("ij,nlk->nikjl", I1, A2)
+    K = K.reshape(N, n1 * n2, n1 * n2)
+    return np.linalg.solve(K, rhs.reshape(N, n1 * n2, 1)).reshape(N, n1, n2)
+
+
+def design_points(
+    A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarray, loop: DesignLoop
+) -> DesignResult:
+    """Model-following LQR PI design (30.14)–(30.41) of one loop at ``N`` points.
+
+    Parameters
+    ----------
+    A_p, B_p, C_p, D_p : numpy.ndarray
+        Loop plants, shapes ``(N, n_p, n_p)``, ``(N, n_p, m)``, ``(N, p, n_p)``, ``(N, p, m)``
+        (from :func:`cut_plant`). Non-finite entries (e.g. infeasible trim points) give
+        ``designed = 0``.
+    loop : DesignLoop
+        Weights, reference model and labels.
+
+    Returns
+    -------
+    DesignResult
+        Gains, reference model, closed-loop poles, Riccati residual, existence flags and the
+        servomechanism ideal closed loop, per point.
+
+    Raises
+    ------
+    DesignError
+        Array shapes inconsistent with each other or with the loop (not for per-point failures).
+
+    Notes
+    -----
+    Per point: the existence conditions — ``(A_p, B_p)`` stabilizable (PBH with
+    :data:`EXISTENCE_TOL`) and ``rank [[A_p, B_p], [C_p, D_p]] = n_p + p`` (30.83), which together
+    make the servomechanism pair ``(A~_s, B~_s)`` stabilizable — then the servomechanism CARE
+    (30.25)/(30.86) with ``blkdiag(Q_I, Q_x)``, ``R`` by
+    :func:`scipy.linalg.solve_continuous_are`, the exact block completion for the reference-model
+    states (module docstring; requires ``A_ref`` Hurwitz, which every reference type is), and
+    ``K = R^-1 B~^T P`` (30.26, 30.37) partitioned as (30.39). A CARE failure, a non-stabilizing
+    solution or a residual above :data:`RESIDUAL_TOL` gives ``designed = 0`` with the reason.
+    """
+    A_p, B_p, C_p, D_p = (np.asarray(a, dtype=float) for a in (A_p, B_p, C_p, D_p))
+    n_p, m, p = len(loop.states), len(loop.inputs), len(loop.outputs)
+    for label, a, tail in (("A_p", A_p, (n_p, n_p)), ("B_p", B_p, (n_p, m)), ("C_p", C_p, (p, n_p)), ("D_p", D_p, (p, m))):
+        if a.ndim != 3 or a.shape[1:] != tail:
+            raise DesignError(f"design '{loop.name}': {label} has shape {a.shape}, expected (N, {tail[0]}, {tail[1]})")
+    N = A_p.shape[0]
+    if not (B_p.shape[0] == C_p.shape[0] == D_p.shape[0] == N):
+        raise DesignError(
+            f"design '{loop.name}': plant arrays have {[a.shape[0] for a in (A_p, B_p, C_p, D_p)]} points, expected one N"
+        )
+    n_s = p + n_p
+    n_ref = loop.n_ref
+    nan = np.nan
+    reason = [""] * N
+    ok = np.ones(N, dtype=bool)
+
+    finite = np.isfinite(A_p).all((1, 2)) & np.isfinite(B_p).all((1, 2)) & np.isfinite(C_p).all((1, 2)) & np.isfinite(D_p).all((1, 2))
+    for i in np.flatnonzero(~finite):
+        ok[i] = False
+        reason[i] = "plant matrices not finite (no trim or linearization at this point)"
+    # sanitized copies so batched linear algebra never sees NaN
+    Ap, Bp, Cp, Dp = (np.where(finite[:, None, None], a, 0.0) for a in (A_p, B_p, C_p, D_p))
+
+    # --- existence: stabilizability (PBH on the unstable/marginal modes only) ---
+    eig_p = np.linalg.eigvals(Ap)
+    scale_a = np.maximum(1.0, np.linalg.norm(Ap, axis=(1, 2)))
+    suspect = (eig_p.real >= -EXISTENCE_TOL * scale_a[:, None]).any(axis=1) & ok
+    for i in np.flatnonzero(suspect):
+        why = _stabilizability(Ap[i], Bp[i], loop.states, loop.inputs)
+        if why:
+            ok[i] = False
+            reason[i] = why
+    # --- existence: rank condition (30.83) ---
+    M = np.concatenate([np.concatenate([Ap, Bp], axis=2), np.concatenate([Cp, Dp], axis=2)], axis=1)
+    sv = np.linalg.svd(M, compute_uv=False)
+    full = sv[:, -1] > EXISTENCE_TOL * sv[:, 0]  # M is (n_p + p) x (n_p + m), p <= m: full row rank
+    for i in np.flatnonzero(~full & ok):
+        ok[i] = False
+        reason[i] = _rank_reason(M[i], sv[i], n_p, loop.outputs, loop.inputs)
+
+    # --- servomechanism CARE, one per point ---
+    At_s, Bt_s = _servo_system(Ap, Bp, Cp, Dp)
+    Q_s = scipy.linalg.block_diag(loop.Q_I, loop.Q_x)
+    R = np.asarray(loop.R)
+    P11 = np.zeros((N, n_s, n_s))  # zeros (not NaN) where undesigned keep batched linalg finite
+    servo_labels = [f"e_{y}" for y in loop.outputs] + list(loop.states)
+    for i in np.flatnonzero(ok):
+        try:
+            P11[i] = scipy.linalg.solve_continuous_are(At_s[i], Bt_s[i], Q_s, R)
+        except (np.linalg.LinAlgError, ValueError) as exc:
+            ok[i] = False
+            reason[i] = f"Riccati equation (30.25) has no stabilizing solution ({exc})" + _care_hint(At_s[i], Q_s, servo_labels)
+    Rinv = np.linalg.inv(R)
+    P11 = 0.5 * (P11 + P11.transpose(0, 2, 1))
+    K_servo = Rinv @ Bt_s.transpose(0, 2, 1) @ P11
+    A_cl = At_s - Bt_s @ K_servo
+    cl_max = np.full(N, nan)
+    if ok.any():
+        cl_max[ok] = np.linalg.eigvals(A_cl[ok]).real.max(axis=1)
+    # a non-stabilizing CARE "solution" leaves poles on the imaginary axis up to round-off
+    margin = EXISTENCE_TOL * np.maximum(1.0, np.linalg.norm(A_cl, axis=(1, 2)))
+    for i in np.flatnonzero(ok & ~(cl_max < -margin)):
+        ok[i] = False
+        reason[i] = (
+            f"Riccati solution is not stabilizing (closed-loop pole real part {cl_max[i]:.3g} >= -{margin[i]:.1g})"
+            + _care_hint(At_s[i], Q_s, servo_labels)
+        )
+    B_cl = np.zeros((N, n_s, p))
+    B_cl[:, :p, :] = -np.eye(p)
+
+    # --- reference model and the block completion of P for the reference states ---
+    if loop.reference.type == "lqr_servo":
+        A_ref, B_ref, C_ref, D_ref = reference_model(loop.reference, p, (Ap, Bp, Cp, Dp), K_servo)
+    else:
+        A_ref, B_ref, C_ref, D_ref = (
+            np.broadcast_to(a, (N,) + a.shape).copy() for a in reference_model(loop.reference, p)
+        )
+    At, Bt, _ = extended_system(Ap, Bp, Cp, Dp, A_ref, B_ref, C_ref, D_ref)
+    n = n_s + n_ref
+    P = np.zeros((N, n, n))
+    P[:, :n_s, :n_s] = P11
+    if n_ref:
+        A12 = At[:, :n_s, n_s:]
+        idx = np.flatnonzero(ok)
+        if idx.size:
+            # Sylvester A_cl^T P12 + P12 A_ref = -P11 A12 (both Hurwitz: unique solution)
+            P12 = _kron_solve(A_cl[idx].transpose(0, 2, 1), A_ref[idx], -P11[idx] @ A12[idx])
+            S12 = Bt_s[idx] @ Rinv @ Bt_s[idx].transpose(0, 2, 1) @ P12
+            A12i = A12[idx]
+            rhs = -(A12i.transpose(0, 2, 1) @ P12 + P12.transpose(0, 2, 1) @ A12i + loop.Q_ref - P12.transpose(0, 2, 1) @ S12)
+            P22 = _kron_solve(A_ref[idx].transpose(0, 2, 1), A_ref[idx], rhs)
+            P[idx, :n_s, n_s:] = P12
+            P[idx, n_s:, :n_s] = P12.transpose(0, 2, 1)
+            P[idx, n_s:, n_s:] = 0.5 * (P22 + P22.transpose(0, 2, 1))
+    K = Rinv @ Bt.transpose(0, 2, 1) @ P
+
+    # --- checks on the full extended system ---
+    Q = scipy.linalg.block_diag(loop.Q_I, loop.Q_x, loop.Q_ref)
+    lyap = At.transpose(0, 2, 1) @ P + P @ At
+    quad = P @ Bt @ Rinv @ Bt.transpose(0, 2, 1) @ P
+    res = np.linalg.norm(lyap + Q - quad, axis=(1, 2)) / np.maximum(
+        1.0, np.linalg.norm(Q) + np.linalg.norm(lyap, axis=(1, 2)) + np.linalg.norm(quad, axis=(1, 2))
+    )
+    for i in np.flatnonzero(ok & ~(res <= RESIDUAL_TOL)):
+        ok[i] = False
+        reason[i] = f"Riccati residual {res[i]:.2g} > {RESIDUAL_TOL:g} (ill-conditioned design: check units/scaling and weights)"
+    poles = np.linalg.eigvals(At - Bt @ K)
+    order = np.lexsort((poles.imag, poles.real), axis=-1)
+    poles = np.take_along_axis(poles, order, axis=-1)
+
+    bad = ~ok
+    K[bad] = nan
+    poles[bad] = nan
+    res[bad] = nan
+    K_servo[bad] = nan
+    A_cl[bad] = nan
+    if loop.reference.type == "lqr_servo":
+        for a in (A_ref, B_ref, C_ref, D_ref):
+            a[bad] = nan
+    return DesignResult(
+        name=loop.name,
+        K_I=K[:, :, :p],
+        K_Px=K[:, :, p:n_s],
+        K_Pxref=K[:, :, n_s:],
+        A_ref=A_ref,
+        B_ref=B_ref,
+        C_ref=C_ref,
+        D_ref=D_ref,
+        poles=poles,
+        riccati_residual=res,
+        designed=ok.astype(np.int8),
+        reason=reason,
+        A_cl=A_cl,
+        B_cl=B_cl,
+        K_servo=K_servo,
+        loop_states=tuple(loop.states),
+        loop_inputs=tuple(loop.inputs),
+        loop_outputs=tuple(loop.outputs),
+        ref_states=loop.ref_states,
+    )
