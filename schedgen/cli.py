@@ -153,6 +153,47 @@ def design(
     typer.echo(f"wrote {schedule_file}")
 
 
+def _where(env, point: int) -> str:  # type: ignore[no-untyped-def]
+    idx = np.unravel_index(point, env.shape)
+    return ", ".join(f"{name} {values[i]:g}" for (name, values, _), i in zip(env.axes, idx))
+
+
+def _margins_summary(env, designs, results, spec, seconds: float, limit: int = 20) -> None:  # type: ignore[no-untyped-def]
+    req = spec.requirements
+    typer.echo(f"margins: requirement +-{req.gain_margin_db:g} dB, +-{req.phase_margin_deg:g} deg")
+    for d, res in zip(designs, results):
+        designed = int(d.result.designed.sum())
+        ok = int(res.meets_requirements.sum())
+        typer.echo(f"margins '{d.result.name}': {ok}/{designed} designed points meet the requirement")
+        for failure in res.failures[:limit]:
+            text = str(failure).split(": ", 1)[1]
+            typer.echo(f"  FAIL [{_where(env, failure.point)}] {text}")
+        if len(res.failures) > limit:
+            typer.echo(f"  ... and {len(res.failures) - limit} more (all in /margins/{d.result.name}/failures)")
+    n = sum(int(d.result.designed.sum()) for d in designs)
+    typer.echo(f"margins: {len(designs)} loop(s) in {seconds:.2f} s ({n / max(seconds, 1e-9):.0f} loop-points/s)")
+
+
+@app.command()
+def margins(
+    schedule_file: Annotated[Path, typer.Argument(help="Schedule file with a design ('schedgen design').")],
+    config: ConfigOption = None,
+) -> None:
+    """Compute stability margins of every designed loop and add them to FILE.h5 (replacing any)."""
+    from schedgen import pipeline
+
+    try:
+        env, loops, spec = _analysis(schedule_file, config)
+        designs = pipeline.read_designs(schedule_file, env, loops)
+        t0 = time.perf_counter()
+        results = pipeline.margins_envelope(designs, spec)
+        pipeline.write_margins(schedule_file, env, designs, results, spec)
+    except SchedgenError as exc:
+        _fail(exc)
+    _margins_summary(env, designs, results, spec, time.perf_counter() - t0)
+    typer.echo(f"wrote {schedule_file}")
+
+
 def _register_consumers() -> None:
     """Add the commands that consume a finished schedule (lookup, check, plot, export-c)."""
     try:

@@ -22,7 +22,10 @@ import numpy as np
 from schedgen import schedule
 from schedgen.config import Config, load_config, parse_analysis, parse_config
 from schedgen.design import CONTROL_LAW, DesignLoop, DesignResult, cut_plant, design_points
+from schedgen.errors import DesignError
 from schedgen.linearize import linearize
+from schedgen.margins import FIELDS as MARGIN_FIELDS
+from schedgen.margins import MarginResult, MarginsSpec, compute_margins
 from schedgen.schedule import EnvelopeData, atomic_new_file, atomic_update, read_envelope, write_envelope
 from schedgen.trim import trim_grid
 
@@ -37,6 +40,9 @@ __all__ = [
     "write_trim",
     "design_envelope",
     "write_design",
+    "margins_envelope",
+    "write_margins",
+    "read_designs",
 ]
 
 Progress = Callable[[int, int], None]
@@ -199,3 +205,59 @@ def write_design(path: str | Path, env: EnvelopeData, designs: list[LoopDesign])
     """Replace the design groups of an existing schedule file (atomically)."""
     with atomic_update(path) as f:
         schedule.write_design(f, env, designs, CONTROL_LAW)
+
+
+def margins_envelope(designs: list[LoopDesign], spec: MarginsSpec, timings: list[StageTiming] | None = None) -> list[MarginResult]:
+    """Stability margins of every designed loop at every designed point.
+
+    Returns
+    -------
+    list of MarginResult
+        One per loop, in the order of ``designs``.
+    """
+    t0 = time.perf_counter()
+    out = []
+    for d in designs:
+        r = d.result
+        out.append(compute_margins(d.A_p, d.B_p, d.C_p, d.D_p, r.K_I, r.K_Px, r.loop_inputs, r.loop_states, spec))
+    if timings is not None:
+        timings.append(StageTiming("margins", time.perf_counter() - t0, sum(int(d.result.designed.sum()) for d in designs),
+                                   {"loops": len(designs)}))
+    return out
+
+
+def write_margins(path: str | Path, env: EnvelopeData, designs: list[LoopDesign], results: list[MarginResult],
+                  spec: MarginsSpec) -> None:
+    """Replace the margins groups of an existing schedule file (atomically)."""
+    with atomic_update(path) as f:
+        schedule.write_margins(f, env, designs, results, spec, MARGIN_FIELDS)
+
+
+def read_designs(path: str | Path, env: EnvelopeData, loops: list[DesignLoop]) -> list[LoopDesign]:
+    """Recompute nothing: rebuild :class:`LoopDesign` objects from a file's ``/design`` groups.
+
+    The margins stage uses this so that it analyses exactly the gains stored in the file.
+    """
+    import h5py
+
+    n = env.feasible.size
+    out = []
+    with h5py.File(path, "r") as f:
+        if "design" not in f:
+            raise DesignError(f"margins: '{path}' has no /design group; run 'schedgen design' first")
+        for loop in loops:
+            if loop.name not in f["design"]:
+                raise DesignError(f"margins: '{path}' has no /design/{loop.name}; run 'schedgen design' with this config first")
+            g = f["design"][loop.name]
+            get = lambda k: g[k][()].reshape(n, *g[k].shape[env.feasible.ndim:])  # noqa: E731
+            reason = [s.decode() if isinstance(s, bytes) else str(s) for s in get("reason")]
+            poles = get("poles_real") + 1j * get("poles_imag")
+            res = DesignResult(
+                name=loop.name, K_I=get("K_I"), K_Px=get("K_Px"), K_Pxref=get("K_Pxref"), A_ref=get("A_ref"),
+                B_ref=get("B_ref"), C_ref=get("C_ref"), D_ref=get("D_ref"), poles=poles,
+                riccati_residual=get("riccati_residual"), designed=get("designed").astype(np.int8), reason=reason,
+                A_cl=get("A_cl"), B_cl=get("B_cl"), K_servo=get("K_servo"), loop_states=loop.states,
+                loop_inputs=loop.inputs, loop_outputs=loop.outputs, ref_states=loop.ref_states,
+            )
+            out.append(LoopDesign(res, get("A_p"), get("B_p"), get("C_p"), get("D_p"), get("x_trim"), get("u_trim"), get("y_trim")))
+    return out

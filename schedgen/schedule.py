@@ -38,6 +38,7 @@ __all__ = [
     "read_envelope",
     "write_variable",
     "write_design",
+    "write_margins",
     "ensure_scale",
     "grid_scales",
     "check_schedule_file",
@@ -355,9 +356,14 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
         grid_scales(g, env)
         ref_units = {}
         for name in res.ref_states:
-            base = name[:-4] if name.endswith("_ref") else name
-            base = base[:-4] if base.endswith("_dot") else base
-            ref_units[name] = units.get(base[2:] if base.startswith("e_") and base[2:] in units else base, "")
+            # labels are "<y>_ref", "<y>_ref_dot" (second order), "e_<y>_ref" (lqr_servo integrator)
+            base, per_s = (name[:-8], True) if name.endswith("_ref_dot") else (name[:-4], False)
+            if base.startswith("e_") and base[2:] in res.loop_outputs:
+                unit, per_s = units.get(base[2:], ""), False
+                unit = f"{unit} s" if unit else "s"
+            else:
+                unit = units.get(base, "")
+            ref_units[name] = f"{unit}/s" if per_s else unit
         _unit_labels(g, "loop_state", res.loop_states, units, "loop plant state")
         ensure_scale(g, "loop_state_wrt", list(res.loop_states), "1", "loop plant state (with respect to) names")
         _unit_labels(g, "loop_input", res.loop_inputs, units, "loop input")
@@ -402,3 +408,41 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
         for name, data, dims in (("x_trim", d.x_trim, ["loop_state"]), ("u_trim", d.u_trim, ["loop_input"]),
                                  ("y_trim", d.y_trim, ["loop_output"])):
             put(name, data, dims, f"see {dims[0]}_units", f"trim value of the loop's {dims[0].split('_')[1]}s")
+
+
+# --------------------------------------------------------------------------- margins
+
+
+def write_margins(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], results: Sequence[Any], spec: Any,
+                  fields: dict[str, tuple[str, str]]) -> None:
+    """Replace ``/margins`` with one group per loop (``results``: :class:`schedgen.margins.MarginResult`)."""
+    if "margins" in f:
+        del f["margins"]
+    top = f.create_group("margins")
+    top.attrs["long_name"] = "stability margins at the plant input and output break points, one group per loop"
+    top.attrs["gain_margin_requirement_db"] = spec.requirements.gain_margin_db
+    top.attrs["phase_margin_requirement_deg"] = spec.requirements.phase_margin_deg
+    top.attrs["disk_skew"] = spec.disk_skew
+    top.attrs["actuators"] = "; ".join(f"{k}: {v}" for k, v in spec.actuators.items()) or "ideal"
+    top.attrs["delays_s"] = "; ".join(f"{k}: {v}" for k, v in spec.delays.items()) or "none"
+    top.attrs["sensors"] = "; ".join(f"{k}: {v}" for k, v in spec.sensors.items()) or "ideal"
+    top.attrs["sensor_delays_s"] = "; ".join(f"{k}: {v}" for k, v in spec.sensor_delays.items()) or "none"
+    grid, shape = env.axis_names, env.shape
+    for d, res in zip(designs, results):
+        g = top.create_group(d.result.name)
+        grid_scales(g, env)
+        ensure_scale(g, "loop_input", list(d.result.loop_inputs), "1", "loop input names (break points at the plant input)")
+        ensure_scale(g, "loop_state", list(d.result.loop_states), "1", "measured plant state names (break points at the plant output)")
+        for name, (unit, long_name) in fields.items():
+            data = np.asarray(getattr(res, name))
+            dims = [*grid] + (["loop_input"] if name.startswith("input_") else ["loop_state"] if name.startswith("output_") else [])
+            data = data.reshape(*shape, *data.shape[1:])
+            if name in ("stable", "meets_requirements"):
+                data = data.astype(np.int8)
+            write_variable(g, name, data, dims, unit, long_name)
+        failures = [str(x) for x in res.failures]
+        ds = g.create_dataset("failures", data=np.array(failures, dtype=object), dtype=STR)
+        ensure_scale(g, "failure", np.arange(len(failures)), "1", "failure index")
+        ds.dims[0].attach_scale(g["failure"])
+        ds.attrs["units"] = "1"
+        ds.attrs["long_name"] = "requirement failures, one line each (point = flat C-order grid index)"

@@ -362,9 +362,9 @@ def trim_grid(
                 nlp_reason[int(k)] = why
                 if np.isfinite(rk):
                     res[k] = rk
-        if progress:
-            progress(n, n)
 
+    if progress:
+        progress(n, n)
     build = _Batched(tf.build)
     x, u = build(z, c)
     x, u = x.T.copy(), u.T.copy()
