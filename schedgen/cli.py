@@ -194,6 +194,34 @@ def margins(
     typer.echo(f"wrote {schedule_file}")
 
 
+@app.command()
+def run(
+    config: Annotated[Path, typer.Argument(help="Configuration file (TOML).")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="Schedule file to write (HDF5).")],
+    quiet: Quiet = False,
+) -> None:
+    """The whole pipeline: trim -> linearize -> design -> margins, into one FILE.h5."""
+    from schedgen import pipeline
+
+    try:
+        cfg = pipeline.load_config(config)
+        t0 = time.perf_counter()
+        result = pipeline.run(cfg, output, progress=_Progress("trim", quiet))
+    except SchedgenError as exc:
+        _fail(exc)
+    wall = time.perf_counter() - t0
+    timing = {t.stage: t for t in result.timings}
+    _trim_summary(result.env, timing["trim"].seconds)
+    if result.designs:
+        _design_summary(result.designs, timing["design"].seconds)
+        _margins_summary(result.env, result.designs, result.margins, cfg.margins, timing["margins"].seconds)
+    typer.echo("stage        time (s)   points   points/s")
+    for t in result.timings:
+        typer.echo(f"{t.stage:<12} {t.seconds:8.3f} {t.points:8d} {t.rate:10.0f}")
+    typer.echo(f"total        {wall:8.3f}")
+    typer.echo(f"wrote {output}")
+
+
 def _register_consumers() -> None:
     """Add the commands that consume a finished schedule (lookup, check, plot, export-c)."""
     try:

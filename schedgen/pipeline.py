@@ -43,6 +43,9 @@ __all__ = [
     "margins_envelope",
     "write_margins",
     "read_designs",
+    "write_linear_models",
+    "RunResult",
+    "run",
 ]
 
 Progress = Callable[[int, int], None]
@@ -261,3 +264,116 @@ def read_designs(path: str | Path, env: EnvelopeData, loops: list[DesignLoop]) -
             )
             out.append(LoopDesign(res, get("A_p"), get("B_p"), get("C_p"), get("D_p"), get("x_trim"), get("u_trim"), get("y_trim")))
     return out
+
+
+def write_linear_models(
+    path: str | Path,
+    axes: list[tuple[str, np.ndarray, str]],
+    states: list[str],
+    inputs: list[str],
+    A: np.ndarray,
+    B: np.ndarray,
+    outputs: list[str] | None = None,
+    C: np.ndarray | None = None,
+    D: np.ndarray | None = None,
+    feasible: np.ndarray | None = None,
+    units: dict[str, str] | None = None,
+    x_trim: np.ndarray | None = None,
+    u_trim: np.ndarray | None = None,
+    y_trim: np.ndarray | None = None,
+    config_text: str = "",
+    model: str = "external",
+) -> Path:
+    """Write linear models made elsewhere into a schedule file that ``schedgen design`` accepts.
+
+    The design stage reads only ``/trim/feasible`` and ``/linear/*`` (plus trim values, stored
+    alongside the gains when given), so any source of linear models can be scheduled.
+
+    Parameters
+    ----------
+    path : str or Path
+        File to write (atomically).
+    axes : list of (name, values, unit)
+        Grid axes; the first two are altitude and airspeed by convention.
+    states, inputs, outputs : list of str
+        Labels of the model's states, inputs and outputs (outputs may be empty).
+    A, B, C, D : numpy.ndarray
+        Linear models, shapes ``(*grid, nx, nx)``, ``(*grid, nx, nu)``, ``(*grid, ny, nx)``,
+        ``(*grid, ny, nu)``; NaN at points without a model.
+    feasible : numpy.ndarray, optional
+        ``(*grid)`` 1/0; default: 1 wherever ``A`` and ``B`` are finite.
+    units : dict, optional
+        Unit per state/input/output name (default ``"1"``).
+    x_trim, u_trim, y_trim : numpy.ndarray, optional
+        Trim values, default NaN.
+    config_text : str
+        Config stored in the file (its ``[[design]]``/``[margins]`` are used by default).
+    model : str
+        Provenance string for the root ``model`` attribute.
+
+    Returns
+    -------
+    Path
+    """
+    import hashlib
+
+    outputs = list(outputs or [])
+    A, B = np.asarray(A, float), np.asarray(B, float)
+    shape = A.shape[:-2]
+    nx, nu, ny = len(states), len(inputs), len(outputs)
+    C = np.zeros((*shape, ny, nx)) if C is None else np.asarray(C, float)
+    D = np.zeros((*shape, ny, nu)) if D is None else np.asarray(D, float)
+    if feasible is None:
+        feasible = (np.isfinite(A).all(axis=(-1, -2)) & np.isfinite(B).all(axis=(-1, -2))).astype(np.int8)
+    units = {n: (units or {}).get(n, "1") for n in [*states, *inputs, *outputs]}
+    nan = lambda k: np.full((*shape, k), np.nan)  # noqa: E731
+    env = EnvelopeData(
+        axes=[(n, np.asarray(v, float), u) for n, v, u in axes], states=list(states), inputs=list(inputs), outputs=outputs,
+        units=units, long_names={}, x=nan(nx) if x_trim is None else np.asarray(x_trim, float),
+        u=nan(nu) if u_trim is None else np.asarray(u_trim, float), y=nan(ny) if y_trim is None else np.asarray(y_trim, float),
+        feasible=np.asarray(feasible, np.int8), reason=np.where(np.asarray(feasible) == 1, "", "no linear model").astype(object),
+        residual=np.zeros(shape), method=np.full(shape, "external", dtype=object), A=A, B=B, C=C, D=D,
+        model=model, config_text=config_text, config_sha256=hashlib.sha256(config_text.encode()).hexdigest(),
+    )
+    return write_trim(env, path)
+
+
+@dataclass
+class RunResult:
+    """What :func:`run` produced: the envelope, designs, margins and stage timings."""
+
+    env: EnvelopeData
+    designs: list[LoopDesign]
+    margins: list[MarginResult]
+    timings: list[StageTiming]
+    path: Path
+
+
+def run(config: Config, path: str | Path, progress: Progress | None = None) -> RunResult:
+    """The whole pipeline: trim -> linearize -> design -> margins, written once, atomically.
+
+    Parameters
+    ----------
+    config : Config
+    path : str or Path
+        Schedule file to write.
+    progress : callable, optional
+        ``progress(done, total)`` during the trim.
+
+    Returns
+    -------
+    RunResult
+    """
+    timings: list[StageTiming] = []
+    env = trim_envelope(config, progress=progress, timings=timings)
+    designs = design_envelope(env, config.design, timings=timings)
+    margins = margins_envelope(designs, config.margins, timings=timings) if designs else []
+    t0 = time.perf_counter()
+    path = Path(path)
+    with atomic_new_file(path) as f:
+        write_envelope(f, env)
+        if designs:
+            schedule.write_design(f, env, designs, CONTROL_LAW)
+            schedule.write_margins(f, env, designs, margins, config.margins, MARGIN_FIELDS)
+    timings.append(StageTiming("write", time.perf_counter() - t0, env.feasible.size))
+    return RunResult(env, designs, margins, timings, path)
