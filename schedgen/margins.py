@@ -1,0 +1,1057 @@
+"""Stability margins of the LQR PI loops at the plant input and output break points (METHOD §4).
+
+The controller seen from the break points is the LQR PI law with the reference model and the
+commands at zero:
+
+.. math::
+
+    \\dot e = C_p x_m + D_p u_c, \\qquad u_c = -K_I e - K_P^x x_m,
+
+where ``x_m`` are the measured plant states (the plant states through optional sensor dynamics
+and delays) and ``u_c`` the commanded inputs, which reach the plant through optional actuator
+dynamics and delays. Actuators, sensors and delays enter here only: the design did not see them.
+
+Everything is batched over the ``N`` grid points and vectorized over frequencies; only numpy and
+scipy-free linear algebra are used.
+
+Conventions
+-----------
+With ``H(s)`` the path from the commanded inputs to the measured states (actuators, delays, plant,
+sensors) and ``K(s)`` the controller from the measured states to the commanded inputs, the loop
+transfer matrices with negative-feedback sign are ``L_I = -K H`` (broken at the plant input) and
+``L_O = -H K`` (broken at the measured states). The loop-at-a-time loop of channel ``i`` (the other
+channels closed) is ``L_i = 1 / S_ii - 1`` with ``S = (I + L)^{-1}`` (a Schur-complement identity),
+so one inverse per frequency gives every channel.
+
+* Gain margins: the loop-at-a-time gain ``k`` at which ``1 + k L_i(jw) = 0`` for some ``w >= 0``
+  (phase crossovers, and ``w = 0`` when ``L_i(0)`` is finite and negative). Lower: 20 log10 of the
+  largest such ``k < 1`` (``-inf`` if none); upper: the smallest ``k > 1`` (``+inf`` if none).
+* Phase margin: ``angle(-L_i)`` at the gain crossover (``|L_i| = 1``) with the smallest ``|PM|``;
+  delay margin: the minimum over crossovers of ``(PM mod 360 deg) / w_c`` in rad / (rad/s).
+* Disk margins (Seiler, Packard & Gahinet, IEEE CSM 2020; Blight et al. 1994): loop at a time
+  ``alpha = 1 / max_w |S_ii + (sigma - 1)/2|``; all loops at once ``alpha = 1 / max_w mu(S +
+  (sigma - 1)/2 I)`` for a diagonal complex perturbation. ``mu`` is replaced by its D-scaled upper
+  bound ``inf_D sigma_max(D M D^-1)``: Osborne (Frobenius) balancing, which is the exact optimum for
+  2 x 2 matrices, polished by gradient steps on ``log D`` at the peak for larger ones. The bound is
+  exact for up to three loops when the optimum is reached, otherwise >= mu, so the multiloop disk
+  margin is conservative.
+
+Frequencies come from each point's own open- and closed-loop poles (the closed-loop poles are the
+zeros of the return difference), log-spaced over their magnitude span widened 100 times each way,
+plus points at and around each pole magnitude, plus a linear grid of spacing ``1 / tau_max`` when
+delays are configured (so the phase of a delay turns by at most 1 rad per step). Every gain and
+phase crossing found on that grid is refined on the exact frequency response (Illinois regula
+falsi in ``log w``) and every disk-margin peak by golden-section search, so a margin does not
+depend on where the grid fell.
+
+Closed-loop stability
+---------------------
+The nominal closed loop (actuators and sensors included, delays excluded) is stable when all
+eigenvalues have ``Re < -1e-10 (1 + |lambda|)``. With delays configured the delay-free loop must
+be stable and, by the argument principle applied to ``det(I + L(s))`` (whose poles, the open-loop
+poles, do not depend on the delays), the number of right-half-plane closed-loop poles with delays
+is ``-(1/pi) * Delta arg [det(I + L_tau(jw)) / det(I + L_0(jw))]`` over ``w`` from the bottom to
+the top of the grid; the point is flagged unstable unless that phase change rounds to zero turns.
+An unstable closed loop gets margins of 0 (crossover frequencies NaN) and ``stable = 0``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from schedgen._validate import as_float, as_str, as_table, check_keys
+from schedgen.errors import ConfigError, DesignError
+from schedgen.models.base import Model
+
+__all__ = [
+    "DYNAMICS_TYPES",
+    "FIELDS",
+    "Dynamics",
+    "Requirements",
+    "MarginsSpec",
+    "MarginFailure",
+    "MarginResult",
+    "parse_margins",
+    "compute_margins",
+    "disk_to_gain_phase",
+    "gain_margin_to_disk",
+]
+
+#: Accepted ``type`` values of an actuator or sensor table.
+DYNAMICS_TYPES: tuple[str, ...] = ("first_order", "second_order")
+
+#: ``field -> (unit, long name)`` for every array of :class:`MarginResult` (for file writers).
+FIELDS: dict[str, tuple[str, str]] = {
+    "input_gm_lower_db": ("dB", "lower gain margin at the plant input, loop at a time"),
+    "input_gm_upper_db": ("dB", "upper gain margin at the plant input, loop at a time"),
+    "input_pm_deg": ("deg", "phase margin at the plant input, loop at a time"),
+    "input_delay_margin_s": ("s", "delay margin at the plant input, loop at a time"),
+    "input_crossover_rad_s": ("rad/s", "gain crossover frequency of the input phase margin"),
+    "input_disk_margin": ("1", "disk margin alpha at the plant input, loop at a time"),
+    "input_disk_gm_db": ("dB", "upper gain margin implied by the input disk margin"),
+    "input_disk_pm_deg": ("deg", "phase margin implied by the input disk margin"),
+    "output_gm_lower_db": ("dB", "lower gain margin at the measured plant states, loop at a time"),
+    "output_gm_upper_db": ("dB", "upper gain margin at the measured plant states, loop at a time"),
+    "output_pm_deg": ("deg", "phase margin at the measured plant states, loop at a time"),
+    "output_delay_margin_s": ("s", "delay margin at the measured plant states, loop at a time"),
+    "output_crossover_rad_s": ("rad/s", "gain crossover frequency of the output phase margin"),
+    "output_disk_margin": ("1", "disk margin alpha at the measured plant states, loop at a time"),
+    "output_disk_gm_db": ("dB", "upper gain margin implied by the output disk margin"),
+    "output_disk_pm_deg": ("deg", "phase margin implied by the output disk margin"),
+    "multiloop_input_disk_margin": ("1", "disk margin alpha at the plant input, all loops at once (mu upper bound)"),
+    "multiloop_input_disk_gm_db": ("dB", "upper gain margin implied by the multiloop input disk margin"),
+    "multiloop_input_disk_pm_deg": ("deg", "phase margin implied by the multiloop input disk margin"),
+    "multiloop_output_disk_margin": ("1", "disk margin alpha at the measured states, all loops at once (mu upper bound)"),
+    "multiloop_output_disk_gm_db": ("dB", "upper gain margin implied by the multiloop output disk margin"),
+    "multiloop_output_disk_pm_deg": ("deg", "phase margin implied by the multiloop output disk margin"),
+    "stable": ("1", "closed loop stable (1) or not (0; also 0 for undesigned points)"),
+    "meets_requirements": ("1", "every input and output channel meets the gain and phase margin requirement"),
+}
+
+
+# ----------------------------------------------------------------------------------------------
+# Configuration
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Dynamics:
+    """Unit-DC-gain actuator or sensor dynamics of one channel.
+
+    Parameters
+    ----------
+    kind : {"first_order", "second_order"}
+        ``a / (s + a)`` with ``a = 1 / time_constant``, or ``w^2 / (s^2 + 2 zeta w s + w^2)``.
+    time_constant : float, optional
+        s, first order only.
+    natural_frequency : float, optional
+        rad/s, second order only.
+    damping : float, optional
+        Damping ratio, second order only.
+    """
+
+    kind: str
+    time_constant: float | None = None
+    natural_frequency: float | None = None
+    damping: float | None = None
+
+    def coefficients(self) -> tuple[float, float, float]:
+        """``(c0, c1, c2)`` of the response ``c0 / (c0 + c1 s + c2 s^2)``."""
+        if self.kind == "first_order":
+            return (1.0 / self.time_constant, 1.0, 0.0)
+        w, z = self.natural_frequency, self.damping
+        return (w * w, 2.0 * z * w, 1.0)
+
+    def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(A, B, C)`` of a realization (no feedthrough)."""
+        if self.kind == "first_order":
+            a = 1.0 / self.time_constant
+            return np.array([[-a]]), np.array([[a]]), np.array([[1.0]])
+        w, z = self.natural_frequency, self.damping
+        return np.array([[0.0, 1.0], [-w * w, -2.0 * z * w]]), np.array([[0.0], [w * w]]), np.array([[1.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class Requirements:
+    """Margin requirement (default MIL-F-9490D).
+
+    Parameters
+    ----------
+    gain_margin_db : float
+        Required gain margin, dB, both ways: lower <= -gm and upper >= +gm.
+    phase_margin_deg : float
+        Required ``|PM|``, deg.
+    """
+
+    gain_margin_db: float = 6.0
+    phase_margin_deg: float = 45.0
+
+
+@dataclass(frozen=True)
+class MarginsSpec:
+    """The parsed ``[margins]`` section.
+
+    Parameters
+    ----------
+    requirements : Requirements
+        Gain and phase margin requirement.
+    disk_skew : float
+        Skew ``sigma`` of the disk margins, in [-1, 1] (0: balanced).
+    actuators : dict
+        ``input name -> Dynamics``; inputs not listed are ideal.
+    delays : dict
+        ``input name -> pure delay (s)`` at the plant input.
+    sensors : dict
+        ``state name -> Dynamics`` of the measurement; states not listed are measured ideally.
+    sensor_delays : dict
+        ``state name -> pure delay (s)`` of the measurement.
+    """
+
+    requirements: Requirements = field(default_factory=Requirements)
+    disk_skew: float = 0.0
+    actuators: dict[str, Dynamics] = field(default_factory=dict)
+    delays: dict[str, float] = field(default_factory=dict)
+    sensors: dict[str, Dynamics] = field(default_factory=dict)
+    sensor_delays: dict[str, float] = field(default_factory=dict)
+
+
+_SECTION_KEYS = ("requirements", "disk_skew", "actuators", "delays", "sensors", "sensor_delays")
+
+
+def _check_name(name: str, names: Sequence[str], what: str, where: str) -> None:
+    if name not in names:
+        raise ConfigError(f"{where}.{name}: unknown {what} {name!r}; expected one of {list(names)}")
+
+
+def _parse_dynamics(value: Any, where: str) -> Dynamics:
+    table = as_table(value, where)
+    kind = as_str(table.get("type"), f"{where}.type", DYNAMICS_TYPES) if "type" in table else None
+    if kind is None:
+        raise ConfigError(f"{where}.type: missing; expected one of {list(DYNAMICS_TYPES)}")
+    if kind == "first_order":
+        check_keys(table, ["type", "time_constant"], where)
+        if "time_constant" not in table:
+            raise ConfigError(f"{where}.time_constant: missing; a first_order dynamics needs a time constant (s) > 0")
+        return Dynamics(kind, time_constant=as_float(table["time_constant"], f"{where}.time_constant", positive=True))
+    check_keys(table, ["type", "natural_frequency", "damping"], where)
+    for key in ("natural_frequency", "damping"):
+        if key not in table:
+            raise ConfigError(f"{where}.{key}: missing; a second_order dynamics needs natural_frequency (rad/s) > 0 and damping > 0")
+    return Dynamics(
+        kind,
+        natural_frequency=as_float(table["natural_frequency"], f"{where}.natural_frequency", positive=True),
+        damping=as_float(table["damping"], f"{where}.damping", positive=True),
+    )
+
+
+def parse_margins(raw: Mapping[str, Any] | None, model: Model) -> MarginsSpec:
+    """Validate the ``[margins]`` section of a configuration.
+
+    Parameters
+    ----------
+    raw : dict or None
+        The parsed TOML table; ``None`` (section missing) gives the defaults.
+    model : Model
+        Supplies the input and state names the actuator and sensor tables may use.
+
+    Returns
+    -------
+    MarginsSpec
+
+    Raises
+    ------
+    ConfigError
+        One line naming the field, the bad value and what was expected.
+    """
+    if raw is None:
+        return MarginsSpec()
+    table = as_table(raw, "margins")
+    check_keys(table, _SECTION_KEYS, "margins")
+
+    requirements = Requirements()
+    if "requirements" in table:
+        req = as_table(table["requirements"], "margins.requirements")
+        check_keys(req, ["gain_margin_db", "phase_margin_deg"], "margins.requirements")
+        gm = as_float(req.get("gain_margin_db", 6.0), "margins.requirements.gain_margin_db", nonnegative=True)
+        pm = as_float(req.get("phase_margin_deg", 45.0), "margins.requirements.phase_margin_deg", nonnegative=True)
+        if pm > 180.0:
+            raise ConfigError(f"margins.requirements.phase_margin_deg: got {pm}, expected a number in [0, 180]")
+        requirements = Requirements(gm, pm)
+
+    skew = 0.0
+    if "disk_skew" in table:
+        skew = as_float(table["disk_skew"], "margins.disk_skew")
+        if not -1.0 <= skew <= 1.0:
+            raise ConfigError(f"margins.disk_skew: got {skew}, expected a number in [-1, 1] (0: balanced)")
+
+    def dyn_table(key: str, names: Sequence[str], what: str) -> dict[str, Dynamics]:
+        out: dict[str, Dynamics] = {}
+        if key in table:
+            sub = as_table(table[key], f"margins.{key}")
+            for name, value in sub.items():
+                _check_name(name, names, what, f"margins.{key}")
+                out[name] = _parse_dynamics(value, f"margins.{key}.{name}")
+        return out
+
+    def delay_table(key: str, names: Sequence[str], what: str) -> dict[str, float]:
+        out: dict[str, float] = {}
+        if key in table:
+            sub = as_table(table[key], f"margins.{key}")
+            for name, value in sub.items():
+                _check_name(name, names, what, f"margins.{key}")
+                out[name] = as_float(value, f"margins.{key}.{name}", nonnegative=True)
+        return out
+
+    return MarginsSpec(
+        requirements=requirements,
+        disk_skew=skew,
+        actuators=dyn_table("actuators", model.inputs, "input"),
+        delays=delay_table("delays", model.inputs, "input"),
+        sensors=dyn_table("sensors", model.states, "state"),
+        sensor_delays=delay_table("sensor_delays", model.states, "state"),
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# Disk-margin conversions
+# ----------------------------------------------------------------------------------------------
+
+
+def disk_to_gain_phase(alpha: Any, sigma: float = 0.0) -> tuple[Any, Any, Any]:
+    """Gain range and phase margin guaranteed by a disk margin.
+
+    Parameters
+    ----------
+    alpha : float or array_like
+        Disk margin (size of the disk), >= 0.
+    sigma : float
+        Skew.
+
+    Returns
+    -------
+    gain_low, gain_high : float or ndarray
+        The loop tolerates gains in ``(gain_low, gain_high)``:
+        ``(2 - alpha (1 - sigma)) / (2 + alpha (1 + sigma))`` and
+        ``(2 + alpha (1 - sigma)) / (2 - alpha (1 + sigma))`` (``inf`` when the denominator is <= 0).
+    phase_deg : float or ndarray
+        The largest phase (deg) of the unit circle inside the disk, where the disk boundary
+        meets the unit circle: ``cos(phi) = (1 + g_lo g_hi) / (g_lo + g_hi)``
+        (``cos(phi) = g_lo`` when ``g_hi`` is infinite; 180 deg when the circles do not meet).
+    """
+    a = np.asarray(alpha, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lo = (2.0 - a * (1.0 - sigma)) / (2.0 + a * (1.0 + sigma))
+        den = 2.0 - a * (1.0 + sigma)
+        hi = np.where(den > 0, (2.0 + a * (1.0 - sigma)) / den, np.inf)
+        cosphi = np.where(np.isinf(hi), lo, (1.0 + lo * hi) / (lo + hi))
+        phase = np.degrees(np.arccos(np.clip(cosphi, -1.0, 1.0)))
+    phase = np.where(np.isnan(a), np.nan, phase)
+    if np.ndim(alpha) == 0:
+        return float(lo), float(hi), float(phase)
+    return lo, hi, phase
+
+
+def gain_margin_to_disk(gm_db: Any) -> Any:
+    """Balanced (``sigma = 0``) disk margin whose gain range is ``[1/g, g]``, ``g = 10^(gm/20)``.
+
+    Parameters
+    ----------
+    gm_db : float or array_like
+        Symmetric gain margin, dB (>= 0).
+
+    Returns
+    -------
+    float or ndarray
+        ``alpha = 2 (g - 1) / (g + 1)`` (e.g. 6 dB -> 0.6646).
+    """
+    g = 10.0 ** (np.asarray(gm_db, dtype=float) / 20.0)
+    with np.errstate(invalid="ignore"):
+        alpha = np.where(np.isinf(g), 2.0, 2.0 * (g - 1.0) / (g + 1.0))
+    return float(alpha) if np.ndim(gm_db) == 0 else alpha
+
+
+# ----------------------------------------------------------------------------------------------
+# Results
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class MarginFailure:
+    """One failed requirement.
+
+    Parameters
+    ----------
+    point : int
+        Flat grid-point index.
+    break_point : {"input", "output", "closed_loop"}
+        Where the loop was broken (``"closed_loop"``: the closed loop is unstable).
+    channel : str
+        Input or state name (empty for ``"closed_loop"``).
+    quantity : str
+        ``"gm_lower_db"``, ``"gm_upper_db"``, ``"pm_deg"`` or ``"stability"``.
+    value, required : float
+        The margin found and the requirement it misses.
+    """
+
+    point: int
+    break_point: str
+    channel: str
+    quantity: str
+    value: float
+    required: float
+
+    def __str__(self) -> str:
+        if self.quantity == "stability":
+            return f"point {self.point}: closed loop unstable"
+        unit = "deg" if self.quantity == "pm_deg" else "dB"
+        short = abs(abs(self.value) - abs(self.required))
+        label = {"gm_lower_db": "lower gain margin", "gm_upper_db": "upper gain margin", "pm_deg": "phase margin"}[self.quantity]
+        req = f"<= {self.required:g}" if self.quantity == "gm_lower_db" else f">= {self.required:g}"
+        return (
+            f"point {self.point}: {self.break_point} {self.channel}: {label} {self.value:.2f} {unit}, "
+            f"required {req} {unit} (short by {short:.2f} {unit})"
+        )
+
+
+@dataclass(frozen=True)
+class MarginResult:
+    """Margins of one loop over ``N`` points (``m`` inputs, ``n`` measured states).
+
+    All arrays are float except ``stable`` and ``meets_requirements`` (int8). Per-channel arrays
+    are ``(N, m)`` (``input_*``) or ``(N, n)`` (``output_*``), the rest ``(N,)``. See
+    :data:`FIELDS` for units and descriptions. NaN rows are undesigned points.
+    """
+
+    input_gm_lower_db: np.ndarray
+    input_gm_upper_db: np.ndarray
+    input_pm_deg: np.ndarray
+    input_delay_margin_s: np.ndarray
+    input_crossover_rad_s: np.ndarray
+    input_disk_margin: np.ndarray
+    input_disk_gm_db: np.ndarray
+    input_disk_pm_deg: np.ndarray
+    output_gm_lower_db: np.ndarray
+    output_gm_upper_db: np.ndarray
+    output_pm_deg: np.ndarray
+    output_delay_margin_s: np.ndarray
+    output_crossover_rad_s: np.ndarray
+    output_disk_margin: np.ndarray
+    output_disk_gm_db: np.ndarray
+    output_disk_pm_deg: np.ndarray
+    multiloop_input_disk_margin: np.ndarray
+    multiloop_input_disk_gm_db: np.ndarray
+    multiloop_input_disk_pm_deg: np.ndarray
+    multiloop_output_disk_margin: np.ndarray
+    multiloop_output_disk_gm_db: np.ndarray
+    multiloop_output_disk_pm_deg: np.ndarray
+    stable: np.ndarray
+    meets_requirements: np.ndarray
+    failures: list[MarginFailure]
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every array field by name (the keys of :data:`FIELDS`)."""
+        return {name: getattr(self, name) for name in FIELDS}
+
+
+# ----------------------------------------------------------------------------------------------
+# Numerics
+# ----------------------------------------------------------------------------------------------
+
+_COND_LIMIT = 1e8  # eigenvector condition above which a point's resolvent is solved directly
+_CHUNK = 65536  # frequency responses evaluated per batch (bounds the memory of (K, n, n) arrays)
+
+
+class _Resolvent:
+    """``C (jw I - A)^{-1} B + D`` for per-point ``A`` evaluated at flat (point, w) pairs.
+
+    Uses ``A = V diag(lambda) V^-1`` (one eigendecomposition per point); points whose ``V`` is
+    ill-conditioned (defective or nearly so, e.g. chains of integrators) are solved directly.
+    """
+
+    def __init__(self, A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray) -> None:
+        self.A, self.B, self.C, self.D = A, B, C, D
+        self.q = A.shape[-1]
+        if self.q == 0:
+            return
+        lam, V = np.linalg.eig(A)
+        cond = np.linalg.cond(V)
+        self.bad = ~(cond < _COND_LIMIT)
+        V = np.where(self.bad[:, None, None], np.eye(self.q), V)
+        self.lam = lam
+        self.CV = C.astype(complex) @ V
+        self.VB = np.linalg.solve(V, B.astype(complex))
+
+    def __call__(self, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
+        D = self.D[idx].astype(complex)
+        if self.q == 0:
+            return D
+        r = 1.0 / (1j * w[:, None] - self.lam[idx])
+        out = (self.CV[idx] * r[:, None, :]) @ self.VB[idx] + D
+        bad = self.bad[idx]
+        if bad.any():
+            k = np.nonzero(bad)[0]
+            M = 1j * w[k, None, None] * np.eye(self.q) - self.A[idx[k]]
+            out[k] = self.C[idx[k]] @ np.linalg.solve(M, self.B[idx[k]].astype(complex)) + D[k]
+        return out
+
+
+def _channel_response(coef: np.ndarray, tau: np.ndarray, w: np.ndarray, delays: bool) -> np.ndarray:
+    """Per-channel ``c0 / (c0 + c1 jw - c2 w^2) * exp(-jw tau)``, shape (K, channels)."""
+    jw = 1j * w[:, None]
+    h = coef[:, 0] / (coef[:, 0] + coef[:, 1] * jw + coef[:, 2] * jw * jw)
+    if delays and tau.any():
+        h = h * np.exp(-jw * tau)
+    return h
+
+
+def _sigma_max(M: np.ndarray) -> np.ndarray:
+    """Largest singular value of each small square matrix in a (K, q, q) batch."""
+    q = M.shape[-1]
+    if q == 1:
+        return np.abs(M[:, 0, 0])
+    if q == 2:
+        # sigma_max^2 = (F^2 + sqrt(F^4 - 4 |det|^2)) / 2, F the Frobenius norm
+        f2 = (np.abs(M) ** 2).sum(axis=(1, 2))
+        det = np.abs(M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]) ** 2
+        return np.sqrt(0.5 * (f2 + np.sqrt(np.maximum(f2 * f2 - 4.0 * det, 0.0))))
+    G = np.conj(np.swapaxes(M, 1, 2)) @ M
+    if q == 3:
+        # largest eigenvalue of the Hermitian G by the trigonometric solution of its cubic
+        g = G.real.copy()
+        a = (g[:, 0, 0] + g[:, 1, 1] + g[:, 2, 2]) / 3.0
+        Bm = G - a[:, None, None] * np.eye(3)
+        pp = np.sqrt((np.abs(Bm) ** 2).sum(axis=(1, 2)) / 6.0)
+        safe = pp > 1e-150 * np.maximum(a, 1e-300)
+        Bn = Bm / np.where(safe, pp, 1.0)[:, None, None]
+        det = (Bn[:, 0, 0] * (Bn[:, 1, 1] * Bn[:, 2, 2] - Bn[:, 1, 2] * Bn[:, 2, 1])
+               - Bn[:, 0, 1] * (Bn[:, 1, 0] * Bn[:, 2, 2] - Bn[:, 1, 2] * Bn[:, 2, 0])
+               + Bn[:, 0, 2] * (Bn[:, 1, 0] * Bn[:, 2, 1] - Bn[:, 1, 1] * Bn[:, 2, 0])).real
+        phi = np.arccos(np.clip(0.5 * det, -1.0, 1.0)) / 3.0
+        return np.sqrt(np.maximum(a + np.where(safe, 2.0 * pp * np.cos(phi), 0.0), 0.0))
+    return np.sqrt(np.maximum(np.linalg.eigvalsh(G)[:, -1], 0.0))
+
+
+def _osborne(M: np.ndarray, sweeps: int = 2) -> np.ndarray:
+    """Log of the Osborne (Frobenius-balancing) diagonal scaling of each matrix, (K, q)."""
+    K, q = M.shape[0], M.shape[-1]
+    a2 = np.abs(M) ** 2
+    a2[:, np.arange(q), np.arange(q)] = 0.0
+    tiny = 1e-300 + 1e-24 * a2.max(axis=(1, 2))
+    x = np.zeros((K, q))
+    for _ in range(sweeps if q > 2 else 1):
+        for i in range(q):
+            d2 = np.exp(2.0 * x)
+            row = (a2[:, i, :] / d2).sum(axis=1)  # off-diagonal row norm^2 of D M D^-1 over d_i^2
+            col = (a2[:, :, i] * d2).sum(axis=1)
+            x[:, i] = np.clip(0.25 * np.log((col + tiny) / (row + tiny)), -30.0, 30.0)
+    return x
+
+
+def _scaled(M: np.ndarray, x: np.ndarray) -> np.ndarray:
+    return np.exp(x)[:, :, None] * M * np.exp(-x)[:, None, :]
+
+
+def _mu_upper(M: np.ndarray) -> np.ndarray:
+    """Osborne-scaled upper bound on mu (diagonal complex structure); exact optimum for q <= 2."""
+    if M.shape[-1] == 1:
+        return np.abs(M[:, 0, 0])
+    return _sigma_max(_scaled(M, _osborne(M)))
+
+
+def _mu_polish(M: np.ndarray, iters: int = 30) -> np.ndarray:
+    """Tighter D-scaled bound: gradient descent on log D from the Osborne scaling.
+
+    ``d sigma_max(D M D^-1) / d log d_i = sigma (|u_i|^2 - |v_i|^2)`` for the top singular pair;
+    the bound is convex in ``log D`` (Sezginer & Overton 1990). Steps are accepted only when they
+    lower the bound, so the result is never above the Osborne value.
+    """
+    q = M.shape[-1]
+    if q <= 2:
+        return _mu_upper(M)
+    x = _osborne(M)
+    best = _sigma_max(_scaled(M, x))
+    step = np.full(M.shape[0], 1.0)
+    for _ in range(iters):
+        U, s, Vh = np.linalg.svd(_scaled(M, x))
+        g = np.abs(U[:, :, 0]) ** 2 - np.abs(Vh[:, 0, :]) ** 2
+        xn = x - step[:, None] * g
+        val = _sigma_max(_scaled(M, xn))
+        ok = val < best
+        x = np.where(ok[:, None], xn, x)
+        best = np.where(ok, val, best)
+        step = np.where(ok, step * 1.5, step * 0.3)
+    return best
+
+
+@dataclass
+class _Loop:
+    """The loop pieces of the stable, valid points, and exact frequency responses of them."""
+
+    plant: _Resolvent  # (jwI - A_p)^-1 B_p: commanded-free plant, (n, m)
+    ctrl: _Resolvent  # controller x_m -> u_c, (m, n)
+    act: tuple[np.ndarray, np.ndarray]  # (coefficients (m, 3), delays (m,))
+    sens: tuple[np.ndarray, np.ndarray]  # (coefficients (n, 3), delays (n,))
+    skew: float
+
+    def responses(self, idx: np.ndarray, w: np.ndarray, delays: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(S_I, S_O, I - K H)`` at flat (point, w) pairs."""
+        a = _channel_response(*self.act, w, delays)
+        s = _channel_response(*self.sens, w, delays)
+        H = s[:, :, None] * self.plant(idx, w) * a[:, None, :]
+        Kc = self.ctrl(idx, w)
+        m = H.shape[2]
+        R = np.eye(m) - Kc @ H  # return difference I + L_I
+        SI = _inv_small(R)
+        SO = H @ (SI @ Kc)
+        n = SO.shape[1]
+        SO[:, np.arange(n), np.arange(n)] += 1.0
+        return SI, SO, R
+
+
+def _inv_small(R: np.ndarray) -> np.ndarray:
+    """Batched inverse, closed form for 1 x 1 and 2 x 2 (the common loop sizes)."""
+    q = R.shape[-1]
+    if q == 1:
+        return 1.0 / R
+    if q == 2:
+        det = R[:, 0, 0] * R[:, 1, 1] - R[:, 0, 1] * R[:, 1, 0]
+        out = np.empty_like(R)
+        out[:, 0, 0], out[:, 1, 1] = R[:, 1, 1], R[:, 0, 0]
+        out[:, 0, 1], out[:, 1, 0] = -R[:, 0, 1], -R[:, 1, 0]
+        return out / det[:, None, None]
+    return np.linalg.inv(R)
+
+
+def _block_diag_ss(names: Sequence[str], table: Mapping[str, Dynamics]) -> tuple[np.ndarray, ...]:
+    """Block-diagonal realization (A, B, C, D) of the per-channel dynamics (ideal: D = 1)."""
+    blocks = [table[nm].state_space() if nm in table else None for nm in names]
+    q = sum(b[0].shape[0] for b in blocks if b is not None)
+    c = len(names)
+    A, B, C, D = np.zeros((q, q)), np.zeros((q, c)), np.zeros((c, q)), np.zeros((c, c))
+    k = 0
+    for i, b in enumerate(blocks):
+        if b is None:
+            D[i, i] = 1.0
+            continue
+        r = b[0].shape[0]
+        A[k : k + r, k : k + r], B[k : k + r, i : i + 1], C[i : i + 1, k : k + r] = b
+        k += r
+    return A, B, C, D
+
+
+def _closed_loop(Ap, Bp, Ak, Bk, Ck, Dk, act_ss, sens_ss):
+    """Delay-free closed loop and the DC sensitivities ``S_I(0)``, ``S_O(0)`` (batched).
+
+    States: plant, actuators, sensors, integrators. ``w`` (the plant-input break signal) drives
+    the actuators; ``u_c = C_o z``; the input sensitivity is ``I + C_o (sI - A_cl)^-1 B_o`` and
+    the output one ``I + C_m (sI - A_cl)^-1 B_m`` (disturbance added to the measured states).
+    """
+    Aa, Ba, Ca, Da = act_ss
+    As, Bs, Cs, Ds = sens_ss
+    N, n, m = Bp.shape
+    p, na, ns = Ak.shape[1], Aa.shape[0], As.shape[0]
+    nz = n + na + ns + p
+    ix, ia, is_, ie = slice(0, n), slice(n, n + na), slice(n + na, n + na + ns), slice(n + na + ns, nz)
+    Ao = np.zeros((N, nz, nz))
+    Ao[:, ix, ix] = Ap
+    Ao[:, ix, ia] = Bp @ Ca
+    Ao[:, ia, ia] = Aa
+    Ao[:, is_, ix] = Bs
+    Ao[:, is_, is_] = As
+    Ao[:, ie, ix] = Bk @ Ds
+    Ao[:, ie, is_] = Bk @ Cs
+    Ao[:, ie, ie] = Ak
+    Bo = np.zeros((N, nz, m))
+    Bo[:, ix] = Bp @ Da
+    Bo[:, ia] = Ba
+    Co = np.zeros((N, m, nz))
+    Co[:, :, ix] = Dk @ Ds
+    Co[:, :, is_] = Dk @ Cs
+    Co[:, :, ie] = Ck
+    Cm = np.zeros((N, n, nz))
+    Cm[:, :, ix] = Ds
+    Cm[:, :, is_] = Cs
+    Bm = Bo @ Dk
+    Bm[:, ie] += Bk
+    Acl = Ao + Bo @ Co
+    return Acl, Bo, Co, Bm, Cm
+
+
+def _illinois(fun: Callable[[np.ndarray, np.ndarray], np.ndarray], sel: np.ndarray, a: np.ndarray, b: np.ndarray,
+              fa: np.ndarray, fb: np.ndarray, iters: int = 80) -> np.ndarray:
+    """Vectorized Illinois regula falsi: roots of ``fun(sel, t)`` in brackets ``[a, b]``."""
+    a, b, fa, fb = a.copy(), b.copy(), fa.copy(), fb.copy()
+    act = np.arange(a.size)
+    for _ in range(iters):
+        if act.size == 0:
+            break
+        A_, B_, FA, FB = a[act], b[act], fa[act], fb[act]
+        c = B_ - FB * (B_ - A_) / (FB - FA)
+        bad = ~np.isfinite(c) | (c <= np.minimum(A_, B_)) | (c >= np.maximum(A_, B_))
+        c = np.where(bad, 0.5 * (A_ + B_), c)  # bisection safeguard
+        fc = fun(sel[act], c)
+        flip = fc * FB < 0
+        a[act] = np.where(flip, B_, A_)
+        fa[act] = np.where(flip, FB, 0.5 * FA)
+        b[act], fb[act] = c, fc
+        done = (np.abs(b[act] - a[act]) <= 1e-11 * (1.0 + np.abs(c))) | (np.abs(fc) < 1e-14) | ~np.isfinite(fc)
+        act = act[~done]
+    return b
+
+
+def _peak_refine(fun: Callable[[np.ndarray, np.ndarray], np.ndarray], sel: np.ndarray, x: np.ndarray, f: np.ndarray,
+                 iters: int = 14) -> np.ndarray:
+    """Vectorized safeguarded parabolic search for maxima; returns the refined maxima.
+
+    ``x`` (K, 3) are increasing abscissae with values ``f`` whose middle is the largest (a coarse
+    peak and its neighbours). Each step evaluates the vertex of the parabola through the three
+    points, or a golden-section point of the larger half when the vertex is unusable or every
+    third step (which guarantees the bracket shrinks), and keeps the best three around the peak.
+    """
+    x, f = x.copy(), f.copy()
+    act = np.nonzero(x[:, 2] - x[:, 0] > 1e-10)[0]
+    for it in range(iters):
+        if act.size == 0:
+            break
+        x1, x2, x3 = x[act].T
+        f1, f2, f3 = f[act].T
+        a, b = (x2 - x1) * (f2 - f3), (x2 - x3) * (f2 - f1)
+        u = x2 - 0.5 * ((x2 - x1) * a - (x2 - x3) * b) / (a - b)
+        width = x3 - x1
+        golden = np.where(x3 - x2 > x2 - x1, x2 + 0.381966 * (x3 - x2), x2 - 0.381966 * (x2 - x1))
+        bad = ~np.isfinite(u) | (u <= x1) | (u >= x3) | (np.abs(u - x2) < 1e-6 * width) | (it % 3 == 2)
+        u = np.where(bad, golden, u)
+        fu = fun(sel[act], u)
+        up = fu > f2
+        left = u < x2
+        nx = np.where(up[:, None],
+                      np.where(left[:, None], np.stack([x1, u, x2], 1), np.stack([x2, u, x3], 1)),
+                      np.where(left[:, None], np.stack([u, x2, x3], 1), np.stack([x1, x2, u], 1)))
+        nf = np.where(up[:, None],
+                      np.where(left[:, None], np.stack([f1, fu, f2], 1), np.stack([f2, fu, f3], 1)),
+                      np.where(left[:, None], np.stack([fu, f2, f3], 1), np.stack([f1, f2, fu], 1)))
+        x[act], f[act] = nx, nf
+        act = act[(nx[:, 2] - nx[:, 0] > 1e-10 * (1.0 + np.abs(nx[:, 1]))) & np.isfinite(fu)]
+    return x[:, 1], f[:, 1]
+
+
+def _check_shapes(A_p, B_p, C_p, D_p, K_I, K_Px, m_names: int, n_names: int) -> tuple[int, int, int, int]:
+    arrs = {"A_p": A_p, "B_p": B_p, "C_p": C_p, "D_p": D_p, "K_I": K_I, "K_Px": K_Px}
+    for k, v in arrs.items():
+        if v.ndim != 3:
+            raise DesignError(f"compute_margins: {k} has shape {v.shape}, expected a stack (N, rows, cols)")
+    N, n, m, p = A_p.shape[0], A_p.shape[1], B_p.shape[2], C_p.shape[1]
+    expected = {"A_p": (N, n, n), "B_p": (N, n, m), "C_p": (N, p, n), "D_p": (N, p, m), "K_I": (N, m, p), "K_Px": (N, m, n)}
+    for k, v in arrs.items():
+        if v.shape != expected[k]:
+            raise DesignError(f"compute_margins: {k} has shape {v.shape}, expected {expected[k]}")
+    if (m_names, n_names) != (m, n):
+        raise DesignError(f"compute_margins: {m_names} input names and {n_names} state names for a loop with {m} inputs and {n} states")
+    return N, n, m, p
+
+
+def compute_margins(
+    A_p: np.ndarray,
+    B_p: np.ndarray,
+    C_p: np.ndarray,
+    D_p: np.ndarray,
+    K_I: np.ndarray,
+    K_Px: np.ndarray,
+    input_names: Sequence[str],
+    state_names: Sequence[str],
+    spec: MarginsSpec | None = None,
+    *,
+    n_frequencies: int = 200,
+) -> MarginResult:
+    """Stability margins of an LQR PI loop at every grid point.
+
+    Parameters
+    ----------
+    A_p, B_p, C_p, D_p : ndarray
+        Design plant, shapes (N, n, n), (N, n, m), (N, p, n), (N, p, m).
+    K_I, K_Px : ndarray
+        Integral and state gains, (N, m, p) and (N, m, n). Rows containing NaN anywhere are
+        undesigned points: their results are NaN and ``meets_requirements`` is 0.
+    input_names, state_names : sequence of str
+        Names of the loop's inputs and states (to look up actuators, sensors and delays; names
+        in ``spec`` that are not in this loop are ignored).
+    spec : MarginsSpec, optional
+        Parsed ``[margins]`` section (defaults when omitted).
+    n_frequencies : int
+        Log-spaced coarse frequencies per point (pole-magnitude and delay points are added).
+        Crossings and peaks are refined, so results do not depend on it beyond ~1e-9.
+
+    Returns
+    -------
+    MarginResult
+    """
+    spec = spec or MarginsSpec()
+    arrs = [np.asarray(x, dtype=float) for x in (A_p, B_p, C_p, D_p, K_I, K_Px)]
+    N, n, m, p = _check_shapes(*arrs, len(input_names), len(state_names))
+    A_p, B_p, C_p, D_p, K_I, K_Px = arrs
+    sigma = float(spec.disk_skew)
+    c_skew = 0.5 * (sigma - 1.0)
+
+    out = {k: np.full((N, m), np.nan) for k in FIELDS if k.startswith("input_")}
+    out.update({k: np.full((N, n), np.nan) for k in FIELDS if k.startswith("output_")})
+    out.update({k: np.full(N, np.nan) for k in FIELDS if k.startswith("multiloop_")})
+    stable_out = np.zeros(N, dtype=np.int8)
+
+    valid = np.ones(N, dtype=bool)
+    for x in arrs:
+        valid &= np.isfinite(x.reshape(N, -1)).all(axis=1)
+    vidx = np.nonzero(valid)[0]
+
+    act_coef = np.array([spec.actuators[k].coefficients() if k in spec.actuators else (1.0, 0.0, 0.0) for k in input_names]).reshape(m, 3)
+    act_tau = np.array([spec.delays.get(k, 0.0) for k in input_names], dtype=float)
+    sens_coef = np.array([spec.sensors[k].coefficients() if k in spec.sensors else (1.0, 0.0, 0.0) for k in state_names]).reshape(n, 3)
+    sens_tau = np.array([spec.sensor_delays.get(k, 0.0) for k in state_names], dtype=float)
+    tau_max = float(max(act_tau.max(initial=0.0), sens_tau.max(initial=0.0)))
+
+    with np.errstate(all="ignore"):
+        if vidx.size:
+            stable_v = _compute(
+                out, vidx, A_p[vidx], B_p[vidx], C_p[vidx], D_p[vidx], K_I[vidx], K_Px[vidx],
+                list(input_names), list(state_names), spec, (act_coef, act_tau), (sens_coef, sens_tau),
+                tau_max, c_skew, sigma, n_frequencies,
+            )
+            stable_out[vidx] = stable_v
+
+        for pre in ("input", "output", "multiloop_input", "multiloop_output"):
+            gl, gh, ph = disk_to_gain_phase(out[f"{pre}_disk_margin"], sigma)
+            out[f"{pre}_disk_gm_db"] = np.where(np.isnan(gh), np.nan, 20.0 * np.log10(gh))
+            out[f"{pre}_disk_pm_deg"] = ph
+        unstable = valid & (stable_out == 0)
+        for k in out:
+            if not k.endswith("crossover_rad_s"):
+                out[k][unstable] = 0.0
+
+    req = spec.requirements
+    failures: list[MarginFailure] = []
+    meets = np.zeros(N, dtype=np.int8)
+    for i in vidx:
+        if not stable_out[i]:
+            failures.append(MarginFailure(int(i), "closed_loop", "", "stability", 0.0, 0.0))
+            continue
+        ok = True
+        for pre, names in (("input", input_names), ("output", state_names)):
+            for j, name in enumerate(names):
+                lo, hi, pm = out[f"{pre}_gm_lower_db"][i, j], out[f"{pre}_gm_upper_db"][i, j], out[f"{pre}_pm_deg"][i, j]
+                if not lo <= -req.gain_margin_db:
+                    failures.append(MarginFailure(int(i), pre, name, "gm_lower_db", float(lo), -req.gain_margin_db))
+                    ok = False
+                if not hi >= req.gain_margin_db:
+                    failures.append(MarginFailure(int(i), pre, name, "gm_upper_db", float(hi), req.gain_margin_db))
+                    ok = False
+                if not abs(pm) >= req.phase_margin_deg:
+                    failures.append(MarginFailure(int(i), pre, name, "pm_deg", float(pm), req.phase_margin_deg))
+                    ok = False
+        meets[i] = 1 if ok else 0
+
+    return MarginResult(**out, stable=stable_out, meets_requirements=meets, failures=failures)
+
+
+def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec, act, sens, tau_max, c_skew, sigma,
+             n_frequencies) -> np.ndarray:
+    """Fill ``out[...][vidx]`` for the valid points; returns their stability flags."""
+    Nv, n, m, p = Ap.shape[0], Ap.shape[1], Bp.shape[2], Cp.shape[1]
+    # controller x_m -> u_c:  e' = -D K_I e + (C - D K_Px) x_m,  u_c = -K_I e - K_Px x_m
+    Ak, Bk, Ck, Dk = -Dp @ KI, Cp - Dp @ KPx, -KI, -KPx
+    act_ss = _block_diag_ss(input_names, spec.actuators)
+    sens_ss = _block_diag_ss(state_names, spec.sensors)
+    Acl, Bo, Co, Bm, Cm = _closed_loop(Ap, Bp, Ak, Bk, Ck, Dk, act_ss, sens_ss)
+    lam_cl = np.linalg.eigvals(Acl)
+    lam_o = np.linalg.eigvals(Acl - Bo @ Co) if tau_max > 0 else None
+    stable = (lam_cl.real < -1e-10 * (1.0 + np.abs(lam_cl))).all(axis=1)
+
+    # ---- frequency grid from the point's own poles ------------------------------------------
+    lam_ol = [np.linalg.eigvals(Ap), lam_cl]
+    if p:
+        lam_ol.append(np.linalg.eigvals(Ak))
+    for A_blk in (act_ss[0], sens_ss[0]):
+        if A_blk.size:
+            lam_ol.append(np.broadcast_to(np.linalg.eigvals(A_blk), (Nv, A_blk.shape[0])))
+    lam = np.concatenate(lam_ol, axis=1)
+    mag = np.abs(lam)
+    top = mag.max(axis=1, initial=0.0)
+    use = mag > 1e-9 * np.maximum(top, 1e-300)[:, None]
+    lo = np.where(use, mag, np.inf).min(axis=1) / 100.0
+    hi = np.where(use, mag, 0.0).max(axis=1) * 100.0
+    none = ~np.isfinite(lo) | (hi <= 0)
+    lo, hi = np.where(none, 1e-3, lo), np.where(none, 1e3, hi)
+    t = np.linspace(0.0, 1.0, n_frequencies)
+    grid = [np.exp(np.log(lo)[:, None] + t * np.log(hi / lo)[:, None])]
+    zeta = np.clip(np.abs(lam.real) / np.maximum(mag, 1e-300), 1e-4, 0.5)
+    for f in (1.0, 1.0 - zeta, 1.0 + zeta):
+        grid.append(np.where(use, mag * f, lo[:, None]))
+    if tau_max > 0:
+        n_lin = int(min(2000, math.ceil(float(hi.max()) * tau_max)))
+        lin = np.arange(1, n_lin + 1) / tau_max
+        grid.append(np.minimum(lin[None, :], hi[:, None]))
+    W = np.sort(np.concatenate(grid, axis=1), axis=1)
+    F = W.shape[1]
+
+    # ---- coarse frequency responses ---------------------------------------------------------
+    s_idx = np.nonzero(stable)[0]
+    loop = _Loop(_Resolvent(Ap, Bp, np.broadcast_to(np.eye(n), (Nv, n, n)), np.zeros((Nv, n, m))),
+                 _Resolvent(Ak, Bk, Ck, Dk), act, sens, sigma)
+    Ns = s_idx.size
+    diag_I = np.empty((Ns, F, m), complex)
+    diag_O = np.empty((Ns, F, n), complex)
+    mu_I = np.empty((Ns, F))
+    mu_O = np.empty((Ns, F))
+    ratio = np.ones((Ns, F), complex)
+    flat_idx = np.repeat(s_idx, F)
+    flat_w = W[s_idx].ravel()
+    dI, dO, muI, muO, rat = (x.reshape(Ns * F, *x.shape[2:]) for x in (diag_I, diag_O, mu_I, mu_O, ratio))
+    for start in range(0, flat_idx.size, _CHUNK):
+        sl = slice(start, start + _CHUNK)
+        SI, SO, R = loop.responses(flat_idx[sl], flat_w[sl])
+        dI[sl] = np.diagonal(SI, axis1=1, axis2=2)
+        dO[sl] = np.diagonal(SO, axis1=1, axis2=2)
+        muI[sl] = _mu_upper(SI + c_skew * np.eye(m))
+        muO[sl] = _mu_upper(SO + c_skew * np.eye(n))
+        if tau_max > 0:
+            # det(I + L_0(s)) = det(sI - A_cl) / det(sI - A_o) for the delay-free loop
+            jw = 1j * flat_w[sl, None]
+            d0 = np.prod(jw - lam_cl[flat_idx[sl]], axis=1) / np.prod(jw - lam_o[flat_idx[sl]], axis=1)
+            rat[sl] = np.linalg.det(R) / d0
+
+    # ---- stability with delays: winding of det(I + L_tau) / det(I + L_0) ---------------------
+    if tau_max > 0 and Ns:
+        turns = np.round((np.unwrap(np.angle(ratio), axis=1)[:, -1] - np.angle(ratio[:, 0])) / (2 * np.pi))
+        ok = turns == 0
+        stable[s_idx[~ok]] = False
+        keep = ok
+        s_idx, diag_I, diag_O, mu_I, mu_O = s_idx[keep], diag_I[keep], diag_O[keep], mu_I[keep], mu_O[keep]
+        Ns = s_idx.size
+    if Ns == 0:
+        return stable.astype(np.int8)
+    Ws = W[s_idx]
+    rows = vidx[s_idx]
+
+    # ---- DC loop gains (exact, from the closed loop) -----------------------------------------
+    X = np.linalg.solve(Acl[s_idx], np.concatenate([Bo[s_idx], Bm[s_idx]], axis=2))
+    SI0 = np.eye(m) - Co[s_idx] @ X[:, :, :m]
+    SO0 = np.eye(n) - Cm[s_idx] @ X[:, :, m:]
+    s0 = [np.diagonal(SI0, axis1=1, axis2=2), np.diagonal(SO0, axis1=1, axis2=2)]
+
+    def select(kind: np.ndarray, ch: np.ndarray, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Loop-at-a-time S_ii for brackets of kind 0 (input) / 1 (output)."""
+        SI, SO, _ = loop.responses(idx, w)
+        res = np.empty(idx.size, complex)
+        k0 = kind == 0
+        res[k0] = SI[np.nonzero(k0)[0], ch[k0], ch[k0]]
+        res[~k0] = SO[np.nonzero(~k0)[0], ch[~k0], ch[~k0]]
+        return res
+
+    # ---- loop at a time: crossings ----------------------------------------------------------
+    L_coarse = [1.0 / diag_I - 1.0, 1.0 / diag_O - 1.0]
+    brackets = []  # (kind, is_phase, pt (in s_idx space), k, ch)
+    fvals = []
+    for kind, L in enumerate(L_coarse):
+        mag = np.abs(L)
+        fg = np.log(mag)
+        fp = L.imag / mag
+        for is_phase, f in ((0, fg), (1, fp)):
+            fin = np.isfinite(f)
+            sc = fin[:, :-1] & fin[:, 1:] & ((f[:, :-1] > 0) != (f[:, 1:] > 0))
+            if is_phase:
+                sc &= (L.real[:, :-1] < 0) | (L.real[:, 1:] < 0)
+            pt, k, ch = np.nonzero(sc)
+            brackets.append(np.stack([np.full(pt.size, kind), np.full(pt.size, is_phase), pt, k, ch], axis=1))
+            fvals.append(np.stack([f[pt, k, ch], f[pt, k + 1, ch]], axis=1))
+    br = np.concatenate(brackets)
+    fv = np.concatenate(fvals)
+    kind, is_phase, pt, k, ch = br.T
+    ta, tb = np.log(Ws[pt, k]), np.log(Ws[pt, k + 1])
+
+    def fcross(sel: np.ndarray, tt: np.ndarray) -> np.ndarray:
+        L = 1.0 / select(kind[sel], ch[sel], s_idx[pt[sel]], np.exp(tt)) - 1.0
+        mag = np.abs(L)
+        return np.where(is_phase[sel] == 1, L.imag / mag, np.log(mag))
+
+    troot = _illinois(fcross, np.arange(br.shape[0]), ta, tb, fv[:, 0], fv[:, 1])
+    w_root = np.exp(troot)
+    L_root = 1.0 / select(kind, ch, s_idx[pt], w_root) - 1.0
+
+    for kd, pre, nch in ((0, "input", m), (1, "output", n)):
+        pm = np.full((Ns, nch), np.inf)
+        wc = np.full((Ns, nch), np.nan)
+        dm = np.full((Ns, nch), np.inf)
+        gl = np.full((Ns, nch), -np.inf)
+        gu = np.full((Ns, nch), np.inf)
+        g = (kind == kd) & (is_phase == 0)
+        pmv = np.degrees(np.angle(-L_root[g]))
+        # keep, per (pt, ch), the crossover with the smallest |PM|
+        order = np.lexsort((np.abs(pmv), ch[g], pt[g]))
+        _, first = np.unique((pt[g] * nch + ch[g])[order], return_index=True)
+        best = order[first]
+        pm[pt[g][best], ch[g][best]] = pmv[best]
+        wc[pt[g][best], ch[g][best]] = w_root[g][best]
+        np.minimum.at(dm, (pt[g], ch[g]), np.radians(np.mod(pmv, 360.0)) / w_root[g])
+        ph = (kind == kd) & (is_phase == 1)
+        Lp = L_root[ph]
+        real_neg = (Lp.real < 0) & (np.abs(Lp.imag) <= 1e-6 * np.abs(Lp))
+        kg = 1.0 / np.abs(Lp[real_neg])
+        pp, cc = pt[ph][real_neg], ch[ph][real_neg]
+        below = kg < 1.0
+        np.maximum.at(gl, (pp[below], cc[below]), 20.0 * np.log10(kg[below]))
+        np.minimum.at(gu, (pp[~below], cc[~below]), 20.0 * np.log10(kg[~below]))
+        # DC: 1 + k L(0) = 0 for real L(0) < 0 (L(0) infinite with integral action)
+        s_dc = s0[kd]
+        with np.errstate(divide="ignore"):
+            L0 = np.where(np.abs(s_dc) > 1e-12, 1.0 / s_dc - 1.0, np.inf).real
+        k0 = np.where(np.isfinite(L0) & (L0 < 0), -1.0 / L0, np.nan)
+        db0 = 20.0 * np.log10(k0)
+        gl = np.where(k0 < 1.0, np.maximum(gl, db0), gl)
+        gu = np.where(k0 > 1.0, np.minimum(gu, db0), gu)
+        for name, val in (("gm_lower_db", gl), ("gm_upper_db", gu), ("pm_deg", pm), ("delay_margin_s", dm), ("crossover_rad_s", wc)):
+            out[f"{pre}_{name}"][rows] = val
+
+    # ---- disk margins: refine each coarse peak by golden section ----------------------------
+    peaks = [np.abs(diag_I + c_skew), np.abs(diag_O + c_skew), mu_I[:, :, None], mu_O[:, :, None]]
+    sel_kind, sel_pt, sel_ch, xs, fs = [], [], [], [], []
+    logW = np.log(Ws)
+    for kd, P in enumerate(peaks):
+        P = np.where(np.isfinite(P), P, -np.inf)
+        j = np.argmax(P, axis=1).ravel()  # (Ns * channels,)
+        pt_ = np.repeat(np.arange(Ns), P.shape[2])
+        ch_ = np.tile(np.arange(P.shape[2]), Ns)
+        # neighbours: the nearest grid points at distinct frequencies (the grid has duplicates)
+        wj = Ws[pt_, j]
+        jl = np.maximum((Ws[pt_] < wj[:, None] * (1.0 - 1e-9)).sum(axis=1) - 1, 0)
+        jr = np.minimum(F - (Ws[pt_] > wj[:, None] * (1.0 + 1e-9)).sum(axis=1), F - 1)
+        jj = np.stack([jl, j, jr], axis=1)
+        sel_kind.append(np.full(pt_.size, kd))
+        sel_pt.append(pt_)
+        sel_ch.append(ch_)
+        xs.append(logW[pt_[:, None], jj])
+        fs.append(P[pt_[:, None], jj, ch_[:, None]])
+    dk, dpt, dch = np.concatenate(sel_kind), np.concatenate(sel_pt), np.concatenate(sel_ch)
+    xs, fs = np.concatenate(xs), np.concatenate(fs)
+    edge = (xs[:, 0] >= xs[:, 1]) | (xs[:, 1] >= xs[:, 2])  # peak at a grid end: nothing to refine
+    xs[edge], fs[edge] = xs[edge][:, 1:2], fs[edge][:, 1:2]
+    eye_m, eye_n = c_skew * np.eye(m), c_skew * np.eye(n)
+
+    def fpeak(sel: np.ndarray, tt: np.ndarray) -> np.ndarray:
+        SI, SO, _ = loop.responses(s_idx[dpt[sel]], np.exp(tt))
+        kd_, ch_ = dk[sel], dch[sel]
+        res = np.empty(sel.size)
+        r = np.arange(sel.size)
+        for code in range(4):
+            mk = kd_ == code
+            if not mk.any():
+                continue
+            if code == 0:
+                res[mk] = np.abs(SI[r[mk], ch_[mk], ch_[mk]] + c_skew)
+            elif code == 1:
+                res[mk] = np.abs(SO[r[mk], ch_[mk], ch_[mk]] + c_skew)
+            elif code == 2:
+                res[mk] = _mu_upper(SI[mk] + eye_m)
+            else:
+                res[mk] = _mu_upper(SO[mk] + eye_n)
+        return res
+
+    t_pk, v_pk = _peak_refine(fpeak, np.arange(dk.size), xs, fs)
+    # polish the multiloop bound (Osborne is exact only for 2 x 2)
+    for code, q in ((2, m), (3, n)):
+        mk = np.nonzero(dk == code)[0]
+        if q > 2 and mk.size:
+            SI, SO, _ = loop.responses(s_idx[dpt[mk]], np.exp(t_pk[mk]))
+            M = (SI + eye_m) if code == 2 else (SO + eye_n)
+            v_pk[mk] = _mu_polish(M)
+    alpha = 1.0 / v_pk
+    for code, key, nch in ((0, "input_disk_margin", m), (1, "output_disk_margin", n)):
+        mk = dk == code
+        res = np.empty((Ns, nch))
+        res[dpt[mk], dch[mk]] = alpha[mk]
+        out[key][rows] = res
+    out["multiloop_input_disk_margin"][rows] = alpha[dk == 2]
+    out["multiloop_output_disk_margin"][rows] = alpha[dk == 3]
+    return stable.astype(np.int8)
