@@ -28,3 +28,32 @@ def write_config(tmp_path: Path):
         return path
 
     return _write
+
+DESIGN_SECTIONS = """
+[[design]]
+name = "pitch"
+states = ["alpha", "q"]
+inputs = ["elevator"]
+outputs = ["nz"]
+reference_model = { type = "first_order", time_constants = [0.5] }
+[design.weights]
+integral = [10.0]
+state = [0.0, 100.0]
+input = [1.0]
+
+[[design]]
+name = "lateral"
+states = ["beta", "p", "r"]
+inputs = ["aileron", "rudder"]
+outputs = ["p_stab", "beta"]
+reference_model = { type = "first_order", time_constants = [0.5, 1.0] }
+[design.weights]
+integral = [2500.0, 2500.0]
+state = [0.0, 100.0, 100.0]
+input = [1.0, 1.0]
+
+[margins]
+requirements = { gain_margin_db = 6.0, phase_margin_deg = 45.0 }
+[margins.actuators]
+elevator = { type = "first_order", time_constant = 0.0495 }
+"""
