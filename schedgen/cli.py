@@ -89,6 +89,7 @@ Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress output."
 def trim(
     config: Annotated[Path, typer.Argument(help="Configuration file (TOML).")],
     output: Annotated[Path, typer.Option("--output", "-o", help="Schedule file to write (HDF5).")],
+    workers: Workers = None,
     quiet: Quiet = False,
 ) -> None:
     """Trim and linearize the model over the envelope grid and write FILE.h5."""
@@ -97,7 +98,7 @@ def trim(
     try:
         cfg = pipeline.load_config(config)
         t0 = time.perf_counter()
-        env = pipeline.trim_envelope(cfg, progress=_Progress("trim", quiet))
+        env = pipeline.trim_envelope(cfg, progress=_Progress("trim", quiet), workers=workers or pipeline.default_workers())
         pipeline.write_trim(env, output)
     except SchedgenError as exc:
         _fail(exc)
@@ -194,31 +195,54 @@ def margins(
     typer.echo(f"wrote {schedule_file}")
 
 
+Workers = Annotated[
+    Optional[int], typer.Option("--workers", "-j", min=1, help="Worker processes (default: all cores). Results do not depend on it.")
+]
+
+
 @app.command()
 def run(
     config: Annotated[Path, typer.Argument(help="Configuration file (TOML).")],
     output: Annotated[Path, typer.Option("--output", "-o", help="Schedule file to write (HDF5).")],
+    workers: Workers = None,
+    resume: Annotated[bool, typer.Option("--resume", help="Finish an interrupted run of the same config, keeping its finished chunks.")] = False,
+    dask: Annotated[bool, typer.Option("--dask", help="Distribute chunks on a local Dask cluster (pip install 'schedgen[dask]').")] = False,
+    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Distribute chunks on the Dask scheduler at this address.")] = None,
+    chunk_points: Annotated[int, typer.Option("--chunk-points", min=1, help="Grid points per chunk (the unit of parallel and resumable work).")] = 256,
     quiet: Quiet = False,
 ) -> None:
     """The whole pipeline: trim -> linearize -> design -> margins, into one FILE.h5."""
+    from concurrent.futures.process import BrokenProcessPool
+
     from schedgen import pipeline
 
+    n_workers = workers or pipeline.default_workers()
+    partial = pipeline.partial_directory(output)
     try:
         cfg = pipeline.load_config(config)
         t0 = time.perf_counter()
-        result = pipeline.run(cfg, output, progress=_Progress("trim", quiet))
+        result = pipeline.run(cfg, output, progress=_Progress("run", quiet), workers=n_workers, resume=resume,
+                              dask=dask, scheduler=scheduler, chunk_points=chunk_points)
     except SchedgenError as exc:
         _fail(exc)
+    except KeyboardInterrupt:
+        typer.echo(f"\ninterrupted: finished chunks are kept in {partial}; run again with --resume to finish", err=True)
+        raise typer.Exit(130) from None
+    except BrokenProcessPool:
+        typer.echo(f"error: a worker process died; finished chunks are kept in {partial}; run again with --resume", err=True)
+        raise typer.Exit(1) from None
     wall = time.perf_counter() - t0
     timing = {t.stage: t for t in result.timings}
     _trim_summary(result.env, timing["trim"].seconds)
     if result.designs:
         _design_summary(result.designs, timing["design"].seconds)
         _margins_summary(result.env, result.designs, result.margins, cfg.margins, timing["margins"].seconds)
-    typer.echo("stage        time (s)   points   points/s")
+    where = "Dask" if (dask or scheduler) else f"{result.workers} worker(s)"
+    typer.echo(f"chunks: {result.chunks} on {where}" + (f", {result.resumed} resumed from {partial}" if result.resumed else ""))
+    typer.echo("stage              time (s)   points   points/s   (stage times are summed over workers)")
     for t in result.timings:
-        typer.echo(f"{t.stage:<12} {t.seconds:8.3f} {t.points:8d} {t.rate:10.0f}")
-    typer.echo(f"total        {wall:8.3f}")
+        typer.echo(f"{t.stage:<18} {t.seconds:8.3f} {t.points:8d} {t.rate:10.0f}")
+    typer.echo(f"{'total (wall)':<18} {wall:8.3f}")
     typer.echo(f"wrote {output}")
 
 

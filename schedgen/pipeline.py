@@ -11,7 +11,6 @@ Each function here is what one CLI command does, usable from a notebook just the
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -20,14 +19,15 @@ from pathlib import Path
 import numpy as np
 
 from schedgen import schedule
+from schedgen.chunks import CHUNK_POINTS, STAGES, ChunkResult, assemble_envelope, assemble_points, plan_chunks
 from schedgen.config import Config, load_config, parse_analysis, parse_config
 from schedgen.design import CONTROL_LAW, DesignLoop, DesignResult, cut_plant, design_points
-from schedgen.errors import DesignError
+from schedgen.errors import DesignError, SchedgenError
 from schedgen.linearize import linearize
 from schedgen.margins import FIELDS as MARGIN_FIELDS
 from schedgen.margins import MarginResult, MarginsSpec, compute_margins
+from schedgen.parallel import ChunkStore, default_workers, execute
 from schedgen.schedule import EnvelopeData, atomic_new_file, atomic_update, read_envelope, write_envelope
-from schedgen.trim import trim_grid
 
 __all__ = [
     "StageTiming",
@@ -46,6 +46,8 @@ __all__ = [
     "write_linear_models",
     "RunResult",
     "run",
+    "partial_directory",
+    "default_workers",
 ]
 
 Progress = Callable[[int, int], None]
@@ -66,11 +68,17 @@ class StageTiming:
         return self.points / self.seconds if self.seconds > 0 else float("inf")
 
 
-def trim_envelope(config: Config, progress: Progress | None = None, timings: list[StageTiming] | None = None) -> EnvelopeData:
+def trim_envelope(
+    config: Config,
+    progress: Progress | None = None,
+    timings: list[StageTiming] | None = None,
+    workers: int = 1,
+    chunk_points: int = CHUNK_POINTS,
+) -> EnvelopeData:
     """Trim and linearize the model at every grid point of ``config``.
 
-    Parameter axes beyond altitude and airspeed (e.g. the F-16's ``xcg``) are handled by loading
-    the model once per parameter combination.
+    The grid is solved in chunks of whole altitude rows (:mod:`schedgen.chunks`); parameter
+    axes beyond altitude and airspeed (e.g. the F-16's ``xcg``) load the model once per value.
 
     Parameters
     ----------
@@ -78,68 +86,36 @@ def trim_envelope(config: Config, progress: Progress | None = None, timings: lis
     progress : callable, optional
         ``progress(done, total)`` over all grid points.
     timings : list, optional
-        Receives a :class:`StageTiming` for ``trim`` and ``linearize``.
+        Receives a :class:`StageTiming` for ``trim`` and ``linearize`` (summed over chunks).
+    workers : int
+        Local worker processes; the result does not depend on it.
+    chunk_points : int
+        Points per chunk (continuation runs within a chunk).
 
     Returns
     -------
     EnvelopeData
     """
-    alt, spd = config.axes[0].values, config.axes[1].values
-    extra = config.axes[2:]
-    shape = config.shape
-    n_slice = len(alt) * len(spd)
-    total = int(np.prod(shape))
-    model = config.model(**{a.name: float(a.values[0]) for a in extra})
-    nx, nu, ny = model.nx, model.nu, model.ny
-    x = np.full((*shape, nx), np.nan)
-    u = np.full((*shape, nu), np.nan)
-    y = np.full((*shape, ny), np.nan)
-    A = np.full((*shape, nx, nx), np.nan)
-    B = np.full((*shape, nx, nu), np.nan)
-    C = np.full((*shape, ny, nx), np.nan)
-    D = np.full((*shape, ny, nu), np.nan)
-    feasible = np.zeros(shape, np.int8)
-    residual = np.full(shape, np.nan)
-    reason = np.full(shape, "", dtype=object)
-    method = np.full(shape, "", dtype=object)
-    t_trim = t_lin = 0.0
-    done = 0
-    for count, combo in enumerate(itertools.product(*[range(len(a)) for a in extra])):
-        if count:  # the first combination's model is already loaded
-            model = config.model(**{a.name: float(a.values[i]) for a, i in zip(extra, combo)})
-        t0 = time.perf_counter()
-        offset = done
-        res = trim_grid(model, alt, spd, config.condition, config.trim,
-                        progress=(lambda d, n, o=offset: progress(o + d, total)) if progress else None)
-        t1 = time.perf_counter()
-        lin = linearize(model, res.x, res.u)
-        t2 = time.perf_counter()
-        t_trim += t1 - t0
-        t_lin += t2 - t1
-        sel = (slice(None), slice(None), *combo)
-        x[sel] = res.x.reshape(len(alt), len(spd), nx)
-        u[sel] = res.u.reshape(len(alt), len(spd), nu)
-        y[sel] = res.y.reshape(len(alt), len(spd), ny)
-        A[sel] = lin.A.reshape(len(alt), len(spd), nx, nx)
-        B[sel] = lin.B.reshape(len(alt), len(spd), nx, nu)
-        C[sel] = lin.C.reshape(len(alt), len(spd), ny, nx)
-        D[sel] = lin.D.reshape(len(alt), len(spd), ny, nu)
-        feasible[sel] = res.feasible.reshape(len(alt), len(spd))
-        residual[sel] = res.residual.reshape(len(alt), len(spd))
-        reason[sel] = np.array(res.reason, dtype=object).reshape(len(alt), len(spd))
-        method[sel] = np.array(res.method, dtype=object).reshape(len(alt), len(spd))
-        done += n_slice
+    chunks = plan_chunks(config, chunk_points)
+    results, _ = execute(config, chunks, ("trim",), workers=workers, progress=progress)
     if timings is not None:
-        timings.append(StageTiming("trim", t_trim, total))
-        timings.append(StageTiming("linearize", t_lin, int(feasible.sum())))
-    units = dict(model.units)
-    return EnvelopeData(
-        axes=[(a.name, a.values, a.unit) for a in config.axes],
-        states=list(model.states), inputs=list(model.inputs), outputs=list(model.outputs),
-        units=units, long_names={n: model.long_name(n) for n in units},
-        x=x, u=u, y=y, feasible=feasible, reason=reason, residual=residual, method=method,
-        A=A, B=B, C=C, D=D, model=config.model_name, config_text=config.text, config_sha256=config.sha256,
-    )
+        timings.extend(_chunk_timings(results, ("trim", "linearize")))
+    return assemble_envelope(config, results)
+
+
+def _chunk_timings(results: list[ChunkResult], stages: tuple[str, ...]) -> list[StageTiming]:
+    """Per-stage compute time summed over chunks, with the points each stage handled."""
+    out = []
+    for stage in stages:
+        seconds = sum(r.seconds.get(stage, 0.0) for r in results)
+        if stage == "trim":
+            points = sum(len(r.points) for r in results)
+        elif stage == "linearize":
+            points = sum(int(r.env.feasible.sum()) for r in results)
+        else:
+            points = sum(int(d.result.designed.sum()) for r in results for d in r.designs)
+        out.append(StageTiming(stage, seconds, points))
+    return out
 
 
 def write_trim(env: EnvelopeData, path: str | Path) -> Path:
@@ -340,16 +316,34 @@ def write_linear_models(
 
 @dataclass
 class RunResult:
-    """What :func:`run` produced: the envelope, designs, margins and stage timings."""
+    """What :func:`run` produced: the envelope, designs, margins, stage timings and chunk counts."""
 
     env: EnvelopeData
     designs: list[LoopDesign]
     margins: list[MarginResult]
     timings: list[StageTiming]
     path: Path
+    chunks: int = 0
+    resumed: int = 0
+    workers: int = 1
 
 
-def run(config: Config, path: str | Path, progress: Progress | None = None) -> RunResult:
+def partial_directory(path: str | Path) -> Path:
+    """Where :func:`run` keeps finished chunks of ``path`` until the file is written."""
+    path = Path(path)
+    return path.with_name(path.name + ".partial")
+
+
+def run(
+    config: Config,
+    path: str | Path,
+    progress: Progress | None = None,
+    workers: int = 1,
+    resume: bool = False,
+    dask: bool = False,
+    scheduler: str | None = None,
+    chunk_points: int = CHUNK_POINTS,
+) -> RunResult:
     """The whole pipeline: trim -> linearize -> design -> margins, written once, atomically.
 
     Parameters
@@ -358,22 +352,45 @@ def run(config: Config, path: str | Path, progress: Progress | None = None) -> R
     path : str or Path
         Schedule file to write.
     progress : callable, optional
-        ``progress(done, total)`` during the trim.
+        ``progress(done, total)`` over grid points.
+    workers : int
+        Local worker processes (or the local Dask cluster size); results do not depend on it.
+    resume : bool
+        Reuse the chunks an interrupted run of the same config left in ``FILE.h5.partial/``.
+    dask, scheduler : bool, str, optional
+        Distribute the chunks on a local Dask cluster, or on the scheduler at this address.
+    chunk_points : int
+        Grid points per chunk.
 
     Returns
     -------
     RunResult
     """
-    timings: list[StageTiming] = []
-    env = trim_envelope(config, progress=progress, timings=timings)
-    designs = design_envelope(env, config.design, timings=timings)
-    margins = margins_envelope(designs, config.margins, timings=timings) if designs else []
-    t0 = time.perf_counter()
     path = Path(path)
+    if not (path.parent if str(path.parent) else Path(".")).is_dir():
+        raise SchedgenError(f"output: directory '{path.parent}' does not exist")
+    stages = STAGES if config.design else ("trim",)
+    store = ChunkStore(partial_directory(path), f"{config.sha256}:{','.join(stages)}:{chunk_points}")
+    if not resume:
+        store.clear()
+    t_wall = time.perf_counter()
+    chunks = plan_chunks(config, chunk_points)
+    results, resumed = execute(config, chunks, stages, workers=workers, progress=progress, store=store,
+                               dask=dask, scheduler=scheduler)
+    t_compute = time.perf_counter() - t_wall
+    env = assemble_envelope(config, results)
+    pts = [r.points for r in results]
+    n = env.feasible.size
+    designs = [assemble_points([r.designs[k] for r in results], pts, n) for k in range(len(config.design))] if config.design else []
+    margins = [assemble_points([r.margins[k] for r in results], pts, n) for k in range(len(config.design))] if config.design else []
+    timings = _chunk_timings(results, ("trim", "linearize", *(("design", "margins") if designs else ())))
+    timings.append(StageTiming("compute (wall)", t_compute, n))
+    t0 = time.perf_counter()
     with atomic_new_file(path) as f:
         write_envelope(f, env)
         if designs:
             schedule.write_design(f, env, designs, CONTROL_LAW)
             schedule.write_margins(f, env, designs, margins, config.margins, MARGIN_FIELDS)
-    timings.append(StageTiming("write", time.perf_counter() - t0, env.feasible.size))
-    return RunResult(env, designs, margins, timings, path)
+    timings.append(StageTiming("write", time.perf_counter() - t0, n))
+    store.clear()
+    return RunResult(env, designs, margins, timings, path, len(chunks), resumed, workers)

@@ -1,0 +1,197 @@
+"""Chunks of grid points: the unit of parallel, distributed and resumable work.
+
+The grid is cut into chunks of whole altitude rows of one parameter combination, a fixed number
+of points each (independent of how many workers run them). Every stage inside a chunk is serial
+and deterministic, so a run gives bit-identical results with any number of workers, on Dask, or
+resumed after an interruption.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from schedgen.config import Config
+from schedgen.linearize import linearize
+from schedgen.models import Model
+from schedgen.schedule import EnvelopeData
+from schedgen.trim import trim_grid
+
+__all__ = ["CHUNK_POINTS", "STAGES", "Chunk", "ChunkResult", "plan_chunks", "compute_chunk", "assemble_envelope",
+           "assemble_points"]
+
+#: Default number of grid points per chunk: large enough to amortize the batched Newton and the
+#: vectorized margins, small enough to balance two or more workers on a 40 x 40 grid.
+CHUNK_POINTS = 256
+
+#: Stage names a chunk can run, in order.
+STAGES = ("trim", "design", "margins")
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Altitude rows ``rows[0]:rows[1]`` x all airspeeds at one parameter-axis combination.
+
+    Attributes
+    ----------
+    index : int
+        Position in the plan (stable for a given grid and chunk size).
+    combo : tuple of int
+        Index into each parameter axis (empty for an altitude x airspeed grid).
+    rows : tuple of int
+        Half-open altitude index range.
+    """
+
+    index: int
+    combo: tuple[int, ...]
+    rows: tuple[int, int]
+
+    def points(self, shape: tuple[int, ...]) -> np.ndarray:
+        """Flat (C-order) grid indices of the chunk's points, altitude major."""
+        i = np.arange(*self.rows)
+        j = np.arange(shape[1])
+        ii, jj = np.meshgrid(i, j, indexing="ij")
+        idx = (ii.ravel(), jj.ravel(), *[np.full(ii.size, c) for c in self.combo])
+        return np.ravel_multi_index(idx, shape)
+
+
+@dataclass
+class ChunkResult:
+    """Everything computed for one chunk (flat over its points, in :meth:`Chunk.points` order)."""
+
+    chunk: Chunk
+    points: np.ndarray
+    env: EnvelopeData
+    designs: list[Any]
+    margins: list[Any]
+    seconds: dict[str, float]
+    config_sha256: str
+
+
+def plan_chunks(config: Config, chunk_points: int = CHUNK_POINTS) -> list[Chunk]:
+    """Cut the grid of ``config`` into chunks of about ``chunk_points`` points."""
+    n_alt, n_spd = config.shape[0], config.shape[1]
+    rows = max(1, min(n_alt, math.ceil(chunk_points / n_spd)))
+    chunks = []
+    for combo in itertools.product(*[range(len(a)) for a in config.axes[2:]]):
+        for i0 in range(0, n_alt, rows):
+            chunks.append(Chunk(len(chunks), tuple(combo), (i0, min(n_alt, i0 + rows))))
+    return chunks
+
+
+_MODELS: dict[tuple[str, tuple[int, ...]], Model] = {}
+
+
+def _model(config: Config, combo: tuple[int, ...]) -> Model:
+    """The model at a parameter combination, built once per process."""
+    key = (config.sha256, combo)
+    if key not in _MODELS:
+        if len(_MODELS) > 64:
+            _MODELS.clear()
+        _MODELS[key] = config.model(**{a.name: float(a.values[i]) for a, i in zip(config.axes[2:], combo)})
+    return _MODELS[key]
+
+
+def compute_chunk(config: Config, chunk: Chunk, stages: tuple[str, ...] = STAGES) -> ChunkResult:
+    """Run ``stages`` (trim always; then design, margins) on one chunk."""
+    from schedgen.pipeline import design_envelope, margins_envelope  # pipeline imports this module
+
+    seconds: dict[str, float] = {}
+    t0 = time.perf_counter()
+    model = _model(config, chunk.combo)
+    seconds["model"] = time.perf_counter() - t0
+    alt = config.axes[0].values[chunk.rows[0] : chunk.rows[1]]
+    spd = config.axes[1].values
+    t0 = time.perf_counter()
+    res = trim_grid(model, alt, spd, config.condition, config.trim)
+    t1 = time.perf_counter()
+    lin = linearize(model, res.x, res.u)
+    t2 = time.perf_counter()
+    seconds["trim"], seconds["linearize"] = t1 - t0, t2 - t1
+    shape = (len(alt), len(spd))
+    grid = lambda a: a.reshape(*shape, *a.shape[1:])  # noqa: E731
+    env = EnvelopeData(
+        axes=[("altitude", alt, config.axes[0].unit), ("airspeed", spd, config.axes[1].unit)],
+        states=list(model.states), inputs=list(model.inputs), outputs=list(model.outputs),
+        units=dict(model.units), long_names={n: model.long_name(n) for n in model.units},
+        x=grid(res.x), u=grid(res.u), y=grid(res.y), feasible=grid(res.feasible),
+        reason=grid(np.array(res.reason, dtype=object)), residual=grid(res.residual),
+        method=grid(np.array(res.method, dtype=object)), A=grid(lin.A), B=grid(lin.B), C=grid(lin.C), D=grid(lin.D),
+        model=config.model_name, config_text=config.text, config_sha256=config.sha256,
+    )
+    designs: list[Any] = []
+    margins: list[Any] = []
+    if "design" in stages and config.design:
+        t0 = time.perf_counter()
+        designs = design_envelope(env, config.design)
+        seconds["design"] = time.perf_counter() - t0
+        if "margins" in stages:
+            t0 = time.perf_counter()
+            margins = margins_envelope(designs, config.margins)
+            seconds["margins"] = time.perf_counter() - t0
+    return ChunkResult(chunk, chunk.points(config.shape), env, designs, margins, seconds, config.sha256)
+
+
+def _scatter(values: list[np.ndarray], points: list[np.ndarray], n: int) -> np.ndarray:
+    first = values[0]
+    out = np.empty((n, *first.shape[1:]), dtype=first.dtype)
+    if out.dtype.kind == "f":
+        out.fill(np.nan)
+    for v, p in zip(values, points):
+        out[p] = v
+    return out
+
+
+def assemble_envelope(config: Config, results: list[ChunkResult]) -> EnvelopeData:
+    """Put the chunks' trims and linear models back on the whole grid."""
+    shape, n = config.shape, int(np.prod(config.shape))
+    pts = [r.points for r in results]
+    first = results[0].env
+    k = first.feasible.ndim
+
+    def full(name: str) -> np.ndarray:
+        arrays = [getattr(r.env, name) for r in results]
+        flat = [a.reshape(-1, *a.shape[k:]) for a in arrays]
+        out = _scatter(flat, pts, n)
+        return out.reshape(*shape, *out.shape[1:])
+
+    return dataclasses.replace(
+        first,
+        axes=[(a.name, a.values, a.unit) for a in config.axes],
+        **{f: full(f) for f in ("x", "u", "y", "feasible", "reason", "residual", "method", "A", "B", "C", "D")},
+    )
+
+
+def assemble_points(items: list[Any], points: list[np.ndarray], n: int) -> Any:
+    """Scatter per-point dataclasses (DesignResult, LoopDesign, MarginResult) onto ``n`` points.
+
+    Array fields with one row per point are scattered; ``reason`` lists likewise; ``failures``
+    get their point indices mapped to the global grid; labels are taken from the first item.
+    """
+    first = items[0]
+    kwargs: dict[str, Any] = {}
+    for f in dataclasses.fields(first):
+        values = [getattr(it, f.name) for it in items]
+        v0 = values[0]
+        if dataclasses.is_dataclass(v0):
+            kwargs[f.name] = assemble_points(values, points, n)
+        elif isinstance(v0, np.ndarray) and v0.ndim >= 1:
+            kwargs[f.name] = _scatter(values, points, n)
+        elif f.name == "reason":
+            merged = [""] * n
+            for v, p in zip(values, points):
+                for text, k in zip(v, p):
+                    merged[int(k)] = text
+            kwargs[f.name] = merged
+        elif f.name == "failures":
+            fails = [dataclasses.replace(x, point=int(p[x.point])) for v, p in zip(values, points) for x in v]
+            kwargs[f.name] = sorted(fails, key=lambda x: x.point)
+        else:
+            kwargs[f.name] = v0
+    return type(first)(**kwargs)
