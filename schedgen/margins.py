@@ -41,8 +41,9 @@ zeros of the return difference), log-spaced over their magnitude span widened 10
 plus points at and around each pole magnitude, plus a linear grid of spacing ``1 / tau_max`` when
 delays are configured (so the phase of a delay turns by at most 1 rad per step). Every gain and
 phase crossing found on that grid is refined on the exact frequency response (Illinois regula
-falsi in ``log w``) and every disk-margin peak by golden-section search, so a margin does not
-depend on where the grid fell.
+falsi in ``log w``) and every disk-margin peak by a safeguarded parabolic search, so a margin
+does not depend on where the grid fell. Disk-margin suprema approached at ``w -> 0`` (exact DC
+sensitivities from the closed loop) and ``w -> inf`` (``S -> I``) are included.
 
 Closed-loop stability
 ---------------------
@@ -330,7 +331,8 @@ def disk_to_gain_phase(alpha: Any, sigma: float = 0.0) -> tuple[Any, Any, Any]:
         hi = np.where(den > 0, (2.0 + a * (1.0 - sigma)) / den, np.inf)
         cosphi = np.where(np.isinf(hi), lo, (1.0 + lo * hi) / (lo + hi))
         phase = np.degrees(np.arccos(np.clip(cosphi, -1.0, 1.0)))
-    phase = np.where(np.isnan(a), np.nan, phase)
+    nan = np.isnan(a)
+    lo, hi, phase = np.where(nan, np.nan, lo), np.where(nan, np.nan, hi), np.where(nan, np.nan, phase)
     if np.ndim(alpha) == 0:
         return float(lo), float(hi), float(phase)
     return lo, hi, phase
@@ -543,18 +545,24 @@ def _mu_upper(M: np.ndarray) -> np.ndarray:
     return _sigma_max(_scaled(M, _osborne(M)))
 
 
-def _mu_polish(M: np.ndarray, iters: int = 30) -> np.ndarray:
+def _mu_polish(M: np.ndarray, iters: int = 30, x0: np.ndarray | None = None, return_x: bool = False) -> Any:
     """Tighter D-scaled bound: gradient descent on log D from the Osborne scaling.
 
     ``d sigma_max(D M D^-1) / d log d_i = sigma (|u_i|^2 - |v_i|^2)`` for the top singular pair;
     the bound is convex in ``log D`` (Sezginer & Overton 1990). Steps are accepted only when they
-    lower the bound, so the result is never above the Osborne value.
+    lower the bound, so the result is never above the starting value (Osborne's, or the
+    scaling ``x0`` when given: a warm start from a nearby frequency).
     """
     q = M.shape[-1]
     if q <= 2:
-        return _mu_upper(M)
-    x = _osborne(M)
+        return (_mu_upper(M), _osborne(M)) if return_x else _mu_upper(M)
+    x = _osborne(M) if x0 is None else x0.copy()
     best = _sigma_max(_scaled(M, x))
+    if x0 is not None:  # never worse than a fresh Osborne start
+        xo = _osborne(M)
+        vo = _sigma_max(_scaled(M, xo))
+        x = np.where((vo < best)[:, None], xo, x)
+        best = np.minimum(vo, best)
     step = np.full(M.shape[0], 1.0)
     for _ in range(iters):
         U, s, Vh = np.linalg.svd(_scaled(M, x))
@@ -565,7 +573,7 @@ def _mu_polish(M: np.ndarray, iters: int = 30) -> np.ndarray:
         x = np.where(ok[:, None], xn, x)
         best = np.where(ok, val, best)
         step = np.where(ok, step * 1.5, step * 0.3)
-    return best
+    return (best, x) if return_x else best
 
 
 @dataclass
@@ -949,6 +957,22 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     br = np.concatenate(brackets)
     fv = np.concatenate(fvals)
     kind, is_phase, pt, k, ch = br.T
+    # Only the phase crossings nearest to |L| = 1 from each side can set a gain margin: drop the
+    # others (a delay adds one every pi/tau rad/s, all at tiny |L|). The coarse |L| is within a
+    # factor 2 of the crossing's, so keeping everything within a factor 2 of the best is safe.
+    if br.shape[0]:
+        La = np.where(kind == 0, L_coarse[0][pt, k, np.minimum(ch, m - 1)], L_coarse[1][pt, k, ch])
+        Lb = np.where(kind == 0, L_coarse[0][pt, k + 1, np.minimum(ch, m - 1)], L_coarse[1][pt, k + 1, ch])
+        amag = np.sqrt(np.abs(La) * np.abs(Lb))
+        clean = (is_phase == 1) & (La.real < 0) & (Lb.real < 0)
+        key = (kind * Ns + pt) * max(m, n) + ch
+        best_lo = np.full(2 * Ns * max(m, n), 0.0)
+        best_hi = np.full(2 * Ns * max(m, n), np.inf)
+        np.maximum.at(best_lo, key[clean & (amag < 1)], amag[clean & (amag < 1)])
+        np.minimum.at(best_hi, key[clean & (amag >= 1)], amag[clean & (amag >= 1)])
+        keep = ~clean | ((amag < 1) & (amag >= 0.5 * best_lo[key])) | ((amag >= 1) & (amag <= 2.0 * best_hi[key]))
+        br, fv = br[keep], fv[keep]
+        kind, is_phase, pt, k, ch = br.T
     ta, tb = np.log(Ws[pt, k]), np.log(Ws[pt, k + 1])
 
     def fcross(sel: np.ndarray, tt: np.ndarray) -> np.ndarray:
@@ -994,7 +1018,7 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         for name, val in (("gm_lower_db", gl), ("gm_upper_db", gu), ("pm_deg", pm), ("delay_margin_s", dm), ("crossover_rad_s", wc)):
             out[f"{pre}_{name}"][rows] = val
 
-    # ---- disk margins: refine each coarse peak by golden section ----------------------------
+    # ---- disk margins: refine each coarse peak (parabolic search) -----------------------------
     peaks = [np.abs(diag_I + c_skew), np.abs(diag_O + c_skew), mu_I[:, :, None], mu_O[:, :, None]]
     sel_kind, sel_pt, sel_ch, xs, fs = [], [], [], [], []
     logW = np.log(Ws)
@@ -1039,13 +1063,47 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         return res
 
     t_pk, v_pk = _peak_refine(fpeak, np.arange(dk.size), xs, fs)
-    # polish the multiloop bound (Osborne is exact only for 2 x 2)
+    # Osborne is the optimal D only for 2 x 2: for more loops search the peak again on the
+    # optimized bound itself, warm-starting the D-scaling from the previous evaluation
     for code, q in ((2, m), (3, n)):
         mk = np.nonzero(dk == code)[0]
-        if q > 2 and mk.size:
-            SI, SO, _ = loop.responses(s_idx[dpt[mk]], np.exp(t_pk[mk]))
-            M = (SI + eye_m) if code == 2 else (SO + eye_n)
-            v_pk[mk] = _mu_polish(M)
+        if q <= 2 or not mk.size:
+            continue
+        pts = s_idx[dpt[mk]]
+
+        def mat(sel: np.ndarray, tt: np.ndarray) -> np.ndarray:
+            SI, SO, _ = loop.responses(pts[sel], np.exp(tt))
+            return (SI + eye_m) if code == 2 else (SO + eye_n)
+
+        v0, X = _mu_polish(mat(np.arange(mk.size), t_pk[mk]), return_x=True)
+
+        def fopt(sel: np.ndarray, tt: np.ndarray) -> np.ndarray:
+            val, X[sel] = _mu_polish(mat(sel, tt), iters=4, x0=X[sel], return_x=True)
+            return val
+
+        h = np.maximum(0.25 * (xs[mk, 2] - xs[mk, 0]), 1e-6)
+        tc, fc = t_pk[mk].copy(), v0
+        allsel = np.arange(mk.size)
+        fl, fr = fopt(allsel, tc - h), fopt(allsel, tc + h)
+        for _ in range(6):  # walk uphill until the middle of (tc - h, tc, tc + h) is the largest
+            go_l, go_r = fl > fc, (fr > fc) & ~(fl > fc)
+            if not (go_l | go_r).any():
+                break
+            tc = np.where(go_l, tc - h, np.where(go_r, tc + h, tc))
+            fr, fc, fl = (np.where(go_l, fc, np.where(go_r, fopt(allsel, tc + h), fr)),
+                          np.where(go_l, fl, np.where(go_r, fr, fc)),
+                          np.where(go_l, fopt(allsel, tc - h), np.where(go_r, fc, fl)))
+        trip_x = np.stack([tc - h, tc, tc + h], axis=1)
+        trip_f = np.stack([fl, fc, fr], axis=1)
+        t2, v2 = _peak_refine(fopt, allsel, trip_x, trip_f, iters=8)
+        v_pk[mk] = np.maximum(v2, np.maximum(fl, fr))
+    # the supremum may be approached at w -> 0 (exact DC sensitivities) or w -> inf (S -> I,
+    # since the plant is strictly proper), where no grid refinement can reach
+    ends = [np.abs(s0[0] + c_skew).ravel(), np.abs(s0[1] + c_skew).ravel(),
+            _mu_polish(SI0 + eye_m), _mu_polish(SO0 + eye_n)]
+    for code in range(4):
+        mk = dk == code
+        v_pk[mk] = np.maximum(np.maximum(v_pk[mk], ends[code]), abs(1.0 + c_skew))
     alpha = 1.0 / v_pk
     for code, key, nch in ((0, "input_disk_margin", m), (1, "output_disk_margin", n)):
         mk = dk == code

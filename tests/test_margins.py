@@ -1,0 +1,401 @@
+"""Tests of schedgen.margins against independent oracles.
+
+Oracles: python-control (``stability_margins``, ``disk_margins``) on loops built independently with
+state-space interconnections; the published disk-margin conversions (MATLAB ``dm2gm``); the LQR
+guarantee; direct numpy evaluation of the loop with delays; brute-force mu for 2 x 2 blocks.
+"""
+
+from __future__ import annotations
+
+import types
+import warnings
+
+import control as ct
+import numpy as np
+import pytest
+import scipy.linalg as sla
+from hypothesis import given, settings, strategies as st
+
+from schedgen.errors import ConfigError
+from schedgen.margins import (
+    FIELDS,
+    Dynamics,
+    MarginsSpec,
+    Requirements,
+    compute_margins,
+    disk_to_gain_phase,
+    gain_margin_to_disk,
+    parse_margins,
+)
+
+INPUTS = ["u0", "u1"]
+STATES = ["x0", "x1", "x2"]
+
+
+def lqr_pi(A, B, C, D=None, q=1.0, r=(1.0, 2.0)):
+    """Model-following-free LQR PI gains (servomechanism) from scipy's CARE."""
+    n, m = B.shape
+    p = C.shape[0]
+    D = np.zeros((p, m)) if D is None else D
+    At = np.block([[A, np.zeros((n, p))], [C, np.zeros((p, p))]])
+    Bt = np.vstack([B, D])
+    R = np.diag(r[:m])
+    P = sla.solve_continuous_are(At, Bt, q * np.eye(n + p), R)
+    K = np.linalg.solve(R, Bt.T @ P)
+    return K[:, n:], K[:, :n]
+
+
+@pytest.fixture(scope="module")
+def plant():
+    rng = np.random.default_rng(1)
+    A = rng.normal(size=(3, 3))
+    B = rng.normal(size=(3, 2))
+    C = rng.normal(size=(2, 3))
+    KI, KPx = lqr_pi(A, B, C)
+    return A, B, C, np.zeros((2, 2)), KI, KPx
+
+
+def run(plant, spec=None, **kw):
+    A, B, C, D, KI, KPx = plant
+    return compute_margins(A[None], B[None], C[None], D[None], KI[None], KPx[None], INPUTS, STATES, spec, **kw)
+
+
+def ct_loops(plant, lag=None):
+    """Loop transfer matrices at the input and the output, built with python-control."""
+    A, B, C, D, KI, KPx = plant
+    n, m = B.shape
+    P = ct.ss(A, B, np.eye(n), 0)
+    K = ct.ss(-D @ KI, C - D @ KPx, -KI, -KPx)  # x_m -> u_c
+    act = ct.ss([], [], [], np.eye(m))
+    if lag is not None:  # first-order lag on input 0
+        act = ct.append(ct.ss([[-1.0 / lag]], [[1.0 / lag]], [[1.0]], 0), ct.ss([], [], [], [[1.0]]))
+    return -(K * P * act), -(P * act * K)
+
+
+def loop_at_a_time(L, i):
+    """SISO loop of channel i with the other channels closed (python-control feedback)."""
+    q = L.ninputs
+    E = np.eye(q)
+    E[i, i] = 0.0
+    return ct.feedback(L, ct.ss([], [], [], E))[i, i]
+
+
+def ct_margins(Li):
+    gm, pm, _, wpc, wgc, _ = ct.stability_margins(Li, returnall=True)
+    # python-control lists k -> 0 at w = 0 (integrators) and spurious crossings where |L| is at
+    # rounding level (k > 1e8, i.e. 160 dB); neither is a gain margin
+    gm = np.atleast_1d(gm)
+    gm = gm[(gm > 1e-8) & (gm < 1e8)]
+    lower = 20 * np.log10(gm[gm < 1].max()) if (gm < 1).any() else -np.inf
+    upper = 20 * np.log10(gm[gm > 1].min()) if (gm > 1).any() else np.inf
+    pm, wgc = np.atleast_1d(pm), np.atleast_1d(wgc)
+    j = np.argmin(np.abs(pm))
+    delay = np.min(np.radians(pm % 360) / wgc)  # delay margin: the most critical crossover
+    return lower, upper, pm[j], wgc[j], delay
+
+
+# ---------------------------------------------------------------------------------------------
+# Disk-margin conversions: MATLAB dm2gm documentation values (4-5 digits published)
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "alpha, sigma, lo, hi, pm",
+    [
+        (0.5, 0.0, 0.6, 1.6667, 28.0725),
+        (0.75, 0.0, 0.4545, 2.2, 41.11),
+        (0.6, 0.75, 0.6066, 2.2632, 34.2267),
+        (0.75, -0.5, 0.3684, 1.9231, 41.7908),
+    ],
+)
+def test_disk_to_gain_phase_published(alpha, sigma, lo, hi, pm):
+    g_lo, g_hi, phase = disk_to_gain_phase(alpha, sigma)
+    # tolerance: half a unit in the last published digit
+    assert g_lo == pytest.approx(lo, abs=5e-5)
+    assert g_hi == pytest.approx(hi, abs=5e-5)
+    assert phase == pytest.approx(pm, abs=5e-3 if pm == 41.11 else 5e-5)
+
+
+def test_gain_margin_to_disk():
+    assert gain_margin_to_disk(6.0) == pytest.approx(0.6646, abs=5e-5)  # published, 4 digits
+    alpha = np.array([0.1, 0.6646, 1.5])
+    _, hi, _ = disk_to_gain_phase(alpha, 0.0)
+    np.testing.assert_allclose(gain_margin_to_disk(20 * np.log10(hi)), alpha, rtol=1e-12)  # exact inverse
+
+
+# ---------------------------------------------------------------------------------------------
+# Agreement with python-control
+# ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("lag", [None, 0.05])
+def test_against_python_control(plant, lag):
+    spec = MarginsSpec(actuators={"u0": Dynamics("first_order", time_constant=lag)}) if lag else None
+    res = run(plant, spec)
+    assert res.stable[0] == 1
+    L_in, L_out = ct_loops(plant, lag)
+    w = np.logspace(-5, 3, 40001)  # down to ~DC: some disk-margin suprema sit at w -> 0
+    for pre, L, q in (("input", L_in, 2), ("output", L_out, 3)):
+        for i in range(q):
+            Li = loop_at_a_time(L, i)
+            lower, upper, pm, wgc, delay = ct_margins(Li)
+            # python-control finds crossings from polynomial roots: agreement to ~1e-8 relative
+            assert getattr(res, f"{pre}_gm_lower_db")[0, i] == pytest.approx(lower, rel=1e-6, abs=1e-6)
+            assert getattr(res, f"{pre}_gm_upper_db")[0, i] == pytest.approx(upper, rel=1e-6, abs=1e-6)
+            assert getattr(res, f"{pre}_pm_deg")[0, i] == pytest.approx(pm, rel=1e-6)
+            assert getattr(res, f"{pre}_crossover_rad_s")[0, i] == pytest.approx(wgc, rel=1e-6)
+            assert getattr(res, f"{pre}_delay_margin_s")[0, i] == pytest.approx(delay, rel=1e-6)
+            # disk_margins samples the given grid (5000 points per decade): the peak is flat to
+            # second order, so the sampled minimum is within ~1e-6 of the true one
+            dm, dgm, dpm = ct.disk_margins(Li, w)
+            assert getattr(res, f"{pre}_disk_margin")[0, i] == pytest.approx(dm, rel=1e-5)
+            assert getattr(res, f"{pre}_disk_gm_db")[0, i] == pytest.approx(dgm, rel=1e-5)
+            assert getattr(res, f"{pre}_disk_pm_deg")[0, i] == pytest.approx(dpm, rel=1e-5)
+
+
+def test_multiloop_input_matches_brute_force_mu(plant):
+    """For 2 x 2 complex diagonal structure mu(M) = max_theta rho(M diag(1, e^{j theta}))."""
+    res = run(plant)
+    L_in, _ = ct_loops(plant)
+    S = ct.feedback(ct.ss([], [], [], np.eye(2)), L_in)
+    w = np.logspace(-2, 2, 4001)
+    M = np.moveaxis(S(1j * w), -1, 0) - 0.5 * np.eye(2)
+    theta = np.linspace(0, 2 * np.pi, 721)
+    Q = np.exp(1j * theta)
+    # eigenvalues of M diag(1, q): rho via the 2 x 2 characteristic polynomial
+    tr = M[:, None, 0, 0] + M[:, None, 1, 1] * Q
+    det = (M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0])[:, None] * Q
+    disc = np.sqrt(tr**2 - 4 * det)
+    rho = np.maximum(np.abs(tr + disc), np.abs(tr - disc)) / 2
+    mu = rho.max()
+    alpha = res.multiloop_input_disk_margin[0]
+    # the bound is >= mu; the brute force is sampled (0.5 deg, 1000/decade), so it may sit
+    # slightly below the true peak
+    assert 1 / alpha >= mu * (1 - 1e-9)
+    assert 1 / alpha == pytest.approx(mu, rel=2e-4)
+    # all loops at once can never beat one loop at a time
+    assert alpha <= res.input_disk_margin[0].min() * (1 + 1e-12)
+
+
+def test_multiloop_output_bounds(plant):
+    """3 x 3: mu >= max_i |M_ii|, and the peak equals a scipy-optimized D-scaled bound."""
+    from scipy.optimize import minimize
+
+    res = run(plant)
+    _, L_out = ct_loops(plant)
+    S = ct.feedback(ct.ss([], [], [], np.eye(3)), L_out)
+    w = np.logspace(-2, 2, 300)
+    M = np.moveaxis(S(1j * w), -1, 0) - 0.5 * np.eye(3)
+
+    def bound(Mk):
+        f = lambda x: np.linalg.norm(np.diag(np.exp(np.r_[0, x])) @ Mk @ np.diag(np.exp(-np.r_[0, x])), 2)
+        return minimize(f, np.zeros(2), method="Nelder-Mead", options={"xatol": 1e-8, "fatol": 1e-12}).fun
+
+    peak_opt = max(bound(Mk) for Mk in M)
+    ours = 1 / res.multiloop_output_disk_margin[0]
+    assert ours >= np.abs(np.diagonal(M, axis1=1, axis2=2)).max()
+    # the 300-point test grid samples the peak, so it may sit below it by ~1e-3
+    assert ours >= peak_opt * (1 - 1e-6)
+    assert ours == pytest.approx(peak_opt, rel=3e-3)
+
+
+# ---------------------------------------------------------------------------------------------
+# The LQR guarantee
+# ---------------------------------------------------------------------------------------------
+
+
+@settings(max_examples=25, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(2, 4), m=st.integers(1, 2))
+def test_lqr_guarantee(seed, n, m):
+    """Ideal actuators, diagonal R, D_p = 0: PM >= 60 deg, GM in (-6 dB, +inf) at each input."""
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, n))
+    B = rng.normal(size=(n, m))
+    C = rng.normal(size=(m, n))
+    r = tuple(10.0 ** rng.uniform(-1, 1, size=m))
+    try:
+        KI, KPx = lqr_pi(A, B, C, q=10.0 ** rng.uniform(-1, 1), r=r)
+    except (np.linalg.LinAlgError, ValueError):
+        return  # (nearly) unstabilizable draw: no design to test
+    res = compute_margins(A[None], B[None], C[None], np.zeros((1, m, m)), KI[None], KPx[None],
+                          [f"u{i}" for i in range(m)], [f"x{i}" for i in range(n)])
+    assert res.stable[0] == 1
+    # the guarantee is exact; 1e-6 allows for the CARE solution's rounding
+    assert (np.abs(res.input_pm_deg[0]) >= 60.0 - 1e-6).all()
+    assert (res.input_gm_lower_db[0] <= -20 * np.log10(2) + 1e-6).all()
+    assert np.isinf(res.input_gm_upper_db[0]).all()
+
+
+# ---------------------------------------------------------------------------------------------
+# Delays and lags against direct evaluation
+# ---------------------------------------------------------------------------------------------
+
+
+def numpy_loop(plant, w, i, lag=None, tau=0.0):
+    """Loop-at-a-time L_i(jw) at input i by the Schur complement, evaluated directly."""
+    A, B, C, D, KI, KPx = plant
+    n, m = B.shape
+    s = 1j * w
+    P = np.linalg.solve(s * np.eye(n) - A, B)
+    act = np.ones(m, complex)
+    if lag is not None:
+        act[0] = 1 / (1 + lag * s)
+    act[0] *= np.exp(-s * tau)
+    K = -KI @ C / s - KPx  # D_p = 0
+    L = -K @ P @ np.diag(act)
+    r = [k for k in range(m) if k != i]
+    return L[i, i] - L[i, r] @ np.linalg.solve(np.eye(m - 1) + L[np.ix_(r, r)], L[r, i])
+
+
+def test_delay_lowers_phase_margin_by_w_tau(plant):
+    tau = 0.05
+    base = run(plant)
+    res = run(plant, MarginsSpec(delays={"u0": tau}))
+    # a delay in the broken channel only rotates L_0: same crossover, PM lower by w_c tau
+    wc = base.input_crossover_rad_s[0, 0]
+    assert res.input_crossover_rad_s[0, 0] == pytest.approx(wc, rel=1e-9)
+    assert res.input_pm_deg[0, 0] == pytest.approx(base.input_pm_deg[0, 0] - np.degrees(wc * tau), rel=1e-9)
+    assert res.input_delay_margin_s[0, 0] == pytest.approx(base.input_delay_margin_s[0, 0] - tau, rel=1e-9)
+    # direct evaluation of the delayed loop at the reported crossover
+    L = numpy_loop(plant, res.input_crossover_rad_s[0, 0], 0, tau=tau)
+    assert abs(L) == pytest.approx(1.0, abs=1e-9)
+    assert np.degrees(np.angle(-L)) == pytest.approx(res.input_pm_deg[0, 0], abs=1e-7)
+
+
+def test_lag_and_delay_against_direct_evaluation(plant):
+    lag, tau = 0.05, 0.02
+    base = run(plant)
+    res = run(plant, MarginsSpec(actuators={"u0": Dynamics("first_order", time_constant=lag)}, delays={"u0": tau}))
+    for i in range(2):
+        wc = res.input_crossover_rad_s[0, i]
+        L = numpy_loop(plant, wc, i, lag=lag, tau=tau)
+        assert abs(L) == pytest.approx(1.0, abs=1e-9)  # it is a crossover of the true loop
+        assert np.degrees(np.angle(-L)) == pytest.approx(res.input_pm_deg[0, i], abs=1e-7)
+    assert res.input_pm_deg[0, 0] < base.input_pm_deg[0, 0]
+    # the lag's and delay's phase at the new crossover: the loop without them there has that much more
+    wc = res.input_crossover_rad_s[0, 0]
+    L0 = numpy_loop(plant, wc, 0)
+    extra = np.degrees(np.arctan(wc * lag) + wc * tau)
+    assert np.degrees(np.angle(-L0)) - res.input_pm_deg[0, 0] == pytest.approx(extra, abs=1e-7)
+
+
+def test_delay_beyond_delay_margin_is_unstable(plant):
+    dm = run(plant).input_delay_margin_s[0, 0]
+    ok = run(plant, MarginsSpec(delays={"u0": 0.95 * dm}))
+    bad = run(plant, MarginsSpec(delays={"u0": 1.05 * dm}))
+    assert ok.stable[0] == 1 and ok.input_delay_margin_s[0, 0] == pytest.approx(0.05 * dm, rel=1e-7)
+    assert bad.stable[0] == 0 and bad.meets_requirements[0] == 0
+    assert bad.input_pm_deg[0, 0] == 0.0 and bad.multiloop_input_disk_margin[0] == 0.0
+    assert bad.failures[0].break_point == "closed_loop"
+
+
+# ---------------------------------------------------------------------------------------------
+# Grid independence, NaN rows, instability, requirements
+# ---------------------------------------------------------------------------------------------
+
+
+def test_grid_independence(plant):
+    spec = MarginsSpec(actuators={"u1": Dynamics("second_order", natural_frequency=20.0, damping=0.3)}, delays={"u0": 0.01})
+    results = [run(plant, spec, n_frequencies=nf) for nf in (60, 200, 800)]
+    for name in FIELDS:
+        ref = getattr(results[-1], name)
+        for r in results[:-1]:
+            # refined crossings (1e-11 in log w) and peaks: far below any engineering digit
+            np.testing.assert_allclose(getattr(r, name), ref, rtol=1e-8, atol=1e-10, err_msg=name)
+
+
+def test_nan_rows_and_batch(plant):
+    A, B, C, D, KI, KPx = (np.repeat(x[None], 3, axis=0) for x in plant)
+    A[1, 0, 0] = np.nan
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = compute_margins(A, B, C, D, KI, KPx, INPUTS, STATES)
+    for name in FIELDS:
+        v = getattr(res, name)
+        if name in ("stable", "meets_requirements"):
+            assert v.dtype == np.int8 and v[1] == 0
+        else:
+            assert np.isnan(v[1]).all(), name
+            np.testing.assert_array_equal(v[0], v[2])
+    single = run(plant)
+    np.testing.assert_allclose(res.input_pm_deg[0], single.input_pm_deg[0], rtol=1e-12)
+    assert all(f.point != 1 for f in res.failures)
+
+
+def test_unstable_closed_loop_gives_zero_margins(plant):
+    A, B, C, D, KI, KPx = plant
+    res = run((A, B, C, D, -KI, -KPx))
+    assert res.stable[0] == 0 and res.meets_requirements[0] == 0
+    assert (res.input_gm_upper_db == 0).all() and (res.output_pm_deg == 0).all()
+    assert (res.input_disk_margin == 0).all() and np.isnan(res.input_crossover_rad_s).all()
+    assert str(res.failures[0]) == "point 0: closed loop unstable"
+
+
+def test_requirements_and_failures(plant):
+    dm = run(plant).input_delay_margin_s[0, 0]
+    res = run(plant, MarginsSpec(delays={"u0": 0.8 * dm}))
+    assert res.stable[0] == 1 and res.meets_requirements[0] == 0
+    fail = [f for f in res.failures if f.break_point == "input" and f.channel == "u0" and f.quantity == "pm_deg"]
+    assert fail and fail[0].value == pytest.approx(res.input_pm_deg[0, 0])
+    assert "phase margin" in str(fail[0]) and "short by" in str(fail[0])
+    lenient = run(plant, MarginsSpec(requirements=Requirements(0.0, 0.0)))
+    assert lenient.meets_requirements[0] == 1 and lenient.failures == []
+
+
+# ---------------------------------------------------------------------------------------------
+# Configuration
+# ---------------------------------------------------------------------------------------------
+
+MODEL = types.SimpleNamespace(inputs=["elevator", "aileron"], states=["alpha", "q"])
+
+
+def test_parse_full_section():
+    spec = parse_margins(
+        {
+            "requirements": {"gain_margin_db": 4.5, "phase_margin_deg": 30.0},
+            "disk_skew": 0.25,
+            "actuators": {
+                "elevator": {"type": "first_order", "time_constant": 0.0495},
+                "aileron": {"type": "second_order", "natural_frequency": 69.1, "damping": 0.707},
+            },
+            "delays": {"elevator": 0.01},
+            "sensors": {"q": {"type": "first_order", "time_constant": 0.01}},
+            "sensor_delays": {"alpha": 0.02},
+        },
+        MODEL,
+    )
+    assert spec.requirements.gain_margin_db == 4.5 and spec.disk_skew == 0.25
+    assert spec.actuators["aileron"].coefficients() == pytest.approx((69.1**2, 2 * 0.707 * 69.1, 1.0))
+    assert spec.delays == {"elevator": 0.01} and spec.sensor_delays == {"alpha": 0.02}
+    assert parse_margins(None, MODEL) == MarginsSpec()
+
+
+@pytest.mark.parametrize(
+    "raw, match",
+    [
+        ({"bogus": 1}, r"margins\.bogus: unknown key"),
+        ({"requirements": {"gm": 6}}, r"margins\.requirements\.gm: unknown key"),
+        ({"requirements": {"phase_margin_deg": 200}}, r"phase_margin_deg: got 200"),
+        ({"disk_skew": 2.0}, r"margins\.disk_skew: got 2\.0, expected a number in \[-1, 1\]"),
+        ({"actuators": {"rudder": {"type": "first_order", "time_constant": 0.1}}},
+         r"margins\.actuators\.rudder: unknown input 'rudder'; expected one of \['elevator', 'aileron'\]"),
+        ({"actuators": {"elevator": {"type": "first_order", "time_constant": 0.0}}},
+         r"margins\.actuators\.elevator\.time_constant: got 0\.0, expected a number > 0"),
+        ({"actuators": {"elevator": {"type": "first_order"}}}, r"elevator\.time_constant: missing"),
+        ({"actuators": {"elevator": {"type": "third_order"}}}, r"elevator\.type: got 'third_order', expected one of"),
+        ({"actuators": {"elevator": {"time_constant": 0.1}}}, r"elevator\.type: missing"),
+        ({"actuators": {"aileron": {"type": "second_order", "natural_frequency": 69.1, "damping": 0.0}}},
+         r"margins\.actuators\.aileron\.damping: got 0\.0, expected a number > 0"),
+        ({"actuators": {"aileron": {"type": "second_order", "natural_frequency": 69.1, "damping": 0.7, "tau": 1}}},
+         r"margins\.actuators\.aileron\.tau: unknown key"),
+        ({"delays": {"elevator": -0.01}}, r"margins\.delays\.elevator: got -0\.01, expected a number >= 0"),
+        ({"delays": {"flap": 0.01}}, r"margins\.delays\.flap: unknown input"),
+        ({"sensors": {"theta": {"type": "first_order", "time_constant": 0.1}}},
+         r"margins\.sensors\.theta: unknown state 'theta'; expected one of \['alpha', 'q'\]"),
+        ({"sensor_delays": {"q": "fast"}}, r"margins\.sensor_delays\.q: got 'fast', expected a finite number"),
+        ({"actuators": 3}, r"margins\.actuators: got 3, expected a table"),
+    ],
+)
+def test_config_errors(raw, match):
+    with pytest.raises(ConfigError, match=match):
+        parse_margins(raw, MODEL)
