@@ -662,6 +662,41 @@ def _kron_solve(A1: np.ndarray, A2: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     return np.linalg.solve(K, rhs.reshape(N, n1 * n2, 1)).reshape(N, n1, n2)
 
 
+def _care(A: np.ndarray, B: np.ndarray, G: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Stabilizing solution of the CARE ``A'P + PA + Q - P G P = 0`` (``G = B R^-1 B'``), (30.25).
+
+    The stable invariant subspace of the Hamiltonian by an ordered real Schur form (Laub's
+    method), polished by one Newton-Kleinman step (a Lyapunov solve, which squares the error):
+    several times faster than :func:`scipy.linalg.solve_continuous_are` on these small systems.
+    Where the answer's relative residual is not at round-off level (badly scaled or nearly
+    uncontrollable problems), scipy's balanced symplectic solver decides.
+    """
+    n = A.shape[0]
+    H = np.block([[A, -G], [-Q, -A.T]])
+
+    def residual(P: np.ndarray) -> tuple[np.ndarray, float]:
+        lyap = A.T @ P + P @ A
+        quad = P @ G @ P
+        scale = max(1.0, np.linalg.norm(Q) + np.linalg.norm(lyap) + np.linalg.norm(quad))
+        res = lyap + Q - quad
+        return res, float(np.linalg.norm(res)) / scale
+
+    try:
+        _, Z, sdim = scipy.linalg.schur(H, output="real", sort="lhp")
+        if sdim == n:
+            P = np.linalg.solve(Z[:n, :n].T, Z[n:, :n].T).T
+            P = 0.5 * (P + P.T)
+            res, _ = residual(P)
+            # Newton-Kleinman: (A - G P)' X + X (A - G P) = -res(P)
+            X = scipy.linalg.solve_continuous_lyapunov((A - G @ P).T, -res)
+            P = P + 0.5 * (X + X.T)
+            if np.isfinite(P).all() and residual(P)[1] <= 1e-13:
+                return P
+    except (np.linalg.LinAlgError, ValueError):
+        pass
+    return scipy.linalg.solve_continuous_are(A, B, Q, R)
+
+
 def design_points(
     A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarray, loop: DesignLoop
 ) -> DesignResult:
@@ -744,9 +779,10 @@ def design_points(
     R = np.asarray(loop.R)
     P11 = np.zeros((N, n_s, n_s))  # zeros (not NaN) where undesigned keep batched linalg finite
     servo_labels = [f"e_{y}" for y in loop.outputs] + list(loop.states)
+    G_s = Bt_s @ np.linalg.solve(R, Bt_s.transpose(0, 2, 1))
     for i in np.flatnonzero(ok):
         try:
-            P11[i] = scipy.linalg.solve_continuous_are(At_s[i], Bt_s[i], Q_s, R)
+            P11[i] = _care(At_s[i], Bt_s[i], G_s[i], Q_s, R)
         except (np.linalg.LinAlgError, ValueError) as exc:
             ok[i] = False
             reason[i] = f"Riccati equation (30.25) has no stabilizing solution ({exc})" + _care_hint(At_s[i], Q_s, servo_labels)

@@ -19,6 +19,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
+from threadpoolctl import threadpool_limits
+
 from schedgen.chunks import STAGES, Chunk, ChunkResult, compute_chunk
 from schedgen.config import Config, parse_config
 from schedgen.errors import SchedgenError
@@ -102,7 +104,8 @@ def _task(config_text: str, base_dir: str, chunk: Chunk, stages: tuple[str, ...]
     if key not in _CONFIGS:
         _CONFIGS.clear()
         _CONFIGS[key] = parse_config(config_text, Path(base_dir))
-    return compute_chunk(_CONFIGS[key], chunk, stages)
+    with threadpool_limits(limits=1, user_api="blas"):
+        return compute_chunk(_CONFIGS[key], chunk, stages)
 
 
 @contextlib.contextmanager
@@ -201,6 +204,8 @@ def execute(
                     fut.cancel()
                 raise
     else:
-        for c in todo:
-            finish(compute_chunk(config, c, stages))
+        # The per-point matrices are tiny: BLAS threads only contend (10x slower on 2 cores).
+        with threadpool_limits(limits=1, user_api="blas"):
+            for c in todo:
+                finish(compute_chunk(config, c, stages))
     return [results[c.index] for c in chunks], resumed
