@@ -227,8 +227,9 @@ class _TrimNLP:
 
     def __init__(self, model: Model, fn: ca.Function) -> None:
         tf = model.trim
-        z = ca.MX.sym("z", len(tf.free))
-        c = ca.MX.sym("c", len(CONDITION))
+        # SX (not MX): IPOPT's derivative evaluations then run on one flat expression graph.
+        z = ca.SX.sym("z", len(tf.free))
+        c = ca.SX.sym("c", len(CONDITION))
         r = fn(z, c)[0]
         opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 60, "ipopt.tol": 1e-10}
         self.solver = ca.nlpsol("trim_nlp", "ipopt", {"x": z, "p": c, "f": 0.5 * ca.sumsqr(r)}, opts)
