@@ -11,8 +11,7 @@ where ``x_m`` are the measured plant states (the plant states through optional s
 and delays) and ``u_c`` the commanded inputs, which reach the plant through optional actuator
 dynamics and delays. Actuators, sensors and delays enter here only: the design did not see them.
 
-Everything is batched over the ``N`` grid points and vectorized over frequencies; only numpy and
-scipy-free linear algebra are used.
+Everything is batched over the ``N`` grid points and vectorized over frequencies (pure numpy).
 
 Conventions
 -----------
@@ -1095,8 +1094,9 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
                           np.where(go_l, fopt(allsel, tc - h), np.where(go_r, fc, fl)))
         trip_x = np.stack([tc - h, tc, tc + h], axis=1)
         trip_f = np.stack([fl, fc, fr], axis=1)
-        t2, v2 = _peak_refine(fopt, allsel, trip_x, trip_f, iters=8)
-        v_pk[mk] = np.maximum(v2, np.maximum(fl, fr))
+        t2, _ = _peak_refine(fopt, allsel, trip_x, trip_f, iters=8)
+        # converge the D-scaling fully at the peak (the search used a few warm-started steps)
+        v_pk[mk] = _mu_polish(mat(allsel, t2), iters=40, x0=X)
     # the supremum may be approached at w -> 0 (exact DC sensitivities) or w -> inf (S -> I,
     # since the plant is strictly proper), where no grid refinement can reach
     ends = [np.abs(s0[0] + c_skew).ravel(), np.abs(s0[1] + c_skew).ravel(),
