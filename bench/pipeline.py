@@ -1,0 +1,81 @@
+"""Time every pipeline stage on F-16 grids of about 100, 1,600 and 10,000 points.
+
+Usage::
+
+    python bench/pipeline.py                  # 10x10, 40x40, 100x100 grids, all cores
+    python bench/pipeline.py --sizes 10 40 --workers 1
+
+Each grid runs in a fresh subprocess (so peak memory is per run: the parent's and its worker
+processes' maximum resident set sizes). Printed per stage: compute seconds summed over workers
+and points per second; then the wall time of the whole `pipeline.run` (chunking, workers,
+assembling and writing the file) and the peak memory. The design loops and margins settings are
+those of configs/f16.toml; only the grid changes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def one(n: int, workers: int) -> dict:
+    """Run the pipeline once on an n x n grid; return the timings."""
+    from schedgen import pipeline
+
+    text = (ROOT / "configs" / "f16.toml").read_text()
+    text = re.sub(r"altitude = \{[^}]*\}", f"altitude = {{ start = 0.0, stop = 40000.0, num = {n} }}", text)
+    text = re.sub(r"airspeed = \{[^}]*\}", f"airspeed = {{ start = 150.0, stop = 900.0, num = {n} }}", text)
+    cfg = pipeline.parse_config(text)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        result = pipeline.run(cfg, Path(tmp) / "bench.h5", workers=workers)
+        wall = time.perf_counter() - t0
+    own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    return {
+        "points": n * n,
+        "feasible": int(result.env.feasible.sum()),
+        "wall": wall,
+        "stages": [(t.stage, t.seconds, t.points) for t in result.timings],
+        "peak_mb": max(own, kids) / 1024,
+        "workers": workers,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--sizes", type=int, nargs="+", default=[10, 40, 100], help="grid sizes n (n x n points)")
+    parser.add_argument("--workers", type=int, default=0, help="worker processes (0: all cores)")
+    parser.add_argument("--one", type=int, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    workers = args.workers or len(os.sched_getaffinity(0))
+    if args.one:
+        print(json.dumps(one(args.one, workers)))
+        return
+    print(f"machine: {os.cpu_count()} CPUs, {platform.platform()}, python {platform.python_version()}; workers {workers}")
+    for n in args.sizes:
+        out = subprocess.run([sys.executable, __file__, "--one", str(n), "--workers", str(workers)],
+                             capture_output=True, text=True, check=True)
+        r = json.loads(out.stdout.strip().splitlines()[-1])
+        print(f"\nF-16 grid {n} x {n} = {r['points']} points ({r['feasible']} feasible)")
+        print(f"  {'stage':<16} {'seconds':>9} {'points':>8} {'points/s':>10}")
+        for stage, seconds, points in r["stages"]:
+            rate = points / seconds if seconds > 0 else float("inf")
+            print(f"  {stage:<16} {seconds:9.3f} {points:8d} {rate:10.0f}")
+        print(f"  {'run (wall)':<16} {r['wall']:9.3f} {r['points']:8d} {r['points'] / r['wall']:10.0f}")
+        print(f"  peak memory {r['peak_mb']:.0f} MB")
+
+
+if __name__ == "__main__":
+    main()
