@@ -1,0 +1,182 @@
+"""CLI commands that consume a finished schedule: ``lookup``, ``check``, ``plot``, ``export-c``.
+
+Thin wrappers over :mod:`schedgen.lookup`, :mod:`schedgen.check`, :mod:`schedgen.plot` and
+:mod:`schedgen.export_c`; :func:`register` adds them to the ``schedgen`` typer app. Every
+:class:`~schedgen.errors.SchedgenError` becomes one line ``error: ...`` on stderr and exit code 1.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Any, Optional
+
+import numpy as np
+import typer
+
+from schedgen.errors import SchedgenError
+
+__all__ = ["register", "CHECK_FAILED_EXIT"]
+
+#: Exit code of ``schedgen check`` when it ran and found failing cells (1 is an error, 2 a usage error).
+CHECK_FAILED_EXIT = 3
+
+
+def _fail(exc: SchedgenError) -> None:
+    typer.echo(f"error: {exc}", err=True)
+    raise typer.Exit(1)
+
+
+def _parse_at(items: list[str]) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            if not sep or not name.strip():
+                raise ValueError
+            out[name.strip()] = float(value)
+        except ValueError:
+            raise SchedgenError(f"lookup: --at {item!r}: expected NAME=VALUE with a number, e.g. --at xcg=0.3") from None
+    return out
+
+
+def _matrix_text(name: str, value: np.ndarray, rows: list[str], cols: list[str], unit: str) -> list[str]:
+    lines = [f"{name}  [{unit}]"]
+    if value.size == 0:
+        return lines + ["  (empty)"]
+    fmt = lambda v: f"{v: .6g}"  # noqa: E731
+    if not cols:  # vector: one row per label
+        w = max(len(r) for r in rows)
+        return lines + [f"  {r:<{w}}  {fmt(v)}" for r, v in zip(rows, value)]
+    w = max(len(r) for r in rows)
+    cw = max(12, *(len(c) for c in cols))
+    lines.append("  " + " " * w + "  " + "  ".join(f"{c:>{cw}}" for c in cols))
+    for r, row in zip(rows, value):
+        lines.append(f"  {r:<{w}}  " + "  ".join(f"{fmt(v):>{cw}}" for v in row))
+    return lines
+
+
+def _gains_json(g: Any) -> dict[str, Any]:
+    from schedgen.lookup import FIELDS
+
+    out: dict[str, Any] = {
+        "loop": g.loop, "point": {k: float(v) for k, v in g.point.items()}, "method": g.method,
+        "outside_grid_clamped": bool(g.outside), "filled": bool(g.filled),
+        "filled_nodes": [{"node": n.node, "source": n.source, "reason": n.reason} for n in g.filled_nodes],
+        "control_law": g.control_law,
+        "labels": {"states": list(g.states), "inputs": list(g.inputs), "outputs": list(g.outputs),
+                   "ref_states": list(g.ref_states), "commands": list(g.commands)},
+        "units": dict(g.units),
+    }
+    for name in FIELDS:
+        rows, cols = g.labels(name)
+        out[name] = {"rows": rows, "columns": cols, "unit": g.field_unit(name), "values": g.get(name).tolist()}
+    return out
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``lookup``, ``check``, ``plot`` and ``export-c`` to ``app``."""
+
+    @app.command()
+    def lookup(
+        schedule_file: Annotated[Path, typer.Argument(help="Schedule file with designs (schedgen design).")],
+        loop: Annotated[Optional[list[str]], typer.Option("--loop", "-l", help="Loop name (repeatable; default: all loops).")] = None,
+        altitude: Annotated[Optional[float], typer.Option(help="Altitude, in the file's unit.")] = None,
+        airspeed: Annotated[Optional[float], typer.Option(help="Airspeed, in the file's unit.")] = None,
+        at: Annotated[Optional[list[str]], typer.Option("--at", help="NAME=VALUE for any grid axis (repeatable), e.g. --at xcg=0.3.")] = None,
+        method: Annotated[str, typer.Option(help="linear | nearest | cubic")] = "linear",
+        holes: Annotated[str, typer.Option(help="error | nearest (fill from the nearest designed node)")] = "error",
+        extrapolate: Annotated[str, typer.Option(help="clamp | error (outside the grid)")] = "clamp",
+        as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of labelled tables.")] = False,
+    ) -> None:
+        """Print the interpolated gains (labelled, with units) of a loop at one flight condition."""
+        from schedgen.lookup import FIELDS, open_schedule
+
+        try:
+            sched = open_schedule(schedule_file)
+            point = _parse_at(at or [])
+            for name, value in (("altitude", altitude), ("airspeed", airspeed)):
+                if value is not None:
+                    if name in point and point[name] != value:
+                        raise SchedgenError(f"lookup: {name} given twice (--{name} {value:g} and --at {name}={point[name]:g})")
+                    point[name] = value
+            missing = [a for a in sched.axes if a not in point]
+            if missing:
+                raise SchedgenError(f"lookup: give a value for every grid axis {list(sched.axes)}; missing {missing} "
+                                    "(--altitude, --airspeed, or --at NAME=VALUE)")
+            names = list(loop) if loop else list(sched.loops)
+            results = [sched.lookup(n, method=method, holes=holes, extrapolate=extrapolate, **point) for n in names]
+        except SchedgenError as exc:
+            _fail(exc)
+        if as_json:
+            doc = {"file": str(schedule_file), "axes": list(sched.axes), "axis_units": sched.axis_units,
+                   "loops": [_gains_json(g) for g in results]}
+            typer.echo(json.dumps(doc, indent=2))
+            return
+        where = ", ".join(f"{a} = {point[a]:g} {sched.axis_units.get(a, '')}".rstrip() for a in sched.axes)
+        for g in results:
+            typer.echo(f"loop '{g.loop}' at {where} ({g.method})")
+            if g.outside:
+                typer.echo("  note: outside the grid; clamped onto it")
+            for n in g.filled_nodes:
+                typer.echo(f"  note: used filled hole {n}")
+            for name in FIELDS:
+                rows, cols = g.labels(name)
+                for line in _matrix_text(name, g.get(name), rows, cols, g.field_unit(name)):
+                    typer.echo("  " + line)
+            typer.echo(f"  control law: {g.control_law}")
+            typer.echo("")
+
+    @app.command()
+    def check(
+        schedule_file: Annotated[Path, typer.Argument(help="Schedule file with designs (schedgen design).")],
+        config: Annotated[Optional[Path], typer.Option("--config", "-c", help="Config whose [margins] replaces the stored one.")] = None,
+        loop: Annotated[Optional[list[str]], typer.Option("--loop", "-l", help="Loop name (repeatable; default: all).")] = None,
+        limit: Annotated[int, typer.Option(help="Cells listed per loop at most.")] = 30,
+    ) -> None:
+        """Check the schedule between grid points: re-trim at cell centres, apply the interpolated gains, report stability and input margins.
+
+        Exit code 0 when every checked cell passes, 3 when some cell fails, 1 on an error.
+        """
+        from schedgen.check import check_schedule, format_report
+
+        try:
+            result = check_schedule(schedule_file, config, loop or None)
+        except SchedgenError as exc:
+            _fail(exc)
+        for line in format_report(result, limit=limit):
+            typer.echo(line)
+        if not result.ok:
+            raise typer.Exit(CHECK_FAILED_EXIT)
+
+    @app.command()
+    def plot(
+        schedule_file: Annotated[Path, typer.Argument(help="Schedule file.")],
+        output: Annotated[Path, typer.Option("--output", "-o", help="Directory for the PNG files.")],
+        loop: Annotated[Optional[list[str]], typer.Option("--loop", "-l", help="Loop name (repeatable; default: all).")] = None,
+    ) -> None:
+        r"""Plot the envelope map, gain heat maps and margin maps (needs: pip install schedgen\[plot])."""
+        from schedgen.plot import plot_schedule
+
+        try:
+            written = plot_schedule(schedule_file, output, loop or None)
+        except SchedgenError as exc:
+            _fail(exc)
+        for p in written:
+            typer.echo(f"wrote {p}")
+
+    @app.command("export-c")
+    def export_c_cmd(
+        schedule_file: Annotated[Path, typer.Argument(help="Schedule file with designs (schedgen design).")],
+        output: Annotated[Path, typer.Option("--output", "-o", help="C header to write, e.g. gains.h.")],
+        loop: Annotated[Optional[list[str]], typer.Option("--loop", "-l", help="Loop name (repeatable; default: all).")] = None,
+        prefix: Annotated[str, typer.Option(help="Prefix of every C identifier.")] = "schedgen",
+    ) -> None:
+        """Write a self-contained C99 header: tables and a static inline multilinear lookup per loop."""
+        from schedgen.export_c import export_c
+
+        try:
+            path = export_c(schedule_file, output, loop or None, prefix)
+        except SchedgenError as exc:
+            _fail(exc)
+        typer.echo(f"wrote {path}")
