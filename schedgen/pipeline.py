@@ -228,6 +228,15 @@ def read_designs(path: str | Path, env: EnvelopeData, loops: list[DesignLoop]) -
             if loop.name not in f["design"]:
                 raise DesignError(f"margins: '{path}' has no /design/{loop.name}; run 'schedgen design' with this config first")
             g = f["design"][loop.name]
+            stored = {dim: [x.decode() if isinstance(x, bytes) else str(x) for x in g[dim][()]]
+                      for dim in ("loop_state", "loop_input", "loop_output")}
+            wanted = {"loop_state": list(loop.states), "loop_input": list(loop.inputs), "loop_output": list(loop.outputs)}
+            for dim in stored:
+                if stored[dim] != wanted[dim]:
+                    raise DesignError(
+                        f"margins: /design/{loop.name} was designed with {dim} {stored[dim]}, the config says "
+                        f"{wanted[dim]}; run 'schedgen design' with this config first"
+                    )
             get = lambda k: g[k][()].reshape(n, *g[k].shape[env.feasible.ndim:])  # noqa: E731
             reason = [s.decode() if isinstance(s, bytes) else str(s) for s in get("reason")]
             poles = get("poles_real") + 1j * get("poles_imag")
