@@ -125,8 +125,15 @@ def atomic_new_file(path: str | Path) -> Iterator[h5py.File]:
     except OSError as exc:
         raise ScheduleFileError(f"output: cannot write to '{directory}': {exc.strerror or exc}") from exc
     os.close(fd)
+    with _replace_on_success(tmp, path, "w") as f:
+        yield f
+
+
+@contextlib.contextmanager
+def _replace_on_success(tmp: str, path: Path, mode: str) -> Iterator[h5py.File]:
+    """Open ``tmp``; on a clean exit rename it to ``path``, on any exception delete it."""
     try:
-        with h5py.File(tmp, "w") as f:
+        with h5py.File(tmp, mode) as f:
             yield f
         os.replace(tmp, path)
     except BaseException:
@@ -144,13 +151,12 @@ def atomic_update(path: str | Path) -> Iterator[h5py.File]:
     os.close(fd)
     try:
         shutil.copyfile(path, tmp)
-        with h5py.File(tmp, "r+") as f:
-            yield f
-        os.replace(tmp, path)
-    except BaseException:
+    except OSError as exc:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
-        raise
+        raise ScheduleFileError(f"output: cannot copy '{path}' for the update: {exc.strerror or exc}") from exc
+    with _replace_on_success(tmp, path, "r+") as f:
+        yield f
 
 
 # --------------------------------------------------------------------------- variables and scales
