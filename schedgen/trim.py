@@ -95,7 +95,7 @@ class _Batched:
 
 
 def _newton(
-    evaluate: _Batched, z0: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float, max_iter: int
+    evaluate: _Batched, residual: _Batched, z0: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float, max_iter: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Damped Newton on all rows at once. Returns z, max|r| and a converged mask."""
     nz = z0.shape[1]
@@ -129,14 +129,14 @@ def _newton(
             if p.size == 0:
                 break
             trial = np.clip(z[idx[p]] + t[p, None] * step[p], lo, hi)
-            rt = evaluate(trial, c[idx[p]])[0].T
+            rt = residual(trial, c[idx[p]])[0].T
             mt = np.linalg.norm(rt, axis=1)
             ok = np.isfinite(mt) & (mt <= (1 - 1e-4 * t[p]) * merit[p])
             z[idx[p[ok]]] = trial[ok]
             pending[p[ok]] = False
             t[p[~ok]] *= 0.5
         active[idx[pending]] = False  # no descent: stalled
-    r = evaluate(z, c)[0].T
+    r = residual(z, c)[0].T
     res = np.abs(r).max(axis=1)
     res[~np.isfinite(res)] = np.inf
     return z, res, res < tol
@@ -311,11 +311,13 @@ def trim_grid(
     n, nz = len(c), len(tf.free)
     fn = residual_function(model)
     evaluate = _Batched(fn)
+    zs, cs = ca.SX.sym("z", nz), ca.SX.sym("c", len(CONDITION))
+    residual = _Batched(ca.Function("trim_r", [zs, cs], [fn(zs, cs)[0]]))  # no Jacobian: line search
     lo, hi = _search_box(model)
     tol, iters = options.tolerance, options.max_iterations
 
     # Pass 1: every point from the model's default guess, all at once.
-    z, res, ok = _newton(evaluate, np.tile(tf.guess, (n, 1)), c, lo, hi, tol, iters)
+    z, res, ok = _newton(evaluate, residual, np.tile(tf.guess, (n, 1)), c, lo, hi, tol, iters)
     method = np.where(ok, "newton", "").astype(object)
     if progress:
         progress(int(ok.sum()), n)
@@ -332,7 +334,7 @@ def trim_grid(
                     rows.append(int(k))
         if not rows:
             break
-        zr, rr, okr = _newton(evaluate, np.array(starts), c[rows], lo, hi, tol, iters)
+        zr, rr, okr = _newton(evaluate, residual, np.array(starts), c[rows], lo, hi, tol, iters)
         progressed = False
         for q, k in enumerate(rows):
             if okr[q] and not ok[k]:
@@ -354,7 +356,7 @@ def trim_grid(
             starts = [z[nb] for nb in _neighbours(shape, int(k)) if ok[nb]][:2] + [tf.guess, z[k]]
             zk, rk, why = nlp.solve(starts, c[k], tol)
             if tol <= rk < 1e-3:  # IPOPT stops on its own tolerance: polish a near-trim with Newton
-                zp, rp, okp = _newton(evaluate, zk[None], c[k : k + 1], lo, hi, tol, iters)
+                zp, rp, okp = _newton(evaluate, residual, zk[None], c[k : k + 1], lo, hi, tol, iters)
                 if okp[0]:
                     zk, rk = zp[0], rp[0]
             if rk < tol:
