@@ -392,3 +392,37 @@ def test_bad_files(small, tmp_path):
         del f["design"]
     with pytest.raises(ScheduleFileError, match="no /design group"):
         open_schedule(trim_only)
+
+
+# ------------------------------------------------------------------------------------------ CLI
+
+
+def test_cli_lookup(small, small3d):
+    import json
+
+    from typer.testing import CliRunner
+
+    from schedgen.cli import app
+
+    run = lambda *a: CliRunner().invoke(app, [str(x) for x in a])  # noqa: E731
+    r = run("lookup", small, "--loop", "lateral", "--altitude", 10000, "--airspeed", 500)
+    assert r.exit_code == 0, r.output
+    assert "K_Px  [input unit / state unit]" in r.output and "aileron [deg]" in r.output and "beta [rad]" in r.output
+    r = run("lookup", small3d, "--loop", "pitch", "--altitude", 10000, "--airspeed", 500, "--at", "xcg=0.32", "--json")
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.output)
+    g = open_schedule(small3d).lookup("pitch", altitude=10000.0, airspeed=500.0, xcg=0.32)
+    got = doc["loops"][0]
+    assert got["point"] == {"altitude": 10000.0, "airspeed": 500.0, "xcg": 0.32}
+    assert np.array_equal(np.array(got["K_Px"]["values"]), g.K_Px)
+    assert got["K_Px"]["columns"] == ["alpha [rad]", "q [rad/s]"]
+    for args, msg in [
+        (("--altitude", 1, "--airspeed", 400), "missing ['xcg']"),
+        (("--altitude", 1, "--airspeed", 400, "--at", "xcg"), "expected NAME=VALUE"),
+        (("--altitude", 1, "--airspeed", 400, "--at", "xcg=0.3", "--loop", "yaw"), "available loops"),
+        (("--altitude", 1, "--airspeed", 9000, "--at", "xcg=0.3", "--extrapolate", "error"), "outside the grid range"),
+        (("--altitude", 30000, "--airspeed", 200, "--at", "xcg=0.3"), "which has no design"),
+    ]:
+        r = run("lookup", small3d, *args)
+        assert r.exit_code == 1, (args, r.output)
+        assert r.output.startswith("error: ") and msg in r.output and r.output.count("\n") == 1, r.output

@@ -1,0 +1,145 @@
+"""export-c: the generated C99 header compiles cleanly and returns the Python lookup's gains.
+
+The C program reads query points from stdin and prints the flags and every output with %.17g.
+Oracle: ``Schedule.lookup(method="linear", holes="nearest")`` at random points inside and outside
+the grid, through holes, and at nodes. Tolerance 1e-12 relative to the largest |table value| of
+the field: the header's tables are the lookup's own filled tables printed with 17 significant
+digits (an exact round trip), and both sides form the same weighted sum of the same corner
+values in the same order, so the only possible difference is rounding (e.g. an FMA contraction
+by the C compiler): a few ulp of the largest corner term, 1e-16 relative, far below 1e-12.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import warnings
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from schedgen.cli import app
+from schedgen.export_c import C_FIELDS, export_c
+from schedgen.lookup import HoleFilledWarning, open_schedule
+
+from test_lookup import SMALL, SMALL_3D, build_schedule
+
+CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler")
+runner = CliRunner()
+
+
+def _program(sched, loop: str) -> str:
+    L = sched.loop(loop)
+    P = f"SCHEDGEN_{loop.upper()}"
+    D = len(sched.axes)
+    decl = "\n".join(f"    double {k}[{P}_{k.upper()}_SIZE + 1];" for k in C_FIELDS)
+    prints = "\n".join(f"        for (k = 0; k < {P}_{k.upper()}_SIZE; ++k) printf(\" %.17g\", {k}[k]);" for k in C_FIELDS)
+    scan = " ".join(["%lf"] * D)
+    refs = ", ".join(f"&q[{d}]" for d in range(D))
+    args = ", ".join(f"q[{d}]" for d in range(D))
+    return f"""#include <stdio.h>
+#include "gains.h"
+int main(void)
+{{
+    double q[{D}];
+{decl}
+    int k;
+    while (scanf("{scan}", {refs}) == {D}) {{
+        int flags = schedgen_{loop}_lookup({args}, {", ".join(C_FIELDS)});
+        printf("%d", flags);
+{prints}
+        printf("\\n");
+    }}
+    return 0;
+}}
+"""
+
+
+def _compile(tmp_path, sched, loop):
+    src = tmp_path / f"main_{loop}.c"
+    src.write_text(_program(sched, loop))
+    exe = tmp_path / f"main_{loop}"
+    r = subprocess.run([CC, "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Werror", "-o", str(exe), str(src)],
+                       cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return exe
+
+
+def _queries(sched, n, rng):
+    cols = []
+    for a in sched.axes:
+        v = sched.breakpoints[a]
+        span = v[-1] - v[0]
+        q = rng.uniform(v[0] - 0.1 * span, v[-1] + 0.1 * span, n)  # ~17% outside: clamping
+        q[: len(v)] = v  # some exact breakpoints too
+        cols.append(q)
+    return np.column_stack(cols)
+
+
+def _agree(tmp_path, path, n=400):
+    sched = open_schedule(path)
+    rng = np.random.default_rng(7)
+    for loop in sched.loops:
+        exe = _compile(tmp_path, sched, loop)
+        Q = _queries(sched, n, rng)
+        out = subprocess.run([str(exe)], input="\n".join(" ".join(repr(float(x)) for x in row) for row in Q) + "\n",
+                             capture_output=True, text=True, check=True).stdout.split("\n")
+        rows = [np.array(line.split(), dtype=float) for line in out if line.strip()]
+        assert len(rows) == n
+        C = np.array(rows)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", HoleFilledWarning)
+            g = sched.lookup(loop, holes="nearest", **{a: Q[:, d] for d, a in enumerate(sched.axes)})
+        flags = C[:, 0].astype(int)
+        assert np.array_equal(flags & 1, g.filled.astype(int)), "filled-hole flag"
+        assert np.array_equal((flags >> 1) & 1, g.outside.astype(int)), "clamped flag"
+        assert (flags & 1).any() and (flags & 2).any()  # the test does exercise both
+        at = 1
+        L = sched.loop(loop)
+        for k in C_FIELDS:
+            w = int(np.prod(L.shapes[k]))
+            scale = max(1e-300, np.abs(L.filled_nodes(k)).max())
+            np.testing.assert_allclose(C[:, at:at + w], g.get(k).reshape(n, w), rtol=0, atol=1e-12 * scale, err_msg=f"{loop}/{k}")
+            at += w
+
+
+def test_header_matches_python_2d(tmp_path):
+    path = build_schedule(tmp_path, SMALL)
+    export_c(path, tmp_path / "gains.h")
+    text = (tmp_path / "gains.h").read_text()
+    assert "config sha256" in text and open_schedule(path).config_sha256 in text
+    assert "u = u_trim - K_I e_yI" in text and "aileron [deg]" in text
+    assert "static const unsigned char schedgen_lateral_designed[12]" in text
+    _agree(tmp_path, path)
+
+
+def test_header_matches_python_3d_cli(tmp_path):
+    path = build_schedule(tmp_path, SMALL_3D)
+    r = runner.invoke(app, ["export-c", str(path), "-o", str(tmp_path / "gains.h"), "--loop", "lateral"])
+    assert r.exit_code == 0, r.output
+    text = (tmp_path / "gains.h").read_text()
+    assert "schedgen_lateral_lookup(double altitude, double airspeed, double xcg" in text
+    assert "schedgen_pitch_" not in text
+    sched = open_schedule(path)
+    exe = _compile(tmp_path, sched, "lateral")
+    assert exe.exists()
+    rng = np.random.default_rng(8)
+    Q = _queries(sched, 300, rng)
+    out = subprocess.run([str(exe)], input="\n".join(" ".join(repr(float(x)) for x in row) for row in Q),
+                         capture_output=True, text=True, check=True).stdout.split()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", HoleFilledWarning)
+        g = sched.lookup("lateral", holes="nearest", altitude=Q[:, 0], airspeed=Q[:, 1], xcg=Q[:, 2])
+    per = 1 + sum(int(np.prod(sched.loop("lateral").shapes[k])) for k in C_FIELDS)
+    C = np.array(out, dtype=float).reshape(300, per)
+    scale = np.abs(sched.loop("lateral").filled_nodes("K_Px")).max()
+    np.testing.assert_allclose(C[:, 5:11], g.K_Px.reshape(300, 6), rtol=0, atol=1e-12 * scale)
+
+
+def test_export_errors(tmp_path):
+    junk = tmp_path / "junk.h5"
+    junk.write_text("junk")
+    r = runner.invoke(app, ["export-c", str(junk), "-o", str(tmp_path / "g.h")])
+    assert r.exit_code == 1 and r.output.startswith("error: schedule:") and "Traceback" not in r.output
