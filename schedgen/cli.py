@@ -17,6 +17,7 @@ import typer
 
 from schedgen import __version__
 from schedgen.errors import SchedgenError
+from schedgen.schedule import grid_location
 
 app = typer.Typer(
     name="schedgen",
@@ -126,7 +127,7 @@ def _design_summary(designs, seconds: float) -> None:  # type: ignore[no-untyped
         r = d.result
         typer.echo(f"design '{r.name}': {int(r.designed.sum())}/{r.n_points} points designed"
                    f" (max Riccati residual {float(np.nanmax(r.riccati_residual, initial=0.0)):.1e})")
-        reasons = [x for x, ok in zip(r.reason, r.designed) if not ok and x != "trim infeasible"]
+        reasons = [x for x, ok in zip(r.reason, r.designed) if not ok and not x.startswith("trim infeasible")]
         for text, count in _reason_classes(reasons)[:5]:
             typer.echo(f"  {count:6d} x {text}")
     n = sum(int(d.result.designed.sum()) for d in designs)
@@ -154,11 +155,6 @@ def design(
     typer.echo(f"wrote {schedule_file}")
 
 
-def _where(env, point: int) -> str:  # type: ignore[no-untyped-def]
-    idx = np.unravel_index(point, env.shape)
-    return ", ".join(f"{name} {values[i]:g}" for (name, values, _), i in zip(env.axes, idx))
-
-
 def _margins_summary(env, designs, results, spec, seconds: float, limit: int = 20) -> None:  # type: ignore[no-untyped-def]
     req = spec.requirements
     typer.echo(f"margins: requirement +-{req.gain_margin_db:g} dB, +-{req.phase_margin_deg:g} deg")
@@ -168,7 +164,7 @@ def _margins_summary(env, designs, results, spec, seconds: float, limit: int = 2
         typer.echo(f"margins '{d.result.name}': {ok}/{designed} designed points meet the requirement")
         for failure in res.failures[:limit]:
             text = str(failure).split(": ", 1)[1]
-            typer.echo(f"  FAIL [{_where(env, failure.point)}] {text}")
+            typer.echo(f"  FAIL [{grid_location(env, failure.point)}] {text}")
         if len(res.failures) > limit:
             typer.echo(f"  ... and {len(res.failures) - limit} more (all in /margins/{d.result.name}/failures)")
     n = sum(int(d.result.designed.sum()) for d in designs)
@@ -248,10 +244,8 @@ def run(
 
 def _register_consumers() -> None:
     """Add the commands that consume a finished schedule (lookup, check, plot, export-c)."""
-    try:
-        from schedgen import cli_consumers
-    except ImportError:  # pragma: no cover - module not present in a partial checkout
-        return
+    from schedgen import cli_consumers
+
     cli_consumers.register(app)
 
 

@@ -167,7 +167,8 @@ def design_envelope(env: EnvelopeData, loops: list[DesignLoop], timings: list[St
         for M in (A_p, B_p, C_p, D_p):
             M[infeasible] = np.nan  # infeasible points are holes, never designs
         res = design_points(A_p, B_p, C_p, D_p, loop)
-        reason = ["trim infeasible" if infeasible[k] else r for k, r in enumerate(res.reason)]
+        trim_reason = flat(env.reason)
+        reason = [f"trim infeasible: {trim_reason[k]}" if infeasible[k] else r for k, r in enumerate(res.reason)]
         res = dataclasses.replace(res, reason=reason)
         si = [env.states.index(s) for s in loop.states]
         ui = [env.inputs.index(i) for i in loop.inputs]

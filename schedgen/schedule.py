@@ -41,6 +41,7 @@ __all__ = [
     "write_margins",
     "ensure_scale",
     "grid_scales",
+    "grid_location",
     "check_schedule_file",
 ]
 
@@ -217,6 +218,12 @@ def write_variable(
 # --------------------------------------------------------------------------- the envelope (trim + linear)
 
 
+def grid_location(env: EnvelopeData, point: int) -> str:
+    """``"altitude 5000, airspeed 150"`` for a flat (C-order) grid index."""
+    idx = np.unravel_index(point, env.shape)
+    return ", ".join(f"{name} {values[i]:g}" for (name, values, _), i in zip(env.axes, idx))
+
+
 def grid_scales(group: h5py.Group, env: EnvelopeData, labels: Sequence[str] = ()) -> None:
     """Give ``group`` its own copies of the grid axes (and of the root ``labels`` scales), so that
     it opens on its own (xarray ``group=...``) with coordinates, not bare dimensions."""
@@ -298,6 +305,13 @@ def read_envelope(path: str | Path) -> EnvelopeData:
         If the file is missing, not HDF5, or not a schedgen schedule.
     """
     check_schedule_file(path)
+    try:
+        return _read_envelope(path)
+    except (OSError, KeyError, ValueError) as exc:
+        raise ScheduleFileError(f"schedule: '{path}' cannot be read (truncated or damaged?): {exc}") from exc
+
+
+def _read_envelope(path: str | Path) -> EnvelopeData:
     with h5py.File(path, "r") as f:
         axes_names = [a for a in str(f.attrs["axes"]).split(",") if a]
         axes = [(a, f[a][()], str(f[a].attrs.get("units", ""))) for a in axes_names]
@@ -374,7 +388,8 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
         ensure_scale(g, "loop_state_wrt", list(res.loop_states), "1", "loop plant state (with respect to) names")
         _unit_labels(g, "loop_input", res.loop_inputs, units, "loop input")
         _unit_labels(g, "loop_output", res.loop_outputs, units, "regulated output")
-        ensure_scale(g, "command", [f"{y}_cmd" for y in res.loop_outputs], "1", "command (one per regulated output) names")
+        _unit_labels(g, "command", [f"{y}_cmd" for y in res.loop_outputs],
+                     {f"{y}_cmd": units.get(y, "") for y in res.loop_outputs}, "command (one per regulated output)")
         _unit_labels(g, "ref_state", res.ref_states, ref_units, "reference-model state")
         ensure_scale(g, "ref_state_wrt", list(res.ref_states), "1", "reference-model state (with respect to) names")
         servo = [f"e_{y}" for y in res.loop_outputs] + list(res.loop_states)
@@ -446,9 +461,9 @@ def write_margins(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], resul
             if name in ("stable", "meets_requirements"):
                 data = data.astype(np.int8)
             write_variable(g, name, data, dims, unit, long_name)
-        failures = [str(x) for x in res.failures]
+        failures = [f"{grid_location(env, x.point)}: {str(x).split(': ', 1)[1]}" for x in res.failures]
         ds = g.create_dataset("failures", data=np.array(failures, dtype=object), dtype=STR)
         ensure_scale(g, "failure", np.arange(len(failures)), "1", "failure index")
         ds.dims[0].attach_scale(g["failure"])
         ds.attrs["units"] = "1"
-        ds.attrs["long_name"] = "requirement failures, one line each (point = flat C-order grid index)"
+        ds.attrs["long_name"] = "requirement failures, one line each, located by grid axis values"

@@ -47,7 +47,8 @@ def test_run_writes_every_stage(run_file):
         designed = f["design/lateral/designed"][()]
         assert (designed <= feas).all()
         reasons = f["design/lateral/reason"][()]
-        assert all(r.decode() == "trim infeasible" for r in reasons[feas == 0])
+        trim_reasons = f["trim/reason"][()]
+        assert all(r.decode() == "trim infeasible: " + t.decode() for r, t in zip(reasons[feas == 0], trim_reasons[feas == 0]))
         assert np.isnan(f["design/lateral/K_Px"][()][feas == 0]).all()
 
 
