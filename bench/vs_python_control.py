@@ -97,16 +97,22 @@ def benchmark_config_text(n: int) -> str:
 # ----------------------------------------------------------------------------------------------
 
 
-def run_schedgen(text: str, repeat: int):
-    """Best stage times over ``repeat`` runs of pipeline.run, and the last result."""
+def run_schedgen(text: str, repeat: int, workers: int = 1):
+    """Best stage times over ``repeat`` runs of pipeline.run, and the last result.
+
+    ``best["wall"]`` is the whole ``pipeline.run`` call (chunking, workers, file write).
+    """
     best: dict[str, float] = {}
     result = None
     for _ in range(repeat):
         cfg = pipeline.parse_config(text, base_dir=CONFIG.parent)
         with tempfile.TemporaryDirectory() as tmp:
-            result = pipeline.run(cfg, Path(tmp) / "f16_bench.h5")
+            t0 = time.perf_counter()
+            result = pipeline.run(cfg, Path(tmp) / "f16_bench.h5", workers=workers)
+            wall = time.perf_counter() - t0
         for t in result.timings:
             best[t.stage] = min(best.get(t.stage, np.inf), t.seconds)
+        best["wall"] = min(best.get("wall", np.inf), wall)
     return best, result, cfg
 
 
@@ -324,6 +330,11 @@ def main() -> None:
     print(f"{'total':<11}{tot_sg:>14.4f}{tot_pc:>20.3f}{note:1}{_speedup(tot_pc / tot_sg):>11}")
     print(f"(schedgen also wrote the HDF5 schedule in {t_sg.get('write', float('nan')):.4f} s: not in the total; "
           "python-control has no counterpart)")
+    n_workers = pipeline.default_workers()
+    t_par, _, _ = run_schedgen(text, args.repeat, workers=n_workers)
+    print(f"whole `schedgen run` wall time, file included: {t_sg['wall']:.4f} s on 1 worker "
+          f"({_speedup(tot_pc / t_sg['wall'])}), {t_par['wall']:.4f} s on {n_workers} workers "
+          f"({_speedup(tot_pc / t_par['wall'])} against python-control's {tot_pc:.3f} s on one core)")
     if extrapolated:
         print(f"* python-control ran {len(idx)} of {N} points spread over the grid; shown: time per point x {N} "
               "(--full runs all)")

@@ -753,7 +753,7 @@ def compute_margins(
     state_names: Sequence[str],
     spec: MarginsSpec | None = None,
     *,
-    n_frequencies: int = 200,
+    n_frequencies: int = 120,
 ) -> MarginResult:
     """Stability margins of an LQR PI loop at every grid point.
 
