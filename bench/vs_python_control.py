@@ -68,9 +68,9 @@ import time  # noqa: E402
 import warnings  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import control  # noqa: E402
 import numpy as np  # noqa: E402
 
-import control  # noqa: E402
 from schedgen import models, pipeline  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -32,7 +32,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from schedgen.errors import ScheduleFileError, SchedgenError
+from schedgen.errors import ScheduleFileError
 from schedgen.lookup import Schedule, open_schedule
 
 __all__ = ["STABILITY_TOL", "CellCheck", "LoopCheck", "CheckResult", "check_schedule", "format_report"]
@@ -242,7 +242,6 @@ def check_schedule(path: str | Path, config: str | Path | None = None, loops: Se
     # --- trim and linearize at every centre (one trim_grid per parameter-axis combination) ---
     model = None
     shape = n_cells
-    x = u = None
     A = B = C = D = None
     feasible = np.zeros(shape, dtype=bool)
     reason = np.full(shape, "", dtype=object)

@@ -100,7 +100,10 @@ def _model(config: Config, combo: tuple[int, ...]) -> Model:
 
 def compute_chunk(config: Config, chunk: Chunk, stages: tuple[str, ...] = STAGES) -> ChunkResult:
     """Run ``stages`` (trim always; then design, margins) on one chunk."""
-    from schedgen.pipeline import design_envelope, margins_envelope  # pipeline imports this module
+    from schedgen.pipeline import (  # pipeline imports this module
+        design_envelope,
+        margins_envelope,
+    )
 
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()

@@ -161,7 +161,7 @@ static inline void {prefix}_find(const double *bp, int n, double x, int *i, doub
                 f"#define {LP}_N_REF_STATES {nr}"]
         for k in C_FIELDS:
             out.append(f"#define {LP}_{k.upper()}_SIZE {widths[k]}")
-        out.append(f"/* 1 where the node has a design, 0 where its values were filled from the nearest designed node */")
+        out.append("/* 1 where the node has a design, 0 where its values were filled from the nearest designed node */")
         mask = ",\n    ".join(", ".join(str(int(v)) for v in row) for row in
                               np.array_split(L.designed.ravel().astype(int), max(1, n_nodes // 24)))
         out.append(f"static const unsigned char {lp}_designed[{n_nodes}] = {{\n    {mask}\n}};")
@@ -186,7 +186,7 @@ static inline void {prefix}_find(const double *bp, int n, double x, int *i, doub
         for k in C_FIELDS:
             if widths[k]:
                 body.append(f"    if ({k}) for (k = 0; k < {widths[k]}; ++k) {k}[k] = 0.0;")
-        body.append(f"    /* corners in the Python lookup's order: axis 0 is the most significant bit */")
+        body.append("    /* corners in the Python lookup's order: axis 0 is the most significant bit */")
         body.append(f"    for (c = 0; c < (1 << {D}); ++c) {{")
         body.append("        double w = 1.0;")
         body.append("        int node = 0, ok = 1;")

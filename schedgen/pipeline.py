@@ -19,15 +19,33 @@ from pathlib import Path
 import numpy as np
 
 from schedgen import schedule
-from schedgen.chunks import CHUNK_POINTS, STAGES, ChunkResult, assemble_envelope, assemble_points, plan_chunks
+from schedgen.chunks import (
+    CHUNK_POINTS,
+    STAGES,
+    ChunkResult,
+    assemble_envelope,
+    assemble_points,
+    plan_chunks,
+)
 from schedgen.config import Config, load_config, parse_analysis, parse_config
-from schedgen.design import CONTROL_LAW, DesignLoop, DesignResult, cut_plant, design_points
+from schedgen.design import (
+    CONTROL_LAW,
+    DesignLoop,
+    DesignResult,
+    cut_plant,
+    design_points,
+)
 from schedgen.errors import DesignError, SchedgenError
-from schedgen.linearize import linearize
 from schedgen.margins import FIELDS as MARGIN_FIELDS
 from schedgen.margins import MarginResult, MarginsSpec, compute_margins
 from schedgen.parallel import ChunkStore, default_workers, execute
-from schedgen.schedule import EnvelopeData, atomic_new_file, atomic_update, read_envelope, write_envelope
+from schedgen.schedule import (
+    EnvelopeData,
+    atomic_new_file,
+    atomic_update,
+    read_envelope,
+    write_envelope,
+)
 
 __all__ = [
     "StageTiming",

@@ -7,13 +7,12 @@ import shutil
 
 import h5py
 import pytest
+from test_lookup import SMALL, build_schedule
 from typer.testing import CliRunner
 
 from schedgen.check import check_schedule, format_report
 from schedgen.cli import app
 from schedgen.errors import LookupError_, ScheduleFileError
-
-from test_lookup import SMALL, build_schedule
 
 runner = CliRunner()
 

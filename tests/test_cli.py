@@ -2,12 +2,11 @@
 
 import h5py
 import pytest
+from conftest import ROOT, SMALL_F16
 from typer.testing import CliRunner
 
 from schedgen import __version__
 from schedgen.cli import app
-
-from conftest import ROOT, SMALL_F16
 
 runner = CliRunner()
 

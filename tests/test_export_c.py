@@ -17,13 +17,12 @@ import warnings
 
 import numpy as np
 import pytest
+from test_lookup import SMALL, SMALL_3D, build_schedule
 from typer.testing import CliRunner
 
 from schedgen.cli import app
 from schedgen.export_c import C_FIELDS, export_c
 from schedgen.lookup import HoleFilledWarning, open_schedule
-
-from test_lookup import SMALL, SMALL_3D, build_schedule
 
 CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
 pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler")
@@ -31,7 +30,6 @@ runner = CliRunner()
 
 
 def _program(sched, loop: str) -> str:
-    L = sched.loop(loop)
     P = f"SCHEDGEN_{loop.upper()}"
     D = len(sched.axes)
     decl = "\n".join(f"    double {k}[{P}_{k.upper()}_SIZE + 1];" for k in C_FIELDS)

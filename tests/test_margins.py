@@ -14,7 +14,8 @@ import control as ct
 import numpy as np
 import pytest
 import scipy.linalg as sla
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from schedgen.errors import ConfigError
 from schedgen.margins import (

@@ -9,11 +9,10 @@ import time
 import h5py
 import numpy as np
 import pytest
+from conftest import DESIGN_SECTIONS
 
 from schedgen import pipeline
 from schedgen.chunks import plan_chunks
-
-from conftest import DESIGN_SECTIONS
 
 CONFIG = """
 [model]

@@ -6,12 +6,11 @@ import numpy as np
 import pytest
 import scipy.linalg
 import xarray as xr
+from conftest import DESIGN_SECTIONS, SMALL_F16
 from typer.testing import CliRunner
 
 from schedgen import pipeline
 from schedgen.cli import app
-
-from conftest import DESIGN_SECTIONS, SMALL_F16
 
 runner = CliRunner()
 
@@ -140,7 +139,7 @@ input = [1.0, 2.0]
         designed = f["design/lat/designed"][()]
     assert designed.tolist() == [[1, 1, 1], [1, 1, 0]]
     Cp = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
-    Aref, Bref = -np.diag([2.0, 0.5]), np.diag([2.0, 0.5])
+    Aref = -np.diag([2.0, 0.5])  # B_ref enters only the command path, not K
     Q = np.diag([4.0, 9.0, 0.0, 1.0, 1.0, 0.0, 0.0])
     R = np.diag([1.0, 2.0])
     for i in range(2):

@@ -6,13 +6,12 @@ from __future__ import annotations
 import sys
 
 import pytest
+from test_lookup import SMALL, SMALL_3D, build_schedule
 from typer.testing import CliRunner
 
 from schedgen import pipeline
 from schedgen.cli import app
 from schedgen.errors import SchedgenError
-
-from test_lookup import SMALL, SMALL_3D, build_schedule
 
 pytest.importorskip("matplotlib")
 runner = CliRunner()

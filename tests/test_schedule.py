@@ -4,12 +4,11 @@ import h5py
 import numpy as np
 import pytest
 import xarray as xr
+from conftest import SMALL_F16
 
 from schedgen import pipeline
 from schedgen.errors import ScheduleFileError
 from schedgen.schedule import atomic_new_file, read_envelope
-
-from conftest import SMALL_F16
 
 
 @pytest.fixture(scope="module")
