@@ -51,6 +51,22 @@ def test_run_writes_every_stage(run_file):
         assert np.isnan(f["design/lateral/K_Px"][()][feas == 0]).all()
 
 
+def test_every_dataset_is_self_describing(run_file):
+    """The whole run file (design and margins included): a scale on every axis, units and
+    long_name on every variable, no booleans."""
+    _, out, _ = run_file
+
+    def visit(name, obj):
+        if isinstance(obj, h5py.Dataset) and not obj.is_scale:
+            assert "units" in obj.attrs and "long_name" in obj.attrs, name
+            assert obj.dtype != bool, name
+            for dim in obj.dims:
+                assert len(dim) == 1, (name, dim)
+
+    with h5py.File(out) as f:
+        f.visititems(visit)
+
+
 def test_design_and_margins_groups_open_in_xarray(run_file):
     _, out, _ = run_file
     ds = xr.open_dataset(out, engine="h5netcdf", group="design/lateral")
