@@ -103,6 +103,9 @@ def trim(
         pipeline.write_trim(env, output)
     except SchedgenError as exc:
         _fail(exc)
+    except KeyboardInterrupt:
+        typer.echo("\ninterrupted: nothing was written", err=True)
+        raise typer.Exit(130) from None
     _trim_summary(env, time.perf_counter() - t0)
     typer.echo(f"wrote {output}")
 
