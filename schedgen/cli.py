@@ -122,7 +122,7 @@ def _analysis(path: Path, config: Optional[Path]):  # type: ignore[no-untyped-de
     env = pipeline.read_envelope(path)
     text = read_text(config) if config is not None else env.config_text
     loops, margins = pipeline.parse_analysis(text, env)
-    return env, loops, margins
+    return env, loops, margins, text
 
 
 def _design_summary(designs, seconds: float) -> None:  # type: ignore[no-untyped-def]
@@ -146,12 +146,12 @@ def design(
     from schedgen import pipeline
 
     try:
-        env, loops, _ = _analysis(schedule_file, config)
+        env, loops, _, text = _analysis(schedule_file, config)
         if not loops:
             raise SchedgenError("design: the config has no [[design]] tables; nothing to design")
         t0 = time.perf_counter()
         designs = pipeline.design_envelope(env, loops)
-        pipeline.write_design(schedule_file, env, designs)
+        pipeline.write_design(schedule_file, env, designs, text)
     except SchedgenError as exc:
         _fail(exc)
     _design_summary(designs, time.perf_counter() - t0)
@@ -183,11 +183,11 @@ def margins(
     from schedgen import pipeline
 
     try:
-        env, loops, spec = _analysis(schedule_file, config)
+        env, loops, spec, text = _analysis(schedule_file, config)
         designs = pipeline.read_designs(schedule_file, env, loops)
         t0 = time.perf_counter()
         results = pipeline.margins_envelope(designs, spec)
-        pipeline.write_margins(schedule_file, env, designs, results, spec)
+        pipeline.write_margins(schedule_file, env, designs, results, spec, text)
     except SchedgenError as exc:
         _fail(exc)
     _margins_summary(env, designs, results, spec, time.perf_counter() - t0)

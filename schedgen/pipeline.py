@@ -199,10 +199,13 @@ def design_envelope(env: EnvelopeData, loops: list[DesignLoop], timings: list[St
     return out
 
 
-def write_design(path: str | Path, env: EnvelopeData, designs: list[LoopDesign]) -> None:
-    """Replace the design groups of an existing schedule file (atomically)."""
+def write_design(path: str | Path, env: EnvelopeData, designs: list[LoopDesign], config_text: str | None = None) -> None:
+    """Replace the design groups of an existing schedule file (atomically).
+
+    ``config_text`` (default: the file's own config) is recorded on ``/design``.
+    """
     with atomic_update(path) as f:
-        schedule.write_design(f, env, designs, CONTROL_LAW)
+        schedule.write_design(f, env, designs, CONTROL_LAW, config_text)
 
 
 def margins_envelope(designs: list[LoopDesign], spec: MarginsSpec, timings: list[StageTiming] | None = None) -> list[MarginResult]:
@@ -225,10 +228,13 @@ def margins_envelope(designs: list[LoopDesign], spec: MarginsSpec, timings: list
 
 
 def write_margins(path: str | Path, env: EnvelopeData, designs: list[LoopDesign], results: list[MarginResult],
-                  spec: MarginsSpec) -> None:
-    """Replace the margins groups of an existing schedule file (atomically)."""
+                  spec: MarginsSpec, config_text: str | None = None) -> None:
+    """Replace the margins groups of an existing schedule file (atomically).
+
+    ``config_text`` (default: the file's own config) is recorded on ``/margins``.
+    """
     with atomic_update(path) as f:
-        schedule.write_margins(f, env, designs, results, spec, MARGIN_FIELDS)
+        schedule.write_margins(f, env, designs, results, spec, MARGIN_FIELDS, config_text)
 
 
 def read_designs(path: str | Path, env: EnvelopeData, loops: list[DesignLoop]) -> list[LoopDesign]:

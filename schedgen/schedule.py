@@ -272,7 +272,7 @@ def write_envelope(f: h5py.File, env: EnvelopeData) -> None:
     grid_scales(lin, env, ["state", "state_wrt", "input", "output"])
     write_variable(lin, "A", env.A, [*grid, "state", "state_wrt"], "mixed (see /state_units)", "df/dx at trim")
     write_variable(lin, "B", env.B, [*grid, "state", "input"], "mixed (see /state_units, /input_units)", "df/du at trim")
-    write_variable(lin, "C", env.C, [*grid, "output", "state_wrt"], "mixed (see /output_units)", "dh/dx at trim")
+    write_variable(lin, "C", env.C, [*grid, "output", "state"], "mixed (see /output_units)", "dh/dx at trim")
     write_variable(lin, "D", env.D, [*grid, "output", "input"], "mixed (see /output_units)", "dh/du at trim")
 
 
@@ -347,6 +347,17 @@ def _read_envelope(path: str | Path) -> EnvelopeData:
 # --------------------------------------------------------------------------- design
 
 
+def _provenance(group: h5py.Group, env: EnvelopeData, config_text: str | None) -> None:
+    """Record which config a stage used (it may differ from the root one: ``--config``)."""
+    import hashlib
+
+    text = env.config_text if config_text is None else config_text
+    group.attrs["config"] = text
+    group.attrs["config_sha256"] = hashlib.sha256(text.encode()).hexdigest()
+    group.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    group.attrs["schedgen_version"] = __version__
+
+
 def _unit_labels(group: h5py.Group, dim: str, names: Sequence[str], units: dict[str, str], what: str) -> None:
     ensure_scale(group, dim, list(names), "1", f"{what} names")
     ds = group.create_dataset(f"{dim}_units", data=np.array([units.get(n, "") for n in names], dtype=object), dtype=STR)
@@ -355,7 +366,7 @@ def _unit_labels(group: h5py.Group, dim: str, names: Sequence[str], units: dict[
     ds.attrs["long_name"] = f"units of each {what}"
 
 
-def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], control_law: str) -> None:
+def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], control_law: str, config_text: str | None = None) -> None:
     """Replace ``/design`` with one group per loop (``designs``: :class:`schedgen.pipeline.LoopDesign`).
 
     Gains are grid-shaped: ``K_I`` (*grid, loop_input, loop_output), ``K_Px`` (*grid, loop_input,
@@ -367,6 +378,7 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
     top.attrs["control_law"] = control_law
     top.attrs["long_name"] = "model-following LQR PI designs, one group per loop"
     top.attrs["loops"] = ",".join(d.result.name for d in designs)
+    _provenance(top, env, config_text)
     grid, shape = env.axis_names, env.shape
     units = dict(env.units)
     for d in designs:
@@ -435,12 +447,13 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
 
 
 def write_margins(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], results: Sequence[Any], spec: Any,
-                  fields: dict[str, tuple[str, str]]) -> None:
+                  fields: dict[str, tuple[str, str]], config_text: str | None = None) -> None:
     """Replace ``/margins`` with one group per loop (``results``: :class:`schedgen.margins.MarginResult`)."""
     if "margins" in f:
         del f["margins"]
     top = f.create_group("margins")
     top.attrs["long_name"] = "stability margins at the plant input and output break points, one group per loop"
+    _provenance(top, env, config_text)
     top.attrs["gain_margin_requirement_db"] = spec.requirements.gain_margin_db
     top.attrs["phase_margin_requirement_deg"] = spec.requirements.phase_margin_deg
     top.attrs["disk_skew"] = spec.disk_skew

@@ -103,6 +103,9 @@ def test_design_rerun_replaces_and_margins_need_design(run_file, tmp_path, write
     assert code == 0, text
     with h5py.File(staged) as f:
         assert list(f["design"]) == ["pitch"]
+        # provenance: the design records the config it was made with, not the root one
+        assert f["design"].attrs["config"] == only_pitch.read_text()
+        assert f.attrs["config"] != only_pitch.read_text()
 
 
 @pytest.mark.parametrize(
