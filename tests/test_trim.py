@@ -124,3 +124,23 @@ def test_user_model_with_own_trim_formulation():
     xdot = model.evaluate(r.x[0], r.u[0])
     assert np.abs(xdot[:3]).max() < TOL
     assert xdot[4] == pytest.approx(40.0 * math.sin(math.radians(2.0)), rel=1e-9)
+
+
+def test_compose_by_names_places_each_role():
+    import casadi as ca
+
+    from schedgen.errors import ModelError
+    from schedgen.models.sixdof import ROLES, compose_by_names
+
+    states = ["h", "vt", "alpha", "beta", "phi", "theta", "p", "q", "r", "fuel"]
+    roles = {"airspeed": "vt", "altitude": "h", **{r: r for r in ROLES if r not in ("airspeed", "altitude")}}
+    compose = compose_by_names(states, roles)
+    values = {role: float(k + 1) for k, role in enumerate(ROLES)}
+    x = np.asarray(ca.evalf(compose({r: ca.SX(v) for r, v in values.items()}, ca.SX(0, 1)))).ravel()
+    for role, name in roles.items():
+        assert x[states.index(name)] == values[role]
+    assert x[states.index("fuel")] == 0.0  # states without a role are zero
+    with pytest.raises(ModelError, match="unknown roles"):
+        compose_by_names(states, {"speed": "vt"})
+    with pytest.raises(ModelError, match="not in"):
+        compose_by_names(states, {"airspeed": "V"})
