@@ -180,12 +180,15 @@ def ensure_scale(group: h5py.Group, name: str, values: Sequence[Any] | np.ndarra
 
 
 def _find_scale(group: h5py.Group, name: str) -> h5py.Dataset:
-    g: h5py.Group | None = group
-    while g is not None:
-        if name in g and isinstance(g[name], h5py.Dataset):
-            return g[name]
-        g = g.parent if g.name != "/" else None
-    raise KeyError(f"no dimension scale '{name}' above {group.name}")
+    """The nearest dataset ``name`` in ``group`` or its ancestors (one lookup per level)."""
+    g = group
+    while True:
+        ds = g.get(name)
+        if isinstance(ds, h5py.Dataset):
+            return ds
+        if g.name == "/":
+            raise KeyError(f"no dimension scale '{name}' above {group.name}")
+        g = g.parent
 
 
 def write_variable(
