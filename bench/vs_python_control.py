@@ -5,7 +5,7 @@ What it measures
 The wall time of trim -> linearize -> model-following LQR PI design -> stability margins over an
 altitude x airspeed grid of the built-in F-16 (``configs/f16.toml`` with its ``[grid]`` replaced by
 the benchmark grid: altitude 0-40,000 ft, airspeed 200-900 ft/s, ``--grid N`` gives N x N,
-default 10 x 10 = 100 points), done two ways:
+default 40 x 40 = 1,600 points, the grid of the speed target), done two ways:
 
 * **schedgen**: ``pipeline.run(parse_config(text), tmp_path)``; stage times are
   ``result.timings`` (vectorized Newton trim on CasADi, AD linearization, batched CARE, batched
@@ -287,7 +287,7 @@ def _speedup(x: float) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--grid", type=int, default=10, help="N for an N x N grid (default 10)")
+    ap.add_argument("--grid", type=int, default=40, help="N for an N x N grid (default 40, the grid of the speed target)")
     ap.add_argument("--subset", type=int, default=25, help="python-control points, spread over the grid (default 25)")
     ap.add_argument("--full", action="store_true", help="run python-control on every grid point (no extrapolation)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per side; the best stage times are kept (default 3)")
