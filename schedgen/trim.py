@@ -231,7 +231,7 @@ class _TrimNLP:
         z = ca.SX.sym("z", len(tf.free))
         c = ca.SX.sym("c", len(CONDITION))
         r = fn(z, c)[0]
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 60, "ipopt.tol": 1e-10}
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.mu_strategy": "adaptive", "ipopt.max_iter": 60, "ipopt.tol": 1e-10}
         self.solver = ca.nlpsol("trim_nlp", "ipopt", {"x": z, "p": c, "f": 0.5 * ca.sumsqr(r)}, opts)
         self.model, self.fn = model, fn
         self.lo, self.hi = tf.lower.astype(float).copy(), tf.upper.astype(float).copy()
