@@ -178,6 +178,7 @@ def design_envelope(env: EnvelopeData, loops: list[DesignLoop], timings: list[St
     A, B, C, D = flat(env.A), flat(env.B), flat(env.C), flat(env.D)
     x, u, y = flat(env.x), flat(env.u), flat(env.y)
     infeasible = flat(env.feasible) == 0
+    trim_reason = flat(env.reason)
     t0 = time.perf_counter()
     out = []
     for loop in loops:
@@ -185,7 +186,6 @@ def design_envelope(env: EnvelopeData, loops: list[DesignLoop], timings: list[St
         for M in (A_p, B_p, C_p, D_p):
             M[infeasible] = np.nan  # infeasible points are holes, never designs
         res = design_points(A_p, B_p, C_p, D_p, loop)
-        trim_reason = flat(env.reason)
         reason = [f"trim infeasible: {trim_reason[k]}" if infeasible[k] else r for k, r in enumerate(res.reason)]
         res = dataclasses.replace(res, reason=reason)
         si = [env.states.index(s) for s in loop.states]
@@ -242,37 +242,27 @@ def read_designs(path: str | Path, env: EnvelopeData, loops: list[DesignLoop]) -
 
     The margins stage uses this so that it analyses exactly the gains stored in the file.
     """
-    import h5py
-
     n = env.feasible.size
+    stored = schedule.read_design_groups(path, [loop.name for loop in loops])
     out = []
-    with h5py.File(path, "r") as f:
-        if "design" not in f:
-            raise DesignError(f"margins: '{path}' has no /design group; run 'schedgen design' first")
-        for loop in loops:
-            if loop.name not in f["design"]:
-                raise DesignError(f"margins: '{path}' has no /design/{loop.name}; run 'schedgen design' with this config first")
-            g = f["design"][loop.name]
-            stored = {dim: [x.decode() if isinstance(x, bytes) else str(x) for x in g[dim][()]]
-                      for dim in ("loop_state", "loop_input", "loop_output")}
-            wanted = {"loop_state": list(loop.states), "loop_input": list(loop.inputs), "loop_output": list(loop.outputs)}
-            for dim in stored:
-                if stored[dim] != wanted[dim]:
-                    raise DesignError(
-                        f"margins: /design/{loop.name} was designed with {dim} {stored[dim]}, the config says "
-                        f"{wanted[dim]}; run 'schedgen design' with this config first"
-                    )
-            get = lambda k: g[k][()].reshape(n, *g[k].shape[env.feasible.ndim:])  # noqa: E731
-            reason = [s.decode() if isinstance(s, bytes) else str(s) for s in get("reason")]
-            poles = get("poles_real") + 1j * get("poles_imag")
-            res = DesignResult(
-                name=loop.name, K_I=get("K_I"), K_Px=get("K_Px"), K_Pxref=get("K_Pxref"), A_ref=get("A_ref"),
-                B_ref=get("B_ref"), C_ref=get("C_ref"), D_ref=get("D_ref"), poles=poles,
-                riccati_residual=get("riccati_residual"), designed=get("designed").astype(np.int8), reason=reason,
-                A_cl=get("A_cl"), B_cl=get("B_cl"), K_servo=get("K_servo"), loop_states=loop.states,
-                loop_inputs=loop.inputs, loop_outputs=loop.outputs, ref_states=loop.ref_states,
-            )
-            out.append(LoopDesign(res, get("A_p"), get("B_p"), get("C_p"), get("D_p"), get("x_trim"), get("u_trim"), get("y_trim")))
+    for loop in loops:
+        g = stored[loop.name]
+        wanted = {"loop_state": list(loop.states), "loop_input": list(loop.inputs), "loop_output": list(loop.outputs)}
+        for dim, names in wanted.items():
+            if g[dim] != names:
+                raise DesignError(
+                    f"margins: /design/{loop.name} was designed with {dim} {g[dim]}, the config says "
+                    f"{names}; run 'schedgen design' with this config first"
+                )
+        get = lambda k: g[k].reshape(n, *g[k].shape[env.feasible.ndim:])  # noqa: E731
+        res = DesignResult(
+            name=loop.name, K_I=get("K_I"), K_Px=get("K_Px"), K_Pxref=get("K_Pxref"), A_ref=get("A_ref"),
+            B_ref=get("B_ref"), C_ref=get("C_ref"), D_ref=get("D_ref"), poles=get("poles_real") + 1j * get("poles_imag"),
+            riccati_residual=get("riccati_residual"), designed=get("designed").astype(np.int8),
+            reason=list(get("reason")), A_cl=get("A_cl"), B_cl=get("B_cl"), K_servo=get("K_servo"),
+            loop_states=loop.states, loop_inputs=loop.inputs, loop_outputs=loop.outputs, ref_states=loop.ref_states,
+        )
+        out.append(LoopDesign(res, get("A_p"), get("B_p"), get("C_p"), get("D_p"), get("x_trim"), get("u_trim"), get("y_trim")))
     return out
 
 

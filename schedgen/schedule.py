@@ -39,6 +39,7 @@ __all__ = [
     "write_variable",
     "write_design",
     "write_margins",
+    "read_design_groups",
     "ensure_scale",
     "grid_scales",
     "grid_location",
@@ -279,8 +280,13 @@ def write_envelope(f: h5py.File, env: EnvelopeData) -> None:
     write_variable(lin, "D", env.D, [*grid, "output", "input"], "mixed (see /output_units)", "dh/du at trim")
 
 
+def _text(values: np.ndarray) -> np.ndarray:
+    """Variable-length strings as read by h5py (bytes) -> str, any shape."""
+    return np.vectorize(lambda v: v.decode() if isinstance(v, bytes) else str(v), otypes=[object])(values)
+
+
 def _labels(f: h5py.File, name: str) -> list[str]:
-    return [s.decode() if isinstance(s, bytes) else str(s) for s in f[name][()]]
+    return list(_text(f[name][()]))
 
 
 def check_schedule_file(path: str | Path) -> None:
@@ -333,7 +339,7 @@ def _read_envelope(path: str | Path) -> EnvelopeData:
         def strings(g: h5py.Group, name: str) -> np.ndarray:
             if name not in g:
                 return np.full(shape, "", dtype=object)
-            return np.vectorize(lambda s: s.decode() if isinstance(s, bytes) else s, otypes=[object])(g[name][()])
+            return _text(g[name][()])
 
         return EnvelopeData(
             axes=axes, states=states, inputs=inputs, outputs=outputs, units=units, long_names={},
@@ -444,6 +450,35 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
         for name, data, dims in (("x_trim", d.x_trim, ["loop_state"]), ("u_trim", d.u_trim, ["loop_input"]),
                                  ("y_trim", d.y_trim, ["loop_output"])):
             put(name, data, dims, f"see {dims[0]}_units", f"trim value of the loop's {dims[0].split('_')[1]}s")
+
+
+def read_design_groups(path: str | Path, loops: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """Every dataset of ``/design/<loop>`` for the named loops (strings decoded, labels as lists).
+
+    Raises
+    ------
+    DesignError
+        If the file has no design, or not for one of the loops.
+    """
+    from schedgen.errors import DesignError
+
+    check_schedule_file(path)
+    out: dict[str, dict[str, Any]] = {}
+    with h5py.File(path, "r") as f:
+        if "design" not in f:
+            raise DesignError(f"margins: '{path}' has no /design group; run 'schedgen design' first")
+        for name in loops:
+            if name not in f["design"]:
+                raise DesignError(f"margins: '{path}' has no /design/{name}; run 'schedgen design' with this config first")
+            g = f["design"][name]
+            data: dict[str, Any] = {}
+            for key, ds in g.items():
+                value = ds[()]
+                data[key] = _text(value) if value.dtype.kind in "OS" else value
+            for dim in ("loop_state", "loop_input", "loop_output"):
+                data[dim] = list(data[dim])
+            out[name] = data
+    return out
 
 
 # --------------------------------------------------------------------------- margins
