@@ -29,7 +29,7 @@ def write_config(tmp_path: Path):
 
     return _write
 
-DESIGN_SECTIONS = """
+DESIGN_LOOPS = """
 [[design]]
 name = "pitch"
 states = ["alpha", "q"]
@@ -51,9 +51,13 @@ reference_model = { type = "first_order", time_constants = [0.5, 1.0] }
 integral = [2500.0, 2500.0]
 state = [0.0, 100.0, 100.0]
 input = [1.0, 1.0]
+"""
 
+MARGINS_SECTION = """
 [margins]
 requirements = { gain_margin_db = 6.0, phase_margin_deg = 45.0 }
 [margins.actuators]
 elevator = { type = "first_order", time_constant = 0.0495 }
 """
+
+DESIGN_SECTIONS = DESIGN_LOOPS + MARGINS_SECTION

@@ -22,28 +22,9 @@ from schedgen.errors import LookupError_, ScheduleFileError
 from schedgen.lookup import FIELDS, GAIN_FIELDS, HoleFilledWarning, open_schedule
 from schedgen.schedule import FORMAT, ensure_scale, write_variable
 
-LOOPS = """
-[[design]]
-name = "pitch"
-states = ["alpha", "q"]
-inputs = ["elevator"]
-outputs = ["nz"]
-reference_model = { type = "first_order", time_constants = [0.4] }
-[design.weights]
-integral = [10.0]
-state = [0.0, 0.0]
-input = [1.0]
-[[design]]
-name = "lateral"
-states = ["beta", "p", "r"]
-inputs = ["aileron", "rudder"]
-outputs = ["p_stab", "beta"]
-reference_model = { type = "first_order", time_constants = [0.5, 1.0] }
-[design.weights]
-integral = [100.0, 1000.0]
-state = [0.0, 0.0, 0.0]
-input = [1.0, 1.0]
-"""
+from conftest import DESIGN_LOOPS
+
+LOOPS = DESIGN_LOOPS  # the pitch and lateral loops shared with the pipeline tests
 
 # 3 x 4: the slow high corner is infeasible (3 holes), the rest designed
 SMALL = """
