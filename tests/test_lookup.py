@@ -15,14 +15,13 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from conftest import DESIGN_LOOPS
 from scipy.interpolate import RegularGridInterpolator
 
 from schedgen import pipeline
 from schedgen.errors import LookupError_, ScheduleFileError
 from schedgen.lookup import FIELDS, GAIN_FIELDS, HoleFilledWarning, open_schedule
 from schedgen.schedule import FORMAT, ensure_scale, write_variable
-
-from conftest import DESIGN_LOOPS
 
 LOOPS = DESIGN_LOOPS  # the pitch and lateral loops shared with the pipeline tests
 
