@@ -6,7 +6,6 @@ Every :class:`~schedgen.errors.SchedgenError` becomes one line on stderr and exi
 from __future__ import annotations
 
 import collections
-import re
 import sys
 import time
 from pathlib import Path
@@ -17,7 +16,7 @@ import typer
 
 from schedgen import __version__
 from schedgen.errors import SchedgenError
-from schedgen.schedule import grid_location
+from schedgen.schedule import grid_location, reason_pattern
 
 app = typer.Typer(
     name="schedgen",
@@ -70,7 +69,7 @@ def _reason_classes(reasons: list[str]) -> list[tuple[str, int]]:
     counter: collections.Counter[str] = collections.Counter()
     for text in reasons:
         for part in text.split("; "):
-            counter[re.sub(r"-?\d+(\.\d+)?(e[-+]?\d+)?", "#", part)] += 1
+            counter[reason_pattern(part)] += 1
     return counter.most_common()
 
 

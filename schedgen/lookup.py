@@ -65,7 +65,7 @@ import h5py
 import numpy as np
 
 from schedgen.errors import LookupError_, ScheduleFileError
-from schedgen.schedule import FORMAT
+from schedgen.schedule import FORMAT, decode_strings
 
 __all__ = [
     "FIELDS",
@@ -394,7 +394,7 @@ def _nearest_source(designed: np.ndarray) -> np.ndarray:
 
 
 def _text(values: Any) -> list[str]:
-    return [s.decode() if isinstance(s, bytes) else str(s) for s in np.asarray(values).ravel()]
+    return list(decode_strings(values).ravel())
 
 
 class Schedule:

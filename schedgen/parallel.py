@@ -14,7 +14,7 @@ import os
 import pickle
 import shutil
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
@@ -24,10 +24,10 @@ from threadpoolctl import threadpool_limits
 from schedgen.chunks import STAGES, Chunk, ChunkResult, compute_chunk
 from schedgen.config import Config, parse_config
 from schedgen.errors import SchedgenError
+from schedgen.trim import Progress
 
 __all__ = ["ChunkStore", "execute", "default_workers"]
 
-Progress = Callable[[int, int], None]
 CACHE_VERSION = 1
 
 

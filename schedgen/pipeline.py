@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -46,6 +45,7 @@ from schedgen.schedule import (
     read_envelope,
     write_envelope,
 )
+from schedgen.trim import Progress
 
 __all__ = [
     "StageTiming",
@@ -68,7 +68,6 @@ __all__ = [
     "default_workers",
 ]
 
-Progress = Callable[[int, int], None]
 
 
 @dataclass

@@ -16,7 +16,6 @@ the titles say so.
 
 from __future__ import annotations
 
-import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -25,7 +24,7 @@ import h5py
 import numpy as np
 
 from schedgen.errors import SchedgenError, ScheduleFileError
-from schedgen.schedule import check_schedule_file
+from schedgen.schedule import check_schedule_file, decode_strings, reason_pattern
 
 __all__ = ["plot_schedule", "reason_class"]
 
@@ -45,12 +44,8 @@ def _matplotlib() -> tuple[Any, Any]:
 
 def reason_class(text: str, width: int = 70) -> str:
     """A reason with the numbers masked (``#``), shortened to ``width`` characters: the legend key."""
-    masked = re.sub(r"-?\d+(\.\d+)?(e[-+]?\d+)?", "#", text).strip()
+    masked = reason_pattern(text)
     return masked if len(masked) <= width else masked[: width - 3] + "..."
-
-
-def _text(a: Any) -> np.ndarray:
-    return np.vectorize(lambda s: s.decode() if isinstance(s, bytes) else str(s), otypes=[object])(a)
 
 
 def _edges(v: np.ndarray) -> np.ndarray:
@@ -75,16 +70,16 @@ class _File:
                 self.note = "".join(f", {a} = {self.values[a][0]:g} {self.units[a]} (first of {len(self.values[a])})"
                                     for a in self.axes[2:])
                 self.feasible = f["trim/feasible"][()][self.sel].astype(bool)
-                self.reason = _text(f["trim/reason"][()])[self.sel]
+                self.reason = decode_strings(f["trim/reason"][()])[self.sel]
                 self.loops: dict[str, dict[str, Any]] = {}
                 if "design" in f:
                     for name in f["design"]:
                         g = f["design"][name]
                         d = {k: g[k][()][self.sel] for k in ("K_I", "K_Px", "K_Pxref", "designed") if k in g}
-                        d["reason"] = _text(g["reason"][()])[self.sel] if "reason" in g else None
+                        d["reason"] = decode_strings(g["reason"][()])[self.sel] if "reason" in g else None
                         for lab in ("loop_state", "loop_input", "loop_output", "ref_state"):
-                            d[lab] = list(_text(g[lab][()])) if lab in g else []
-                            d[lab + "_units"] = list(_text(g[f"{lab}_units"][()])) if f"{lab}_units" in g else [""] * len(d[lab])
+                            d[lab] = list(decode_strings(g[lab][()])) if lab in g else []
+                            d[lab + "_units"] = list(decode_strings(g[f"{lab}_units"][()])) if f"{lab}_units" in g else [""] * len(d[lab])
                         self.loops[name] = d
                 self.margins: dict[str, dict[str, Any]] = {}
                 if "margins" in f:
@@ -96,7 +91,7 @@ class _File:
                         if not isinstance(g, h5py.Group):
                             continue
                         m = {k: g[k][()][self.sel] for k in ("input_pm_deg", "input_gm_lower_db", "input_gm_upper_db") if k in g}
-                        m["loop_input"] = list(_text(g["loop_input"][()])) if "loop_input" in g else []
+                        m["loop_input"] = list(decode_strings(g["loop_input"][()])) if "loop_input" in g else []
                         m["requirement"] = req
                         self.margins[name] = m
         except (OSError, KeyError, ValueError) as exc:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator, Sequence
@@ -44,6 +45,8 @@ __all__ = [
     "grid_scales",
     "grid_location",
     "check_schedule_file",
+    "decode_strings",
+    "reason_pattern",
 ]
 
 FORMAT = "schedgen-schedule"
@@ -280,13 +283,18 @@ def write_envelope(f: h5py.File, env: EnvelopeData) -> None:
     write_variable(lin, "D", env.D, [*grid, "output", "input"], "mixed (see /output_units)", "dh/du at trim")
 
 
-def _text(values: np.ndarray) -> np.ndarray:
-    """Variable-length strings as read by h5py (bytes) -> str, any shape."""
+def decode_strings(values: Any) -> np.ndarray:
+    """Variable-length strings as read by h5py (bytes) -> an object array of str, same shape."""
     return np.vectorize(lambda v: v.decode() if isinstance(v, bytes) else str(v), otypes=[object])(values)
 
 
+def reason_pattern(text: str) -> str:
+    """A stored reason with its numbers masked as ``#``: the key that counts reasons by kind."""
+    return re.sub(r"-?\d+(\.\d+)?(e[-+]?\d+)?", "#", text).strip()
+
+
 def _labels(f: h5py.File, name: str) -> list[str]:
-    return list(_text(f[name][()]))
+    return list(decode_strings(f[name][()]))
 
 
 def check_schedule_file(path: str | Path) -> None:
@@ -339,7 +347,7 @@ def _read_envelope(path: str | Path) -> EnvelopeData:
         def strings(g: h5py.Group, name: str) -> np.ndarray:
             if name not in g:
                 return np.full(shape, "", dtype=object)
-            return _text(g[name][()])
+            return decode_strings(g[name][()])
 
         return EnvelopeData(
             axes=axes, states=states, inputs=inputs, outputs=outputs, units=units, long_names={},
@@ -474,7 +482,7 @@ def read_design_groups(path: str | Path, loops: Sequence[str]) -> dict[str, dict
             data: dict[str, Any] = {}
             for key, ds in g.items():
                 value = ds[()]
-                data[key] = _text(value) if value.dtype.kind in "OS" else value
+                data[key] = decode_strings(value) if value.dtype.kind in "OS" else value
             for dim in ("loop_state", "loop_input", "loop_output"):
                 data[dim] = list(data[dim])
             out[name] = data
