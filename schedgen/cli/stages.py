@@ -1,4 +1,4 @@
-"""The ``schedgen`` command line: thin typer commands over :mod:`schedgen.pipeline`.
+"""The ``schedgen`` command line: thin typer commands over :mod:`schedgen.run.pipeline`.
 
 Every :class:`~schedgen.errors.SchedgenError` becomes one line on stderr and exit code 1.
 """
@@ -16,7 +16,7 @@ import typer
 
 from schedgen import __version__
 from schedgen.errors import SchedgenError
-from schedgen.schedule import grid_location, reason_pattern
+from schedgen.schedule.file import grid_location, reason_pattern
 
 app = typer.Typer(
     name="schedgen",
@@ -93,7 +93,7 @@ def trim(
     quiet: Quiet = False,
 ) -> None:
     """Trim and linearize the model over the envelope grid and write FILE.h5."""
-    from schedgen import pipeline
+    from schedgen.run import pipeline
 
     try:
         cfg = pipeline.load_config(config)
@@ -115,7 +115,7 @@ ConfigOption = Annotated[
 
 
 def _analysis(path: Path, config: Optional[Path]):  # type: ignore[no-untyped-def]
-    from schedgen import pipeline
+    from schedgen.run import pipeline
     from schedgen.config import read_text
 
     env = pipeline.read_envelope(path)
@@ -142,7 +142,7 @@ def design(
     config: ConfigOption = None,
 ) -> None:
     """Design the LQR PI loops at every feasible point and add them to FILE.h5 (replacing any)."""
-    from schedgen import pipeline
+    from schedgen.run import pipeline
 
     try:
         env, loops, _, text = _analysis(schedule_file, config)
@@ -179,7 +179,7 @@ def margins(
     config: ConfigOption = None,
 ) -> None:
     """Compute stability margins of every designed loop and add them to FILE.h5 (replacing any)."""
-    from schedgen import pipeline
+    from schedgen.run import pipeline
 
     try:
         env, loops, spec, text = _analysis(schedule_file, config)
@@ -212,7 +212,7 @@ def run(
     """The whole pipeline: trim -> linearize -> design -> margins, into one FILE.h5."""
     from concurrent.futures.process import BrokenProcessPool
 
-    from schedgen import pipeline
+    from schedgen.run import pipeline
 
     n_workers = workers or pipeline.default_workers()
     partial = pipeline.partial_directory(output)
@@ -242,16 +242,3 @@ def run(
         typer.echo(f"{t.stage:<18} {t.seconds:8.3f} {t.points:8d} {t.rate:10.0f}")
     typer.echo(f"{'total (wall)':<18} {wall:8.3f}")
     typer.echo(f"wrote {output}")
-
-
-def _register_consumers() -> None:
-    """Add the commands that consume a finished schedule (lookup, check, plot, export-c)."""
-    from schedgen import cli_consumers
-
-    cli_consumers.register(app)
-
-
-_register_consumers()
-
-if __name__ == "__main__":  # pragma: no cover
-    app()

@@ -1,7 +1,7 @@
 """CLI commands that consume a finished schedule: ``lookup``, ``check``, ``plot``, ``export-c``.
 
-Thin wrappers over :mod:`schedgen.lookup`, :mod:`schedgen.check`, :mod:`schedgen.plot` and
-:mod:`schedgen.export_c`; :func:`register` adds them to the ``schedgen`` typer app. Every
+Thin wrappers over :mod:`schedgen.schedule.lookup`, :mod:`schedgen.analysis.check`, :mod:`schedgen.export.plot` and
+:mod:`schedgen.export.c`; :func:`register` adds them to the ``schedgen`` typer app. Every
 :class:`~schedgen.errors.SchedgenError` becomes one line ``error: ...`` on stderr and exit code 1.
 """
 
@@ -57,7 +57,7 @@ def _matrix_text(name: str, value: np.ndarray, rows: list[str], cols: list[str],
 
 
 def _gains_json(g: Any) -> dict[str, Any]:
-    from schedgen.lookup import FIELDS
+    from schedgen.schedule.lookup import FIELDS
 
     out: dict[str, Any] = {
         "loop": g.loop, "point": {k: float(v) for k, v in g.point.items()}, "method": g.method,
@@ -90,7 +90,7 @@ def register(app: typer.Typer) -> None:
         as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of labelled tables.")] = False,
     ) -> None:
         """Print the interpolated gains (labelled, with units) of a loop at one flight condition."""
-        from schedgen.lookup import FIELDS, open_schedule
+        from schedgen.schedule.lookup import FIELDS, open_schedule
 
         try:
             sched = open_schedule(schedule_file)
@@ -138,7 +138,7 @@ def register(app: typer.Typer) -> None:
 
         Exit code 0 when every checked cell passes, 3 when some cell fails, 1 on an error.
         """
-        from schedgen.check import check_schedule, format_report
+        from schedgen.analysis.check import check_schedule, format_report
 
         try:
             result = check_schedule(schedule_file, config, loop or None)
@@ -156,7 +156,7 @@ def register(app: typer.Typer) -> None:
         loop: Annotated[Optional[list[str]], typer.Option("--loop", "-l", help="Loop name (repeatable; default: all).")] = None,
     ) -> None:
         r"""Plot the envelope map, gain heat maps and margin maps (needs: pip install schedgen\[plot])."""
-        from schedgen.plot import plot_schedule
+        from schedgen.export.plot import plot_schedule
 
         try:
             written = plot_schedule(schedule_file, output, loop or None)
@@ -173,7 +173,7 @@ def register(app: typer.Typer) -> None:
         prefix: Annotated[str, typer.Option(help="Prefix of every C identifier.")] = "schedgen",
     ) -> None:
         """Write a self-contained C99 header: tables and a static inline multilinear lookup per loop."""
-        from schedgen.export_c import export_c
+        from schedgen.export.c import export_c
 
         try:
             path = export_c(schedule_file, output, loop or None, prefix)
