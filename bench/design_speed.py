@@ -1,4 +1,4 @@
-"""Time schedgen.design.design_points on N = 1600 random stable-ish 3-state lateral plants.
+"""Time schedgen.design.lqr_pi.design_points on N = 1600 random stable-ish 3-state lateral plants.
 
 Usage: python bench/design_speed.py [N]
 Prints microseconds per grid point (best of 3) for each reference-model type; nearly all of it

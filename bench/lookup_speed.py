@@ -1,4 +1,4 @@
-"""Time :meth:`schedgen.lookup.Schedule.lookup`: queries/s vectorized and microseconds per scalar call.
+"""Time :meth:`schedgen.schedule.lookup.Schedule.lookup`: queries/s vectorized and microseconds per scalar call.
 
 Usage: ``python bench/lookup_speed.py [SCHEDULE.h5] [N]``. Without a file, the bundled F-16
 config (``configs/f16.toml``, which must have ``[[design]]`` tables) is trimmed and designed
@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from schedgen.lookup import GAIN_FIELDS, HoleFilledWarning, open_schedule
+from schedgen.schedule import GAIN_FIELDS, HoleFilledWarning, open_schedule
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def _schedule(tmp: Path) -> Path:
-    from schedgen import pipeline
+    from schedgen.run import pipeline
 
     cfg = pipeline.load_config(ROOT / "configs" / "f16.toml")
     if not cfg.design:

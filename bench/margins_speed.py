@@ -1,4 +1,4 @@
-"""Time :func:`schedgen.margins.compute_margins` per grid point and loop.
+"""Time :func:`schedgen.analysis.margins.compute_margins` per grid point and loop.
 
 Two loops over N random points: a 3-state / 2-input lateral-like loop (beta, p, r; aileron and
 rudder with second- and first-order actuators and a delay) and a 2-state / 1-input pitch loop
@@ -15,7 +15,7 @@ import time
 import numpy as np
 import scipy.linalg as sla
 
-from schedgen.margins import Dynamics, MarginsSpec, compute_margins
+from schedgen.analysis.margins import Dynamics, MarginsSpec, compute_margins
 
 
 def _lqr_pi(A: np.ndarray, B: np.ndarray, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -31,7 +31,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def one(n: int, workers: int) -> dict:
     """Run the pipeline once on an n x n grid; return the timings."""
-    from schedgen import pipeline
+    from schedgen.run import pipeline
 
     text = (ROOT / "configs" / "f16.toml").read_text()
     text = re.sub(r"altitude = \{[^}]*\}", f"altitude = {{ start = 0.0, stop = 40000.0, num = {n} }}", text)

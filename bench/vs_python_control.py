@@ -71,7 +71,8 @@ from pathlib import Path  # noqa: E402
 import control  # noqa: E402
 import numpy as np  # noqa: E402
 
-from schedgen import models, pipeline  # noqa: E402
+from schedgen import models
+from schedgen.run import pipeline  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "f16.toml"

@@ -14,8 +14,8 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from schedgen.atmosphere import density
 from schedgen.models import CONDITION, Model, TrimFormulation
+from schedgen.models.atmosphere import density
 
 
 def build(mass: float = 1200.0) -> Model:

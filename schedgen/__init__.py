@@ -11,6 +11,6 @@ try:
 except PackageNotFoundError:  # running from a source tree without installation
     __version__ = "0.0.0+unknown"
 
-from schedgen.lookup import open_schedule  # noqa: E402  (needs __version__ set first)
+from schedgen.schedule.lookup import open_schedule  # noqa: E402  (needs __version__ set first)
 
 __all__ = ["__version__", "open_schedule"]

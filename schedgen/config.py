@@ -16,6 +16,8 @@ from typing import Any
 import numpy as np
 
 from schedgen import _validate as v
+from schedgen.analysis.margins.spec import parse_margins
+from schedgen.design.loops import parse_design
 from schedgen.errors import ConfigError, SchedgenError
 from schedgen.models import Model, load
 
@@ -105,7 +107,7 @@ class Config:
     design : list
         Validated design loops (:class:`schedgen.design.DesignLoop`).
     margins : object
-        Validated margins settings (:class:`schedgen.margins.MarginsSpec`).
+        Validated margins settings (:class:`schedgen.analysis.margins.MarginsSpec`).
     base_dir : Path
         Directory of the config file (user model paths are relative to it).
     """
@@ -176,8 +178,6 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
     ConfigError, ModelError
         On the first problem found, naming the field.
     """
-    from schedgen.design import parse_design
-    from schedgen.margins import parse_margins
 
     base_dir = base_dir or Path(".")
     raw = _parse_toml(text)
@@ -278,8 +278,6 @@ def parse_analysis(text: str, labels: Any) -> tuple[list[Any], Any]:
     design : list of DesignLoop
     margins : MarginsSpec
     """
-    from schedgen.design import parse_design
-    from schedgen.margins import parse_margins
 
     raw = _parse_toml(text)
     design_raw = raw.get("design", [])

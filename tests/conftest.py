@@ -1,8 +1,10 @@
-"""Shared fixtures: small configs written to a temporary directory."""
+"""Shared fixtures and builders: small configs and schedules made with the real pipeline."""
 
 from pathlib import Path
 
 import pytest
+
+from schedgen.run import pipeline
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -61,3 +63,38 @@ elevator = { type = "first_order", time_constant = 0.0495 }
 """
 
 DESIGN_SECTIONS = DESIGN_LOOPS + MARGINS_SECTION
+
+# 3 x 4: the slow high corner is infeasible (3 holes), the rest designed
+SMALL = """
+[model]
+name = "f16"
+parameters = { xcg = 0.35 }
+[grid]
+altitude = [0.0, 20000.0, 40000.0]
+airspeed = [150.0, 350.0, 550.0, 750.0]
+[condition]
+flight_path_angle = 0.0
+""" + DESIGN_LOOPS
+
+SMALL_3D = """
+[model]
+name = "f16"
+[grid]
+altitude = [0.0, 20000.0, 40000.0]
+airspeed = [150.0, 350.0, 550.0, 750.0]
+xcg = [0.3, 0.35]
+[condition]
+flight_path_angle = 0.0
+""" + DESIGN_LOOPS
+
+
+def build_schedule(directory: Path, text: str, name: str = "sched.h5") -> Path:
+    """Trim and design ``text`` into ``directory/name`` with the real pipeline."""
+    cfg_path = directory / (name + ".toml")
+    cfg_path.write_text(text)
+    cfg = pipeline.load_config(cfg_path)
+    env = pipeline.trim_envelope(cfg)
+    path = directory / name
+    pipeline.write_trim(env, path)
+    pipeline.write_design(path, env, pipeline.design_envelope(env, cfg.design))
+    return path

@@ -3,14 +3,14 @@
 At the centre of every grid cell whose corners are all designed, the model is trimmed afresh and
 linearized (model, condition and trim settings from the configuration stored in the file), the
 loop plant is cut out as the design stage does (:func:`schedgen.design.cut_plant`), and the gains
-interpolated there (multilinear :meth:`schedgen.lookup.Schedule.lookup`, the scheme a run-time
+interpolated there (multilinear :meth:`schedgen.schedule.lookup.Schedule.lookup`, the scheme a run-time
 implementation uses) are applied:
 
 * closed-loop stability: the eigenvalues of the extended closed loop (plant and integrators,
   ``d/dt [e; x] = ([[0, C_p], [0, A_p]] - [D_p; B_p] [K_I, K_Px]) [e; x]``; the reference model
   is stable and outside the loop, so it cannot change stability), stable when every eigenvalue
   has ``Re < -1e-10 (1 + |lambda|)``;
-* the stability margins at the plant input (:func:`schedgen.margins.compute_margins` with the
+* the stability margins at the plant input (:func:`schedgen.analysis.margins.compute_margins` with the
   configuration's ``[margins]``: actuators, delays, requirement), loop at a time.
 
 A cell *fails* when the interpolated loop is unstable there or misses the input gain/phase
@@ -33,7 +33,7 @@ import h5py
 import numpy as np
 
 from schedgen.errors import ScheduleFileError
-from schedgen.lookup import Schedule, open_schedule
+from schedgen.schedule.lookup import Schedule, open_schedule
 
 __all__ = ["STABILITY_TOL", "CellCheck", "LoopCheck", "CheckResult", "check_schedule", "format_report"]
 
@@ -212,11 +212,11 @@ def check_schedule(path: str | Path, config: str | Path | None = None, loops: Se
     SchedgenError
         The stored configuration or ``config`` is invalid, or a loop is unknown.
     """
+    from schedgen.analysis.margins import compute_margins
     from schedgen.config import parse_analysis, parse_config, read_text
     from schedgen.design import cut_plant
-    from schedgen.linearize import linearize
-    from schedgen.margins import compute_margins
-    from schedgen.trim import trim_grid
+    from schedgen.envelope.linearize import linearize
+    from schedgen.envelope.trim import trim_grid
 
     path = Path(path)
     sched: Schedule = open_schedule(path)

@@ -115,8 +115,8 @@ ConfigOption = Annotated[
 
 
 def _analysis(path: Path, config: Optional[Path]):  # type: ignore[no-untyped-def]
-    from schedgen.run import pipeline
     from schedgen.config import read_text
+    from schedgen.run import pipeline
 
     env = pipeline.read_envelope(path)
     text = read_text(config) if config is not None else env.config_text

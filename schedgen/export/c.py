@@ -12,7 +12,7 @@ each node's matrix row-major), the ``_designed`` mask, and
 
 a multilinear interpolation with clamping onto the grid (any output pointer may be NULL). It
 returns a bit set: ``1`` if a node without a design contributed (its values were filled from the
-nearest designed node, as :meth:`schedgen.lookup.Schedule.lookup` with ``holes="nearest"`` does),
+nearest designed node, as :meth:`schedgen.schedule.lookup.Schedule.lookup` with ``holes="nearest"`` does),
 ``2`` if a query was outside the grid and was clamped. It computes what the Python lookup
 computes with ``method="linear", holes="nearest"``: the tables are the Python lookup's own
 filled tables, printed with 17 significant digits (which round-trips every double exactly).
@@ -30,7 +30,7 @@ import numpy as np
 
 from schedgen import __version__
 from schedgen.errors import LookupError_, ScheduleFileError
-from schedgen.lookup import Schedule, ScheduleLoop, open_schedule
+from schedgen.schedule.lookup import Schedule, ScheduleLoop, open_schedule
 
 __all__ = ["C_FIELDS", "header_text", "export_c"]
 

@@ -24,7 +24,7 @@ import h5py
 import numpy as np
 
 from schedgen.errors import SchedgenError, ScheduleFileError
-from schedgen.schedule import check_schedule_file, decode_strings, reason_pattern
+from schedgen.schedule.file import check_schedule_file, decode_strings, reason_pattern
 
 __all__ = ["plot_schedule", "reason_class"]
 

@@ -18,8 +18,8 @@ import math
 
 import casadi as ca
 
-from schedgen import atmosphere
 from schedgen.errors import ModelError
+from schedgen.models import atmosphere
 from schedgen.models.base import Model
 from schedgen.models.sixdof import FlightState, six_dof_trim
 
@@ -302,7 +302,7 @@ def build(density: float | None = None) -> Model:
     ----------
     density : float, optional
         Air density (kg/m^3) held constant over the envelope. ``None`` (default) uses the ISA
-        density at altitude ``-pd`` (see :mod:`schedgen.atmosphere`), symbolic in the state.
+        density at altitude ``-pd`` (see :mod:`schedgen.models.atmosphere`), symbolic in the state.
         The book's checks use 1.2682.
 
     Returns

@@ -17,11 +17,13 @@ from typing import Any
 
 import numpy as np
 
+from schedgen.analysis.margins.grid import margins_envelope
 from schedgen.config import Config
-from schedgen.linearize import linearize
+from schedgen.design.grid import design_envelope
+from schedgen.envelope.linearize import linearize
+from schedgen.envelope.trim import trim_grid
 from schedgen.models import Model
-from schedgen.schedule import EnvelopeData
-from schedgen.trim import trim_grid
+from schedgen.schedule.file import EnvelopeData
 
 __all__ = ["CHUNK_POINTS", "STAGES", "Chunk", "ChunkResult", "plan_chunks", "compute_chunk", "assemble_envelope",
            "assemble_points"]
@@ -100,11 +102,6 @@ def _model(config: Config, combo: tuple[int, ...]) -> Model:
 
 def compute_chunk(config: Config, chunk: Chunk, stages: tuple[str, ...] = STAGES) -> ChunkResult:
     """Run ``stages`` (trim always; then design, margins) on one chunk."""
-    from schedgen.pipeline import (  # pipeline imports this module
-        design_envelope,
-        margins_envelope,
-    )
-
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
     model = _model(config, chunk.combo)

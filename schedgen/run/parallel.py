@@ -21,10 +21,10 @@ from typing import Any
 
 from threadpoolctl import threadpool_limits
 
-from schedgen.chunks import STAGES, Chunk, ChunkResult, compute_chunk
 from schedgen.config import Config, parse_config
+from schedgen.envelope.trim import Progress
 from schedgen.errors import SchedgenError
-from schedgen.trim import Progress
+from schedgen.run.chunks import STAGES, Chunk, ChunkResult, compute_chunk
 
 __all__ = ["ChunkStore", "execute", "default_workers"]
 

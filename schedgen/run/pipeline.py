@@ -2,7 +2,7 @@
 
 Each function here is what one CLI command does, usable from a notebook just the same::
 
-    from schedgen import pipeline
+    from schedgen.run import pipeline
     cfg = pipeline.load_config("configs/f16.toml")
     env = pipeline.trim_envelope(cfg)
     pipeline.write_trim(env, "f16.h5")
@@ -10,15 +10,24 @@ Each function here is what one CLI command does, usable from a notebook just the
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from schedgen import schedule
-from schedgen.chunks import (
+from schedgen.analysis.margins.grid import margins_envelope as margins_grid
+from schedgen.analysis.margins.results import FIELDS as MARGIN_FIELDS
+from schedgen.analysis.margins.results import MarginResult
+from schedgen.analysis.margins.spec import MarginsSpec
+from schedgen.config import Config, load_config, parse_analysis, parse_config
+from schedgen.design import CONTROL_LAW, DesignResult
+from schedgen.design.grid import LoopDesign
+from schedgen.design.grid import design_envelope as design_grid
+from schedgen.design.loops import DesignLoop
+from schedgen.envelope.trim import Progress
+from schedgen.errors import DesignError, SchedgenError
+from schedgen.run.chunks import (
     CHUNK_POINTS,
     STAGES,
     ChunkResult,
@@ -26,26 +35,15 @@ from schedgen.chunks import (
     assemble_points,
     plan_chunks,
 )
-from schedgen.config import Config, load_config, parse_analysis, parse_config
-from schedgen.design import (
-    CONTROL_LAW,
-    DesignLoop,
-    DesignResult,
-    cut_plant,
-    design_points,
-)
-from schedgen.errors import DesignError, SchedgenError
-from schedgen.margins import FIELDS as MARGIN_FIELDS
-from schedgen.margins import MarginResult, MarginsSpec, compute_margins
-from schedgen.parallel import ChunkStore, default_workers, execute
-from schedgen.schedule import (
+from schedgen.run.parallel import ChunkStore, default_workers, execute
+from schedgen.schedule import file as schedule
+from schedgen.schedule.file import (
     EnvelopeData,
     atomic_new_file,
     atomic_update,
     read_envelope,
     write_envelope,
 )
-from schedgen.trim import Progress
 
 __all__ = [
     "StageTiming",
@@ -94,7 +92,7 @@ def trim_envelope(
 ) -> EnvelopeData:
     """Trim and linearize the model at every grid point of ``config``.
 
-    The grid is solved in chunks of whole altitude rows (:mod:`schedgen.chunks`); parameter
+    The grid is solved in chunks of whole altitude rows (:mod:`schedgen.run.chunks`); parameter
     axes beyond altitude and airspeed (e.g. the F-16's ``xcg``) load the model once per value.
 
     Parameters
@@ -143,27 +141,15 @@ def write_trim(env: EnvelopeData, path: str | Path) -> Path:
     return path
 
 
-@dataclass(frozen=True)
-class LoopDesign:
-    """One loop's design over the grid (flattened points) with its design plant and trim values."""
-
-    result: DesignResult
-    A_p: np.ndarray
-    B_p: np.ndarray
-    C_p: np.ndarray
-    D_p: np.ndarray
-    x_trim: np.ndarray
-    u_trim: np.ndarray
-    y_trim: np.ndarray
-
-
 def design_envelope(env: EnvelopeData, loops: list[DesignLoop], timings: list[StageTiming] | None = None) -> list[LoopDesign]:
-    """Design every loop at every feasible point of ``env`` (reads only feasibility and linear models).
+    """Design every loop at every feasible point of ``env`` (:func:`schedgen.design.design_envelope`).
 
     Parameters
     ----------
     env : EnvelopeData
+        Trimmed and linearized envelope.
     loops : list of DesignLoop
+        Validated loop specifications.
     timings : list, optional
         Receives one :class:`StageTiming` ``design`` over all loops.
 
@@ -172,29 +158,11 @@ def design_envelope(env: EnvelopeData, loops: list[DesignLoop], timings: list[St
     list of LoopDesign
         One per loop, in order; arrays flattened over the grid (C order).
     """
-    n = env.feasible.size
-    flat = lambda a: a.reshape(n, *a.shape[env.feasible.ndim:])  # noqa: E731
-    A, B, C, D = flat(env.A), flat(env.B), flat(env.C), flat(env.D)
-    x, u, y = flat(env.x), flat(env.u), flat(env.y)
-    infeasible = flat(env.feasible) == 0
-    trim_reason = flat(env.reason)
     t0 = time.perf_counter()
-    out = []
-    for loop in loops:
-        A_p, B_p, C_p, D_p = cut_plant(A, B, C, D, env, loop)
-        for M in (A_p, B_p, C_p, D_p):
-            M[infeasible] = np.nan  # infeasible points are holes, never designs
-        res = design_points(A_p, B_p, C_p, D_p, loop)
-        reason = [f"trim infeasible: {trim_reason[k]}" if infeasible[k] else r for k, r in enumerate(res.reason)]
-        res = dataclasses.replace(res, reason=reason)
-        si = [env.states.index(s) for s in loop.states]
-        ui = [env.inputs.index(i) for i in loop.inputs]
-        y_trim = np.stack([y[:, env.outputs.index(o)] if kind == "output" else x[:, env.states.index(o)]
-                           for o, kind in zip(loop.outputs, loop.output_kinds)], axis=1)
-        out.append(LoopDesign(res, A_p, B_p, C_p, D_p, x[:, si], u[:, ui], y_trim))
+    out = design_grid(env, loops)
     if timings is not None:
-        timings.append(StageTiming("design", time.perf_counter() - t0, int((~infeasible).sum()) * len(loops),
-                                   {"loops": len(loops)}))
+        n = int((np.asarray(env.feasible) != 0).sum())
+        timings.append(StageTiming("design", time.perf_counter() - t0, n * len(loops), {"loops": len(loops)}))
     return out
 
 
@@ -208,7 +176,16 @@ def write_design(path: str | Path, env: EnvelopeData, designs: list[LoopDesign],
 
 
 def margins_envelope(designs: list[LoopDesign], spec: MarginsSpec, timings: list[StageTiming] | None = None) -> list[MarginResult]:
-    """Stability margins of every designed loop at every designed point.
+    """Stability margins of every designed loop at every designed point (:mod:`schedgen.analysis.margins`).
+
+    Parameters
+    ----------
+    designs : list of LoopDesign
+        Loop designs over the grid.
+    spec : MarginsSpec
+        Requirements, actuators, sensors and delays.
+    timings : list, optional
+        Receives one :class:`StageTiming` ``margins`` over all loops.
 
     Returns
     -------
@@ -216,10 +193,7 @@ def margins_envelope(designs: list[LoopDesign], spec: MarginsSpec, timings: list
         One per loop, in the order of ``designs``.
     """
     t0 = time.perf_counter()
-    out = []
-    for d in designs:
-        r = d.result
-        out.append(compute_margins(d.A_p, d.B_p, d.C_p, d.D_p, r.K_I, r.K_Px, r.loop_inputs, r.loop_states, spec))
+    out = margins_grid(designs, spec)
     if timings is not None:
         timings.append(StageTiming("margins", time.perf_counter() - t0, sum(int(d.result.designed.sum()) for d in designs),
                                    {"loops": len(designs)}))

@@ -384,7 +384,7 @@ def _unit_labels(group: h5py.Group, dim: str, names: Sequence[str], units: dict[
 
 
 def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], control_law: str, config_text: str | None = None) -> None:
-    """Replace ``/design`` with one group per loop (``designs``: :class:`schedgen.pipeline.LoopDesign`).
+    """Replace ``/design`` with one group per loop (``designs``: :class:`schedgen.run.pipeline.LoopDesign`).
 
     Gains are grid-shaped: ``K_I`` (*grid, loop_input, loop_output), ``K_Px`` (*grid, loop_input,
     loop_state), ``K_Pxref`` (*grid, loop_input, ref_state).
@@ -494,7 +494,7 @@ def read_design_groups(path: str | Path, loops: Sequence[str]) -> dict[str, dict
 
 def write_margins(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], results: Sequence[Any], spec: Any,
                   fields: dict[str, tuple[str, str]], config_text: str | None = None) -> None:
-    """Replace ``/margins`` with one group per loop (``results``: :class:`schedgen.margins.MarginResult`)."""
+    """Replace ``/margins`` with one group per loop (``results``: :class:`schedgen.analysis.margins.MarginResult`)."""
     if "margins" in f:
         del f["margins"]
     top = f.create_group("margins")

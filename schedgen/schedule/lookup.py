@@ -2,7 +2,7 @@
 
 ::
 
-    from schedgen.lookup import open_schedule
+    from schedgen.schedule.lookup import open_schedule
     sched = open_schedule("f16.h5")
     g = sched.lookup("lateral", altitude=10000.0, airspeed=500.0)
     g.K_I, g.K_Px, g.K_Pxref, g.x_trim, g.u_trim          # numpy arrays
@@ -47,14 +47,12 @@ counting 1; ties go to the lowest C-order index) so that zero weights never meet
     The hole's copy is used. The result says so: ``Gains.filled`` is True for each query that used
     a filled node, ``Gains.filled_nodes`` lists the filled nodes used (with the node each was filled
     from and the reason), and a :class:`HoleFilledWarning` is issued. Exactly what the C header of
-    :mod:`schedgen.export_c` computes.
+    :mod:`schedgen.export.c` computes.
 """
 
 from __future__ import annotations
 
-import bisect
 import itertools
-import math
 import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -65,7 +63,26 @@ import h5py
 import numpy as np
 
 from schedgen.errors import LookupError_, ScheduleFileError
-from schedgen.schedule import FORMAT, decode_strings
+from schedgen.schedule.file import FORMAT, decode_strings
+from schedgen.schedule.gains import (
+    FIELDS,
+    GAIN_FIELDS,
+    FilledNode,
+    Gains,
+    HoleFilledWarning,
+    field_labels,
+    format_point,
+)
+from schedgen.schedule.tables import (
+    Axis,
+    nearest_source,
+    stencil_scalar,
+    stencil_vector,
+)
+
+METHODS: tuple[str, ...] = ("linear", "nearest", "cubic")
+HOLE_MODES: tuple[str, ...] = ("error", "nearest")
+EXTRAPOLATE_MODES: tuple[str, ...] = ("clamp", "error")
 
 __all__ = [
     "FIELDS",
@@ -80,228 +97,6 @@ __all__ = [
     "Schedule",
     "open_schedule",
 ]
-
-#: Every interpolated quantity of a loop, in table order.
-FIELDS: tuple[str, ...] = ("K_I", "K_Px", "K_Pxref", "A_ref", "B_ref", "C_ref", "D_ref", "x_trim", "u_trim", "y_trim")
-#: The feedback and feedforward gains.
-GAIN_FIELDS: tuple[str, ...] = ("K_I", "K_Px", "K_Pxref")
-METHODS: tuple[str, ...] = ("linear", "nearest", "cubic")
-HOLE_MODES: tuple[str, ...] = ("error", "nearest")
-EXTRAPOLATE_MODES: tuple[str, ...] = ("clamp", "error")
-
-# (row label set, column label set) of each field; None: a vector
-_DIMS: dict[str, tuple[str, str | None]] = {
-    "K_I": ("input", "output"), "K_Px": ("input", "state"), "K_Pxref": ("input", "ref_state"),
-    "A_ref": ("ref_state", "ref_state"), "B_ref": ("ref_state", "command"), "C_ref": ("output", "ref_state"),
-    "D_ref": ("output", "command"), "x_trim": ("state", None), "u_trim": ("input", None), "y_trim": ("output", None),
-}
-
-
-class HoleFilledWarning(UserWarning):
-    """A lookup with ``holes="nearest"`` used a node filled from its nearest designed node."""
-
-
-@dataclass(frozen=True)
-class FilledNode:
-    """A hole used by a lookup and the designed node its values were copied from.
-
-    Attributes
-    ----------
-    node : dict of str to float
-        Axis values of the hole.
-    source : dict of str to float
-        Axis values of the designed node whose values it holds.
-    reason : str
-        Why the node is a hole.
-    """
-
-    node: dict[str, float]
-    source: dict[str, float]
-    reason: str
-
-    def __str__(self) -> str:
-        return f"{_fmt_point(self.node)} (filled from {_fmt_point(self.source)}; hole because: {self.reason})"
-
-
-def _fmt_point(point: dict[str, float]) -> str:
-    return ", ".join(f"{k}={v:g}" for k, v in point.items())
-
-
-class Gains:
-    """Interpolated design quantities of one loop at one or many query points.
-
-    Arrays have the broadcast shape of the query arrays as leading dimensions (none for scalar
-    queries), then the field's own shape. The control law they belong to is :attr:`control_law`.
-    The arrays are views into one block computed by the lookup (sliced on access, so a scalar
-    lookup costs only what it computes).
-
-    Attributes
-    ----------
-    loop : str
-    K_I : numpy.ndarray
-        ``(..., m, p)`` integral gain, rows :attr:`inputs`, columns :attr:`outputs`.
-    K_Px : numpy.ndarray
-        ``(..., m, n)`` state gain, columns :attr:`states`.
-    K_Pxref : numpy.ndarray
-        ``(..., m, n_ref)`` reference-state gain, columns :attr:`ref_states`.
-    A_ref, B_ref, C_ref, D_ref : numpy.ndarray
-        Reference model ``(..., n_ref, n_ref)``, ``(..., n_ref, p)``, ``(..., p, n_ref)``, ``(..., p, p)``.
-    x_trim, u_trim, y_trim : numpy.ndarray
-        ``(..., n)``, ``(..., m)``, ``(..., p)`` trim values of the loop states, inputs and outputs.
-        Fields not requested with ``fields=`` are empty arrays.
-    point : dict of str to numpy.ndarray or float
-        The query, per axis, as given (before clamping).
-    outside : numpy.ndarray or bool
-        True where the query was outside the grid and was clamped onto it.
-    filled : numpy.ndarray or bool
-        True where a filled hole was used (only possible with ``holes="nearest"``).
-    filled_nodes : list of FilledNode
-        The filled holes used by any query of this call.
-    method : str
-    states, inputs, outputs, ref_states, commands : tuple of str
-        Labels of ``x_p``, ``u``, ``y_p``, ``x_ref`` and the commands ``r``.
-    units : dict of str to str
-        Unit of every label above.
-    control_law : str
-    """
-
-    __slots__ = ("_loop", "_data", "_layout", "_lead", "point", "outside", "filled", "filled_nodes", "method")
-
-    def __init__(self, loop: ScheduleLoop, data: np.ndarray, layout: list[tuple[str, int, int]], lead: tuple[int, ...],
-                 point: dict[str, Any], outside: Any, filled: Any, filled_nodes: list[FilledNode], method: str) -> None:
-        self._loop, self._data, self._layout, self._lead = loop, data, layout, lead
-        self.point, self.outside, self.filled, self.filled_nodes, self.method = point, outside, filled, filled_nodes, method
-
-    def get(self, name: str) -> np.ndarray:
-        """Field ``name`` of :data:`FIELDS` (also available as an attribute)."""
-        shape = self._loop.shapes[name]
-        for key, a, b in self._layout:
-            if key == name:
-                return self._data[..., a:b].reshape(*self._lead, *shape)
-        if name not in FIELDS:
-            raise KeyError(name)
-        return np.empty((*self._lead, *(0 for _ in shape)))
-
-    K_I = property(lambda self: self.get("K_I"), doc="Integral gain ``(..., m, p)``.")
-    K_Px = property(lambda self: self.get("K_Px"), doc="State gain ``(..., m, n)``.")
-    K_Pxref = property(lambda self: self.get("K_Pxref"), doc="Reference-state gain ``(..., m, n_ref)``.")
-    A_ref = property(lambda self: self.get("A_ref"), doc="Reference model A ``(..., n_ref, n_ref)``.")
-    B_ref = property(lambda self: self.get("B_ref"), doc="Reference model B ``(..., n_ref, p)``.")
-    C_ref = property(lambda self: self.get("C_ref"), doc="Reference model C ``(..., p, n_ref)``.")
-    D_ref = property(lambda self: self.get("D_ref"), doc="Reference model D ``(..., p, p)``.")
-    x_trim = property(lambda self: self.get("x_trim"), doc="Trim loop states ``(..., n)``.")
-    u_trim = property(lambda self: self.get("u_trim"), doc="Trim loop inputs ``(..., m)``.")
-    y_trim = property(lambda self: self.get("y_trim"), doc="Trim regulated outputs ``(..., p)``.")
-    loop = property(lambda self: self._loop.name, doc="Loop name.")
-    states = property(lambda self: self._loop.states, doc="Loop state labels.")
-    inputs = property(lambda self: self._loop.inputs, doc="Loop input labels.")
-    outputs = property(lambda self: self._loop.outputs, doc="Regulated output labels.")
-    ref_states = property(lambda self: self._loop.ref_states, doc="Reference-model state labels.")
-    commands = property(lambda self: self._loop.commands, doc="Command labels.")
-    units = property(lambda self: self._loop.units, doc="Unit of every label.")
-    control_law = property(lambda self: self._loop.control_law, doc="The control law the gains belong to.")
-
-    def labels(self, name: str) -> tuple[list[str], list[str]]:
-        """Row and column labels of field ``name`` (each ``"label [unit]"``; no columns for vectors)."""
-        return self._loop.labels(name)
-
-    @staticmethod
-    def field_unit(name: str) -> str:
-        """The unit of field ``name`` as text (``"input unit / state unit"`` for ``K_Px``)."""
-        return _field_unit(name)
-
-    def as_dict(self) -> dict[str, np.ndarray]:
-        """Every field by name."""
-        return {name: self.get(name) for name in FIELDS}
-
-    def __repr__(self) -> str:
-        where = _fmt_point(self.point) if not self._lead else f"{self._lead} queries"
-        return f"Gains(loop={self.loop!r}, {where}, method={self.method!r}, filled={self.filled_nodes != []})"
-
-
-def _field_unit(name: str) -> str:
-    return {
-        "K_I": "input unit / (output unit * s)", "K_Px": "input unit / state unit",
-        "K_Pxref": "input unit / reference-state unit", "A_ref": "1/s", "B_ref": "mixed", "C_ref": "mixed",
-        "D_ref": "1", "x_trim": "state units", "u_trim": "input units", "y_trim": "output units",
-    }[name]
-
-
-def _field_labels(name, states, inputs, outputs, ref_states, commands, units) -> tuple[list[str], list[str]]:  # type: ignore[no-untyped-def]
-    sets = {"input": inputs, "output": outputs, "state": states, "ref_state": ref_states, "command": commands}
-    rows, cols = _DIMS[name]
-
-    def lab(names: Sequence[str]) -> list[str]:
-        return [f"{n} [{units.get(n, '') or '1'}]" for n in names]
-
-    return lab(sets[rows]), (lab(sets[cols]) if cols else [])
-
-
-# ------------------------------------------------------------------------------------------ axes
-
-
-class _Axis:
-    """One grid axis with the per-axis constants every scheme needs, precomputed once."""
-
-    def __init__(self, name: str, values: np.ndarray, unit: str) -> None:
-        self.name, self.unit = name, unit
-        self.v = np.ascontiguousarray(values, dtype=float)
-        self.n = len(self.v)
-        self.list = self.v.tolist()  # bisect on a list is the fastest scalar search
-        self.lo, self.hi = self.list[0], self.list[-1]
-        self.h = np.diff(self.v)
-        self.hlist = self.h.tolist()
-        self.cubic = _hermite_tables(self.v) if self.n >= 3 else None
-
-    def range_text(self) -> str:
-        return f"[{self.lo:g}, {self.hi:g}] {self.unit}".rstrip()
-
-
-def _hermite_tables(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per interval: stencil start and ``(4, S)`` matrix mapping ``(1, t, t^2, t^3)`` to node weights.
-
-    The value on interval ``i`` is ``h00 f_i + h10 h m_i + h01 f_{i+1} + h11 h m_{i+1}`` with the
-    slope ``m_j`` of the parabola through ``j`` and its neighbours (one-sided at the ends).
-    """
-    n = len(v)
-    S = min(4, n)
-
-    def slope(j: int) -> dict[int, float]:
-        # derivative at v[j] of the parabola through three consecutive nodes containing j
-        a = min(max(j - 1, 0), n - 3)
-        x0, x1, x2 = v[a], v[a + 1], v[a + 2]
-        x = v[j]
-        # Lagrange basis derivatives at x
-        return {
-            a: ((x - x1) + (x - x2)) / ((x0 - x1) * (x0 - x2)),
-            a + 1: ((x - x0) + (x - x2)) / ((x1 - x0) * (x1 - x2)),
-            a + 2: ((x - x0) + (x - x1)) / ((x2 - x0) * (x2 - x1)),
-        }
-
-    starts = np.zeros(n - 1, dtype=np.intp)
-    mats = np.zeros((n - 1, 4, S))
-    # Hermite basis polynomials, coefficients of (1, t, t^2, t^3)
-    h00, h10, h01, h11 = (1.0, 0.0, -3.0, 2.0), (0.0, 1.0, -2.0, 1.0), (0.0, 0.0, 3.0, -2.0), (0.0, 0.0, -1.0, 1.0)
-    for i in range(n - 1):
-        s = min(max(i - 1, 0), n - S)
-        starts[i] = s
-        h = v[i + 1] - v[i]
-        contrib: dict[int, np.ndarray] = {}
-
-        def add(node: int, poly: Sequence[float], scale: float) -> None:
-            contrib.setdefault(node, np.zeros(4))
-            contrib[node] += scale * np.asarray(poly)
-
-        add(i, h00, 1.0)
-        add(i + 1, h01, 1.0)
-        for node, c in slope(i).items():
-            add(node, h10, h * c)
-        for node, c in slope(i + 1).items():
-            add(node, h11, h * c)
-        for node, c in contrib.items():
-            mats[i, :, node - s] = c
-    return starts, mats
-
 
 # ------------------------------------------------------------------------------------------ loops
 
@@ -360,7 +155,7 @@ class ScheduleLoop:
 
     def labels(self, name: str) -> tuple[list[str], list[str]]:
         """Row and column labels (``"label [unit]"``) of field ``name``."""
-        return _field_labels(name, self.states, self.inputs, self.outputs, self.ref_states, self.commands, self.units)
+        return field_labels(name, self.states, self.inputs, self.outputs, self.ref_states, self.commands, self.units)
 
     def table(self, fields: tuple[str, ...]) -> tuple[np.ndarray, list[tuple[str, int, int]]]:
         """Contiguous ``(n_nodes, F)`` table of just ``fields`` (cached) and their column ranges."""
@@ -373,21 +168,6 @@ class ScheduleLoop:
                 at += b - a
             self._sub[fields] = (np.ascontiguousarray(np.concatenate(cols, axis=1)), layout)
         return self._sub[fields]
-
-
-def _nearest_source(designed: np.ndarray) -> np.ndarray:
-    """Flat index of the nearest designed node of every node (grid-index Euclidean distance)."""
-    shape = designed.shape
-    idx = np.indices(shape).reshape(len(shape), -1).T.astype(float)  # (N, D)
-    flat = designed.ravel()
-    good = np.flatnonzero(flat)
-    src = np.arange(flat.size)
-    if good.size == 0:
-        return np.full(shape, -1, dtype=np.intp)
-    for k in np.flatnonzero(~flat):
-        d2 = ((idx[good] - idx[k]) ** 2).sum(axis=1)
-        src[k] = good[int(np.argmin(d2))]  # argmin: first minimum = lowest C-order index
-    return src.reshape(shape)
 
 
 # ------------------------------------------------------------------------------------------ the schedule
@@ -438,7 +218,7 @@ class Schedule:
         names = [a for a in str(f.attrs.get("axes", "")).split(",") if a]
         if not names:
             raise ScheduleFileError(f"schedule: '{p}' has no 'axes' attribute listing the grid axes")
-        self._axes = [_Axis(a, f[a][()], str(f[a].attrs.get("units", ""))) for a in names]
+        self._axes = [Axis(a, f[a][()], str(f[a].attrs.get("units", ""))) for a in names]
         self.axes = tuple(names)
         self._axis_set = set(names)
         self.breakpoints = {a.name: a.v.copy() for a in self._axes}
@@ -501,14 +281,14 @@ class Schedule:
             if bad.any():
                 i = tuple(int(x) for x in np.argwhere(bad)[0])
                 raise ScheduleFileError(f"schedule: '{self.path}' /design/{name}/{k} is not finite at the designed node "
-                                        f"{_fmt_point(self._node_point(i))}")
+                                        f"{format_point(self._node_point(i))}")
             raw[k], shapes[k] = a, a.shape[D:]
             width = int(np.prod(a.shape[D:], dtype=np.int64))
             offsets[k] = (at, at + width)
             cols.append(a.reshape(n_nodes, width))
             at += width
         table = np.concatenate(cols, axis=1)
-        source = _nearest_source(designed)
+        source = nearest_source(designed)
         flat_src = source.ravel()
         if (flat_src >= 0).all():
             table = np.ascontiguousarray(table[flat_src])
@@ -613,45 +393,16 @@ class Schedule:
                 raise LookupError_(f"lookup: unknown field(s) {unknown}; expected some of {list(FIELDS)}")
         if not L.any_designed:
             raise LookupError_(f"lookup: loop '{loop}' has no designed node in '{self.path.name}' (e.g. "
-                               f"{_fmt_point(self._flat_point(0))}: {L.reason.ravel()[0]})")
+                               f"{format_point(self._flat_point(0))}: {L.reason.ravel()[0]})")
         values = [at[a] for a in self.axes]
         for v in values:
             if type(v) is not float and (not isinstance(v, (int, float)) or isinstance(v, bool)):
                 return self._vector(L, values, method, extrapolate, holes, sel)
         return self._scalar(L, values, method, extrapolate, holes, sel)
 
-    # scalar path: pure Python per axis, one small dot for the values (microseconds)
-    def _axis_scalar(self, ax: _Axis, q: float, method: str, extrapolate: str) -> tuple[int, list[float], bool]:
-        if not math.isfinite(q):
-            raise LookupError_(f"lookup: {ax.name} = {q} is not a finite number")
-        outside = q < ax.lo or q > ax.hi
-        if outside:
-            if extrapolate == "error":
-                raise LookupError_(f"lookup: {ax.name} = {q:g} is outside the grid range {ax.range_text()}")
-            q = ax.lo if q < ax.lo else ax.hi
-        n = ax.n
-        if n == 1:
-            return 0, [1.0], outside
-        i = bisect.bisect_right(ax.list, q) - 1
-        if i > n - 2:
-            i = n - 2
-        t = (q - ax.list[i]) / ax.hlist[i]
-        if method == "linear":
-            return i, [1.0 - t, t], outside
-        if method == "nearest":
-            return (i if t <= 0.5 else i + 1), [1.0], outside
-        if ax.cubic is None:  # two nodes: the cubic scheme is linear
-            return i, [1.0 - t, t], outside
-        if t == 0.0 or t == 1.0:  # exactly on a node: exact weights (no round-off in sum of coefficients)
-            return i + int(t), [1.0], outside
-        starts, mats = ax.cubic
-        t2 = t * t
-        w = mats[i].T @ (1.0, t, t2, t2 * t)
-        return int(starts[i]), w.tolist(), outside
-
     def _scalar(self, L: ScheduleLoop, q: list[float], method: str, extrapolate: str, holes: str,
                 sel: tuple[str, ...]) -> Gains:
-        per_axis = [self._axis_scalar(ax, v, method, extrapolate) for ax, v in zip(self._axes, q)]
+        per_axis = [stencil_scalar(ax, v, method, extrapolate) for ax, v in zip(self._axes, q)]
         idx: list[int] = [0]
         wts: list[float] = [1.0]
         for (s, w, _), stride in zip(per_axis, self._strides):
@@ -674,10 +425,10 @@ class Schedule:
                      filled, method)
 
     def _raise_hole(self, L: ScheduleLoop, k: int, point: dict[str, Any], count: int, n_queries: int = 1) -> None:
-        where = _fmt_point({a: float(np.ravel(v)[0]) if np.ndim(v) else float(v) for a, v in point.items()})
+        where = format_point({a: float(np.ravel(v)[0]) if np.ndim(v) else float(v) for a, v in point.items()})
         extra = f" ({n_queries} queries touch holes)" if n_queries > 1 else ""
         raise LookupError_(
-            f"lookup '{L.name}': the query at {where} needs the node {_fmt_point(self._flat_point(k))}, which has no design"
+            f"lookup '{L.name}': the query at {where} needs the node {format_point(self._flat_point(k))}, which has no design"
             f" ({L.reason.ravel()[k]}){extra}; use holes='nearest' to fill it from the nearest designed node"
         )
 
@@ -691,44 +442,6 @@ class Schedule:
         more = f" and {len(filled) - 1} more" if len(filled) > 1 else ""
         warnings.warn(f"lookup '{L.name}': used filled hole {filled[0]}{more}", HoleFilledWarning, stacklevel=4)
 
-    # vectorized path
-    def _axis_vector(self, ax: _Axis, q: np.ndarray, method: str, extrapolate: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Start index (M,), weights (M, S) and the outside flag (M,) of one axis."""
-        if not np.isfinite(q).all():
-            bad = q[~np.isfinite(q)][0]
-            raise LookupError_(f"lookup: {ax.name} = {bad} is not a finite number")
-        outside = (q < ax.lo) | (q > ax.hi)
-        if outside.any():
-            if extrapolate == "error":
-                v = q[outside][0]
-                raise LookupError_(f"lookup: {ax.name} = {v:g} is outside the grid range {ax.range_text()}"
-                                   + (f" ({int(outside.sum())} queries outside)" if outside.sum() > 1 else ""))
-            q = np.clip(q, ax.lo, ax.hi)
-        M = q.shape[0]
-        if ax.n == 1:
-            return np.zeros(M, np.intp), np.ones((M, 1)), outside
-        i = np.searchsorted(ax.v, q, side="right") - 1
-        np.minimum(i, ax.n - 2, out=i)
-        t = (q - ax.v[i]) / ax.h[i]  # division, not * 1/h: t is exactly 1 at the last node
-        if method == "nearest":
-            return i + (t > 0.5), np.ones((M, 1)), outside
-        if method == "linear" or ax.cubic is None:
-            w = np.empty((M, 2))
-            np.subtract(1.0, t, out=w[:, 0])
-            w[:, 1] = t
-            return i, w, outside
-        starts, mats = ax.cubic
-        tp = np.stack([np.ones_like(t), t, t * t, t * t * t], axis=1)
-        w = np.einsum("mk,mks->ms", tp, mats[i])
-        s = starts[i]
-        # exactly on a node: exact unit weights (the coefficient sums need not round to 0 and 1)
-        on = (t == 0.0) | (t == 1.0)
-        if on.any():
-            node = i[on] + (t[on] == 1.0)
-            w[on] = 0.0
-            w[on, node - s[on]] = 1.0
-        return s, w, outside
-
     _CHUNK = 16384  # queries per block: keeps the gathered (chunk, F) rows in cache
 
     def _vector(self, L: ScheduleLoop, values: list[Any], method: str, extrapolate: str, holes: str,
@@ -740,7 +453,7 @@ class Schedule:
         lead = arrays[0].shape
         qs = [a.ravel() for a in arrays]
         M = qs[0].size
-        per_axis = [self._axis_vector(ax, q, method, extrapolate) for ax, q in zip(self._axes, qs)]
+        per_axis = [stencil_vector(ax, q, method, extrapolate) for ax, q in zip(self._axes, qs)]
         outside = np.zeros(M, dtype=bool)
         base = np.zeros(M, dtype=np.intp)
         for (s, _, o), stride in zip(per_axis, self._strides):

@@ -7,10 +7,10 @@ import shutil
 
 import h5py
 import pytest
-from test_lookup import SMALL, build_schedule
+from conftest import SMALL, build_schedule
 from typer.testing import CliRunner
 
-from schedgen.check import check_schedule, format_report
+from schedgen.analysis.check import check_schedule, format_report
 from schedgen.cli import app
 from schedgen.errors import LookupError_, ScheduleFileError
 

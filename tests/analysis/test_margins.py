@@ -1,4 +1,4 @@
-"""Tests of schedgen.margins against independent oracles.
+"""Tests of schedgen.analysis.margins against independent oracles.
 
 Oracles: python-control (``stability_margins``, ``disk_margins``) on loops built independently with
 state-space interconnections; the published disk-margin conversions (MATLAB ``dm2gm``); the LQR
@@ -17,8 +17,7 @@ import scipy.linalg as sla
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from schedgen.errors import ConfigError
-from schedgen.margins import (
+from schedgen.analysis.margins import (
     FIELDS,
     Dynamics,
     MarginsSpec,
@@ -28,6 +27,7 @@ from schedgen.margins import (
     gain_margin_to_disk,
     parse_margins,
 )
+from schedgen.errors import ConfigError
 
 INPUTS = ["u0", "u1"]
 STATES = ["x0", "x1", "x2"]

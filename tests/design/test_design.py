@@ -1,4 +1,4 @@
-"""Tests of schedgen.design: model-following LQR PI (chapter 30.11–30.41, 30.81–30.86).
+"""Tests of schedgen.design.lqr_pi: model-following LQR PI (chapter 30.11–30.41, 30.81–30.86).
 
 Oracles are independent of the module: the tests assemble the extended system (30.14)–(30.21)
 and the closed loops themselves and call scipy directly. Tolerances are stated where used.

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from schedgen.config import Condition
-from schedgen.linearize import linearize
+from schedgen.envelope.linearize import linearize
+from schedgen.envelope.trim import trim_grid
 from schedgen.models import load
-from schedgen.trim import trim_grid
 
 
 def central_differences(fn, x0, n_out, step):

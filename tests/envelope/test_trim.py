@@ -8,10 +8,11 @@ import math
 
 import numpy as np
 import pytest
+from conftest import ROOT
 
 from schedgen.config import Condition, TrimOptions
+from schedgen.envelope.trim import trim_grid
 from schedgen.models import load
-from schedgen.trim import trim_grid
 
 TOL = TrimOptions().tolerance
 
@@ -115,9 +116,8 @@ def test_aerosonde_trim_equilibrium():
 
 
 def test_user_model_with_own_trim_formulation():
-    from pathlib import Path
 
-    path = Path(__file__).parent.parent / "configs" / "example_user_model.py"
+    path = ROOT / "configs" / "example_user_model.py"
     model = load(f"{path}:build", mass=1000.0)
     r = trim_grid(model, np.array([0.0]), np.array([40.0]), Condition(flight_path_angle_deg=2.0))
     assert r.feasible[0] == 1

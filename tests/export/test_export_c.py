@@ -17,12 +17,12 @@ import warnings
 
 import numpy as np
 import pytest
-from test_lookup import SMALL, SMALL_3D, build_schedule
+from conftest import SMALL, SMALL_3D, build_schedule
 from typer.testing import CliRunner
 
 from schedgen.cli import app
-from schedgen.export_c import C_FIELDS, export_c
-from schedgen.lookup import HoleFilledWarning, open_schedule
+from schedgen.export.c import C_FIELDS, export_c
+from schedgen.schedule import HoleFilledWarning, open_schedule
 
 CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
 pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler")

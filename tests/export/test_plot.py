@@ -6,12 +6,12 @@ from __future__ import annotations
 import sys
 
 import pytest
-from test_lookup import SMALL, SMALL_3D, build_schedule
+from conftest import SMALL, SMALL_3D, build_schedule
 from typer.testing import CliRunner
 
-from schedgen import pipeline
 from schedgen.cli import app
 from schedgen.errors import SchedgenError
+from schedgen.run import pipeline
 
 pytest.importorskip("matplotlib")
 runner = CliRunner()
@@ -40,7 +40,7 @@ def _png(p):
 
 
 def test_plots_written(with_margins, tmp_path):
-    from schedgen.plot import plot_schedule
+    from schedgen.export.plot import plot_schedule
 
     out = tmp_path / "plots"
     written = plot_schedule(with_margins, out)
@@ -62,7 +62,7 @@ def test_plots_3d_slice_and_cli(tmp_path):
 
 
 def test_missing_matplotlib(with_margins, tmp_path, monkeypatch):
-    from schedgen.plot import plot_schedule
+    from schedgen.export.plot import plot_schedule
 
     for mod in [m for m in sys.modules if m == "matplotlib" or m.startswith("matplotlib.")]:
         monkeypatch.delitem(sys.modules, mod)

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 from scipy.optimize import root
 
-from schedgen import atmosphere as isa
 from schedgen.errors import ModelError
 from schedgen.models import aerosonde, load
+from schedgen.models import atmosphere as isa
 
 BOOK_RHO = 1.2682
 I_U, I_V, I_W, I_P, I_Q, I_R = 3, 4, 5, 9, 10, 11

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from conftest import DESIGN_SECTIONS
 
-from schedgen import pipeline
-from schedgen.chunks import plan_chunks
+from schedgen.run import pipeline
+from schedgen.run.chunks import plan_chunks
 
 CONFIG = """
 [model]
@@ -99,8 +99,8 @@ def test_resume_ignores_chunks_of_another_config(serial, tmp_path):
     other = pipeline.parse_config(CONFIG.replace("integral = [10.0]", "integral = [20.0]"))
     partial = pipeline.partial_directory(out)
     # leave chunks of a different config behind, as an interrupted run would
-    from schedgen.chunks import compute_chunk
-    from schedgen.parallel import ChunkStore
+    from schedgen.run.chunks import compute_chunk
+    from schedgen.run.parallel import ChunkStore
 
     chunks = plan_chunks(other, 12)
     store = ChunkStore(partial, f"{other.sha256}:trim,design,margins:12")

@@ -9,8 +9,8 @@ import xarray as xr
 from conftest import DESIGN_SECTIONS, SMALL_F16
 from typer.testing import CliRunner
 
-from schedgen import pipeline
 from schedgen.cli import app
+from schedgen.run import pipeline
 
 runner = CliRunner()
 

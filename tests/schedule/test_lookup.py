@@ -15,50 +15,12 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import DESIGN_LOOPS
+from conftest import SMALL, SMALL_3D, build_schedule
 from scipy.interpolate import RegularGridInterpolator
 
-from schedgen import pipeline
 from schedgen.errors import LookupError_, ScheduleFileError
-from schedgen.lookup import FIELDS, GAIN_FIELDS, HoleFilledWarning, open_schedule
-from schedgen.schedule import FORMAT, ensure_scale, write_variable
-
-LOOPS = DESIGN_LOOPS  # the pitch and lateral loops shared with the pipeline tests
-
-# 3 x 4: the slow high corner is infeasible (3 holes), the rest designed
-SMALL = """
-[model]
-name = "f16"
-parameters = { xcg = 0.35 }
-[grid]
-altitude = [0.0, 20000.0, 40000.0]
-airspeed = [150.0, 350.0, 550.0, 750.0]
-[condition]
-flight_path_angle = 0.0
-""" + LOOPS
-
-SMALL_3D = """
-[model]
-name = "f16"
-[grid]
-altitude = [0.0, 20000.0, 40000.0]
-airspeed = [150.0, 350.0, 550.0, 750.0]
-xcg = [0.3, 0.35]
-[condition]
-flight_path_angle = 0.0
-""" + LOOPS
-
-
-def build_schedule(directory: Path, text: str, name: str = "sched.h5") -> Path:
-    """Trim and design ``text`` into ``directory/name`` with the real pipeline."""
-    cfg_path = directory / (name + ".toml")
-    cfg_path.write_text(text)
-    cfg = pipeline.load_config(cfg_path)
-    env = pipeline.trim_envelope(cfg)
-    path = directory / name
-    pipeline.write_trim(env, path)
-    pipeline.write_design(path, env, pipeline.design_envelope(env, cfg.design))
-    return path
+from schedgen.schedule import FIELDS, GAIN_FIELDS, HoleFilledWarning, open_schedule
+from schedgen.schedule.file import FORMAT, ensure_scale, write_variable
 
 
 @pytest.fixture(scope="module")

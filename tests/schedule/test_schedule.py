@@ -6,9 +6,9 @@ import pytest
 import xarray as xr
 from conftest import SMALL_F16
 
-from schedgen import pipeline
 from schedgen.errors import ScheduleFileError
-from schedgen.schedule import atomic_new_file, read_envelope
+from schedgen.run import pipeline
+from schedgen.schedule.file import atomic_new_file, read_envelope
 
 
 @pytest.fixture(scope="module")

@@ -55,540 +55,45 @@ the top of the grid; the point is flagged unstable unless that phase change roun
 An unstable closed loop gets margins of 0 (crossover frequencies NaN) and ``stable = 0``.
 """
 
+
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import Any
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
-from schedgen._validate import as_float, as_str, as_table, check_keys
-from schedgen.errors import ConfigError, DesignError
-from schedgen.models.base import Model
-
-__all__ = [
-    "DYNAMICS_TYPES",
-    "FIELDS",
-    "Dynamics",
-    "Requirements",
-    "MarginsSpec",
-    "MarginFailure",
-    "MarginResult",
-    "parse_margins",
-    "compute_margins",
-    "disk_to_gain_phase",
-    "gain_margin_to_disk",
-]
-
-#: Accepted ``type`` values of an actuator or sensor table.
-DYNAMICS_TYPES: tuple[str, ...] = ("first_order", "second_order")
-
-#: ``field -> (unit, long name)`` for every array of :class:`MarginResult` (for file writers).
-FIELDS: dict[str, tuple[str, str]] = {
-    "input_gm_lower_db": ("dB", "lower gain margin at the plant input, loop at a time"),
-    "input_gm_upper_db": ("dB", "upper gain margin at the plant input, loop at a time"),
-    "input_pm_deg": ("deg", "phase margin at the plant input, loop at a time"),
-    "input_delay_margin_s": ("s", "delay margin at the plant input, loop at a time"),
-    "input_crossover_rad_s": ("rad/s", "gain crossover frequency of the input phase margin"),
-    "input_disk_margin": ("1", "disk margin alpha at the plant input, loop at a time"),
-    "input_disk_gm_db": ("dB", "upper gain margin implied by the input disk margin"),
-    "input_disk_pm_deg": ("deg", "phase margin implied by the input disk margin"),
-    "output_gm_lower_db": ("dB", "lower gain margin at the measured plant states, loop at a time"),
-    "output_gm_upper_db": ("dB", "upper gain margin at the measured plant states, loop at a time"),
-    "output_pm_deg": ("deg", "phase margin at the measured plant states, loop at a time"),
-    "output_delay_margin_s": ("s", "delay margin at the measured plant states, loop at a time"),
-    "output_crossover_rad_s": ("rad/s", "gain crossover frequency of the output phase margin"),
-    "output_disk_margin": ("1", "disk margin alpha at the measured plant states, loop at a time"),
-    "output_disk_gm_db": ("dB", "upper gain margin implied by the output disk margin"),
-    "output_disk_pm_deg": ("deg", "phase margin implied by the output disk margin"),
-    "multiloop_input_disk_margin": ("1", "disk margin alpha at the plant input, all loops at once (mu upper bound)"),
-    "multiloop_input_disk_gm_db": ("dB", "upper gain margin implied by the multiloop input disk margin"),
-    "multiloop_input_disk_pm_deg": ("deg", "phase margin implied by the multiloop input disk margin"),
-    "multiloop_output_disk_margin": ("1", "disk margin alpha at the measured states, all loops at once (mu upper bound)"),
-    "multiloop_output_disk_gm_db": ("dB", "upper gain margin implied by the multiloop output disk margin"),
-    "multiloop_output_disk_pm_deg": ("deg", "phase margin implied by the multiloop output disk margin"),
-    "stable": ("1", "closed loop stable (1) or not (0; also 0 for undesigned points)"),
-    "meets_requirements": ("1", "every input and output channel meets the gain and phase margin requirement"),
-}
-
-
-# ----------------------------------------------------------------------------------------------
-# Configuration
-# ----------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Dynamics:
-    """Unit-DC-gain actuator or sensor dynamics of one channel.
-
-    Parameters
-    ----------
-    kind : {"first_order", "second_order"}
-        ``a / (s + a)`` with ``a = 1 / time_constant``, or ``w^2 / (s^2 + 2 zeta w s + w^2)``.
-    time_constant : float, optional
-        s, first order only.
-    natural_frequency : float, optional
-        rad/s, second order only.
-    damping : float, optional
-        Damping ratio, second order only.
-    """
-
-    kind: str
-    time_constant: float | None = None
-    natural_frequency: float | None = None
-    damping: float | None = None
-
-    def coefficients(self) -> tuple[float, float, float]:
-        """``(c0, c1, c2)`` of the response ``c0 / (c0 + c1 s + c2 s^2)``."""
-        if self.kind == "first_order":
-            return (1.0 / self.time_constant, 1.0, 0.0)
-        w, z = self.natural_frequency, self.damping
-        return (w * w, 2.0 * z * w, 1.0)
-
-    def state_space(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(A, B, C)`` of a realization (no feedthrough)."""
-        if self.kind == "first_order":
-            a = 1.0 / self.time_constant
-            return np.array([[-a]]), np.array([[a]]), np.array([[1.0]])
-        w, z = self.natural_frequency, self.damping
-        return np.array([[0.0, 1.0], [-w * w, -2.0 * z * w]]), np.array([[0.0], [w * w]]), np.array([[1.0, 0.0]])
-
-
-@dataclass(frozen=True)
-class Requirements:
-    """Margin requirement (default MIL-F-9490D).
-
-    Parameters
-    ----------
-    gain_margin_db : float
-        Required gain margin, dB, both ways: lower <= -gm and upper >= +gm.
-    phase_margin_deg : float
-        Required ``|PM|``, deg.
-    """
-
-    gain_margin_db: float = 6.0
-    phase_margin_deg: float = 45.0
-
-
-@dataclass(frozen=True)
-class MarginsSpec:
-    """The parsed ``[margins]`` section.
-
-    Parameters
-    ----------
-    requirements : Requirements
-        Gain and phase margin requirement.
-    disk_skew : float
-        Skew ``sigma`` of the disk margins, in [-1, 1] (0: balanced).
-    actuators : dict
-        ``input name -> Dynamics``; inputs not listed are ideal.
-    delays : dict
-        ``input name -> pure delay (s)`` at the plant input.
-    sensors : dict
-        ``state name -> Dynamics`` of the measurement; states not listed are measured ideally.
-    sensor_delays : dict
-        ``state name -> pure delay (s)`` of the measurement.
-    """
-
-    requirements: Requirements = field(default_factory=Requirements)
-    disk_skew: float = 0.0
-    actuators: dict[str, Dynamics] = field(default_factory=dict)
-    delays: dict[str, float] = field(default_factory=dict)
-    sensors: dict[str, Dynamics] = field(default_factory=dict)
-    sensor_delays: dict[str, float] = field(default_factory=dict)
-
-
-_SECTION_KEYS = ("requirements", "disk_skew", "actuators", "delays", "sensors", "sensor_delays")
-
-
-def _check_name(name: str, names: Sequence[str], what: str, where: str) -> None:
-    if name not in names:
-        raise ConfigError(f"{where}.{name}: unknown {what} {name!r}; expected one of {list(names)}")
-
-
-def _parse_dynamics(value: Any, where: str) -> Dynamics:
-    table = as_table(value, where)
-    kind = as_str(table.get("type"), f"{where}.type", DYNAMICS_TYPES) if "type" in table else None
-    if kind is None:
-        raise ConfigError(f"{where}.type: missing; expected one of {list(DYNAMICS_TYPES)}")
-    if kind == "first_order":
-        check_keys(table, ["type", "time_constant"], where)
-        if "time_constant" not in table:
-            raise ConfigError(f"{where}.time_constant: missing; a first_order dynamics needs a time constant (s) > 0")
-        return Dynamics(kind, time_constant=as_float(table["time_constant"], f"{where}.time_constant", positive=True))
-    check_keys(table, ["type", "natural_frequency", "damping"], where)
-    for key in ("natural_frequency", "damping"):
-        if key not in table:
-            raise ConfigError(f"{where}.{key}: missing; a second_order dynamics needs natural_frequency (rad/s) > 0 and damping > 0")
-    return Dynamics(
-        kind,
-        natural_frequency=as_float(table["natural_frequency"], f"{where}.natural_frequency", positive=True),
-        damping=as_float(table["damping"], f"{where}.damping", positive=True),
-    )
-
-
-def parse_margins(raw: Mapping[str, Any] | None, model: Model) -> MarginsSpec:
-    """Validate the ``[margins]`` section of a configuration.
-
-    Parameters
-    ----------
-    raw : dict or None
-        The parsed TOML table; ``None`` (section missing) gives the defaults.
-    model : Model
-        Supplies the input and state names the actuator and sensor tables may use.
-
-    Returns
-    -------
-    MarginsSpec
-
-    Raises
-    ------
-    ConfigError
-        One line naming the field, the bad value and what was expected.
-    """
-    if raw is None:
-        return MarginsSpec()
-    table = as_table(raw, "margins")
-    check_keys(table, _SECTION_KEYS, "margins")
-
-    requirements = Requirements()
-    if "requirements" in table:
-        req = as_table(table["requirements"], "margins.requirements")
-        check_keys(req, ["gain_margin_db", "phase_margin_deg"], "margins.requirements")
-        gm = as_float(req.get("gain_margin_db", 6.0), "margins.requirements.gain_margin_db", nonnegative=True)
-        pm = as_float(req.get("phase_margin_deg", 45.0), "margins.requirements.phase_margin_deg", nonnegative=True)
-        if pm > 180.0:
-            raise ConfigError(f"margins.requirements.phase_margin_deg: got {pm}, expected a number in [0, 180]")
-        requirements = Requirements(gm, pm)
-
-    skew = 0.0
-    if "disk_skew" in table:
-        skew = as_float(table["disk_skew"], "margins.disk_skew")
-        if not -1.0 <= skew <= 1.0:
-            raise ConfigError(f"margins.disk_skew: got {skew}, expected a number in [-1, 1] (0: balanced)")
-
-    def dyn_table(key: str, names: Sequence[str], what: str) -> dict[str, Dynamics]:
-        out: dict[str, Dynamics] = {}
-        if key in table:
-            sub = as_table(table[key], f"margins.{key}")
-            for name, value in sub.items():
-                _check_name(name, names, what, f"margins.{key}")
-                out[name] = _parse_dynamics(value, f"margins.{key}.{name}")
-        return out
-
-    def delay_table(key: str, names: Sequence[str], what: str) -> dict[str, float]:
-        out: dict[str, float] = {}
-        if key in table:
-            sub = as_table(table[key], f"margins.{key}")
-            for name, value in sub.items():
-                _check_name(name, names, what, f"margins.{key}")
-                out[name] = as_float(value, f"margins.{key}.{name}", nonnegative=True)
-        return out
-
-    return MarginsSpec(
-        requirements=requirements,
-        disk_skew=skew,
-        actuators=dyn_table("actuators", model.inputs, "input"),
-        delays=delay_table("delays", model.inputs, "input"),
-        sensors=dyn_table("sensors", model.states, "state"),
-        sensor_delays=delay_table("sensor_delays", model.states, "state"),
-    )
-
-
-# ----------------------------------------------------------------------------------------------
-# Disk-margin conversions
-# ----------------------------------------------------------------------------------------------
-
-
-def disk_to_gain_phase(alpha: Any, sigma: float = 0.0) -> tuple[Any, Any, Any]:
-    """Gain range and phase margin guaranteed by a disk margin.
-
-    Parameters
-    ----------
-    alpha : float or array_like
-        Disk margin (size of the disk), >= 0.
-    sigma : float
-        Skew.
-
-    Returns
-    -------
-    gain_low, gain_high : float or ndarray
-        The loop tolerates gains in ``(gain_low, gain_high)``:
-        ``(2 - alpha (1 - sigma)) / (2 + alpha (1 + sigma))`` and
-        ``(2 + alpha (1 - sigma)) / (2 - alpha (1 + sigma))`` (``inf`` when the denominator is <= 0).
-    phase_deg : float or ndarray
-        The largest phase (deg) of the unit circle inside the disk, where the disk boundary
-        meets the unit circle: ``cos(phi) = (1 + g_lo g_hi) / (g_lo + g_hi)``
-        (``cos(phi) = g_lo`` when ``g_hi`` is infinite; 180 deg when the circles do not meet).
-    """
-    a = np.asarray(alpha, dtype=float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        lo = (2.0 - a * (1.0 - sigma)) / (2.0 + a * (1.0 + sigma))
-        den = 2.0 - a * (1.0 + sigma)
-        hi = np.where(den > 0, (2.0 + a * (1.0 - sigma)) / den, np.inf)
-        cosphi = np.where(np.isinf(hi), lo, (1.0 + lo * hi) / (lo + hi))
-        phase = np.degrees(np.arccos(np.clip(cosphi, -1.0, 1.0)))
-    nan = np.isnan(a)
-    lo, hi, phase = np.where(nan, np.nan, lo), np.where(nan, np.nan, hi), np.where(nan, np.nan, phase)
-    if np.ndim(alpha) == 0:
-        return float(lo), float(hi), float(phase)
-    return lo, hi, phase
-
-
-def gain_margin_to_disk(gm_db: Any) -> Any:
-    """Balanced (``sigma = 0``) disk margin whose gain range is ``[1/g, g]``, ``g = 10^(gm/20)``.
-
-    Parameters
-    ----------
-    gm_db : float or array_like
-        Symmetric gain margin, dB (>= 0).
-
-    Returns
-    -------
-    float or ndarray
-        ``alpha = 2 (g - 1) / (g + 1)`` (e.g. 6 dB -> 0.6646).
-    """
-    g = 10.0 ** (np.asarray(gm_db, dtype=float) / 20.0)
-    with np.errstate(invalid="ignore"):
-        alpha = np.where(np.isinf(g), 2.0, 2.0 * (g - 1.0) / (g + 1.0))
-    return float(alpha) if np.ndim(gm_db) == 0 else alpha
-
-
-# ----------------------------------------------------------------------------------------------
-# Results
-# ----------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class MarginFailure:
-    """One failed requirement.
-
-    Parameters
-    ----------
-    point : int
-        Flat grid-point index.
-    break_point : {"input", "output", "closed_loop"}
-        Where the loop was broken (``"closed_loop"``: the closed loop is unstable).
-    channel : str
-        Input or state name (empty for ``"closed_loop"``).
-    quantity : str
-        ``"gm_lower_db"``, ``"gm_upper_db"``, ``"pm_deg"`` or ``"stability"``.
-    value, required : float
-        The margin found and the requirement it misses.
-    """
-
-    point: int
-    break_point: str
-    channel: str
-    quantity: str
-    value: float
-    required: float
-
-    def __str__(self) -> str:
-        if self.quantity == "stability":
-            return f"point {self.point}: closed loop unstable"
-        unit = "deg" if self.quantity == "pm_deg" else "dB"
-        short = abs(abs(self.value) - abs(self.required))
-        label = {"gm_lower_db": "lower gain margin", "gm_upper_db": "upper gain margin", "pm_deg": "phase margin"}[self.quantity]
-        req = f"<= {self.required:g}" if self.quantity == "gm_lower_db" else f">= {self.required:g}"
-        return (
-            f"point {self.point}: {self.break_point} {self.channel}: {label} {self.value:.2f} {unit}, "
-            f"required {req} {unit} (short by {short:.2f} {unit})"
-        )
-
-
-@dataclass(frozen=True)
-class MarginResult:
-    """Margins of one loop over ``N`` points (``m`` inputs, ``n`` measured states).
-
-    All arrays are float except ``stable`` and ``meets_requirements`` (int8). Per-channel arrays
-    are ``(N, m)`` (``input_*``) or ``(N, n)`` (``output_*``), the rest ``(N,)``. See
-    :data:`FIELDS` for units and descriptions. NaN rows are undesigned points.
-    """
-
-    input_gm_lower_db: np.ndarray
-    input_gm_upper_db: np.ndarray
-    input_pm_deg: np.ndarray
-    input_delay_margin_s: np.ndarray
-    input_crossover_rad_s: np.ndarray
-    input_disk_margin: np.ndarray
-    input_disk_gm_db: np.ndarray
-    input_disk_pm_deg: np.ndarray
-    output_gm_lower_db: np.ndarray
-    output_gm_upper_db: np.ndarray
-    output_pm_deg: np.ndarray
-    output_delay_margin_s: np.ndarray
-    output_crossover_rad_s: np.ndarray
-    output_disk_margin: np.ndarray
-    output_disk_gm_db: np.ndarray
-    output_disk_pm_deg: np.ndarray
-    multiloop_input_disk_margin: np.ndarray
-    multiloop_input_disk_gm_db: np.ndarray
-    multiloop_input_disk_pm_deg: np.ndarray
-    multiloop_output_disk_margin: np.ndarray
-    multiloop_output_disk_gm_db: np.ndarray
-    multiloop_output_disk_pm_deg: np.ndarray
-    stable: np.ndarray
-    meets_requirements: np.ndarray
-    failures: list[MarginFailure]
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        """Every array field by name (the keys of :data:`FIELDS`)."""
-        return {name: getattr(self, name) for name in FIELDS}
-
-
-# ----------------------------------------------------------------------------------------------
-# Numerics
-# ----------------------------------------------------------------------------------------------
-
-_COND_LIMIT = 1e8  # eigenvector condition above which a point's resolvent is solved directly
-_CHUNK = 65536  # frequency responses evaluated per batch (bounds the memory of (K, n, n) arrays)
-
-
-class _Resolvent:
-    """``C (jw I - A)^{-1} B + D`` for per-point ``A`` evaluated at flat (point, w) pairs.
-
-    Uses ``A = V diag(lambda) V^-1`` (one eigendecomposition per point); points whose ``V`` is
-    ill-conditioned (defective or nearly so, e.g. chains of integrators) are solved directly.
-    """
-
-    def __init__(self, A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray) -> None:
-        self.A, self.B, self.C, self.D = A, B, C, D
-        self.q = A.shape[-1]
-        if self.q == 0:
-            return
-        lam, V = np.linalg.eig(A)
-        cond = np.linalg.cond(V)
-        self.bad = ~(cond < _COND_LIMIT)
-        V = np.where(self.bad[:, None, None], np.eye(self.q), V)
-        self.lam = lam
-        self.CV = C.astype(complex) @ V
-        self.VB = np.linalg.solve(V, B.astype(complex))
-
-    def __call__(self, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
-        D = self.D[idx].astype(complex)
-        if self.q == 0:
-            return D
-        r = 1.0 / (1j * w[:, None] - self.lam[idx])
-        out = (self.CV[idx] * r[:, None, :]) @ self.VB[idx] + D
-        bad = self.bad[idx]
-        if bad.any():
-            k = np.nonzero(bad)[0]
-            M = 1j * w[k, None, None] * np.eye(self.q) - self.A[idx[k]]
-            out[k] = self.C[idx[k]] @ np.linalg.solve(M, self.B[idx[k]].astype(complex)) + D[k]
-        return out
-
-
-def _channel_response(coef: np.ndarray, tau: np.ndarray, w: np.ndarray, delays: bool) -> np.ndarray:
-    """Per-channel ``c0 / (c0 + c1 jw - c2 w^2) * exp(-jw tau)``, shape (K, channels)."""
-    jw = 1j * w[:, None]
-    h = coef[:, 0] / (coef[:, 0] + coef[:, 1] * jw + coef[:, 2] * jw * jw)
-    if delays and tau.any():
-        h = h * np.exp(-jw * tau)
-    return h
-
-
-def _sigma_max(M: np.ndarray) -> np.ndarray:
-    """Largest singular value of each small square matrix in a (K, q, q) batch."""
-    q = M.shape[-1]
-    if q == 1:
-        return np.abs(M[:, 0, 0])
-    if q == 2:
-        # sigma_max^2 = (F^2 + sqrt(F^4 - 4 |det|^2)) / 2, F the Frobenius norm
-        f2 = (np.abs(M) ** 2).sum(axis=(1, 2))
-        det = np.abs(M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]) ** 2
-        return np.sqrt(0.5 * (f2 + np.sqrt(np.maximum(f2 * f2 - 4.0 * det, 0.0))))
-    G = np.conj(np.swapaxes(M, 1, 2)) @ M
-    if q == 3:
-        # largest eigenvalue of the Hermitian G by the trigonometric solution of its cubic
-        g = G.real.copy()
-        a = (g[:, 0, 0] + g[:, 1, 1] + g[:, 2, 2]) / 3.0
-        Bm = G - a[:, None, None] * np.eye(3)
-        pp = np.sqrt((np.abs(Bm) ** 2).sum(axis=(1, 2)) / 6.0)
-        safe = pp > 1e-150 * np.maximum(a, 1e-300)
-        Bn = Bm / np.where(safe, pp, 1.0)[:, None, None]
-        det = (Bn[:, 0, 0] * (Bn[:, 1, 1] * Bn[:, 2, 2] - Bn[:, 1, 2] * Bn[:, 2, 1])
-               - Bn[:, 0, 1] * (Bn[:, 1, 0] * Bn[:, 2, 2] - Bn[:, 1, 2] * Bn[:, 2, 0])
-               + Bn[:, 0, 2] * (Bn[:, 1, 0] * Bn[:, 2, 1] - Bn[:, 1, 1] * Bn[:, 2, 0])).real
-        phi = np.arccos(np.clip(0.5 * det, -1.0, 1.0)) / 3.0
-        return np.sqrt(np.maximum(a + np.where(safe, 2.0 * pp * np.cos(phi), 0.0), 0.0))
-    return np.sqrt(np.maximum(np.linalg.eigvalsh(G)[:, -1], 0.0))
-
-
-def _osborne(M: np.ndarray, sweeps: int = 2) -> np.ndarray:
-    """Log of the Osborne (Frobenius-balancing) diagonal scaling of each matrix, (K, q)."""
-    K, q = M.shape[0], M.shape[-1]
-    a2 = np.abs(M) ** 2
-    a2[:, np.arange(q), np.arange(q)] = 0.0
-    tiny = 1e-300 + 1e-24 * a2.max(axis=(1, 2))
-    x = np.zeros((K, q))
-    for _ in range(sweeps if q > 2 else 1):
-        for i in range(q):
-            d2 = np.exp(2.0 * x)
-            row = (a2[:, i, :] / d2).sum(axis=1)  # off-diagonal row norm^2 of D M D^-1 over d_i^2
-            col = (a2[:, :, i] * d2).sum(axis=1)
-            x[:, i] = np.clip(0.25 * np.log((col + tiny) / (row + tiny)), -30.0, 30.0)
-    return x
-
-
-def _scaled(M: np.ndarray, x: np.ndarray) -> np.ndarray:
-    return np.exp(x)[:, :, None] * M * np.exp(-x)[:, None, :]
-
-
-def _mu_upper(M: np.ndarray) -> np.ndarray:
-    """Osborne-scaled upper bound on mu (diagonal complex structure); exact optimum for q <= 2."""
-    if M.shape[-1] == 1:
-        return np.abs(M[:, 0, 0])
-    return _sigma_max(_scaled(M, _osborne(M)))
-
-
-def _mu_polish(M: np.ndarray, iters: int = 30, x0: np.ndarray | None = None, return_x: bool = False) -> Any:
-    """Tighter D-scaled bound: gradient descent on log D from the Osborne scaling.
-
-    ``d sigma_max(D M D^-1) / d log d_i = sigma (|u_i|^2 - |v_i|^2)`` for the top singular pair;
-    the bound is convex in ``log D`` (Sezginer & Overton 1990). Steps are accepted only when they
-    lower the bound, so the result is never above the starting value (Osborne's, or the
-    scaling ``x0`` when given: a warm start from a nearby frequency).
-    """
-    q = M.shape[-1]
-    if q <= 2:
-        return (_mu_upper(M), _osborne(M)) if return_x else _mu_upper(M)
-    x = _osborne(M) if x0 is None else x0.copy()
-    best = _sigma_max(_scaled(M, x))
-    if x0 is not None:  # never worse than a fresh Osborne start
-        xo = _osborne(M)
-        vo = _sigma_max(_scaled(M, xo))
-        x = np.where((vo < best)[:, None], xo, x)
-        best = np.minimum(vo, best)
-    step = np.full(M.shape[0], 1.0)
-    for _ in range(iters):
-        U, s, Vh = np.linalg.svd(_scaled(M, x))
-        g = np.abs(U[:, :, 0]) ** 2 - np.abs(Vh[:, 0, :]) ** 2
-        xn = x - step[:, None] * g
-        val = _sigma_max(_scaled(M, xn))
-        ok = val < best
-        x = np.where(ok[:, None], xn, x)
-        best = np.where(ok, val, best)
-        step = np.where(ok, step * 1.5, step * 0.3)
-    return (best, x) if return_x else best
+from schedgen.analysis.margins.disk import disk_to_gain_phase
+from schedgen.analysis.margins.frequency import (
+    CHUNK,
+    Resolvent,
+    channel_response,
+    illinois,
+    peak_refine,
+)
+from schedgen.analysis.margins.mu import mu_polish, mu_upper
+from schedgen.analysis.margins.results import FIELDS, MarginFailure, MarginResult
+from schedgen.analysis.margins.spec import Dynamics, MarginsSpec
+from schedgen.errors import DesignError
+
+__all__ = ["compute_margins"]
 
 
 @dataclass
 class _Loop:
     """The loop pieces of the stable, valid points, and exact frequency responses of them."""
 
-    plant: _Resolvent  # (jwI - A_p)^-1 B_p: commanded-free plant, (n, m)
-    ctrl: _Resolvent  # controller x_m -> u_c, (m, n)
+    plant: Resolvent  # (jwI - A_p)^-1 B_p: commanded-free plant, (n, m)
+    ctrl: Resolvent  # controller x_m -> u_c, (m, n)
     act: tuple[np.ndarray, np.ndarray]  # (coefficients (m, 3), delays (m,))
     sens: tuple[np.ndarray, np.ndarray]  # (coefficients (n, 3), delays (n,))
     skew: float
 
     def responses(self, idx: np.ndarray, w: np.ndarray, delays: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(S_I, S_O, I - K H)`` at flat (point, w) pairs."""
-        a = _channel_response(*self.act, w, delays)
-        s = _channel_response(*self.sens, w, delays)
+        a = channel_response(*self.act, w, delays)
+        s = channel_response(*self.sens, w, delays)
         H = s[:, :, None] * self.plant(idx, w) * a[:, None, :]
         Kc = self.ctrl(idx, w)
         m = H.shape[2]
@@ -668,63 +173,6 @@ def _closed_loop(Ap, Bp, Ak, Bk, Ck, Dk, act_ss, sens_ss):
     Acl = Ao + Bo @ Co
     return Acl, Bo, Co, Bm, Cm
 
-
-def _illinois(fun: Callable[[np.ndarray, np.ndarray], np.ndarray], sel: np.ndarray, a: np.ndarray, b: np.ndarray,
-              fa: np.ndarray, fb: np.ndarray, iters: int = 80) -> np.ndarray:
-    """Vectorized Illinois regula falsi: roots of ``fun(sel, t)`` in brackets ``[a, b]``."""
-    a, b, fa, fb = a.copy(), b.copy(), fa.copy(), fb.copy()
-    act = np.arange(a.size)
-    for _ in range(iters):
-        if act.size == 0:
-            break
-        A_, B_, FA, FB = a[act], b[act], fa[act], fb[act]
-        c = B_ - FB * (B_ - A_) / (FB - FA)
-        bad = ~np.isfinite(c) | (c <= np.minimum(A_, B_)) | (c >= np.maximum(A_, B_))
-        c = np.where(bad, 0.5 * (A_ + B_), c)  # bisection safeguard
-        fc = fun(sel[act], c)
-        flip = fc * FB < 0
-        a[act] = np.where(flip, B_, A_)
-        fa[act] = np.where(flip, FB, 0.5 * FA)
-        b[act], fb[act] = c, fc
-        done = (np.abs(b[act] - a[act]) <= 1e-11 * (1.0 + np.abs(c))) | (np.abs(fc) < 1e-14) | ~np.isfinite(fc)
-        act = act[~done]
-    return b
-
-
-def _peak_refine(fun: Callable[[np.ndarray, np.ndarray], np.ndarray], sel: np.ndarray, x: np.ndarray, f: np.ndarray,
-                 iters: int = 14) -> np.ndarray:
-    """Vectorized safeguarded parabolic search for maxima; returns the refined maxima.
-
-    ``x`` (K, 3) are increasing abscissae with values ``f`` whose middle is the largest (a coarse
-    peak and its neighbours). Each step evaluates the vertex of the parabola through the three
-    points, or a golden-section point of the larger half when the vertex is unusable or every
-    third step (which guarantees the bracket shrinks), and keeps the best three around the peak.
-    """
-    x, f = x.copy(), f.copy()
-    act = np.nonzero(x[:, 2] - x[:, 0] > 1e-10)[0]
-    for it in range(iters):
-        if act.size == 0:
-            break
-        x1, x2, x3 = x[act].T
-        f1, f2, f3 = f[act].T
-        a, b = (x2 - x1) * (f2 - f3), (x2 - x3) * (f2 - f1)
-        u = x2 - 0.5 * ((x2 - x1) * a - (x2 - x3) * b) / (a - b)
-        width = x3 - x1
-        golden = np.where(x3 - x2 > x2 - x1, x2 + 0.381966 * (x3 - x2), x2 - 0.381966 * (x2 - x1))
-        bad = ~np.isfinite(u) | (u <= x1) | (u >= x3) | (np.abs(u - x2) < 1e-6 * width) | (it % 3 == 2)
-        u = np.where(bad, golden, u)
-        fu = fun(sel[act], u)
-        up = fu > f2
-        left = u < x2
-        nx = np.where(up[:, None],
-                      np.where(left[:, None], np.stack([x1, u, x2], 1), np.stack([x2, u, x3], 1)),
-                      np.where(left[:, None], np.stack([u, x2, x3], 1), np.stack([x1, x2, u], 1)))
-        nf = np.where(up[:, None],
-                      np.where(left[:, None], np.stack([f1, fu, f2], 1), np.stack([f2, fu, f3], 1)),
-                      np.where(left[:, None], np.stack([fu, f2, f3], 1), np.stack([f1, f2, fu], 1)))
-        x[act], f[act] = nx, nf
-        act = act[(nx[:, 2] - nx[:, 0] > 1e-10 * (1.0 + np.abs(nx[:, 1]))) & np.isfinite(fu)]
-    return x[:, 1], f[:, 1]
 
 
 def _check_shapes(A_p, B_p, C_p, D_p, K_I, K_Px, m_names: int, n_names: int) -> tuple[int, int, int, int]:
@@ -885,8 +333,8 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
 
     # ---- coarse frequency responses ---------------------------------------------------------
     s_idx = np.nonzero(stable)[0]
-    loop = _Loop(_Resolvent(Ap, Bp, np.broadcast_to(np.eye(n), (Nv, n, n)), np.zeros((Nv, n, m))),
-                 _Resolvent(Ak, Bk, Ck, Dk), act, sens, sigma)
+    loop = _Loop(Resolvent(Ap, Bp, np.broadcast_to(np.eye(n), (Nv, n, n)), np.zeros((Nv, n, m))),
+                 Resolvent(Ak, Bk, Ck, Dk), act, sens, sigma)
     Ns = s_idx.size
     diag_I = np.empty((Ns, F, m), complex)
     diag_O = np.empty((Ns, F, n), complex)
@@ -896,13 +344,13 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     flat_idx = np.repeat(s_idx, F)
     flat_w = W[s_idx].ravel()
     dI, dO, muI, muO, rat = (x.reshape(Ns * F, *x.shape[2:]) for x in (diag_I, diag_O, mu_I, mu_O, ratio))
-    for start in range(0, flat_idx.size, _CHUNK):
-        sl = slice(start, start + _CHUNK)
+    for start in range(0, flat_idx.size, CHUNK):
+        sl = slice(start, start + CHUNK)
         SI, SO, R = loop.responses(flat_idx[sl], flat_w[sl])
         dI[sl] = np.diagonal(SI, axis1=1, axis2=2)
         dO[sl] = np.diagonal(SO, axis1=1, axis2=2)
-        muI[sl] = _mu_upper(SI + c_skew * np.eye(m))
-        muO[sl] = _mu_upper(SO + c_skew * np.eye(n))
+        muI[sl] = mu_upper(SI + c_skew * np.eye(m))
+        muO[sl] = mu_upper(SO + c_skew * np.eye(n))
         if tau_max > 0:
             # det(I + L_0(s)) = det(sI - A_cl) / det(sI - A_o) for the delay-free loop
             jw = 1j * flat_w[sl, None]
@@ -979,7 +427,7 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         mag = np.abs(L)
         return np.where(is_phase[sel] == 1, L.imag / mag, np.log(mag))
 
-    troot = _illinois(fcross, np.arange(br.shape[0]), ta, tb, fv[:, 0], fv[:, 1])
+    troot = illinois(fcross, np.arange(br.shape[0]), ta, tb, fv[:, 0], fv[:, 1])
     w_root = np.exp(troot)
     L_root = 1.0 / select(kind, ch, s_idx[pt], w_root) - 1.0
 
@@ -1056,12 +504,12 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
             elif code == 1:
                 res[mk] = np.abs(SO[r[mk], ch_[mk], ch_[mk]] + c_skew)
             elif code == 2:
-                res[mk] = _mu_upper(SI[mk] + eye_m)
+                res[mk] = mu_upper(SI[mk] + eye_m)
             else:
-                res[mk] = _mu_upper(SO[mk] + eye_n)
+                res[mk] = mu_upper(SO[mk] + eye_n)
         return res
 
-    t_pk, v_pk = _peak_refine(fpeak, np.arange(dk.size), xs, fs)
+    t_pk, v_pk = peak_refine(fpeak, np.arange(dk.size), xs, fs)
     # Osborne is the optimal D only for 2 x 2: for more loops search the peak again on the
     # optimized bound itself, warm-starting the D-scaling from the previous evaluation
     for code, q in ((2, m), (3, n)):
@@ -1074,10 +522,10 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
             SI, SO, _ = loop.responses(pts[sel], np.exp(tt))
             return (SI + eye_m) if code == 2 else (SO + eye_n)
 
-        v0, X = _mu_polish(mat(np.arange(mk.size), t_pk[mk]), return_x=True)
+        v0, X = mu_polish(mat(np.arange(mk.size), t_pk[mk]), return_x=True)
 
         def fopt(sel: np.ndarray, tt: np.ndarray) -> np.ndarray:
-            val, X[sel] = _mu_polish(mat(sel, tt), iters=4, x0=X[sel], return_x=True)
+            val, X[sel] = mu_polish(mat(sel, tt), iters=4, x0=X[sel], return_x=True)
             return val
 
         h = np.maximum(0.25 * (xs[mk, 2] - xs[mk, 0]), 1e-6)
@@ -1094,13 +542,13 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
                           np.where(go_l, fopt(allsel, tc - h), np.where(go_r, fc, fl)))
         trip_x = np.stack([tc - h, tc, tc + h], axis=1)
         trip_f = np.stack([fl, fc, fr], axis=1)
-        t2, _ = _peak_refine(fopt, allsel, trip_x, trip_f, iters=8)
+        t2, _ = peak_refine(fopt, allsel, trip_x, trip_f, iters=8)
         # converge the D-scaling fully at the peak (the search used a few warm-started steps)
-        v_pk[mk] = _mu_polish(mat(allsel, t2), iters=40, x0=X)
+        v_pk[mk] = mu_polish(mat(allsel, t2), iters=40, x0=X)
     # the supremum may be approached at w -> 0 (exact DC sensitivities) or w -> inf (S -> I,
     # since the plant is strictly proper), where no grid refinement can reach
     ends = [np.abs(s0[0] + c_skew).ravel(), np.abs(s0[1] + c_skew).ravel(),
-            _mu_polish(SI0 + eye_m), _mu_polish(SO0 + eye_n)]
+            mu_polish(SI0 + eye_m), mu_polish(SO0 + eye_n)]
     for code in range(4):
         mk = dk == code
         v_pk[mk] = np.maximum(np.maximum(v_pk[mk], ends[code]), abs(1.0 + c_skew))

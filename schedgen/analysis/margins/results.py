@@ -1,0 +1,116 @@
+"""What the margins stage returns: per-point margin arrays and the list of failed requirements."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["FIELDS", "MarginFailure", "MarginResult"]
+
+#: ``field -> (unit, long name)`` for every array of :class:`MarginResult` (for file writers).
+FIELDS: dict[str, tuple[str, str]] = {
+    "input_gm_lower_db": ("dB", "lower gain margin at the plant input, loop at a time"),
+    "input_gm_upper_db": ("dB", "upper gain margin at the plant input, loop at a time"),
+    "input_pm_deg": ("deg", "phase margin at the plant input, loop at a time"),
+    "input_delay_margin_s": ("s", "delay margin at the plant input, loop at a time"),
+    "input_crossover_rad_s": ("rad/s", "gain crossover frequency of the input phase margin"),
+    "input_disk_margin": ("1", "disk margin alpha at the plant input, loop at a time"),
+    "input_disk_gm_db": ("dB", "upper gain margin implied by the input disk margin"),
+    "input_disk_pm_deg": ("deg", "phase margin implied by the input disk margin"),
+    "output_gm_lower_db": ("dB", "lower gain margin at the measured plant states, loop at a time"),
+    "output_gm_upper_db": ("dB", "upper gain margin at the measured plant states, loop at a time"),
+    "output_pm_deg": ("deg", "phase margin at the measured plant states, loop at a time"),
+    "output_delay_margin_s": ("s", "delay margin at the measured plant states, loop at a time"),
+    "output_crossover_rad_s": ("rad/s", "gain crossover frequency of the output phase margin"),
+    "output_disk_margin": ("1", "disk margin alpha at the measured plant states, loop at a time"),
+    "output_disk_gm_db": ("dB", "upper gain margin implied by the output disk margin"),
+    "output_disk_pm_deg": ("deg", "phase margin implied by the output disk margin"),
+    "multiloop_input_disk_margin": ("1", "disk margin alpha at the plant input, all loops at once (mu upper bound)"),
+    "multiloop_input_disk_gm_db": ("dB", "upper gain margin implied by the multiloop input disk margin"),
+    "multiloop_input_disk_pm_deg": ("deg", "phase margin implied by the multiloop input disk margin"),
+    "multiloop_output_disk_margin": ("1", "disk margin alpha at the measured states, all loops at once (mu upper bound)"),
+    "multiloop_output_disk_gm_db": ("dB", "upper gain margin implied by the multiloop output disk margin"),
+    "multiloop_output_disk_pm_deg": ("deg", "phase margin implied by the multiloop output disk margin"),
+    "stable": ("1", "closed loop stable (1) or not (0; also 0 for undesigned points)"),
+    "meets_requirements": ("1", "every input and output channel meets the gain and phase margin requirement"),
+}
+
+
+
+@dataclass(frozen=True)
+class MarginFailure:
+    """One failed requirement.
+
+    Parameters
+    ----------
+    point : int
+        Flat grid-point index.
+    break_point : {"input", "output", "closed_loop"}
+        Where the loop was broken (``"closed_loop"``: the closed loop is unstable).
+    channel : str
+        Input or state name (empty for ``"closed_loop"``).
+    quantity : str
+        ``"gm_lower_db"``, ``"gm_upper_db"``, ``"pm_deg"`` or ``"stability"``.
+    value, required : float
+        The margin found and the requirement it misses.
+    """
+
+    point: int
+    break_point: str
+    channel: str
+    quantity: str
+    value: float
+    required: float
+
+    def __str__(self) -> str:
+        if self.quantity == "stability":
+            return f"point {self.point}: closed loop unstable"
+        unit = "deg" if self.quantity == "pm_deg" else "dB"
+        short = abs(abs(self.value) - abs(self.required))
+        label = {"gm_lower_db": "lower gain margin", "gm_upper_db": "upper gain margin", "pm_deg": "phase margin"}[self.quantity]
+        req = f"<= {self.required:g}" if self.quantity == "gm_lower_db" else f">= {self.required:g}"
+        return (
+            f"point {self.point}: {self.break_point} {self.channel}: {label} {self.value:.2f} {unit}, "
+            f"required {req} {unit} (short by {short:.2f} {unit})"
+        )
+
+
+@dataclass(frozen=True)
+class MarginResult:
+    """Margins of one loop over ``N`` points (``m`` inputs, ``n`` measured states).
+
+    All arrays are float except ``stable`` and ``meets_requirements`` (int8). Per-channel arrays
+    are ``(N, m)`` (``input_*``) or ``(N, n)`` (``output_*``), the rest ``(N,)``. See
+    :data:`FIELDS` for units and descriptions. NaN rows are undesigned points.
+    """
+
+    input_gm_lower_db: np.ndarray
+    input_gm_upper_db: np.ndarray
+    input_pm_deg: np.ndarray
+    input_delay_margin_s: np.ndarray
+    input_crossover_rad_s: np.ndarray
+    input_disk_margin: np.ndarray
+    input_disk_gm_db: np.ndarray
+    input_disk_pm_deg: np.ndarray
+    output_gm_lower_db: np.ndarray
+    output_gm_upper_db: np.ndarray
+    output_pm_deg: np.ndarray
+    output_delay_margin_s: np.ndarray
+    output_crossover_rad_s: np.ndarray
+    output_disk_margin: np.ndarray
+    output_disk_gm_db: np.ndarray
+    output_disk_pm_deg: np.ndarray
+    multiloop_input_disk_margin: np.ndarray
+    multiloop_input_disk_gm_db: np.ndarray
+    multiloop_input_disk_pm_deg: np.ndarray
+    multiloop_output_disk_margin: np.ndarray
+    multiloop_output_disk_gm_db: np.ndarray
+    multiloop_output_disk_pm_deg: np.ndarray
+    stable: np.ndarray
+    meets_requirements: np.ndarray
+    failures: list[MarginFailure]
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Every array field by name (the keys of :data:`FIELDS`)."""
+        return {name: getattr(self, name) for name in FIELDS}

@@ -1,0 +1,72 @@
+"""Design over the envelope: every loop at every feasible trim point (the grid-level design stage).
+
+Cuts each loop plant out of the stored linearizations (30.11), marks infeasible trims as holes and
+runs :func:`~schedgen.design.lqr_pi.design_points`; the result carries the plant and the trim
+values the scheduled law needs (``x_trim``, ``u_trim``, ``y_trim``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from schedgen.design.loops import DesignLoop
+from schedgen.design.lqr_pi import DesignResult, design_points
+from schedgen.design.systems import cut_plant
+
+if TYPE_CHECKING:
+    from schedgen.schedule.file import EnvelopeData
+
+__all__ = ["LoopDesign", "design_envelope"]
+
+
+@dataclass(frozen=True)
+class LoopDesign:
+    """One loop's design over the grid (flattened points) with its design plant and trim values."""
+
+    result: DesignResult
+    A_p: np.ndarray
+    B_p: np.ndarray
+    C_p: np.ndarray
+    D_p: np.ndarray
+    x_trim: np.ndarray
+    u_trim: np.ndarray
+    y_trim: np.ndarray
+
+
+def design_envelope(env: EnvelopeData, loops: list[DesignLoop]) -> list[LoopDesign]:
+    """Design every loop at every feasible point of ``env`` (reads only feasibility and linear models).
+
+    Parameters
+    ----------
+    env : EnvelopeData
+    loops : list of DesignLoop
+
+    Returns
+    -------
+    list of LoopDesign
+        One per loop, in order; arrays flattened over the grid (C order).
+    """
+    n = env.feasible.size
+    flat = lambda a: a.reshape(n, *a.shape[env.feasible.ndim:])  # noqa: E731
+    A, B, C, D = flat(env.A), flat(env.B), flat(env.C), flat(env.D)
+    x, u, y = flat(env.x), flat(env.u), flat(env.y)
+    infeasible = flat(env.feasible) == 0
+    trim_reason = flat(env.reason)
+    out = []
+    for loop in loops:
+        A_p, B_p, C_p, D_p = cut_plant(A, B, C, D, env, loop)
+        for M in (A_p, B_p, C_p, D_p):
+            M[infeasible] = np.nan  # infeasible points are holes, never designs
+        res = design_points(A_p, B_p, C_p, D_p, loop)
+        reason = [f"trim infeasible: {trim_reason[k]}" if infeasible[k] else r for k, r in enumerate(res.reason)]
+        res = dataclasses.replace(res, reason=reason)
+        si = [env.states.index(s) for s in loop.states]
+        ui = [env.inputs.index(i) for i in loop.inputs]
+        y_trim = np.stack([y[:, env.outputs.index(o)] if kind == "output" else x[:, env.states.index(o)]
+                           for o, kind in zip(loop.outputs, loop.output_kinds)], axis=1)
+        out.append(LoopDesign(res, A_p, B_p, C_p, D_p, x[:, si], u[:, ui], y_trim))
+    return out

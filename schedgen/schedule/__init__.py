@@ -1,0 +1,37 @@
+"""The schedule file and its consumers' view of it.
+
+- :mod:`~schedgen.schedule.file`: the HDF5 contract, the one writer and reader of the file;
+- :mod:`~schedgen.schedule.lookup`: :func:`open_schedule`, :class:`Schedule` (interpolated lookups);
+- :mod:`~schedgen.schedule.tables`: axes, per-axis stencils and hole filling;
+- :mod:`~schedgen.schedule.gains`: :class:`Gains`, what a lookup returns.
+"""
+
+from schedgen.schedule.gains import (
+    FIELDS,
+    GAIN_FIELDS,
+    FilledNode,
+    Gains,
+    HoleFilledWarning,
+)
+from schedgen.schedule.lookup import (
+    EXTRAPOLATE_MODES,
+    HOLE_MODES,
+    METHODS,
+    Schedule,
+    ScheduleLoop,
+    open_schedule,
+)
+
+__all__ = [
+    "EXTRAPOLATE_MODES",
+    "FIELDS",
+    "GAIN_FIELDS",
+    "HOLE_MODES",
+    "METHODS",
+    "FilledNode",
+    "Gains",
+    "HoleFilledWarning",
+    "Schedule",
+    "ScheduleLoop",
+    "open_schedule",
+]
