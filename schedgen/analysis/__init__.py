@@ -1,13 +1,9 @@
 """Analysis of a designed schedule: stability margins (:mod:`~schedgen.analysis.margins`) and the
 between-node check (:mod:`~schedgen.analysis.check`).
+
+The package itself re-exports nothing: the configuration layer imports the margin settings
+(:mod:`schedgen.analysis.margins.spec`), while :mod:`~schedgen.analysis.check` reads
+configurations, so binding ``check`` here would tie the two into a cycle.
 """
 
-from schedgen.analysis.check import (
-    CellCheck,
-    CheckResult,
-    LoopCheck,
-    check_schedule,
-    format_report,
-)
-
-__all__ = ["CellCheck", "CheckResult", "LoopCheck", "check_schedule", "format_report"]
+__all__: list[str] = []

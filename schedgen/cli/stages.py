@@ -18,6 +18,8 @@ from schedgen import __version__
 from schedgen.errors import SchedgenError
 from schedgen.schedule.file import grid_location, reason_pattern
 
+__all__ = ["app"]
+
 app = typer.Typer(
     name="schedgen",
     help="Gain-scheduled model-following LQR PI design over a flight envelope.",

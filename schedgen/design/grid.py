@@ -25,7 +25,19 @@ __all__ = ["LoopDesign", "design_envelope"]
 
 @dataclass(frozen=True)
 class LoopDesign:
-    """One loop's design over the grid (flattened points) with its design plant and trim values."""
+    """One loop's design over the grid (flattened points) with its design plant and trim values.
+
+    Parameters
+    ----------
+    result : DesignResult
+        Gains, reference model and diagnostics at every point.
+    A_p, B_p, C_p, D_p : numpy.ndarray
+        ``(N, n_p, n_p)``, ``(N, n_p, m)``, ``(N, p, n_p)``, ``(N, p, m)`` loop plant (30.11), NaN at
+        infeasible points.
+    x_trim, u_trim, y_trim : numpy.ndarray
+        ``(N, n_p)``, ``(N, m)``, ``(N, p)`` trim values of the loop's states, inputs and regulated
+        outputs (the law works in deviations from them).
+    """
 
     result: DesignResult
     A_p: np.ndarray

@@ -74,7 +74,18 @@ def cut_plant(
 
 
 def servo_system(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``A~_s = [[0, C_p], [0, A_p]]``, ``B~_s = [D_p; B_p]`` (30.19, 30.81), batched."""
+    """The servomechanism system on ``(e_yI, x_p)`` (Fig. 30.3; 30.19, 30.81), batched.
+
+    Parameters
+    ----------
+    A_p, B_p, C_p, D_p : numpy.ndarray
+        Loop plant with common leading dimensions.
+
+    Returns
+    -------
+    A_s, B_s : numpy.ndarray
+        ``A~_s = [[0, C_p], [0, A_p]]`` and ``B~_s = [D_p; B_p]``.
+    """
     p, n_p = C_p.shape[-2:]
     lead = A_p.shape[:-2]
     At = np.zeros(lead + (p + n_p, p + n_p))

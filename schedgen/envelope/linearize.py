@@ -18,7 +18,19 @@ __all__ = ["LinearModels", "jacobian_function", "linearize"]
 
 @dataclass(frozen=True)
 class LinearModels:
-    """Linear models at N points: ``A`` (N, nx, nx), ``B`` (N, nx, nu), ``C`` (N, ny, nx), ``D`` (N, ny, nu)."""
+    """Linear models ``dx = A dx + B du``, ``dy = C dx + D du`` about N operating points.
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        ``(N, nx, nx)`` state Jacobian ``df/dx``.
+    B : numpy.ndarray
+        ``(N, nx, nu)`` input Jacobian ``df/du``.
+    C : numpy.ndarray
+        ``(N, ny, nx)`` output Jacobian ``dh/dx``.
+    D : numpy.ndarray
+        ``(N, ny, nu)`` output feedthrough ``dh/du``.
+    """
 
     A: np.ndarray
     B: np.ndarray
@@ -27,7 +39,18 @@ class LinearModels:
 
 
 def jacobian_function(model: Model) -> ca.Function:
-    """``(x, u) -> (A, B, C, D)`` by algorithmic differentiation of the model."""
+    """``(x, u) -> (A, B, C, D)`` by algorithmic differentiation of the model.
+
+    Parameters
+    ----------
+    model : schedgen.models.Model
+        The model whose dynamics and outputs are differentiated.
+
+    Returns
+    -------
+    casadi.Function
+        Exact Jacobians (30.3–30.8) at one point; map it over points for a batch.
+    """
     x = ca.SX.sym("x", model.nx)
     u = ca.SX.sym("u", model.nu)
     f = model.dynamics(x, u)
@@ -45,6 +68,15 @@ def linearize(model: Model, x: np.ndarray, u: np.ndarray) -> LinearModels:
     """Linearize ``model`` at each row of ``x`` (N, nx) and ``u`` (N, nu).
 
     Rows containing NaN (infeasible points) give NaN matrices.
+
+    Parameters
+    ----------
+    model : schedgen.models.Model
+        The nonlinear model.
+    x : numpy.ndarray
+        ``(N, nx)`` states of the operating points (trims).
+    u : numpy.ndarray
+        ``(N, nu)`` inputs of the operating points.
 
     Returns
     -------

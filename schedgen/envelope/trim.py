@@ -53,7 +53,22 @@ class TrimResult:
 
 
 def condition_matrix(altitudes: np.ndarray, airspeeds: np.ndarray, condition: Condition) -> np.ndarray:
-    """Flight-condition vectors of every grid point, (N, 5) ordered as :data:`CONDITION`."""
+    """Flight-condition vectors of every grid point, (N, 5) ordered as :data:`CONDITION`.
+
+    Parameters
+    ----------
+    altitudes : numpy.ndarray
+        Altitude breakpoints (the grid's first axis), in the model's unit.
+    airspeeds : numpy.ndarray
+        True airspeed breakpoints (second axis), in the model's unit.
+    condition : schedgen.config.Condition
+        Flight path angle, turn rate and pitch rate shared by every point.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(len(altitudes) * len(airspeeds), 5)``, altitude-major (C order).
+    """
     alt, spd = np.meshgrid(altitudes, airspeeds, indexing="ij")
     n = alt.size
     c = np.empty((n, len(CONDITION)))
@@ -66,7 +81,18 @@ def condition_matrix(altitudes: np.ndarray, airspeeds: np.ndarray, condition: Co
 
 
 def residual_function(model: Model) -> ca.Function:
-    """``(z, c) -> (r, J)``: trim residuals of the free variables and their exact Jacobian."""
+    """``(z, c) -> (r, J)``: trim residuals of the free variables and their exact Jacobian.
+
+    Parameters
+    ----------
+    model : schedgen.models.Model
+        The model and its trim formulation (free variables ``z``, residual states).
+
+    Returns
+    -------
+    casadi.Function
+        Residuals ``r`` (the derivatives of the formulation's residual states) and ``dr/dz``.
+    """
     tf = model.trim
     z = ca.SX.sym("z", len(tf.free))
     c = ca.SX.sym("c", len(CONDITION))
@@ -192,6 +218,18 @@ def feasibility(model: Model, x: np.ndarray, u: np.ndarray, y: np.ndarray) -> li
     """Why each solved point is not a valid trim ('' where it is).
 
     Checks every input against its limits and every state/output with a validity range.
+
+    Parameters
+    ----------
+    model : schedgen.models.Model
+        Supplies input limits and validity ranges.
+    x, u, y : numpy.ndarray
+        ``(N, nx)``, ``(N, nu)``, ``(N, ny)`` states, inputs and outputs of the solved points.
+
+    Returns
+    -------
+    list of str
+        Per point, ``''`` or the reasons joined by ``'; '``.
     """
     reasons = []
     for k in range(len(x)):

@@ -64,6 +64,21 @@ class Gains:
     The arrays are views into one block computed by the lookup (sliced on access, so a scalar
     lookup costs only what it computes).
 
+    Built by :meth:`schedgen.schedule.Schedule.lookup`, not by users.
+
+    Parameters
+    ----------
+    loop : ScheduleLoop
+        The loop the values belong to (the :attr:`loop` attribute is its name).
+    data : numpy.ndarray
+        ``(..., F)`` interpolated table values of the requested fields.
+    layout : list of tuple
+        ``(field, start, stop)``: the columns of ``data`` holding each field.
+    lead : tuple of int
+        Leading (query) shape of every field.
+    point, outside, filled, filled_nodes, method
+        As the attributes of the same names.
+
     Attributes
     ----------
     loop : str

@@ -83,6 +83,27 @@ class MarginResult:
     All arrays are float except ``stable`` and ``meets_requirements`` (int8). Per-channel arrays
     are ``(N, m)`` (``input_*``) or ``(N, n)`` (``output_*``), the rest ``(N,)``. See
     :data:`FIELDS` for units and descriptions. NaN rows are undesigned points.
+
+    Parameters
+    ----------
+    input_gm_lower_db, input_gm_upper_db, input_pm_deg, input_delay_margin_s, input_crossover_rad_s : numpy.ndarray
+        ``(N, m)`` loop-at-a-time margins broken at each plant input.
+    input_disk_margin, input_disk_gm_db, input_disk_pm_deg : numpy.ndarray
+        ``(N, m)`` loop-at-a-time disk margin at each plant input and the margins it implies.
+    output_gm_lower_db, output_gm_upper_db, output_pm_deg, output_delay_margin_s, output_crossover_rad_s : numpy.ndarray
+        ``(N, n)`` loop-at-a-time margins broken at each measured state.
+    output_disk_margin, output_disk_gm_db, output_disk_pm_deg : numpy.ndarray
+        ``(N, n)`` loop-at-a-time disk margin at each measured state.
+    multiloop_input_disk_margin, multiloop_input_disk_gm_db, multiloop_input_disk_pm_deg : numpy.ndarray
+        ``(N,)`` all-loops-at-once disk margin at the plant input (mu upper bound: conservative).
+    multiloop_output_disk_margin, multiloop_output_disk_gm_db, multiloop_output_disk_pm_deg : numpy.ndarray
+        ``(N,)`` all-loops-at-once disk margin at the measured states.
+    stable : numpy.ndarray
+        ``(N,)`` int8, 1 where the closed loop (with actuators, sensors, delays) is stable.
+    meets_requirements : numpy.ndarray
+        ``(N,)`` int8, 1 where every channel meets the gain and phase margin requirement.
+    failures : list of MarginFailure
+        Every failed requirement, point by point.
     """
 
     input_gm_lower_db: np.ndarray
