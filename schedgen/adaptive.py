@@ -1024,11 +1024,11 @@ def projection(
     tmax = np.asarray(theta_max, dtype=float)[..., None, :]
     finite = np.isfinite(tmax)
     t2 = np.where(finite, tmax**2, 1.0)
-    f = np.where(finite, ((1.0 + eps) * (theta**2).sum(axis=-2, keepdims=True) - t2) / (eps * t2), -np.inf)
+    f = np.where(finite, ((1.0 + eps) * (theta**2).sum(axis=-2, keepdims=True) - t2) / (eps * t2), 0.0)
     grad = 2.0 * (1.0 + eps) / (eps * t2) * theta
     out_dot = (grad * gy).sum(axis=-2, keepdims=True)
     denom = (grad * g[:, None] * grad).sum(axis=-2, keepdims=True)
-    active = (f > 0) & (out_dot > 0)
+    active = finite & (f > 0) & (out_dot > 0)
     corr = g[:, None] * grad * (np.where(active, out_dot * f, 0.0) / np.where(active, denom, 1.0))
     return np.where(active, gy - corr, gy)
 
