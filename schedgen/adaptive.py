@@ -85,6 +85,7 @@ import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any, Protocol
 
 import numpy as np
@@ -425,6 +426,7 @@ class AdaptiveSpec:
     gamma_vector: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "gamma", MappingProxyType(dict(self.gamma)))
         object.__setattr__(self, "gamma_vector", _readonly(self.regressor.gamma_vector(self.gamma)))
 
 
@@ -910,12 +912,13 @@ def adaptive_design(
     th_max = theta_max_bound(K, reg, spec.lambda_min, spec.uncertainty_bound, spec.projection_epsilon)
 
     bad = ~ok
-    out = dict(
-        A=A, B=B, B_c=B_c, K_servo=K, A_cl=A_cl, B_cl=B_c.copy(), P=P, P_nu=P_nu, L_nu=L_nu, PB=PB,
-        Pnu_inv_B=Pnu_inv_B, theta_max=th_max, e0=e0, lyapunov_residual=lyap_res, riccati_residual=ric_res,
-        observer_residual=obs_res, inverse_residual=inv_res, p_min_eig=p_min, p_nu_min_eig=p_nu_min,
-        a_cl_max_real=a_cl_max, a_nu_max_real=a_nu_max,
-    )
+    out = {
+        "A": A, "B": B, "B_c": B_c, "K_servo": K, "A_cl": A_cl, "B_cl": B_c.copy(), "P": P, "P_nu": P_nu,
+        "L_nu": L_nu, "PB": PB, "Pnu_inv_B": Pnu_inv_B, "theta_max": th_max, "e0": e0,
+        "lyapunov_residual": lyap_res, "riccati_residual": ric_res, "observer_residual": obs_res,
+        "inverse_residual": inv_res, "p_min_eig": p_min, "p_nu_min_eig": p_nu_min, "a_cl_max_real": a_cl_max,
+        "a_nu_max_real": a_nu_max,
+    }
     for key, val in out.items():
         val = np.array(val, dtype=float)
         val[bad] = np.nan
@@ -956,8 +959,6 @@ def ideal_parameters(
     idx = reg.slices()
     g = 1.0 / lam - 1.0
     if "state" in idx:
-        if not reg.has("state"):
-            raise DesignError("ideal_parameters: no state term")
         th[..., idx["state"], :] = np.swapaxes(K, -1, -2) * g[..., None, :]
     if "feedforward" in idx:
         th[..., idx["feedforward"], :] = -np.eye(m) * g[..., None, :]
@@ -1033,7 +1034,7 @@ def projection(
     return np.where(active, gy - corr, gy)
 
 
-def dead_zone(e_norm: np.ndarray, e0: np.ndarray, delta: float) -> np.ndarray:
+def dead_zone(e_norm: np.ndarray, e0: np.ndarray | float, delta: float) -> np.ndarray:
     """``mu(||e||) = max(0, min(1, (||e|| - delta e0) / ((1 - delta) e0)))`` (30.72); 1 where ``e0 == 0``."""
     e_norm, e0 = np.asarray(e_norm, dtype=float), np.asarray(e0, dtype=float)
     safe = np.where(e0 > 0, e0, 1.0)
@@ -1183,7 +1184,9 @@ def reference_derivative(
     B, u_ff : numpy.ndarray, optional
         ``(N, n, m)`` and ``(N, m)``: the baseline's feed-forward through the nominal ``B``.
     """
-    mv = lambda M, v: np.einsum("...ij,...j->...i", M, v)  # noqa: E731
+    def mv(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return np.einsum("...ij,...j->...i", M, v)
+
     d = mv(A_cl, x_m) + mv(B_cl, y_cmd)
     if L is not None:
         d = d + mv(L, np.asarray(x) - x_m)

@@ -39,19 +39,26 @@ def spec_for(loop=LATERAL, **table):
 
 
 @pytest.fixture(scope="module")
-def f16_lateral(tmp_path_factory):
-    """The lateral loop of configs/f16.toml, every grid point, as the pipeline stores it."""
+def f16_loops(tmp_path_factory):
+    """The lateral and pitch loops of configs/f16.toml, every grid point, as the pipeline stores them."""
     out = tmp_path_factory.mktemp("f16") / "f16.h5"
     result = CliRunner().invoke(app, ["run", str(ROOT / "configs" / "f16.toml"), "-o", str(out), "--quiet"])
     assert result.exit_code == 0, result.output
+    loops = {}
     with h5py.File(out) as f:
-        g = f["design/lateral"]
-        alt, vt = g["altitude"][:], g["airspeed"][:]
-        data = {k: g[k][:] for k in ("A_p", "B_p", "C_p", "D_p", "K_servo", "A_cl", "B_cl", "designed")}
-    flat = {k: v.reshape((-1,) + v.shape[2:]) for k, v in data.items()}
-    node = int(np.flatnonzero(alt == 10000.0)[0] * len(vt) + np.flatnonzero(vt == 500.0)[0])
-    ok = flat["designed"] == 1
-    return SimpleNamespace(node=node, ok=ok, **flat)
+        for name in ("lateral", "pitch"):
+            g = f[f"design/{name}"]
+            alt, vt = g["altitude"][:], g["airspeed"][:]
+            data = {k: g[k][:] for k in ("A_p", "B_p", "C_p", "D_p", "K_servo", "A_cl", "B_cl", "designed")}
+            flat = {k: v.reshape((-1,) + v.shape[2:]) for k, v in data.items()}
+            node = int(np.flatnonzero(alt == 10000.0)[0] * len(vt) + np.flatnonzero(vt == 500.0)[0])
+            loops[name] = SimpleNamespace(node=node, ok=flat["designed"] == 1, **flat)
+    return loops
+
+
+@pytest.fixture(scope="module")
+def f16_lateral(f16_loops):
+    return f16_loops["lateral"]
 
 
 def design_of(d, **table):
@@ -158,6 +165,34 @@ def test_P_nu_tends_to_identity(f16_lateral):
             small = nup * p1 <= 0.1
             assert small.sum() >= (ok.sum() if nu <= 0.001 else 1)
             assert (rem[small] <= 2 * (nup * p1[small]) ** 2).all()
+
+
+def test_pitch_loop_with_feedthrough(f16_loops):
+    """The pitch loop regulates nz (D_p != 0): B = [D_p; B_p] must reproduce design.py's A_cl."""
+    d = f16_loops["pitch"]
+    pitch = SimpleNamespace(states=("alpha", "q"), inputs=("elevator",), outputs=("nz",))
+    des = ad.adaptive_design(d.A_p, d.B_p, d.C_p, d.D_p, d.K_servo, spec_for(pitch, mode="observer", nu=0.05))
+    ok = d.ok
+    assert (des.designed == ok).all() and (np.abs(d.D_p[ok]) > 0).all()
+    np.testing.assert_allclose(des.A_cl[ok], d.A_cl[ok], rtol=1e-12, atol=1e-12)
+    assert (des.lyapunov_residual[ok] <= 1e-10).all() and (des.riccati_residual[ok] <= 1e-10).all()
+    for i in np.flatnonzero(ok)[::10]:
+        Pn = sla.solve_continuous_are(d.A_cl[i].T, np.eye(3), np.eye(3) * (1 + 21.0), np.eye(3) / 21.0)
+        np.testing.assert_allclose(des.P_nu[i], Pn, rtol=1e-9, atol=1e-9 * np.abs(Pn).max())
+
+
+def test_defective_closed_loop_and_extreme_nu():
+    """A_cl = [[0, 1], [-1, -2]] (double eigenvalue -1, one eigenvector) for nu from 1e-6 to 1e6."""
+    loop = SimpleNamespace(states=("x",), inputs=("u",), outputs=("y",))
+    args = (np.zeros((1, 1, 1)), np.ones((1, 1, 1)), np.ones((1, 1, 1)), np.zeros((1, 1, 1)), np.array([[[1.0, 2.0]]]))
+    for nu in (1e-6, 1e-3, 1.0, 1e3, 1e6):
+        des = ad.adaptive_design(*args, spec_for(loop, nu=nu))
+        Acl = np.array([[0.0, 1.0], [-1.0, -2.0]])
+        np.testing.assert_array_equal(des.A_cl[0], Acl)
+        r = nu / (1 + nu)
+        Pn = sla.solve_continuous_are(Acl.T, np.eye(2), np.eye(2) * (1 + 1 / r), r * np.eye(2))
+        np.testing.assert_allclose(des.P_nu[0], Pn, rtol=1e-9, atol=1e-12 * np.abs(Pn).max())  # round-off
+        assert des.designed[0] == 1 and des.riccati_residual[0] <= 1e-10
 
 
 def test_failed_points_get_reasons_not_exceptions(f16_lateral):
@@ -437,12 +472,12 @@ def test_scalar_example_30_42_observer_feedback():
     s = np.zeros((N, 4))
     peak_e, peak_u, peak_ideal = np.zeros(N), np.zeros(N), np.zeros(N)
     xi = 0.0  # the open-loop ideal model x_ref ideal (30.84), for the error to the ideal model
-    for k in range(int(round(T / dt))):
+    for k in range(round(T / dt)):
         t = k * dt
         r = float(_square(t + dt / 2))  # steps are aligned with the switches
         peak_u = np.maximum(peak_u, np.abs(s[:, 2] * s[:, 0] + s[:, 3] * r))  # u = -Theta^T Phi at t+
-        s = _rk4(lambda tt, ss: rhs(tt, ss, r), s, t, dt)
-        xi = _rk4(lambda tt, v: ar * v + br * r, xi, t, dt)
+        s = _rk4(lambda tt, ss, r=r: rhs(tt, ss, r), s, t, dt)
+        xi = _rk4(lambda tt, v, r=r: ar * v + br * r, xi, t, dt)
         peak_e = np.maximum(peak_e, np.abs(s[:, 0] - s[:, 1]))
         peak_ideal = np.maximum(peak_ideal, np.abs(s[:, 0] - xi))
     np.testing.assert_allclose(peak_e, [0.55, 0.34, 0.15], atol=0.005)
@@ -497,7 +532,7 @@ def test_parameter_drift_and_robustness_modifications():
         th = ad.theta_step(th, x[:, None], x[:, None], WB, np.array([g]), dt, theta_max=tmax, clip=False,
                            eps=0.1, e0=e0, delta=0.5, sigma=sigma, e_sigma=e_sigma)
         a_cl = ar - b * th[:, 0, 0]
-        x = _rk4(lambda tt, v: a_cl * v + xi(tt), x, t, dt)
+        x = _rk4(lambda tt, v, a_cl=a_cl: a_cl * v + xi(tt), x, t, dt)
         if k % 100 == 99:
             hist.append(th[:, 0, 0].copy())
     hist = np.array(hist)  # every 10 s
