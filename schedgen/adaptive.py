@@ -129,6 +129,9 @@ __all__ = [
     "theta_step",
     "reference_derivative",
     "reference_zoh",
+    "DiscreteReference",
+    "discrete_reference",
+    "reference_step",
     "law_coefficients",
 ]
 
@@ -1199,9 +1202,9 @@ def reference_zoh(A_m: np.ndarray, B_in: np.ndarray, dt: float) -> tuple[np.ndar
     """Zero-order-hold discretization of the reference model, batched.
 
     ``x_m[k+1] = Ad x_m[k] + Bd w[k]`` for ``dx_m/dt = A_m x_m + B_in w`` with ``w`` held over the
-    step (``A_m = A_cl - L``, ``B_in = [L, B_cl, B]``, ``w = (x, y_cmd, u_ff)``). Use this rather
-    than Euler: ``A_cl - L_nu`` has eigenvalues near ``-1/nu`` (e.g. -1001 at ``nu = 0.001``), far
-    beyond Euler's stability limit at controller rates.
+    step. A generic helper (:func:`discrete_reference` uses it); prefer it to Euler: ``A_cl - L_nu``
+    has eigenvalues near ``-1/nu`` (e.g. -1001 at ``nu = 0.001``), far beyond Euler's stability
+    limit at controller rates.
 
     Parameters
     ----------
@@ -1225,3 +1228,101 @@ def reference_zoh(A_m: np.ndarray, B_in: np.ndarray, dt: float) -> tuple[np.ndar
     M[..., :n, n:] = B_in * dt
     E = scipy.linalg.expm(M)
     return E[..., :n, :n], E[..., :n, n:]
+
+
+
+@dataclass(frozen=True, eq=False)
+class DiscreteReference:
+    """The adaptive reference model at the controller rate (:func:`discrete_reference`).
+
+    ``x_m[k+1] = Ad x[k] + Bd u[k] + Bcd y_cmd[k] - Phi_L e[k] - G_L (u[k] - u_m[k])`` with
+    ``e = x - x_m`` and ``u_m[k] = -K_servo x_m[k] + u_ff[k]``.
+
+    Parameters
+    ----------
+    Ad, Bd, Bcd : numpy.ndarray
+        ``(N, n, n)``, ``(N, n, m)``, ``(N, n, p)``: ZOH of the nominal servo system ``(A, [B, B_c])``.
+    Phi_L, G_L : numpy.ndarray
+        ``(N, n, n)``, ``(N, n, m)``: ZOH of ``(A - L, B)``.
+    K_servo : numpy.ndarray
+        ``(N, m, n)``.
+    dt : float
+        Sample time, s.
+    """
+
+    Ad: np.ndarray
+    Bd: np.ndarray
+    Bcd: np.ndarray
+    Phi_L: np.ndarray
+    G_L: np.ndarray
+    K_servo: np.ndarray
+    dt: float
+
+
+def discrete_reference(des: AdaptiveDesign, dt: float) -> DiscreteReference:
+    """Exact sampled-data form of the reference model (30.84)/(30.91) for a controller at ``dt``.
+
+    Within a sample the surfaces are held (``u[k]``, and ``u_m[k] = -K_servo x_m[k] + u_ff[k]`` for
+    the model's own baseline). The model ``dx_m/dt = A x_m + B u_m + B_c y_cmd + L (x - x_m)``
+    needs ``x(t)`` inside the sample; it is taken as the nominal prediction
+    ``dx^/dt = A x^ + B u[k] + B_c y_cmd[k]``, ``x^(0) = x[k]``. Then ``x^ - x_m`` obeys
+    ``(A - L)(x^ - x_m) + B (u[k] - u_m[k])`` exactly, which gives the update of
+    :class:`DiscreteReference`. Consequences: for mode ``mrac`` (``L = 0``) it is the sampled-data
+    baseline loop ``x_m[k+1] = Ad x_m + Bd u_m + Bcd y_cmd``; with ``Lambda = I``, ``f = 0`` and a
+    linear plant ``e[k] = 0`` at every sample, so ``Theta`` stays 0 -- the baseline exactly, also in
+    discrete time (a discretized ``A_cl`` model would carry the ``O(dt)`` difference between
+    continuous and sampled feedback); for the observer ``Phi_L = exp((A - L_nu) dt)`` stays a
+    contraction for small ``nu`` (eigenvalues near ``-1/nu``) where Euler would diverge; and as
+    ``dt -> 0`` the update tends to (30.91).
+
+    Parameters
+    ----------
+    des : AdaptiveDesign
+        Design data (``mode`` decides ``L``); NaN points give NaN matrices.
+    dt : float
+        Controller sample time, s.
+
+    Returns
+    -------
+    DiscreteReference
+    """
+    A, B, Bc, L = des.A, des.B, des.B_c, des.L
+    n, m = B.shape[-2:]
+    Ad, BB = reference_zoh(np.nan_to_num(A), np.nan_to_num(np.concatenate([B, Bc], axis=-1)), dt)
+    Phi_L, G_L = reference_zoh(np.nan_to_num(A - L), np.nan_to_num(B), dt)
+    bad = des.designed == 0
+    out = [Ad, BB[..., :m], BB[..., m:], Phi_L, G_L]
+    for a in out:
+        a[bad] = np.nan
+    return DiscreteReference(*out, K_servo=des.K_servo, dt=float(dt))
+
+
+def reference_step(
+    ref: DiscreteReference, x_m: np.ndarray, x: np.ndarray, u: np.ndarray, y_cmd: np.ndarray,
+    u_ff: np.ndarray | None = None,
+) -> np.ndarray:
+    """One sample of the discrete reference model (:func:`discrete_reference`), batched.
+
+    Parameters
+    ----------
+    ref : DiscreteReference
+        Matrices, ``(N, ...)``.
+    x_m, x : numpy.ndarray
+        ``(N, n)`` model and servo states at sample ``k``.
+    u : numpy.ndarray
+        ``(N, m)`` input applied to the plant over the sample (baseline + adaptive, after limits).
+    y_cmd : numpy.ndarray
+        ``(N, p)`` servo command (the baseline's prefiltered ``y_ref``).
+    u_ff : numpy.ndarray, optional
+        ``(N, m)`` the baseline's feed-forward (default 0).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(N, n)`` ``x_m[k+1]``.
+    """
+    def mv(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return np.einsum("...ij,...j->...i", M, v)
+
+    u_m = -mv(ref.K_servo, x_m) + (0.0 if u_ff is None else u_ff)
+    return mv(ref.Ad, x) + mv(ref.Bd, u) + mv(ref.Bcd, y_cmd) - mv(ref.Phi_L, x - x_m) - mv(ref.G_L, u - u_m)

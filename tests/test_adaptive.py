@@ -49,7 +49,9 @@ def f16_loops(tmp_path_factory):
         for name in ("lateral", "pitch"):
             g = f[f"design/{name}"]
             alt, vt = g["altitude"][:], g["airspeed"][:]
-            data = {k: g[k][:] for k in ("A_p", "B_p", "C_p", "D_p", "K_servo", "A_cl", "B_cl", "designed")}
+            keys = ("A_p", "B_p", "C_p", "D_p", "K_servo", "A_cl", "B_cl", "designed", "K_Pxref", "A_ref", "B_ref",
+                    "C_ref", "D_ref")
+            data = {k: g[k][:] for k in keys}
             flat = {k: v.reshape((-1,) + v.shape[2:]) for k, v in data.items()}
             node = int(np.flatnonzero(alt == 10000.0)[0] * len(vt) + np.flatnonzero(vt == 500.0)[0])
             loops[name] = SimpleNamespace(node=node, ok=flat["designed"] == 1, **flat)
@@ -431,6 +433,118 @@ def test_mimo_error_goes_to_zero_and_V_decreases(f16_lateral, mode, rate):
     assert window[1] <= 0.12 * enorm.max() and window[1] <= 0.7 * window[0]
 
 
+def _doublet(t):
+    return np.array([0.3 if (t % 10) < 1 else (-0.3 if (t % 10) < 2 else 0.0), 0.0])
+
+
+def _closed_loop(d, i, des, lam, theta_d, adaptive, dt=0.01, T=10.0, zoh_plant=False, coeff=None):
+    """The baseline model-following LQR PI (prefilter A_ref.., u_ff = -K_Pxref x_ref) on the linear
+    servo system (30.81) with effectiveness lam and f = theta_d^T Phi, 100 Hz, surfaces held over
+    a sample; the plant by RK4 (or its exact ZOH, scipy, when f = 0). Returns p_stab, u, max |Theta|."""
+    reg = des.regressor
+    A, B, Bc, K = des.A[i], des.B[i], des.B_c[i], des.K_servo[i]
+    n, m = B.shape
+    Bl = B @ np.diag(lam)
+    Adr, Bdr = scipy.signal.cont2discrete((d.A_ref[i], d.B_ref[i], d.C_ref[i], d.D_ref[i]), dt)[:2]
+    Adp, Bdp = scipy.signal.cont2discrete((A, np.hstack([Bl, Bc]), np.eye(n), 0), dt)[:2]
+    ref = ad.discrete_reference(des, dt)
+    x, xr, xm, th = np.zeros(n), np.zeros(2), np.zeros(n), np.zeros((1, reg.size, m))
+    steps = round(T / dt)
+    ps, us, thmax = np.zeros(steps), np.zeros((steps, m)), 0.0
+    for k in range(steps):
+        r = _doublet(k * dt)
+        y_ref = d.C_ref[i] @ xr + d.D_ref[i] @ r
+        u_ff = -d.K_Pxref[i] @ xr
+        ph = ad.phi(reg, x, u_ff)
+        u = -K @ x + u_ff - ad.augmentation(th, ph[None])[0]
+        ps[k], us[k] = d.C_p[i][0] @ x[2:] + d.D_p[i][0] @ u, u
+        if adaptive:
+            th_next = ad.theta_step(th, (x - xm)[None], ph[None], des.WB[[i]], des.gamma, dt,
+                                    theta_max=des.theta_max[[i]], **(coeff or {}))
+            sub = ad.DiscreteReference(*(getattr(ref, f)[[i]] for f in ("Ad", "Bd", "Bcd", "Phi_L", "G_L", "K_servo")),
+                                       dt=dt)
+            xm = ad.reference_step(sub, xm[None], x[None], u[None], y_ref[None], u_ff[None])[0]
+            th = th_next
+            thmax = max(thmax, float(np.abs(th).max()))
+        if zoh_plant:
+            x = Adp @ x + Bdp @ np.concatenate([u, y_ref])
+        else:
+            def f(xx, u=u, u_ff=u_ff, y_ref=y_ref):
+                return A @ xx + Bl @ (u + theta_d.T @ ad.phi(reg, xx, u_ff)) + Bc @ y_ref
+            x = _rk4(lambda tt, v: f(v), x, 0.0, dt)
+        xr = Adr @ xr + Bdr @ r
+    return ps, us, thmax
+
+
+@pytest.mark.parametrize("mode", ["mrac", "observer"])
+def test_nominal_aircraft_discrete_adaptive_is_the_baseline(f16_loops, mode):
+    """Lambda = I, f = 0: with the discrete reference model Theta stays at round-off and the
+    adaptive loop's samples equal the baseline's (plant by scipy's exact ZOH), in both modes."""
+    d = f16_loops["lateral"]
+    i = d.node
+    terms = ["state", "bias", "abs(beta)*p", "feedforward"]
+    des = design_of(d, mode=mode, nu=0.1, gamma=1000.0, regressor=terms, lambda_min=0.25)
+    zero = np.zeros((des.regressor.size, 2))
+    base, ub, _ = _closed_loop(d, i, des, np.ones(2), zero, False, zoh_plant=True)
+    adap, ua, thmax = _closed_loop(d, i, des, np.ones(2), zero, True, zoh_plant=True)
+    assert thmax <= 1e-12
+    np.testing.assert_allclose(adap, base, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ua, ub, rtol=0, atol=1e-10)
+    assert np.abs(base).max() > 0.1
+
+
+@pytest.mark.parametrize("mode, nu", [("mrac", 0.1), ("observer", 0.1), ("observer", 0.001)])
+def test_discrete_reference_tends_to_the_continuous_model(f16_lateral, mode, nu):
+    """(x_m[k+1] - x_m[k]) / dt -> dx_m/dt of (30.84)/(30.91) as dt -> 0 (first order), for the
+    plant moving along its nominal trajectory; for the observer Phi_L is a contraction even at
+    nu = 0.001."""
+    d = f16_lateral
+    i = d.node
+    des = design_of(d, mode=mode, nu=nu)
+    rng = np.random.default_rng(8)
+    x, xm, y, uff = rng.normal(size=5), rng.normal(size=5), rng.normal(size=2), rng.normal(size=2)
+    u = -des.K_servo[i] @ x + uff + rng.normal(size=2)
+    cont = ad.reference_derivative(xm[None], x[None], y[None], des.A_cl[[i]], des.B_cl[[i]], L=des.L[[i]],
+                                   B=des.B[[i]], u_ff=uff[None])[0]
+    errs = []
+    for dt in (1e-4, 1e-5):
+        ref = ad.discrete_reference(des, dt)
+        sub = ad.DiscreteReference(*(getattr(ref, f)[[i]] for f in ("Ad", "Bd", "Bcd", "Phi_L", "G_L", "K_servo")), dt=dt)
+        nxt = ad.reference_step(sub, xm[None], x[None], u[None], y[None], uff[None])[0]
+        errs.append(np.linalg.norm((nxt - xm) / dt - cont) / np.linalg.norm(cont))
+    assert errs[1] < 5e-3 and 0.08 < errs[1] / errs[0] < 0.12  # O(dt)
+    if mode == "observer":  # (for mrac Phi_L = exp(A dt) keeps the integrators' unit eigenvalues)
+        ref = ad.discrete_reference(des, 0.01)
+        assert np.abs(np.linalg.eigvals(ref.Phi_L[i])).max() < 1.0
+
+
+def test_degraded_lateral_loop_recovers_the_ideal_response(f16_loops):
+    """Lambda = 0.3 I and a matched roll/yaw moment uncertainty (roll damping loss, |beta| p, yaw
+    stiffness loss, in surface-equivalent deg), roll-rate doublets: the adaptive p_stab error
+    against the ideal closed loop (Lambda = I, f = 0, baseline) falls well below the baseline's
+    -- with the feed-forward regressor; without it the prefilter's feed-forward, scaled by
+    Lambda, is not matched and MRAC recovers little. (bench/adaptive_lateral_preview.py sweeps
+    Gamma.)"""
+    d = f16_loops["lateral"]
+    i = d.node
+    lam = np.array([0.3, 0.3])
+    ratios = {}
+    for mode, gamma, terms in (("mrac", 2000.0, "ff"), ("observer", 1000.0, "ff"), ("mrac", 2000.0, "no ff")):
+        regs = ["state", "bias", "abs(beta)*p"] + (["feedforward"] if terms == "ff" else [])
+        des = design_of(d, mode=mode, nu=0.1, gamma=gamma, regressor=regs, lambda_min=0.25, uncertainty_bound=30.0)
+        idx = des.regressor.slices()
+        theta_d = np.zeros((des.regressor.size, 2))
+        theta_d[idx["state"][3], 0] = 2.5  # deg aileron per rad/s of p
+        theta_d[idx["abs(beta)*p"][0], 0] = 20.0
+        theta_d[idx["state"][2], 1] = 20.0  # deg rudder per rad of beta
+        ideal, _, _ = _closed_loop(d, i, des, np.ones(2), np.zeros_like(theta_d), False)
+        base, _, _ = _closed_loop(d, i, des, lam, theta_d, False)
+        adap, _, _ = _closed_loop(d, i, des, lam, theta_d, True)
+        ratios[mode, terms] = np.sqrt(np.mean((adap - ideal) ** 2) / np.mean((base - ideal) ** 2))
+    assert ratios["mrac", "ff"] <= 0.45 and ratios["observer", "ff"] <= 0.3, ratios
+    assert ratios["mrac", "no ff"] >= 0.7, ratios
+
+
 # --------------------------------------------------------------------------------------------
 # Scalar examples of the chapter
 # --------------------------------------------------------------------------------------------
@@ -637,6 +751,11 @@ def test_reference_zoh_matches_scipy_cont2discrete(f16_lateral):
     i = d.node
     B_in = np.concatenate([des.L_nu, des.B_cl, des.B], axis=-1)
     Ad, Bd = ad.reference_zoh(des.A_m[[i, i]], B_in[[i, i]], 0.01)
+    ref = ad.discrete_reference(des, 0.01)
+    Adp, Bdp = scipy.signal.cont2discrete((des.A[i], np.hstack([des.B[i], des.B_c[i]]), np.eye(5), 0), 0.01)[:2]
+    np.testing.assert_allclose(ref.Ad[i], Adp, rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(np.hstack([ref.Bd[i], ref.Bcd[i]]), Bdp, rtol=1e-10, atol=1e-13)
+    assert np.isnan(ref.Ad[~d.ok]).all()
     ref = scipy.signal.cont2discrete((des.A_m[i], B_in[i], np.eye(5), 0), 0.01, method="zoh")
     np.testing.assert_allclose(Ad[1], ref[0], rtol=1e-10, atol=1e-13)
     np.testing.assert_allclose(Bd[1], ref[1], rtol=1e-10, atol=1e-12)
