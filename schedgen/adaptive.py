@@ -59,6 +59,16 @@ instead write ``A_ref = A - B Lambda K_x^T`` and absorb ``K_x`` into ``Theta`` w
 ``u`` -- the form used here, with ``Theta(0) = 0`` instead of ``Theta(0) = K_lqr``. (30.93)'s
 ``Theta - Theta^T`` is a typo for ``Theta - Theta*``.
 
+Discrete time (the controller at rate ``1/dt``)
+------------------------------------------------
+:func:`theta_step` is forward Euler of the continuous law at the sample (what a flight computer
+does with ``e[k]``, ``Phi[k]``: the law is a pure integrator), followed by a radial clip onto
+``||theta|| <= theta_max`` that removes the ``O(dt^2)`` outward drift of an Euler step along the
+projection boundary. The reference model is *not* Euler-stepped: :func:`discrete_reference` /
+:func:`reference_step` give its exact sampled-data form (surfaces held over the sample), stable
+for any ``nu`` and equal to the sampled baseline loop, so ``Theta(0) = 0`` with the nominal
+aircraft reproduces the baseline at every sample.
+
 Solvers
 -------
 Both matrix equations are solved batched over points with numpy: the Lyapunov equation (30.63) by
@@ -1258,6 +1268,13 @@ class DiscreteReference:
     K_servo: np.ndarray
     dt: float
 
+    def take(self, index: Any) -> DiscreteReference:
+        """The matrices at some points (``index`` as for numpy's first axis, e.g. ``[i]``)."""
+        return DiscreteReference(
+            self.Ad[index], self.Bd[index], self.Bcd[index], self.Phi_L[index], self.G_L[index],
+            self.K_servo[index], self.dt,
+        )
+
 
 def discrete_reference(des: AdaptiveDesign, dt: float) -> DiscreteReference:
     """Exact sampled-data form of the reference model (30.84)/(30.91) for a controller at ``dt``.
@@ -1287,14 +1304,14 @@ def discrete_reference(des: AdaptiveDesign, dt: float) -> DiscreteReference:
     DiscreteReference
     """
     A, B, Bc, L = des.A, des.B, des.B_c, des.L
-    n, m = B.shape[-2:]
+    m = B.shape[-1]
     Ad, BB = reference_zoh(np.nan_to_num(A), np.nan_to_num(np.concatenate([B, Bc], axis=-1)), dt)
     Phi_L, G_L = reference_zoh(np.nan_to_num(A - L), np.nan_to_num(B), dt)
+    Bd, Bcd = BB[..., :m].copy(), BB[..., m:].copy()
     bad = des.designed == 0
-    out = [Ad, BB[..., :m], BB[..., m:], Phi_L, G_L]
-    for a in out:
+    for a in (Ad, Bd, Bcd, Phi_L, G_L):
         a[bad] = np.nan
-    return DiscreteReference(*out, K_servo=des.K_servo, dt=float(dt))
+    return DiscreteReference(Ad=Ad, Bd=Bd, Bcd=Bcd, Phi_L=Phi_L, G_L=G_L, K_servo=des.K_servo, dt=float(dt))
 
 
 def reference_step(

@@ -461,9 +461,7 @@ def _closed_loop(d, i, des, lam, theta_d, adaptive, dt=0.01, T=10.0, zoh_plant=F
         if adaptive:
             th_next = ad.theta_step(th, (x - xm)[None], ph[None], des.WB[[i]], des.gamma, dt,
                                     theta_max=des.theta_max[[i]], **(coeff or {}))
-            sub = ad.DiscreteReference(*(getattr(ref, f)[[i]] for f in ("Ad", "Bd", "Bcd", "Phi_L", "G_L", "K_servo")),
-                                       dt=dt)
-            xm = ad.reference_step(sub, xm[None], x[None], u[None], y_ref[None], u_ff[None])[0]
+            xm = ad.reference_step(ref.take([i]), xm[None], x[None], u[None], y_ref[None], u_ff[None])[0]
             th = th_next
             thmax = max(thmax, float(np.abs(th).max()))
         if zoh_plant:
@@ -509,8 +507,7 @@ def test_discrete_reference_tends_to_the_continuous_model(f16_lateral, mode, nu)
     errs = []
     for dt in (1e-4, 1e-5):
         ref = ad.discrete_reference(des, dt)
-        sub = ad.DiscreteReference(*(getattr(ref, f)[[i]] for f in ("Ad", "Bd", "Bcd", "Phi_L", "G_L", "K_servo")), dt=dt)
-        nxt = ad.reference_step(sub, xm[None], x[None], u[None], y[None], uff[None])[0]
+        nxt = ad.reference_step(ref.take([i]), xm[None], x[None], u[None], y[None], uff[None])[0]
         errs.append(np.linalg.norm((nxt - xm) / dt - cont) / np.linalg.norm(cont))
     assert errs[1] < 5e-3 and 0.08 < errs[1] / errs[0] < 0.12  # O(dt)
     if mode == "observer":  # (for mrac Phi_L = exp(A dt) keeps the integrators' unit eigenvalues)
