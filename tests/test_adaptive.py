@@ -378,6 +378,58 @@ def test_lyapunov_derivative_identity_fixes_the_sign(f16_lateral, mode):
         assert abs(wrong - want) > 1e-3 * abs(want)
 
 
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n_p=st.integers(1, 4), m=st.integers(1, 3), mode=st.sampled_from(ad.MODES),
+       nu=st.sampled_from([1e-3, 0.05, 1.0, 20.0]))
+def test_random_plants_design_and_lyapunov_identity(seed, n_p, m, mode, nu):
+    """Any plant with an LQR PI servo design: residuals, scipy agreement, and dV/dt = -e^T Q_W e
+    for random Lambda, matched f and states (the sign of the law, for the whole class)."""
+    rng = np.random.default_rng(seed)
+    p = int(rng.integers(1, m + 1))
+    Ap, Bp = rng.normal(size=(n_p, n_p)), rng.normal(size=(n_p, m))
+    Cp, Dp = rng.normal(size=(p, n_p)), rng.normal(size=(p, m)) * rng.integers(0, 2)
+    A, B, Bc = (a[0] for a in ad.servo_system(Ap[None], Bp[None], Cp[None], Dp[None]))
+    try:
+        K = B.T @ sla.solve_continuous_are(A, B, np.eye(n_p + p), np.eye(m))
+    except (np.linalg.LinAlgError, ValueError):
+        return  # no baseline for this draw
+    n = n_p + p
+    loop = SimpleNamespace(states=tuple(f"s{i}" for i in range(n_p)), inputs=tuple(f"u{i}" for i in range(m)),
+                           outputs=tuple(f"y{i}" for i in range(p)))
+    q = rng.uniform(0.1, 3.0, size=n)
+    spec = spec_for(loop, mode=mode, nu=nu, lyapunov_q=list(q), regressor=["state", "bias", "abs(s0)*s0", "feedforward"],
+                    gamma={"state": 2.0, "bias": 0.3, "nonlinear": 1.0, "feedforward": 5.0})
+    des = ad.adaptive_design(Ap[None], Bp[None], Cp[None], Dp[None], K[None], spec)
+    if np.linalg.eigvals(A - B @ K).real.max() >= -1e-6:
+        assert des.designed[0] == 0 and "Hurwitz" in des.reason[0]
+        return
+    assert des.designed[0] == 1, des.reason[0]
+    Acl = A - B @ K
+    P = sla.solve_continuous_lyapunov(Acl.T, -np.diag(q))
+    r = nu / (1 + nu)
+    Pn = sla.solve_continuous_are(Acl.T, np.eye(n), np.eye(n) * (1 + 1 / r), r * np.eye(n))
+    np.testing.assert_allclose(des.P[0], P, rtol=1e-8, atol=1e-10 * np.abs(P).max())
+    np.testing.assert_allclose(des.P_nu[0], Pn, rtol=1e-8, atol=1e-10 * np.abs(Pn).max())
+    assert des.lyapunov_residual[0] <= 1e-10 and des.riccati_residual[0] <= 1e-10
+    reg = des.regressor
+    lam = rng.uniform(0.2, 1.0, size=m)
+    theta_d = rng.normal(size=(reg.size, m))
+    star = ad.ideal_parameters(K, lam, reg, theta_d)
+    W = P if mode == "mrac" else np.linalg.inv(Pn)
+    L = Pn / r if mode == "observer" else np.zeros((n, n))
+    QW = -((Acl - L).T @ W + W @ (Acl - L))
+    x, xm, theta = rng.normal(size=n), rng.normal(size=n), rng.normal(size=(reg.size, m))
+    ycmd, uff = rng.normal(size=p), rng.normal(size=m)
+    ph = ad.phi(reg, x, uff)
+    u = -K @ x + uff - theta.T @ ph
+    edot = (A @ x + B @ np.diag(lam) @ (u + theta_d.T @ ph) + Bc @ ycmd) - (Acl @ xm + Bc @ ycmd + L @ (x - xm) + B @ uff)
+    e = x - xm
+    tdot = ad.theta_dot(theta[None], e[None], ph[None], des.WB, des.gamma)[0]
+    vdot = 2 * e @ W @ edot + 2 * np.trace(np.diag(lam) @ (theta - star).T @ np.diag(1 / des.gamma) @ tdot)
+    scale = abs(2 * e @ W @ edot) + abs(e @ QW @ e)
+    assert abs(vdot + e @ QW @ e) <= 1e-8 * scale
+
+
 def test_theta_zero_and_zero_error_is_the_baseline(f16_lateral):
     des = design_of(f16_lateral, regressor=["state", "bias", "abs(beta)*p"])
     N, k = des.n_points, des.regressor.size
