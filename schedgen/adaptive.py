@@ -130,6 +130,7 @@ __all__ = [
     "adaptive_design",
     "theta_max_bound",
     "dead_zone_radius",
+    "lyapunov_margin",
     "ideal_parameters",
     "phi",
     "augmentation",
@@ -803,6 +804,31 @@ def dead_zone_radius(W: np.ndarray, A_m: np.ndarray, noise_bound: float, delta: 
     eq = np.linalg.eigvalsh(QW)
     r0 = 2.0 * ew[..., -1] * noise_bound / eq[..., 0]
     return r0 * np.sqrt(ew[..., -1] / ew[..., 0]) / delta
+
+
+def lyapunov_margin(A_m: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """``max eig sym(A_m^T W + W A_m) / max eig W``, batched: < 0 where ``V = e^T W e`` decreases.
+
+    The inequality the adaptive laws' proofs rest on (30.63), (30.103), in a form that can be
+    checked between grid nodes with interpolated matrices (``W = P`` with ``A_m = A_cl``, or
+    ``W = P_nu^-1`` with ``A_m = A_cl - L_nu``). At a node it is ``-lambda_min(Q_W) / lambda_max(W)``,
+    minus the guaranteed decay rate of ``V_e``; a value >= 0, or a ``W`` that is not positive
+    definite (reported as ``+inf``), means the interpolated law has lost its Lyapunov function.
+
+    Parameters
+    ----------
+    A_m, W : numpy.ndarray
+        ``(..., n, n)``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(...,)`` in 1/s.
+    """
+    A_m, W = np.asarray(A_m, dtype=float), _sym(np.asarray(W, dtype=float))
+    ew = np.linalg.eigvalsh(W)
+    lhs = np.linalg.eigvalsh(_sym(np.swapaxes(A_m, -1, -2) @ W + W @ A_m))[..., -1]
+    return np.where(ew[..., 0] > 0, lhs / np.where(ew[..., -1] > 0, ew[..., -1], 1.0), np.inf)
 
 
 def adaptive_design(

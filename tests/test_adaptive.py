@@ -197,6 +197,29 @@ def test_defective_closed_loop_and_extreme_nu():
         assert des.designed[0] == 1 and des.riccati_residual[0] <= 1e-10
 
 
+def test_lyapunov_margin_at_and_between_nodes(f16_lateral):
+    """At nodes -lambda_min(Q_W)/lambda_max(W) (Q_W = Q for mrac, 30.103's for the observer);
+    between neighbouring airspeed nodes with linearly interpolated A_cl, P (eigvalsh oracle)."""
+    d = f16_lateral
+    des = design_of(d, nu=0.1, lyapunov_q=[1.0, 2.0, 3.0, 1.0, 1.0])
+    ok = d.ok
+    got = ad.lyapunov_margin(des.A_cl[ok], des.P[ok])
+    want = -1.0 / np.linalg.eigvalsh(des.P[ok])[:, -1]  # lambda_min(Q) = 1
+    np.testing.assert_allclose(got, want, rtol=1e-9)
+    Pt = np.linalg.inv(des.P_nu[ok])
+    Qw = np.eye(5) / (0.1 / 1.1) + Pt @ (np.eye(5) + 11.0 * np.eye(5)) @ Pt
+    np.testing.assert_allclose(ad.lyapunov_margin(des.A_cl[ok] - des.L_nu[ok], Pt),
+                               -np.linalg.eigvalsh(Qw)[:, 0] / np.linalg.eigvalsh(Pt)[:, -1], rtol=1e-8)
+    pairs = [(i, i + 1) for i in range(len(ok) - 1) if ok[i] and ok[i + 1] and (i + 1) % 16]
+    a, b = np.array(pairs).T
+    Am, Pm = 0.5 * (des.A_cl[a] + des.A_cl[b]), 0.5 * (des.P[a] + des.P[b])
+    mid = ad.lyapunov_margin(Am, Pm)
+    for k in range(len(a)):
+        lhs = Am[k].T @ Pm[k] + Pm[k] @ Am[k]
+        assert np.isclose(mid[k], np.linalg.eigvalsh(lhs)[-1] / np.linalg.eigvalsh(Pm[k])[-1], rtol=1e-9)
+    assert np.isinf(ad.lyapunov_margin(des.A_cl[[d.node]], -des.P[[d.node]])).all()
+
+
 def test_failed_points_get_reasons_not_exceptions(f16_lateral):
     d = f16_lateral
     i = d.node
