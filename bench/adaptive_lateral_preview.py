@@ -19,7 +19,7 @@ import sys
 import h5py
 import numpy as np
 
-from schedgen import adaptive as ad
+from schedgen.design import adaptive as ad
 
 LOOP = ("beta", "p", "r"), ("aileron", "rudder"), ("p_stab", "beta")
 FULL = ["state", "bias", "abs(beta)*p", "feedforward"]

@@ -1,4 +1,4 @@
-"""Time schedgen.adaptive: the batched design per point, and one step of the adaptive law.
+"""Time schedgen.design.adaptive: the batched design per point, and one step of the adaptive law.
 
 Usage: python bench/adaptive_speed.py [N]
 Design: ``adaptive_design`` on N F-16-like lateral servo systems (3 plant states, 2 outputs, 2
@@ -17,7 +17,7 @@ from types import SimpleNamespace
 import numpy as np
 import scipy.linalg
 
-from schedgen import adaptive as ad
+from schedgen.design import adaptive as ad
 
 LOOP = SimpleNamespace(states=("beta", "p", "r"), inputs=("aileron", "rudder"), outputs=("p_stab", "beta"))
 

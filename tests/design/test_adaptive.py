@@ -1,4 +1,4 @@
-"""Tests of schedgen.adaptive against independent oracles.
+"""Tests of schedgen.design.adaptive against independent oracles.
 
 Oracles: scipy's ``solve_continuous_lyapunov`` / ``solve_continuous_are`` in a direct per-point
 loop; the independent eigenvalues of METHOD.md section 5 at the 10,000 ft / 500 ft/s lateral node
@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 from typer.testing import CliRunner
 
-from schedgen import adaptive as ad
+from schedgen.design import adaptive as ad
 from schedgen.cli import app
 from schedgen.errors import ConfigError, DesignError
 
