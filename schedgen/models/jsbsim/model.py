@@ -1,0 +1,563 @@
+"""A JSBSim aircraft (``fdm_config`` XML) as a schedgen :class:`~schedgen.models.Model`.
+
+What is imported and how it maps to JSBSim (the tests compare it with JSBSim 1.3.3 itself):
+
+* **Equations of motion**: flat, non-rotating Earth with constant gravity ``g0 = 9.80665 m/s^2``
+  (32.174 ft/s^2), rigid body with JSBSim's full inertia matrix:
+  ``d(u,v,w)/dt = F/m + g_body - (p,q,r) x (u,v,w)`` and
+  ``d(p,q,r)/dt = J^-1 (M - (p,q,r) x J (p,q,r))`` (``FGAccelerations`` without the Earth-rate
+  and J2-gravity terms; those differ from JSBSim's WGS84 rotating Earth by about 1e-3 g, which the
+  tests quantify). States are SLJ's wind-axis set ``vt, alpha, beta`` (``alpha = atan2(w, u)``,
+  ``beta = asin(v / vt)`` as JSBSim defines them), Euler angles, body rates, north/east/altitude
+  and one propeller speed ``rpm`` per piston engine.
+* **Air data**: JSBSim's standard atmosphere (standard day), no wind.
+* **Aerodynamics**: every ``<function>`` of ``<aerodynamics>`` through the function language
+  (:mod:`~schedgen.models.jsbsim.functions`). ``aero/alphadot-rad_sec`` and
+  ``aero/betadot-rad_sec``, which JSBSim takes from the previous time step's accelerations, are
+  solved **exactly** here (the equations are affine in them; anything else is rejected). The
+  stall hysteresis ``aero/stall-hyst-norm`` is taken on the attached-flow branch (0 below
+  ``hysteresis_limits/max``, 1 above). Ground effect uses the height above a terrain at sea level.
+* **Propulsion**: see :mod:`~schedgen.models.jsbsim.propulsion` (turbine with direct thrust,
+  piston with fixed-pitch propeller). One ``throttle`` input drives every engine.
+* **Not imported**: ground reactions (the model is airborne only), ``<external_reactions>``
+  (hook, pushback: their magnitudes come from systems), buoyant forces (rejected), and all of
+  ``<flight_control>``, ``<autopilot>`` and ``<system>``: **the aircraft's own FCS is bypassed**
+  and the surfaces are model inputs.
+
+Inputs and the JSBSim properties they set (surface inputs in deg, JSBSim's positions in rad):
+
+==========  =====  ==========================================================================
+input       unit   properties (whichever the aerodynamics reads)
+==========  =====  ==========================================================================
+throttle    1      ``fcs/throttle-pos-norm[i]`` of every engine (turbine with augmentation
+                   method 2: 1..2 is afterburner)
+elevator    deg    ``fcs/elevator-pos-rad`` (= elevator pi/180), ``-deg``, ``fcs/mag-elevator-pos-rad``
+aileron     deg    ``fcs/aileron-pos-rad``, ``fcs/effective-aileron-pos`` (rad),
+                   ``fcs/left-aileron-pos-rad`` (= +aileron), ``fcs/right-aileron-pos-rad``
+                   (= -aileron), their ``-deg`` and ``mag-`` forms
+rudder      deg    ``fcs/rudder-pos-rad``, ``-deg``, ``fcs/mag-rudder-pos-rad``
+==========  =====  ==========================================================================
+
+Signs are JSBSim's (the value the aerodynamics reads). Every other ``fcs/...`` or ``gear/...``
+property the aerodynamics reads (flaps, speed brake, leading-edge flaps, gear) is held at a
+parameter value, 0 unless given: pass ``**{"fcs/flap-pos-deg": 10.0}``; the values used are listed
+in ``Model.parameters``. The piston mixture is the parameter ``mixture`` (default 1): the mixture
+lever at sea-level pressure, altitude-compensated as ``fcs/mixture-pos-norm = mixture p / p_SL``
+(what the c172x's "Automatic Mixture Control" system does with 2117 psf). Tank contents are
+``propulsion/tank[i]/contents-lbs``. A property the import cannot supply raises a one-line
+:class:`~schedgen.errors.ModelError` naming it, the element that reads it and the file.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from schedgen.errors import ModelError
+from schedgen.models.base import CONDITION, Model, TrimFormulation
+from schedgen.models.jsbsim import atmosphere as atm
+from schedgen.models.jsbsim.aero import AeroDef, aero_forces, load_aero
+from schedgen.models.jsbsim.functions import Properties, normalize
+from schedgen.models.jsbsim.mass import MassProperties, mass_properties, structural_to_body
+from schedgen.models.jsbsim.propulsion import EngineDef, Flight, engine_forces, load_engines
+from schedgen.models.jsbsim.xmlfile import Element, parse_file
+from schedgen.models.sixdof import attitude_from_condition
+
+__all__ = ["build", "build_with_diagnostics", "find_aircraft", "Aircraft", "load_aircraft", "G0", "INPUTS", "INPUT_PROPERTIES"]
+
+#: Gravity of the imported model (ft/s^2): JSBSim's standard gravity.
+G0 = 9.80665 / 0.3048
+INPUTS = ("throttle", "elevator", "aileron", "rudder")
+_D2R = math.pi / 180.0
+
+#: ``input -> {property: factor}``: the property value is ``factor * input`` (surfaces in deg).
+INPUT_PROPERTIES: dict[str, dict[str, float]] = {
+    "elevator": {"fcs/elevator-pos-rad": _D2R, "fcs/elevator-pos-deg": 1.0},
+    "aileron": {
+        "fcs/aileron-pos-rad": _D2R, "fcs/aileron-pos-deg": 1.0, "fcs/effective-aileron-pos": _D2R,
+        "fcs/left-aileron-pos-rad": _D2R, "fcs/left-aileron-pos-deg": 1.0,
+        "fcs/right-aileron-pos-rad": -_D2R, "fcs/right-aileron-pos-deg": -1.0,
+    },
+    "rudder": {"fcs/rudder-pos-rad": _D2R, "fcs/rudder-pos-deg": 1.0},
+}  # fmt: skip
+_MAGNITUDES = {
+    "fcs/mag-elevator-pos-rad": ("elevator", _D2R), "fcs/mag-rudder-pos-rad": ("rudder", _D2R),
+    "fcs/mag-left-aileron-pos-rad": ("aileron", _D2R), "fcs/mag-right-aileron-pos-rad": ("aileron", _D2R),
+}  # fmt: skip
+_IGNORED = {"fileheader", "ground_reactions", "flight_control", "autopilot", "system", "external_reactions", "input", "output"}
+_ALLOWED = _IGNORED | {"metrics", "mass_balance", "propulsion", "aerodynamics", "property"}
+
+STATES_BASE = ("vt", "alpha", "beta", "phi", "theta", "psi", "p", "q", "r", "north", "east", "h")
+OUTPUTS = ("nz", "ny", "nx", "p_stab", "r_stab", "mach", "qbar", "gamma", "thrust")
+
+_UNITS = {
+    "vt": "ft/s", "alpha": "rad", "beta": "rad", "phi": "rad", "theta": "rad", "psi": "rad",
+    "p": "rad/s", "q": "rad/s", "r": "rad/s", "north": "ft", "east": "ft", "h": "ft",
+    "throttle": "1", "elevator": "deg", "aileron": "deg", "rudder": "deg",
+    "nz": "g", "ny": "g", "nx": "g", "p_stab": "rad/s", "r_stab": "rad/s", "mach": "1", "qbar": "lbf/ft^2",
+    "gamma": "rad", "thrust": "lbf", "mixture": "1",
+}  # fmt: skip
+_LONG = {
+    "vt": "true airspeed", "alpha": "angle of attack", "beta": "sideslip angle", "phi": "roll angle",
+    "theta": "pitch angle", "psi": "heading", "p": "body roll rate", "q": "body pitch rate", "r": "body yaw rate",
+    "north": "north position", "east": "east position", "h": "altitude above sea level",
+    "throttle": "throttle position of every engine (fcs/throttle-pos-norm)",
+    "elevator": "elevator position (fcs/elevator-pos-rad in deg)", "aileron": "aileron position (fcs/aileron-pos-rad in deg)",
+    "rudder": "rudder position (fcs/rudder-pos-rad in deg)",
+    "nz": "normal load factor -Fz/(m g0) of all non-gravity forces (JSBSim accelerations/Nz)",
+    "ny": "lateral load factor Fy/(m g0)", "nx": "axial load factor Fx/(m g0)",
+    "p_stab": "stability-axis roll rate", "r_stab": "stability-axis yaw rate", "mach": "Mach number",
+    "qbar": "dynamic pressure", "gamma": "flight path angle", "thrust": "total engine thrust",
+    "mixture": "piston mixture at sea-level pressure (altitude-compensated)",
+}  # fmt: skip
+
+
+def _jsbsim_root() -> Path | None:
+    try:
+        import jsbsim  # type: ignore[import-not-found]
+    except ImportError:
+        return None
+    return Path(jsbsim.get_default_root_dir())
+
+
+def find_aircraft(name: str, base_dir: Path | None = None) -> Path:
+    """The XML file of an aircraft: a name of the installed ``jsbsim`` package or a path.
+
+    Raises
+    ------
+    ModelError
+        If the file does not exist (for a name: if jsbsim is not installed or has no such aircraft).
+    """
+    if name.endswith(".xml") or "/" in name or "\\" in name:
+        path = Path(name)
+        if not path.is_absolute() and base_dir is not None:
+            path = base_dir / path
+        if not path.is_file():
+            raise ModelError(f"model.name: JSBSim aircraft file '{path}' does not exist")
+        return path
+    root = _jsbsim_root()
+    if root is None:
+        raise ModelError(f"model.name: 'jsbsim:{name}' needs the jsbsim package (pip install 'schedgen[jsbsim]') or a path to the aircraft XML")
+    path = root / "aircraft" / name / f"{name}.xml"
+    if not path.is_file():
+        have = sorted(p.name for p in (root / "aircraft").iterdir() if (p / f"{p.name}.xml").is_file())
+        raise ModelError(f"model.name: jsbsim has no aircraft '{name}'; it has {', '.join(have)}")
+    return path
+
+
+def _engine_dir(aircraft_file: Path) -> list[Path]:
+    out = [aircraft_file.parent / "Engines", aircraft_file.parent.parent.parent / "engine"]
+    root = _jsbsim_root()
+    if root is not None:
+        out.append(root / "engine")
+    return [p for p in out if p.is_dir()]
+
+
+@dataclass
+class Aircraft:
+    """The parsed parts of an aircraft file the model needs."""
+
+    file: Path
+    name: str
+    metrics: dict[str, float]
+    rp: np.ndarray
+    mass_balance: Element
+    tanks: list[tuple[Element, float]]
+    aero: Element
+    engines: list[EngineDef]
+    declared: dict[str, float]
+
+
+@functools.lru_cache(maxsize=16)
+def _load_cached(path: str, mtime: float) -> Aircraft:
+    return _parse(Path(path))
+
+
+def load_aircraft(path: Path) -> Aircraft:
+    """Parse an aircraft file (cached per file and modification time)."""
+    return _load_cached(str(path.resolve()), path.stat().st_mtime)
+
+
+def _parse(path: Path) -> Aircraft:
+    root = parse_file(path)
+    if root.name != "fdm_config":
+        raise root.error("not a JSBSim aircraft file (expected <fdm_config>)")
+    for c in root.children:
+        if c.name not in _ALLOWED:
+            raise c.error(f"unsupported element <{c.name}> (the import handles {', '.join(sorted(_ALLOWED - _IGNORED))})")
+    met = root.find("metrics")
+    mb = root.find("mass_balance")
+    aero = root.find("aerodynamics")
+    for el, what in ((met, "metrics"), (mb, "mass_balance"), (aero, "aerodynamics")):
+        if el is None:
+            raise root.error(f"missing <{what}>")
+    assert met is not None and mb is not None and aero is not None
+    metrics = {
+        "Sw": met.child_value("wingarea", "FT2", 0.0), "bw": met.child_value("wingspan", "FT", 0.0),
+        "cbar": met.child_value("chord", "FT", 0.0), "iw": met.child_value("wing_incidence", "RAD", 0.0),
+        "Sh": met.child_value("htailarea", "FT2", 0.0), "lh": met.child_value("htailarm", "FT", 0.0),
+        "Sv": met.child_value("vtailarea", "FT2", 0.0), "lv": met.child_value("vtailarm", "FT", 0.0),
+    }  # fmt: skip
+    rp = np.zeros(3)
+    for loc in met.find_all("location"):
+        if loc.attrib.get("name") == "AERORP":
+            rp = np.array(loc.triplet("IN"))
+    prop = root.find("propulsion")
+    engines: list[EngineDef] = []
+    tanks: list[tuple[Element, float]] = []
+    if prop is not None:
+        for c in prop.children:
+            if c.name not in ("engine", "tank", "dump-rate", "refuel-rate", "property", "documentation"):
+                raise c.error(f"unsupported element <{c.name}> in <propulsion>")
+        dirs = _engine_dir(path)
+        for eng in prop.find_all("engine"):
+            ref = eng.attrib.get("file", "")
+            if ref and not any((d / f"{ref}.xml").is_file() or (d / ref).is_file() for d in dirs):
+                raise eng.error(f"engine file '{ref}.xml' not found in {[str(d) for d in dirs]}")
+        engine_dir = next((d for d in dirs if any((d / f"{e.attrib.get('file', '')}.xml").is_file() for e in prop.find_all("engine"))), dirs[0] if dirs else path.parent)
+        engines = load_engines(prop, engine_dir)
+        for t in prop.find_all("tank"):
+            contents = t.child_value("contents", "LBS", 0.0)
+            capacity = t.child_value("capacity", "LBS", 0.0)
+            tanks.append((t, min(contents, capacity) if capacity > 0 else contents))
+    declared: dict[str, float] = {}
+    for holder in (root, aero, *(p for p in [prop] if p is not None)):
+        for pr in holder.find_all("property"):
+            declared[normalize(pr.text)] = float(pr.attrib.get("value", "0") or 0)
+    return Aircraft(path, root.attrib.get("name", path.stem), metrics, rp, mb, tanks, aero, engines, declared)
+
+
+_DEFAULT_ZERO = re.compile(r"^(fcs|gear)/")
+
+
+def _equations(
+    ac: Aircraft, params: dict[str, float]
+) -> tuple[ca.SX, ca.SX, list[str], ca.SX, ca.SX, ca.Function, dict[str, float], dict[str, tuple[float, float]], MassProperties]:
+    """SX expressions ``xdot(x, u)`` and ``y(x, u)`` with the state names and used parameters.
+
+    Also returns a diagnostics function of ``(x, u, adot, bdot)`` with the explicit-rate body
+    accelerations, forces and moments (for tests against JSBSim, which takes these rates from its
+    previous time step) and the table ranges seen.
+    """
+    rpm_engines = [e for e in ac.engines if e.has_rpm_state]
+    rpm_names = ["rpm"] if len(rpm_engines) == 1 else [f"rpm{k}" for k in range(len(rpm_engines))]
+    states = [*STATES_BASE, *rpm_names]
+    x = ca.SX.sym("x", len(states))
+    u = ca.SX.sym("u", len(INPUTS))
+    adot, bdot = ca.SX.sym("adot"), ca.SX.sym("bdot")
+    vt, alpha, beta, phi, theta, psi, p, q, r, _n, _e, h = (x[i] for i in range(12))
+    throttle, de, da, dr = (u[i] for i in range(4))
+    used: dict[str, float] = {}
+
+    # mass properties with the (possibly overridden) tank contents
+    tanks = []
+    for i, (t, contents) in enumerate(ac.tanks):
+        key = f"propulsion/tank[{i}]/contents-lbs"
+        c = float(params.get(key, contents))
+        used[key] = c
+        tanks.append((t, c))
+    mp = mass_properties(ac.mass_balance, tanks)
+    m = ac.metrics
+
+    # air data and velocities (FGAuxiliary), no wind
+    T, P, rho, a = atm.air_data(h)
+    cb = ca.cos(beta)
+    U, V, W = vt * ca.cos(alpha) * cb, vt * ca.sin(beta), vt * ca.sin(alpha) * cb
+    uvw = ca.vertcat(U, V, W)
+    pqr = ca.vertcat(p, q, r)
+    qbar = 0.5 * rho * vt * vt
+    mach = vt / a
+    h_dot = U * ca.sin(theta) - V * ca.sin(phi) * ca.cos(theta) - W * ca.cos(phi) * ca.cos(theta)
+    rp_body = structural_to_body(ac.rp, mp.cg)
+    vmac_z = -ca.sin(theta) * rp_body[0] + ca.sin(phi) * ca.cos(theta) * rp_body[1] + ca.cos(phi) * ca.cos(theta) * rp_body[2]
+    stall = 0.0
+    known: dict[str, ca.SX] = {
+        "aero/alpha-rad": alpha, "aero/alpha-deg": alpha / _D2R, "aero/beta-rad": beta, "aero/beta-deg": beta / _D2R,
+        "aero/mag-beta-rad": ca.fabs(beta), "aero/mag-beta-deg": ca.fabs(beta) / _D2R,
+        "aero/qbar-psf": qbar, "aero/qbarUW-psf": 0.5 * rho * (U * U + W * W), "aero/qbarUV-psf": 0.5 * rho * (U * U + V * V),
+        "aero/qbar-area": m["Sw"] * qbar, "aero/bi2vel": m["bw"] / (2 * vt), "aero/ci2vel": m["cbar"] / (2 * vt),
+        "aero/alpha-wing-rad": alpha + m["iw"],
+        "aero/alphadot-rad_sec": adot, "aero/alphadot-deg_sec": adot / _D2R,
+        "aero/betadot-rad_sec": bdot, "aero/betadot-deg_sec": bdot / _D2R,
+        "aero/h_b-cg-ft": h / m["bw"], "aero/h_b-mac-ft": (h - vmac_z) / m["bw"],
+        "velocities/vt-fps": vt, "velocities/mach": mach, "velocities/machU": U / a,
+        "velocities/u-aero-fps": U, "velocities/v-aero-fps": V, "velocities/w-aero-fps": W,
+        "velocities/u-fps": U, "velocities/v-fps": V, "velocities/w-fps": W,
+        "velocities/p-aero-rad_sec": p, "velocities/q-aero-rad_sec": q, "velocities/r-aero-rad_sec": r,
+        "velocities/p-rad_sec": p, "velocities/q-rad_sec": q, "velocities/r-rad_sec": r,
+        "velocities/h-dot-fps": h_dot, "velocities/ve-fps": ca.sqrt(2 * qbar / atm.RHO_SL),
+        "velocities/ve-kts": ca.sqrt(2 * qbar / atm.RHO_SL) / 1.6878098571,
+        "attitude/phi-rad": phi, "attitude/theta-rad": theta, "attitude/psi-rad": psi,
+        "attitude/roll-rad": phi, "attitude/pitch-rad": theta, "attitude/heading-true-rad": psi,
+        "position/h-sl-ft": h, "position/h-agl-ft": h, "position/h-sl-meters": h * 0.3048,
+        "atmosphere/rho-slugs_ft3": rho, "atmosphere/P-psf": P, "atmosphere/T-R": T, "atmosphere/a-fps": a,
+        "atmosphere/density-altitude": atm.density_altitude(rho),
+        "atmosphere/sigma": rho / atm.RHO_SL, "atmosphere/delta": P / atm.P_SL, "atmosphere/theta": T / atm.T_SL,
+        "metrics/Sw-sqft": m["Sw"], "metrics/bw-ft": m["bw"], "metrics/cbarw-ft": m["cbar"], "metrics/iw-rad": m["iw"],
+        "metrics/iw-deg": m["iw"] / _D2R, "metrics/Sh-sqft": m["Sh"], "metrics/lh-ft": m["lh"], "metrics/Sv-sqft": m["Sv"],
+        "metrics/lv-ft": m["lv"],
+        "metrics/lh-norm": m["lh"] / m["cbar"] if m["cbar"] else 0.0, "metrics/lv-norm": m["lv"] / m["cbar"] if m["cbar"] else 0.0,
+        "metrics/vbarh-norm": m["lh"] * m["Sh"] / (m["cbar"] * m["Sw"]) if m["cbar"] and m["Sw"] else 0.0,
+        "metrics/vbarv-norm": m["lv"] * m["Sv"] / (m["bw"] * m["Sw"]) if m["cbar"] and m["Sw"] else 0.0,
+        "metrics/aero-rp-x-in": ac.rp[0], "metrics/aero-rp-y-in": ac.rp[1], "metrics/aero-rp-z-in": ac.rp[2],
+        "inertia/weight-lbs": mp.weight, "inertia/mass-slugs": mp.mass,
+        "inertia/cg-x-in": mp.cg[0], "inertia/cg-y-in": mp.cg[1], "inertia/cg-z-in": mp.cg[2],
+    }  # fmt: skip
+    surfaces = {"elevator": de, "aileron": da, "rudder": dr}
+    for inp, props_ in INPUT_PROPERTIES.items():
+        for name, factor in props_.items():
+            known[name] = factor * surfaces[inp]
+    for name, (inp, factor) in _MAGNITUDES.items():
+        known[name] = factor * ca.fabs(surfaces[inp])
+    for k in range(max(1, len(ac.engines))):
+        known[f"fcs/throttle-pos-norm[{k}]"] = throttle
+    for name, value in ac.declared.items():
+        known[name] = ca.SX(float(params.get(name, value)))
+        used[name] = float(params.get(name, value))
+    aero_def = AeroDef(ac.aero)
+    if aero_def.hysteresis is not None:
+        stall = ca.if_else(alpha > aero_def.hysteresis[1], 1.0, 0.0)
+    known["aero/stall-hyst-norm"] = ca.SX(stall) if not isinstance(stall, ca.SX) else stall
+
+    def fallback(name: str, where: Element) -> ca.SX:
+        if name in params:
+            used[name] = float(params[name])
+            return ca.SX(float(params[name]))
+        if _DEFAULT_ZERO.match(name) and not name.endswith("-cmd-norm"):
+            used[name] = 0.0
+            return ca.SX(0.0)
+        hint = ""
+        if name.startswith(("accelerations/", "aero/cl-squared", "forces/", "moments/")):
+            hint = " (it depends on the accelerations or forces of the previous time step)"
+        raise where.error(f"property '{name}' is not supported by the schedgen JSBSim import{hint}; "
+                          f"give it a constant value with [model] parameters = {{ \"{name}\" = ... }}")  # fmt: skip
+
+    props = Properties(known, fallback)
+    ranges = props.table_ranges
+
+    # propulsion first: its thrust may be read by the aerodynamics
+    p_total = atm.total_pressure(mach, P)
+    mixture_sl = float(params.get("mixture", 1.0))
+    if any(e.kind == "piston_engine" for e in ac.engines):
+        used["mixture"] = mixture_sl
+    mixture = mixture_sl * P / atm.P_SL
+    flight = Flight(uvw=uvw, pqr=pqr, rho=rho, p=P, T=T, a=a, p_total=p_total, cg=mp.cg, throttle=throttle, mixture=mixture)
+    f_prop, m_prop = ca.SX.zeros(3), ca.SX.zeros(3)
+    thrust_total = ca.SX(0.0)
+    rpm_dots = []
+    rpm_iter = iter(range(12, 12 + len(rpm_names)))
+    for e in ac.engines:
+        for f in e.engine.find_all("function"):
+            fname = f.attrib.get("name", "")
+            key = f"propulsion/engine[{e.index}]/{fname}" if "/" not in fname else fname.replace("#", str(e.index))
+            props.functions[normalize(key)] = (f, str(e.index))
+        rpm = x[next(rpm_iter)] if e.has_rpm_state else None
+        fb, mb, rpm_dot, thrust = engine_forces(e, flight, props, rpm)
+        f_prop, m_prop = f_prop + fb, m_prop + mb
+        thrust_total = thrust_total + thrust
+        props.known[f"propulsion/engine[{e.index}]/thrust-lbs" if e.index else "propulsion/engine/thrust-lbs"] = thrust
+        if rpm is not None:
+            props.known[f"propulsion/engine[{e.index}]/propeller-rpm" if e.index else "propulsion/engine/propeller-rpm"] = rpm
+            rpm_dots.append(rpm_dot)
+
+    load_aero(ac.aero, props)
+    f_aero, m_aero = aero_forces(aero_def, props, alpha, beta, rp_body, m["cbar"])
+
+    # rigid body (FGAccelerations on a flat, non-rotating Earth)
+    force = f_aero + f_prop
+    moment = m_aero + m_prop
+    J = ca.DM(mp.inertia)
+    Jinv = ca.DM(np.linalg.inv(mp.inertia))
+    sth, cth, sph, cph, sps, cps = ca.sin(theta), ca.cos(theta), ca.sin(phi), ca.cos(phi), ca.sin(psi), ca.cos(psi)
+    g_body = G0 * ca.vertcat(-sth, sph * cth, cph * cth)
+
+    def cross(a_: ca.SX, b_: ca.SX) -> ca.SX:
+        return ca.vertcat(a_[1] * b_[2] - a_[2] * b_[1], a_[2] * b_[0] - a_[0] * b_[2], a_[0] * b_[1] - a_[1] * b_[0])
+
+    uvw_dot = force / mp.mass + g_body - cross(pqr, uvw)
+    pqr_dot = ca.mtimes(Jinv, moment - cross(pqr, ca.mtimes(J, pqr)))
+    ud, vd, wd = uvw_dot[0], uvw_dot[1], uvw_dot[2]
+    muw = U * U + W * W
+    vt_dot = (U * ud + V * vd + W * wd) / vt
+    alpha_dot = (U * wd - W * ud) / muw
+    beta_dot = (vd * vt - V * vt_dot) / (vt * ca.sqrt(muw))
+    qs_rc = q * sph + r * cph
+    phi_dot = p + sth / cth * qs_rc
+    theta_dot = q * cph - r * sph
+    psi_dot = qs_rc / cth
+    north_dot = U * cth * cps + V * (sph * sth * cps - cph * sps) + W * (cph * sth * cps + sph * sps)
+    east_dot = U * cth * sps + V * (sph * sth * sps + cph * cps) + W * (cph * sth * sps - sph * cps)
+    xdot_explicit = ca.vertcat(vt_dot, alpha_dot, beta_dot, phi_dot, theta_dot, psi_dot, pqr_dot, north_dot, east_dot, h_dot, *rpm_dots)
+
+    # alphadot / betadot: the continuous-time limit of JSBSim's previous-step rates
+    rates = ca.vertcat(adot, bdot)
+    F = ca.vertcat(alpha_dot, beta_dot)
+    if ca.depends_on(F, rates):
+        Jr = ca.jacobian(F, rates)
+        if ca.depends_on(Jr, rates):
+            raise ac.aero.error("the aerodynamics depend non-linearly on aero/alphadot or aero/betadot; only affine use is supported")
+        F0 = ca.substitute(F, rates, ca.DM.zeros(2))
+        a11, a12, a21, a22 = 1 - Jr[0, 0], -Jr[0, 1], -Jr[1, 0], 1 - Jr[1, 1]
+        det = a11 * a22 - a12 * a21
+        sol = ca.vertcat((a22 * F0[0] - a12 * F0[1]) / det, (a11 * F0[1] - a21 * F0[0]) / det)
+        xdot = ca.substitute(xdot_explicit, rates, sol)
+        force_s, thrust_s = ca.substitute(force, rates, sol), thrust_total
+    else:
+        xdot, force_s, thrust_s = xdot_explicit, force, thrust_total
+
+    diagnostics = ca.Function(
+        "jsbsim_diagnostics", [x, u, adot, bdot],
+        [uvw_dot, pqr_dot, f_aero, m_aero, f_prop, m_prop, xdot_explicit],
+        ["x", "u", "adot", "bdot"], ["uvw_dot", "pqr_dot", "f_aero", "m_aero", "f_prop", "m_prop", "xdot"],
+    )  # fmt: skip
+    gamma = ca.asin(ca.fmin(1, ca.fmax(-1, h_dot / vt)))
+    y = ca.vertcat(
+        -force_s[2] / (mp.mass * G0), force_s[1] / (mp.mass * G0), force_s[0] / (mp.mass * G0),
+        p * ca.cos(alpha) + r * ca.sin(alpha), r * ca.cos(alpha) - p * ca.sin(alpha), mach, qbar, gamma, thrust_s,
+    )  # fmt: skip
+    return x, u, states, xdot, y, diagnostics, used, ranges, mp
+
+
+def build(aircraft: str, base_dir: Path | str | None = None, **parameters: float) -> Model:
+    """Build the schedgen model of a JSBSim aircraft (see :func:`build_with_diagnostics`)."""
+    return build_with_diagnostics(aircraft, base_dir, **parameters)[0]
+
+
+def build_with_diagnostics(aircraft: str, base_dir: Path | str | None = None, **parameters: float) -> tuple[Model, ca.Function, MassProperties]:
+    """Build the schedgen model of a JSBSim aircraft, with its diagnostics function.
+
+    Parameters
+    ----------
+    aircraft : str
+        Name of an aircraft of the installed jsbsim package (``"c172x"``) or path to its XML.
+    base_dir : Path, optional
+        Directory a relative path is taken from.
+    **parameters : float
+        ``mixture`` (piston engines), tank contents ``propulsion/tank[i]/contents-lbs`` and fixed
+        values of FCS-driven properties (e.g. ``fcs/flap-pos-deg``), see the module docstring.
+
+    Returns
+    -------
+    model : Model
+    diagnostics : casadi.Function
+        ``(x, u, adot, bdot) -> (uvw_dot, pqr_dot, f_aero, m_aero, f_prop, m_prop, xdot)``: body
+        accelerations (ft/s^2, rad/s^2), aerodynamic and propulsive body forces (lbf) and moments
+        about the c.g. (lbf ft) and the state derivative, with the alpha and beta rates given.
+    mass : MassProperties
+
+    Raises
+    ------
+    ModelError
+        For a missing file, an unsupported XML construct (one line naming the element and the
+        file) or a property the import cannot supply.
+    """
+    path = find_aircraft(aircraft, Path(base_dir) if base_dir is not None else None)
+    ac = load_aircraft(path)
+    params = {normalize(k) if "/" in k else k: float(v) for k, v in parameters.items()}
+    x, u, states, xdot, y, diagnostics, used, ranges, mp = _equations(ac, params)
+    unused = [k for k in params if k not in used]
+    if unused:
+        raise ModelError(f"model.parameters: {unused} are not used by JSBSim aircraft '{aircraft}'; it uses {sorted(used)}")
+    dynamics = ca.Function("jsbsim_dynamics", [x, u], [xdot], ["x", "u"], ["xdot"])
+    outputs = ca.Function("jsbsim_outputs", [x, u], [y], ["x", "u"], ["y"])
+    for name, col in (("elevator", 1), ("aileron", 2), ("rudder", 3), ("throttle", 0)):
+        if not ca.depends_on(xdot, u[col]):
+            props = sorted(INPUT_PROPERTIES.get(name, {"fcs/throttle-pos-norm": 1.0}))
+            raise ModelError(f"jsbsim: {path}: input '{name}' has no effect: the aircraft reads none of {props}")
+
+    throttle_hi = 1.0
+    throttle_lo = 0.0
+    for e in ac.engines:
+        if e.kind == "turbine_engine" and e.params.get("augmented") == 1.0 and e.params.get("augmethod") == 2.0:
+            throttle_hi = 2.0
+        if e.kind == "piston_engine":
+            throttle_lo = max(throttle_lo, e.engine.child_value("minthrottle", None, 0.0))
+            throttle_hi = min(throttle_hi, e.engine.child_value("maxthrottle", None, 1.0))
+    limits = _surface_limits(ac)
+    input_limits = {"throttle": (throttle_lo, throttle_hi), **limits}
+
+    validity: dict[str, tuple[float, float]] = {}
+    for key, state, scale in (("aero/alpha-rad", "alpha", 1.0), ("aero/alpha-deg", "alpha", _D2R), ("aero/beta-rad", "beta", 1.0),
+                              ("aero/beta-deg", "beta", _D2R), ("velocities/mach", "mach", 1.0)):  # fmt: skip
+        if key in ranges:
+            lo, hi = ranges[key][0] * scale, ranges[key][1] * scale
+            if state in validity:
+                lo, hi = min(lo, validity[state][0]), max(hi, validity[state][1])
+            validity[state] = (lo, hi)
+    rpm_names = [s for s in states if s.startswith("rpm")]
+    piston = [e for e in ac.engines if e.has_rpm_state]
+    for name, e in zip(rpm_names, piston, strict=True):
+        validity[name] = (0.8 * e.engine.child_value("idlerpm", None, 600.0), math.inf)
+
+    trim = _trim_formulation(states, rpm_names, piston, input_limits, validity)
+    units = dict(_UNITS)
+    units.update({n: "rev/min" for n in rpm_names})
+    long_names = dict(_LONG)
+    long_names.update({n: "propeller speed (propulsion/engine/propeller-rpm)" for n in rpm_names})
+    for k in used:
+        units.setdefault(k, "JSBSim property units")
+        long_names.setdefault(k, f"JSBSim property {k}, held fixed (the FCS is bypassed)")
+    model = Model(
+        name=f"jsbsim:{aircraft}",
+        states=states,
+        inputs=list(INPUTS),
+        outputs=list(OUTPUTS),
+        units=units,
+        dynamics=dynamics,
+        output_function=outputs,
+        input_limits=input_limits,
+        validity=validity,
+        trim=trim,
+        parameters=dict(used),
+        long_names=long_names,
+        airspeed_unit="ft/s",
+        altitude_unit="ft",
+        citation=f"JSBSim aircraft '{ac.name}' ({path.name}), imported from its XML by schedgen.models.jsbsim; JSBSim: jsbsim.org",
+    )
+    return model, diagnostics, mp
+
+
+def _surface_limits(ac: Aircraft) -> dict[str, tuple[float, float]]:
+    """Surface limits (deg): the aircraft's ``<aerodynamics>`` does not give them, so +-30 deg is
+    used (wide enough for the trims of the packaged aircraft; a design sets its own)."""
+    return {"elevator": (-30.0, 30.0), "aileron": (-30.0, 30.0), "rudder": (-30.0, 30.0)}
+
+
+def _trim_formulation(
+    states: list[str], rpm_names: list[str], piston: list[EngineDef], input_limits: dict[str, tuple[float, float]],
+    validity: dict[str, tuple[float, float]],
+) -> TrimFormulation:
+    """Steady flight: free ``alpha, beta``, the inputs and the propeller speeds; the attitude
+    from the flight condition (SLJ Sec. 3.6, :func:`~schedgen.models.sixdof.attitude_from_condition`)."""
+    n_free = 2 + len(INPUTS) + len(rpm_names)
+    z = ca.SX.sym("z", n_free)
+    c = ca.SX.sym("c", len(CONDITION))
+    altitude, airspeed, gamma, turn_rate, pitch_rate = (c[i] for i in range(len(CONDITION)))
+    alpha, beta = z[0], z[1]
+    uu = z[2 : 2 + len(INPUTS)]
+    phi, theta, p, q, r = attitude_from_condition(alpha, beta, airspeed, gamma, turn_rate, pitch_rate, G0)
+    xs = [airspeed, alpha, beta, phi, theta, ca.SX(0), p, q, r, ca.SX(0), ca.SX(0), altitude, *(z[2 + len(INPUTS) + k] for k in range(len(rpm_names)))]
+    build_fn = ca.Function("trim_build", [z, c], [ca.vertcat(*xs), uu], ["z", "c"], ["x", "u"])
+    a_lo, a_hi = validity.get("alpha", (-0.2, 0.5))
+    lo = [a_lo, -0.5, *(input_limits[n][0] for n in INPUTS)]
+    hi = [a_hi, 0.5, *(input_limits[n][1] for n in INPUTS)]
+    guess = [0.05, 0.0, 0.5 * (input_limits["throttle"][0] + input_limits["throttle"][1]), 0.0, 0.0, 0.0]
+    for e in piston:
+        idle, top = e.engine.child_value("idlerpm", None, 600.0), e.engine.child_value("maxrpm", None, 2800.0)
+        lo.append(0.8 * idle)
+        hi.append(1.5 * top)
+        guess.append(0.8 * top)
+    return TrimFormulation(
+        free=["alpha", "beta", *INPUTS, *rpm_names],
+        build=build_fn,
+        residuals=["vt", "alpha", "beta", "p", "q", "r", *rpm_names],
+        guess=np.asarray(guess, dtype=float),
+        lower=np.asarray(lo, dtype=float),
+        upper=np.asarray(hi, dtype=float),
+    )
