@@ -155,9 +155,14 @@ class Oracle:
             "state": vec("velocities/vt-fps", "aero/alpha-rad", "aero/beta-rad", "attitude/phi-rad", "attitude/theta-rad",
                          "velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/r-rad_sec", "position/h-sl-ft"),
             "weight": g("inertia/weight-lbs"),
-            "cg": np.asarray(fdm.get_mass_balance().get_xyz_cg()).ravel(),
-            "J": np.asarray(fdm.get_mass_balance().get_J()),
         }
+
+    def mass(self) -> tuple[np.ndarray, np.ndarray]:
+        """JSBSim's c.g. (structural, in) and inertia about it (slug ft^2)."""
+        mb = self.fdm.get_mass_balance()
+        with __import__("warnings").catch_warnings():
+            __import__("warnings").simplefilter("ignore", PendingDeprecationWarning)
+            return np.array(mb.get_xyz_cg(), dtype=float).ravel(), np.array(mb.get_J(), dtype=float)
 
     def trim(self, h: float, vt: float, throttle0: float = 0.5) -> dict[str, float] | None:
         """JSBSim's full trim (``do_trim(1)``) in wings-level flight at ``h`` (ft), ``vt`` (ft/s)."""

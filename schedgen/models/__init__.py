@@ -1,11 +1,14 @@
 """Aircraft models: the built-in F-16 and Aerosonde, and loading of user models.
 
-A model reference is a built-in name (``"f16"``, ``"aerosonde"``), ``"package.module:factory"``
-or ``"path/to/file.py:factory"``. A factory is a callable ``factory(**parameters) -> Model``.
+A model reference is a built-in name (``"f16"``, ``"aerosonde"``), ``"package.module:factory"``,
+``"path/to/file.py:factory"`` or a JSBSim aircraft, ``"jsbsim:c172x"`` (of the installed jsbsim
+package) or ``"jsbsim:path/to/aircraft.xml"`` (see :mod:`schedgen.models.jsbsim`). A factory is a
+callable ``factory(**parameters) -> Model``.
 """
 
 from __future__ import annotations
 
+import functools
 import importlib
 import importlib.util
 import inspect
@@ -57,11 +60,15 @@ def resolve_factory(reference: str, base_dir: Path | None = None) -> Callable[..
     ModelError
         Unknown name (the message lists the built-in ones), import failure, or missing factory.
     """
+    if reference.startswith("jsbsim:"):
+        from schedgen.models import jsbsim
+
+        return functools.partial(jsbsim.build, reference[len("jsbsim:") :], base_dir)
     target = BUILTIN.get(reference, reference)
     if ":" not in target:
         raise ModelError(
             f"model.name: unknown model '{reference}'; expected one of {available()}, "
-            "'package.module:factory' or 'path/to/file.py:factory'"
+            "'package.module:factory', 'path/to/file.py:factory' or 'jsbsim:AIRCRAFT'"
         )
     module_ref, _, attr = target.rpartition(":")
     try:

@@ -1,0 +1,227 @@
+"""The JSBSim import against JSBSim 1.3.3 itself (the oracle of tests/jsbsim_oracle.py).
+
+Tolerances:
+* Accelerations, forces and moments at 200 random airborne states per aircraft: relative 1e-6
+  of each vector's magnitude (plus 1e-6 of a floor: g for translational, 1 rad/s^2 for angular
+  accelerations, the aircraft weight for forces and weight x span for moments, so that vectors
+  near zero are not judged by their rounding). Observed errors are about 1e-8: the oracle's
+  altitude is resolved to 4e-5 ft on its 1e12 ft planet and its gravity differs from the model's
+  constant g0 by 1e-8.
+* Trims: JSBSim's ``do_trim`` stops at residual accelerations of about 1e-3 ft/s^2; at its trim
+  point the model's accelerations must be below JSBSim's own trim tolerance, and the model's exact
+  trim (same trim definition: beta = 0, bank free) must differ from JSBSim's by no more than the
+  first-order effect of JSBSim's residual, ``|J^-1 r_J|``, with a factor 2 and a small floor.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+pytest.importorskip("jsbsim")
+
+from jsbsim_oracle import Oracle  # noqa: E402
+
+from schedgen.models.jsbsim.model import G0, build_with_diagnostics  # noqa: E402
+
+N_STATES = 200
+
+# sample boxes inside the data range of each aircraft (speeds ft/s, altitude ft)
+BOXES = {
+    "c172x": dict(vt=(90.0, 230.0), alpha=(-0.08, 0.26), beta=(-0.3, 0.3), h=(500.0, 12000.0), throttle=(0.35, 1.0), rate=0.4),
+    "f16": dict(vt=(300.0, 1200.0), alpha=(-0.15, 0.7), beta=(-0.45, 0.45), h=(1000.0, 40000.0), throttle=(0.0, 2.0), rate=0.6),
+}
+
+
+@pytest.fixture(scope="module", params=["c172x", "f16"])
+def setup(request, tmp_path_factory):
+    name = request.param
+    model, diag, mass = build_with_diagnostics(name)
+    oracle = Oracle(name, tmp_path_factory.mktemp(name), dict(model.parameters))
+    return name, model, diag, mass, oracle
+
+
+def _random_state(rng: np.random.Generator, box: dict, nx: int) -> tuple[np.ndarray, np.ndarray]:
+    x = np.zeros(nx)
+    x[0] = rng.uniform(*box["vt"])
+    x[1] = rng.uniform(*box["alpha"])
+    x[2] = rng.uniform(*box["beta"])
+    x[3] = rng.uniform(-1.0, 1.0)
+    x[4] = rng.uniform(-0.6, 0.6)
+    x[5] = rng.uniform(-math.pi, math.pi)
+    x[6:9] = rng.uniform(-box["rate"], box["rate"], 3)
+    x[11] = rng.uniform(*box["h"])
+    u = np.array([rng.uniform(*box["throttle"]), rng.uniform(-25, 25), rng.uniform(-20, 20), rng.uniform(-20, 20)])
+    return x, u
+
+
+def _close(ours: np.ndarray, theirs: np.ndarray, floor: float) -> float:
+    """Error relative to the vector magnitude (with a floor)."""
+    return float(np.linalg.norm(ours - theirs) / (np.linalg.norm(theirs) + floor))
+
+
+def test_accelerations_forces_and_moments_match_jsbsim(setup):
+    name, model, diag, mass, oracle = setup
+    rng = np.random.default_rng(1953)
+    box = BOXES[name]
+    worst: dict[str, float] = {}
+    skipped = 0
+    n = 0
+    span = 30.0  # ft, the order of both wingspans (only scales the floor)
+    while n < N_STATES:
+        x, u = _random_state(rng, box, model.nx)
+        j = oracle.evaluate(x, u)
+        if model.nx > 12:
+            # the model's engine runs (rpm above 0.8 idle); JSBSim's steady state must have settled
+            # (its time-marching GetSteadyState can end in a limit cycle at a table kink)
+            x[12] = j["rpm"]
+            settled = abs(float(oracle.fdm["propulsion/engine/power-hp"]) * 550.0 - float(oracle.fdm["propulsion/engine/propeller-power-ftlbps"]))
+            if x[12] < model.validity["rpm"][0] or settled > 1e-6 * max(1.0, float(oracle.fdm["propulsion/engine/propeller-power-ftlbps"])):
+                skipped += 1
+                assert skipped < N_STATES // 4, "too many samples where JSBSim's engine did not settle"
+                continue
+        np.testing.assert_allclose(j["state"], x[[0, 1, 2, 3, 4, 6, 7, 8, 11]], rtol=1e-12, atol=1e-4)
+        d = [np.asarray(v).ravel() for v in diag(x, u, j["adot"], j["bdot"])]
+        w = mass.weight
+        checks = {
+            "uvw_dot": (d[0], j["uvw_dot"], G0),
+            "pqr_dot": (d[1], j["pqr_dot"], 1.0),
+            "f_aero": (d[2], j["f_aero"], w),
+            "m_aero": (d[3], j["m_aero"], w * span),
+            "f_prop": (d[4], j["f_prop"], w),
+            "m_prop": (d[5], j["m_prop"], w * span),
+        }
+        for key, (ours, theirs, floor) in checks.items():
+            err = _close(ours, theirs, 1e-6 * floor if key.startswith(("uvw", "pqr")) else floor * 1e-3)
+            worst[key] = max(worst.get(key, 0.0), err)
+            assert err < 1e-6, f"{name} {key}: ours {ours} JSBSim {theirs} (relative {err:.2e}) at x={x.tolist()} u={u.tolist()}"
+        if model.nx > 12:
+            # JSBSim's propeller is in equilibrium here: so is the model's
+            assert abs(d[6][12]) < 1e-3, f"rpm_dot {d[6][12]} at JSBSim's steady state"
+        n += 1
+    print(f"\n{name}: worst relative errors over {N_STATES} states: " + ", ".join(f"{k} {v:.1e}" for k, v in worst.items()) + f"; {skipped} redrawn")
+
+
+def test_mass_properties_match_jsbsim(setup):
+    name, model, diag, mass, oracle = setup
+    x, u = _random_state(np.random.default_rng(2), BOXES[name], model.nx)
+    if model.nx > 12:
+        x[12] = 2000.0
+    j = oracle.evaluate(x, u)
+    cg, inertia = oracle.mass()
+    assert mass.weight == pytest.approx(j["weight"], rel=1e-12)
+    np.testing.assert_allclose(mass.cg, cg, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(mass.inertia, inertia, rtol=1e-12, atol=1e-8)
+
+
+def test_implicit_alpha_and_beta_rates_are_the_fixed_point(setup):
+    """The model's alpha_dot and beta_dot are the exact solution of the aero's dependence on them:
+    feeding them back into the explicit-rate equations reproduces them (a theorem of the solve)."""
+    name, model, diag, mass, oracle = setup
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        x, u = _random_state(rng, BOXES[name], model.nx)
+        if model.nx > 12:
+            x[12] = 2300.0
+        xdot = model.evaluate(x, u)
+        again = np.asarray(diag(x, u, xdot[1], xdot[2])[6]).ravel()
+        np.testing.assert_allclose(again, xdot, rtol=1e-10, atol=1e-12)
+
+
+def _jsbsim_style_residual(model):
+    """Trim residual with JSBSim's full-trim definition: beta = 0, bank angle free, level flight;
+    unknowns (alpha, phi, throttle, elevator, aileron, rudder[, rpm])."""
+    nz = 6 + (model.nx - 12)
+    z = ca.SX.sym("z", nz)
+    c = ca.SX.sym("c", 2)  # h, vt
+    alpha, phi = z[0], z[1]
+    a_, b_ = ca.cos(alpha), ca.cos(phi) * ca.sin(alpha)
+    theta = ca.atan2(b_, a_)  # gamma = 0 with beta = 0
+    x = ca.vertcat(c[1], alpha, 0, phi, theta, 0, 0, 0, 0, 0, 0, c[0], *[z[6 + k] for k in range(model.nx - 12)])
+    u = z[2:6]
+    xdot = model.dynamics(x, u)
+    idx = [0, 1, 2, 6, 7, 8] + list(range(12, model.nx))
+    r = ca.vertcat(*[xdot[i] for i in idx])
+    return ca.Function("r", [z, c], [r, ca.jacobian(r, z)])
+
+
+TRIM_POINTS = {
+    "c172x": [(h, v) for h in (1500.0, 5000.0, 8500.0) for v in (120.0, 160.0, 195.0)] + [(3000.0, 140.0)],
+    "f16": [(h, v) for h in (5000.0, 20000.0, 35000.0) for v in (550.0, 750.0, 950.0)] + [(10000.0, 450.0)],
+}
+
+
+def test_trims_agree_with_jsbsim_do_trim(setup):
+    name, model, diag, mass, oracle = setup
+    fn = _jsbsim_style_residual(model)
+    rows = []
+    for h, v in TRIM_POINTS[name]:
+        t = oracle.trim(h, v)
+        assert t is not None, f"JSBSim's do_trim failed at {h} ft, {v} ft/s"
+        zj = np.array([t["alpha"], t["phi"], t["throttle"], t["elevator"], t["aileron"], t["rudder"]] + ([t["rpm"]] if model.nx > 12 else []))
+        c = np.array([h, v])
+        r, J = (np.asarray(a) for a in fn(zj, c))
+        r = r.ravel()
+        # the model's accelerations at JSBSim's trim are within JSBSim's own trim tolerance
+        assert np.abs(r[:3]).max() < 5e-3 and np.abs(r[3:6]).max() < 1e-4, f"residual {r} at JSBSim's trim ({h}, {v})"
+        predicted = np.abs(np.linalg.solve(J, r))
+        z = zj.copy()
+        for _ in range(30):
+            rr, JJ = (np.asarray(a) for a in fn(z, c))
+            if np.abs(rr).max() < 1e-10:
+                break
+            z = z - np.linalg.solve(JJ, rr.ravel())
+        assert np.abs(np.asarray(fn(z, c)[0])).max() < 1e-8
+        diff = np.abs(z - zj)
+        bound = 2.0 * predicted + 1e-9 * (1 + np.abs(zj))
+        assert np.all(diff <= bound), f"{name} ({h}, {v}): ours {z} JSBSim {zj}, |diff| {diff} > {bound}"
+        rows.append((h, v, diff[0], diff[2], diff[3]))
+    print(f"\n{name}: max |d alpha| {max(r[2] for r in rows):.1e} rad, |d throttle| {max(r[3] for r in rows):.1e}, |d elevator| {max(r[4] for r in rows):.1e} deg over {len(rows)} trims")
+
+
+def test_schedgen_trim_matches_model_trim_conditions(setup):
+    """schedgen's own trim (wings level, beta free) converges to 1e-8 at JSBSim-trimmable points."""
+    from schedgen.config import Condition, TrimOptions
+    from schedgen.trim import trim_grid
+
+    name, model, *_ = setup
+    hs = np.array(sorted({h for h, _ in TRIM_POINTS[name]}))
+    vs = np.array(sorted({v for _, v in TRIM_POINTS[name]}))[:3]
+    res = trim_grid(model, hs, vs, Condition(0.0, 0.0, 0.0), TrimOptions())
+    assert res.feasible.all(), res.reason
+    assert np.nanmax(res.residual) < 1e-8
+
+
+def test_rotating_earth_difference_is_quantified(tmp_path):
+    """JSBSim's default planet (WGS84, J2 gravity, rotating) differs from the model's flat Earth by
+    Coriolis (2 Omega V ~ 0.03 ft/s^2 at 200 ft/s), centripetal (<= 0.11 ft/s^2) and gravity
+    (<= 0.09 ft/s^2 at the equator) terms: below 0.25 ft/s^2 in the body accelerations."""
+    model, diag, mass = build_with_diagnostics("c172x")
+    earth = Oracle("c172x", tmp_path, dict(model.parameters), earth=True)
+    rng = np.random.default_rng(4)
+    worst = 0.0
+    for _ in range(20):
+        x, u = _random_state(rng, BOXES["c172x"], model.nx)
+        j = earth.evaluate(x, u)
+        x[12] = j["rpm"]
+        d = np.asarray(diag(x, u, j["adot"], j["bdot"])[0]).ravel()
+        worst = max(worst, float(np.abs(d - j["uvw_dot"]).max()))
+    assert 1e-4 < worst < 0.25
+    print(f"\nflat vs WGS84 rotating Earth: largest body-acceleration difference {worst:.3f} ft/s^2")
+
+
+def test_paths_and_names(tmp_path):
+    from schedgen import models
+
+    m = models.load("jsbsim:f16")
+    assert m.name == "jsbsim:f16" and m.states[:3] == ["vt", "alpha", "beta"]
+    src = Path(__import__("jsbsim").get_default_root_dir()) / "aircraft" / "f16" / "f16.xml"
+    m2 = models.load(f"jsbsim:{src}")
+    x = np.zeros(m.nx)
+    x[0], x[1], x[11] = 600.0, 0.05, 10000.0
+    u = np.array([0.6, -1.0, 0.0, 0.0])
+    np.testing.assert_array_equal(m.evaluate(x, u), m2.evaluate(x, u))
