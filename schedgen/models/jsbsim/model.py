@@ -237,7 +237,7 @@ _DEFAULT_ZERO = re.compile(r"^(fcs|gear)/")
 
 
 def _equations(
-    ac: Aircraft, params: dict[str, float]
+    ac: Aircraft, params: dict[str, float], extra: tuple[str, ...] = ()
 ) -> tuple[ca.SX, ca.SX, list[str], ca.SX, ca.SX, ca.Function, dict[str, float], dict[str, tuple[float, float]], MassProperties]:
     """SX expressions ``xdot(x, u)`` and ``y(x, u)`` with the state names and used parameters.
 
@@ -258,7 +258,7 @@ def _equations(
     # mass properties with the (possibly overridden) tank contents
     tanks = []
     for i, (t, contents) in enumerate(ac.tanks):
-        key = f"propulsion/tank[{i}]/contents-lbs"
+        key = normalize(f"propulsion/tank[{i}]/contents-lbs")  # tank 0 is propulsion/tank/contents-lbs
         c = float(params.get(key, contents))
         used[key] = c
         tanks.append((t, c))
@@ -411,10 +411,11 @@ def _equations(
     else:
         xdot, force_s, thrust_s = xdot_explicit, force, thrust_total
 
+    values = ca.vertcat(*[props.get(name, ac.aero) for name in extra]) if extra else ca.SX.zeros(0)
     diagnostics = ca.Function(
         "jsbsim_diagnostics", [x, u, adot, bdot],
-        [uvw_dot, pqr_dot, f_aero, m_aero, f_prop, m_prop, xdot_explicit],
-        ["x", "u", "adot", "bdot"], ["uvw_dot", "pqr_dot", "f_aero", "m_aero", "f_prop", "m_prop", "xdot"],
+        [uvw_dot, pqr_dot, f_aero, m_aero, f_prop, m_prop, xdot_explicit, values],
+        ["x", "u", "adot", "bdot"], ["uvw_dot", "pqr_dot", "f_aero", "m_aero", "f_prop", "m_prop", "xdot", "properties"],
     )  # fmt: skip
     gamma = ca.asin(ca.fmin(1, ca.fmax(-1, h_dot / vt)))
     y = ca.vertcat(
@@ -429,7 +430,9 @@ def build(aircraft: str, base_dir: Path | str | None = None, **parameters: float
     return build_with_diagnostics(aircraft, base_dir, **parameters)[0]
 
 
-def build_with_diagnostics(aircraft: str, base_dir: Path | str | None = None, **parameters: float) -> tuple[Model, ca.Function, MassProperties]:
+def build_with_diagnostics(
+    aircraft: str, base_dir: Path | str | None = None, properties: tuple[str, ...] = (), **parameters: float
+) -> tuple[Model, ca.Function, MassProperties]:
     """Build the schedgen model of a JSBSim aircraft, with its diagnostics function.
 
     Parameters
@@ -438,6 +441,9 @@ def build_with_diagnostics(aircraft: str, base_dir: Path | str | None = None, **
         Name of an aircraft of the installed jsbsim package (``"c172x"``) or path to its XML.
     base_dir : Path, optional
         Directory a relative path is taken from.
+    properties : tuple of str, optional
+        JSBSim property names (e.g. ``aero/coefficient/CLalpha``) whose values the diagnostics
+        function also returns, as its output ``properties``.
     **parameters : float
         ``mixture`` (piston engines), tank contents ``propulsion/tank[i]/contents-lbs`` and fixed
         values of FCS-driven properties (e.g. ``fcs/flap-pos-deg``), see the module docstring.
@@ -448,7 +454,8 @@ def build_with_diagnostics(aircraft: str, base_dir: Path | str | None = None, **
     diagnostics : casadi.Function
         ``(x, u, adot, bdot) -> (uvw_dot, pqr_dot, f_aero, m_aero, f_prop, m_prop, xdot)``: body
         accelerations (ft/s^2, rad/s^2), aerodynamic and propulsive body forces (lbf) and moments
-        about the c.g. (lbf ft) and the state derivative, with the alpha and beta rates given.
+        about the c.g. (lbf ft) and the state derivative, with the alpha and beta rates given,
+        and the values of ``properties``.
     mass : MassProperties
 
     Raises
@@ -460,7 +467,7 @@ def build_with_diagnostics(aircraft: str, base_dir: Path | str | None = None, **
     path = find_aircraft(aircraft, Path(base_dir) if base_dir is not None else None)
     ac = load_aircraft(path)
     params = {normalize(k) if "/" in k else k: float(v) for k, v in parameters.items()}
-    x, u, states, xdot, y, diagnostics, used, ranges, mp = _equations(ac, params)
+    x, u, states, xdot, y, diagnostics, used, ranges, mp = _equations(ac, params, tuple(properties))
     unused = [k for k in params if k not in used]
     if unused:
         raise ModelError(f"model.parameters: {unused} are not used by JSBSim aircraft '{aircraft}'; it uses {sorted(used)}")
