@@ -20,7 +20,7 @@ import numpy as np
 
 jsbsim = __import__("pytest").importorskip("jsbsim")
 
-from schedgen.models.jsbsim.model import INPUT_PROPERTIES, find_aircraft  # noqa: E402
+from schedgen.models.jsbsim.model import INPUT_PROPERTIES, find_aircraft
 
 G0 = 9.80665 / 0.3048
 R_FLAT = 1.0e12

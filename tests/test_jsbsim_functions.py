@@ -45,7 +45,7 @@ FUNCTIONS = {
     "max": f"<max>{A}{B}<v>0.1</v></max>",
     "avg": f"<avg>{A}{B}{M}</avg>",
     "todegrees": f"<todegrees>{A}</todegrees>",
-    "toradians": f"<toradians><p>aero/alpha-deg</p></toradians>",
+    "toradians": "<toradians><p>aero/alpha-deg</p></toradians>",
     "ifthen": f"<ifthen><lt>{A}{B}</lt>{M}<v>-2</v></ifthen>",
     "logic": f"<sum><and><gt>{A}<v>0</v></gt><ge>{M}<v>0.5</v></ge></and><or><le>{B}<v>0</v></le><eq>{B}<v>0.1</v></eq></or><not><nq>{A}{A}</nq></not></sum>",
     "sign": f"<sign>{B}</sign>",

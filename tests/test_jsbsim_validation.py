@@ -24,16 +24,16 @@ import pytest
 
 pytest.importorskip("jsbsim")
 
-from jsbsim_oracle import Oracle  # noqa: E402
+from jsbsim_oracle import Oracle
 
-from schedgen.models.jsbsim.model import G0, build_with_diagnostics  # noqa: E402
+from schedgen.models.jsbsim.model import G0, build_with_diagnostics
 
 N_STATES = 200
 
 # sample boxes inside the data range of each aircraft (speeds ft/s, altitude ft)
 BOXES = {
-    "c172x": dict(vt=(90.0, 230.0), alpha=(-0.08, 0.26), beta=(-0.3, 0.3), h=(500.0, 12000.0), throttle=(0.35, 1.0), rate=0.4),
-    "f16": dict(vt=(300.0, 1200.0), alpha=(-0.15, 0.7), beta=(-0.45, 0.45), h=(1000.0, 40000.0), throttle=(0.0, 2.0), rate=0.6),
+    "c172x": {"vt": (90.0, 230.0), "alpha": (-0.08, 0.26), "beta": (-0.3, 0.3), "h": (500.0, 12000.0), "throttle": (0.35, 1.0), "rate": 0.4},
+    "f16": {"vt": (300.0, 1200.0), "alpha": (-0.15, 0.7), "beta": (-0.45, 0.45), "h": (1000.0, 40000.0), "throttle": (0.0, 2.0), "rate": 0.6},
 }
 
 
@@ -107,7 +107,7 @@ def test_accelerations_forces_and_moments_match_jsbsim(setup):
 
 
 def test_mass_properties_match_jsbsim(setup):
-    name, model, diag, mass, oracle = setup
+    name, model, _diag, mass, oracle = setup
     x, u = _random_state(np.random.default_rng(2), BOXES[name], model.nx)
     if model.nx > 12:
         x[12] = 2000.0
@@ -121,7 +121,7 @@ def test_mass_properties_match_jsbsim(setup):
 def test_implicit_alpha_and_beta_rates_are_the_fixed_point(setup):
     """The model's alpha_dot and beta_dot are the exact solution of the aero's dependence on them:
     feeding them back into the explicit-rate equations reproduces them (a theorem of the solve)."""
-    name, model, diag, mass, oracle = setup
+    name, model, diag, _mass, _oracle = setup
     rng = np.random.default_rng(3)
     for _ in range(20):
         x, u = _random_state(rng, BOXES[name], model.nx)
@@ -156,7 +156,7 @@ TRIM_POINTS = {
 
 
 def test_trims_agree_with_jsbsim_do_trim(setup):
-    name, model, diag, mass, oracle = setup
+    name, model, _diag, _mass, oracle = setup
     fn = _jsbsim_style_residual(model)
     rows = []
     for h, v in TRIM_POINTS[name]:
@@ -200,7 +200,7 @@ def test_rotating_earth_difference_is_quantified(tmp_path):
     """JSBSim's default planet (WGS84, J2 gravity, rotating) differs from the model's flat Earth by
     Coriolis (2 Omega V ~ 0.03 ft/s^2 at 200 ft/s), centripetal (<= 0.11 ft/s^2) and gravity
     (<= 0.09 ft/s^2 at the equator) terms: below 0.25 ft/s^2 in the body accelerations."""
-    model, diag, mass = build_with_diagnostics("c172x")
+    model, diag, _mass = build_with_diagnostics("c172x")
     earth = Oracle("c172x", tmp_path, dict(model.parameters), earth=True)
     rng = np.random.default_rng(4)
     worst = 0.0

@@ -20,7 +20,7 @@ from typing import Any
 from schedgen.errors import ModelError
 from schedgen.models.base import CONDITION, Model, TrimFormulation
 
-__all__ = ["BUILTIN", "CONDITION", "Model", "TrimFormulation", "load", "resolve_factory", "available"]
+__all__ = ["BUILTIN", "CONDITION", "Model", "TrimFormulation", "available", "load", "resolve_factory"]
 
 #: Built-in model names -> factory references.
 BUILTIN: dict[str, str] = {

@@ -6,6 +6,12 @@
 limits of the import.
 """
 
-from schedgen.models.jsbsim.model import G0, INPUT_PROPERTIES, INPUTS, build, find_aircraft
+from schedgen.models.jsbsim.model import (
+    G0,
+    INPUT_PROPERTIES,
+    INPUTS,
+    build,
+    find_aircraft,
+)
 
-__all__ = ["build", "find_aircraft", "G0", "INPUTS", "INPUT_PROPERTIES"]
+__all__ = ["G0", "INPUTS", "INPUT_PROPERTIES", "build", "find_aircraft"]

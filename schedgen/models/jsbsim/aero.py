@@ -18,7 +18,7 @@ import numpy as np
 from schedgen.models.jsbsim.functions import Properties
 from schedgen.models.jsbsim.xmlfile import Element
 
-__all__ = ["AeroDef", "load_aero", "aero_forces", "wind_to_body"]
+__all__ = ["AeroDef", "aero_forces", "load_aero", "wind_to_body"]
 
 _FORCE_AXES = {"DRAG": ("wind", 0), "SIDE": (None, 1), "LIFT": ("wind", 2), "X": ("body", 0), "Y": ("body", 1), "Z": ("body", 2),
                "AXIAL": ("axial", 0), "NORMAL": ("axial", 2)}  # fmt: skip
@@ -52,7 +52,7 @@ class AeroDef:
                 moment_frame = f
                 target = self.moment[_MOMENT_AXES[name]]
             elif name in _FORCE_AXES:
-                system, idx = _FORCE_AXES[name]
+                system, _ = _FORCE_AXES[name]
                 if system == "body":
                     f = {"": "BODY"}.get(frame, frame)
                     if f not in ("BODY", "STABILITY", "WIND"):

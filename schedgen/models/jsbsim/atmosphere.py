@@ -17,7 +17,7 @@ import math
 import casadi as ca
 import numpy as np
 
-__all__ = ["G0", "R_DRY", "GAMMA", "P_SL", "T_SL", "RHO_SL", "air_data", "density_altitude", "total_pressure"]
+__all__ = ["G0", "GAMMA", "P_SL", "RHO_SL", "R_DRY", "T_SL", "air_data", "density_altitude", "total_pressure"]
 
 _FT = 0.3048
 _KG_TO_SLUG = 0.06852168

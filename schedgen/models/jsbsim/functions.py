@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -28,7 +29,7 @@ import numpy as np
 from schedgen.models.jsbsim.xmlfile import Element
 from schedgen.models.tables import ramp_coefficients
 
-__all__ = ["Properties", "expression", "function_value", "table", "normalize", "clamped_table_1d"]
+__all__ = ["Properties", "clamped_table_1d", "expression", "function_value", "normalize", "table"]
 
 _INDEX0 = re.compile(r"\[0\]")
 
@@ -54,8 +55,8 @@ class Properties:
         a function; it raises :class:`ModelError` for names the model cannot supply.
     """
 
-    def __init__(self, known: dict[str, ca.SX], fallback: Callable[[str, Element], ca.SX]) -> None:
-        self.known = {normalize(k): v for k, v in known.items()}
+    def __init__(self, known: Mapping[str, Any], fallback: Callable[[str, Element], ca.SX]) -> None:
+        self.known: dict[str, ca.SX] = {normalize(k): v if isinstance(v, ca.SX) else ca.SX(v) for k, v in known.items()}
         self.functions: dict[str, tuple[Element, str | None]] = {}
         self.fallback = fallback
         self._cache: dict[str, ca.SX] = {}
@@ -273,7 +274,7 @@ def clamped_table_1d(bp: Sequence[float], values: Sequence[ca.SX | float], x: ca
     a = _check_bp(bp, el, "table row")
     if a.size == 1:
         return ca.SX(values[0]) if not isinstance(values[0], ca.SX) else values[0]
-    coeff = ramp_coefficients(a)
+    coeff = ramp_coefficients(a.tolist())
     basis = _ramp(x, a)
     out: ca.SX = ca.SX(0.0)
     for k in range(a.size):
@@ -316,7 +317,7 @@ def _table2d(data: Element, row: ca.SX, col: ca.SX | None, n_vars: int) -> ca.SX
         return clamped_table_1d(cbp.tolist(), v[0].tolist(), col, data)
     # bilinear in each cell with both keys held at the table ends: the tensor product of the
     # clamped ramp bases (C = R_r V R_c^T), exact for piecewise-bilinear data
-    C = ramp_coefficients(rbp) @ v @ ramp_coefficients(cbp).T
+    C = ramp_coefficients(rbp.tolist()) @ v @ ramp_coefficients(cbp.tolist()).T
     C[np.abs(C) <= 1e-14 * max(1.0, float(np.abs(v).max()))] = 0.0
     br, bc = _ramp(row, rbp), _ramp(col, cbp)
     out: ca.SX = ca.SX(0.0)

@@ -17,7 +17,7 @@ import numpy as np
 
 from schedgen.models.jsbsim.xmlfile import Element
 
-__all__ = ["MassProperties", "mass_properties", "structural_to_body", "SLUG_PER_LB"]
+__all__ = ["SLUG_PER_LB", "MassProperties", "mass_properties", "structural_to_body"]
 
 #: JSBSim's ``lbtoslug`` (1 / 32.174049).
 SLUG_PER_LB = 1.0 / 32.174049

@@ -55,6 +55,7 @@ import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -64,12 +65,21 @@ from schedgen.models.base import CONDITION, Model, TrimFormulation
 from schedgen.models.jsbsim import atmosphere as atm
 from schedgen.models.jsbsim.aero import AeroDef, aero_forces, load_aero
 from schedgen.models.jsbsim.functions import Properties, normalize
-from schedgen.models.jsbsim.mass import MassProperties, mass_properties, structural_to_body
-from schedgen.models.jsbsim.propulsion import EngineDef, Flight, engine_forces, load_engines
+from schedgen.models.jsbsim.mass import (
+    MassProperties,
+    mass_properties,
+    structural_to_body,
+)
+from schedgen.models.jsbsim.propulsion import (
+    EngineDef,
+    Flight,
+    engine_forces,
+    load_engines,
+)
 from schedgen.models.jsbsim.xmlfile import Element, parse_file
 from schedgen.models.sixdof import attitude_from_condition
 
-__all__ = ["build", "build_with_diagnostics", "find_aircraft", "Aircraft", "load_aircraft", "G0", "INPUTS", "INPUT_PROPERTIES"]
+__all__ = ["G0", "INPUTS", "INPUT_PROPERTIES", "Aircraft", "build", "build_with_diagnostics", "find_aircraft", "load_aircraft"]
 
 #: Gravity of the imported model (ft/s^2): JSBSim's standard gravity.
 G0 = 9.80665 / 0.3048
@@ -276,8 +286,7 @@ def _equations(
     h_dot = U * ca.sin(theta) - V * ca.sin(phi) * ca.cos(theta) - W * ca.cos(phi) * ca.cos(theta)
     rp_body = structural_to_body(ac.rp, mp.cg)
     vmac_z = -ca.sin(theta) * rp_body[0] + ca.sin(phi) * ca.cos(theta) * rp_body[1] + ca.cos(phi) * ca.cos(theta) * rp_body[2]
-    stall = 0.0
-    known: dict[str, ca.SX] = {
+    known: dict[str, Any] = {
         "aero/alpha-rad": alpha, "aero/alpha-deg": alpha / _D2R, "aero/beta-rad": beta, "aero/beta-deg": beta / _D2R,
         "aero/mag-beta-rad": ca.fabs(beta), "aero/mag-beta-deg": ca.fabs(beta) / _D2R,
         "aero/qbar-psf": qbar, "aero/qbarUW-psf": 0.5 * rho * (U * U + W * W), "aero/qbarUV-psf": 0.5 * rho * (U * U + V * V),
@@ -321,9 +330,8 @@ def _equations(
         known[name] = ca.SX(float(params.get(name, value)))
         used[name] = float(params.get(name, value))
     aero_def = AeroDef(ac.aero)
-    if aero_def.hysteresis is not None:
-        stall = ca.if_else(alpha > aero_def.hysteresis[1], 1.0, 0.0)
-    known["aero/stall-hyst-norm"] = ca.SX(stall) if not isinstance(stall, ca.SX) else stall
+    stall = ca.SX(0.0) if aero_def.hysteresis is None else ca.if_else(alpha > aero_def.hysteresis[1], 1.0, 0.0)
+    known["aero/stall-hyst-norm"] = stall
 
     def fallback(name: str, where: Element) -> ca.SX:
         if name in params:
@@ -350,7 +358,7 @@ def _equations(
     flight = Flight(uvw=uvw, pqr=pqr, rho=rho, p=P, T=T, a=a, p_total=p_total, cg=mp.cg, throttle=throttle, mixture=mixture)
     f_prop, m_prop = ca.SX.zeros(3), ca.SX.zeros(3)
     thrust_total = ca.SX(0.0)
-    rpm_dots = []
+    rpm_dots: list[ca.SX] = []
     rpm_iter = iter(range(12, 12 + len(rpm_names)))
     for e in ac.engines:
         for f in e.engine.find_all("function"):
@@ -364,6 +372,7 @@ def _equations(
         props.known[f"propulsion/engine[{e.index}]/thrust-lbs" if e.index else "propulsion/engine/thrust-lbs"] = thrust
         if rpm is not None:
             props.known[f"propulsion/engine[{e.index}]/propeller-rpm" if e.index else "propulsion/engine/propeller-rpm"] = rpm
+            assert rpm_dot is not None
             rpm_dots.append(rpm_dot)
 
     load_aero(ac.aero, props)
@@ -427,7 +436,7 @@ def _equations(
 
 def build(aircraft: str, base_dir: Path | str | None = None, **parameters: float) -> Model:
     """Build the schedgen model of a JSBSim aircraft (see :func:`build_with_diagnostics`)."""
-    return build_with_diagnostics(aircraft, base_dir, **parameters)[0]
+    return build_with_diagnostics(aircraft, base_dir, (), **parameters)[0]
 
 
 def build_with_diagnostics(

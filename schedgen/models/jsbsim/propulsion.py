@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -34,7 +35,7 @@ from schedgen.models.jsbsim.functions import Properties
 from schedgen.models.jsbsim.mass import structural_to_body
 from schedgen.models.jsbsim.xmlfile import Element, parse_file
 
-__all__ = ["EngineDef", "load_engines", "Flight", "engine_forces", "ENGINE_KINDS"]
+__all__ = ["ENGINE_KINDS", "EngineDef", "Flight", "engine_forces", "load_engines"]
 
 #: Engine element names the import understands.
 ENGINE_KINDS = ("turbine_engine", "piston_engine")
@@ -132,13 +133,13 @@ def _check_piston(d: EngineDef) -> None:
             raise tab.error(f"unknown piston engine table '{tab.attrib.get('name')}'")
     if t.child_value("minpitch", None, 0.0) != t.child_value("maxpitch", None, 0.0) or t.find("maxrpm") is not None:
         raise t.error("variable-pitch and constant-speed propellers are not supported (fixed pitch only)")
-    names = {tab.attrib.get("name") for tab in t.find_all("table")}
+    names = {tab.attrib.get("name", "") for tab in t.find_all("table")}
     for needed in ("C_THRUST", "C_POWER"):
         if needed not in names:
             raise t.error(f"propeller without a '{needed}' table")
     unknown = names - {"C_THRUST", "C_POWER", "CT_MACH", "CP_MACH"}
     if unknown:
-        raise t.error(f"unknown propeller table '{sorted(unknown)[0]}'")
+        raise t.error(f"unknown propeller table '{min(unknown)}'")
 
 
 @dataclass
@@ -189,7 +190,7 @@ def _location(placement: Element) -> np.ndarray:
     return np.array(loc.triplet("IN"))
 
 
-def _cross(a: ca.SX, b: ca.SX) -> ca.SX:
+def _cross(a: Any, b: Any) -> ca.SX:
     return ca.vertcat(a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
@@ -317,12 +318,14 @@ def _piston_propeller(d: EngineDef, fl: Flight, rpm: ca.SX, T_b: np.ndarray, loc
     vtip = rps * diameter * math.pi
     tip_mach = ca.sqrt(vtip * vtip + vel * vel) / fl.a
     J = ca.if_else(rps > 0.01, vel / (diameter * rps), vel / diameter)
-    ct = _internal_table(t, "C_THRUST", J) * ct_factor
+    ct_table, cp_table = _internal_table(t, "C_THRUST", J), _internal_table(t, "C_POWER", J)
+    assert ct_table is not None and cp_table is not None  # checked by load_engines
+    ct = ct_table * ct_factor
     ct_mach = _internal_table(t, "CT_MACH", tip_mach)
     if ct_mach is not None:
         ct = ct * ct_mach
     thrust = ct * rps * rps * diameter**4 * fl.rho
-    cp = _internal_table(t, "C_POWER", J) * cp_factor
+    cp = cp_table * cp_factor
     cp_mach = _internal_table(t, "CP_MACH", tip_mach)
     if cp_mach is not None:
         cp = cp * cp_mach

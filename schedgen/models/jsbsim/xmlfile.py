@@ -17,7 +17,7 @@ from pathlib import Path
 
 from schedgen.errors import ModelError
 
-__all__ = ["Element", "parse_file", "to_unit", "FT_PER_M", "LB_PER_KG"]
+__all__ = ["FT_PER_M", "LB_PER_KG", "Element", "parse_file", "to_unit"]
 
 FT_PER_M = 3.2808399
 LB_PER_KG = 1.0 / 0.45359237
