@@ -33,6 +33,9 @@ P_SL = 2116.228
 T_SL = 518.67
 RHO_SL = P_SL / (R_DRY * T_SL)
 _EARTH_RADIUS = 6356766.0 / _FT
+#: Sutherland's law of JSBSim (``FGAtmosphere``): mu = beta T^1.5 / (S + T), slug/(ft s), T in R.
+VISCOSITY_BETA = 2.269690e-08
+SUTHERLAND = 198.72
 
 #: Geopotential altitude (ft) and temperature (R) breakpoints of FGStandardAtmosphere.
 _H = np.array([0.0, 36089.2388, 65616.7979, 104986.8766, 154199.4751, 167322.8346, 232939.6325, 278385.8268, 298556.4304])

@@ -54,6 +54,24 @@ def _inertia_matrix(el: Element) -> np.ndarray:
     return np.array([[i["ixx"], -i["ixy"], i["ixz"]], [-i["ixy"], i["iyy"], -i["iyz"]], [i["ixz"], -i["iyz"], i["izz"]]])
 
 
+def _shape_inertia(form: Element, weight: float) -> np.ndarray:
+    """Own inertia of a shaped point mass (``PointMass::CalculateShapeInertia``); an unknown shape
+    has none, as in JSBSim."""
+    r = form.child_value("radius", "FT", 0.0)
+    length = form.child_value("length", "FT", 0.0)
+    m = weight * SLUG_PER_LB
+    shape = form.attrib.get("shape", "")
+    if shape == "tube":
+        return np.diag([m * r * r, m / 12 * (6 * r * r + length * length), m / 12 * (6 * r * r + length * length)])
+    if shape == "cylinder":
+        return np.diag([m / 2 * r * r, m / 12 * (3 * r * r + length * length), m / 12 * (3 * r * r + length * length)])
+    if shape == "sphere":
+        return np.eye(3) * (m / 3 * r * r * 2)
+    if shape == "ball":
+        return np.eye(3) * (m / 5 * r * r * 2)
+    return np.zeros((3, 3))
+
+
 def _location(el: Element, name: str | None = None) -> np.ndarray:
     for loc in el.find_all("location"):
         if name is None or loc.attrib.get("name") == name:
@@ -67,17 +85,17 @@ def mass_properties(mass_balance: Element, tanks: list[tuple[Element, float]]) -
     Raises
     ------
     ModelError
-        For point masses with a ``<form>`` (shaped masses) or solid-propellant tanks, which are
-        not supported, and for missing locations.
+        For solid-propellant tanks, which are not supported, and for missing locations.
     """
     empty = mass_balance.child_value("emptywt", "LBS", 0.0)
-    base_cg = _location(mass_balance, "CG")
+    has_cg = any(loc.attrib.get("name") == "CG" for loc in mass_balance.find_all("location"))
+    base_cg = _location(mass_balance, "CG") if has_cg else np.zeros(3)  # JSBSim's default
     masses: list[tuple[float, np.ndarray, np.ndarray]] = []  # weight, location, own inertia
     for pm in mass_balance.find_all("pointmass"):
-        if pm.find("form") is not None:
-            raise pm.find("form").error("shaped point masses (<form>) are not supported")  # type: ignore[union-attr]
         w = pm.child_value("weight", "LBS")
-        masses.append((w, _location(pm), _inertia_matrix(pm)))
+        form = pm.find("form")
+        own = _inertia_matrix(pm) if form is None else _shape_inertia(form, w)
+        masses.append((w, _location(pm), own))
     for tank, contents in tanks:
         if tank.find("grain_config") is not None:
             raise tank.error("solid-propellant tanks (<grain_config>) are not supported")

@@ -63,7 +63,7 @@ import numpy as np
 from schedgen.errors import ModelError
 from schedgen.models.base import CONDITION, Model, TrimFormulation
 from schedgen.models.jsbsim import atmosphere as atm
-from schedgen.models.jsbsim.aero import AeroDef, aero_forces, load_aero
+from schedgen.models.jsbsim.aero import AeroDef, aero_forces, load_aero, wind_to_body
 from schedgen.models.jsbsim.functions import Properties, normalize
 from schedgen.models.jsbsim.mass import (
     MassProperties,
@@ -261,6 +261,7 @@ def _equations(
     x = ca.SX.sym("x", len(states))
     u = ca.SX.sym("u", len(INPUTS))
     adot, bdot = ca.SX.sym("adot"), ca.SX.sym("bdot")
+    clsq = ca.SX.sym("clsq")  # aero/cl-squared: JSBSim's previous-step lift coefficient, squared
     vt, alpha, beta, phi, theta, psi, p, q, r, _n, _e, h = (x[i] for i in range(12))
     throttle, de, da, dr = (u[i] for i in range(4))
     used: dict[str, float] = {}
@@ -290,7 +291,8 @@ def _equations(
         "aero/alpha-rad": alpha, "aero/alpha-deg": alpha / _D2R, "aero/beta-rad": beta, "aero/beta-deg": beta / _D2R,
         "aero/mag-beta-rad": ca.fabs(beta), "aero/mag-beta-deg": ca.fabs(beta) / _D2R,
         "aero/qbar-psf": qbar, "aero/qbarUW-psf": 0.5 * rho * (U * U + W * W), "aero/qbarUV-psf": 0.5 * rho * (U * U + V * V),
-        "aero/qbar-area": m["Sw"] * qbar, "aero/bi2vel": m["bw"] / (2 * vt), "aero/ci2vel": m["cbar"] / (2 * vt),
+        "aero/qbar-area": m["Sw"] * qbar, "aero/cl-squared": clsq,
+        "aero/Re": vt * m["cbar"] / (atm.VISCOSITY_BETA * T**1.5 / (atm.SUTHERLAND + T) / rho), "aero/bi2vel": m["bw"] / (2 * vt), "aero/ci2vel": m["cbar"] / (2 * vt),
         "aero/alpha-wing-rad": alpha + m["iw"],
         "aero/alphadot-rad_sec": adot, "aero/alphadot-deg_sec": adot / _D2R,
         "aero/betadot-rad_sec": bdot, "aero/betadot-deg_sec": bdot / _D2R,
@@ -341,7 +343,7 @@ def _equations(
             used[name] = 0.0
             return ca.SX(0.0)
         hint = ""
-        if name.startswith(("accelerations/", "aero/cl-squared", "forces/", "moments/")):
+        if name.startswith(("accelerations/", "forces/", "moments/")):
             hint = " (it depends on the accelerations or forces of the previous time step)"
         raise where.error(f"property '{name}' is not supported by the schedgen JSBSim import{hint}; "
                           f"give it a constant value with [model] parameters = {{ \"{name}\" = ... }}")  # fmt: skip
@@ -366,17 +368,34 @@ def _equations(
             key = f"propulsion/engine[{e.index}]/{fname}" if "/" not in fname else fname.replace("#", str(e.index))
             props.functions[normalize(key)] = (f, str(e.index))
         rpm = x[next(rpm_iter)] if e.has_rpm_state else None
-        fb, mb, rpm_dot, thrust = engine_forces(e, flight, props, rpm)
+        rev_key = normalize(f"propulsion/engine[{e.index}]/reverser-angle-rad")
+        reverser = float(params.get(rev_key, 0.0))
+        if e.kind == "turbine_engine":
+            used[rev_key] = reverser
+        fb, mb, rpm_dot, thrust = engine_forces(e, flight, props, rpm, reverser)
         f_prop, m_prop = f_prop + fb, m_prop + mb
         thrust_total = thrust_total + thrust
-        props.known[f"propulsion/engine[{e.index}]/thrust-lbs" if e.index else "propulsion/engine/thrust-lbs"] = thrust
+        props.known[normalize(f"propulsion/engine[{e.index}]/thrust-lbs")] = thrust
+        if e.kind == "turbine_engine":
+            props.known[rev_key] = ca.SX(reverser)
+        for key, value in e.outputs.items():
+            props.known[normalize(f"propulsion/engine[{e.index}]/{key}")] = value
         if rpm is not None:
-            props.known[f"propulsion/engine[{e.index}]/propeller-rpm" if e.index else "propulsion/engine/propeller-rpm"] = rpm
+            props.known[normalize(f"propulsion/engine[{e.index}]/propeller-rpm")] = rpm
             assert rpm_dot is not None
             rpm_dots.append(rpm_dot)
 
     load_aero(ac.aero, props)
     f_aero, m_aero = aero_forces(aero_def, props, alpha, beta, rp_body, m["cbar"])
+    if ca.depends_on(ca.vertcat(f_aero, m_aero), clsq):
+        # continuous-time limit of JSBSim's previous-step CL^2: exact when the lift does not use it
+        lift = -ca.mtimes(wind_to_body(alpha, beta).T, f_aero)[2]
+        if ca.depends_on(lift, clsq):
+            raise ac.aero.error("the lift depends on aero/cl-squared (JSBSim's previous-step lift); this loop is not supported")
+        cl2 = (lift / (qbar * m["Sw"])) ** 2
+        f_aero, m_aero = ca.substitute(f_aero, clsq, cl2), ca.substitute(m_aero, clsq, cl2)
+        props.known["aero/cl-squared"] = cl2
+        props._cache = {k: ca.substitute(v, clsq, cl2) for k, v in props._cache.items()}
 
     # rigid body (FGAccelerations on a flat, non-rotating Earth)
     force = f_aero + f_prop
@@ -415,10 +434,10 @@ def _equations(
         a11, a12, a21, a22 = 1 - Jr[0, 0], -Jr[0, 1], -Jr[1, 0], 1 - Jr[1, 1]
         det = a11 * a22 - a12 * a21
         sol = ca.vertcat((a22 * F0[0] - a12 * F0[1]) / det, (a11 * F0[1] - a21 * F0[0]) / det)
-        xdot = ca.substitute(xdot_explicit, rates, sol)
-        force_s, thrust_s = ca.substitute(force, rates, sol), thrust_total
     else:
-        xdot, force_s, thrust_s = xdot_explicit, force, thrust_total
+        sol = F  # the rates enter only the moments (or nothing): they are explicit
+    xdot = ca.substitute(xdot_explicit, rates, sol)
+    force_s, thrust_s = ca.substitute(force, rates, sol), ca.substitute(thrust_total, rates, sol)
 
     values = ca.vertcat(*[props.get(name, ac.aero) for name in extra]) if extra else ca.SX.zeros(0)
     diagnostics = ca.Function(

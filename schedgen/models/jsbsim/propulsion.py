@@ -2,14 +2,16 @@
 
 Supported engines, each with the thruster JSBSim pairs it with:
 
-* ``<turbine_engine>`` with a ``<direct>`` thruster. The spools are taken **at equilibrium**:
+* ``<turbine_engine>`` with a ``<direct>`` thruster (reverser angle: parameter
+  ``propulsion/engine[i]/reverser-angle-rad``, default 0). The spools are taken **at equilibrium**:
   ``N2 = idle + throttle (max - idle)``, so ``thrust = (T_idle + (T_mil - T_idle) throttle^2)
   (1 - bleed)`` with the ``IdleThrust``/``MilThrust`` tables of Mach and density altitude — the
   formula JSBSim itself evaluates while trimming (``FGTurbine::Trim``). JSBSim's spool-up is a
   rate limiter (``Seek`` at a constant %/s), which has no linearization; it is not modelled. With
   ``<augmethod> 2`` a throttle between 1 and 2 blends in the ``AugThrust`` table (afterburner),
-  as in JSBSim; augmentation by method 0 (a separate property, off by default) is off; methods 1
-  (automatic) and water injection are rejected.
+  as in JSBSim; with method 1 the afterburner switches on above 99 % throttle (JSBSim's switch,
+  a discontinuity); augmentation by method 0 (a separate property, off by default) and water
+  injection (off until commanded) are off.
 * ``<piston_engine>`` (unboosted) with a fixed-pitch ``<propeller>``. The propeller speed is a
   **state** (``rpm``, integrated from the torque balance ``(P_engine - P_required) / (I omega)``
   as ``FGPropeller::Calculate`` does); the manifold pressure is at its equilibrium (JSBSim's
@@ -59,6 +61,8 @@ class EngineDef:
     thruster: Element
     placement: Element  # the aircraft file's <thruster> element (location, orient, sense, ...)
     params: dict[str, float] = field(default_factory=dict)
+    #: engine properties computed with the forces (``propulsion/engine[i]/NAME``), for the aero
+    outputs: dict[str, ca.SX] = field(default_factory=dict)
 
     @property
     def has_rpm_state(self) -> bool:
@@ -114,10 +118,8 @@ def _check_turbine(d: EngineDef) -> None:
     p["bleed"] = e.child_value("bleed", None, 0.0)
     p["augmented"] = e.child_value("augmented", None, 0.0)
     p["augmethod"] = e.child_value("augmethod", None, 0.0)
-    if e.child_value("injected", None, 0.0) == 1.0:
-        raise e.error("water injection (<injected> 1) is not supported")
-    if p["augmented"] == 1.0 and p["augmethod"] == 1.0:
-        raise e.error("automatic augmentation (<augmethod> 1: afterburner switched on above 99 % throttle) is not supported")
+    p["idlen2"] = e.child_value("idlen2", None, 60.0)
+    p["maxn2"] = e.child_value("maxn2", None, 100.0)
     names = {f.attrib.get("name", "") for f in e.find_all("function")}
     for needed in ("IdleThrust", "MilThrust") + (("AugThrust",) if p["augmented"] == 1.0 else ()):
         if needed not in names:
@@ -207,7 +209,9 @@ def _internal_table(t: Element, name: str, x: ca.SX) -> ca.SX | None:
     return None
 
 
-def engine_forces(d: EngineDef, flight: Flight, props: Properties, rpm: ca.SX | None) -> tuple[ca.SX, ca.SX, ca.SX | None, ca.SX]:
+def engine_forces(
+    d: EngineDef, flight: Flight, props: Properties, rpm: ca.SX | None, reverser: float = 0.0
+) -> tuple[ca.SX, ca.SX, ca.SX | None, ca.SX]:
     """Body force (lbf), moment about the c.g. (lbf ft), ``d rpm / dt`` and thrust of one engine.
 
     Parameters
@@ -218,11 +222,13 @@ def engine_forces(d: EngineDef, flight: Flight, props: Properties, rpm: ca.SX | 
         Resolver for the engine's table functions (registered by the caller with prefix ``index``).
     rpm : casadi.SX or None
         Propeller speed state (rev/min) for a propeller engine.
+    reverser : float
+        Thrust reverser angle (rad) of a direct thruster.
     """
     T_b = _orient(d.placement)
     loc = _location(d.placement)
     if d.kind == "turbine_engine":
-        thrust = _turbine_thrust(d, flight, props)
+        thrust = math.cos(reverser) * _turbine_thrust(d, flight, props)  # FGThruster::Calculate
         f_b = ca.mtimes(ca.DM(T_b), ca.vertcat(thrust, 0, 0))
         r = structural_to_body(loc, flight.cg)
         return f_b, _cross(ca.DM(r), f_b), None, thrust
@@ -237,6 +243,11 @@ def _turbine_thrust(d: EngineDef, flight: Flight, props: Properties) -> ca.SX:
     mil = (p["milthrust"] - idle) * props.get(f"{pre}/MilThrust", d.engine)
     thr = ca.fmin(flight.throttle, 1.0)
     thrust = (idle + mil * thr * thr) * (1.0 - p["bleed"])
+    if p["augmented"] == 1.0 and p["augmethod"] == 1.0:
+        # automatic afterburner: on above 99 % throttle with N2 above 97 % (a switch, as in JSBSim)
+        n2 = p["idlen2"] + thr * (p["maxn2"] - p["idlen2"])
+        on = ca.logic_and(thr > 0.99, n2 > 97.0)
+        thrust = ca.if_else(on, p["maxthrust"] * props.get(f"{pre}/AugThrust", d.engine), thrust)
     if p["augmented"] == 1.0 and p["augmethod"] == 2.0:
         aug = ca.fmin(ca.fmax(flight.throttle - 1.0, 0.0), 1.0)
         thrust = thrust + (p["maxthrust"] * props.get(f"{pre}/AugThrust", d.engine) - thrust) * aug
@@ -336,9 +347,11 @@ def _piston_propeller(d: EngineDef, fl: Flight, rpm: ca.SX, T_b: np.ndarray, loc
     rpm_dot = excess_torque / ixx / (2.0 * math.pi) * 60.0
     # P-factor: the thrust acts off the shaft by an amount proportional to the inflow angle
     acting = [ca.SX(loc[0]), ca.SX(loc[1]), ca.SX(loc[2])]
+    vel2sum = vel * ca.fabs(vel) + 2.0 * thrust / (fl.rho * area)
+    vind = ca.if_else(vel2sum > 0.0, 0.5 * (-vel + ca.sqrt(ca.fabs(vel2sum))), 0.5 * (-vel - ca.sqrt(ca.fabs(vel2sum))))
+    d.outputs = {"prop-induced-velocity_fps": vind, "propeller-power-ftlbps": power_required, "engine-rpm": engine_rpm,
+                 "power-hp": power / _HP_FTLBS, "map-pa": MAP, "map-inhg": MAP / _INHG_PA}  # fmt: skip
     if p_factor > 0.0001:
-        vel2sum = vel * ca.fabs(vel) + 2.0 * thrust / (fl.rho * area)
-        vind = ca.if_else(vel2sum > 0.0, 0.5 * (-vel + ca.sqrt(ca.fabs(vel2sum))), 0.5 * (-vel - ca.sqrt(ca.fabs(vel2sum))))
         tang = ca.sqrt(local_v[1] ** 2 + local_v[2] ** 2)
         angle = ca.atan2(tang, vel + vind)
         factor = ca.if_else(tang > 0.0001, sense * p_factor * angle / ca.fmax(tang, 0.0001), 0.0)
