@@ -6,7 +6,8 @@ FCS-driven properties held at the import's parameter values, and, unless ``earth
 *flat* planet: a non-rotating sphere of radius 1e12 ft whose GM gives the standard gravity at the
 surface (gravity varies by 2h/R < 1e-7 over the envelope). JSBSim's own evaluation at a state is
 read after ``run_ic`` with the engines at JSBSim's steady state (``GetSteadyState``) and one more
-frame at zero time step.
+frame at zero time step; piston engines get no manifold-pressure lag (the import neglects it), so
+that both evaluate the same physics at whatever propeller speed JSBSim's steady state ends with.
 """
 
 from __future__ import annotations
@@ -30,13 +31,16 @@ _CMDS = {
     "aileron": ("fcs/aileron-cmd-norm", "fcs/roll-trim-cmd-norm"),
     "rudder": ("fcs/rudder-cmd-norm", "fcs/yaw-trim-cmd-norm"),
 }
-_FCS_TIED = re.compile(r"^fcs/(elevator|rudder|flap|speedbrake|spoiler|left-aileron|right-aileron)-pos-(rad|deg|norm)$|^gear/gear-pos-norm$")
+_FCS_TIED = re.compile(
+    r"^fcs/(elevator|rudder|flap|speedbrake|spoiler|left-aileron|right-aileron)-pos-(rad|deg|norm)$|^gear/gear-pos-norm$"
+    r"|^fcs/(advance|mixture|throttle|feather)-(cmd|pos)-norm(\[\d+\])?$"
+)
 
 
 def _direct_fcs(aero_text: str, fixed: dict[str, float]) -> ET.Element:
     fc = ET.Element("flight_control", name="schedgen oracle: direct surfaces")
     for name, value in fixed.items():
-        if (name.startswith(("fcs/", "gear/"))) and not _FCS_TIED.match(name):
+        if name.startswith(("fcs/", "gear/", "systems/")) and not _FCS_TIED.match(name):
             ET.SubElement(fc, "property", value=repr(value)).text = name
     ch = ET.SubElement(fc, "channel", name="direct")
     for inp, (cmd, trim) in _CMDS.items():
@@ -69,6 +73,21 @@ def prepare(aircraft: str, workdir: Path, fixed: dict[str, float]) -> tuple[Path
     out = workdir / "aircraft" / name
     out.mkdir(parents=True, exist_ok=True)
     tree.write(out / f"{name}.xml")
+    # piston engines with no manifold-pressure lag: JSBSim's MAP is then at its equilibrium at
+    # every evaluation, as in the import (which neglects the lag), whatever the propeller speed
+    engine_dirs = [src.parent / "Engines", Path(jsbsim.get_default_root_dir()) / "engine"]
+    for eng in root.iter("engine"):
+        ref = eng.get("file")
+        found = next((d / f"{ref}.xml" for d in engine_dirs if ref and (d / f"{ref}.xml").is_file()), None)
+        if found is None:
+            continue
+        etree = ET.parse(found)
+        if etree.getroot().tag == "piston_engine":
+            for lag in etree.getroot().findall("man-press-lag"):
+                etree.getroot().remove(lag)
+            ET.SubElement(etree.getroot(), "man-press-lag").text = "0.0"
+            (out / "Engines").mkdir(exist_ok=True)
+            etree.write(out / "Engines" / f"{ref}.xml")
     gm = G0 * R_FLAT * R_FLAT
     (workdir / "planet.xml").write_text(
         f'<?xml version="1.0"?>\n<planet name="flat"><semimajor_axis unit="FT">{R_FLAT!r}</semimajor_axis>'
@@ -96,7 +115,7 @@ class Oracle:
         self.n_engines = fdm.get_propulsion().get_num_engines()
         self.mixture = fixed.get("mixture", 1.0)
         for k, v in fixed.items():
-            if _FCS_TIED.match(k) or k.startswith("propulsion/tank"):
+            if "/" in k:
                 fdm[k] = v
         self._running = False
 
@@ -152,6 +171,7 @@ class Oracle:
             "adot": g("aero/alphadot-rad_sec"),
             "bdot": g("aero/betadot-rad_sec"),
             "rpm": g("propulsion/engine/propeller-rpm"),
+            "get": g,
             "state": vec("velocities/vt-fps", "aero/alpha-rad", "aero/beta-rad", "attitude/phi-rad", "attitude/theta-rad",
                          "velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/r-rad_sec", "position/h-sl-ft"),
             "weight": g("inertia/weight-lbs"),

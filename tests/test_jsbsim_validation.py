@@ -16,6 +16,7 @@ Tolerances:
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import casadi as ca
@@ -64,46 +65,82 @@ def _close(ours: np.ndarray, theirs: np.ndarray, floor: float) -> float:
     return float(np.linalg.norm(ours - theirs) / (np.linalg.norm(theirs) + floor))
 
 
-def test_accelerations_forces_and_moments_match_jsbsim(setup):
-    name, model, diag, mass, oracle = setup
-    rng = np.random.default_rng(1953)
-    box = BOXES[name]
+def _compare(name, model, diag, mass, oracle, box, n_states, seed):
+    """Compare at ``n_states`` random states; returns the worst relative errors and the redraws."""
+    rng = np.random.default_rng(seed)
     worst: dict[str, float] = {}
     skipped = 0
     n = 0
-    span = 30.0  # ft, the order of both wingspans (only scales the floor)
-    while n < N_STATES:
+    span = 30.0  # ft, the order of the wingspans (only scales the floor)
+    while n < n_states:
         x, u = _random_state(rng, box, model.nx)
         j = oracle.evaluate(x, u)
-        if model.nx > 12:
-            # the model's engine runs (rpm above 0.8 idle); JSBSim's steady state must have settled
-            # (its time-marching GetSteadyState can end in a limit cycle at a table kink)
-            x[12] = j["rpm"]
-            settled = abs(float(oracle.fdm["propulsion/engine/power-hp"]) * 550.0 - float(oracle.fdm["propulsion/engine/propeller-power-ftlbps"]))
-            if x[12] < model.validity["rpm"][0] or settled > 1e-6 * max(1.0, float(oracle.fdm["propulsion/engine/propeller-power-ftlbps"])):
-                skipped += 1
-                assert skipped < N_STATES // 4, "too many samples where JSBSim's engine did not settle"
-                continue
+        bad, settled = False, True
+        for k, state in enumerate(model.states[12:], start=12):
+            # engine states from JSBSim's steady state; the model's engine runs (rpm above 0.8
+            # idle) and JSBSim's steady state must have settled (its time-marching GetSteadyState
+            # can end in a limit cycle at a table kink)
+            prop = re.search(r"\((propulsion/engine(\[\d+\])?)/", model.long_name(state)).group(1)
+            if state.startswith("rpm"):
+                x[k] = j["get"](f"{prop}/propeller-rpm")
+                p_req = j["get"](f"{prop}/propeller-power-ftlbps")
+                unsettled = abs(j["get"](f"{prop}/power-hp") * 550.0 - p_req) > 1e-6 * max(1.0, p_req)
+                bad = bad or x[k] < model.validity[state][0]
+                settled = settled and not unsettled
+            else:
+                x[k] = j["get"](f"{prop}/blade-angle")
+        if bad:
+            skipped += 1
+            assert skipped < n_states // 4 + 5, "too many samples where JSBSim's engine is not running"
+            continue
         np.testing.assert_allclose(j["state"], x[[0, 1, 2, 3, 4, 6, 7, 8, 11]], rtol=1e-12, atol=1e-4)
         d = [np.asarray(v).ravel() for v in diag(x, u, j["adot"], j["bdot"])]
         w = mass.weight
         checks = {
-            "uvw_dot": (d[0], j["uvw_dot"], G0),
-            "pqr_dot": (d[1], j["pqr_dot"], 1.0),
-            "f_aero": (d[2], j["f_aero"], w),
-            "m_aero": (d[3], j["m_aero"], w * span),
-            "f_prop": (d[4], j["f_prop"], w),
-            "m_prop": (d[5], j["m_prop"], w * span),
+            "uvw_dot": (d[0], j["uvw_dot"], 1e-6 * G0),
+            "pqr_dot": (d[1], j["pqr_dot"], 1e-6),
+            "f_aero": (d[2], j["f_aero"], 1e-3 * w),
+            "m_aero": (d[3], j["m_aero"], 1e-3 * w * span),
+            "f_prop": (d[4], j["f_prop"], 1e-3 * w),
+            "m_prop": (d[5], j["m_prop"], 1e-3 * w * span),
         }
         for key, (ours, theirs, floor) in checks.items():
-            err = _close(ours, theirs, 1e-6 * floor if key.startswith(("uvw", "pqr")) else floor * 1e-3)
+            err = _close(ours, theirs, floor)
             worst[key] = max(worst.get(key, 0.0), err)
             assert err < 1e-6, f"{name} {key}: ours {ours} JSBSim {theirs} (relative {err:.2e}) at x={x.tolist()} u={u.tolist()}"
-        if model.nx > 12:
-            # JSBSim's propeller is in equilibrium here: so is the model's
-            assert abs(d[6][12]) < 1e-3, f"rpm_dot {d[6][12]} at JSBSim's steady state"
+        for k in range(12, model.nx):
+            # JSBSim's propellers (and unsaturated governors) are in equilibrium here: so are the
+            # model's (a governor at its blade-angle limit is outside the model's validity range)
+            lo, hi = model.validity[model.states[k]]
+            if not settled or model.states[k].startswith("prop_pitch") and not lo + 1e-9 < x[k] < hi - 1e-9:
+                continue
+            assert abs(d[6][k]) < 1e-3, f"{model.states[k]} rate {d[6][k]} at JSBSim's steady state"
         n += 1
+    return worst, skipped
+
+
+def test_accelerations_forces_and_moments_match_jsbsim(setup):
+    name, model, diag, mass, oracle = setup
+    worst, skipped = _compare(name, model, diag, mass, oracle, BOXES[name], N_STATES, 1953)
     print(f"\n{name}: worst relative errors over {N_STATES} states: " + ", ".join(f"{k} {v:.1e}" for k, v in worst.items()) + f"; {skipped} redrawn")
+
+
+JET = {"vt": (350.0, 800.0), "alpha": (-0.05, 0.2), "beta": (-0.15, 0.15), "h": (2000.0, 30000.0), "throttle": (0.2, 1.0), "rate": 0.2}
+PROP = {"vt": (100.0, 220.0), "alpha": (-0.05, 0.2), "beta": (-0.15, 0.15), "h": (500.0, 9000.0), "throttle": (0.4, 1.0), "rate": 0.2}
+
+
+@pytest.mark.parametrize(
+    "name",
+    # airliners with 2 and 4 turbines (thrust reversers, inactive water injection), automatic
+    # afterburner (F4N), twin jets, a turboprop-less trainer, a c172 with P-factor and
+    # induced-velocity aerodynamics (c172p), a constant-speed propeller (c182) and a
+    # four-engine bomber with governed propellers (B17)
+    ["737", "B747", "F4N", "f15", "fokker100", "A4", "t6texan2", "c172p", "c182", "B17"],
+)
+def test_other_aircraft_match_jsbsim(name, tmp_path):
+    model, diag, mass = build_with_diagnostics(name)
+    oracle = Oracle(name, tmp_path, dict(model.parameters))
+    _compare(name, model, diag, mass, oracle, PROP if model.nx > 12 else JET, 25, 11)
 
 
 def test_mass_properties_match_jsbsim(setup):

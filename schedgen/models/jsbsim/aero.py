@@ -18,7 +18,7 @@ import numpy as np
 from schedgen.models.jsbsim.functions import Properties
 from schedgen.models.jsbsim.xmlfile import Element
 
-__all__ = ["AeroDef", "aero_forces", "load_aero", "wind_to_body"]
+__all__ = ["AeroDef", "aero_forces", "aero_lift", "load_aero", "wind_to_body"]
 
 _FORCE_AXES = {"DRAG": ("wind", 0), "SIDE": (None, 1), "LIFT": ("wind", 2), "X": ("body", 0), "Y": ("body", 1), "Z": ("body", 2),
                "AXIAL": ("axial", 0), "NORMAL": ("axial", 2)}  # fmt: skip
@@ -173,3 +173,12 @@ def aero_forces(a: AeroDef, props: Properties, alpha: ca.SX, beta: ca.SX, rp_bod
     r = ca.vertcat(rp_body[0] - shift, rp_body[1], rp_body[2])
     moment = m + ca.vertcat(r[1] * forces[2] - r[2] * forces[1], r[2] * forces[0] - r[0] * forces[2], r[0] * forces[1] - r[1] * forces[0])
     return forces + forces_cg, moment
+
+
+def aero_lift(a: AeroDef, props: Properties, alpha: ca.SX, beta: ca.SX, forces: ca.SX) -> ca.SX:
+    """The aerodynamic lift (lbf, positive up in wind axes): the ``LIFT`` sums themselves for the
+    wind system (so that a drag using ``aero/cl-squared`` does not enter it symbolically), else
+    ``-(Tb2w F)_z`` of the body forces."""
+    if a.force_system == "wind":
+        return _sum(a.force[2], props) + _sum(a.force_cg[2], props)
+    return -ca.mtimes(wind_to_body(alpha, beta).T, forces)[2]

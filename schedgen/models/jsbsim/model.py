@@ -63,7 +63,7 @@ import numpy as np
 from schedgen.errors import ModelError
 from schedgen.models.base import CONDITION, Model, TrimFormulation
 from schedgen.models.jsbsim import atmosphere as atm
-from schedgen.models.jsbsim.aero import AeroDef, aero_forces, load_aero, wind_to_body
+from schedgen.models.jsbsim.aero import AeroDef, aero_forces, aero_lift, load_aero
 from schedgen.models.jsbsim.functions import Properties, normalize
 from schedgen.models.jsbsim.mass import (
     MassProperties,
@@ -243,7 +243,10 @@ def _parse(path: Path) -> Aircraft:
     return Aircraft(path, root.attrib.get("name", path.stem), metrics, rp, mb, tanks, aero, engines, declared)
 
 
-_DEFAULT_ZERO = re.compile(r"^(fcs|gear)/")
+_DEFAULT_ZERO = re.compile(r"^(fcs|gear|systems)/")
+# FCS signals of the primary surfaces that are not the mapped positions (normalized positions,
+# commands, SAS sums): holding them at 0 would silently remove a control, so they are errors
+_SURFACE_SIGNAL = re.compile(r"^fcs/.*(elevator|aileron|rudder|stabilator|elevon|ruddervator)")
 
 
 def _equations(
@@ -255,9 +258,8 @@ def _equations(
     accelerations, forces and moments (for tests against JSBSim, which takes these rates from its
     previous time step) and the table ranges seen.
     """
-    rpm_engines = [e for e in ac.engines if e.has_rpm_state]
-    rpm_names = ["rpm"] if len(rpm_engines) == 1 else [f"rpm{k}" for k in range(len(rpm_engines))]
-    states = [*STATES_BASE, *rpm_names]
+    engine_states = _engine_state_names(ac)
+    states = [*STATES_BASE, *(n for n, _, _ in engine_states)]
     x = ca.SX.sym("x", len(states))
     u = ca.SX.sym("u", len(INPUTS))
     adot, bdot = ca.SX.sym("adot"), ca.SX.sym("bdot")
@@ -339,6 +341,11 @@ def _equations(
         if name in params:
             used[name] = float(params[name])
             return ca.SX(float(params[name]))
+        if _SURFACE_SIGNAL.match(name):
+            raise where.error(
+                f"property '{name}' is a signal of the aircraft's FCS for a primary surface; the import maps the "
+                "surface inputs to fcs/elevator-pos-rad, fcs/aileron-pos-rad (left/right, effective), fcs/rudder-pos-rad only"
+            )
         if _DEFAULT_ZERO.match(name) and not name.endswith("-cmd-norm"):
             used[name] = 0.0
             return ca.SX(0.0)
@@ -360,19 +367,26 @@ def _equations(
     flight = Flight(uvw=uvw, pqr=pqr, rho=rho, p=P, T=T, a=a, p_total=p_total, cg=mp.cg, throttle=throttle, mixture=mixture)
     f_prop, m_prop = ca.SX.zeros(3), ca.SX.zeros(3)
     thrust_total = ca.SX(0.0)
-    rpm_dots: list[ca.SX] = []
-    rpm_iter = iter(range(12, 12 + len(rpm_names)))
+    state_dots: list[ca.SX] = []
+    index = {n: i for i, n in enumerate(states)}
     for e in ac.engines:
         for f in e.engine.find_all("function"):
             fname = f.attrib.get("name", "")
             key = f"propulsion/engine[{e.index}]/{fname}" if "/" not in fname else fname.replace("#", str(e.index))
             props.functions[normalize(key)] = (f, str(e.index))
-        rpm = x[next(rpm_iter)] if e.has_rpm_state else None
+        own = [x[index[n]] for n, eng, _ in engine_states if eng is e]
         rev_key = normalize(f"propulsion/engine[{e.index}]/reverser-angle-rad")
         reverser = float(params.get(rev_key, 0.0))
         if e.kind == "turbine_engine":
             used[rev_key] = reverser
-        fb, mb, rpm_dot, thrust = engine_forces(e, flight, props, rpm, reverser)
+        advance, blade = 1.0, None
+        if e.constant_speed:
+            adv_key = normalize(f"fcs/advance-cmd-norm[{e.index}]")
+            advance = used[adv_key] = float(params.get(adv_key, 1.0))
+        elif e.variable_pitch:
+            blade_key = normalize(f"propulsion/engine[{e.index}]/blade-angle")
+            blade = used[blade_key] = float(params.get(blade_key, e.thruster.child_value("minpitch", None, 0.0)))
+        fb, mb, dots, thrust = engine_forces(e, flight, props, own, reverser, advance, blade)
         f_prop, m_prop = f_prop + fb, m_prop + mb
         thrust_total = thrust_total + thrust
         props.known[normalize(f"propulsion/engine[{e.index}]/thrust-lbs")] = thrust
@@ -380,16 +394,16 @@ def _equations(
             props.known[rev_key] = ca.SX(reverser)
         for key, value in e.outputs.items():
             props.known[normalize(f"propulsion/engine[{e.index}]/{key}")] = value
-        if rpm is not None:
-            props.known[normalize(f"propulsion/engine[{e.index}]/propeller-rpm")] = rpm
-            assert rpm_dot is not None
-            rpm_dots.append(rpm_dot)
+        if own:
+            props.known[normalize(f"propulsion/engine[{e.index}]/propeller-rpm")] = own[0]
+            props.known[normalize(f"propulsion/engine[{e.index}]/engine-rpm")] = own[0] * e.thruster.child_value("gearratio", None, 1.0)
+            state_dots.extend(dots)
 
     load_aero(ac.aero, props)
     f_aero, m_aero = aero_forces(aero_def, props, alpha, beta, rp_body, m["cbar"])
     if ca.depends_on(ca.vertcat(f_aero, m_aero), clsq):
         # continuous-time limit of JSBSim's previous-step CL^2: exact when the lift does not use it
-        lift = -ca.mtimes(wind_to_body(alpha, beta).T, f_aero)[2]
+        lift = aero_lift(aero_def, props, alpha, beta, f_aero)
         if ca.depends_on(lift, clsq):
             raise ac.aero.error("the lift depends on aero/cl-squared (JSBSim's previous-step lift); this loop is not supported")
         cl2 = (lift / (qbar * m["Sw"])) ** 2
@@ -421,7 +435,7 @@ def _equations(
     psi_dot = qs_rc / cth
     north_dot = U * cth * cps + V * (sph * sth * cps - cph * sps) + W * (cph * sth * cps + sph * sps)
     east_dot = U * cth * sps + V * (sph * sth * sps + cph * cps) + W * (cph * sth * sps - sph * cps)
-    xdot_explicit = ca.vertcat(vt_dot, alpha_dot, beta_dot, phi_dot, theta_dot, psi_dot, pqr_dot, north_dot, east_dot, h_dot, *rpm_dots)
+    xdot_explicit = ca.vertcat(vt_dot, alpha_dot, beta_dot, phi_dot, theta_dot, psi_dot, pqr_dot, north_dot, east_dot, h_dot, *state_dots)
 
     # alphadot / betadot: the continuous-time limit of JSBSim's previous-step rates
     rates = ca.vertcat(adot, bdot)
@@ -494,6 +508,8 @@ def build_with_diagnostics(
     """
     path = find_aircraft(aircraft, Path(base_dir) if base_dir is not None else None)
     ac = load_aircraft(path)
+    if not ac.engines:
+        raise ModelError(f"jsbsim: {path}: the aircraft has no engine; gliders are not supported (the trim balances drag with thrust)")
     params = {normalize(k) if "/" in k else k: float(v) for k, v in parameters.items()}
     x, u, states, xdot, y, diagnostics, used, ranges, mp = _equations(ac, params, tuple(properties))
     unused = [k for k in params if k not in used]
@@ -525,16 +541,20 @@ def build_with_diagnostics(
             if state in validity:
                 lo, hi = min(lo, validity[state][0]), max(hi, validity[state][1])
             validity[state] = (lo, hi)
-    rpm_names = [s for s in states if s.startswith("rpm")]
-    piston = [e for e in ac.engines if e.has_rpm_state]
-    for name, e in zip(rpm_names, piston, strict=True):
-        validity[name] = (0.8 * e.engine.child_value("idlerpm", None, 600.0), math.inf)
-
-    trim = _trim_formulation(states, rpm_names, piston, input_limits, validity)
+    engine_states = _engine_state_names(ac)
     units = dict(_UNITS)
-    units.update({n: "rev/min" for n in rpm_names})
     long_names = dict(_LONG)
-    long_names.update({n: "propeller speed (propulsion/engine/propeller-rpm)" for n in rpm_names})
+    for name, e, kind in engine_states:
+        if kind == "rpm":
+            validity[name] = (0.8 * e.engine.child_value("idlerpm", None, 600.0), math.inf)
+            units[name] = "rev/min"
+            long_names[name] = f"propeller speed (propulsion/engine[{e.index}]/propeller-rpm)"
+        else:
+            validity[name] = (e.thruster.child_value("minpitch", None, 0.0), e.thruster.child_value("maxpitch", None, 0.0))
+            units[name] = "deg"
+            long_names[name] = f"governed propeller blade angle (propulsion/engine[{e.index}]/blade-angle)"
+
+    trim = _trim_formulation(states, engine_states, input_limits, validity)
     for k in used:
         units.setdefault(k, "JSBSim property units")
         long_names.setdefault(k, f"JSBSim property {k}, held fixed (the FCS is bypassed)")
@@ -564,34 +584,54 @@ def _surface_limits(ac: Aircraft) -> dict[str, tuple[float, float]]:
     return {"elevator": (-30.0, 30.0), "aileron": (-30.0, 30.0), "rudder": (-30.0, 30.0)}
 
 
+def _engine_state_names(ac: Aircraft) -> list[tuple[str, EngineDef, str]]:
+    """``(state name, engine, kind)`` of the engines' states: ``rpm`` and ``prop_pitch``, with an
+    index suffix when several propellers have them."""
+    own = [(e, kind) for e in ac.engines for kind in e.states]
+    n_prop = sum(1 for e in ac.engines if e.states)
+    out = []
+    prop_no = {e.index: k for k, e in enumerate(x for x in ac.engines if x.states)}
+    for e, kind in own:
+        base = "rpm" if kind == "rpm" else "prop_pitch"
+        out.append((base if n_prop == 1 else f"{base}{prop_no[e.index]}", e, kind))
+    return out
+
+
 def _trim_formulation(
-    states: list[str], rpm_names: list[str], piston: list[EngineDef], input_limits: dict[str, tuple[float, float]],
+    states: list[str], engine_states: list[tuple[str, EngineDef, str]], input_limits: dict[str, tuple[float, float]],
     validity: dict[str, tuple[float, float]],
 ) -> TrimFormulation:
-    """Steady flight: free ``alpha, beta``, the inputs and the propeller speeds; the attitude
+    """Steady flight: free ``alpha, beta``, the inputs and the engine states; the attitude
     from the flight condition (SLJ Sec. 3.6, :func:`~schedgen.models.sixdof.attitude_from_condition`)."""
-    n_free = 2 + len(INPUTS) + len(rpm_names)
+    extra = [n for n, _, _ in engine_states]
+    n_free = 2 + len(INPUTS) + len(extra)
     z = ca.SX.sym("z", n_free)
     c = ca.SX.sym("c", len(CONDITION))
     altitude, airspeed, gamma, turn_rate, pitch_rate = (c[i] for i in range(len(CONDITION)))
     alpha, beta = z[0], z[1]
     uu = z[2 : 2 + len(INPUTS)]
     phi, theta, p, q, r = attitude_from_condition(alpha, beta, airspeed, gamma, turn_rate, pitch_rate, G0)
-    xs = [airspeed, alpha, beta, phi, theta, ca.SX(0), p, q, r, ca.SX(0), ca.SX(0), altitude, *(z[2 + len(INPUTS) + k] for k in range(len(rpm_names)))]
+    xs = [airspeed, alpha, beta, phi, theta, ca.SX(0), p, q, r, ca.SX(0), ca.SX(0), altitude, *(z[2 + len(INPUTS) + k] for k in range(len(extra)))]
     build_fn = ca.Function("trim_build", [z, c], [ca.vertcat(*xs), uu], ["z", "c"], ["x", "u"])
     a_lo, a_hi = validity.get("alpha", (-0.2, 0.5))
     lo = [a_lo, -0.5, *(input_limits[n][0] for n in INPUTS)]
     hi = [a_hi, 0.5, *(input_limits[n][1] for n in INPUTS)]
     guess = [0.05, 0.0, 0.5 * (input_limits["throttle"][0] + input_limits["throttle"][1]), 0.0, 0.0, 0.0]
-    for e in piston:
-        idle, top = e.engine.child_value("idlerpm", None, 600.0), e.engine.child_value("maxrpm", None, 2800.0)
-        lo.append(0.8 * idle)
-        hi.append(1.5 * top)
-        guess.append(0.8 * top)
+    for _, e, kind in engine_states:
+        if kind == "rpm":
+            idle, top = e.engine.child_value("idlerpm", None, 600.0), e.engine.child_value("maxrpm", None, 2800.0)
+            lo.append(0.8 * idle)
+            hi.append(1.5 * top)
+            guess.append(0.8 * top)
+        else:
+            pmin, pmax = e.thruster.child_value("minpitch", None, 0.0), e.thruster.child_value("maxpitch", None, 0.0)
+            lo.append(pmin)
+            hi.append(pmax)
+            guess.append(0.5 * (pmin + pmax))
     return TrimFormulation(
-        free=["alpha", "beta", *INPUTS, *rpm_names],
+        free=["alpha", "beta", *INPUTS, *extra],
         build=build_fn,
-        residuals=["vt", "alpha", "beta", "p", "q", "r", *rpm_names],
+        residuals=["vt", "alpha", "beta", "p", "q", "r", *extra],
         guess=np.asarray(guess, dtype=float),
         lower=np.asarray(lo, dtype=float),
         upper=np.asarray(hi, dtype=float),

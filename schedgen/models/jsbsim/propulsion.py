@@ -12,15 +12,19 @@ Supported engines, each with the thruster JSBSim pairs it with:
   as in JSBSim; with method 1 the afterburner switches on above 99 % throttle (JSBSim's switch,
   a discontinuity); augmentation by method 0 (a separate property, off by default) and water
   injection (off until commanded) are off.
-* ``<piston_engine>`` (unboosted) with a fixed-pitch ``<propeller>``. The propeller speed is a
+* ``<piston_engine>`` (unboosted) with a fixed-pitch, variable-pitch (blade angle: parameter
+  ``propulsion/engine[i]/blade-angle``, default ``minpitch``) or constant-speed ``<propeller>``
+  (the governor's blade angle is a **state** ``prop_pitch``, driven at 1 deg/s per rpm of error
+  towards ``minrpm + advance (maxrpm - minrpm)``, ``advance`` = parameter ``fcs/advance-cmd-norm``,
+  default 1, and held at ``minpitch``/``maxpitch`` when the governor saturates, as ``FGPropeller``
+  does; feathering and reverse are off). The propeller speed is a
   **state** (``rpm``, integrated from the torque balance ``(P_engine - P_required) / (I omega)``
   as ``FGPropeller::Calculate`` does); the manifold pressure is at its equilibrium (JSBSim's
   ``man-press-lag`` of about 1 s is neglected), the engine is running with both magnetos on, and
   the mixture is a parameter (see :mod:`schedgen.models.jsbsim.model`). Thrust, torque reaction,
   P-factor (shift of the thrust line) and the gyroscopic moment of the propeller are included.
 
-Anything else (rockets, turboprops, electric motors, nozzles, rotors, boosted engines,
-variable-pitch propellers) raises a :class:`~schedgen.errors.ModelError` naming the element.
+Anything else (rockets, turboprops, electric motors, nozzles, rotors, boosted engines) raises a :class:`~schedgen.errors.ModelError` naming the element.
 """
 
 from __future__ import annotations
@@ -68,6 +72,28 @@ class EngineDef:
     def has_rpm_state(self) -> bool:
         """Whether the engine brings a propeller-speed state."""
         return self.thruster.name == "propeller"
+
+    @property
+    def variable_pitch(self) -> bool:
+        """A propeller whose blade angle can change (``minpitch`` != ``maxpitch``)."""
+        t = self.thruster
+        return t.name == "propeller" and t.child_value("minpitch", None, 0.0) != t.child_value("maxpitch", None, 0.0)
+
+    @property
+    def constant_speed(self) -> bool:
+        """A governed propeller (JSBSim: ``<maxrpm>`` given, or ``<constspeed>`` 1)."""
+        t = self.thruster
+        if not self.variable_pitch:
+            return False
+        cs = 1.0 if t.find("maxrpm") is not None else 0.0
+        return t.child_value("constspeed", None, cs) != 0.0
+
+    @property
+    def states(self) -> list[str]:
+        """The engine's own states: ``rpm`` for a propeller, plus ``pitch`` for a governed one."""
+        if not self.has_rpm_state:
+            return []
+        return ["rpm", "pitch"] if self.constant_speed else ["rpm"]
 
 
 def _load_ref(el: Element, directory: Path, what: str) -> Element:
@@ -133,8 +159,8 @@ def _check_piston(d: EngineDef) -> None:
     for tab in e.find_all("table"):
         if tab.attrib.get("name") not in ("MIXTURE", "COMBUSTION"):
             raise tab.error(f"unknown piston engine table '{tab.attrib.get('name')}'")
-    if t.child_value("minpitch", None, 0.0) != t.child_value("maxpitch", None, 0.0) or t.find("maxrpm") is not None:
-        raise t.error("variable-pitch and constant-speed propellers are not supported (fixed pitch only)")
+    if d.constant_speed and (t.find("maxrpm") is None or t.find("minrpm") is None):
+        raise t.error("a constant-speed propeller needs <minrpm> and <maxrpm>")
     names = {tab.attrib.get("name", "") for tab in t.find_all("table")}
     for needed in ("C_THRUST", "C_POWER"):
         if needed not in names:
@@ -196,23 +222,30 @@ def _cross(a: Any, b: Any) -> ca.SX:
     return ca.vertcat(a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-def _internal_table(t: Element, name: str, x: ca.SX) -> ca.SX | None:
-    """An ``<table name=... type="internal">`` of a thruster or engine as a function of ``x``."""
+def _internal_table(t: Element, name: str, x: ca.SX, y: ca.SX | None = None) -> ca.SX | None:
+    """An ``<table name=... type="internal">`` of a thruster or engine: of ``x`` (1-D) or of
+    ``(x, y)`` (2-D, rows ``x``, columns ``y``)."""
+    from schedgen.models.jsbsim.functions import _numbers, _table2d
+
     for tab in t.find_all("table"):
         if tab.attrib.get("name") == name:
             data = tab.find("tableData")
             if data is None:
                 raise tab.error("table without <tableData>")
-            from schedgen.models.jsbsim.functions import _table2d
-
-            return _table2d(data, x, None, 1)
+            two_d = any(len(r) != 2 for r in _numbers(data))
+            if two_d and y is None:
+                raise tab.error(f"table {name} has two variables; this (fixed-pitch) propeller expects one")
+            if not two_d and y is not None:
+                raise tab.error(f"table {name} of a variable-pitch propeller needs the blade angle as its column variable")
+            return _table2d(data, x, y, 2 if two_d else 1)
     return None
 
 
 def engine_forces(
-    d: EngineDef, flight: Flight, props: Properties, rpm: ca.SX | None, reverser: float = 0.0
-) -> tuple[ca.SX, ca.SX, ca.SX | None, ca.SX]:
-    """Body force (lbf), moment about the c.g. (lbf ft), ``d rpm / dt`` and thrust of one engine.
+    d: EngineDef, flight: Flight, props: Properties, states: list[ca.SX], reverser: float = 0.0, advance: float = 1.0,
+    blade: float | None = None,
+) -> tuple[ca.SX, ca.SX, list[ca.SX], ca.SX]:
+    """Body force (lbf), moment about the c.g. (lbf ft), engine-state derivatives and thrust.
 
     Parameters
     ----------
@@ -220,10 +253,15 @@ def engine_forces(
     flight : Flight
     props : Properties
         Resolver for the engine's table functions (registered by the caller with prefix ``index``).
-    rpm : casadi.SX or None
-        Propeller speed state (rev/min) for a propeller engine.
+    states : list of casadi.SX
+        The engine's states (:attr:`EngineDef.states`): propeller speed (rev/min) and, governed,
+        blade angle (deg).
     reverser : float
         Thrust reverser angle (rad) of a direct thruster.
+    advance : float
+        Propeller lever of a governed propeller (0..1): governed speed ``minrpm + advance (maxrpm - minrpm)``.
+    blade : float, optional
+        Blade angle (deg) of a variable-pitch propeller without governor (default ``minpitch``).
     """
     T_b = _orient(d.placement)
     loc = _location(d.placement)
@@ -231,9 +269,26 @@ def engine_forces(
         thrust = math.cos(reverser) * _turbine_thrust(d, flight, props)  # FGThruster::Calculate
         f_b = ca.mtimes(ca.DM(T_b), ca.vertcat(thrust, 0, 0))
         r = structural_to_body(loc, flight.cg)
-        return f_b, _cross(ca.DM(r), f_b), None, thrust
-    assert rpm is not None
-    return _piston_propeller(d, flight, rpm, T_b, loc)
+        return f_b, _cross(ca.DM(r), f_b), [], thrust
+    t = d.thruster
+    rpm = states[0]
+    if d.constant_speed:
+        pitch = states[1]
+    elif d.variable_pitch:
+        pitch = ca.SX(t.child_value("minpitch", None, 0.0) if blade is None else blade)
+    else:
+        pitch = None
+    f_b, moment, rpm_dot, thrust = _piston_propeller(d, flight, rpm, T_b, loc, pitch)
+    dots = [rpm_dot]
+    if d.constant_speed:
+        # FGPropeller::GetPowerRequired: the governor moves the blade at 1 deg/s per rpm of error
+        rpm_req = t.child_value("minrpm") + (t.child_value("maxrpm") - t.child_value("minrpm")) * advance
+        err = rpm - rpm_req
+        # the blade stops at its limits (JSBSim clamps it): a saturated governor holds still
+        lo, hi = t.child_value("minpitch", None, 0.0), t.child_value("maxpitch", None, 0.0)
+        stopped = ca.logic_or(ca.logic_and(pitch <= lo, err < 0), ca.logic_and(pitch >= hi, err > 0))
+        dots.append(ca.if_else(stopped, 0.0, err))
+    return f_b, moment, dots, thrust
 
 
 def _turbine_thrust(d: EngineDef, flight: Flight, props: Properties) -> ca.SX:
@@ -254,7 +309,9 @@ def _turbine_thrust(d: EngineDef, flight: Flight, props: Properties) -> ca.SX:
     return thrust
 
 
-def _piston_propeller(d: EngineDef, fl: Flight, rpm: ca.SX, T_b: np.ndarray, loc: np.ndarray) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
+def _piston_propeller(
+    d: EngineDef, fl: Flight, rpm: ca.SX, T_b: np.ndarray, loc: np.ndarray, pitch: ca.SX | None
+) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX]:
     e, t, pl = d.engine, d.thruster, d.placement
     # --- engine constants (FGPiston constructor defaults and file values)
     minmp = e.child_value("minmp", "INHG", 6.5)
@@ -329,7 +386,7 @@ def _piston_propeller(d: EngineDef, fl: Flight, rpm: ca.SX, T_b: np.ndarray, loc
     vtip = rps * diameter * math.pi
     tip_mach = ca.sqrt(vtip * vtip + vel * vel) / fl.a
     J = ca.if_else(rps > 0.01, vel / (diameter * rps), vel / diameter)
-    ct_table, cp_table = _internal_table(t, "C_THRUST", J), _internal_table(t, "C_POWER", J)
+    ct_table, cp_table = _internal_table(t, "C_THRUST", J, pitch), _internal_table(t, "C_POWER", J, pitch)
     assert ct_table is not None and cp_table is not None  # checked by load_engines
     ct = ct_table * ct_factor
     ct_mach = _internal_table(t, "CT_MACH", tip_mach)
@@ -349,7 +406,7 @@ def _piston_propeller(d: EngineDef, fl: Flight, rpm: ca.SX, T_b: np.ndarray, loc
     acting = [ca.SX(loc[0]), ca.SX(loc[1]), ca.SX(loc[2])]
     vel2sum = vel * ca.fabs(vel) + 2.0 * thrust / (fl.rho * area)
     vind = ca.if_else(vel2sum > 0.0, 0.5 * (-vel + ca.sqrt(ca.fabs(vel2sum))), 0.5 * (-vel - ca.sqrt(ca.fabs(vel2sum))))
-    d.outputs = {"prop-induced-velocity_fps": vind, "propeller-power-ftlbps": power_required, "engine-rpm": engine_rpm,
+    d.outputs = {"prop-induced-velocity_fps": vind, "thrust-coefficient": ct, "advance-ratio": J, "helical-tip-Mach": tip_mach, "propeller-power-ftlbps": power_required, "engine-rpm": engine_rpm,
                  "power-hp": power / _HP_FTLBS, "map-pa": MAP, "map-inhg": MAP / _INHG_PA}  # fmt: skip
     if p_factor > 0.0001:
         tang = ca.sqrt(local_v[1] ** 2 + local_v[2] ** 2)
