@@ -554,7 +554,13 @@ def build_with_diagnostics(
             units[name] = "deg"
             long_names[name] = f"governed propeller blade angle (propulsion/engine[{e.index}]/blade-angle)"
 
-    trim = _trim_formulation(states, engine_states, input_limits, validity)
+    governed = {}
+    for e in ac.engines:
+        if e.constant_speed:
+            adv = used[normalize(f"fcs/advance-cmd-norm[{e.index}]")]
+            lo_rpm, hi_rpm = e.thruster.child_value("minrpm"), e.thruster.child_value("maxrpm")
+            governed[e.index] = lo_rpm + (hi_rpm - lo_rpm) * adv
+    trim = _trim_formulation(states, engine_states, input_limits, validity, governed)
     for k in used:
         units.setdefault(k, "JSBSim property units")
         long_names.setdefault(k, f"JSBSim property {k}, held fixed (the FCS is bypassed)")
@@ -597,41 +603,67 @@ def _engine_state_names(ac: Aircraft) -> list[tuple[str, EngineDef, str]]:
     return out
 
 
+_RPM_PER_DEG = 50.0  # scale of a saturated governor's trim variable (rev/min per unit)
+
+
 def _trim_formulation(
     states: list[str], engine_states: list[tuple[str, EngineDef, str]], input_limits: dict[str, tuple[float, float]],
-    validity: dict[str, tuple[float, float]],
+    validity: dict[str, tuple[float, float]], governed_rpm: dict[int, float],
 ) -> TrimFormulation:
     """Steady flight: free ``alpha, beta``, the inputs and the engine states; the attitude
-    from the flight condition (SLJ Sec. 3.6, :func:`~schedgen.models.sixdof.attitude_from_condition`)."""
-    extra = [n for n, _, _ in engine_states]
-    n_free = 2 + len(INPUTS) + len(extra)
+    from the flight condition (SLJ Sec. 3.6, :func:`~schedgen.models.sixdof.attitude_from_condition`).
+
+    A fixed-pitch propeller brings its speed ``rpm`` as a free variable (residual ``rpm``). A
+    governed one brings one variable ``governor_*`` instead of its speed and blade angle, on the
+    governor's equilibrium set: below 0 the blade is on its fine stop and the speed
+    ``50 rpm`` per unit below the governed speed, between 0 and the blade range the speed is the
+    governed one and the blade at ``minpitch + governor``, above it the blade is on its coarse stop
+    and the speed above. The blade-angle rate is then zero by construction and only the speed's
+    residual remains (a square system without the complementarity of the saturated governor).
+    """
+    names = [n for n, _, _ in engine_states]
+    free_extra: list[str] = []
+    for n, e, kind in engine_states:
+        if kind == "rpm":
+            free_extra.append(n if not e.constant_speed else "governor" + n[len("rpm"):])
+    n_free = 2 + len(INPUTS) + len(free_extra)
     z = ca.SX.sym("z", n_free)
     c = ca.SX.sym("c", len(CONDITION))
     altitude, airspeed, gamma, turn_rate, pitch_rate = (c[i] for i in range(len(CONDITION)))
     alpha, beta = z[0], z[1]
     uu = z[2 : 2 + len(INPUTS)]
     phi, theta, p, q, r = attitude_from_condition(alpha, beta, airspeed, gamma, turn_rate, pitch_rate, G0)
-    xs = [airspeed, alpha, beta, phi, theta, ca.SX(0), p, q, r, ca.SX(0), ca.SX(0), altitude, *(z[2 + len(INPUTS) + k] for k in range(len(extra)))]
-    build_fn = ca.Function("trim_build", [z, c], [ca.vertcat(*xs), uu], ["z", "c"], ["x", "u"])
+    engine_x: list[ca.SX] = []
+    k = 2 + len(INPUTS)
     a_lo, a_hi = validity.get("alpha", (-0.2, 0.5))
     lo = [a_lo, -0.5, *(input_limits[n][0] for n in INPUTS)]
     hi = [a_hi, 0.5, *(input_limits[n][1] for n in INPUTS)]
     guess = [0.05, 0.0, 0.5 * (input_limits["throttle"][0] + input_limits["throttle"][1]), 0.0, 0.0, 0.0]
     for _, e, kind in engine_states:
-        if kind == "rpm":
-            idle, top = e.engine.child_value("idlerpm", None, 600.0), e.engine.child_value("maxrpm", None, 2800.0)
+        idle, top = e.engine.child_value("idlerpm", None, 600.0), e.engine.child_value("maxrpm", None, 2800.0)
+        if kind == "rpm" and not e.constant_speed:
+            engine_x.append(z[k])
+            k += 1
             lo.append(0.8 * idle)
             hi.append(1.5 * top)
             guess.append(0.8 * top)
-        else:
+        elif kind == "rpm":
+            s_ = z[k]
+            k += 1
             pmin, pmax = e.thruster.child_value("minpitch", None, 0.0), e.thruster.child_value("maxpitch", None, 0.0)
-            lo.append(pmin)
-            hi.append(pmax)
-            guess.append(0.5 * (pmin + pmax))
+            span = pmax - pmin
+            req = governed_rpm[e.index]
+            engine_x.append(req + _RPM_PER_DEG * (ca.fmin(s_, 0.0) + ca.fmax(s_ - span, 0.0)))
+            engine_x.append(pmin + ca.fmin(ca.fmax(s_, 0.0), span))
+            lo.append((0.8 * idle - req) / _RPM_PER_DEG)
+            hi.append(span + (1.5 * top - req) / _RPM_PER_DEG)
+            guess.append(0.5 * span)
+    xs = [airspeed, alpha, beta, phi, theta, ca.SX(0), p, q, r, ca.SX(0), ca.SX(0), altitude, *engine_x]
+    build_fn = ca.Function("trim_build", [z, c], [ca.vertcat(*xs), uu], ["z", "c"], ["x", "u"])
     return TrimFormulation(
-        free=["alpha", "beta", *INPUTS, *extra],
+        free=["alpha", "beta", *INPUTS, *free_extra],
         build=build_fn,
-        residuals=["vt", "alpha", "beta", "p", "q", "r", *extra],
+        residuals=["vt", "alpha", "beta", "p", "q", "r", *(n for n, _, kind in engine_states if kind == "rpm")],
         guess=np.asarray(guess, dtype=float),
         lower=np.asarray(lo, dtype=float),
         upper=np.asarray(hi, dtype=float),

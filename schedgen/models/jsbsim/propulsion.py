@@ -278,14 +278,15 @@ def engine_forces(
         pitch = ca.SX(t.child_value("minpitch", None, 0.0) if blade is None else blade)
     else:
         pitch = None
-    f_b, moment, rpm_dot, thrust = _piston_propeller(d, flight, rpm, T_b, loc, pitch)
+    lo, hi = t.child_value("minpitch", None, 0.0), t.child_value("maxpitch", None, 0.0)
+    blade_eff = None if pitch is None else ca.fmin(ca.fmax(pitch, lo), hi)  # the blade never passes its stops
+    f_b, moment, rpm_dot, thrust = _piston_propeller(d, flight, rpm, T_b, loc, blade_eff)
     dots = [rpm_dot]
     if d.constant_speed:
         # FGPropeller::GetPowerRequired: the governor moves the blade at 1 deg/s per rpm of error
         rpm_req = t.child_value("minrpm") + (t.child_value("maxrpm") - t.child_value("minrpm")) * advance
         err = rpm - rpm_req
         # the blade stops at its limits (JSBSim clamps it): a saturated governor holds still
-        lo, hi = t.child_value("minpitch", None, 0.0), t.child_value("maxpitch", None, 0.0)
         stopped = ca.logic_or(ca.logic_and(pitch <= lo, err < 0), ca.logic_and(pitch >= hi, err > 0))
         dots.append(ca.if_else(stopped, 0.0, err))
     return f_b, moment, dots, thrust
