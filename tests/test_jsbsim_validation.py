@@ -262,3 +262,23 @@ def test_paths_and_names(tmp_path):
     x[0], x[1], x[11] = 600.0, 0.05, 10000.0
     u = np.array([0.6, -1.0, 0.0, 0.0])
     np.testing.assert_array_equal(m.evaluate(x, u), m2.evaluate(x, u))
+
+
+def test_governed_propeller_trims_on_and_off_its_stops():
+    """A constant-speed propeller (c182) trims with the governor in control (blade between its
+    stops, speed at the governed 2400 rpm) and saturated on its fine stop at low speed (blade at
+    minpitch, speed below the governed one); at every trim the whole state derivative vanishes,
+    the blade-angle rate included (zero by the trim's construction, checked on the dynamics)."""
+    from schedgen.config import Condition, TrimOptions
+    from schedgen.trim import trim_grid
+
+    model = build_with_diagnostics("c182")[0]
+    res = trim_grid(model, np.array([2000.0]), np.array([120.0, 200.0]), Condition(0.0, 0.0, 0.0), TrimOptions())
+    assert res.feasible.all(), res.reason
+    lo, hi = model.validity["prop_pitch"]
+    slow, fast = res.x
+    assert slow[13] == pytest.approx(lo) and slow[12] < 2400.0 - 1.0
+    assert lo < fast[13] < hi and fast[12] == pytest.approx(2400.0)
+    for x, u in zip(res.x, res.u, strict=True):
+        xdot = model.evaluate(x, u)
+        np.testing.assert_allclose(xdot[[0, 1, 2, 6, 7, 8, 12, 13]], 0.0, atol=1e-8)

@@ -366,7 +366,7 @@ def _equations(
     mixture = mixture_sl * P / atm.P_SL
     flight = Flight(uvw=uvw, pqr=pqr, rho=rho, p=P, T=T, a=a, p_total=p_total, cg=mp.cg, throttle=throttle, mixture=mixture)
     f_prop, m_prop = ca.SX.zeros(3), ca.SX.zeros(3)
-    thrust_total = ca.SX(0.0)
+    thrust_total: ca.SX = ca.SX(0.0)
     state_dots: list[ca.SX] = []
     index = {n: i for i, n in enumerate(states)}
     for e in ac.engines:
@@ -392,8 +392,8 @@ def _equations(
         props.known[normalize(f"propulsion/engine[{e.index}]/thrust-lbs")] = thrust
         if e.kind == "turbine_engine":
             props.known[rev_key] = ca.SX(reverser)
-        for key, value in e.outputs.items():
-            props.known[normalize(f"propulsion/engine[{e.index}]/{key}")] = value
+        for key, expr in e.outputs.items():
+            props.known[normalize(f"propulsion/engine[{e.index}]/{key}")] = expr
         if own:
             props.known[normalize(f"propulsion/engine[{e.index}]/propeller-rpm")] = own[0]
             props.known[normalize(f"propulsion/engine[{e.index}]/engine-rpm")] = own[0] * e.thruster.child_value("gearratio", None, 1.0)
@@ -621,7 +621,6 @@ def _trim_formulation(
     and the speed above. The blade-angle rate is then zero by construction and only the speed's
     residual remains (a square system without the complementarity of the saturated governor).
     """
-    names = [n for n, _, _ in engine_states]
     free_extra: list[str] = []
     for n, e, kind in engine_states:
         if kind == "rpm":

@@ -287,6 +287,7 @@ def engine_forces(
         rpm_req = t.child_value("minrpm") + (t.child_value("maxrpm") - t.child_value("minrpm")) * advance
         err = rpm - rpm_req
         # the blade stops at its limits (JSBSim clamps it): a saturated governor holds still
+        assert pitch is not None
         stopped = ca.logic_or(ca.logic_and(pitch <= lo, err < 0), ca.logic_and(pitch >= hi, err > 0))
         dots.append(ca.if_else(stopped, 0.0, err))
     return f_b, moment, dots, thrust
