@@ -1,0 +1,335 @@
+"""A schedgen schedule as a JSBSim ``<system>``: the LQR PI model-following law as JSBSim components.
+
+For every exported loop the law of the schedule (``/design`` attribute ``control_law``, chapter
+eqs. 30.11-30.41) is written as JSBSim flight-control components, evaluated every frame:
+
+* ``schedgen/<loop>/command-<i>`` (properties the user sets): the command ``r`` as a deviation
+  from the trim value of output ``i``, in the output's unit;
+* the reference model ``d/dt x_ref = A_ref x_ref + B_ref r``, ``y_ref = C_ref x_ref + D_ref r``:
+  one ``<fcs_function>`` per state derivative and one ``<integrator>`` (trapezoidal) per state;
+* the output-error integrators ``d/dt e_yI = (y - y_trim) - y_ref`` (all integrators run while
+  the property ``schedgen/hold`` is 0, freeze while it is positive and are held at zero while it
+  is negative: JSBSim integrates FCS components even when its integration is suspended, e.g.
+  during ``run_ic``, so hold them until the law is engaged);
+* the input ``u = u_trim - K_I e_yI - K_Px (x_p - x_p_trim) - K_Pxref x_ref``, in the model's
+  units (surfaces in deg), then written to the JSBSim properties the aircraft's aerodynamics
+  reads, with the factors of :data:`~schedgen.models.jsbsim.model.INPUT_PROPERTIES`.
+
+Every gain, trim value and reference-model entry that varies over the envelope is a JSBSim
+``<table>`` of ``position/h-sl-ft`` (rows) and ``velocities/vt-fps`` (columns) with the schedule's
+grid as breakpoints: JSBSim interpolates bilinearly inside the grid (schedgen's multilinear
+lookup) and holds the edge values outside it. Grid points without a design are filled with the
+nearest designed point (listed in a comment of the file). Inputs no exported loop drives are held
+at their scheduled trim values, and the fixed parameters of the imported model (flaps, mixture
+law, ...) are written too, so the system **replaces the aircraft's own FCS** (load it as the
+aircraft's only ``<flight_control>``/``<system>``, as the import bypasses the original FCS).
+
+Measured signals: model states and outputs map to JSBSim properties (:data:`SIGNALS`); ``nz`` is
+``accelerations/Nz``, which JSBSim computes after the FCS, so the law sees it one frame late.
+"""
+
+from __future__ import annotations
+
+import re
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from schedgen.errors import DesignError, ScheduleFileError
+from schedgen.models.jsbsim.model import INPUT_PROPERTIES, find_aircraft
+from schedgen.schedule import check_schedule_file, decode_strings, read_design_groups
+
+__all__ = ["HOLD", "SIGNALS", "fcs_xml", "write_fcs"]
+
+#: Model state/output -> JSBSim property expression (in the model's units).
+SIGNALS: dict[str, str] = {
+    "vt": "velocities/vt-fps", "alpha": "aero/alpha-rad", "beta": "aero/beta-rad", "phi": "attitude/phi-rad",
+    "theta": "attitude/theta-rad", "psi": "attitude/psi-rad", "p": "velocities/p-rad_sec", "q": "velocities/q-rad_sec",
+    "r": "velocities/r-rad_sec", "h": "position/h-sl-ft", "nz": "accelerations/Nz", "ny": "accelerations/Ny",
+    "nx": "accelerations/Nx", "mach": "velocities/mach", "qbar": "aero/qbar-psf", "gamma": "flight-path/gamma-rad",
+    "rpm": "propulsion/engine/propeller-rpm", "prop_pitch": "propulsion/engine/blade-angle",
+}  # fmt: skip
+_COMPOSITE = {"p_stab", "r_stab"}
+_ALT, _VT = "position/h-sl-ft", "velocities/vt-fps"
+#: Integrator trigger: 0 runs the law's integrators, a positive value freezes them, a negative
+#: value holds them at zero (JSBSim's integrator ``<trigger>``), e.g. until the law is engaged.
+HOLD = "schedgen/hold"
+
+
+def _fill_holes(values: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """``values`` (grid x ...) with the undesigned grid points replaced by the nearest designed one."""
+    out = np.array(values, dtype=float)
+    good = np.argwhere(ok)
+    for idx in np.argwhere(~ok):
+        nearest = good[np.argmin(((good - idx) ** 2).sum(axis=1))]
+        out[tuple(idx)] = out[tuple(nearest)]
+    return out
+
+
+class _Writer:
+    """Builds the XML of one system; numbers written with 17 significant digits (exact doubles)."""
+
+    def __init__(self, alt: np.ndarray, vt: np.ndarray) -> None:
+        self.alt, self.vt = alt, vt
+
+    def value(self, grid: np.ndarray) -> ET.Element:
+        """A constant ``<value>`` if ``grid`` is uniform, else a 2-D ``<table>`` over the envelope."""
+        if np.all(grid == grid.flat[0]):
+            v = ET.Element("value")
+            v.text = repr(float(grid.flat[0]))
+            return v
+        t = ET.Element("table")
+        ET.SubElement(t, "independentVar", lookup="row").text = _ALT
+        ET.SubElement(t, "independentVar", lookup="column").text = _VT
+        rows = ["        " + " ".join(f"{v!r:>24}" for v in self.vt.tolist())]
+        for i, a in enumerate(self.alt.tolist()):
+            rows.append(f"{a!r:>8} " + " ".join(f"{float(v)!r:>24}" for v in grid[i]))
+        ET.SubElement(t, "tableData").text = "\n" + "\n".join(rows) + "\n"
+        return t
+
+    @staticmethod
+    def prop(name: str, sign: float = 1.0) -> ET.Element:
+        p = ET.Element("property")
+        p.text = ("-" if sign < 0 else "") + name
+        return p
+
+
+def _signal(name: str) -> ET.Element:
+    """The function element measuring a model state or output in JSBSim."""
+    if name in SIGNALS:
+        p = ET.Element("property")
+        p.text = SIGNALS[name]
+        return p
+    if name in _COMPOSITE:
+        # p_stab = p cos(alpha) + r sin(alpha); r_stab = r cos(alpha) - p sin(alpha)
+        a, b = ("velocities/p-rad_sec", "velocities/r-rad_sec") if name == "p_stab" else ("velocities/r-rad_sec", "velocities/p-rad_sec")
+        s = ET.Element("sum" if name == "p_stab" else "difference")
+        for rate, trig in ((a, "cos"), (b, "sin")):
+            prod = ET.SubElement(s, "product")
+            ET.SubElement(prod, "property").text = rate
+            ET.SubElement(ET.SubElement(prod, trig), "property").text = "aero/alpha-rad"
+        return s
+    if name == "thrust":
+        raise DesignError("export-jsbsim: the output 'thrust' has no single JSBSim property; use another loop output")
+    raise DesignError(f"export-jsbsim: the model variable '{name}' has no JSBSim property (known: {sorted([*SIGNALS, *_COMPOSITE])})")
+
+
+def _function(parent: ET.Element, name: str, body: ET.Element, output: str | None = None) -> None:
+    fc = ET.SubElement(parent, "fcs_function", name=name)
+    fn = ET.SubElement(fc, "function")
+    fn.append(body)
+    if output is not None:
+        ET.SubElement(fc, "output").text = output
+
+
+def _sum_of_products(w: _Writer, terms: list[tuple[np.ndarray, ET.Element]]) -> ET.Element:
+    """``sum_k c_k(envelope) signal_k``, leaving out coefficients that are zero everywhere."""
+    s = ET.Element("sum")
+    ET.SubElement(s, "value").text = "0.0"
+    for grid, signal in terms:
+        if np.all(grid == 0.0):
+            continue
+        prod = ET.SubElement(s, "product")
+        prod.append(w.value(grid))
+        prod.append(signal)
+    return s
+
+
+def _aero_properties(model_name: str) -> tuple[str, int]:
+    """The aircraft's ``<aerodynamics>`` text (to find the properties it reads) and its number of
+    engines, from the schedule's model reference ``jsbsim:...``."""
+    if not model_name.startswith("jsbsim:"):
+        raise DesignError(f"export-jsbsim: the schedule's model is '{model_name}', not a JSBSim aircraft ('jsbsim:NAME')")
+    from schedgen.models.jsbsim.model import load_aircraft
+
+    ac = load_aircraft(find_aircraft(model_name[len("jsbsim:") :]))
+    text = "\n".join(el.text for el in ac.aero.iter())
+    return text, len(ac.engines)
+
+
+def fcs_xml(schedule: str | Path, loops: Sequence[str], parameters: dict[str, float] | None = None) -> str:
+    """The JSBSim ``<system>`` XML of the named loops of a schedule.
+
+    Parameters
+    ----------
+    schedule : path
+        A schedgen HDF5 schedule of a JSBSim aircraft (model ``jsbsim:...``) over altitude (ft)
+        and true airspeed (ft/s).
+    loops : sequence of str
+        Design loops to export (each drives its inputs; no input may be driven by two loops).
+    parameters : dict, optional
+        Fixed model parameters to write as properties (default: those of the schedule's model,
+        rebuilt from its config).
+
+    Returns
+    -------
+    str
+        The XML text.
+
+    Raises
+    ------
+    ScheduleFileError, DesignError
+        For a file that is not a schedule, a missing loop, a schedule of another model or over
+        other axes, a loop variable without a JSBSim property, or an input driven twice.
+    """
+    check_schedule_file(schedule)
+    if not loops:
+        raise DesignError("export-jsbsim: name at least one loop (--loop NAME)")
+    with h5py.File(schedule, "r") as f:
+        axes = [a for a in str(f.attrs.get("axes", "")).split(",") if a]
+        if axes != ["altitude", "airspeed"]:
+            raise DesignError(f"export-jsbsim: the schedule's grid axes are {axes}; only altitude x airspeed can be exported")
+        model_name = str(f.attrs.get("model", ""))
+        alt, vt = f["altitude"][()], f["airspeed"][()]
+        inputs = list(decode_strings(f["input"][()]))
+        u_trim_all = f["trim/u"][()]
+        feasible = f["trim/feasible"][()].astype(bool)
+        config_text = str(f.attrs.get("config", ""))
+    aero_text, n_engines = _aero_properties(model_name)
+    if parameters is None:
+        parameters = _model_parameters(model_name, config_text, schedule)
+    designs = read_design_groups(schedule, list(loops))
+    w = _Writer(np.asarray(alt, dtype=float), np.asarray(vt, dtype=float))
+    root = ET.Element("system", name=f"schedgen: {', '.join(loops)}")
+    root.append(ET.Comment(f" generated by schedgen from {Path(schedule).name}: model {model_name}, loops {', '.join(loops)} "))
+    ET.SubElement(root, "property", value="0.0").text = HOLD
+    driven: dict[str, str] = {}
+    for loop in loops:
+        d = designs[loop]
+        for name in d["loop_input"]:
+            if name in driven:
+                raise DesignError(f"export-jsbsim: input '{name}' is driven by loops '{driven[name]}' and '{loop}'")
+            driven[name] = loop
+        ok = d["designed"].astype(bool)
+        if not ok.any():
+            raise DesignError(f"export-jsbsim: loop '{loop}' has no designed point")
+        holes = [f"({alt[i]:g}, {vt[j]:g})" for i, j in np.argwhere(~ok)]
+        if holes:
+            root.append(ET.Comment(f" loop {loop}: no design at (altitude, airspeed) {', '.join(holes)}: nearest designed point used "))
+        for cmd in range(len(d["loop_output"])):
+            ET.SubElement(root, "property", value="0.0").text = f"schedgen/{loop}/command-{cmd}"
+        ch = ET.SubElement(root, "channel", name=f"schedgen {loop}")
+        _loop_channel(ch, w, loop, d, ok)
+    # inputs of no exported loop: their scheduled trim values
+    hold = ET.SubElement(root, "channel", name="schedgen trim inputs and fixed parameters")
+    for k, name in enumerate(inputs):
+        if name in driven:
+            continue
+        _function(hold, f"schedgen/trim/{name}", w.value(_fill_holes(u_trim_all[..., k], feasible)))
+    for name in inputs:
+        loop_prop = f"schedgen/{driven[name]}/{name}" if name in driven else f"schedgen/trim/{name}"
+        _write_input(hold, name, loop_prop, aero_text, n_engines)
+    for name, value in sorted(parameters.items()):
+        if name == "mixture":
+            # the import's altitude-compensated mixture: mixture * p / p_SL
+            body = ET.Element("product")
+            ET.SubElement(body, "value").text = repr(float(value) / 2116.228)
+            ET.SubElement(body, "property").text = "atmosphere/P-psf"
+            _function(hold, "schedgen/fixed/mixture", body)
+            for k in range(max(1, n_engines)):
+                g = ET.SubElement(hold, "pure_gain", name=f"schedgen/fixed/mixture-out-{k}")
+                ET.SubElement(g, "input").text = "schedgen/fixed/mixture"
+                ET.SubElement(g, "gain").text = "1.0"
+                ET.SubElement(g, "output").text = f"fcs/mixture-pos-norm[{k}]"
+        elif name.startswith(("fcs/", "gear/", "systems/")):
+            v = ET.Element("value")
+            v.text = repr(float(value))
+            _function(hold, "schedgen/fixed/" + re.sub(r"[^\w-]", "-", name), v, name)
+    ET.indent(root, space="  ")
+    return '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def _model_parameters(model_name: str, config_text: str, schedule: str | Path) -> dict[str, float]:
+    """The fixed parameters the schedule's model was built with (from its config's [model])."""
+    import tomllib
+
+    try:
+        cfg = tomllib.loads(config_text) if config_text else {}
+    except tomllib.TOMLDecodeError as exc:
+        raise ScheduleFileError(f"export-jsbsim: the config stored in '{schedule}' cannot be parsed: {exc}") from exc
+    from schedgen.models.jsbsim.model import build
+
+    given = {k: float(v) for k, v in cfg.get("model", {}).get("parameters", {}).items()}
+    model = build(model_name[len("jsbsim:") :], **given)
+    return dict(model.parameters)
+
+
+def _loop_channel(ch: ET.Element, w: _Writer, loop: str, d: dict[str, Any], ok: np.ndarray) -> None:
+    states, outs, inps = d["loop_state"], d["loop_output"], d["loop_input"]
+    nref = d["A_ref"].shape[-1]
+    g = {k: _fill_holes(d[k], ok) for k in ("K_I", "K_Px", "K_Pxref", "A_ref", "B_ref", "C_ref", "D_ref", "x_trim", "u_trim", "y_trim")}
+    base = f"schedgen/{loop}"
+
+    def cmd(i: int) -> ET.Element:
+        return _Writer.prop(f"{base}/command-{i}")
+
+    # reference model states: derivative functions, then trapezoidal integrators
+    for j in range(nref):
+        terms = [(g["A_ref"][..., j, k], _Writer.prop(f"{base}/xref-{k}")) for k in range(nref)]
+        terms += [(g["B_ref"][..., j, i], cmd(i)) for i in range(len(outs))]
+        _function(ch, f"{base}/xref-dot-{j}", _sum_of_products(w, terms))
+    for j in range(nref):
+        it = ET.SubElement(ch, "integrator", name=f"{base}/xref-{j}")
+        ET.SubElement(it, "input").text = f"{base}/xref-dot-{j}"
+        ET.SubElement(it, "c1").text = "1.0"
+        ET.SubElement(it, "trigger").text = HOLD
+    # output errors: (y - y_trim) - y_ref, integrated
+    for i, out in enumerate(outs):
+        yref = [(g["C_ref"][..., i, k], _Writer.prop(f"{base}/xref-{k}")) for k in range(nref)]
+        yref += [(g["D_ref"][..., i, m], cmd(m)) for m in range(len(outs))]
+        body = ET.Element("difference")
+        body.append(_signal(out))
+        body.append(w.value(g["y_trim"][..., i]))
+        body.append(_sum_of_products(w, yref))
+        _function(ch, f"{base}/e-dot-{i}", body)
+    for i in range(len(outs)):
+        it = ET.SubElement(ch, "integrator", name=f"{base}/e-{i}")
+        ET.SubElement(it, "input").text = f"{base}/e-dot-{i}"
+        ET.SubElement(it, "c1").text = "1.0"
+        ET.SubElement(it, "trigger").text = HOLD
+    # state deviations
+    for k, s in enumerate(states):
+        body = ET.Element("difference")
+        body.append(_signal(s))
+        body.append(w.value(g["x_trim"][..., k]))
+        _function(ch, f"{base}/dx-{k}", body)
+    # the law: u = u_trim - K_I e - K_Px dx - K_Pxref x_ref
+    for m, name in enumerate(inps):
+        body = ET.Element("difference")
+        body.append(w.value(g["u_trim"][..., m]))
+        body.append(_sum_of_products(w,
+            [(g["K_I"][..., m, i], _Writer.prop(f"{base}/e-{i}")) for i in range(len(outs))]
+            + [(g["K_Px"][..., m, k], _Writer.prop(f"{base}/dx-{k}")) for k in range(len(states))]
+            + [(g["K_Pxref"][..., m, j], _Writer.prop(f"{base}/xref-{j}")) for j in range(nref)]
+        ))  # fmt: skip
+        _function(ch, f"{base}/{name}", body)
+
+
+def _write_input(ch: ET.Element, name: str, source: str, aero_text: str, n_engines: int) -> None:
+    """Write model input ``name`` (property ``source``, model units) to the JSBSim properties."""
+    if name == "throttle":
+        targets = {f"fcs/throttle-pos-norm[{k}]": 1.0 for k in range(max(1, n_engines))}
+    else:
+        targets = {p: f for p, f in INPUT_PROPERTIES.get(name, {}).items() if re.search(re.escape(p) + r"(?![-\w])", aero_text)}
+        if not targets:
+            raise DesignError(f"export-jsbsim: input '{name}' maps to no property the aircraft's aerodynamics reads")
+    for k, (prop, factor) in enumerate(targets.items()):
+        g = ET.SubElement(ch, "pure_gain", name=f"{source}-out-{k}")
+        ET.SubElement(g, "input").text = source
+        ET.SubElement(g, "gain").text = repr(float(factor))
+        ET.SubElement(g, "output").text = prop
+
+
+def write_fcs(schedule: str | Path, loops: Sequence[str], out: str | Path, parameters: dict[str, float] | None = None) -> Path:
+    """Write :func:`fcs_xml` to ``out`` atomically (temporary file, then rename)."""
+    text = fcs_xml(schedule, loops, parameters)
+    out = Path(out)
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    tmp.replace(out)
+    return out
+
