@@ -33,7 +33,7 @@ from schedgen.models.jsbsim.fcs_export import fcs_xml, write_fcs
 
 jsbsim = pytest.importorskip("jsbsim")
 
-from jsbsim_oracle import G0, R_FLAT  # noqa: E402
+from jsbsim_oracle import G0, R_FLAT
 
 LOOPS = ["pitch", "lateral"]
 STEP = 0.1  # g
@@ -90,7 +90,7 @@ class _Law:
             self.f = {k: RegularGridInterpolator(axes, g[k][()]) for k in ("K_I", "K_Px", "K_Pxref", "x_trim", "u_trim", "y_trim")}
             self.A, self.B = g["A_ref"][0, 0], g["B_ref"][0, 0]
             self.C, self.D = g["C_ref"][0, 0], g["D_ref"][0, 0]
-            dec = lambda v: [s.decode() if isinstance(s, bytes) else s for s in v]  # noqa: E731
+            dec = lambda v: [s.decode() if isinstance(s, bytes) else s for s in v]
             self.states, self.inputs, self.outputs = dec(g["loop_state"][()]), dec(g["loop_input"][()]), dec(g["loop_output"][()])
 
     def at(self, h: float, vt: float) -> dict[str, np.ndarray]:
@@ -185,7 +185,7 @@ def test_exported_fcs_flies_like_schedgens_law(schedule, tmp_path):
     # engage, step the nz command and fly 3 s
     fdm["schedgen/hold"] = 0.0
     fdm["schedgen/pitch/command-0"] = STEP
-    t_end, dt = 3.0, fdm.get_delta_t()
+    t_end = 3.0
     jt, jnz, jel = [0.0], [fdm["accelerations/Nz"]], [math.degrees(fdm["fcs/elevator-pos-rad"])]
     while fdm.get_sim_time() < t_end - 1e-9:
         fdm.run()

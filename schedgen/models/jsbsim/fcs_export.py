@@ -254,7 +254,7 @@ def _model_parameters(model_name: str, config_text: str, schedule: str | Path) -
     from schedgen.models.jsbsim.model import build
 
     given = {k: float(v) for k, v in cfg.get("model", {}).get("parameters", {}).items()}
-    model = build(model_name[len("jsbsim:") :], **given)
+    model = build(model_name[len("jsbsim:") :], None, **given)
     return dict(model.parameters)
 
 

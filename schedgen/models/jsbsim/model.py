@@ -9,7 +9,7 @@ What is imported and how it maps to JSBSim (the tests compare it with JSBSim 1.3
   and J2-gravity terms; those differ from JSBSim's WGS84 rotating Earth by about 1e-3 g, which the
   tests quantify). States are SLJ's wind-axis set ``vt, alpha, beta`` (``alpha = atan2(w, u)``,
   ``beta = asin(v / vt)`` as JSBSim defines them), Euler angles, body rates, north/east/altitude
-  and one propeller speed ``rpm`` per piston engine.
+  and per propeller its speed ``rpm`` and, when governed, its blade angle ``prop_pitch``.
 * **Air data**: JSBSim's standard atmosphere (standard day), no wind.
 * **Aerodynamics**: every ``<function>`` of ``<aerodynamics>`` through the function language
   (:mod:`~schedgen.models.jsbsim.functions`). ``aero/alphadot-rad_sec`` and
@@ -18,7 +18,8 @@ What is imported and how it maps to JSBSim (the tests compare it with JSBSim 1.3
   stall hysteresis ``aero/stall-hyst-norm`` is taken on the attached-flow branch (0 below
   ``hysteresis_limits/max``, 1 above). Ground effect uses the height above a terrain at sea level.
 * **Propulsion**: see :mod:`~schedgen.models.jsbsim.propulsion` (turbine with direct thrust,
-  piston with fixed-pitch propeller). One ``throttle`` input drives every engine.
+  piston with fixed-pitch, variable-pitch or constant-speed propeller). One ``throttle`` input
+  drives every engine.
 * **Not imported**: ground reactions (the model is airborne only), ``<external_reactions>``
   (hook, pushback: their magnitudes come from systems), buoyant forces (rejected), and all of
   ``<flight_control>``, ``<autopilot>`` and ``<system>``: **the aircraft's own FCS is bypassed**
@@ -38,14 +39,19 @@ aileron     deg    ``fcs/aileron-pos-rad``, ``fcs/effective-aileron-pos`` (rad),
 rudder      deg    ``fcs/rudder-pos-rad``, ``-deg``, ``fcs/mag-rudder-pos-rad``
 ==========  =====  ==========================================================================
 
-Signs are JSBSim's (the value the aerodynamics reads). Every other ``fcs/...`` or ``gear/...``
-property the aerodynamics reads (flaps, speed brake, leading-edge flaps, gear) is held at a
-parameter value, 0 unless given: pass ``**{"fcs/flap-pos-deg": 10.0}``; the values used are listed
-in ``Model.parameters``. The piston mixture is the parameter ``mixture`` (default 1): the mixture
-lever at sea-level pressure, altitude-compensated as ``fcs/mixture-pos-norm = mixture p / p_SL``
-(what the c172x's "Automatic Mixture Control" system does with 2117 psf). Tank contents are
-``propulsion/tank[i]/contents-lbs``. A property the import cannot supply raises a one-line
-:class:`~schedgen.errors.ModelError` naming it, the element that reads it and the file.
+Signs are JSBSim's (the value the aerodynamics reads). Any other FCS signal of a primary surface
+(``fcs/elevator-pos-norm``, SAS sums) is an error. Every other ``fcs/...``, ``gear/...`` or
+``systems/...`` property the aerodynamics reads (flaps, speed brake, leading-edge flaps, gear) is
+held at a parameter value, 0 unless given: pass ``**{"fcs/flap-pos-deg": 10.0}``; the values used
+are listed in ``Model.parameters``. The piston mixture is the parameter ``mixture`` (default 1):
+the mixture lever at sea-level pressure, altitude-compensated as ``fcs/mixture-pos-norm =
+mixture p / p_SL`` (what the c172x's "Automatic Mixture Control" system does with 2117 psf).
+Further parameters: ``fcs/advance-cmd-norm[i]`` (governed propellers, default 1),
+``propulsion/engine[i]/blade-angle`` (variable pitch without governor, default ``minpitch``),
+``propulsion/engine[i]/reverser-angle-rad`` (default 0), tank contents
+``propulsion/tank[i]/contents-lbs`` (index ``[0]`` is dropped, as JSBSim does). A property the
+import cannot supply raises a one-line :class:`~schedgen.errors.ModelError` naming it, the
+element that reads it and the file.
 """
 
 from __future__ import annotations
