@@ -188,3 +188,18 @@ def test_parameters_change_the_model():
     assert flaps.evaluate(x, u)[1] < base.evaluate(x, u)[1]
     assert light.evaluate(x, u)[0] != base.evaluate(x, u)[0]
     assert math.isfinite(base.evaluate(x, u).sum())
+
+
+def test_dotted_parameter_names_and_cycles(tmp_path):
+    pytest.importorskip("jsbsim")
+    a = build("c172x", **{"fcs.flap-pos-deg": 10.0})
+    b = build("c172x", **{"fcs/flap-pos-deg": 10.0})
+    assert a.parameters == b.parameters
+    # a function defined in terms of itself is an error naming the loop
+    path = _aircraft_with(
+        tmp_path, '<function name="aero/coefficient/CDo">', '<function name="aero/coefficient/CDo"><description>x</description>'
+    )
+    text = path.read_text().replace("<value>0.032</value>", "<property>aero/coefficient/CDo</property>", 1)
+    path.write_text(text)
+    with pytest.raises(ModelError, match="defined in terms of itself"):
+        build(str(path))

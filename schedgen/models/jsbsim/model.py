@@ -473,6 +473,14 @@ def _equations(
     return x, u, states, xdot, y, diagnostics, used, ranges, mp
 
 
+def _parameter_key(name: str) -> str:
+    """Canonical property name of a parameter: ``fcs.flap-pos-deg`` (the spelling for a grid axis,
+    since HDF5 names cannot hold ``/``) is ``fcs/flap-pos-deg``; ``[0]`` indices are dropped."""
+    if "/" not in name and "." in name:
+        name = name.replace(".", "/")
+    return normalize(name) if "/" in name else name
+
+
 def build(aircraft: str, base_dir: Path | str | None = None, **parameters: float) -> Model:
     """Build the schedgen model of a JSBSim aircraft (see :func:`build_with_diagnostics`)."""
     return build_with_diagnostics(aircraft, base_dir, (), **parameters)[0]
@@ -516,7 +524,7 @@ def build_with_diagnostics(
     ac = load_aircraft(path)
     if not ac.engines:
         raise ModelError(f"jsbsim: {path}: the aircraft has no engine; gliders are not supported (the trim balances drag with thrust)")
-    params = {normalize(k) if "/" in k else k: float(v) for k, v in parameters.items()}
+    params = {_parameter_key(k): float(v) for k, v in parameters.items()}
     x, u, states, xdot, y, diagnostics, used, ranges, mp = _equations(ac, params, tuple(properties))
     unused = [k for k in params if k not in used]
     if unused:
