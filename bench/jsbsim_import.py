@@ -19,11 +19,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
 
-from jsbsim_oracle import Oracle  # noqa: E402
+from jsbsim_oracle import Oracle
 
-from schedgen.config import Condition, TrimOptions  # noqa: E402
-from schedgen.models.jsbsim.model import build_with_diagnostics  # noqa: E402
-from schedgen.trim import trim_grid  # noqa: E402
+from schedgen.config import Condition, TrimOptions
+from schedgen.models.jsbsim.model import build_with_diagnostics
+from schedgen.trim import trim_grid
 
 CASES = {
     "c172x": (np.linspace(1000.0, 9000.0, 5), np.linspace(100.0, 190.0, 7)),
