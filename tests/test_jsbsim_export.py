@@ -216,3 +216,14 @@ def test_export_errors_and_atomic_write(schedule, tmp_path):
     assert root.tag == "system" and not list(tmp_path.glob(".*.tmp"))
     names = {el.get("name") for el in root.iter() if el.get("name")}
     assert "schedgen/pitch/elevator" in names and "schedgen/trim/aileron" in names
+
+
+def test_export_refuses_other_models(tmp_path, write_config):
+    from conftest import SMALL_F16
+
+    cfg = write_config(SMALL_F16)
+    out = tmp_path / "f16.h5"
+    res = CliRunner().invoke(app, ["trim", str(cfg), "-o", str(out), "--quiet"])
+    assert res.exit_code == 0, res.output
+    with pytest.raises(DesignError, match="model is 'f16', not a JSBSim aircraft"):
+        fcs_xml(out, ["pitch"])
