@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import re
+import shutil
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -73,6 +74,8 @@ def prepare(aircraft: str, workdir: Path, fixed: dict[str, float]) -> tuple[Path
     out = workdir / "aircraft" / name
     out.mkdir(parents=True, exist_ok=True)
     tree.write(out / f"{name}.xml")
+    if (src.parent / "Engines").is_dir():  # the aircraft's own engine and thruster files
+        shutil.copytree(src.parent / "Engines", out / "Engines", dirs_exist_ok=True)
     # piston engines with no manifold-pressure lag: JSBSim's MAP is then at its equilibrium at
     # every evaluation, as in the import (which neglects the lag), whatever the propeller speed
     engine_dirs = [src.parent / "Engines", Path(jsbsim.get_default_root_dir()) / "engine"]
@@ -170,6 +173,7 @@ class Oracle:
             "f_total": vec("forces/fbx-total-lbs", "forces/fby-total-lbs", "forces/fbz-total-lbs"),
             "adot": g("aero/alphadot-rad_sec"),
             "bdot": g("aero/betadot-rad_sec"),
+            "clsq": g("aero/cl-squared"),
             "rpm": g("propulsion/engine/propeller-rpm"),
             "get": g,
             "state": vec("velocities/vt-fps", "aero/alpha-rad", "aero/beta-rad", "attitude/phi-rad", "attitude/theta-rad",

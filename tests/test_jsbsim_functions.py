@@ -108,7 +108,7 @@ def test_function_language_matches_jsbsim(tmp_path):
         u = np.array([0.5, rng.uniform(-20, 20), 0.0, 0.0])
         oracle.evaluate(x, u)
         theirs = np.array([oracle.fdm[n] for n in names])
-        ours = np.asarray(diag(x, u, 0.0, 0.0)[7]).ravel()
+        ours = np.asarray(diag(x, u, 0.0, 0.0, 0.0)[7]).ravel()
         for n, a, b in zip(names, ours, theirs, strict=True):
             assert a == pytest.approx(b, rel=1e-8, abs=1e-9), f"{n}: ours {a}, JSBSim {b} at alpha {x[1]}, beta {x[2]}"
 

@@ -94,7 +94,7 @@ def _compare(name, model, diag, mass, oracle, box, n_states, seed):
             assert skipped < n_states // 4 + 5, "too many samples where JSBSim's engine is not running"
             continue
         np.testing.assert_allclose(j["state"], x[[0, 1, 2, 3, 4, 6, 7, 8, 11]], rtol=1e-12, atol=1e-4)
-        d = [np.asarray(v).ravel() for v in diag(x, u, j["adot"], j["bdot"])]
+        d = [np.asarray(v).ravel() for v in diag(x, u, j["adot"], j["bdot"], j["clsq"])]
         w = mass.weight
         checks = {
             "uvw_dot": (d[0], j["uvw_dot"], 1e-6 * G0),
@@ -134,8 +134,9 @@ PROP = {"vt": (100.0, 220.0), "alpha": (-0.05, 0.2), "beta": (-0.15, 0.15), "h":
     # airliners with 2 and 4 turbines (thrust reversers, inactive water injection), automatic
     # afterburner (F4N), twin jets, a turboprop-less trainer, a c172 with P-factor and
     # induced-velocity aerodynamics (c172p), a constant-speed propeller (c182) and a
-    # four-engine bomber with governed propellers (B17)
-    ["737", "B747", "F4N", "f15", "fokker100", "A4", "t6texan2", "c172p", "c182", "B17"],
+    # four-engine bomber with governed propellers (B17); aero/cl-squared drag of a lift with an
+    # alpha-rate term (J3Cub, f22: the rates' equations are non-linear and solved by Newton)
+    ["737", "B747", "F4N", "f15", "fokker100", "A4", "t6texan2", "c172p", "c182", "B17", "J3Cub", "f22"],
 )
 def test_other_aircraft_match_jsbsim(name, tmp_path):
     model, diag, mass = build_with_diagnostics(name)
@@ -165,7 +166,8 @@ def test_implicit_alpha_and_beta_rates_are_the_fixed_point(setup):
         if model.nx > 12:
             x[12] = 2300.0
         xdot = model.evaluate(x, u)
-        again = np.asarray(diag(x, u, xdot[1], xdot[2])[6]).ravel()
+        cl2 = float(diag(x, u, xdot[1], xdot[2], 0.0)[8])  # the lift does not use cl-squared
+        again = np.asarray(diag(x, u, xdot[1], xdot[2], cl2)[6]).ravel()
         np.testing.assert_allclose(again, xdot, rtol=1e-10, atol=1e-12)
 
 
@@ -245,7 +247,7 @@ def test_rotating_earth_difference_is_quantified(tmp_path):
         x, u = _random_state(rng, BOXES["c172x"], model.nx)
         j = earth.evaluate(x, u)
         x[12] = j["rpm"]
-        d = np.asarray(diag(x, u, j["adot"], j["bdot"])[0]).ravel()
+        d = np.asarray(diag(x, u, j["adot"], j["bdot"], j["clsq"])[0]).ravel()
         worst = max(worst, float(np.abs(d - j["uvw_dot"]).max()))
     assert 1e-4 < worst < 0.25
     print(f"\nflat vs WGS84 rotating Earth: largest body-acceleration difference {worst:.3f} ft/s^2")
@@ -282,3 +284,19 @@ def test_governed_propeller_trims_on_and_off_its_stops():
     for x, u in zip(res.x, res.u, strict=True):
         xdot = model.evaluate(x, u)
         np.testing.assert_allclose(xdot[[0, 1, 2, 6, 7, 8, 12, 13]], 0.0, atol=1e-8)
+
+
+@pytest.mark.parametrize("name", ["J3Cub", "f22"])
+def test_nonlinear_rate_equations_are_solved_to_rounding(name):
+    """Where a cl-squared drag makes the alpha- and beta-rate equations non-linear, the unrolled
+    Newton solve still returns their fixed point (residual at rounding level)."""
+    model, diag, _ = build_with_diagnostics(name)
+    rng = np.random.default_rng(8)
+    for _ in range(30):
+        x, u = _random_state(rng, PROP if model.nx > 12 else JET, model.nx)
+        if model.nx > 12:
+            x[12] = 2000.0
+        xdot = model.evaluate(x, u)
+        cl2 = float(diag(x, u, xdot[1], xdot[2], 0.0)[8])
+        again = np.asarray(diag(x, u, xdot[1], xdot[2], cl2)[6]).ravel()
+        np.testing.assert_allclose(again, xdot, rtol=1e-12, atol=1e-12)

@@ -14,7 +14,9 @@ What is imported and how it maps to JSBSim (the tests compare it with JSBSim 1.3
 * **Aerodynamics**: every ``<function>`` of ``<aerodynamics>`` through the function language
   (:mod:`~schedgen.models.jsbsim.functions`). ``aero/alphadot-rad_sec`` and
   ``aero/betadot-rad_sec``, which JSBSim takes from the previous time step's accelerations, are
-  solved **exactly** here (the equations are affine in them; anything else is rejected). The
+  solved in the continuous-time limit here: exactly when the equations are affine in them, by an
+  unrolled Newton solve (to rounding) otherwise; ``aero/cl-squared`` likewise (the lift must not
+  use it). The
   stall hysteresis ``aero/stall-hyst-norm`` is taken on the attached-flow branch (0 below
   ``hysteresis_limits/max``, 1 above). Ground effect uses the height above a terrain at sea level.
 * **Propulsion**: see :mod:`~schedgen.models.jsbsim.propulsion` (turbine with direct thrust,
@@ -407,15 +409,13 @@ def _equations(
 
     load_aero(ac.aero, props)
     f_aero, m_aero = aero_forces(aero_def, props, alpha, beta, rp_body, m["cbar"])
+    cl2: ca.SX = ca.SX(0.0)
     if ca.depends_on(ca.vertcat(f_aero, m_aero), clsq):
         # continuous-time limit of JSBSim's previous-step CL^2: exact when the lift does not use it
         lift = aero_lift(aero_def, props, alpha, beta, f_aero)
         if ca.depends_on(lift, clsq):
             raise ac.aero.error("the lift depends on aero/cl-squared (JSBSim's previous-step lift); this loop is not supported")
         cl2 = (lift / (qbar * m["Sw"])) ** 2
-        f_aero, m_aero = ca.substitute(f_aero, clsq, cl2), ca.substitute(m_aero, clsq, cl2)
-        props.known["aero/cl-squared"] = cl2
-        props._cache = {k: ca.substitute(v, clsq, cl2) for k, v in props._cache.items()}
 
     # rigid body (FGAccelerations on a flat, non-rotating Earth)
     force = f_aero + f_prop
@@ -443,27 +443,38 @@ def _equations(
     east_dot = U * cth * sps + V * (sph * sth * sps + cph * cps) + W * (cph * sth * sps - sph * cps)
     xdot_explicit = ca.vertcat(vt_dot, alpha_dot, beta_dot, phi_dot, theta_dot, psi_dot, pqr_dot, north_dot, east_dot, h_dot, *state_dots)
 
+    # the model's own CL^2 (the diagnostics keep it an input, as JSBSim's previous-step value)
+    xdot_m, force_m = ca.substitute(xdot_explicit, clsq, cl2), ca.substitute(force, clsq, cl2)
     # alphadot / betadot: the continuous-time limit of JSBSim's previous-step rates
     rates = ca.vertcat(adot, bdot)
-    F = ca.vertcat(alpha_dot, beta_dot)
+    F = ca.vertcat(xdot_m[1], xdot_m[2])
     if ca.depends_on(F, rates):
         Jr = ca.jacobian(F, rates)
-        if ca.depends_on(Jr, rates):
-            raise ac.aero.error("the aerodynamics depend non-linearly on aero/alphadot or aero/betadot; only affine use is supported")
-        F0 = ca.substitute(F, rates, ca.DM.zeros(2))
-        a11, a12, a21, a22 = 1 - Jr[0, 0], -Jr[0, 1], -Jr[1, 0], 1 - Jr[1, 1]
-        det = a11 * a22 - a12 * a21
-        sol = ca.vertcat((a22 * F0[0] - a12 * F0[1]) / det, (a11 * F0[1] - a21 * F0[0]) / det)
+        if not ca.depends_on(Jr, rates):
+            # affine (the usual CLadot, Cmadot terms): solved exactly
+            F0 = ca.substitute(F, rates, ca.DM.zeros(2))
+            sol = _solve2(ca.DM.eye(2) - Jr, F0)
+        else:
+            # non-linear (e.g. a cl-squared drag of a lift with an alphadot term): Newton's method
+            # on z = F(z) from z = F(0), unrolled; the aero rate terms are small (|dF/dz| ~ 1e-2),
+            # so 4 steps reach rounding (checked in the tests by the fixed-point residual)
+            Ffun = ca.Function("rates_fixed_point", [x, u, rates], [F, Jr])
+            z = ca.substitute(F, rates, ca.DM.zeros(2))
+            for _ in range(4):
+                Fz, Jz = Ffun(x, u, z)
+                z = z - _solve2(ca.DM.eye(2) - Jz, z - Fz)
+            sol = z
     else:
         sol = F  # the rates enter only the moments (or nothing): they are explicit
-    xdot = ca.substitute(xdot_explicit, rates, sol)
-    force_s, thrust_s = ca.substitute(force, rates, sol), ca.substitute(thrust_total, rates, sol)
+    xdot = ca.substitute(xdot_m, rates, sol)
+    force_s, thrust_s = ca.substitute(force_m, rates, sol), ca.substitute(thrust_total, rates, sol)
 
     values = ca.vertcat(*[props.get(name, ac.aero) for name in extra]) if extra else ca.SX.zeros(0)
     diagnostics = ca.Function(
-        "jsbsim_diagnostics", [x, u, adot, bdot],
-        [uvw_dot, pqr_dot, f_aero, m_aero, f_prop, m_prop, xdot_explicit, values],
-        ["x", "u", "adot", "bdot"], ["uvw_dot", "pqr_dot", "f_aero", "m_aero", "f_prop", "m_prop", "xdot", "properties"],
+        "jsbsim_diagnostics", [x, u, adot, bdot, clsq],
+        [uvw_dot, pqr_dot, f_aero, m_aero, f_prop, m_prop, xdot_explicit, values, cl2],
+        ["x", "u", "adot", "bdot", "cl_squared"],
+        ["uvw_dot", "pqr_dot", "f_aero", "m_aero", "f_prop", "m_prop", "xdot", "properties", "model_cl_squared"],
     )  # fmt: skip
     gamma = ca.asin(ca.fmin(1, ca.fmax(-1, h_dot / vt)))
     y = ca.vertcat(
@@ -471,6 +482,12 @@ def _equations(
         p * ca.cos(alpha) + r * ca.sin(alpha), r * ca.cos(alpha) - p * ca.sin(alpha), mach, qbar, gamma, thrust_s,
     )  # fmt: skip
     return x, u, states, xdot, y, diagnostics, used, ranges, mp
+
+
+def _solve2(A: ca.SX, b: ca.SX) -> ca.SX:
+    """``A^-1 b`` for a 2x2 system, written out (keeps the SX graph free of a linear solver)."""
+    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    return ca.vertcat((A[1, 1] * b[0] - A[0, 1] * b[1]) / det, (A[0, 0] * b[1] - A[1, 0] * b[0]) / det)
 
 
 def _parameter_key(name: str) -> str:
@@ -508,10 +525,12 @@ def build_with_diagnostics(
     -------
     model : Model
     diagnostics : casadi.Function
-        ``(x, u, adot, bdot) -> (uvw_dot, pqr_dot, f_aero, m_aero, f_prop, m_prop, xdot)``: body
-        accelerations (ft/s^2, rad/s^2), aerodynamic and propulsive body forces (lbf) and moments
-        about the c.g. (lbf ft) and the state derivative, with the alpha and beta rates given,
-        and the values of ``properties``.
+        ``(x, u, adot, bdot, cl_squared) -> (uvw_dot, pqr_dot, f_aero, m_aero, f_prop, m_prop,
+        xdot, properties, model_cl_squared)``: body accelerations (ft/s^2, rad/s^2), aerodynamic and
+        propulsive body forces (lbf) and moments about the c.g. (lbf ft), the state derivative and
+        the values of ``properties``, with the alpha and beta rates and ``aero/cl-squared`` given
+        (JSBSim takes them from its previous step); the last output is the model's own CL^2 at
+        those rates.
     mass : MassProperties
 
     Raises
