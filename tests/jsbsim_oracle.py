@@ -41,15 +41,24 @@ _FCS_TIED = re.compile(
 def _direct_fcs(aero_text: str, fixed: dict[str, float]) -> ET.Element:
     fc = ET.Element("flight_control", name="schedgen oracle: direct surfaces")
     for name, value in fixed.items():
-        if name.startswith(("fcs/", "gear/", "systems/")) and not _FCS_TIED.match(name):
+        if name.startswith(("fcs/", "gear/", "systems/")) and not _FCS_TIED.match(name) and not name.endswith("/per-deg"):
             ET.SubElement(fc, "property", value=repr(value)).text = name
     ch = ET.SubElement(fc, "channel", name="direct")
     for inp, (cmd, trim) in _CMDS.items():
         s = ET.SubElement(ch, "summer", name=f"fcs/schedgen-{inp}-sum")
         ET.SubElement(s, "input").text = cmd
         ET.SubElement(s, "input").text = trim
-        for k, (prop, factor) in enumerate(INPUT_PROPERTIES[inp].items()):
-            if re.search(re.escape(prop) + r"(?![-\w])", aero_text) is None:
+        scaled = {}
+        for key, value in fixed.items():
+            if key.endswith("/per-deg"):
+                prop = key[: -len("/per-deg")]
+                surf = "rudder" if "rudder" in prop else "aileron" if "aileron" in prop else "elevator"
+                if surf == inp:
+                    scaled[prop] = (-1.0 if "right-aileron" in prop else 1.0) * value
+        for k, (prop, factor) in enumerate([*INPUT_PROPERTIES[inp].items(), *scaled.items()]):
+            # the FCS-held positions are always written (their mag- forms are read through them)
+            tied = prop in ("fcs/elevator-pos-rad", "fcs/rudder-pos-rad", "fcs/left-aileron-pos-rad", "fcs/right-aileron-pos-rad")
+            if not tied and re.search(re.escape(prop) + r"(?![-\w])", aero_text) is None:
                 continue
             g = ET.SubElement(ch, "pure_gain", name=f"fcs/schedgen-{inp}-{k}")
             ET.SubElement(g, "input").text = f"fcs/schedgen-{inp}-sum"
@@ -118,7 +127,7 @@ class Oracle:
         self.n_engines = fdm.get_propulsion().get_num_engines()
         self.mixture = fixed.get("mixture", 1.0)
         for k, v in fixed.items():
-            if "/" in k:
+            if "/" in k and not k.endswith("/per-deg"):
                 fdm[k] = v
         self._running = False
 

@@ -129,17 +129,23 @@ JET = {"vt": (350.0, 800.0), "alpha": (-0.05, 0.2), "beta": (-0.15, 0.15), "h": 
 PROP = {"vt": (100.0, 220.0), "alpha": (-0.05, 0.2), "beta": (-0.15, 0.15), "h": (500.0, 9000.0), "throttle": (0.4, 1.0), "rate": 0.2}
 
 
+T38_SCALES = {"fcs/elevator-pos-norm/per-deg": 1 / 20, "fcs/left-aileron-pos-norm/per-deg": 1 / 20,
+              "fcs/right-aileron-pos-norm/per-deg": 1 / 20, "fcs/rudder-pos-norm/per-deg": 1 / 30}  # fmt: skip
+
+
 @pytest.mark.parametrize(
     "name",
     # airliners with 2 and 4 turbines (thrust reversers, inactive water injection), automatic
     # afterburner (F4N), twin jets, a turboprop-less trainer, a c172 with P-factor and
     # induced-velocity aerodynamics (c172p), a constant-speed propeller (c182) and a
     # four-engine bomber with governed propellers (B17); aero/cl-squared drag of a lift with an
-    # alpha-rate term (J3Cub, f22: the rates' equations are non-linear and solved by Newton)
-    ["737", "B747", "F4N", "f15", "fokker100", "A4", "t6texan2", "c172p", "c182", "B17", "J3Cub", "f22"],
+    # alpha-rate term (J3Cub, f22: the rates' equations are non-linear and solved by Newton);
+    # normalized surface positions given a scale (T38)
+    ["737", "B747", "F4N", "f15", "fokker100", "A4", "t6texan2", "c172p", "c182", "B17", "J3Cub", "f22", "T38"],
 )
 def test_other_aircraft_match_jsbsim(name, tmp_path):
-    model, diag, mass = build_with_diagnostics(name)
+    params = T38_SCALES if name == "T38" else {}
+    model, diag, mass = build_with_diagnostics(name, **params)
     oracle = Oracle(name, tmp_path, dict(model.parameters))
     _compare(name, model, diag, mass, oracle, PROP if model.nx > 12 else JET, 25, 11)
 

@@ -350,9 +350,17 @@ def _equations(
             used[name] = float(params[name])
             return ca.SX(float(params[name]))
         if _SURFACE_SIGNAL.match(name):
+            scale_key = f"{name}/per-deg"
+            if scale_key in params:
+                # the user's scale of this FCS signal in deg of the surface input
+                used[scale_key] = float(params[scale_key])
+                surf = "rudder" if "rudder" in name else "aileron" if ("aileron" in name or "elevon" in name) else "elevator"
+                sign = -1.0 if "right-aileron" in name else 1.0
+                return sign * used[scale_key] * surfaces[surf]
             raise where.error(
                 f"property '{name}' is a signal of the aircraft's FCS for a primary surface; the import maps the "
-                "surface inputs to fcs/elevator-pos-rad, fcs/aileron-pos-rad (left/right, effective), fcs/rudder-pos-rad only"
+                "surface inputs to fcs/elevator-pos-rad, fcs/aileron-pos-rad (left/right, effective), fcs/rudder-pos-rad; "
+                f"give its value per deg of the surface input as [model] parameters = {{ \"{scale_key}\" = ... }}"
             )
         if _DEFAULT_ZERO.match(name) and not name.endswith("-cmd-norm"):
             used[name] = 0.0
