@@ -220,9 +220,15 @@ def fcs_xml(schedule: str | Path, loops: Sequence[str], parameters: dict[str, fl
         if name in driven:
             continue
         _function(hold, f"schedgen/trim/{name}", w.value(_fill_holes(u_trim_all[..., k], feasible)))
+    scaled: dict[str, dict[str, float]] = {}  # FCS surface signals with a user scale (per deg)
+    for key, value in parameters.items():
+        if key.endswith("/per-deg"):
+            prop = key[: -len("/per-deg")]
+            surf = "rudder" if "rudder" in prop else "aileron" if ("aileron" in prop or "elevon" in prop) else "elevator"
+            scaled.setdefault(surf, {})[prop] = (-1.0 if "right-aileron" in prop else 1.0) * float(value)
     for name in inputs:
         loop_prop = f"schedgen/{driven[name]}/{name}" if name in driven else f"schedgen/trim/{name}"
-        _write_input(hold, name, loop_prop, aero_text, n_engines)
+        _write_input(hold, name, loop_prop, aero_text, n_engines, scaled.get(name, {}))
     for name, value in sorted(parameters.items()):
         if name == "mixture":
             # the import's altitude-compensated mixture: mixture * p / p_SL
@@ -235,7 +241,7 @@ def fcs_xml(schedule: str | Path, loops: Sequence[str], parameters: dict[str, fl
                 ET.SubElement(g, "input").text = "schedgen/fixed/mixture"
                 ET.SubElement(g, "gain").text = "1.0"
                 ET.SubElement(g, "output").text = f"fcs/mixture-pos-norm[{k}]"
-        elif name.startswith(("fcs/", "gear/", "systems/")):
+        elif name.startswith(("fcs/", "gear/", "systems/")) and not name.endswith("/per-deg"):
             v = ET.Element("value")
             v.text = repr(float(value))
             _function(hold, "schedgen/fixed/" + re.sub(r"[^\w-]", "-", name), v, name)
@@ -309,12 +315,14 @@ def _loop_channel(ch: ET.Element, w: _Writer, loop: str, d: dict[str, Any], ok: 
         _function(ch, f"{base}/{name}", body)
 
 
-def _write_input(ch: ET.Element, name: str, source: str, aero_text: str, n_engines: int) -> None:
-    """Write model input ``name`` (property ``source``, model units) to the JSBSim properties."""
+def _write_input(ch: ET.Element, name: str, source: str, aero_text: str, n_engines: int, scaled: dict[str, float]) -> None:
+    """Write model input ``name`` (property ``source``, model units) to the JSBSim properties
+    (``scaled``: extra FCS signals of this surface with their factor per deg)."""
     if name == "throttle":
         targets = {f"fcs/throttle-pos-norm[{k}]": 1.0 for k in range(max(1, n_engines))}
     else:
         targets = {p: f for p, f in INPUT_PROPERTIES.get(name, {}).items() if re.search(re.escape(p) + r"(?![-\w])", aero_text)}
+        targets.update(scaled)
         if not targets:
             raise DesignError(f"export-jsbsim: input '{name}' maps to no property the aircraft's aerodynamics reads")
     for k, (prop, factor) in enumerate(targets.items()):
