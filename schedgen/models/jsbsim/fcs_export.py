@@ -321,7 +321,11 @@ def _write_input(ch: ET.Element, name: str, source: str, aero_text: str, n_engin
     if name == "throttle":
         targets = {f"fcs/throttle-pos-norm[{k}]": 1.0 for k in range(max(1, n_engines))}
     else:
-        targets = {p: f for p, f in INPUT_PROPERTIES.get(name, {}).items() if re.search(re.escape(p) + r"(?![-\w])", aero_text)}
+        # FGFCS's own positions are always written: their mag- forms are derived from them
+        tied = ("fcs/elevator-pos-rad", "fcs/rudder-pos-rad", "fcs/left-aileron-pos-rad", "fcs/right-aileron-pos-rad")
+        targets = {
+            p: f for p, f in INPUT_PROPERTIES.get(name, {}).items() if p in tied or re.search(re.escape(p) + r"(?![-\w])", aero_text)
+        }
         targets.update(scaled)
         if not targets:
             raise DesignError(f"export-jsbsim: input '{name}' maps to no property the aircraft's aerodynamics reads")
