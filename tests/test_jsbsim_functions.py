@@ -157,6 +157,8 @@ def test_bad_names_parameters_and_files(tmp_path):
         build("missing/aircraft.xml", base_dir=tmp_path)
     with pytest.raises(ModelError, match=r"\['xcg'\] are not used"):
         build("c172x", xcg=0.3)
+    with pytest.raises(ModelError, match="not a finite number"):
+        build("c172x", mixture=float("nan"))
     bad = tmp_path / "bad.xml"
     bad.write_text("<fdm_config><metrics></fdm_config>")
     with pytest.raises(ModelError, match=r"bad\.xml:1: not well-formed XML"):

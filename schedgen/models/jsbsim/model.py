@@ -551,7 +551,15 @@ def build_with_diagnostics(
     ac = load_aircraft(path)
     if not ac.engines:
         raise ModelError(f"jsbsim: {path}: the aircraft has no engine; gliders are not supported (the trim balances drag with thrust)")
-    params = {_parameter_key(k): float(v) for k, v in parameters.items()}
+    params: dict[str, float] = {}
+    for k, v in parameters.items():
+        try:
+            value = float(v)
+        except (TypeError, ValueError):
+            raise ModelError(f"model.parameters.{k}: expected a number, got {v!r}") from None
+        if not math.isfinite(value):
+            raise ModelError(f"model.parameters.{k}: {value} is not a finite number")
+        params[_parameter_key(k)] = value
     x, u, states, xdot, y, diagnostics, used, ranges, mp = _equations(ac, params, tuple(properties))
     unused = [k for k in params if k not in used]
     if unused:
