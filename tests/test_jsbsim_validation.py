@@ -225,6 +225,15 @@ def test_trims_agree_with_jsbsim_do_trim(setup):
         bound = 2.0 * predicted + 1e-9 * (1 + np.abs(zj))
         assert np.all(diff <= bound), f"{name} ({h}, {v}): ours {z} JSBSim {zj}, |diff| {diff} > {bound}"
         rows.append((h, v, diff[0], diff[2], diff[3]))
+        if name == "f16":
+            # a symmetric aircraft: schedgen's own trim (wings level, beta free) is the same point
+            from schedgen.config import Condition, TrimOptions
+            from schedgen.trim import trim_grid
+
+            res = trim_grid(model, np.array([h]), np.array([v]), Condition(0.0, 0.0, 0.0), TrimOptions())
+            assert res.feasible[0] and res.residual[0] < 1e-8
+            ours = np.array([res.x[0, 1], res.x[0, 3], *res.u[0]])
+            assert np.all(np.abs(ours - z) <= 1e-7 * (1 + np.abs(z))), f"schedgen trim {ours} vs {z}"
     print(f"\n{name}: max |d alpha| {max(r[2] for r in rows):.1e} rad, |d throttle| {max(r[3] for r in rows):.1e}, |d elevator| {max(r[4] for r in rows):.1e} deg over {len(rows)} trims")
 
 
