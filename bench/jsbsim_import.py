@@ -23,7 +23,7 @@ from jsbsim_oracle import Oracle
 
 from schedgen.config import Condition, TrimOptions
 from schedgen.models.jsbsim.model import build_with_diagnostics
-from schedgen.trim import trim_grid
+from schedgen.envelope.trim import trim_grid
 
 CASES = {
     "c172x": (np.linspace(1000.0, 9000.0, 5), np.linspace(100.0, 190.0, 7)),

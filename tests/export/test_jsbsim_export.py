@@ -1,4 +1,4 @@
-"""The schedule as a JSBSim FCS (schedgen.models.jsbsim.fcs_export), flown in JSBSim itself.
+"""The schedule as a JSBSim FCS (schedgen.export.jsbsim), flown in JSBSim itself.
 
 A c172x schedule (pitch nz loop and lateral p_stab/beta loop) is exported; JSBSim 1.3.3 flies the
 aircraft with that system as its only FCS from schedgen's trim at a grid point, a step of the nz
@@ -29,7 +29,7 @@ from typer.testing import CliRunner
 
 from schedgen.cli import app
 from schedgen.errors import DesignError
-from schedgen.models.jsbsim.fcs_export import fcs_xml, write_fcs
+from schedgen.export.jsbsim import fcs_xml, write_fcs
 
 jsbsim = pytest.importorskip("jsbsim")
 
@@ -227,3 +227,22 @@ def test_export_refuses_other_models(tmp_path, write_config):
     assert res.exit_code == 0, res.output
     with pytest.raises(DesignError, match="model is 'f16', not a JSBSim aircraft"):
         fcs_xml(out, ["pitch"])
+
+
+def test_export_jsbsim_cli(schedule, tmp_path):
+    """``schedgen export-jsbsim``: every loop by default, the named ones with --loop, one-line errors."""
+    out = tmp_path / "fcs.xml"
+    res = CliRunner().invoke(app, ["export-jsbsim", str(schedule), "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    names = {el.get("name") for el in ET.parse(out).getroot().iter() if el.get("name")}
+    assert {"schedgen/pitch/elevator", "schedgen/lateral/aileron", "schedgen/lateral/rudder"} <= names
+    res = CliRunner().invoke(app, ["export-jsbsim", str(schedule), "-o", str(out), "--loop", "pitch"])
+    assert res.exit_code == 0, res.output
+    names = {el.get("name") for el in ET.parse(out).getroot().iter() if el.get("name")}
+    assert "schedgen/pitch/elevator" in names and "schedgen/lateral/aileron" not in names
+    before = out.read_bytes()
+    res = CliRunner().invoke(app, ["export-jsbsim", str(schedule), "-o", str(out), "--loop", "nope"])
+    assert res.exit_code == 1 and res.output.count("\n") == 1 and "nope" in res.output
+    assert out.read_bytes() == before
+    res = CliRunner().invoke(app, ["export-jsbsim", str(tmp_path / "missing.h5"), "-o", str(out)])
+    assert res.exit_code == 1 and res.output.startswith("error:")

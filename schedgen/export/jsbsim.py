@@ -41,7 +41,7 @@ import numpy as np
 
 from schedgen.errors import DesignError, ScheduleFileError
 from schedgen.models.jsbsim.model import INPUT_PROPERTIES, find_aircraft
-from schedgen.schedule import check_schedule_file, decode_strings, read_design_groups
+from schedgen.schedule.file import check_schedule_file, decode_strings, read_design_groups
 
 __all__ = ["HOLD", "SIGNALS", "fcs_xml", "write_fcs"]
 

@@ -228,7 +228,7 @@ def test_trims_agree_with_jsbsim_do_trim(setup):
         if name == "f16":
             # a symmetric aircraft: schedgen's own trim (wings level, beta free) is the same point
             from schedgen.config import Condition, TrimOptions
-            from schedgen.trim import trim_grid
+            from schedgen.envelope.trim import trim_grid
 
             res = trim_grid(model, np.array([h]), np.array([v]), Condition(0.0, 0.0, 0.0), TrimOptions())
             assert res.feasible[0] and res.residual[0] < 1e-8
@@ -240,7 +240,7 @@ def test_trims_agree_with_jsbsim_do_trim(setup):
 def test_schedgen_trim_matches_model_trim_conditions(setup):
     """schedgen's own trim (wings level, beta free) converges to 1e-8 at JSBSim-trimmable points."""
     from schedgen.config import Condition, TrimOptions
-    from schedgen.trim import trim_grid
+    from schedgen.envelope.trim import trim_grid
 
     name, model, *_ = setup
     hs = np.array(sorted({h for h, _ in TRIM_POINTS[name]}))
@@ -287,7 +287,7 @@ def test_governed_propeller_trims_on_and_off_its_stops():
     minpitch, speed below the governed one); at every trim the whole state derivative vanishes,
     the blade-angle rate included (zero by the trim's construction, checked on the dynamics)."""
     from schedgen.config import Condition, TrimOptions
-    from schedgen.trim import trim_grid
+    from schedgen.envelope.trim import trim_grid
 
     model = build_with_diagnostics("c182")[0]
     res = trim_grid(model, np.array([2000.0]), np.array([120.0, 200.0]), Condition(0.0, 0.0, 0.0), TrimOptions())
