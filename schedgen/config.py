@@ -19,6 +19,7 @@ from schedgen import _validate as v
 from schedgen.analysis.margins.spec import parse_margins
 from schedgen.design.loops import parse_design
 from schedgen.errors import ConfigError, SchedgenError
+from schedgen.limits import MAX_AXIS_POINTS
 from schedgen.models import Model, load
 
 __all__ = ["Axis", "Condition", "TrimOptions", "Config", "load_config", "parse_config", "parse_analysis", "read_text"]
@@ -145,6 +146,8 @@ def _axis(raw: Any, where: str) -> np.ndarray:
         start = v.as_float(v.require(raw, "start", where), f"{where}.start")
         stop = v.as_float(v.require(raw, "stop", where), f"{where}.stop")
         num = v.as_int(v.require(raw, "num", where), f"{where}.num", minimum=1)
+        if num > MAX_AXIS_POINTS:
+            raise ConfigError(f"{where}.num: got {num}, expected at most {MAX_AXIS_POINTS:,} breakpoints on one axis")
         if num > 1 and stop <= start:
             raise ConfigError(f"{where}: stop {stop} <= start {start}; expected an increasing range")
         values = np.linspace(start, stop, num)
@@ -204,12 +207,18 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
         if key in parameters:
             raise ConfigError(f"grid.{key}: '{key}' is both a fixed model parameter and a grid axis; give it in one place")
         axis_values = _axis(val, f"grid.{key}")
-        try:
-            probe = load(model_name, base_dir=base_dir, **{**parameters, key: float(axis_values[0])})
-        except SchedgenError as exc:
-            raise ConfigError(
-                f"grid.{key}: unknown key; extra grid axes must be model parameters ({exc})"
-            ) from exc
+        # every value when few, else the ends (and the middle): a value outside the parameter's
+        # range is reported as such, not as an unknown key
+        probes = axis_values if axis_values.size <= 16 else axis_values[[0, axis_values.size // 2, -1]]
+        probe = None
+        for value in probes:
+            try:
+                probe = load(model_name, base_dir=base_dir, **{**parameters, key: float(value)})
+            except SchedgenError as exc:
+                if "unknown parameter" in str(exc):
+                    raise ConfigError(f"grid.{key}: unknown key; extra grid axes must be model parameters ({exc})") from None
+                raise ConfigError(f"grid.{key}: value {float(value):g} is not accepted by model '{model_name}': {exc}") from None
+        assert probe is not None
         axes.append(Axis(key, axis_values, probe.units.get(key, "1")))
 
     cond_t = v.as_table(raw.get("condition", {}), "condition")

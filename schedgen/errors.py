@@ -12,6 +12,8 @@ __all__ = [
     "DesignError",
     "ScheduleFileError",
     "LookupError_",
+    "OutputError",
+    "RequirementsNotMet",
 ]
 
 
@@ -41,3 +43,11 @@ class ScheduleFileError(SchedgenError):
 
 class LookupError_(SchedgenError):
     """A gain lookup cannot be answered (outside the grid, or a hole in the schedule)."""
+
+
+class OutputError(SchedgenError):
+    """An output file cannot (or must not) be written: the message names the path and the cause."""
+
+
+class RequirementsNotMet(SchedgenError):
+    """A command ran but its results miss a requirement (exit code 3 with ``--strict``, and for ``check``)."""

@@ -14,17 +14,18 @@ from typing import Annotated, Any, Optional
 import numpy as np
 import typer
 
+from schedgen.cli.exit_codes import REQUIREMENTS_NOT_MET
+from schedgen.cli.exit_codes import fail as _exit_fail
 from schedgen.errors import SchedgenError
 
 __all__ = ["register", "CHECK_FAILED_EXIT"]
 
 #: Exit code of ``schedgen check`` when it ran and found failing cells (1 is an error, 2 a usage error).
-CHECK_FAILED_EXIT = 3
+CHECK_FAILED_EXIT = REQUIREMENTS_NOT_MET
 
 
 def _fail(exc: SchedgenError) -> None:
-    typer.echo(f"error: {exc}", err=True)
-    raise typer.Exit(1)
+    _exit_fail(exc)
 
 
 def _parse_at(items: list[str]) -> dict[str, float]:

@@ -15,6 +15,8 @@ import numpy as np
 import typer
 
 from schedgen import __version__
+from schedgen.cli.exit_codes import REQUIREMENTS_NOT_MET, SchedgenGroup, interrupted_code
+from schedgen.cli.exit_codes import fail as _exit_fail
 from schedgen.errors import SchedgenError
 from schedgen.schedule.file import grid_location, reason_pattern
 
@@ -24,6 +26,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    cls=SchedgenGroup,
 )
 
 
@@ -60,8 +63,7 @@ class _Progress:
 
 
 def _fail(exc: SchedgenError) -> None:
-    typer.echo(f"error: {exc}", err=True)
-    raise typer.Exit(1)
+    _exit_fail(exc)
 
 
 def _reason_classes(reasons: list[str]) -> list[tuple[str, int]]:
@@ -83,6 +85,38 @@ def _trim_summary(env, seconds: float) -> None:  # type: ignore[no-untyped-def]
 
 
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")]
+MaxPoints = Annotated[
+    Optional[int], typer.Option("--max-points", min=1, help="Accept grids up to this many points (default 1,000,000; "
+                                "larger grids are refused with a time and size estimate).")
+]
+Strict = Annotated[bool, typer.Option("--strict", help="Exit with code 3 when a designed point misses the margin requirement.")]
+
+
+def _inputs(config: Path, cfg) -> list[Path]:  # type: ignore[no-untyped-def]
+    """Files a run reads: the config and a user model file (an output must be neither)."""
+    out = [config]
+    module_ref = cfg.model_name.rpartition(":")[0]
+    if module_ref.endswith(".py"):
+        out.append(cfg.base_dir / module_ref)
+    return out
+
+
+def _notes(notes: list[str]) -> None:
+    for line in notes:
+        typer.echo(line, err=True)
+
+
+def _requirement_failures(designs, results) -> int:  # type: ignore[no-untyped-def]
+    """Designed points (summed over loops) that miss the margin requirement."""
+    return sum(int(((np.asarray(d.result.designed) != 0) & (np.asarray(r.meets_requirements) == 0)).sum())
+               for d, r in zip(designs, results))
+
+
+def _strict_exit(designs, results) -> None:  # type: ignore[no-untyped-def]
+    n = _requirement_failures(designs, results)
+    if n:
+        typer.echo(f"strict: {n} designed point(s) miss the margin requirement (exit code 3)", err=True)
+        raise typer.Exit(REQUIREMENTS_NOT_MET)
 
 
 @app.command()
@@ -91,20 +125,26 @@ def trim(
     output: Annotated[Path, typer.Option("--output", "-o", help="Schedule file to write (HDF5).")],
     workers: Workers = None,
     quiet: Quiet = False,
+    max_points: MaxPoints = None,
 ) -> None:
     """Trim and linearize the model over the envelope grid and write FILE.h5."""
     from schedgen.run import pipeline
+    from schedgen.safe_io import check_output
 
+    notes: list[str] = []
     try:
         cfg = pipeline.load_config(config)
+        check_output(output, _inputs(config, cfg))
         t0 = time.perf_counter()
-        env = pipeline.trim_envelope(cfg, progress=_Progress("trim", quiet), workers=workers or pipeline.default_workers())
-        pipeline.write_trim(env, output)
+        env = pipeline.trim_envelope(cfg, progress=_Progress("trim", quiet), workers=workers or pipeline.default_workers(),
+                                     max_points=max_points, notes=notes)
+        pipeline.write_trim(env, output, _inputs(config, cfg))
     except SchedgenError as exc:
         _fail(exc)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         typer.echo("\ninterrupted: nothing was written", err=True)
-        raise typer.Exit(130) from None
+        raise typer.Exit(interrupted_code(exc)) from None
+    _notes(notes)
     _trim_summary(env, time.perf_counter() - t0)
     typer.echo(f"wrote {output}")
 
@@ -208,24 +248,28 @@ def run(
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Distribute chunks on the Dask scheduler at this address.")] = None,
     chunk_points: Annotated[int, typer.Option("--chunk-points", min=1, help="Grid points per chunk (the unit of parallel and resumable work).")] = 256,
     quiet: Quiet = False,
+    max_points: MaxPoints = None,
+    strict: Strict = False,
 ) -> None:
     """The whole pipeline: trim -> linearize -> design -> margins, into one FILE.h5."""
     from concurrent.futures.process import BrokenProcessPool
 
     from schedgen.run import pipeline
+    from schedgen.safe_io import check_output
 
     n_workers = workers or pipeline.default_workers()
     partial = pipeline.partial_directory(output)
     try:
         cfg = pipeline.load_config(config)
+        check_output(output, _inputs(config, cfg))
         t0 = time.perf_counter()
         result = pipeline.run(cfg, output, progress=_Progress("run", quiet), workers=n_workers, resume=resume,
-                              dask=dask, scheduler=scheduler, chunk_points=chunk_points)
+                              dask=dask, scheduler=scheduler, chunk_points=chunk_points, max_points=max_points)
     except SchedgenError as exc:
         _fail(exc)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         typer.echo(f"\ninterrupted: finished chunks are kept in {partial}; run again with --resume to finish", err=True)
-        raise typer.Exit(130) from None
+        raise typer.Exit(interrupted_code(exc)) from None
     except BrokenProcessPool:
         typer.echo(f"error: a worker process died; finished chunks are kept in {partial}; run again with --resume", err=True)
         raise typer.Exit(1) from None
@@ -242,3 +286,6 @@ def run(
         typer.echo(f"{t.stage:<18} {t.seconds:8.3f} {t.points:8d} {t.rate:10.0f}")
     typer.echo(f"{'total (wall)':<18} {wall:8.3f}")
     typer.echo(f"wrote {output}")
+    _notes(result.notes)
+    if strict:
+        _strict_exit(result.designs, result.margins)

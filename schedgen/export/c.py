@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from schedgen import __version__
-from schedgen.errors import LookupError_, ScheduleFileError
+from schedgen.errors import LookupError_
+from schedgen.safe_io import atomic_text, check_output
 from schedgen.schedule.lookup import Schedule, ScheduleLoop, open_schedule
 
 __all__ = ["C_FIELDS", "header_text", "export_c"]
@@ -235,11 +236,9 @@ def export_c(path: str | Path, output: str | Path, loops: Sequence[str] | None =
     ------
     ScheduleFileError, LookupError_
     """
+    output = Path(output)
+    check_output(output, [path], "export-c")  # before any work: not the schedule, not a device, not read-only
     sched = open_schedule(path)
     text = header_text(sched, loops, prefix)
-    output = Path(output)
-    try:
-        output.write_text(text)
-    except OSError as exc:
-        raise ScheduleFileError(f"export-c: cannot write '{output}': {exc.strerror or exc}") from None
+    atomic_text(output, text, [path], "export-c")
     return output

@@ -24,6 +24,7 @@ import h5py
 import numpy as np
 
 from schedgen.errors import SchedgenError, ScheduleFileError
+from schedgen.safe_io import atomic_path, check_output
 from schedgen.schedule.file import check_schedule_file, decode_strings, reason_pattern
 
 __all__ = ["plot_schedule", "reason_class"]
@@ -112,9 +113,10 @@ class _File:
         return f"{self.axes[0]} [{self.units[self.axes[0]]}]"
 
 
-def _save(fig: Any, canvas_cls: Any, path: Path) -> Path:
+def _save(fig: Any, canvas_cls: Any, path: Path, inputs: Sequence[Path] = ()) -> Path:
     canvas_cls(fig)
-    fig.savefig(path, dpi=110)
+    with atomic_path(path, inputs, "plot") as tmp:  # never a 0-byte or half-written PNG
+        fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
     return path
 
 
@@ -267,6 +269,9 @@ def plot_schedule(path: str | Path, outdir: str | Path, loops: Sequence[str] | N
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise SchedgenError(f"plot: cannot create '{out}': {exc.strerror or exc}") from None
+    planned = [out / "envelope.png"] + [out / f"{kind}_{n}.png" for n in names for kind in ("gains", "margins")]
+    for p in planned:  # every target checked before the first is written
+        check_output(p, [path], "plot")
     written = [_envelope(F, Figure, Canvas, out, path.name)]
     for loop in names:
         p = _gains(F, loop, Figure, Canvas, out, path.name)

@@ -42,6 +42,23 @@ def _import_file(path: Path) -> Any:
     return module
 
 
+def _reraise_interrupt(exc: BaseException) -> None:
+    """A real Ctrl-C/SIGTERM (or a generator exit) propagates; a model raising them itself does not."""
+    from schedgen import signals
+
+    if isinstance(exc, KeyboardInterrupt) and signals.received():
+        raise exc
+    if isinstance(exc, GeneratorExit):
+        raise exc
+
+
+def _describe(exc: BaseException) -> str:
+    if isinstance(exc, SystemExit):
+        return f"it called sys.exit({exc.code!r})"
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
 def resolve_factory(reference: str, base_dir: Path | None = None) -> Callable[..., Model]:
     """Find the factory a model reference names.
 
@@ -76,8 +93,9 @@ def resolve_factory(reference: str, base_dir: Path | None = None) -> Callable[..
             module = importlib.import_module(module_ref)
     except ModelError:
         raise
-    except Exception as exc:  # a user model may raise anything while importing
-        raise ModelError(f"model.name: importing '{module_ref}' failed: {type(exc).__name__}: {exc}") from exc
+    except BaseException as exc:  # a user model may raise anything while importing, even SystemExit
+        _reraise_interrupt(exc)
+        raise ModelError(f"model.name: importing '{module_ref}' failed: {_describe(exc)}") from None
     factory = getattr(module, attr, None)
     if factory is None or not callable(factory):
         raise ModelError(f"model.name: '{module_ref}' has no callable '{attr}'")
@@ -121,8 +139,9 @@ def load(name: str, base_dir: Path | None = None, **parameters: float) -> Model:
         model = factory(**parameters)
     except ModelError:
         raise
-    except Exception as exc:
-        raise ModelError(f"model '{name}': factory failed: {type(exc).__name__}: {exc}") from exc
+    except BaseException as exc:
+        _reraise_interrupt(exc)
+        raise ModelError(f"model '{name}': factory failed: {_describe(exc)}") from None
     if not isinstance(model, Model):
         raise ModelError(f"model '{name}': factory returned {type(model).__name__}, expected schedgen.models.Model")
     return model

@@ -23,10 +23,12 @@ from schedgen.design.grid import design_envelope
 from schedgen.envelope.linearize import linearize
 from schedgen.envelope.trim import trim_grid
 from schedgen.models import Model
+from schedgen.noise import capture_stderr
+from schedgen.noise import note as noise_note
 from schedgen.schedule.file import EnvelopeData
 
 __all__ = ["CHUNK_POINTS", "STAGES", "Chunk", "ChunkResult", "plan_chunks", "compute_chunk", "assemble_envelope",
-           "assemble_points"]
+           "assemble_points", "messages_note"]
 
 #: Default number of grid points per chunk: large enough to amortize the batched Newton and the
 #: vectorized margins, small enough to balance two or more workers on a 40 x 40 grid.
@@ -74,6 +76,8 @@ class ChunkResult:
     margins: list[Any]
     seconds: dict[str, float]
     config_sha256: str
+    messages: int = 0  # solver/library lines printed to stderr while computing (suppressed)
+    first_message: str = ""
 
 
 def plan_chunks(config: Config, chunk_points: int = CHUNK_POINTS) -> list[Chunk]:
@@ -101,7 +105,16 @@ def _model(config: Config, combo: tuple[int, ...]) -> Model:
 
 
 def compute_chunk(config: Config, chunk: Chunk, stages: tuple[str, ...] = STAGES) -> ChunkResult:
-    """Run ``stages`` (trim always; then design, margins) on one chunk."""
+    """Run ``stages`` (trim always; then design, margins) on one chunk.
+
+    What the solvers print to stderr meanwhile is counted into the result (:mod:`schedgen.noise`).
+    """
+    with capture_stderr() as noise:
+        result = _compute_chunk(config, chunk, stages)
+    return dataclasses.replace(result, messages=noise.count, first_message=noise.first)
+
+
+def _compute_chunk(config: Config, chunk: Chunk, stages: tuple[str, ...]) -> ChunkResult:
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
     model = _model(config, chunk.combo)
@@ -136,6 +149,12 @@ def compute_chunk(config: Config, chunk: Chunk, stages: tuple[str, ...] = STAGES
             margins = margins_envelope(designs, config.margins)
             seconds["margins"] = time.perf_counter() - t0
     return ChunkResult(chunk, chunk.points(config.shape), env, designs, margins, seconds, config.sha256)
+
+
+def messages_note(results: list[ChunkResult]) -> str | None:
+    """One line for the solver messages suppressed over all chunks (None if there were none)."""
+    first = next((r.first_message for r in results if r.messages), "")
+    return noise_note(sum(r.messages for r in results), first)
 
 
 def _scatter(values: list[np.ndarray], points: list[np.ndarray], n: int) -> np.ndarray:

@@ -1,7 +1,7 @@
 """Running chunks: serially, on local worker processes, or on a Dask cluster; resumably.
 
-Each finished chunk is saved in a directory beside the output file (``FILE.h5.partial/``) before
-it counts as done, so an interrupted run (Ctrl-C, a killed worker, a full disk) keeps its work and
+Each finished chunk is saved in a directory beside the output file (``FILE.h5.partial/``, one
+checksummed data-only file per chunk: :mod:`schedgen.run.store`) before it counts as done, so an interrupted run (Ctrl-C, a killed worker, a full disk) keeps its work and
 ``--resume`` computes only the missing chunks. The directory is removed once the final file has
 been written (atomically, by the caller).
 """
@@ -11,9 +11,6 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import os
-import pickle
-import shutil
-import tempfile
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -25,11 +22,10 @@ from schedgen.config import Config, parse_config
 from schedgen.envelope.trim import Progress
 from schedgen.errors import SchedgenError
 from schedgen.run.chunks import STAGES, Chunk, ChunkResult, compute_chunk
+from schedgen.run.store import ChunkStore, work_tag
+from schedgen.signals import worker_init
 
-__all__ = ["ChunkStore", "execute", "default_workers"]
-
-CACHE_VERSION = 1
-
+__all__ = ["ChunkStore", "work_tag", "execute", "default_workers"]
 
 def default_workers() -> int:
     """All cores this process may use."""
@@ -37,62 +33,6 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
-
-
-class ChunkStore:
-    """Finished chunks of one run, one pickle file each, tagged with the config and stages.
-
-    Parameters
-    ----------
-    directory : Path
-        Where the chunk files live (created on first save).
-    tag : str
-        Identifies the work: config digest, stages and chunk size. Files with another tag are
-        ignored (a changed config never resumes stale work).
-    """
-
-    def __init__(self, directory: Path, tag: str) -> None:
-        self.directory, self.tag = Path(directory), tag
-
-    def _path(self, chunk: Chunk) -> Path:
-        return self.directory / f"chunk_{chunk.index:06d}.pkl"
-
-    def load(self, chunk: Chunk) -> ChunkResult | None:
-        """The saved result of ``chunk``, or None if absent, unreadable or from other work."""
-        path = self._path(chunk)
-        try:
-            with path.open("rb") as fh:
-                saved = pickle.load(fh)
-        except (OSError, EOFError, pickle.UnpicklingError, AttributeError, ImportError):
-            return None
-        if not isinstance(saved, dict) or saved.get("tag") != self.tag or saved.get("version") != CACHE_VERSION:
-            return None
-        result = saved.get("result")
-        return result if isinstance(result, ChunkResult) and result.chunk == chunk else None
-
-    def save(self, result: ChunkResult) -> None:
-        """Write one chunk atomically."""
-        try:
-            self.directory.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=".chunk.", dir=self.directory)
-            with os.fdopen(fd, "wb") as fh:
-                pickle.dump({"version": CACHE_VERSION, "tag": self.tag, "result": result}, fh, protocol=pickle.HIGHEST_PROTOCOL)
-            os.replace(tmp, self._path(result.chunk))
-        except OSError as exc:
-            with contextlib.suppress(OSError, UnboundLocalError):
-                os.unlink(tmp)
-            raise SchedgenError(
-                f"output: cannot save finished work in '{self.directory}': {exc.strerror or exc}; "
-                "the chunks saved so far are kept: free space and run again with --resume"
-            ) from exc
-
-    def count(self) -> int:
-        """Number of chunk files present."""
-        return len(list(self.directory.glob("chunk_*.pkl"))) if self.directory.is_dir() else 0
-
-    def clear(self) -> None:
-        """Remove the directory and everything in it."""
-        shutil.rmtree(self.directory, ignore_errors=True)
 
 
 # Worker side: the config is parsed once per process (the text travels, not the objects).
@@ -108,6 +48,19 @@ def _task(config_text: str, base_dir: str, chunk: Chunk, stages: tuple[str, ...]
         return compute_chunk(_CONFIGS[key], chunk, stages)
 
 
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Terminate the pool's worker processes (on an interrupt or an error in the parent)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    for p in procs:
+        with contextlib.suppress(Exception):
+            p.terminate()
+    for p in procs:
+        with contextlib.suppress(Exception):
+            p.join(timeout=5)
+    with contextlib.suppress(Exception):
+        pool.shutdown(wait=False, cancel_futures=True)
+
+
 @contextlib.contextmanager
 def _dask_client(scheduler: str | None, workers: int) -> Iterator[Any]:
     try:
@@ -117,8 +70,10 @@ def _dask_client(scheduler: str | None, workers: int) -> Iterator[Any]:
     if scheduler:
         try:
             client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as exc:
-            raise SchedgenError(f"--scheduler: cannot reach Dask scheduler '{scheduler}': {exc}") from exc
+        except Exception as exc:  # noqa: BLE001 - bad address (ValueError), unreachable (OSError, TimeoutError) ...
+            text = " ".join(str(exc).split()) or type(exc).__name__
+            raise SchedgenError(f"--scheduler: cannot use Dask scheduler '{scheduler}': {text} "
+                                "(expected an address such as tcp://host:8786)") from None
         with client:
             yield client
     else:
@@ -194,7 +149,9 @@ def execute(
     elif workers > 1 and len(todo) > 1:
         # fork: workers inherit the imported modules (casadi, scipy) instead of importing anew
         ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
-        with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
+        # workers die with the parent (SIGKILL included) and take SIGTERM's default action
+        with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx,
+                                 initializer=worker_init, initargs=(os.getpid(),)) as pool:
             futures = [pool.submit(_task, *args, c, stages) for c in todo]
             try:
                 for fut in as_completed(futures):
@@ -202,6 +159,7 @@ def execute(
             except BaseException:
                 for fut in futures:
                     fut.cancel()
+                _stop_workers(pool)  # do not wait for running chunks: finished ones are saved
                 raise
     else:
         # The per-point matrices are tiny: BLAS threads only contend (10x slower on 2 cores).

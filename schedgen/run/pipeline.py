@@ -26,16 +26,19 @@ from schedgen.design.grid import LoopDesign
 from schedgen.design.grid import design_envelope as design_grid
 from schedgen.design.loops import DesignLoop
 from schedgen.envelope.trim import Progress
-from schedgen.errors import DesignError, SchedgenError
+from schedgen.errors import DesignError
+from schedgen.limits import check_grid
 from schedgen.run.chunks import (
     CHUNK_POINTS,
     STAGES,
     ChunkResult,
     assemble_envelope,
     assemble_points,
+    messages_note,
     plan_chunks,
 )
-from schedgen.run.parallel import ChunkStore, default_workers, execute
+from schedgen.run.parallel import ChunkStore, default_workers, execute, work_tag
+from schedgen.safe_io import check_output
 from schedgen.schedule import file as schedule
 from schedgen.schedule.file import (
     EnvelopeData,
@@ -89,6 +92,8 @@ def trim_envelope(
     timings: list[StageTiming] | None = None,
     workers: int = 1,
     chunk_points: int = CHUNK_POINTS,
+    max_points: int | None = None,
+    notes: list[str] | None = None,
 ) -> EnvelopeData:
     """Trim and linearize the model at every grid point of ``config``.
 
@@ -106,13 +111,20 @@ def trim_envelope(
         Local worker processes; the result does not depend on it.
     chunk_points : int
         Points per chunk (continuation runs within a chunk).
+    max_points : int, optional
+        Largest grid accepted (:func:`schedgen.limits.check_grid`; default its limit).
+    notes : list, optional
+        Receives one-line notes (suppressed solver messages).
 
     Returns
     -------
     EnvelopeData
     """
+    check_grid(config, max_points, workers)
     chunks = plan_chunks(config, chunk_points)
     results, _ = execute(config, chunks, ("trim",), workers=workers, progress=progress)
+    if notes is not None and messages_note(results):
+        notes.append(str(messages_note(results)))
     if timings is not None:
         timings.extend(_chunk_timings(results, ("trim", "linearize")))
     return assemble_envelope(config, results)
@@ -133,10 +145,10 @@ def _chunk_timings(results: list[ChunkResult], stages: tuple[str, ...]) -> list[
     return out
 
 
-def write_trim(env: EnvelopeData, path: str | Path) -> Path:
-    """Write the trim and linear models to a new schedule file (atomically)."""
+def write_trim(env: EnvelopeData, path: str | Path, inputs: list[Path] | tuple[()] = ()) -> Path:
+    """Write the trim and linear models to a new schedule file (atomically; never over one of ``inputs``)."""
     path = Path(path)
-    with atomic_new_file(path) as f:
+    with atomic_new_file(path, inputs) as f:
         write_envelope(f, env)
     return path
 
@@ -323,6 +335,7 @@ class RunResult:
     chunks: int = 0
     resumed: int = 0
     workers: int = 1
+    notes: list[str] = field(default_factory=list)
 
 
 def partial_directory(path: str | Path) -> Path:
@@ -340,6 +353,7 @@ def run(
     dask: bool = False,
     scheduler: str | None = None,
     chunk_points: int = CHUNK_POINTS,
+    max_points: int | None = None,
 ) -> RunResult:
     """The whole pipeline: trim -> linearize -> design -> margins, written once, atomically.
 
@@ -358,16 +372,20 @@ def run(
         Distribute the chunks on a local Dask cluster, or on the scheduler at this address.
     chunk_points : int
         Grid points per chunk.
+    max_points : int, optional
+        Largest grid accepted (:func:`schedgen.limits.check_grid`; default its limit).
 
     Returns
     -------
     RunResult
+        ``notes`` holds one-line notes: damaged or stale chunk files recomputed, suppressed
+        solver messages.
     """
     path = Path(path)
-    if not (path.parent if str(path.parent) else Path(".")).is_dir():
-        raise SchedgenError(f"output: directory '{path.parent}' does not exist")
+    check_output(path)  # before any work: not a directory/device, not read-only, directory writable
+    check_grid(config, max_points, workers)
     stages = STAGES if config.design else ("trim",)
-    store = ChunkStore(partial_directory(path), f"{config.sha256}:{','.join(stages)}:{chunk_points}")
+    store = ChunkStore(partial_directory(path), work_tag(config, stages, chunk_points))
     if not resume:
         store.clear()
     t_wall = time.perf_counter()
@@ -390,4 +408,5 @@ def run(
             schedule.write_margins(f, env, designs, margins, config.margins, MARGIN_FIELDS)
     timings.append(StageTiming("write", time.perf_counter() - t0, n))
     store.clear()
-    return RunResult(env, designs, margins, timings, path, len(chunks), resumed, workers)
+    notes = store.notes() + [m for m in [messages_note(results)] if m]
+    return RunResult(env, designs, margins, timings, path, len(chunks), resumed, workers, notes)

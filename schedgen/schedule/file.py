@@ -6,18 +6,15 @@ Layout (documented in the README): root dimension scales for the grid axes (``al
 every dataset has a dimension scale, every variable has ``units`` and ``long_name``, flags are
 int8, so the file opens in xarray (``engine="h5netcdf"``), h5dump, MATLAB and C alike.
 
-Writes are atomic: a new file is written to a temporary name and renamed; a stage that adds a
-group to an existing file works on a copy and renames it over the original.
+Writes are atomic (:mod:`schedgen.safe_io`): a file is built in memory and written to a temporary
+name, then renamed; a stage that adds a group to an existing file works on an in-memory copy.
 """
 
 from __future__ import annotations
 
 import contextlib
 import datetime as _dt
-import os
 import re
-import shutil
-import tempfile
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +25,7 @@ import numpy as np
 
 from schedgen import __version__
 from schedgen.errors import ScheduleFileError
+from schedgen.safe_io import atomic_hdf5
 
 __all__ = [
     "FORMAT",
@@ -119,48 +117,23 @@ class EnvelopeData:
 
 
 @contextlib.contextmanager
-def atomic_new_file(path: str | Path) -> Iterator[h5py.File]:
-    """Open a temporary HDF5 file beside ``path``; rename it to ``path`` only on success."""
-    path = Path(path)
-    directory = path.parent if str(path.parent) else Path(".")
-    if not directory.is_dir():
-        raise ScheduleFileError(f"output: directory '{directory}' does not exist")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
-    except OSError as exc:
-        raise ScheduleFileError(f"output: cannot write to '{directory}': {exc.strerror or exc}") from exc
-    os.close(fd)
-    with _replace_on_success(tmp, path, "w") as f:
+def atomic_new_file(path: str | Path, inputs: Sequence[str | Path] = ()) -> Iterator[h5py.File]:
+    """Build a new HDF5 file in memory; write it to ``path`` whole, atomically, only on success.
+
+    ``inputs`` are the files the command read: ``path`` must not be one of them
+    (:func:`schedgen.safe_io.check_output` has the other rules: no directory, device or read-only
+    target; a full disk leaves the previous file intact).
+    """
+    with atomic_hdf5(path, inputs) as f:
         yield f
 
 
 @contextlib.contextmanager
-def _replace_on_success(tmp: str, path: Path, mode: str) -> Iterator[h5py.File]:
-    """Open ``tmp``; on a clean exit rename it to ``path``, on any exception delete it."""
-    try:
-        with h5py.File(tmp, mode) as f:
-            yield f
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
-@contextlib.contextmanager
 def atomic_update(path: str | Path) -> Iterator[h5py.File]:
-    """Modify a copy of an existing schedule and rename it over the original on success."""
+    """Modify an in-memory copy of an existing schedule and write it over the original on success."""
     path = Path(path)
     check_schedule_file(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        shutil.copyfile(path, tmp)
-    except OSError as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise ScheduleFileError(f"output: cannot copy '{path}' for the update: {exc.strerror or exc}") from exc
-    with _replace_on_success(tmp, path, "r+") as f:
+    with atomic_hdf5(path, base=path) as f:
         yield f
 
 
@@ -298,17 +271,16 @@ def _labels(f: h5py.File, name: str) -> list[str]:
 
 
 def check_schedule_file(path: str | Path) -> None:
-    """Raise :class:`ScheduleFileError` unless ``path`` is a readable schedgen schedule."""
+    """Raise :class:`ScheduleFileError` unless ``path`` is a readable schedgen schedule that holds
+    to the contract (:func:`schedgen.schedule.validate.validate_schedule`)."""
     path = Path(path)
     if not path.is_file():
         raise ScheduleFileError(f"schedule: file '{path}' does not exist")
+    from schedgen.schedule.validate import validate_schedule
+
     try:
         with h5py.File(path, "r") as f:
-            if f.attrs.get("format") != FORMAT:
-                raise ScheduleFileError(f"schedule: '{path}' is not a schedgen schedule (no format='{FORMAT}' attribute)")
-            for needed in ("trim/feasible", "linear/A"):
-                if needed not in f:
-                    raise ScheduleFileError(f"schedule: '{path}' lacks /{needed}; was it written by 'schedgen trim'?")
+            validate_schedule(f, path)  # the whole contract: shapes, axes, flags, finite gains
     except OSError as exc:
         raise ScheduleFileError(f"schedule: '{path}' is not a readable HDF5 file (truncated or corrupt?): {exc}") from exc
 

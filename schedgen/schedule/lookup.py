@@ -64,6 +64,7 @@ import numpy as np
 
 from schedgen.errors import LookupError_, ScheduleFileError
 from schedgen.schedule.file import FORMAT, decode_strings
+from schedgen.schedule.validate import validate_schedule
 from schedgen.schedule.gains import (
     FIELDS,
     GAIN_FIELDS,
@@ -213,6 +214,7 @@ class Schedule:
 
     def _load(self, f: h5py.File) -> None:
         p = self.path
+        validate_schedule(f, p, envelope=False)  # a tampered or foreign file: one line naming the dataset
         if f.attrs.get("format") != FORMAT:
             raise ScheduleFileError(f"schedule: '{p}' is not a schedgen schedule (no format='{FORMAT}' attribute)")
         names = [a for a in str(f.attrs.get("axes", "")).split(",") if a]

@@ -1,0 +1,298 @@
+"""The resume store: finished chunks of a run, one data-only file each, checksummed and tagged.
+
+A chunk file ``FILE.h5.partial/chunk_NNNNNN.npz`` is a NumPy ``.npz`` archive read with
+``allow_pickle=False`` -- no pickle, no object arrays, nothing that can run code:
+
+- ``meta``: UTF-8 JSON (as uint8) with ``format`` = ``schedgen-chunk``, ``version``, the work
+  ``tag`` and the ``tree``: the chunk's result as nested records whose leaves are JSON numbers,
+  strings, or references to the arrays below. Records may only be dataclasses defined in
+  ``schedgen`` (checked before anything is built);
+- ``a0``, ``a1``, ...: the numeric arrays (strings as fixed-width unicode arrays);
+- ``sha256``: the digest of ``meta`` and of every array's name, dtype, shape and bytes.
+
+A file whose digest does not match, that cannot be read, or whose content is not a valid chunk
+is *damaged*: it is ignored, the chunk is recomputed and a note says so. The tag
+(:func:`work_tag`) is a digest of everything the result depends on: the config text, the
+schedgen version, the stages and chunk size, and the source of the model module (a user model
+edited between an interruption and ``--resume`` is never mixed with the old one's results).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib
+import importlib.util
+import io
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from schedgen import __version__
+from schedgen.errors import SchedgenError
+from schedgen.run.chunks import Chunk, ChunkResult
+
+__all__ = ["ChunkStore", "work_tag", "model_source_digest", "encode", "decode", "STORE_FORMAT", "STORE_VERSION"]
+
+STORE_FORMAT = "schedgen-chunk"
+STORE_VERSION = 2
+_SUFFIX = ".npz"
+
+
+class DamagedChunk(Exception):
+    """A chunk file that is unreadable, fails its checksum or does not hold a valid chunk."""
+
+
+# --------------------------------------------------------------------------- the work tag
+
+
+def model_source_digest(model_name: str, base_dir: Path) -> str:
+    """sha256 of the source file of the module defining the model's factory ('' if not found)."""
+    from schedgen.models import BUILTIN
+
+    target = BUILTIN.get(model_name, model_name)
+    module_ref = target.rpartition(":")[0]
+    path: Path | None = None
+    if module_ref.endswith(".py"):
+        path = Path(module_ref)
+        if not path.is_absolute():
+            path = Path(base_dir) / path
+    elif module_ref:
+        try:
+            spec = importlib.util.find_spec(module_ref)
+        except (ImportError, ValueError):
+            spec = None
+        if spec is not None and spec.origin and spec.origin not in ("built-in", "frozen"):
+            path = Path(spec.origin)
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest() if path is not None else ""
+    except OSError:
+        return ""
+
+
+def work_tag(config: Any, stages: tuple[str, ...], chunk_points: int) -> str:
+    """Digest of everything a chunk result depends on (see the module docstring)."""
+    parts = {
+        "config_sha256": config.sha256,
+        "schedgen_version": __version__,
+        "stages": list(stages),
+        "chunk_points": int(chunk_points),
+        "model_source_sha256": model_source_digest(config.model_name, config.base_dir),
+    }
+    return hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()
+
+
+# --------------------------------------------------------------------------- data-only codec
+
+
+def encode(obj: Any, arrays: dict[str, np.ndarray]) -> Any:
+    """``obj`` as a JSON-able tree; numeric and string arrays go into ``arrays``."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        cls = type(obj)
+        if not cls.__module__.startswith("schedgen."):
+            raise TypeError(f"resume store: cannot store a {cls.__module__}.{cls.__qualname__}")
+        return {"$dc": f"{cls.__module__}:{cls.__qualname__}",
+                "fields": {f.name: encode(getattr(obj, f.name), arrays) for f in dataclasses.fields(obj) if f.init}}
+    if isinstance(obj, np.ndarray):
+        key = f"a{len(arrays)}"
+        if obj.dtype.kind in "biufc":
+            arrays[key] = obj
+            return {"$a": key}
+        if obj.dtype.kind in "OUS":
+            flat = [s.decode() if isinstance(s, bytes) else s for s in obj.ravel().tolist()]
+            if not all(isinstance(s, str) for s in flat):
+                raise TypeError("resume store: object array holds non-strings")
+            arrays[key] = np.array(flat, dtype=str).reshape(obj.shape) if flat else np.zeros(obj.shape, dtype="U1")
+            return {"$s": key}
+        raise TypeError(f"resume store: cannot store an array of dtype {obj.dtype}")
+    if isinstance(obj, np.generic):
+        return {"$np": obj.dtype.str, "v": obj.item() if obj.dtype.kind != "c" else [obj.real.item(), obj.imag.item()]}
+    if isinstance(obj, (bool, int, float, str)) or obj is None:
+        return obj
+    if isinstance(obj, tuple):
+        return {"$tuple": [encode(v, arrays) for v in obj]}
+    if isinstance(obj, list):
+        return [encode(v, arrays) for v in obj]
+    if isinstance(obj, dict):
+        return {"$dict": [[k, encode(v, arrays)] for k, v in obj.items()]}
+    if isinstance(obj, Path):
+        return {"$path": str(obj)}
+    raise TypeError(f"resume store: cannot store a {type(obj).__name__}")
+
+
+def _record_class(ref: str) -> type:
+    module, _, name = ref.partition(":")
+    if not module.startswith("schedgen.") or not name.isidentifier():
+        raise DamagedChunk(f"record type '{ref}' is not a schedgen type")
+    cls = getattr(importlib.import_module(module), name, None)
+    if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
+        raise DamagedChunk(f"record type '{ref}' is not a schedgen record")
+    return cls
+
+
+def decode(node: Any, arrays: Any) -> Any:
+    """Inverse of :func:`encode` (raises :class:`DamagedChunk` on anything unexpected)."""
+    if isinstance(node, list):
+        return [decode(v, arrays) for v in node]
+    if not isinstance(node, dict):
+        if isinstance(node, (bool, int, float, str)) or node is None:
+            return node
+        raise DamagedChunk(f"unexpected {type(node).__name__} in the tree")
+    if "$a" in node or "$s" in node:
+        arr = arrays[node.get("$a", node.get("$s"))]
+        return arr.astype(object) if "$s" in node else arr
+    if "$dc" in node:
+        cls = _record_class(str(node["$dc"]))
+        fields = node.get("fields")
+        if not isinstance(fields, dict) or set(fields) != {f.name for f in dataclasses.fields(cls) if f.init}:
+            raise DamagedChunk(f"record {cls.__name__} has other fields than expected")
+        return cls(**{k: decode(v, arrays) for k, v in fields.items()})
+    if "$np" in node:
+        dt = np.dtype(str(node["$np"]))
+        if dt.kind not in "biufc":
+            raise DamagedChunk(f"scalar of dtype {dt}")
+        v = node["v"]
+        return dt.type(complex(*v) if dt.kind == "c" else v)
+    if "$tuple" in node:
+        return tuple(decode(v, arrays) for v in node["$tuple"])
+    if "$dict" in node:
+        return {str(k): decode(v, arrays) for k, v in node["$dict"]}
+    if "$path" in node:
+        return Path(str(node["$path"]))
+    raise DamagedChunk("unknown node in the tree")
+
+
+def _digest(meta: bytes, arrays: dict[str, np.ndarray]) -> str:
+    h = hashlib.sha256(meta)
+    for key in sorted(arrays):
+        a = np.ascontiguousarray(arrays[key])
+        h.update(f"{key}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def dumps(result: ChunkResult, tag: str) -> bytes:
+    """The bytes of one chunk file."""
+    arrays: dict[str, np.ndarray] = {}
+    tree = encode(result, arrays)
+    meta = json.dumps({"format": STORE_FORMAT, "version": STORE_VERSION, "tag": tag, "tree": tree}).encode()
+    buf = io.BytesIO()
+    np.savez(buf, meta=np.frombuffer(meta, dtype=np.uint8),
+             sha256=np.frombuffer(_digest(meta, arrays).encode(), dtype=np.uint8), **arrays)
+    return buf.getvalue()
+
+
+def loads(data: bytes) -> tuple[str, ChunkResult]:
+    """``(tag, result)`` from the bytes of a chunk file; :class:`DamagedChunk` if anything is off."""
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            members = {k: z[k] for k in z.files}
+    except Exception as exc:  # noqa: BLE001 - zip, zlib and format errors of a damaged file
+        raise DamagedChunk(f"unreadable ({type(exc).__name__})") from None
+    meta_arr, sha_arr = members.pop("meta", None), members.pop("sha256", None)
+    if meta_arr is None or sha_arr is None or meta_arr.dtype != np.uint8 or sha_arr.dtype != np.uint8:
+        raise DamagedChunk("not a schedgen chunk file")
+    meta = meta_arr.tobytes()
+    if _digest(meta, members) != sha_arr.tobytes().decode("ascii", "replace"):
+        raise DamagedChunk("checksum mismatch")
+    try:
+        head = json.loads(meta)
+        if head.get("format") != STORE_FORMAT or head.get("version") != STORE_VERSION:
+            raise DamagedChunk(f"format {head.get('format')!r} version {head.get('version')!r}")
+        result = decode(head["tree"], members)
+    except DamagedChunk:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a well-formed archive with a bad tree
+        raise DamagedChunk(f"invalid content ({type(exc).__name__}: {exc})") from None
+    if not isinstance(result, ChunkResult):
+        raise DamagedChunk("does not hold a chunk result")
+    return str(head.get("tag")), result
+
+
+# --------------------------------------------------------------------------- the store
+
+
+class ChunkStore:
+    """Finished chunks of one run, one checksummed data-only file each (module docstring).
+
+    Parameters
+    ----------
+    directory : Path
+        Where the chunk files live (created on first save).
+    tag : str
+        Identifies the work (:func:`work_tag`). Files with another tag are not reused.
+
+    Attributes
+    ----------
+    damaged : list of str
+        ``"chunk_000003.npz: checksum mismatch"`` for every damaged file met by :meth:`load`.
+    stale : int
+        Files from other work (another config, model source or schedgen version) met by :meth:`load`.
+    """
+
+    def __init__(self, directory: Path, tag: str) -> None:
+        self.directory, self.tag = Path(directory), tag
+        self.damaged: list[str] = []
+        self.stale = 0
+
+    def _path(self, chunk: Chunk) -> Path:
+        return self.directory / f"chunk_{chunk.index:06d}{_SUFFIX}"
+
+    def load(self, chunk: Chunk) -> ChunkResult | None:
+        """The saved result of ``chunk``, or None if absent, damaged or from other work."""
+        path = self._path(chunk)
+        try:
+            data = path.read_bytes()
+        except OSError:
+            return None
+        try:
+            tag, result = loads(data)
+            if tag == self.tag and result.chunk != chunk:
+                raise DamagedChunk(f"holds chunk {result.chunk.index}, not {chunk.index}")
+        except DamagedChunk as exc:
+            self.damaged.append(f"{path.name}: {exc}")
+            return None
+        if tag != self.tag:
+            self.stale += 1
+            return None
+        return result
+
+    def save(self, result: ChunkResult) -> None:
+        """Write one chunk atomically."""
+        from schedgen.errors import OutputError
+        from schedgen.safe_io import atomic_bytes
+
+        data = dumps(result, self.tag)
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            atomic_bytes(self._path(result.chunk), data, what="resume store")
+        except (OSError, OutputError) as exc:
+            cause = str(exc).split(": ", 1)[-1] if isinstance(exc, OutputError) else (exc.strerror or str(exc))
+            raise SchedgenError(
+                f"output: cannot save finished work in '{self.directory}': {cause}; "
+                "the chunks saved so far are kept: free space and run again with --resume"
+            ) from None
+
+    def count(self) -> int:
+        """Number of chunk files present."""
+        return len(list(self.directory.glob(f"chunk_*{_SUFFIX}"))) if self.directory.is_dir() else 0
+
+    def notes(self) -> list[str]:
+        """One line per kind of chunk file that was not reused (for the CLI)."""
+        out = []
+        if self.damaged:
+            more = f" and {len(self.damaged) - 1} more" if len(self.damaged) > 1 else ""
+            out.append(f"note: {len(self.damaged)} damaged chunk file(s) in '{self.directory}' were recomputed "
+                       f"({self.damaged[0]}{more})")
+        if self.stale:
+            out.append(f"note: {self.stale} chunk file(s) in '{self.directory}' came from other work (another config, "
+                       "model source or schedgen version) and were recomputed")
+        return out
+
+    def clear(self) -> None:
+        """Remove the directory and everything in it."""
+        shutil.rmtree(self.directory, ignore_errors=True)
+

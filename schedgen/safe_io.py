@@ -1,0 +1,227 @@
+"""Safe output files: every file schedgen writes goes through here.
+
+Rules (README, "Files"):
+
+- an output path is checked before any work: it must not be a directory, device, FIFO or socket
+  (never replaced), not an input of the command (same inode: real paths, hard links and symlinks
+  are all caught), not read-only (refused by its mode bits, so the rule holds for root too), and
+  its directory must exist and be writable;
+- writes are atomic: a temporary file beside the target, flushed to disk, then renamed over it;
+  on any failure (full disk, quota, I/O error, interruption) the temporary file is removed and
+  the previous file is left byte for byte as it was;
+- a new file gets the permissions the umask allows (``0666 & ~umask``), a replaced file keeps its
+  mode;
+- HDF5 files are built in memory (HDF5 "core" driver) and written out in one piece, so the HDF5
+  library never meets a full disk (it can crash when it does).
+
+Every problem is an :class:`~schedgen.errors.OutputError`: one line naming the path and the cause.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+import stat
+import tempfile
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import Any
+
+from schedgen.errors import OutputError
+
+__all__ = ["check_output", "atomic_path", "atomic_bytes", "atomic_text", "atomic_hdf5", "describe_os_error",
+           "new_file_mode"]
+
+_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+          (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISSOCK, "a socket"))
+
+
+def describe_os_error(exc: BaseException) -> str:
+    """A short cause for an OSError: ``no space left on device``, ``permission denied`` ..."""
+    if isinstance(exc, OSError):
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+            return "no space left on device (or quota exceeded)"
+        if exc.errno == errno.EFBIG:
+            return "file too large (file size limit reached)"
+        if exc.errno == errno.EROFS:
+            return "read-only file system"
+        if exc.strerror:
+            return exc.strerror[0].lower() + exc.strerror[1:]
+    return f"{type(exc).__name__}: {exc}"
+
+
+def new_file_mode() -> int:
+    """Permissions of a newly created file under the current umask (``0666 & ~umask``)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+def _read_only(st: os.stat_result, path: Path, access: int) -> bool:
+    """No write bit for anyone (root included), or not writable by this user."""
+    return (st.st_mode & 0o222) == 0 or not os.access(path, access)
+
+
+def _same(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def check_output(path: str | Path, inputs: Iterable[str | Path] = (), what: str = "output") -> Path:
+    """Check that ``path`` may be written, before any work is done.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to write (it may or may not exist; a symlink is followed to its target).
+    inputs : iterable of path
+        Files the command reads: the output must not be any of them.
+    what : str
+        Prefix of the error message (``"output"``, ``"export-c"`` ...).
+
+    Returns
+    -------
+    Path
+        The real path that will be replaced (symlinks resolved).
+
+    Raises
+    ------
+    OutputError
+        Naming the path and the reason.
+    """
+    shown = Path(path)
+    real = Path(os.path.realpath(shown))
+    directory = real.parent
+    if not directory.exists():
+        raise OutputError(f"{what}: directory '{shown.parent}' does not exist")
+    if not directory.is_dir():
+        raise OutputError(f"{what}: '{shown.parent}' is not a directory")
+    if os.path.lexists(real):
+        try:
+            st = os.stat(real)
+        except OSError as exc:
+            raise OutputError(f"{what}: cannot inspect '{shown}': {describe_os_error(exc)}") from None
+        for test, kind in _KINDS:
+            if test(st.st_mode):
+                raise OutputError(f"{what}: '{shown}' is {kind}, not a regular file; refusing to replace it")
+        for item in inputs:
+            if _same(real, Path(item)):
+                raise OutputError(f"{what}: '{shown}' is the input file '{item}'; refusing to overwrite an input "
+                                  "(choose another output name)")
+        if _read_only(st, real, os.W_OK):
+            raise OutputError(f"{what}: '{shown}' is read-only (mode {stat.S_IMODE(st.st_mode):04o}); "
+                              "refusing to replace it (chmod u+w it or choose another name)")
+    dst = os.stat(directory)
+    if _read_only(dst, directory, os.W_OK | os.X_OK):
+        raise OutputError(f"{what}: cannot write in directory '{directory}': read-only "
+                          f"(mode {stat.S_IMODE(dst.st_mode):04o}) or read-only file system")
+    return real
+
+
+def _fsync_path(path: str) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path, inputs: Iterable[str | Path] = (), what: str = "output",
+                mode: int | None = None) -> Iterator[Path]:
+    """Yield a temporary path beside ``path`` to write; rename it over ``path`` on success.
+
+    The temporary name ends with the target's suffix (so tools that look at it, e.g.
+    matplotlib's ``savefig``, pick the right format). On any exception the temporary file is
+    removed and ``path`` is untouched; an ``OSError`` becomes :class:`OutputError`.
+
+    Parameters
+    ----------
+    path : str or Path
+    inputs : iterable of path
+        Files the command reads (see :func:`check_output`).
+    what : str
+        Message prefix.
+    mode : int, optional
+        Permissions of the result (default: a replaced file keeps its mode, a new one follows
+        the umask).
+    """
+    shown = Path(path)
+    real = check_output(shown, inputs, what)
+    if mode is None:
+        mode = stat.S_IMODE(os.stat(real).st_mode) if real.exists() else new_file_mode()
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{real.name}.", suffix=f".tmp{real.suffix}", dir=real.parent)
+    except OSError as exc:
+        raise OutputError(f"{what}: cannot write in directory '{real.parent}': {describe_os_error(exc)}") from None
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.chmod(tmp, mode)
+        _fsync_path(tmp)
+        os.replace(tmp, real)
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise OutputError(f"{what}: cannot write '{shown}': {describe_os_error(exc)}; "
+                              "the previous file (if any) is unchanged") from None
+        raise
+
+
+def atomic_bytes(path: str | Path, data: bytes, inputs: Iterable[str | Path] = (), what: str = "output",
+                 mode: int | None = None) -> Path:
+    """Write ``data`` to ``path`` atomically (see :func:`atomic_path`); returns ``path``."""
+    with atomic_path(path, inputs, what, mode) as tmp:
+        fd = os.open(tmp, os.O_WRONLY | os.O_TRUNC)
+        try:
+            view = memoryview(data)
+            while view:
+                n = os.write(fd, view)
+                view = view[n:]
+        finally:
+            os.close(fd)
+    return Path(path)
+
+
+def atomic_text(path: str | Path, text: str, inputs: Iterable[str | Path] = (), what: str = "output") -> Path:
+    """Write UTF-8 ``text`` to ``path`` atomically."""
+    return atomic_bytes(path, text.encode("utf-8"), inputs, what)
+
+
+@contextlib.contextmanager
+def atomic_hdf5(path: str | Path, inputs: Iterable[str | Path] = (), what: str = "output",
+                base: str | Path | None = None) -> Iterator[Any]:
+    """Yield an in-memory ``h5py.File``; on success write it to ``path`` atomically in one piece.
+
+    Parameters
+    ----------
+    path : str or Path
+        File to write.
+    inputs : iterable of path
+        Files the command reads (``path`` must not be one of them unless it is ``base``).
+    what : str
+        Message prefix.
+    base : str or Path, optional
+        Start from a copy of this existing HDF5 file (an in-place update when it is ``path``).
+    """
+    import h5py
+
+    check_output(path, [i for i in inputs if base is None or not _same(Path(i), Path(base))], what)
+    if base is not None:
+        try:
+            f = h5py.File(str(base), "r+", driver="core", backing_store=False)
+        except OSError as exc:
+            raise OutputError(f"{what}: cannot read '{base}' for the update: {exc}") from None
+    else:
+        f = h5py.File(f"{Path(path).name}.in-memory", "w", driver="core", backing_store=False)
+    try:
+        yield f
+        f.flush()
+        image = f.id.get_file_image()
+    finally:
+        f.close()
+    atomic_bytes(path, image, [i for i in inputs if base is None or not _same(Path(i), Path(base))], what)
