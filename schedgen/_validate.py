@@ -25,6 +25,7 @@ __all__ = [
     "as_float_list",
     "as_str_list",
     "as_matrix_or_diagonal",
+    "within",
 ]
 
 
@@ -123,6 +124,10 @@ def as_matrix_or_diagonal(value: Any, where: str, n: int, *, positive_definite: 
             raise ConfigError(f"{where}: matrix {_show(value)} is not symmetric")
     else:
         mat = np.diag(as_float_list(value, where, length=n, nonnegative=True))
+    big = float(np.abs(mat).max(initial=0.0))
+    if big > 1e12:
+        raise ConfigError(f"{where}: an entry of {big:g} is above 1e+12 (the Riccati solver would overflow); "
+                          "scale all weights down together: only their ratios matter")
     eig = np.linalg.eigvalsh(mat) if n else np.zeros(0)
     tol = 1e-12 * max(1.0, float(np.abs(mat).max(initial=0.0)))
     if positive_definite and (eig <= tol).any():
@@ -130,3 +135,13 @@ def as_matrix_or_diagonal(value: Any, where: str, n: int, *, positive_definite: 
     if (eig < -tol).any():
         raise ConfigError(f"{where}: got {_show(value)}, expected a positive semidefinite weight")
     return mat
+
+
+def within(value: float, where: str, low: float, high: float, unit: str = "", hint: str = "") -> float:
+    """Refuse a finite but physically absurd number (e.g. a 1e-300 s time constant): the numerics
+    of the stages are only meaningful between ``low`` and ``high``."""
+    if not low <= value <= high:
+        u = f" {unit}" if unit else ""
+        raise ConfigError(f"{where}: got {value:g}{u}, expected a value between {low:g} and {high:g}{u}"
+                          + (f"; {hint}" if hint else ""))
+    return value

@@ -241,9 +241,14 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
     nlp = trim_t.get("nlp_fallback", True)
     if not isinstance(nlp, bool):
         raise ConfigError(f"trim.nlp_fallback: got {nlp!r}, expected true or false")
+    max_iterations = v.as_int(trim_t.get("max_iterations", 40), "trim.max_iterations", minimum=1)
+    if max_iterations > 10_000:
+        raise ConfigError(f"trim.max_iterations: got {max_iterations}, expected at most 10000 "
+                          "(Newton converges in tens of iterations or not at all)")
     trim = TrimOptions(
-        tolerance=v.as_float(trim_t.get("tolerance", 1e-8), "trim.tolerance", positive=True),
-        max_iterations=v.as_int(trim_t.get("max_iterations", 40), "trim.max_iterations", minimum=1),
+        tolerance=v.within(v.as_float(trim_t.get("tolerance", 1e-8), "trim.tolerance", positive=True), "trim.tolerance",
+                           1e-300, 1e-2, hint="a residual acceleration above 0.01 is not a steady flight"),
+        max_iterations=max_iterations,
         nlp_fallback=nlp,
     )
 

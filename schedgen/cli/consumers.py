@@ -141,12 +141,17 @@ def register(app: typer.Typer) -> None:
         """
         from schedgen.analysis.check import check_schedule, format_report
 
+        from schedgen.noise import capture_stderr, note
+
         try:
-            result = check_schedule(schedule_file, config, loop or None)
+            with capture_stderr() as noise:  # solver warnings of the re-trims: counted, not shown
+                result = check_schedule(schedule_file, config, loop or None)
         except SchedgenError as exc:
             _fail(exc)
         for line in format_report(result, limit=limit):
             typer.echo(line)
+        if note(noise.count, noise.first):
+            typer.echo(note(noise.count, noise.first), err=True)
         if not result.ok:
             raise typer.Exit(CHECK_FAILED_EXIT)
 

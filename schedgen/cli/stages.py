@@ -18,6 +18,8 @@ from schedgen import __version__
 from schedgen.cli.exit_codes import REQUIREMENTS_NOT_MET, SchedgenGroup, interrupted_code
 from schedgen.cli.exit_codes import fail as _exit_fail
 from schedgen.errors import SchedgenError
+from schedgen.noise import capture_stderr
+from schedgen.noise import note as noise_note
 from schedgen.schedule.file import grid_location, reason_pattern
 
 app = typer.Typer(
@@ -160,6 +162,9 @@ def _analysis(path: Path, config: Optional[Path]):  # type: ignore[no-untyped-de
 
     env = pipeline.read_envelope(path)
     text = read_text(config) if config is not None else env.config_text
+    if not text.strip():
+        raise SchedgenError(f"'{path}' has no stored configuration (root attribute 'config'); give one with "
+                            "--config CONFIG (the file is unchanged)")
     loops, margins = pipeline.parse_analysis(text, env)
     return env, loops, margins, text
 
@@ -187,14 +192,16 @@ def design(
     try:
         env, loops, _, text = _analysis(schedule_file, config)
         if not loops:
-            raise SchedgenError("design: the config has no [[design]] tables; nothing to design")
+            raise SchedgenError("design: the config has no [[design]] tables; nothing to design (the file is unchanged)")
         t0 = time.perf_counter()
-        designs = pipeline.design_envelope(env, loops)
-        pipeline.write_design(schedule_file, env, designs, text)
+        with capture_stderr() as noise:  # solver/numpy warnings: counted, not shown
+            designs = pipeline.design_envelope(env, loops)
+        notes = pipeline.write_design(schedule_file, env, designs, text) + [m for m in [noise_note(noise.count, noise.first)] if m]
     except SchedgenError as exc:
         _fail(exc)
     _design_summary(designs, time.perf_counter() - t0)
     typer.echo(f"wrote {schedule_file}")
+    _notes(notes)
 
 
 def _margins_summary(env, designs, results, spec, seconds: float, limit: int = 20) -> None:  # type: ignore[no-untyped-def]
@@ -217,20 +224,28 @@ def _margins_summary(env, designs, results, spec, seconds: float, limit: int = 2
 def margins(
     schedule_file: Annotated[Path, typer.Argument(help="Schedule file with a design ('schedgen design').")],
     config: ConfigOption = None,
+    strict: Strict = False,
 ) -> None:
-    """Compute stability margins of every designed loop and add them to FILE.h5 (replacing any)."""
+    """Compute stability margins of the config's loops and add them to FILE.h5 (replacing those loops' margins)."""
     from schedgen.run import pipeline
 
     try:
         env, loops, spec, text = _analysis(schedule_file, config)
+        if not loops:
+            raise SchedgenError("margins: the config has no [[design]] tables, so no loop to analyse "
+                                "(the file is unchanged)")
         designs = pipeline.read_designs(schedule_file, env, loops)
         t0 = time.perf_counter()
-        results = pipeline.margins_envelope(designs, spec)
-        pipeline.write_margins(schedule_file, env, designs, results, spec, text)
+        with capture_stderr() as noise:
+            results = pipeline.margins_envelope(designs, spec)
+        notes = pipeline.write_margins(schedule_file, env, designs, results, spec, text) + [m for m in [noise_note(noise.count, noise.first)] if m]
     except SchedgenError as exc:
         _fail(exc)
     _margins_summary(env, designs, results, spec, time.perf_counter() - t0)
     typer.echo(f"wrote {schedule_file}")
+    _notes(notes)
+    if strict:
+        _strict_exit(designs, results)
 
 
 Workers = Annotated[

@@ -22,6 +22,7 @@ from schedgen._validate import (
     as_table,
     check_keys,
     require,
+    within,
 )
 from schedgen.errors import ConfigError
 
@@ -155,10 +156,15 @@ def _parse_reference(value: Any, where: str, p: int) -> ReferenceModelSpec:
     check_keys(table, ["type", *extra], where)
     if kind == "first_order":
         tau = as_float_list(require(table, "time_constants", where), f"{where}.time_constants", length=p, positive=True)
+        for i, t in enumerate(tau):
+            within(t, f"{where}.time_constants[{i}]", 1e-4, 1e4, "s")
         return ReferenceModelSpec(kind, time_constants=tuple(tau))
     if kind == "second_order":
         w = as_float_list(require(table, "natural_frequency", where), f"{where}.natural_frequency", length=p, positive=True)
         z = as_float_list(require(table, "damping", where), f"{where}.damping", length=p, positive=True)
+        for i, (wi, zi) in enumerate(zip(w, z)):
+            within(wi, f"{where}.natural_frequency[{i}]", 1e-4, 1e4, "rad/s")
+            within(zi, f"{where}.damping[{i}]", 1e-6, 1e3)
         return ReferenceModelSpec(kind, natural_frequency=tuple(w), damping=tuple(z))
     return ReferenceModelSpec(kind)
 

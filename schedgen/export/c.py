@@ -16,7 +16,7 @@ nearest designed node, as :meth:`schedgen.schedule.lookup.Schedule.lookup` with 
 ``2`` if a query was outside the grid and was clamped. It computes what the Python lookup
 computes with ``method="linear", holes="nearest"``: the tables are the Python lookup's own
 filled tables, printed with 17 significant digits (which round-trips every double exactly).
-A NaN query gives NaN outputs.
+A NaN or infinite query returns ``-1`` (``<PREFIX>_LOOKUP_BAD_QUERY``) and NaN in every output.
 """
 
 from __future__ import annotations
@@ -115,11 +115,16 @@ def header_text(sched: Schedule, loops: Sequence[str] | None = None, prefix: str
         + " + ".join(f"i_{a} * {int(np.prod(sched.shape[d + 1:]))}" for d, a in enumerate(axes)) + ".\n\n"
         "Lookup: multilinear interpolation, each axis clamped onto its breakpoint range. Nodes without a design "
         "(_designed[node] == 0) hold the values of the nearest designed node (grid-index distance); the lookup "
-        "returns bit 1 when such a node contributed and bit 2 when the query was clamped. NaN in, NaN out. "
+        "returns bit 1 when such a node contributed and bit 2 when the query was clamped; a NaN or infinite query "
+        "returns -1 (_LOOKUP_BAD_QUERY) with NaN in every output. "
         "Output pointers may be NULL.\n\n"
         f"Control law: {sched.control_law}"
     )
     out += [_comment(prov), f"#ifndef {guard}", f"#define {guard}", ""]
+    out.append(f"/* lookup return values: a bit mask >= 0, or {P}_LOOKUP_BAD_QUERY (< 0) */")
+    out.append(f"#define {P}_LOOKUP_FILLED 1      /* a filled hole contributed */")
+    out.append(f"#define {P}_LOOKUP_CLAMPED 2     /* the query was clamped onto the grid */")
+    out.append(f"#define {P}_LOOKUP_BAD_QUERY (-1) /* a query value is NaN or infinite: every output is NaN */")
     out.append(f"#define {P}_N_AXES {D}")
     out.append(f"#define {P}_N_NODES {n_nodes}")
     for a, name, n in zip(axes, sched.axes, sched.shape):
@@ -183,6 +188,14 @@ static inline void {prefix}_find(const double *bp, int n, double x, int *i, doub
         body.append(f"    int i[{D}], d, c, k, clamped = 0, filled = 0;")
         for d, a in enumerate(axes):
             body.append(f"    bp[{d}] = {prefix}_bp_{a}; q[{d}] = {a};")
+        # a NaN or infinite query: an error code, and NaN (q - q) in every output, never gains
+        body.append(f"    for (d = 0; d < {D}; ++d) if (!((q[d] - q[d]) == 0.0)) {{  /* NaN or +-inf */")
+        body.append("        double bad = q[d] - q[d];")
+        for k in C_FIELDS:
+            if widths[k]:
+                body.append(f"        if ({k}) for (k = 0; k < {widths[k]}; ++k) {k}[k] = bad;")
+        body.append(f"        return {P}_LOOKUP_BAD_QUERY;")
+        body.append("    }")
         body.append(f"    for (d = 0; d < {D}; ++d) {prefix}_find(bp[d], n_bp[d], q[d], &i[d], &t[d], &clamped);")
         for k in C_FIELDS:
             if widths[k]:

@@ -178,13 +178,14 @@ def design_envelope(env: EnvelopeData, loops: list[DesignLoop], timings: list[St
     return out
 
 
-def write_design(path: str | Path, env: EnvelopeData, designs: list[LoopDesign], config_text: str | None = None) -> None:
-    """Replace the design groups of an existing schedule file (atomically).
+def write_design(path: str | Path, env: EnvelopeData, designs: list[LoopDesign], config_text: str | None = None) -> list[str]:
+    """Replace the design groups of these loops in an existing schedule file (atomically).
 
-    ``config_text`` (default: the file's own config) is recorded on ``/design``.
+    ``config_text`` (default: the file's own config) is recorded on ``/design`` and on each loop.
+    Other loops are kept; margins of the replaced loops are removed. Returns the notes saying so.
     """
     with atomic_update(path) as f:
-        schedule.write_design(f, env, designs, CONTROL_LAW, config_text)
+        return schedule.write_design(f, env, designs, CONTROL_LAW, config_text)
 
 
 def margins_envelope(designs: list[LoopDesign], spec: MarginsSpec, timings: list[StageTiming] | None = None) -> list[MarginResult]:
@@ -213,13 +214,15 @@ def margins_envelope(designs: list[LoopDesign], spec: MarginsSpec, timings: list
 
 
 def write_margins(path: str | Path, env: EnvelopeData, designs: list[LoopDesign], results: list[MarginResult],
-                  spec: MarginsSpec, config_text: str | None = None) -> None:
-    """Replace the margins groups of an existing schedule file (atomically).
+                  spec: MarginsSpec, config_text: str | None = None) -> list[str]:
+    """Replace the margins groups of these loops in an existing schedule file (atomically).
 
-    ``config_text`` (default: the file's own config) is recorded on ``/margins``.
+    ``config_text`` (default: the file's own config) is recorded on ``/margins``. Margins of other
+    loops are kept only if still valid (same [margins] section, same design). Returns the notes of
+    what was removed.
     """
     with atomic_update(path) as f:
-        schedule.write_margins(f, env, designs, results, spec, MARGIN_FIELDS, config_text)
+        return schedule.write_margins(f, env, designs, results, spec, MARGIN_FIELDS, config_text)
 
 
 def read_designs(path: str | Path, env: EnvelopeData, loops: list[DesignLoop]) -> list[LoopDesign]:

@@ -355,18 +355,53 @@ def _unit_labels(group: h5py.Group, dim: str, names: Sequence[str], units: dict[
     ds.attrs["long_name"] = f"units of each {what}"
 
 
-def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], control_law: str, config_text: str | None = None) -> None:
-    """Replace ``/design`` with one group per loop (``designs``: :class:`schedgen.run.pipeline.LoopDesign`).
+def _design_id(g: h5py.Group) -> str:
+    """Digest of a design group's gains and provenance: what its margins were computed from."""
+    import hashlib
 
-    Gains are grid-shaped: ``K_I`` (*grid, loop_input, loop_output), ``K_Px`` (*grid, loop_input,
-    loop_state), ``K_Pxref`` (*grid, loop_input, ref_state).
+    h = hashlib.sha256(str(g.attrs.get("config_sha256", "")).encode())
+    for k in ("K_I", "K_Px", "K_Pxref", "designed"):
+        h.update(np.ascontiguousarray(g[k][()]).tobytes())
+    return h.hexdigest()
+
+
+def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], control_law: str,
+                 config_text: str | None = None) -> list[str]:
+    """Write one ``/design/<loop>`` group per design, replacing exactly those loops.
+
+    ``designs``: :class:`schedgen.design.grid.LoopDesign`. Other loops already in the file are
+    kept; the margins of every replaced loop were computed for the old gains and are removed.
+    Gains are grid-shaped: ``K_I`` (*grid, loop_input, loop_output), ``K_Px`` (*grid,
+    loop_input, loop_state), ``K_Pxref`` (*grid, loop_input, ref_state).
+
+    Returns
+    -------
+    list of str
+        One ``note: removed ...`` line per group removed.
     """
+    notes: list[str] = []
+    new = [d.result.name for d in designs]
     if "design" in f:
-        del f["design"]
-    top = f.create_group("design")
+        top = f["design"]
+        for name in new:
+            if name in top:
+                del top[name]
+        listed = [n for n in str(top.attrs.get("loops", "")).split(",") if n and n in top]
+        kept = listed + [n for n in top if n not in listed]
+    else:
+        top = f.create_group("design")
+        kept = []
+    if "margins" in f:
+        for name in new:
+            if name in f["margins"]:
+                del f["margins"][name]
+                notes.append(f"note: removed /margins/{name}: it was computed for the design this command replaced; "
+                              "run 'schedgen margins' to recompute it")
+        if not len(f["margins"]):
+            del f["margins"]
     top.attrs["control_law"] = control_law
     top.attrs["long_name"] = "model-following LQR PI designs, one group per loop"
-    top.attrs["loops"] = ",".join(d.result.name for d in designs)
+    top.attrs["loops"] = ",".join(kept + new)
     _provenance(top, env, config_text)
     grid, shape = env.axis_names, env.shape
     units = dict(env.units)
@@ -374,6 +409,8 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
         res = d.result
         g = top.create_group(res.name)
         g.attrs["control_law"] = control_law
+        _provenance(g, env, config_text)  # per loop: loops of different configs may share the file
+        g.attrs["trim_config_sha256"] = env.config_sha256  # the upstream the design was computed from
         grid_scales(g, env)
         ref_units = {}
         for name in res.ref_states:
@@ -430,6 +467,8 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
         for name, data, dims in (("x_trim", d.x_trim, ["loop_state"]), ("u_trim", d.u_trim, ["loop_input"]),
                                  ("y_trim", d.y_trim, ["loop_output"])):
             put(name, data, dims, f"see {dims[0]}_units", f"trim value of the loop's {dims[0].split('_')[1]}s")
+        g.attrs["design_id"] = _design_id(g)
+    return notes
 
 
 def read_design_groups(path: str | Path, loops: Sequence[str]) -> dict[str, dict[str, Any]]:
@@ -465,23 +504,59 @@ def read_design_groups(path: str | Path, loops: Sequence[str]) -> dict[str, dict
 
 
 def write_margins(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], results: Sequence[Any], spec: Any,
-                  fields: dict[str, tuple[str, str]], config_text: str | None = None) -> None:
-    """Replace ``/margins`` with one group per loop (``results``: :class:`schedgen.analysis.margins.MarginResult`)."""
+                  fields: dict[str, tuple[str, str]], config_text: str | None = None) -> list[str]:
+    """Write one ``/margins/<loop>`` group per result, replacing exactly those loops.
+
+    ``results``: :class:`schedgen.analysis.margins.MarginResult`. Margins of other loops already
+    in the file are kept when they were computed with the same requirement, actuators, sensors
+    and delays (the ``/margins`` attributes describe every group); otherwise they are removed.
+    Each group records the ``design_id`` of the design it was computed for.
+
+    Returns
+    -------
+    list of str
+        One ``note: removed ...`` line per group removed.
+    """
+    notes: list[str] = []
+    spec_attrs = {
+        "gain_margin_requirement_db": spec.requirements.gain_margin_db,
+        "phase_margin_requirement_deg": spec.requirements.phase_margin_deg,
+        "disk_skew": spec.disk_skew,
+        "actuators": "; ".join(f"{k}: {v}" for k, v in spec.actuators.items()) or "ideal",
+        "delays_s": "; ".join(f"{k}: {v}" for k, v in spec.delays.items()) or "none",
+        "sensors": "; ".join(f"{k}: {v}" for k, v in spec.sensors.items()) or "ideal",
+        "sensor_delays_s": "; ".join(f"{k}: {v}" for k, v in spec.sensor_delays.items()) or "none",
+    }
+    new = [d.result.name for d in designs]
     if "margins" in f:
-        del f["margins"]
-    top = f.create_group("margins")
+        top = f["margins"]
+        same_spec = all(str(top.attrs.get(k, "")) == str(v) for k, v in spec_attrs.items())
+        for name in list(top):
+            if name in new:
+                del top[name]
+            elif not same_spec:
+                del top[name]
+                notes.append(f"note: removed /margins/{name}: it was computed with another [margins] section "
+                             "(requirement, actuators, sensors or delays); run 'schedgen margins' with a config "
+                             "that designs it to recompute it")
+            elif str(top[name].attrs.get("design_id", "")) != str(f.get(f"design/{name}", top).attrs.get("design_id", "")) \
+                    or f"design/{name}" not in f:
+                del top[name]
+                notes.append(f"note: removed /margins/{name}: it was computed for another design of that loop; "
+                             "run 'schedgen margins' to recompute it")
+    else:
+        top = f.create_group("margins")
     top.attrs["long_name"] = "stability margins at the plant input and output break points, one group per loop"
     _provenance(top, env, config_text)
-    top.attrs["gain_margin_requirement_db"] = spec.requirements.gain_margin_db
-    top.attrs["phase_margin_requirement_deg"] = spec.requirements.phase_margin_deg
-    top.attrs["disk_skew"] = spec.disk_skew
-    top.attrs["actuators"] = "; ".join(f"{k}: {v}" for k, v in spec.actuators.items()) or "ideal"
-    top.attrs["delays_s"] = "; ".join(f"{k}: {v}" for k, v in spec.delays.items()) or "none"
-    top.attrs["sensors"] = "; ".join(f"{k}: {v}" for k, v in spec.sensors.items()) or "ideal"
-    top.attrs["sensor_delays_s"] = "; ".join(f"{k}: {v}" for k, v in spec.sensor_delays.items()) or "none"
+    for k, v in spec_attrs.items():
+        top.attrs[k] = v
     grid, shape = env.axis_names, env.shape
     for d, res in zip(designs, results):
         g = top.create_group(d.result.name)
+        _provenance(g, env, config_text)
+        design_group = f.get(f"design/{d.result.name}")
+        if design_group is not None and "design_id" in design_group.attrs:
+            g.attrs["design_id"] = design_group.attrs["design_id"]  # the upstream these margins belong to
         grid_scales(g, env)
         ensure_scale(g, "loop_input", list(d.result.loop_inputs), "1", "loop input names (break points at the plant input)")
         ensure_scale(g, "loop_state", list(d.result.loop_states), "1", "measured plant state names (break points at the plant output)")
@@ -498,3 +573,4 @@ def write_margins(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], resul
         ds.dims[0].attach_scale(g["failure"])
         ds.attrs["units"] = "1"
         ds.attrs["long_name"] = "requirement failures, one line each, located by grid axis values"
+    return notes

@@ -53,6 +53,7 @@ counting 1; ties go to the lowest C-order index) so that zero weights never meet
 from __future__ import annotations
 
 import itertools
+import os
 import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -197,6 +198,8 @@ class Schedule:
     """
 
     def __init__(self, path: str | Path) -> None:
+        if not isinstance(path, (str, os.PathLike)):
+            raise ScheduleFileError(f"schedule: got {type(path).__name__} {path!r:.60}, expected a file path (str or Path)")
         self.path = Path(path)
         p = self.path
         if not p.is_file():
@@ -319,7 +322,7 @@ class Schedule:
         """
         try:
             return self._loops[name]
-        except KeyError:
+        except (KeyError, TypeError):  # TypeError: an unhashable name
             raise LookupError_(f"lookup: no loop '{name}' in '{self.path}'; available loops: {list(self.loops)}") from None
 
     def __repr__(self) -> str:
@@ -446,10 +449,24 @@ class Schedule:
 
     _CHUNK = 16384  # queries per block: keeps the gathered (chunk, F) rows in cache
 
+    @staticmethod
+    def _query_array(axis: str, value: Any) -> np.ndarray:
+        """A query value as a float array; anything but real numbers is a :class:`LookupError_`
+        (complex would lose its imaginary part, None/objects/strings/booleans are not positions)."""
+        what = type(value).__name__
+        try:
+            a = np.asarray(value)
+        except Exception:  # noqa: BLE001 - ragged nested sequences and the like
+            a = np.asarray(None, dtype=object)
+        if a.dtype.kind not in "iuf":
+            kind = {"c": "complex", "b": "boolean", "O": "object", "U": "string", "S": "bytes"}.get(a.dtype.kind, str(a.dtype))
+            raise LookupError_(f"lookup: {axis} = {what} ({kind} values): expected a real number or an array of real numbers")
+        return a.astype(float, copy=False)
+
     def _vector(self, L: ScheduleLoop, values: list[Any], method: str, extrapolate: str, holes: str,
                 sel: tuple[str, ...]) -> Gains:
         try:
-            arrays = np.broadcast_arrays(*[np.asarray(v, dtype=float) for v in values])
+            arrays = np.broadcast_arrays(*[self._query_array(a, v) for a, v in zip(self.axes, values)])
         except ValueError as exc:
             raise LookupError_(f"lookup: query arrays for {list(self.axes)} do not broadcast: {exc}") from None
         lead = arrays[0].shape

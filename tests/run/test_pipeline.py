@@ -102,9 +102,12 @@ def test_design_rerun_replaces_and_margins_need_design(run_file, tmp_path, write
     code, text = invoke("design", staged, "--config", only_pitch)
     assert code == 0, text
     with h5py.File(staged) as f:
-        assert list(f["design"]) == ["pitch"]
+        # a stage replaces exactly the groups it recomputes: 'lateral' is kept (issue 13)
+        assert sorted(f["design"]) == ["lateral", "pitch"]
         # provenance: the design records the config it was made with, not the root one
         assert f["design"].attrs["config"] == only_pitch.read_text()
+        assert f["design/pitch"].attrs["config"] == only_pitch.read_text()
+        assert f["design/lateral"].attrs["config"] == f.attrs["config"]
         assert f.attrs["config"] != only_pitch.read_text()
 
 

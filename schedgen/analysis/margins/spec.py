@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from schedgen._validate import as_float, as_str, as_table, check_keys
+from schedgen._validate import as_float, as_str, as_table, check_keys, within
 from schedgen.errors import ConfigError
 from schedgen.models.base import Model
 
@@ -120,15 +120,19 @@ def _parse_dynamics(value: Any, where: str) -> Dynamics:
         check_keys(table, ["type", "time_constant"], where)
         if "time_constant" not in table:
             raise ConfigError(f"{where}.time_constant: missing; a first_order dynamics needs a time constant (s) > 0")
-        return Dynamics(kind, time_constant=as_float(table["time_constant"], f"{where}.time_constant", positive=True))
+        tau = as_float(table["time_constant"], f"{where}.time_constant", positive=True)
+        within(tau, f"{where}.time_constant", 1e-6, 1e3, "s", "omit the entry for an ideal (instantaneous) element")
+        return Dynamics(kind, time_constant=tau)
     check_keys(table, ["type", "natural_frequency", "damping"], where)
     for key in ("natural_frequency", "damping"):
         if key not in table:
             raise ConfigError(f"{where}.{key}: missing; a second_order dynamics needs natural_frequency (rad/s) > 0 and damping > 0")
     return Dynamics(
         kind,
-        natural_frequency=as_float(table["natural_frequency"], f"{where}.natural_frequency", positive=True),
-        damping=as_float(table["damping"], f"{where}.damping", positive=True),
+        natural_frequency=within(as_float(table["natural_frequency"], f"{where}.natural_frequency", positive=True),
+                                 f"{where}.natural_frequency", 1e-3, 1e6, "rad/s",
+                                 "omit the entry for an ideal (instantaneous) element"),
+        damping=within(as_float(table["damping"], f"{where}.damping", positive=True), f"{where}.damping", 1e-6, 1e3),
     )
 
 
@@ -160,8 +164,10 @@ def parse_margins(raw: Mapping[str, Any] | None, model: Model) -> MarginsSpec:
     if "requirements" in table:
         req = as_table(table["requirements"], "margins.requirements")
         check_keys(req, ["gain_margin_db", "phase_margin_deg"], "margins.requirements")
-        gm = as_float(req.get("gain_margin_db", 6.0), "margins.requirements.gain_margin_db", nonnegative=True)
-        pm = as_float(req.get("phase_margin_deg", 45.0), "margins.requirements.phase_margin_deg", nonnegative=True)
+        gm = within(as_float(req.get("gain_margin_db", 6.0), "margins.requirements.gain_margin_db", nonnegative=True),
+                    "margins.requirements.gain_margin_db", 0.0, 200.0, "dB")
+        pm = within(as_float(req.get("phase_margin_deg", 45.0), "margins.requirements.phase_margin_deg", nonnegative=True),
+                    "margins.requirements.phase_margin_deg", 0.0, 180.0, "deg")
         if pm > 180.0:
             raise ConfigError(f"margins.requirements.phase_margin_deg: got {pm}, expected a number in [0, 180]")
         requirements = Requirements(gm, pm)
@@ -187,7 +193,7 @@ def parse_margins(raw: Mapping[str, Any] | None, model: Model) -> MarginsSpec:
             sub = as_table(table[key], f"margins.{key}")
             for name, value in sub.items():
                 _check_name(name, names, what, f"margins.{key}")
-                out[name] = as_float(value, f"margins.{key}.{name}", nonnegative=True)
+                out[name] = within(as_float(value, f"margins.{key}.{name}", nonnegative=True), f"margins.{key}.{name}", 0.0, 1e3, "s")
         return out
 
     return MarginsSpec(
