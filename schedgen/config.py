@@ -304,6 +304,9 @@ def read_text(path: str | Path) -> str:
     """Read a configuration file's text, as a :class:`ConfigError` if it cannot be read."""
     path = Path(path)
     try:
+        if path.exists() and not path.is_file():  # a FIFO would block forever, a device never end
+            kind = "a directory" if path.is_dir() else "not a regular file"
+            raise ConfigError(f"config: '{path}' is {kind}; expected a TOML file")
         return path.read_text()
     except OSError as exc:
         raise ConfigError(f"config: cannot read '{path}': {exc.strerror or exc}") from exc

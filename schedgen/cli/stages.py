@@ -6,6 +6,7 @@ Every :class:`~schedgen.errors.SchedgenError` becomes one line on stderr and exi
 from __future__ import annotations
 
 import collections
+import os
 import sys
 import time
 from pathlib import Path
@@ -248,8 +249,19 @@ def margins(
         _strict_exit(designs, results)
 
 
+def _cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+#: More worker processes than this only thrash (each holds a model and its solvers): a usage error.
+MAX_WORKERS = max(8, 4 * _cores())
+
 Workers = Annotated[
-    Optional[int], typer.Option("--workers", "-j", min=1, help="Worker processes (default: all cores). Results do not depend on it.")
+    Optional[int], typer.Option("--workers", "-j", min=1, max=MAX_WORKERS,
+                                help="Worker processes (default: all cores). Results do not depend on it.")
 ]
 
 

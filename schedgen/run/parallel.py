@@ -48,17 +48,24 @@ def _task(config_text: str, base_dir: str, chunk: Chunk, stages: tuple[str, ...]
         return compute_chunk(_CONFIGS[key], chunk, stages)
 
 
-def _stop_workers(pool: ProcessPoolExecutor) -> None:
-    """Terminate the pool's worker processes (on an interrupt or an error in the parent)."""
+def _stop_workers(pool: ProcessPoolExecutor, futures: list[Any]) -> None:
+    """Terminate the pool's worker processes (on an interrupt or an error in the parent).
+
+    The pool then breaks and fails its pending futures itself; cancelling them as well would race
+    with it (CPython raises InvalidStateError in its management thread), so futures are only
+    cancelled when the processes cannot be reached.
+    """
     procs = list((getattr(pool, "_processes", None) or {}).values())
+    if not procs:
+        for fut in futures:
+            fut.cancel()
+        return
     for p in procs:
         with contextlib.suppress(Exception):
             p.terminate()
     for p in procs:
         with contextlib.suppress(Exception):
             p.join(timeout=5)
-    with contextlib.suppress(Exception):
-        pool.shutdown(wait=False, cancel_futures=True)
 
 
 @contextlib.contextmanager
@@ -157,9 +164,7 @@ def execute(
                 for fut in as_completed(futures):
                     finish(fut.result())
             except BaseException:
-                for fut in futures:
-                    fut.cancel()
-                _stop_workers(pool)  # do not wait for running chunks: finished ones are saved
+                _stop_workers(pool, futures)  # do not wait for running chunks: finished ones are saved
                 raise
     else:
         # The per-point matrices are tiny: BLAS threads only contend (10x slower on 2 cores).

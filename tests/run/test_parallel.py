@@ -76,13 +76,13 @@ def test_killed_run_resumes_from_finished_chunks(serial, tmp_path):
     cmd = [sys.executable, "-m", "schedgen.cli", "run", str(cfg_path), "-o", str(out), "-j", "1", "-q", "--chunk-points", "6"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(list(partial.glob("chunk_*.pkl"))) < 2 and proc.poll() is None:
+    while time.monotonic() < deadline and len(list(partial.glob("chunk_*.npz"))) < 2 and proc.poll() is None:
         time.sleep(0.05)
     if proc.poll() is not None:
         pytest.skip("the run finished before it could be interrupted")
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    kept = len(list(partial.glob("chunk_*.pkl")))
+    kept = len(list(partial.glob("chunk_*.npz")))
     if out.exists():
         pytest.skip("the run finished before it could be interrupted")
     assert 2 <= kept <= 5  # finished chunks survive the kill; no final file exists yet
