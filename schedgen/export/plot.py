@@ -265,6 +265,8 @@ def plot_schedule(path: str | Path, outdir: str | Path, loops: Sequence[str] | N
     unknown = [n for n in names if n not in F.loops]
     if unknown:
         raise SchedgenError(f"plot: no loop(s) {unknown} in '{path}'; available loops: {list(F.loops)}")
+    if not out.exists() and out.parent.is_dir():
+        check_output(out, [path], "plot")  # its parent must be a writable directory (mode bits, for root too)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

@@ -26,7 +26,7 @@ import numpy as np
 
 from schedgen.errors import ScheduleFileError
 
-__all__ = ["validate_schedule", "DESIGN_FIELDS"]
+__all__ = ["validate_schedule", "DESIGN_FIELDS", "STAGE_DESIGN_FIELDS"]
 
 FORMAT = "schedgen-schedule"
 
@@ -37,15 +37,20 @@ DESIGN_FIELDS: dict[str, tuple[str, ...]] = {
     "D_ref": ("loop_output", "loop_output"), "x_trim": ("loop_state",), "u_trim": ("loop_input",),
     "y_trim": ("loop_output",),
 }
-_OPTIONAL_DESIGN: dict[str, tuple[str, ...]] = {
+#: Also required by the stages (``margins`` analyses the stored plant and gains; ``check`` uses
+#: the plant); a lookup-only file may omit them.
+STAGE_DESIGN_FIELDS: dict[str, tuple[str, ...]] = {
     "A_p": ("loop_state", "loop_state"), "B_p": ("loop_state", "loop_input"), "C_p": ("loop_output", "loop_state"),
-    "D_p": ("loop_output", "loop_input"),
+    "D_p": ("loop_output", "loop_input"), "riccati_residual": (), "reason": (), "poles_real": ("pole",),
+    "poles_imag": ("pole",), "A_cl": ("servo_state", "servo_state"), "B_cl": ("servo_state", "loop_output"),
+    "K_servo": ("loop_input", "servo_state"),
 }
 
 
 class _Checker:
     def __init__(self, f: h5py.File, path: Path) -> None:
         self.f, self.path = f, path
+        self.full = True  # the stages' readers: every dataset the stages use is required
 
     def fail(self, what: str, problem: str) -> None:
         raise ScheduleFileError(f"schedule: '{self.path}' {what}: {problem}; the file is damaged or was not written by schedgen")
@@ -169,24 +174,22 @@ class _Checker:
                 i = tuple(int(x) for x in np.argwhere(hole)[0])
                 self.fail(f"{g.name}/designed", f"is 1 at the node {self.node(i)}, where the trim is infeasible "
                                                 "(/trim/feasible = 0)")
+            sizes["servo_state"] = sizes["loop_output"] + sizes["loop_state"]
+            sizes["pole"] = None  # type: ignore[assignment]
             fields = dict(DESIGN_FIELDS)
-            fields.update({k: v for k, v in _OPTIONAL_DESIGN.items() if k in g})
+            fields.update({k: v for k, v in STAGE_DESIGN_FIELDS.items() if self.full or k in g})
             for k, dims in fields.items():
                 ds = self.dataset(k, g)
-                if sizes["ref_state"] is None and "ref_state" in dims:
-                    tail = None
-                else:
-                    tail = tuple(sizes[d] for d in dims)  # type: ignore[misc]
+                if k == "reason":
+                    if tuple(ds.shape) != grid:
+                        self.fail(ds.name, f"has shape {tuple(ds.shape)}, expected the grid {grid}")
+                    continue
+                tail = None if any(sizes.get(d) is None for d in dims) else tuple(sizes[d] for d in dims)  # type: ignore[misc]
                 data = self.numeric(ds, (*grid, *tail) if tail is not None else None, lead=grid)
                 if ds.ndim != len(grid) + len(dims):
                     self.fail(ds.name, f"has shape {tuple(ds.shape)}, expected {len(grid) + len(dims)} dimensions")
-                if k in DESIGN_FIELDS:
+                if k in DESIGN_FIELDS or k in ("A_p", "B_p", "C_p", "D_p"):
                     self.finite_at(ds, data, designed, "designed")
-            for k in ("reason", "riccati_residual"):
-                if k in g:
-                    ds = self.dataset(k, g)
-                    if tuple(ds.shape) != grid:
-                        self.fail(ds.name, f"has shape {tuple(ds.shape)}, expected the grid {grid}")
 
     def margins(self, grid: tuple[int, ...]) -> None:
         top = self.f.get("margins")
@@ -216,6 +219,7 @@ def validate_schedule(f: h5py.File, path: str | Path, envelope: bool = True) -> 
         One line naming the first offending dataset or attribute.
     """
     c = _Checker(f, Path(path))
+    c.full = envelope
     try:
         grid = c.root()
         feasible = c.envelope(grid, envelope)

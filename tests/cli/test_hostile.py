@@ -337,6 +337,20 @@ def test_tampered_schedule_is_refused_by_every_command(copy, tmp_path, label, ta
     assert not (tmp_path / "g.h").exists()
 
 
+def test_stage_datasets_missing_are_refused_by_the_stages(copy, tmp_path):
+    s = copy()
+    with h5py.File(s, "r+") as f:
+        del f["design/pitch/A_p"]  # the margins stage analyses the stored plant
+    before = digest(s)
+    for command, extra in (("margins", []), ("design", []), ("plot", ["-o", tmp_path / "png"])):
+        code, _, err = cli(command, s, *extra)
+        assert code == USER_ERROR
+        one_line(err, "/design/pitch/A_p", "missing")
+    code, out, _ = cli("lookup", s, "--altitude", "10000", "--airspeed", "400")
+    assert code == 0 and "K_I" in out  # a lookup needs only the gains
+    assert digest(s) == before
+
+
 # ================================================================================ resume store
 
 
