@@ -154,7 +154,7 @@ def atomic_path(path: str | Path, inputs: Iterable[str | Path] = (), what: str =
     if mode is None:
         mode = stat.S_IMODE(os.stat(real).st_mode) if real.exists() else new_file_mode()
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{real.name}.", suffix=f".tmp{real.suffix}", dir=real.parent)
+        fd, tmp = tempfile.mkstemp(prefix=f".{real.name[:80]}.", suffix=f".tmp{real.suffix[:20]}", dir=real.parent)
     except OSError as exc:
         raise OutputError(f"{what}: cannot write in directory '{real.parent}': {describe_os_error(exc)}") from None
     os.close(fd)

@@ -99,6 +99,13 @@ def header_text(sched: Schedule, loops: Sequence[str] | None = None, prefix: str
     for L in Ls:
         if not L.any_designed:
             raise LookupError_(f"export-c: loop '{L.name}' has no designed node; nothing to export")
+    for kind, items in (("loops", names), ("grid axes", list(sched.axes))):
+        by_ident: dict[str, str] = {}
+        for item in items:
+            other = by_ident.setdefault(_ident(item).upper(), item)
+            if other != item:
+                raise LookupError_(f"export-c: {kind} '{other}' and '{item}' would both become the C identifier "
+                                   f"'{_ident(item)}'; export them separately (--loop) or rename one")
     P = prefix.upper()
     D = len(sched.axes)
     axes = [_ident(a) for a in sched.axes]

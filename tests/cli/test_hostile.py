@@ -141,6 +141,11 @@ def test_read_only_target_and_directory_are_refused_even_for_root(tiny, copy, tm
     assert code == USER_ERROR
     one_line(err, "old.h5", "read-only")
     assert digest(old) == before and stat.S_IMODE(os.stat(old).st_mode) == 0o444
+    for command in ("design", "margins"):  # an in-place update of a read-only schedule
+        code, _, err = cli(command, old)
+        assert code == USER_ERROR
+        one_line(err, "old.h5", "read-only")
+    assert digest(old) == before
     ro_dir = tmp_path / "ro"
     ro_dir.mkdir()
     os.chmod(ro_dir, 0o555)
@@ -693,6 +698,17 @@ def test_config_that_is_a_fifo_or_directory_does_not_hang(tmp_path):
     code, _, err = cli("trim", tmp_path, "-o", tmp_path / "o.h5", "-q")
     assert code == USER_ERROR
     one_line(err, "is a directory")
+
+
+def test_export_c_identifier_collisions_are_refused(copy, tmp_path):
+    s = copy()
+    with h5py.File(s, "r+") as f:
+        f.copy(f["design/pitch"], f["design"], name="Pitch")  # 'pitch' and 'Pitch': one C macro prefix
+    code, _, err = cli("export-c", s, "-o", tmp_path / "g.h")
+    assert code == USER_ERROR
+    one_line(err, "'pitch' and 'Pitch'", "C identifier")
+    assert not (tmp_path / "g.h").exists()
+    assert cli("export-c", s, "-o", tmp_path / "g.h", "--loop", "pitch")[0] == 0
 
 
 def test_absurd_worker_count_is_a_usage_error(tiny, tmp_path):
