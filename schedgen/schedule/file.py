@@ -386,6 +386,14 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
         for name in new:
             if name in top:
                 del top[name]
+        for name in list(top):  # a loop designed on another envelope no longer matches /trim and /linear
+            upstream = top[name].attrs.get("trim_config_sha256") if isinstance(top[name], h5py.Group) else None
+            if upstream is not None and str(upstream) != env.config_sha256:
+                del top[name]
+                notes.append(f"note: removed /design/{name}: it was designed on another envelope "
+                             "(trim config digest differs); run 'schedgen design' with a config that has it")
+                if "margins" in f and name in f["margins"]:
+                    del f["margins"][name]
         listed = [n for n in str(top.attrs.get("loops", "")).split(",") if n and n in top]
         kept = listed + [n for n in top if n not in listed]
     else:

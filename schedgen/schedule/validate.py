@@ -166,6 +166,11 @@ class _Checker:
         for name, g in top.items():
             if not isinstance(g, h5py.Group):
                 self.fail(f"/design/{name}", "is not a group (one group per loop expected)")
+            upstream = g.attrs.get("trim_config_sha256")
+            root = self.f.attrs.get("config_sha256")
+            if not self.full and upstream is not None and root is not None and str(upstream) != str(root):
+                raise ScheduleFileError(f"schedule: '{self.path}' {g.name}: was designed on another envelope (its "
+                                        "trim_config_sha256 differs from the root config_sha256); run 'schedgen design' again")
             sizes = {lab: self.labels(lab, g) for lab in ("loop_state", "loop_input", "loop_output")}
             sizes["ref_state"] = self.labels("ref_state", g) if "ref_state" in g else None  # type: ignore[assignment]
             designed = self.flags(self.dataset("designed", g), grid)

@@ -276,6 +276,23 @@ def test_redesign_replaces_its_loops_and_removes_their_stale_margins(copy, tmp_p
         assert list(f["margins"]) == ["pitch"] and f["margins"].attrs["gain_margin_requirement_db"] == 3.0
 
 
+def test_designs_of_another_envelope_are_refused_by_readers_and_removed_by_design(copy, tmp_path):
+    s = copy()
+    with h5py.File(s, "r+") as f:  # as if /trim and /linear had been rewritten under the designs
+        f.attrs["config_sha256"] = "0" * 64
+    code, _, err = cli("lookup", s, "--altitude", "10000", "--airspeed", "400")
+    assert code == USER_ERROR
+    one_line(err, "/design/", "another envelope", "run 'schedgen design' again")
+    only_pitch = tmp_path / "p.toml"
+    only_pitch.write_text(SMALL.split('[[design]]\nname = "lateral"')[0])
+    code, _, err = cli("design", s, "--config", only_pitch)
+    assert code == 0
+    assert "removed /design/lateral" in err and "Traceback" not in err
+    with h5py.File(s) as f:
+        assert list(f["design"]) == ["pitch"] and "margins" not in f
+    assert cli("lookup", s, "--altitude", "10000", "--airspeed", "400", "--loop", "pitch")[0] == 0
+
+
 # ================================================================================ tampered schedules
 
 
