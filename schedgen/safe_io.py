@@ -151,8 +151,9 @@ def atomic_path(path: str | Path, inputs: Iterable[str | Path] = (), what: str =
     """
     shown = Path(path)
     real = check_output(shown, inputs, what)
+    old = os.stat(real) if real.exists() else None
     if mode is None:
-        mode = stat.S_IMODE(os.stat(real).st_mode) if real.exists() else new_file_mode()
+        mode = stat.S_IMODE(old.st_mode) if old is not None else new_file_mode()
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{real.name[:80]}.", suffix=f".tmp{real.suffix[:20]}", dir=real.parent)
     except OSError as exc:
@@ -161,6 +162,9 @@ def atomic_path(path: str | Path, inputs: Iterable[str | Path] = (), what: str =
     try:
         yield Path(tmp)
         os.chmod(tmp, mode)
+        if old is not None and os.geteuid() == 0 and (old.st_uid, old.st_gid) != (0, 0):
+            with contextlib.suppress(OSError):  # root replacing a user's file: it stays theirs
+                os.chown(tmp, old.st_uid, old.st_gid)
         _fsync_path(tmp)
         os.replace(tmp, real)
     except BaseException as exc:

@@ -127,7 +127,7 @@ def execute(
     results: dict[int, ChunkResult] = {}
     if store is not None:
         for c in chunks:
-            r = store.load(c)
+            r = store.load(c, config.shape)
             if r is not None:
                 results[c.index] = r
     resumed = len(results)

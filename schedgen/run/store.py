@@ -241,8 +241,9 @@ class ChunkStore:
     def _path(self, chunk: Chunk) -> Path:
         return self.directory / f"chunk_{chunk.index:06d}{_SUFFIX}"
 
-    def load(self, chunk: Chunk) -> ChunkResult | None:
-        """The saved result of ``chunk``, or None if absent, damaged or from other work."""
+    def load(self, chunk: Chunk, shape: tuple[int, ...] | None = None) -> ChunkResult | None:
+        """The saved result of ``chunk`` (on a grid of ``shape``), or None if absent, damaged or
+        from other work."""
         path = self._path(chunk)
         try:
             data = path.read_bytes()
@@ -252,6 +253,11 @@ class ChunkStore:
             tag, result = loads(data)
             if tag == self.tag and result.chunk != chunk:
                 raise DamagedChunk(f"holds chunk {result.chunk.index}, not {chunk.index}")
+            if tag == self.tag and shape is not None:
+                rows = chunk.rows[1] - chunk.rows[0]
+                if not np.array_equal(result.points, chunk.points(shape)) or \
+                        np.shape(result.env.feasible) != (rows, shape[1]):
+                    raise DamagedChunk("its points or array shapes do not match the chunk")
         except DamagedChunk as exc:
             self.damaged.append(f"{path.name}: {exc}")
             return None
