@@ -35,6 +35,8 @@ def _parse_at(items: list[str]) -> dict[str, float]:
         try:
             if not sep or not name.strip():
                 raise ValueError
+            if name.strip() in out:
+                raise SchedgenError(f"lookup: --at {name.strip()} given twice ({out[name.strip()]:g} and {value}); give each axis once")
             out[name.strip()] = float(value)
         except ValueError:
             raise SchedgenError(f"lookup: --at {item!r}: expected NAME=VALUE with a number, e.g. --at xcg=0.3") from None

@@ -44,9 +44,11 @@ def interrupted_code(exc: BaseException) -> int:
     return TERMINATED if isinstance(exc, Terminated) else INTERRUPTED
 
 
-def one_line(text: str) -> str:
-    """Collapse a message to one line (a user model's exception text may hold newlines)."""
-    return " ".join(str(text).split())
+def one_line(text: str, limit: int = 2000) -> str:
+    """Collapse a message to one line (a user model's exception text may hold newlines) of at most
+    ``limit`` characters."""
+    line = " ".join(str(text).split())
+    return line if len(line) <= limit else line[: limit - 5] + " ..."
 
 
 def fail(exc: BaseException | str, code: int = USER_ERROR) -> None:

@@ -391,6 +391,7 @@ def run(
     store = ChunkStore(partial_directory(path), work_tag(config, stages, chunk_points))
     if not resume:
         store.clear()
+    store.check_writable()  # before any work: a read-only or blocked resume store fails now, not after a chunk
     t_wall = time.perf_counter()
     chunks = plan_chunks(config, chunk_points)
     results, resumed = execute(config, chunks, stages, workers=workers, progress=progress, store=store,

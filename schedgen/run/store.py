@@ -282,6 +282,19 @@ class ChunkStore:
                 "the chunks saved so far are kept: free space and run again with --resume"
             ) from None
 
+    def check_writable(self) -> None:
+        """Raise :class:`~schedgen.errors.OutputError` unless chunk files can be saved (checked by
+        mode bits, so for root too)."""
+        from schedgen.safe_io import check_output
+
+        if self.directory.exists() and not self.directory.is_dir():
+            from schedgen.errors import OutputError
+
+            raise OutputError(f"resume store: '{self.directory}' exists and is not a directory; remove it or "
+                              "choose another output name")
+        probe = self.directory / "chunk_000000.npz" if self.directory.is_dir() else self.directory
+        check_output(probe, what="resume store")
+
     def count(self) -> int:
         """Number of chunk files present."""
         return len(list(self.directory.glob(f"chunk_*{_SUFFIX}"))) if self.directory.is_dir() else 0

@@ -732,3 +732,32 @@ def test_absurd_worker_count_is_a_usage_error(tiny, tmp_path):
     code, _, err = cli("run", tiny, "-o", tmp_path / "o.h5", "-q", "-j", "100000")
     assert code == USAGE_ERROR and "Traceback" not in err
     assert not (tmp_path / "o.h5").exists()
+
+
+def test_blocked_resume_store_fails_before_any_work(tiny, tmp_path):
+    out = tmp_path / "o.h5"
+    partial = pipeline.partial_directory(out)
+    partial.write_text("not a directory")
+    code, _, err = cli("run", tiny, "-o", out, "-q", "--resume")
+    assert code == USER_ERROR
+    one_line(err, "o.h5.partial", "not a directory")
+    partial.unlink()
+    partial.mkdir()
+    os.chmod(partial, 0o555)
+    try:
+        t0 = time.perf_counter()
+        code, _, err = cli("run", tiny, "-o", out, "-q", "--resume")
+        assert code == USER_ERROR and time.perf_counter() - t0 < 5
+        one_line(err, "o.h5.partial", "read-only")
+    finally:
+        os.chmod(partial, 0o755)
+    assert not out.exists()
+
+
+def test_lookup_axis_given_twice(copy):
+    code, _, err = cli("lookup", copy(), "--altitude", "1000", "--airspeed", "400", "--at", "airspeed=500")
+    assert code == USER_ERROR
+    one_line(err, "airspeed given twice")
+    code, _, err = cli("lookup", copy(), "--at", "altitude=1000", "--at", "altitude=2000", "--airspeed", "400")
+    assert code == USER_ERROR
+    one_line(err, "altitude given twice")
