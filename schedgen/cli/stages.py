@@ -48,11 +48,19 @@ def main(
     """Trim, linearize, design, analyse and look up gain schedules."""
 
 
+def _isatty(stream) -> bool:  # type: ignore[no-untyped-def]
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False
+
+
 class _Progress:
     """A one-line progress indicator on stderr, redrawn at most five times a second."""
 
     def __init__(self, label: str, quiet: bool) -> None:
-        self.label, self.quiet, self.last = label, quiet, 0.0
+        # only on a terminal: piped or captured stderr (CI, scripts) holds nothing but errors and notes
+        self.label, self.quiet, self.last = label, quiet or not _isatty(sys.stderr), 0.0
 
     def __call__(self, done: int, total: int) -> None:
         now = time.monotonic()
