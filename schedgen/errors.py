@@ -13,7 +13,6 @@ __all__ = [
     "ScheduleFileError",
     "LookupError_",
     "OutputError",
-    "RequirementsNotMet",
 ]
 
 
@@ -47,7 +46,3 @@ class LookupError_(SchedgenError):
 
 class OutputError(SchedgenError):
     """An output file cannot (or must not) be written: the message names the path and the cause."""
-
-
-class RequirementsNotMet(SchedgenError):
-    """A command ran but its results miss a requirement (exit code 3 with ``--strict``, and for ``check``)."""
