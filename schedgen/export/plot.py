@@ -26,6 +26,7 @@ import numpy as np
 from schedgen.errors import SchedgenError, ScheduleFileError
 from schedgen.safe_io import atomic_path, check_output
 from schedgen.schedule.file import check_schedule_file, decode_strings, reason_pattern
+from schedgen.schedule.validate import stale_margins
 
 __all__ = ["plot_schedule", "reason_class"]
 
@@ -83,6 +84,10 @@ class _File:
                             d[lab + "_units"] = list(decode_strings(g[f"{lab}_units"][()])) if f"{lab}_units" in g else [""] * len(d[lab])
                         self.loops[name] = d
                 self.margins: dict[str, dict[str, Any]] = {}
+                stale = stale_margins(f)
+                if stale:
+                    raise ScheduleFileError(f"plot: '{path}' /margins/{stale[0]} was computed for another design of "
+                                            "that loop (or for none); run 'schedgen margins' again")
                 if "margins" in f:
                     top = f["margins"]
                     req = (float(top.attrs.get("gain_margin_requirement_db", np.nan)),

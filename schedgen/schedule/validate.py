@@ -26,7 +26,7 @@ import numpy as np
 
 from schedgen.errors import ScheduleFileError
 
-__all__ = ["validate_schedule", "DESIGN_FIELDS", "STAGE_DESIGN_FIELDS"]
+__all__ = ["validate_schedule", "stale_margins", "DESIGN_FIELDS", "STAGE_DESIGN_FIELDS"]
 
 FORMAT = "schedgen-schedule"
 
@@ -238,3 +238,22 @@ def validate_schedule(f: h5py.File, path: str | Path, envelope: bool = True) -> 
                                 f"{type(exc).__name__}: {' '.join(str(exc).split())}") from None
     return grid
 
+
+
+def stale_margins(f: h5py.File) -> list[str]:
+    """Loops whose ``/margins/<loop>`` was computed for another design than the stored one.
+
+    ``design`` removes such groups when it replaces a loop, so only a file changed by other tools
+    (or an older schedgen) has them; readers that present margins refuse them.
+    """
+    out = []
+    top = f.get("margins")
+    if not isinstance(top, h5py.Group):
+        return out
+    for name, g in top.items():
+        if not isinstance(g, h5py.Group):
+            continue
+        d = f.get(f"design/{name}")
+        if d is None or ("design_id" in g.attrs and str(g.attrs["design_id"]) != str(d.attrs.get("design_id", ""))):
+            out.append(name)
+    return out

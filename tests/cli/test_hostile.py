@@ -293,6 +293,20 @@ def test_designs_of_another_envelope_are_refused_by_readers_and_removed_by_desig
     assert cli("lookup", s, "--altitude", "10000", "--airspeed", "400", "--loop", "pitch")[0] == 0
 
 
+def test_stale_margins_are_refused_by_plot_and_replaced_by_margins(copy, tmp_path):
+    pytest.importorskip("matplotlib")
+    s = copy()
+    with h5py.File(s, "r+") as f:  # as another tool would leave it: new gains, old margins
+        f["design/pitch"].attrs["design_id"] = "another design"
+    code, _, err = cli("plot", s, "-o", tmp_path / "png")
+    assert code == USER_ERROR
+    one_line(err, "/margins/pitch", "another design")
+    assert not (tmp_path / "png").exists()
+    assert cli("margins", s)[0] == 0
+    with h5py.File(s) as f:
+        assert f["margins/pitch"].attrs["design_id"] == "another design"
+
+
 # ================================================================================ tampered schedules
 
 
