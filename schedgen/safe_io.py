@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import io
 import os
 import stat
 import tempfile
@@ -215,17 +216,22 @@ def atomic_hdf5(path: str | Path, inputs: Iterable[str | Path] = (), what: str =
     import h5py
 
     check_output(path, [i for i in inputs if base is None or not _same(Path(i), Path(base))], what)
+    buffer = None
     if base is not None:
+        # the bytes, not the file: no HDF5 lock on it, so readers holding it open do not block the update
         try:
-            f = h5py.File(str(base), "r+", driver="core", backing_store=False)
+            buffer = io.BytesIO(Path(base).read_bytes())
+            f = h5py.File(buffer, "r+")
         except OSError as exc:
-            raise OutputError(f"{what}: cannot read '{base}' for the update: {exc}") from None
+            raise OutputError(f"{what}: cannot read '{base}' for the update: {describe_os_error(exc)}") from None
     else:
-        f = h5py.File(f"{Path(path).name}.in-memory", "w", driver="core", backing_store=False)
+        f = h5py.File(f"{Path(path).name[:80]}.in-memory", "w", driver="core", backing_store=False)
     try:
         yield f
         f.flush()
-        image = f.id.get_file_image()
+        image = f.id.get_file_image() if buffer is None else None
     finally:
         f.close()
+    if buffer is not None:
+        image = buffer.getvalue()
     atomic_bytes(path, image, [i for i in inputs if base is None or not _same(Path(i), Path(base))], what)

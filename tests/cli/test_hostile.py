@@ -293,6 +293,15 @@ def test_designs_of_another_envelope_are_refused_by_readers_and_removed_by_desig
     assert cli("lookup", s, "--altitude", "10000", "--airspeed", "400", "--loop", "pitch")[0] == 0
 
 
+def test_in_place_update_while_a_reader_holds_the_file(copy):
+    s = copy()
+    with h5py.File(s, "r") as reader:  # e.g. a lookup service: the update must neither block nor corrupt it
+        code, _, err = cli("margins", s)
+        assert code == 0, err
+        assert reader["design/pitch/K_I"].shape[:2] == (3, 4)
+    assert schedgen.open_schedule(s).loops == ("pitch", "lateral")
+
+
 def test_stale_margins_are_refused_by_plot_and_replaced_by_margins(copy, tmp_path):
     pytest.importorskip("matplotlib")
     s = copy()
