@@ -8,6 +8,7 @@ Thin wrappers over :mod:`schedgen.schedule.lookup`, :mod:`schedgen.analysis.chec
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 from typing import Annotated, Any, Optional
 
@@ -93,7 +94,7 @@ def register(app: typer.Typer) -> None:
         as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of labelled tables.")] = False,
     ) -> None:
         """Print the interpolated gains (labelled, with units) of a loop at one flight condition."""
-        from schedgen.schedule.lookup import FIELDS, open_schedule
+        from schedgen.schedule.lookup import FIELDS, HoleFilledWarning, open_schedule
 
         try:
             sched = open_schedule(schedule_file)
@@ -108,7 +109,9 @@ def register(app: typer.Typer) -> None:
                 raise SchedgenError(f"lookup: give a value for every grid axis {list(sched.axes)}; missing {missing} "
                                     "(--altitude, --airspeed, or --at NAME=VALUE)")
             names = list(loop) if loop else list(sched.loops)
-            results = [sched.lookup(n, method=method, holes=holes, extrapolate=extrapolate, **point) for n in names]
+            with warnings.catch_warnings():  # a filled hole is reported below ("note: used filled hole") and in --json
+                warnings.simplefilter("ignore", HoleFilledWarning)
+                results = [sched.lookup(n, method=method, holes=holes, extrapolate=extrapolate, **point) for n in names]
         except SchedgenError as exc:
             _fail(exc)
         if as_json:

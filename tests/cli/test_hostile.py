@@ -777,6 +777,14 @@ def test_blocked_resume_store_fails_before_any_work(tiny, tmp_path):
     assert not out.exists()
 
 
+def test_lookup_filled_hole_is_a_note_not_a_warning_on_stderr(copy):
+    for extra in ([], ["--json"]):
+        code, out, err = cli("lookup", copy(), "--loop", "pitch", "--altitude", "40000", "--airspeed", "150",
+                             "--holes", "nearest", *extra)
+        assert code == 0 and err == ""
+        assert "filled" in out
+
+
 def test_lookup_axis_given_twice(copy):
     code, _, err = cli("lookup", copy(), "--altitude", "1000", "--airspeed", "400", "--at", "airspeed=500")
     assert code == USER_ERROR
