@@ -169,8 +169,11 @@ def register(app: typer.Typer) -> None:
         r"""Plot the envelope map, gain heat maps and margin maps (needs: pip install schedgen\[plot])."""
         from schedgen.export.plot import plot_schedule
 
+        from schedgen.noise import capture_stderr
+
         try:
-            written = plot_schedule(schedule_file, output, loop or None)
+            with capture_stderr():  # matplotlib's font-cache and backend chatter is not an error
+                written = plot_schedule(schedule_file, output, loop or None)
         except SchedgenError as exc:
             _fail(exc)
         for p in written:
