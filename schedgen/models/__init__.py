@@ -99,6 +99,11 @@ def resolve_factory(reference: str, base_dir: Path | None = None) -> Callable[..
     factory = getattr(module, attr, None)
     if factory is None or not callable(factory):
         raise ModelError(f"model.name: '{module_ref}' has no callable '{attr}'")
+    if not (inspect.isfunction(factory) or inspect.isclass(factory)) or \
+            module_ref.split(".")[0] in getattr(sys, "stdlib_module_names", ()):
+        # 'os:abort', 'pdb:set_trace', 'builtins:input' ... are callables, not model factories
+        raise ModelError(f"model.name: '{reference}' is not a model factory (expected a Python function or class "
+                         "of your own module that returns a schedgen.models.Model)")
     return factory
 
 

@@ -573,6 +573,15 @@ def test_user_model_exiting_at_import_is_one_line_exit_1(tmp_path, body, shown):
         one_line(err, "model", shown)
 
 
+@pytest.mark.parametrize("name", ["os:abort", "pdb:set_trace", "builtins:input", "json:dumps"])
+def test_model_reference_to_a_non_factory_is_refused_not_called(tmp_path, name):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f'[model]\nname = "{name}"\n[grid]\naltitude = [0.0]\nairspeed = [50.0]\n')
+    code, _, err = cli("trim", cfg, "-o", tmp_path / "o.h5", "-q")
+    assert code == USER_ERROR
+    one_line(err, "model.name", "not a model factory")
+
+
 # ================================================================================ limits and noise
 
 
