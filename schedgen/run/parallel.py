@@ -48,6 +48,21 @@ def _task(config_text: str, base_dir: str, chunk: Chunk, stages: tuple[str, ...]
         return compute_chunk(_CONFIGS[key], chunk, stages)
 
 
+def _result(get: Any) -> ChunkResult:
+    """``get()``; an unexpected exception of a chunk (a user model failing while it is evaluated,
+    say) becomes one :class:`SchedgenError` line; the chunks finished so far stay saved."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        return get()
+    except (SchedgenError, BrokenProcessPool, MemoryError):
+        raise
+    except Exception as exc:  # noqa: BLE001
+        text = " ".join(str(exc).split())[:500]
+        raise SchedgenError(f"run: computing a chunk failed: {type(exc).__name__}: {text}; the chunks finished "
+                            "so far are kept (--resume)") from exc
+
+
 def _stop_workers(pool: ProcessPoolExecutor, futures: list[Any]) -> None:
     """Terminate the pool's worker processes (on an interrupt or an error in the parent).
 
@@ -152,7 +167,7 @@ def execute(
 
             futures = [client.submit(_task, *args, c, stages, pure=False) for c in todo]
             for fut in dask_completed(futures):
-                finish(fut.result())
+                finish(_result(fut.result))
     elif workers > 1 and len(todo) > 1:
         # fork: workers inherit the imported modules (casadi, scipy) instead of importing anew
         ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
@@ -162,7 +177,7 @@ def execute(
             futures = [pool.submit(_task, *args, c, stages) for c in todo]
             try:
                 for fut in as_completed(futures):
-                    finish(fut.result())
+                    finish(_result(fut.result))
             except BaseException:
                 _stop_workers(pool, futures)  # do not wait for running chunks: finished ones are saved
                 raise
@@ -170,5 +185,5 @@ def execute(
         # The per-point matrices are tiny: BLAS threads only contend (10x slower on 2 cores).
         with threadpool_limits(limits=1, user_api="blas"):
             for c in todo:
-                finish(compute_chunk(config, c, stages))
+                finish(_result(lambda: compute_chunk(config, c, stages)))
     return [results[c.index] for c in chunks], resumed

@@ -728,6 +728,13 @@ def test_exit_code_policy(tiny, copy, tmp_path, monkeypatch):
     code, _, err = cli("margins", tmp_path / "b.h5", "--strict")
     assert code == REQUIREMENTS_NOT_MET
     assert cli("run", tiny, "-o", tmp_path / "c.h5", "-q", "--strict")[0] == 0
+    # a chunk failing unexpectedly (a user model's evaluation, say): one line, exit 1
+    from schedgen.run import chunks
+
+    monkeypatch.setattr(chunks, "trim_grid", lambda *a, **k: (_ for _ in ()).throw(RuntimeError("model blew up\nat x")))
+    code, _, err = cli("run", tiny, "-o", tmp_path / "d.h5", "-q", "-j", "1")
+    assert code == USER_ERROR
+    one_line(err, "computing a chunk failed", "RuntimeError: model blew up at x")
     # an unexpected exception is still one line, exit 1
     monkeypatch.setattr(pipeline, "design_envelope", lambda *a, **k: 1 / 0)
     code, _, err = cli("design", copy())
