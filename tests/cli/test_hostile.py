@@ -188,16 +188,16 @@ def test_plot_is_atomic_and_refuses_bad_targets(copy, tmp_path):
     pytest.importorskip("matplotlib")
     s = copy()
     out = tmp_path / "png"
-    assert cli("plot", s, "-o", out)[0] == 0
+    assert cli("plot", s, "-o", out, "--loop", "pitch")[0] == 0
     env = out / "envelope.png"
     before = digest(env)
-    r = subprocess_cli(["plot", s, "-o", out], preexec=_file_size_limit(1_000))
+    r = subprocess_cli(["plot", s, "-o", out, "--loop", "pitch"], preexec=_file_size_limit(1_000))
     assert r.returncode == USER_ERROR, r.stderr
     one_line(r.stderr, "envelope.png")
     assert digest(env) == before and not [p for p in out.iterdir() if p.name.startswith(".")]
     (out / "gains_pitch.png").unlink()
     (out / "gains_pitch.png").mkdir()  # a directory where a PNG goes: refused before any PNG is written
-    code, _, err = cli("plot", s, "-o", out)
+    code, _, err = cli("plot", s, "-o", out, "--loop", "pitch")
     assert code == USER_ERROR
     one_line(err, "gains_pitch.png", "directory")
     assert digest(env) == before
