@@ -276,6 +276,8 @@ def _parse_toml(text: str) -> dict[str, Any]:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config: not valid TOML: {exc}") from exc
+    except RecursionError:
+        raise ConfigError("config: not valid TOML: arrays or tables nested too deeply") from None
     v.check_keys(raw, TOP_LEVEL_KEYS, "")
     return raw
 

@@ -81,6 +81,8 @@ class SchedgenGroup(TyperGroup):
             raise typer.Exit(interrupted_code(exc)) from None
         except MemoryError:
             fail("out of memory; use a smaller grid (fewer points or fewer axes) or a machine with more memory")
+        except BrokenPipeError:  # stdout closed early (schedgen lookup ... | head): typer exits quietly
+            raise
         except SystemExit as exc:
             # typer raises Exit, never SystemExit, inside a command: this came from user code
             fail(f"user code called sys.exit({exc.code!r}); schedgen stopped")

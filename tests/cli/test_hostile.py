@@ -808,3 +808,15 @@ def test_lookup_axis_given_twice(copy):
     code, _, err = cli("lookup", copy(), "--at", "altitude=1000", "--at", "altitude=2000", "--airspeed", "400")
     assert code == USER_ERROR
     one_line(err, "altitude given twice")
+
+
+def test_pathological_toml_is_one_line(tmp_path):
+    cfg = tmp_path / "deep.toml"
+    cfg.write_text("a = " + "[" * 100_000 + "]" * 100_000 + "\n")
+    code, _, err = cli("run", cfg, "-o", tmp_path / "o.h5", "-q")
+    assert code == USER_ERROR
+    one_line(err, "not valid TOML", "nested too deeply")
+    cfg.write_bytes(b"\xff\xfe[model]\n")
+    code, _, err = cli("trim", cfg, "-o", tmp_path / "o.h5", "-q")
+    assert code == USER_ERROR
+    one_line(err, "not a UTF-8 text file")
