@@ -19,6 +19,7 @@ from schedgen import _validate as v
 from schedgen.analysis.margins.spec import parse_margins
 from schedgen.design.loops import parse_design
 from schedgen.errors import ConfigError, SchedgenError
+from schedgen.limits import MAX_AXIS_POINTS
 from schedgen.models import Model, load
 
 __all__ = ["Axis", "Condition", "TrimOptions", "Config", "load_config", "parse_config", "parse_analysis", "read_text"]
@@ -145,6 +146,8 @@ def _axis(raw: Any, where: str) -> np.ndarray:
         start = v.as_float(v.require(raw, "start", where), f"{where}.start")
         stop = v.as_float(v.require(raw, "stop", where), f"{where}.stop")
         num = v.as_int(v.require(raw, "num", where), f"{where}.num", minimum=1)
+        if num > MAX_AXIS_POINTS:
+            raise ConfigError(f"{where}.num: got {num}, expected at most {MAX_AXIS_POINTS:,} breakpoints on one axis")
         if num > 1 and stop <= start:
             raise ConfigError(f"{where}: stop {stop} <= start {start}; expected an increasing range")
         values = np.linspace(start, stop, num)
@@ -204,12 +207,18 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
         if key in parameters:
             raise ConfigError(f"grid.{key}: '{key}' is both a fixed model parameter and a grid axis; give it in one place")
         axis_values = _axis(val, f"grid.{key}")
-        try:
-            probe = load(model_name, base_dir=base_dir, **{**parameters, key: float(axis_values[0])})
-        except SchedgenError as exc:
-            raise ConfigError(
-                f"grid.{key}: unknown key; extra grid axes must be model parameters ({exc})"
-            ) from exc
+        # every value when few, else the ends (and the middle): a value outside the parameter's
+        # range is reported as such, not as an unknown key
+        probes = axis_values if axis_values.size <= 16 else axis_values[[0, axis_values.size // 2, -1]]
+        probe = None
+        for value in probes:
+            try:
+                probe = load(model_name, base_dir=base_dir, **{**parameters, key: float(value)})
+            except SchedgenError as exc:
+                if "unknown parameter" in str(exc):
+                    raise ConfigError(f"grid.{key}: unknown key; extra grid axes must be model parameters ({exc})") from None
+                raise ConfigError(f"grid.{key}: value {float(value):g} is not accepted by model '{model_name}': {exc}") from None
+        assert probe is not None
         axes.append(Axis(key, axis_values, probe.units.get(key, "1")))
 
     cond_t = v.as_table(raw.get("condition", {}), "condition")
@@ -232,9 +241,14 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
     nlp = trim_t.get("nlp_fallback", True)
     if not isinstance(nlp, bool):
         raise ConfigError(f"trim.nlp_fallback: got {nlp!r}, expected true or false")
+    max_iterations = v.as_int(trim_t.get("max_iterations", 40), "trim.max_iterations", minimum=1)
+    if max_iterations > 10_000:
+        raise ConfigError(f"trim.max_iterations: got {max_iterations}, expected at most 10000 "
+                          "(Newton converges in tens of iterations or not at all)")
     trim = TrimOptions(
-        tolerance=v.as_float(trim_t.get("tolerance", 1e-8), "trim.tolerance", positive=True),
-        max_iterations=v.as_int(trim_t.get("max_iterations", 40), "trim.max_iterations", minimum=1),
+        tolerance=v.within(v.as_float(trim_t.get("tolerance", 1e-8), "trim.tolerance", positive=True), "trim.tolerance",
+                           1e-300, 1e-2, hint="a residual acceleration above 0.01 is not a steady flight"),
+        max_iterations=max_iterations,
         nlp_fallback=nlp,
     )
 
@@ -262,6 +276,8 @@ def _parse_toml(text: str) -> dict[str, Any]:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"config: not valid TOML: {exc}") from exc
+    except RecursionError:
+        raise ConfigError("config: not valid TOML: arrays or tables nested too deeply") from None
     v.check_keys(raw, TOP_LEVEL_KEYS, "")
     return raw
 
@@ -290,6 +306,9 @@ def read_text(path: str | Path) -> str:
     """Read a configuration file's text, as a :class:`ConfigError` if it cannot be read."""
     path = Path(path)
     try:
+        if path.exists() and not path.is_file():  # a FIFO would block forever, a device never end
+            kind = "a directory" if path.is_dir() else "not a regular file"
+            raise ConfigError(f"config: '{path}' is {kind}; expected a TOML file")
         return path.read_text()
     except OSError as exc:
         raise ConfigError(f"config: cannot read '{path}': {exc.strerror or exc}") from exc

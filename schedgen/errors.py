@@ -12,6 +12,7 @@ __all__ = [
     "DesignError",
     "ScheduleFileError",
     "LookupError_",
+    "OutputError",
 ]
 
 
@@ -41,3 +42,7 @@ class ScheduleFileError(SchedgenError):
 
 class LookupError_(SchedgenError):
     """A gain lookup cannot be answered (outside the grid, or a hole in the schedule)."""
+
+
+class OutputError(SchedgenError):
+    """An output file cannot (or must not) be written: the message names the path and the cause."""

@@ -8,23 +8,25 @@ Thin wrappers over :mod:`schedgen.schedule.lookup`, :mod:`schedgen.analysis.chec
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 from typing import Annotated, Any, Optional
 
 import numpy as np
 import typer
 
+from schedgen.cli.exit_codes import REQUIREMENTS_NOT_MET
+from schedgen.cli.exit_codes import fail as _exit_fail
 from schedgen.errors import SchedgenError
 
 __all__ = ["register", "CHECK_FAILED_EXIT"]
 
 #: Exit code of ``schedgen check`` when it ran and found failing cells (1 is an error, 2 a usage error).
-CHECK_FAILED_EXIT = 3
+CHECK_FAILED_EXIT = REQUIREMENTS_NOT_MET
 
 
 def _fail(exc: SchedgenError) -> None:
-    typer.echo(f"error: {exc}", err=True)
-    raise typer.Exit(1)
+    _exit_fail(exc)
 
 
 def _parse_at(items: list[str]) -> dict[str, float]:
@@ -34,6 +36,8 @@ def _parse_at(items: list[str]) -> dict[str, float]:
         try:
             if not sep or not name.strip():
                 raise ValueError
+            if name.strip() in out:
+                raise SchedgenError(f"lookup: --at {name.strip()} given twice ({out[name.strip()]:g} and {value}); give each axis once")
             out[name.strip()] = float(value)
         except ValueError:
             raise SchedgenError(f"lookup: --at {item!r}: expected NAME=VALUE with a number, e.g. --at xcg=0.3") from None
@@ -90,7 +94,7 @@ def register(app: typer.Typer) -> None:
         as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of labelled tables.")] = False,
     ) -> None:
         """Print the interpolated gains (labelled, with units) of a loop at one flight condition."""
-        from schedgen.schedule.lookup import FIELDS, open_schedule
+        from schedgen.schedule.lookup import FIELDS, HoleFilledWarning, open_schedule
 
         try:
             sched = open_schedule(schedule_file)
@@ -105,7 +109,9 @@ def register(app: typer.Typer) -> None:
                 raise SchedgenError(f"lookup: give a value for every grid axis {list(sched.axes)}; missing {missing} "
                                     "(--altitude, --airspeed, or --at NAME=VALUE)")
             names = list(loop) if loop else list(sched.loops)
-            results = [sched.lookup(n, method=method, holes=holes, extrapolate=extrapolate, **point) for n in names]
+            with warnings.catch_warnings():  # a filled hole is reported below ("note: used filled hole") and in --json
+                warnings.simplefilter("ignore", HoleFilledWarning)
+                results = [sched.lookup(n, method=method, holes=holes, extrapolate=extrapolate, **point) for n in names]
         except SchedgenError as exc:
             _fail(exc)
         if as_json:
@@ -140,12 +146,17 @@ def register(app: typer.Typer) -> None:
         """
         from schedgen.analysis.check import check_schedule, format_report
 
+        from schedgen.noise import capture_stderr, note
+
         try:
-            result = check_schedule(schedule_file, config, loop or None)
+            with capture_stderr() as noise:  # solver warnings of the re-trims: counted, not shown
+                result = check_schedule(schedule_file, config, loop or None)
         except SchedgenError as exc:
             _fail(exc)
         for line in format_report(result, limit=limit):
             typer.echo(line)
+        if note(noise.count, noise.first):
+            typer.echo(note(noise.count, noise.first), err=True)
         if not result.ok:
             raise typer.Exit(CHECK_FAILED_EXIT)
 
@@ -158,8 +169,11 @@ def register(app: typer.Typer) -> None:
         r"""Plot the envelope map, gain heat maps and margin maps (needs: pip install schedgen\[plot])."""
         from schedgen.export.plot import plot_schedule
 
+        from schedgen.noise import capture_stderr
+
         try:
-            written = plot_schedule(schedule_file, output, loop or None)
+            with capture_stderr():  # matplotlib's font-cache and backend chatter is not an error
+                written = plot_schedule(schedule_file, output, loop or None)
         except SchedgenError as exc:
             _fail(exc)
         for p in written:

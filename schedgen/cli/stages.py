@@ -6,6 +6,7 @@ Every :class:`~schedgen.errors.SchedgenError` becomes one line on stderr and exi
 from __future__ import annotations
 
 import collections
+import os
 import sys
 import time
 from pathlib import Path
@@ -15,7 +16,11 @@ import numpy as np
 import typer
 
 from schedgen import __version__
+from schedgen.cli.exit_codes import REQUIREMENTS_NOT_MET, SchedgenGroup, interrupted_code
+from schedgen.cli.exit_codes import fail as _exit_fail
 from schedgen.errors import SchedgenError
+from schedgen.noise import capture_stderr
+from schedgen.noise import note as noise_note
 from schedgen.schedule.file import grid_location, reason_pattern
 
 __all__ = ["app"]
@@ -26,6 +31,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    cls=SchedgenGroup,
 )
 
 
@@ -44,11 +50,19 @@ def main(
     """Trim, linearize, design, analyse and look up gain schedules."""
 
 
+def _isatty(stream) -> bool:  # type: ignore[no-untyped-def]
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):
+        return False
+
+
 class _Progress:
     """A one-line progress indicator on stderr, redrawn at most five times a second."""
 
     def __init__(self, label: str, quiet: bool) -> None:
-        self.label, self.quiet, self.last = label, quiet, 0.0
+        # only on a terminal: piped or captured stderr (CI, scripts) holds nothing but errors and notes
+        self.label, self.quiet, self.last = label, quiet or not _isatty(sys.stderr), 0.0
 
     def __call__(self, done: int, total: int) -> None:
         now = time.monotonic()
@@ -62,8 +76,7 @@ class _Progress:
 
 
 def _fail(exc: SchedgenError) -> None:
-    typer.echo(f"error: {exc}", err=True)
-    raise typer.Exit(1)
+    _exit_fail(exc)
 
 
 def _reason_classes(reasons: list[str]) -> list[tuple[str, int]]:
@@ -85,6 +98,38 @@ def _trim_summary(env, seconds: float) -> None:  # type: ignore[no-untyped-def]
 
 
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")]
+MaxPoints = Annotated[
+    Optional[int], typer.Option("--max-points", min=1, help="Accept grids up to this many points (default 1,000,000; "
+                                "larger grids are refused with a time and size estimate).")
+]
+Strict = Annotated[bool, typer.Option("--strict", help="Exit with code 3 when a designed point misses the margin requirement.")]
+
+
+def _inputs(config: Path, cfg) -> list[Path]:  # type: ignore[no-untyped-def]
+    """Files a run reads: the config and a user model file (an output must be neither)."""
+    out = [config]
+    module_ref = cfg.model_name.rpartition(":")[0]
+    if module_ref.endswith(".py"):
+        out.append(cfg.base_dir / module_ref)
+    return out
+
+
+def _notes(notes: list[str]) -> None:
+    for line in notes:
+        typer.echo(line, err=True)
+
+
+def _requirement_failures(designs, results) -> int:  # type: ignore[no-untyped-def]
+    """Designed points (summed over loops) that miss the margin requirement."""
+    return sum(int(((np.asarray(d.result.designed) != 0) & (np.asarray(r.meets_requirements) == 0)).sum())
+               for d, r in zip(designs, results))
+
+
+def _strict_exit(designs, results) -> None:  # type: ignore[no-untyped-def]
+    n = _requirement_failures(designs, results)
+    if n:
+        typer.echo(f"strict: {n} designed point(s) miss the margin requirement (exit code 3)", err=True)
+        raise typer.Exit(REQUIREMENTS_NOT_MET)
 
 
 @app.command()
@@ -93,20 +138,26 @@ def trim(
     output: Annotated[Path, typer.Option("--output", "-o", help="Schedule file to write (HDF5).")],
     workers: Workers = None,
     quiet: Quiet = False,
+    max_points: MaxPoints = None,
 ) -> None:
     """Trim and linearize the model over the envelope grid and write FILE.h5."""
     from schedgen.run import pipeline
+    from schedgen.safe_io import check_output
 
+    notes: list[str] = []
     try:
         cfg = pipeline.load_config(config)
+        check_output(output, _inputs(config, cfg))
         t0 = time.perf_counter()
-        env = pipeline.trim_envelope(cfg, progress=_Progress("trim", quiet), workers=workers or pipeline.default_workers())
-        pipeline.write_trim(env, output)
+        env = pipeline.trim_envelope(cfg, progress=_Progress("trim", quiet), workers=workers or pipeline.default_workers(),
+                                     max_points=max_points, notes=notes)
+        pipeline.write_trim(env, output, _inputs(config, cfg))
     except SchedgenError as exc:
         _fail(exc)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         typer.echo("\ninterrupted: nothing was written", err=True)
-        raise typer.Exit(130) from None
+        raise typer.Exit(interrupted_code(exc)) from None
+    _notes(notes)
     _trim_summary(env, time.perf_counter() - t0)
     typer.echo(f"wrote {output}")
 
@@ -122,6 +173,9 @@ def _analysis(path: Path, config: Optional[Path]):  # type: ignore[no-untyped-de
 
     env = pipeline.read_envelope(path)
     text = read_text(config) if config is not None else env.config_text
+    if not text.strip():
+        raise SchedgenError(f"'{path}' has no stored configuration (root attribute 'config'); give one with "
+                            "--config CONFIG (the file is unchanged)")
     loops, margins = pipeline.parse_analysis(text, env)
     return env, loops, margins, text
 
@@ -149,14 +203,16 @@ def design(
     try:
         env, loops, _, text = _analysis(schedule_file, config)
         if not loops:
-            raise SchedgenError("design: the config has no [[design]] tables; nothing to design")
+            raise SchedgenError("design: the config has no [[design]] tables; nothing to design (the file is unchanged)")
         t0 = time.perf_counter()
-        designs = pipeline.design_envelope(env, loops)
-        pipeline.write_design(schedule_file, env, designs, text)
+        with capture_stderr() as noise:  # solver/numpy warnings: counted, not shown
+            designs = pipeline.design_envelope(env, loops)
+        notes = pipeline.write_design(schedule_file, env, designs, text) + [m for m in [noise_note(noise.count, noise.first)] if m]
     except SchedgenError as exc:
         _fail(exc)
     _design_summary(designs, time.perf_counter() - t0)
     typer.echo(f"wrote {schedule_file}")
+    _notes(notes)
 
 
 def _margins_summary(env, designs, results, spec, seconds: float, limit: int = 20) -> None:  # type: ignore[no-untyped-def]
@@ -179,24 +235,43 @@ def _margins_summary(env, designs, results, spec, seconds: float, limit: int = 2
 def margins(
     schedule_file: Annotated[Path, typer.Argument(help="Schedule file with a design ('schedgen design').")],
     config: ConfigOption = None,
+    strict: Strict = False,
 ) -> None:
-    """Compute stability margins of every designed loop and add them to FILE.h5 (replacing any)."""
+    """Compute stability margins of the config's loops and add them to FILE.h5 (replacing those loops' margins)."""
     from schedgen.run import pipeline
 
     try:
         env, loops, spec, text = _analysis(schedule_file, config)
+        if not loops:
+            raise SchedgenError("margins: the config has no [[design]] tables, so no loop to analyse "
+                                "(the file is unchanged)")
         designs = pipeline.read_designs(schedule_file, env, loops)
         t0 = time.perf_counter()
-        results = pipeline.margins_envelope(designs, spec)
-        pipeline.write_margins(schedule_file, env, designs, results, spec, text)
+        with capture_stderr() as noise:
+            results = pipeline.margins_envelope(designs, spec)
+        notes = pipeline.write_margins(schedule_file, env, designs, results, spec, text) + [m for m in [noise_note(noise.count, noise.first)] if m]
     except SchedgenError as exc:
         _fail(exc)
     _margins_summary(env, designs, results, spec, time.perf_counter() - t0)
     typer.echo(f"wrote {schedule_file}")
+    _notes(notes)
+    if strict:
+        _strict_exit(designs, results)
 
+
+def _cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+#: More worker processes than this only thrash (each holds a model and its solvers): a usage error.
+MAX_WORKERS = max(8, 4 * _cores())
 
 Workers = Annotated[
-    Optional[int], typer.Option("--workers", "-j", min=1, help="Worker processes (default: all cores). Results do not depend on it.")
+    Optional[int], typer.Option("--workers", "-j", min=1, max=MAX_WORKERS,
+                                help="Worker processes (default: all cores). Results do not depend on it.")
 ]
 
 
@@ -210,24 +285,28 @@ def run(
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Distribute chunks on the Dask scheduler at this address.")] = None,
     chunk_points: Annotated[int, typer.Option("--chunk-points", min=1, help="Grid points per chunk (the unit of parallel and resumable work).")] = 256,
     quiet: Quiet = False,
+    max_points: MaxPoints = None,
+    strict: Strict = False,
 ) -> None:
     """The whole pipeline: trim -> linearize -> design -> margins, into one FILE.h5."""
     from concurrent.futures.process import BrokenProcessPool
 
     from schedgen.run import pipeline
+    from schedgen.safe_io import check_output
 
     n_workers = workers or pipeline.default_workers()
     partial = pipeline.partial_directory(output)
     try:
         cfg = pipeline.load_config(config)
+        check_output(output, _inputs(config, cfg))
         t0 = time.perf_counter()
         result = pipeline.run(cfg, output, progress=_Progress("run", quiet), workers=n_workers, resume=resume,
-                              dask=dask, scheduler=scheduler, chunk_points=chunk_points)
+                              dask=dask, scheduler=scheduler, chunk_points=chunk_points, max_points=max_points)
     except SchedgenError as exc:
         _fail(exc)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         typer.echo(f"\ninterrupted: finished chunks are kept in {partial}; run again with --resume to finish", err=True)
-        raise typer.Exit(130) from None
+        raise typer.Exit(interrupted_code(exc)) from None
     except BrokenProcessPool:
         typer.echo(f"error: a worker process died; finished chunks are kept in {partial}; run again with --resume", err=True)
         raise typer.Exit(1) from None
@@ -244,3 +323,6 @@ def run(
         typer.echo(f"{t.stage:<18} {t.seconds:8.3f} {t.points:8d} {t.rate:10.0f}")
     typer.echo(f"{'total (wall)':<18} {wall:8.3f}")
     typer.echo(f"wrote {output}")
+    _notes(result.notes)
+    if strict:
+        _strict_exit(result.designs, result.margins)

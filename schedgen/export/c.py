@@ -16,7 +16,7 @@ nearest designed node, as :meth:`schedgen.schedule.lookup.Schedule.lookup` with 
 ``2`` if a query was outside the grid and was clamped. It computes what the Python lookup
 computes with ``method="linear", holes="nearest"``: the tables are the Python lookup's own
 filled tables, printed with 17 significant digits (which round-trips every double exactly).
-A NaN query gives NaN outputs.
+A NaN or infinite query returns ``-1`` (``<PREFIX>_LOOKUP_BAD_QUERY``) and NaN in every output.
 """
 
 from __future__ import annotations
@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from schedgen import __version__
-from schedgen.errors import LookupError_, ScheduleFileError
+from schedgen.errors import LookupError_
+from schedgen.safe_io import atomic_text, check_output
 from schedgen.schedule.lookup import Schedule, ScheduleLoop, open_schedule
 
 __all__ = ["C_FIELDS", "header_text", "export_c"]
@@ -98,6 +99,13 @@ def header_text(sched: Schedule, loops: Sequence[str] | None = None, prefix: str
     for L in Ls:
         if not L.any_designed:
             raise LookupError_(f"export-c: loop '{L.name}' has no designed node; nothing to export")
+    for kind, items in (("loops", names), ("grid axes", list(sched.axes))):
+        by_ident: dict[str, str] = {}
+        for item in items:
+            other = by_ident.setdefault(_ident(item).upper(), item)
+            if other != item:
+                raise LookupError_(f"export-c: {kind} '{other}' and '{item}' would both become the C identifier "
+                                   f"'{_ident(item)}'; export them separately (--loop) or rename one")
     P = prefix.upper()
     D = len(sched.axes)
     axes = [_ident(a) for a in sched.axes]
@@ -114,11 +122,16 @@ def header_text(sched: Schedule, loops: Sequence[str] | None = None, prefix: str
         + " + ".join(f"i_{a} * {int(np.prod(sched.shape[d + 1:]))}" for d, a in enumerate(axes)) + ".\n\n"
         "Lookup: multilinear interpolation, each axis clamped onto its breakpoint range. Nodes without a design "
         "(_designed[node] == 0) hold the values of the nearest designed node (grid-index distance); the lookup "
-        "returns bit 1 when such a node contributed and bit 2 when the query was clamped. NaN in, NaN out. "
+        "returns bit 1 when such a node contributed and bit 2 when the query was clamped; a NaN or infinite query "
+        "returns -1 (_LOOKUP_BAD_QUERY) with NaN in every output. "
         "Output pointers may be NULL.\n\n"
         f"Control law: {sched.control_law}"
     )
     out += [_comment(prov), f"#ifndef {guard}", f"#define {guard}", ""]
+    out.append(f"/* lookup return values: a bit mask >= 0, or {P}_LOOKUP_BAD_QUERY (< 0) */")
+    out.append(f"#define {P}_LOOKUP_FILLED 1      /* a filled hole contributed */")
+    out.append(f"#define {P}_LOOKUP_CLAMPED 2     /* the query was clamped onto the grid */")
+    out.append(f"#define {P}_LOOKUP_BAD_QUERY (-1) /* a query value is NaN or infinite: every output is NaN */")
     out.append(f"#define {P}_N_AXES {D}")
     out.append(f"#define {P}_N_NODES {n_nodes}")
     for a, name, n in zip(axes, sched.axes, sched.shape):
@@ -182,6 +195,14 @@ static inline void {prefix}_find(const double *bp, int n, double x, int *i, doub
         body.append(f"    int i[{D}], d, c, k, clamped = 0, filled = 0;")
         for d, a in enumerate(axes):
             body.append(f"    bp[{d}] = {prefix}_bp_{a}; q[{d}] = {a};")
+        # a NaN or infinite query: an error code, and NaN (q - q) in every output, never gains
+        body.append(f"    for (d = 0; d < {D}; ++d) if (!((q[d] - q[d]) == 0.0)) {{  /* NaN or +-inf */")
+        body.append("        double bad = q[d] - q[d];")
+        for k in C_FIELDS:
+            if widths[k]:
+                body.append(f"        if ({k}) for (k = 0; k < {widths[k]}; ++k) {k}[k] = bad;")
+        body.append(f"        return {P}_LOOKUP_BAD_QUERY;")
+        body.append("    }")
         body.append(f"    for (d = 0; d < {D}; ++d) {prefix}_find(bp[d], n_bp[d], q[d], &i[d], &t[d], &clamped);")
         for k in C_FIELDS:
             if widths[k]:
@@ -235,11 +256,9 @@ def export_c(path: str | Path, output: str | Path, loops: Sequence[str] | None =
     ------
     ScheduleFileError, LookupError_
     """
+    output = Path(output)
+    check_output(output, [path], "export-c")  # before any work: not the schedule, not a device, not read-only
     sched = open_schedule(path)
     text = header_text(sched, loops, prefix)
-    output = Path(output)
-    try:
-        output.write_text(text)
-    except OSError as exc:
-        raise ScheduleFileError(f"export-c: cannot write '{output}': {exc.strerror or exc}") from None
+    atomic_text(output, text, [path], "export-c")
     return output

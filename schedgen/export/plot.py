@@ -24,7 +24,9 @@ import h5py
 import numpy as np
 
 from schedgen.errors import SchedgenError, ScheduleFileError
+from schedgen.safe_io import atomic_path, check_output
 from schedgen.schedule.file import check_schedule_file, decode_strings, reason_pattern
+from schedgen.schedule.validate import stale_margins
 
 __all__ = ["plot_schedule", "reason_class"]
 
@@ -82,6 +84,10 @@ class _File:
                             d[lab + "_units"] = list(decode_strings(g[f"{lab}_units"][()])) if f"{lab}_units" in g else [""] * len(d[lab])
                         self.loops[name] = d
                 self.margins: dict[str, dict[str, Any]] = {}
+                stale = stale_margins(f)
+                if stale:
+                    raise ScheduleFileError(f"plot: '{path}' /margins/{stale[0]} was computed for another design of "
+                                            "that loop (or for none); run 'schedgen margins' again")
                 if "margins" in f:
                     top = f["margins"]
                     req = (float(top.attrs.get("gain_margin_requirement_db", np.nan)),
@@ -112,9 +118,10 @@ class _File:
         return f"{self.axes[0]} [{self.units[self.axes[0]]}]"
 
 
-def _save(fig: Any, canvas_cls: Any, path: Path) -> Path:
+def _save(fig: Any, canvas_cls: Any, path: Path, inputs: Sequence[Path] = ()) -> Path:
     canvas_cls(fig)
-    fig.savefig(path, dpi=110)
+    with atomic_path(path, inputs, "plot") as tmp:  # never a 0-byte or half-written PNG
+        fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
     return path
 
 
@@ -263,10 +270,15 @@ def plot_schedule(path: str | Path, outdir: str | Path, loops: Sequence[str] | N
     unknown = [n for n in names if n not in F.loops]
     if unknown:
         raise SchedgenError(f"plot: no loop(s) {unknown} in '{path}'; available loops: {list(F.loops)}")
+    if not out.exists() and out.parent.is_dir():
+        check_output(out, [path], "plot")  # its parent must be a writable directory (mode bits, for root too)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise SchedgenError(f"plot: cannot create '{out}': {exc.strerror or exc}") from None
+    planned = [out / "envelope.png"] + [out / f"{kind}_{n}.png" for n in names for kind in ("gains", "margins")]
+    for p in planned:  # every target checked before the first is written
+        check_output(p, [path], "plot")
     written = [_envelope(F, Figure, Canvas, out, path.name)]
     for loop in names:
         p = _gains(F, loop, Figure, Canvas, out, path.name)
