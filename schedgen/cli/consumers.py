@@ -145,7 +145,6 @@ def register(app: typer.Typer) -> None:
         Exit code 0 when every checked cell passes, 3 when some cell fails, 1 on an error.
         """
         from schedgen.analysis.check import check_schedule, format_report
-
         from schedgen.noise import capture_stderr, note
 
         try:
@@ -168,7 +167,6 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         r"""Plot the envelope map, gain heat maps and margin maps (needs: pip install schedgen\[plot])."""
         from schedgen.export.plot import plot_schedule
-
         from schedgen.noise import capture_stderr
 
         try:

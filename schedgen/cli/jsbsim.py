@@ -7,6 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
+from schedgen.cli.exit_codes import fail
 from schedgen.errors import SchedgenError
 
 __all__ = ["register"]
@@ -30,6 +31,5 @@ def register(app: typer.Typer) -> None:
             loops = list(loop or open_schedule(schedule_file).loops)
             path = write_fcs(schedule_file, loops, output)
         except SchedgenError as exc:
-            typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(1) from None
+            fail(exc)
         typer.echo(f"wrote {path}")

@@ -16,7 +16,11 @@ import numpy as np
 import typer
 
 from schedgen import __version__
-from schedgen.cli.exit_codes import REQUIREMENTS_NOT_MET, SchedgenGroup, interrupted_code
+from schedgen.cli.exit_codes import (
+    REQUIREMENTS_NOT_MET,
+    SchedgenGroup,
+    interrupted_code,
+)
 from schedgen.cli.exit_codes import fail as _exit_fail
 from schedgen.errors import SchedgenError
 from schedgen.noise import capture_stderr

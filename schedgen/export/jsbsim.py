@@ -41,7 +41,12 @@ import numpy as np
 
 from schedgen.errors import DesignError, ScheduleFileError
 from schedgen.models.jsbsim.model import INPUT_PROPERTIES, find_aircraft
-from schedgen.schedule.file import check_schedule_file, decode_strings, read_design_groups
+from schedgen.safe_io import atomic_text, check_output
+from schedgen.schedule.file import (
+    check_schedule_file,
+    decode_strings,
+    read_design_groups,
+)
 
 __all__ = ["HOLD", "SIGNALS", "fcs_xml", "write_fcs"]
 
@@ -337,11 +342,24 @@ def _write_input(ch: ET.Element, name: str, source: str, aero_text: str, n_engin
 
 
 def write_fcs(schedule: str | Path, loops: Sequence[str], out: str | Path, parameters: dict[str, float] | None = None) -> Path:
-    """Write :func:`fcs_xml` to ``out`` atomically (temporary file, then rename)."""
-    text = fcs_xml(schedule, loops, parameters)
-    out = Path(out)
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(out)
-    return out
+    """Write :func:`fcs_xml` to ``out`` atomically (temporary file, then rename).
+
+    Parameters
+    ----------
+    schedule : path
+        The schedgen HDF5 schedule of a JSBSim aircraft.
+    loops : sequence of str
+        Design loops to export.
+    out : path
+        The XML file to write; never the schedule itself, a directory, a device or a read-only file.
+    parameters : dict, optional
+        Fixed model parameters to write as properties (see :func:`fcs_xml`).
+
+    Returns
+    -------
+    pathlib.Path
+        ``out``.
+    """
+    check_output(out, [schedule], "export-jsbsim")  # before any work
+    return atomic_text(out, fcs_xml(schedule, loops, parameters), [schedule], "export-jsbsim")
 

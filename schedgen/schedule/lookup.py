@@ -65,7 +65,6 @@ import numpy as np
 
 from schedgen.errors import LookupError_, ScheduleFileError
 from schedgen.schedule.file import FORMAT, decode_strings
-from schedgen.schedule.validate import validate_schedule
 from schedgen.schedule.gains import (
     FIELDS,
     GAIN_FIELDS,
@@ -81,6 +80,7 @@ from schedgen.schedule.tables import (
     stencil_scalar,
     stencil_vector,
 )
+from schedgen.schedule.validate import validate_schedule
 
 METHODS: tuple[str, ...] = ("linear", "nearest", "cubic")
 HOLE_MODES: tuple[str, ...] = ("error", "nearest")
