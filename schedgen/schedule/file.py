@@ -6,6 +6,14 @@ Layout (documented in the README): root dimension scales for the grid axes (``al
 every dataset has a dimension scale, every variable has ``units`` and ``long_name``, flags are
 int8, so the file opens in xarray (``engine="h5netcdf"``), h5dump, MATLAB and C alike.
 
+The file follows the netCDF-4 / CF conventions (``Conventions = "CF-1.10"`` at the root, checked
+with ``ncdump -h`` and xarray's ``decode_cf``): int8 flags carry ``flag_values`` and
+``flag_meanings``, float variables whose NaN marks a hole carry ``_FillValue = NaN``, the grid
+axes ``altitude`` and ``airspeed`` carry their CF ``standard_name``, and ``units`` is only ever a
+real unit string. Arrays whose elements have different units (a state vector, a gain matrix)
+have no ``units`` attribute; their ``element_units`` attribute says how each element's unit
+follows from the label units (``/state_units`` ...), CF's way of leaving such a variable unitless.
+
 Writes are atomic: a new file is written to a temporary name and renamed; a stage that adds a
 group to an existing file works on a copy and renames it over the original.
 """
@@ -52,6 +60,44 @@ __all__ = [
 FORMAT = "schedgen-schedule"
 FORMAT_VERSION = 1
 STR = h5py.string_dtype()
+#: The CF conventions version the file follows (root attribute ``Conventions``).
+CONVENTIONS = "CF-1.10"
+#: CF standard names of grid axes that have one.
+STANDARD_NAMES = {"altitude": "altitude", "airspeed": "platform_speed_wrt_air"}
+#: ``flag_meanings`` of the int8 flags, by dataset name (values are 0 and 1).
+FLAG_MEANINGS = {
+    "feasible": "infeasible feasible",
+    "designed": "not_designed designed",
+    "stable": "unstable stable",
+    "meets_requirements": "fails_requirements meets_requirements",
+}
+# words that are units although longer than the symbols the unit test below accepts
+_UNIT_WORDS = {"percent", "degree", "degrees", "radian", "radians", "second", "seconds", "meter", "meters",
+               "metre", "metres", "knot", "knots", "kelvin", "newton", "pascal", "kilogram", "celsius"}
+
+
+def is_unit(text: str) -> bool:
+    """Whether ``text`` reads as a unit expression (``"ft/s"``, ``"lbf/ft^2"``, ``"1"``), not prose.
+
+    A unit expression is built of numbers, the operators ``* / ^ ( ) . -`` and symbols of at most
+    six letters (or a unit word such as ``percent``); ``"mixed"``, ``"see /state_units"`` or
+    ``"fraction of mean aerodynamic chord"`` are not units.
+    """
+    text = text.strip()
+    if not text or not re.fullmatch(r"[A-Za-z0-9_^*/().+\- %]+", text):
+        return False
+    words = re.findall(r"[A-Za-z_]+", text)
+    if any(w.lower() in ("see", "mixed", "unit", "units", "of") for w in words):
+        return False
+    return all(len(w) <= 6 or w.lower() in _UNIT_WORDS for w in words)
+
+
+def set_units(obj: h5py.Dataset, units: str) -> None:
+    """Set ``units`` when it is a unit; otherwise record it as ``element_units`` (mixed-unit array)."""
+    if is_unit(units):
+        obj.attrs["units"] = units
+    else:
+        obj.attrs["element_units"] = units
 
 
 @dataclass(frozen=True)
@@ -178,7 +224,15 @@ def ensure_scale(group: h5py.Group, name: str, values: Sequence[Any] | np.ndarra
     else:
         ds = group.create_dataset(name, data=values)
     ds.make_scale(name)
-    ds.attrs["units"] = units
+    if values.dtype.kind in "OUS":
+        ds.attrs["units"] = units
+    elif is_unit(units):
+        ds.attrs["units"] = units
+        if name in STANDARD_NAMES:
+            ds.attrs["standard_name"] = STANDARD_NAMES[name]
+    else:  # an axis whose unit is a description (e.g. "fraction of mean aerodynamic chord")
+        ds.attrs["units"] = "1"
+        ds.attrs["units_description"] = units
     ds.attrs["long_name"] = long_name
     return ds
 
@@ -200,7 +254,10 @@ def write_variable(
 ) -> h5py.Dataset:
     """Write a dataset with its dimension scales attached (looked up in ``group`` and its parents).
 
-    Boolean data are stored as int8 and object arrays as variable-length strings.
+    Boolean data are stored as int8 and object arrays as variable-length strings. Float data get
+    ``_FillValue = NaN`` (NaN marks the points without a value), int8 flags listed in
+    :data:`FLAG_MEANINGS` their ``flag_values``/``flag_meanings``, and ``units`` is written only
+    when it is a unit (:func:`set_units`).
     """
     data = np.asarray(data)
     if data.ndim != len(dims):
@@ -211,11 +268,17 @@ def write_variable(
         data = data.astype(np.int8)
     if data.dtype.kind in "OUS":
         ds = group.create_dataset(name, data=data.astype(object), dtype=STR)
+    elif data.dtype.kind == "f":
+        ds = group.create_dataset(name, data=data, fillvalue=np.nan)
+        ds.attrs["_FillValue"] = np.array(np.nan, dtype=data.dtype)
     else:
         ds = group.create_dataset(name, data=data)
     for i, dim in enumerate(dims):
         ds.dims[i].attach_scale(_find_scale(group, dim))
-    ds.attrs["units"] = units
+    set_units(ds, units)
+    if data.dtype == np.int8 and name in FLAG_MEANINGS:
+        ds.attrs["flag_values"] = np.array([0, 1], dtype=np.int8)
+        ds.attrs["flag_meanings"] = FLAG_MEANINGS[name]
     ds.attrs["long_name"] = long_name
     for key, value in attrs.items():
         ds.attrs[key] = value
@@ -243,6 +306,7 @@ def grid_scales(group: h5py.Group, env: EnvelopeData, labels: Sequence[str] = ()
 
 def write_envelope(f: h5py.File, env: EnvelopeData) -> None:
     """Write root metadata, ``/trim`` and ``/linear`` into an open (new) file."""
+    f.attrs["Conventions"] = CONVENTIONS
     f.attrs["format"] = FORMAT
     f.attrs["format_version"] = FORMAT_VERSION
     f.attrs["schedgen_version"] = __version__
@@ -266,21 +330,25 @@ def write_envelope(f: h5py.File, env: EnvelopeData) -> None:
     trim = f.create_group("trim")
     trim.attrs["long_name"] = "trim points over the envelope grid"
     grid_scales(trim, env, ["state", "input", "output"])
-    write_variable(trim, "x", env.x, [*grid, "state"], "see /state_units", "trimmed state vector (NaN where infeasible)")
-    write_variable(trim, "u", env.u, [*grid, "input"], "see /input_units", "trimmed input vector (NaN where infeasible)")
-    write_variable(trim, "y", env.y, [*grid, "output"], "see /output_units", "model outputs at trim (NaN where infeasible)")
+    write_variable(trim, "x", env.x, [*grid, "state"], "/state_units[state]", "trimmed state vector (NaN where infeasible)")
+    write_variable(trim, "u", env.u, [*grid, "input"], "/input_units[input]", "trimmed input vector (NaN where infeasible)")
+    write_variable(trim, "y", env.y, [*grid, "output"], "/output_units[output]", "model outputs at trim (NaN where infeasible)")
     write_variable(trim, "feasible", env.feasible.astype(np.int8), grid, "1", "1 where the point is a valid trim, else 0")
     write_variable(trim, "reason", env.reason, grid, "1", "why the point is not a valid trim ('' where feasible)")
-    write_variable(trim, "residual", env.residual, grid, "model units / s",
+    write_variable(trim, "residual", env.residual, grid, "unit of the state / s, state by state",
                    "largest absolute trim residual (accelerations) at the solution")
     write_variable(trim, "method", env.method, grid, "1", "solver that found the trim (newton, continuation, ipopt)")
     lin = f.create_group("linear")
     lin.attrs["long_name"] = "linear models at the trim points: xdot = A dx + B du, y = C dx + D du (deviations from trim)"
     grid_scales(lin, env, ["state", "state_wrt", "input", "output"])
-    write_variable(lin, "A", env.A, [*grid, "state", "state_wrt"], "mixed (see /state_units)", "df/dx at trim")
-    write_variable(lin, "B", env.B, [*grid, "state", "input"], "mixed (see /state_units, /input_units)", "df/du at trim")
-    write_variable(lin, "C", env.C, [*grid, "output", "state"], "mixed (see /output_units)", "dh/dx at trim")
-    write_variable(lin, "D", env.D, [*grid, "output", "input"], "mixed (see /output_units)", "dh/du at trim")
+    write_variable(lin, "A", env.A, [*grid, "state", "state_wrt"], "/state_units[state] / (/state_units[state_wrt] s)",
+                   "df/dx at trim")
+    write_variable(lin, "B", env.B, [*grid, "state", "input"], "/state_units[state] / (/input_units[input] s)",
+                   "df/du at trim")
+    write_variable(lin, "C", env.C, [*grid, "output", "state"], "/output_units[output] / /state_units[state]",
+                   "dh/dx at trim")
+    write_variable(lin, "D", env.D, [*grid, "output", "input"], "/output_units[output] / /input_units[input]",
+                   "dh/du at trim")
 
 
 def decode_strings(values: Any) -> np.ndarray:
@@ -433,15 +501,15 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
         def put(name: str, data: np.ndarray, dims: list[str], unit: str, long_name: str) -> None:
             write_variable(g, name, grid_shaped(data), [*grid, *dims], unit, long_name)
 
-        put("K_I", res.K_I, ["loop_input", "loop_output"], "loop_input unit / (loop_output unit * s)",
+        put("K_I", res.K_I, ["loop_input", "loop_output"], "loop_input_units[loop_input] / (loop_output_units[loop_output] s)",
             "integral gain on the integrated tracking error e_yI")
-        put("K_Px", res.K_Px, ["loop_input", "loop_state"], "loop_input unit / loop_state unit",
+        put("K_Px", res.K_Px, ["loop_input", "loop_state"], "loop_input_units[loop_input] / loop_state_units[loop_state]",
             "proportional gain on the plant state deviation from trim")
-        put("K_Pxref", res.K_Pxref, ["loop_input", "ref_state"], "loop_input unit / ref_state unit",
+        put("K_Pxref", res.K_Pxref, ["loop_input", "ref_state"], "loop_input_units[loop_input] / ref_state_units[ref_state]",
             "feedforward gain on the reference-model state")
         put("A_ref", res.A_ref, ["ref_state", "ref_state_wrt"], "1/s", "reference model state matrix")
-        put("B_ref", res.B_ref, ["ref_state", "command"], "mixed", "reference model command input matrix")
-        put("C_ref", res.C_ref, ["loop_output", "ref_state"], "mixed", "reference model output matrix")
+        put("B_ref", res.B_ref, ["ref_state", "command"], "ref_state_units[ref_state] / (command_units[command] s)", "reference model command input matrix")
+        put("C_ref", res.C_ref, ["loop_output", "ref_state"], "loop_output_units[loop_output] / ref_state_units[ref_state]", "reference model output matrix")
         put("D_ref", res.D_ref, ["loop_output", "command"], "1", "reference model feedthrough")
         put("poles_real", res.poles.real, ["pole"], "1/s", "closed-loop poles, real part (eig of A~ - B~K)")
         put("poles_imag", res.poles.imag, ["pole"], "rad/s", "closed-loop poles, imaginary part")
@@ -451,13 +519,13 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
         put("A_cl", res.A_cl, ["servo_state", "servo_state_wrt"], "1/s",
             "ideal closed loop of the servomechanism design, A~ - B~K (30.84-30.86)")
         put("B_cl", res.B_cl, ["servo_state", "command"], "1", "command input of the ideal closed loop")
-        put("K_servo", res.K_servo, ["loop_input", "servo_state"], "mixed", "servomechanism gain (K_I, K_Px)")
+        put("K_servo", res.K_servo, ["loop_input", "servo_state"], "loop_input_units[loop_input] / (unit of servo_state)", "servomechanism gain (K_I, K_Px)")
         for name, data, dims in (("A_p", d.A_p, ["loop_state", "loop_state_wrt"]), ("B_p", d.B_p, ["loop_state", "loop_input"]),
                                  ("C_p", d.C_p, ["loop_output", "loop_state"]), ("D_p", d.D_p, ["loop_output", "loop_input"])):
-            put(name, data, dims, "mixed", f"design plant {name[0]} matrix (deviations from trim)")
+            put(name, data, dims, f"{dims[0]}_units[{dims[0]}] / {dims[1]} unit" + (" / s" if name in ("A_p", "B_p") else ""), f"design plant {name[0]} matrix (deviations from trim)")
         for name, data, dims in (("x_trim", d.x_trim, ["loop_state"]), ("u_trim", d.u_trim, ["loop_input"]),
                                  ("y_trim", d.y_trim, ["loop_output"])):
-            put(name, data, dims, f"see {dims[0]}_units", f"trim value of the loop's {dims[0].split('_')[1]}s")
+            put(name, data, dims, f"{dims[0]}_units[{dims[0]}]", f"trim value of the loop's {dims[0].split('_')[1]}s")
 
 
 def read_design_groups(path: str | Path, loops: Sequence[str]) -> dict[str, dict[str, Any]]:

@@ -58,7 +58,8 @@ def test_every_dataset_is_self_describing(run_file):
 
     def visit(name, obj):
         if isinstance(obj, h5py.Dataset) and not obj.is_scale:
-            assert "units" in obj.attrs and "long_name" in obj.attrs, name
+            # a unit, or (mixed-unit arrays, CF: no units) how each element's unit follows from the labels
+            assert ("units" in obj.attrs or "element_units" in obj.attrs) and "long_name" in obj.attrs, name
             assert obj.dtype != bool, name
             for dim in obj.dims:
                 assert len(dim) == 1, (name, dim)

@@ -32,10 +32,11 @@ def test_root_layout_and_provenance(trimmed):
         assert f["trim/feasible"].dtype == np.int8
         assert f["trim/x"].shape == (3, 3, 13) and f["linear/A"].shape == (3, 3, 13, 13)
         assert f["linear/B"].shape == (3, 3, 13, 4)
-        # every axis of every dataset has a dimension scale; every variable has units/long_name
+        # every axis of every dataset has a dimension scale; every variable has units (or element_units)/long_name
         def visit(name, obj):
             if isinstance(obj, h5py.Dataset) and not obj.is_scale:
-                assert "units" in obj.attrs and "long_name" in obj.attrs, name
+                # a unit, or (mixed-unit arrays, CF: no units) how each element's unit follows from the labels
+                assert ("units" in obj.attrs or "element_units" in obj.attrs) and "long_name" in obj.attrs, name
                 for dim in obj.dims:
                     assert len(dim) == 1, (name, dim)
         f.visititems(visit)
