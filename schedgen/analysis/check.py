@@ -18,6 +18,11 @@ margin requirement. For each failing cell the report says whether its corner nod
 own design) meet the requirement, which separates an interpolation problem from a design that
 already misses the requirement at the nodes. Cells whose centre cannot be trimmed are listed
 separately (the schedule interpolates across a point where no steady flight exists).
+
+A schedule made from linear models written elsewhere (``write_linear_models``: root attribute
+``model = "external"``, no nonlinear model to re-trim) is checked against the *interpolated*
+stored loop plants instead: at a cell centre the multilinear interpolation of ``A_p, B_p, C_p,
+D_p`` (the mean of the cell's corners) meets the interpolated gains.
 """
 
 from __future__ import annotations
@@ -220,15 +225,21 @@ def check_schedule(path: str | Path, config: str | Path | None = None, loops: Se
 
     path = Path(path)
     sched: Schedule = open_schedule(path)
-    if not sched.config_text.strip():
+    external = sched.model == "external"
+    if not external and not sched.config_text.strip():
         raise ScheduleFileError(f"check: '{path}' has no stored configuration (root attribute 'config'); cannot re-trim")
-    cfg = parse_config(sched.config_text, base_dir=path.parent)
-    if tuple(cfg.axis_names) != sched.axes:
-        raise ScheduleFileError(f"check: the stored configuration's axes {list(cfg.axis_names)} differ from the file's {list(sched.axes)}")
-    spec = cfg.margins
-    if config is not None:
-        model0 = cfg.model(**{a.name: float(a.values[0]) for a in cfg.axes[2:]})
-        _, spec = parse_analysis(read_text(config), model0)
+    if external:
+        from schedgen.schedule.file import read_envelope
+
+        _, spec = parse_analysis(read_text(config) if config is not None else sched.config_text, read_envelope(path))
+    else:
+        cfg = parse_config(sched.config_text, base_dir=path.parent)
+        if tuple(cfg.axis_names) != sched.axes:
+            raise ScheduleFileError(f"check: the stored configuration's axes {list(cfg.axis_names)} differ from the file's {list(sched.axes)}")
+        spec = cfg.margins
+        if config is not None:
+            model0 = cfg.model(**{a.name: float(a.values[0]) for a in cfg.axes[2:]})
+            _, spec = parse_analysis(read_text(config), model0)
     names = list(sched.loops) if loops is None else list(loops)
     for n in names:
         sched.loop(n)  # raises LookupError_ listing the loops
@@ -246,7 +257,9 @@ def check_schedule(path: str | Path, config: str | Path | None = None, loops: Se
     feasible = np.zeros(shape, dtype=bool)
     reason = np.full(shape, "", dtype=object)
     extra = list(range(2, len(bp)))
-    for combo in itertools.product(*[range(n_cells[d]) for d in extra]):
+    if external:
+        feasible[...] = True
+    for combo in itertools.product(*[range(n_cells[d]) for d in extra]) if not external else ():
         params = {sched.axes[d]: float(centres[d][k]) for d, k in zip(extra, combo)}
         model = cfg.model(**params)
         res = trim_grid(model, centres[0], centres[1], cfg.condition, cfg.trim)
@@ -263,7 +276,7 @@ def check_schedule(path: str | Path, config: str | Path | None = None, loops: Se
         D[sel] = lin.D.reshape(*sub, *lin.D.shape[1:])
         feasible[sel] = res.feasible.reshape(sub).astype(bool)
         reason[sel] = np.array(res.reason, dtype=object).reshape(sub)
-    assert model is not None
+    assert model is not None or external
 
     lower_of = lambda idx: {a: float(v[i]) for a, v, i in zip(sched.axes, bp, idx)}  # noqa: E731
     upper_of = lambda idx: {a: float(v[i + s]) for a, v, i, s in zip(sched.axes, bp, idx, span)}  # noqa: E731
@@ -283,8 +296,11 @@ def check_schedule(path: str | Path, config: str | Path | None = None, loops: Se
             trimmed = [idx for idx in checked if feasible[idx]]
             if trimmed:
                 ti = tuple(np.array(trimmed).T)
-                loop = _loop_spec(L, model.outputs)
-                A_p, B_p, C_p, D_p = cut_plant(A[ti], B[ti], C[ti], D[ti], model, loop)
+                if external:
+                    A_p, B_p, C_p, D_p = _centre_plants(f["design"][name], ti, span)
+                else:
+                    loop = _loop_spec(L, model.outputs)
+                    A_p, B_p, C_p, D_p = cut_plant(A[ti], B[ti], C[ti], D[ti], model, loop)
                 q = {a: centres[d][ti[d]] for d, a in enumerate(sched.axes)}
                 g = sched.lookup(name, fields=("K_I", "K_Px"), **q)
                 K_I, K_Px = g.K_I, g.K_Px
@@ -320,6 +336,17 @@ def check_schedule(path: str | Path, config: str | Path | None = None, loops: Se
             results.append(LoopCheck(name, cells, int(ok.size - ok.sum()), L.inputs))
     req = spec.requirements
     return CheckResult(path, sched.axes, dict(sched.axis_units), (req.gain_margin_db, req.phase_margin_deg), results)
+
+
+def _centre_plants(g: h5py.Group, ti: tuple[np.ndarray, ...], span: Sequence[int]) -> list[np.ndarray]:
+    """Stored loop plants interpolated (multilinear) at the centres of the cells ``ti``: the mean
+    over each cell's corners."""
+    corners = list(itertools.product(*[range(s + 1) for s in span]))
+    out = []
+    for k in ("A_p", "B_p", "C_p", "D_p"):
+        a = g[k][()]
+        out.append(sum(a[tuple(i + c for i, c in zip(ti, corner))] for corner in corners) / len(corners))
+    return out
 
 
 def _node_input_meets(f: h5py.File, name: str, L: Any, spec: Any, compute_margins: Any) -> np.ndarray:

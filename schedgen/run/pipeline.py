@@ -278,7 +278,9 @@ def write_linear_models(
     units : dict, optional
         Unit per state/input/output name (default ``"1"``).
     x_trim, u_trim, y_trim : numpy.ndarray, optional
-        Trim values, default NaN.
+        Trim values ``(*grid, nx)``, ``(*grid, nu)``, ``(*grid, ny)``. Default: zero at every
+        point with a model (the models are then in deviation coordinates and so is the law
+        ``u = u_trim - K ...``), NaN elsewhere. Given values must be finite wherever ``feasible``.
     config_text : str
         Config stored in the file (its ``[[design]]``/``[margins]`` are used by default).
     model : str
@@ -299,11 +301,25 @@ def write_linear_models(
     if feasible is None:
         feasible = (np.isfinite(A).all(axis=(-1, -2)) & np.isfinite(B).all(axis=(-1, -2))).astype(np.int8)
     units = {n: (units or {}).get(n, "1") for n in [*states, *inputs, *outputs]}
-    nan = lambda k: np.full((*shape, k), np.nan)  # noqa: E731
+    ok = np.asarray(feasible) == 1
+
+    def trim_values(given: np.ndarray | None, k: int, what: str) -> np.ndarray:
+        # zero (deviation coordinates) where a model exists, NaN where none: lookup, export-c and
+        # check read the trim values of every designed node and reject NaN there
+        if given is None:
+            return np.where(ok[..., None], 0.0, np.nan) * np.ones((*shape, k))
+        arr = np.asarray(given, float)
+        if arr.shape != (*shape, k):
+            raise SchedgenError(f"write_linear_models: {what} has shape {arr.shape}, expected {(*shape, k)}")
+        if not np.isfinite(arr[ok]).all():
+            raise SchedgenError(f"write_linear_models: {what} is not finite at a point with a model; "
+                                "give finite trim values there, or leave it out (zeros: deviation coordinates)")
+        return arr
+
     env = EnvelopeData(
         axes=[(n, np.asarray(v, float), u) for n, v, u in axes], states=list(states), inputs=list(inputs), outputs=outputs,
-        units=units, long_names={}, x=nan(nx) if x_trim is None else np.asarray(x_trim, float),
-        u=nan(nu) if u_trim is None else np.asarray(u_trim, float), y=nan(ny) if y_trim is None else np.asarray(y_trim, float),
+        units=units, long_names={}, x=trim_values(x_trim, nx, "x_trim"), u=trim_values(u_trim, nu, "u_trim"),
+        y=trim_values(y_trim, ny, "y_trim"),
         feasible=np.asarray(feasible, np.int8), reason=np.where(np.asarray(feasible) == 1, "", "no linear model").astype(object),
         residual=np.zeros(shape), method=np.full(shape, "external", dtype=object), A=A, B=B, C=C, D=D,
         model=model, config_text=config_text, config_sha256=hashlib.sha256(config_text.encode()).hexdigest(),
