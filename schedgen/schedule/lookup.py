@@ -320,6 +320,28 @@ class Schedule:
         except KeyError:
             raise LookupError_(f"lookup: no loop '{name}' in '{self.path}'; available loops: {list(self.loops)}") from None
 
+    def to_control(self, loop: str, *, method: str = "linear", extrapolate: str = "clamp", holes: str = "error",
+                   **point: float) -> Any:
+        """python-control systems of ``loop`` at a flight condition: plant, controller, reference
+        model and closed loop (:func:`schedgen.export.control.to_control`).
+
+        Parameters
+        ----------
+        loop : str
+            Loop name.
+        method, extrapolate, holes : str
+            As in :meth:`lookup`.
+        **point : float
+            One value per grid axis.
+
+        Returns
+        -------
+        ControlModels
+        """
+        from schedgen.export.control import to_control
+
+        return to_control(self, loop, method=method, extrapolate=extrapolate, holes=holes, **point)
+
     def __repr__(self) -> str:
         return f"Schedule('{self.path}', axes={list(self.axes)}, shape={self.shape}, loops={list(self.loops)})"
 
