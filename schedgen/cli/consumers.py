@@ -7,7 +7,9 @@ Thin wrappers over :mod:`schedgen.schedule.lookup`, :mod:`schedgen.analysis.chec
 
 from __future__ import annotations
 
+import enum
 import json
+import warnings
 from pathlib import Path
 from typing import Annotated, Any, Optional
 
@@ -22,9 +24,34 @@ __all__ = ["register", "CHECK_FAILED_EXIT"]
 CHECK_FAILED_EXIT = 3
 
 
-def _fail(exc: SchedgenError) -> None:
-    typer.echo(f"error: {exc}", err=True)
+def _fail(exc: SchedgenError, cli_hint: bool = False) -> None:
+    text = str(exc)
+    if cli_hint:  # the Python keyword in the message becomes the CLI option
+        text = text.replace("use holes='nearest'", "use --holes nearest")
+    typer.echo(f"error: {text}", err=True)
     raise typer.Exit(1)
+
+
+class HoleMode(str, enum.Enum):
+    """``--holes``: what a query touching a node without a design does."""
+
+    error = "error"
+    nearest = "nearest"
+
+
+class Method(str, enum.Enum):
+    """``--method``: the interpolation scheme."""
+
+    linear = "linear"
+    nearest = "nearest"
+    cubic = "cubic"
+
+
+class Extrapolate(str, enum.Enum):
+    """``--extrapolate``: outside the grid."""
+
+    clamp = "clamp"
+    error = "error"
 
 
 def _parse_at(items: list[str]) -> dict[str, float]:
@@ -84,13 +111,13 @@ def register(app: typer.Typer) -> None:
         altitude: Annotated[Optional[float], typer.Option(help="Altitude, in the file's unit.")] = None,
         airspeed: Annotated[Optional[float], typer.Option(help="Airspeed, in the file's unit.")] = None,
         at: Annotated[Optional[list[str]], typer.Option("--at", help="NAME=VALUE for any grid axis (repeatable), e.g. --at xcg=0.3.")] = None,
-        method: Annotated[str, typer.Option(help="linear | nearest | cubic")] = "linear",
-        holes: Annotated[str, typer.Option(help="error | nearest (fill from the nearest designed node)")] = "error",
-        extrapolate: Annotated[str, typer.Option(help="clamp | error (outside the grid)")] = "clamp",
+        method: Annotated[Method, typer.Option(help="Interpolation scheme.")] = Method.linear,
+        holes: Annotated[HoleMode, typer.Option(help="At a node without a design: error, or fill from the nearest designed node.")] = HoleMode.error,
+        extrapolate: Annotated[Extrapolate, typer.Option(help="Outside the grid: clamp onto it, or error.")] = Extrapolate.clamp,
         as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of labelled tables.")] = False,
     ) -> None:
         """Print the interpolated gains (labelled, with units) of a loop at one flight condition."""
-        from schedgen.schedule.lookup import FIELDS, open_schedule
+        from schedgen.schedule.lookup import FIELDS, HoleFilledWarning, open_schedule
 
         try:
             sched = open_schedule(schedule_file)
@@ -105,9 +132,15 @@ def register(app: typer.Typer) -> None:
                 raise SchedgenError(f"lookup: give a value for every grid axis {list(sched.axes)}; missing {missing} "
                                     "(--altitude, --airspeed, or --at NAME=VALUE)")
             names = list(loop) if loop else list(sched.loops)
-            results = [sched.lookup(n, method=method, holes=holes, extrapolate=extrapolate, **point) for n in names]
+            with warnings.catch_warnings(record=True) as caught:  # shown as notes below, not as raw Python warnings
+                warnings.simplefilter("always")
+                results = [sched.lookup(n, method=method.value, holes=holes.value, extrapolate=extrapolate.value, **point)
+                           for n in names]
         except SchedgenError as exc:
-            _fail(exc)
+            _fail(exc, cli_hint=True)
+        for w in caught:
+            if not issubclass(w.category, HoleFilledWarning):
+                typer.echo(f"warning: {w.message}", err=True)
         if as_json:
             doc = {"file": str(schedule_file), "axes": list(sched.axes), "axis_units": sched.axis_units,
                    "loops": [_gains_json(g) for g in results]}
@@ -154,14 +187,23 @@ def register(app: typer.Typer) -> None:
         schedule_file: Annotated[Path, typer.Argument(help="Schedule file.")],
         output: Annotated[Path, typer.Option("--output", "-o", help="Directory for the PNG files.")],
         loop: Annotated[Optional[list[str]], typer.Option("--loop", "-l", help="Loop name (repeatable; default: all).")] = None,
+        at: Annotated[Optional[list[str]], typer.Option(
+            "--at", help="Also plot Bode, Nichols and step responses at this flight condition: "
+                         "NAME=VALUE,NAME=VALUE for every grid axis, e.g. --at altitude=10000,airspeed=500.")] = None,
+        holes: Annotated[HoleMode, typer.Option(help="At a hole with --at: error, or fill from the nearest designed node.")] = HoleMode.error,
     ) -> None:
-        r"""Plot the envelope map, gain heat maps and margin maps (needs: pip install schedgen\[plot])."""
-        from schedgen.export.plot import plot_schedule
+        """Plot the envelope map, gains and margins against airspeed, and with --at the loops at one
+        flight condition (needs: pip install schedgen[plot])."""
+        from schedgen.export.plot import plot_point, plot_schedule
 
         try:
-            written = plot_schedule(schedule_file, output, loop or None)
+            written = []
+            if at:  # first: a bad point fails before anything is drawn
+                point = _parse_at([part for item in at for part in item.split(",") if part.strip()])
+                written += plot_point(schedule_file, output, point, loop or None, holes=holes.value)
+            written = plot_schedule(schedule_file, output, loop or None) + written
         except SchedgenError as exc:
-            _fail(exc)
+            _fail(exc, cli_hint=True)
         for p in written:
             typer.echo(f"wrote {p}")
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 import collections
 import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -40,6 +41,12 @@ def main(
     ] = None,
 ) -> None:
     """Trim, linearize, design, analyse and look up gain schedules."""
+    warnings.showwarning = _one_line_warning
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:  # type: ignore[no-untyped-def]
+    """Python warnings on the CLI: one line ``warning: ...`` on stderr, no source line."""
+    typer.echo(f"warning: {message}", err=True)
 
 
 class _Progress:

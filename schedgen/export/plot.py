@@ -3,19 +3,27 @@
 :func:`plot_schedule` writes into a directory
 
 * ``envelope.png``: the grid nodes over airspeed x altitude, feasible ones green, infeasible ones
-  coloured by reason class (the trim stage's reason with the numbers masked), and per loop the
-  feasible nodes that have no design;
-* ``gains_<loop>.png``: a heat map of every entry of ``K_I``, ``K_Px`` and ``K_Pxref`` over the
-  grid (holes grey);
-* ``margins_<loop>.png`` (when ``/margins/<loop>`` exists): per input channel, ``|PM|`` and the
-  lower gain margin with a contour line at the requirement.
+  coloured by reason kind (legend: the reason with its numbers as ranges over the kind), and per
+  loop the feasible nodes that have no design;
+* ``gains_<loop>.png``: every entry of ``K_I``, ``K_Px`` and ``K_Pxref`` (with its unit) as lines
+  against airspeed, one line per altitude (and per value of every further axis); holes break the
+  lines;
+* ``margins_<loop>.png`` (when ``/margins/<loop>`` exists): every stored margin kind at the plant
+  input (lower and upper gain margin, phase margin, delay margin, disk margin) per input channel,
+  the same at the measured states, and the multiloop disk margins; lines against airspeed per
+  altitude, the requirement drawn, nodes that miss it marked and annotated with their value.
 
-For grids with more than two axes the maps are slices at the first value of every further axis;
-the titles say so.
+:func:`schedgen.export.point.plot_point` draws the loop at one flight condition (Bode, Nichols,
+step response). Every file is written atomically (temporary file in the same directory, then
+renamed): a reader never sees a half-written PNG.
 """
 
 from __future__ import annotations
 
+import contextlib
+import itertools
+import os
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -26,14 +34,16 @@ import numpy as np
 from schedgen.errors import SchedgenError, ScheduleFileError
 from schedgen.schedule.file import check_schedule_file, decode_strings, reason_pattern
 
-__all__ = ["plot_schedule", "reason_class"]
+__all__ = ["plot_schedule", "plot_point", "reason_class", "save_figure", "matplotlib_classes"]
 
 _GREY = "#d0d0d0"
 # reason-class colours: no green, which means feasible
 _CLASS_COLOURS = ("tab:red", "tab:orange", "tab:purple", "tab:brown", "tab:blue", "tab:pink", "tab:olive", "tab:cyan", "tab:gray")
+_CLIP_DB = 40.0  # gain margins beyond +-40 dB (or infinite: no crossover) are drawn at +-40 dB
 
 
-def _matplotlib() -> tuple[Any, Any]:
+def matplotlib_classes() -> tuple[Any, Any]:
+    """``(Figure, FigureCanvasAgg)``, or a one-line error naming the extra to install."""
     try:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
@@ -42,60 +52,88 @@ def _matplotlib() -> tuple[Any, Any]:
     return Figure, FigureCanvasAgg
 
 
-def reason_class(text: str, width: int = 70) -> str:
-    """A reason with the numbers masked (``#``), shortened to ``width`` characters: the legend key."""
+_matplotlib = matplotlib_classes
+
+
+def reason_class(text: str, width: int = 90) -> str:
+    """A reason's kind (numbers masked): the key reasons are grouped by (not what is shown)."""
     masked = reason_pattern(text)
     return masked if len(masked) <= width else masked[: width - 3] + "..."
 
 
-def _edges(v: np.ndarray) -> np.ndarray:
-    """Cell edges around node-centred values (half-way between nodes, mirrored at the ends)."""
-    if len(v) == 1:
-        return np.array([v[0] - 0.5, v[0] + 0.5])
-    mid = (v[:-1] + v[1:]) / 2
-    return np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
+def _short(text: str, width: int = 90) -> str:
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
+def save_figure(fig: Any, path: Path, dpi: int = 110) -> Path:
+    """Render ``fig`` to ``path`` (PNG) atomically: a temporary file beside it, then a rename."""
+    _, Canvas = matplotlib_classes()
+    Canvas(fig)
+    path = Path(path)
+    directory = path.parent if str(path.parent) else Path(".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
+    except OSError as exc:
+        raise SchedgenError(f"plot: cannot write to '{directory}': {exc.strerror or exc}") from None
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fig.savefig(fh, format="png", dpi=dpi)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    return path
 
 
 class _File:
-    """What the plots need from the file, sliced to altitude x airspeed."""
+    """What the plots need from the file (whole grids; the envelope map slices altitude x airspeed)."""
 
     def __init__(self, path: Path) -> None:
         check_schedule_file(path)
         try:
             with h5py.File(path, "r") as f:
-                self.axes = [a for a in str(f.attrs["axes"]).split(",") if a]
-                self.values = {a: f[a][()] for a in self.axes}
-                self.units = {a: str(f[a].attrs.get("units", "")) for a in self.axes}
-                self.sel = (slice(None), slice(None)) + (0,) * (len(self.axes) - 2)
-                self.note = "".join(f", {a} = {self.values[a][0]:g} {self.units[a]} (first of {len(self.values[a])})"
-                                    for a in self.axes[2:])
-                self.feasible = f["trim/feasible"][()][self.sel].astype(bool)
-                self.reason = decode_strings(f["trim/reason"][()])[self.sel]
-                self.loops: dict[str, dict[str, Any]] = {}
-                if "design" in f:
-                    for name in f["design"]:
-                        g = f["design"][name]
-                        d = {k: g[k][()][self.sel] for k in ("K_I", "K_Px", "K_Pxref", "designed") if k in g}
-                        d["reason"] = decode_strings(g["reason"][()])[self.sel] if "reason" in g else None
-                        for lab in ("loop_state", "loop_input", "loop_output", "ref_state"):
-                            d[lab] = list(decode_strings(g[lab][()])) if lab in g else []
-                            d[lab + "_units"] = list(decode_strings(g[f"{lab}_units"][()])) if f"{lab}_units" in g else [""] * len(d[lab])
-                        self.loops[name] = d
-                self.margins: dict[str, dict[str, Any]] = {}
-                if "margins" in f:
-                    top = f["margins"]
-                    req = (float(top.attrs.get("gain_margin_requirement_db", np.nan)),
-                           float(top.attrs.get("phase_margin_requirement_deg", np.nan)))
-                    for name in top:
-                        g = top[name]
-                        if not isinstance(g, h5py.Group):
-                            continue
-                        m = {k: g[k][()][self.sel] for k in ("input_pm_deg", "input_gm_lower_db", "input_gm_upper_db") if k in g}
-                        m["loop_input"] = list(decode_strings(g["loop_input"][()])) if "loop_input" in g else []
-                        m["requirement"] = req
-                        self.margins[name] = m
+                self._read(f)
         except (OSError, KeyError, ValueError) as exc:
             raise ScheduleFileError(f"plot: '{path}' cannot be read (truncated or corrupt?): {type(exc).__name__}: {exc}") from None
+
+    def _read(self, f: h5py.File) -> None:
+        self.axes = [a for a in str(f.attrs["axes"]).split(",") if a]
+        self.values = {a: f[a][()] for a in self.axes}
+        self.units = {a: str(f[a].attrs.get("units", "")) for a in self.axes}
+        self.sel = (slice(None), slice(None)) + (0,) * (len(self.axes) - 2)
+        self.note = "".join(f", {a} = {self.values[a][0]:g} {self.units[a]} (first of {len(self.values[a])})"
+                            for a in self.axes[2:])
+        self.feasible_all = f["trim/feasible"][()].astype(bool)
+        self.feasible = self.feasible_all[self.sel]
+        self.reason = decode_strings(f["trim/reason"][()])[self.sel]
+        self.loops: dict[str, dict[str, Any]] = {}
+        if "design" in f:
+            for name in f["design"]:
+                g = f["design"][name]
+                d = {k: g[k][()] for k in ("K_I", "K_Px", "K_Pxref", "designed") if k in g}
+                d["reason"] = decode_strings(g["reason"][()])[self.sel] if "reason" in g else None
+                for lab in ("loop_state", "loop_input", "loop_output", "ref_state"):
+                    d[lab] = list(decode_strings(g[lab][()])) if lab in g else []
+                    d[lab + "_units"] = list(decode_strings(g[f"{lab}_units"][()])) if f"{lab}_units" in g else [""] * len(d[lab])
+                self.loops[name] = d
+        self.margins: dict[str, dict[str, Any]] = {}
+        if "margins" in f:
+            top = f["margins"]
+            self.requirement = (float(top.attrs.get("gain_margin_requirement_db", np.nan)),
+                                float(top.attrs.get("phase_margin_requirement_deg", np.nan)))
+            for name in top:
+                g = top[name]
+                if not isinstance(g, h5py.Group):
+                    continue
+                m = {k: g[k][()] for k in g if isinstance(g[k], h5py.Dataset) and g[k].ndim >= len(self.axes)
+                     and g[k].dtype.kind == "f" and k not in self.axes}
+                keys = list(m)
+                m["long_names"] = {k: str(g[k].attrs.get("long_name", k)) for k in keys}
+                m["units"] = {k: str(g[k].attrs.get("units", "")) for k in keys}
+                for lab in ("loop_input", "loop_state"):
+                    m[lab] = list(decode_strings(g[lab][()])) if lab in g else []
+                self.margins[name] = m
 
     @property
     def alt(self) -> np.ndarray:
@@ -111,32 +149,54 @@ class _File:
     def ylabel(self) -> str:
         return f"{self.axes[0]} [{self.units[self.axes[0]]}]"
 
+    def series(self) -> list[tuple[tuple[Any, ...], str, dict[str, Any]]]:
+        """One line per altitude and per value of every further axis: (index, label, style)."""
+        others = [0] + list(range(2, len(self.axes)))
+        combos = list(itertools.product(*[range(len(self.values[self.axes[d]])) for d in others]))
+        n_alt = len(self.alt)
+        cmap_vals = np.linspace(0.05, 0.95, max(n_alt, 1))
+        styles = ["-", "--", ":", "-."]
+        out = []
+        for combo in combos:
+            idx: list[Any] = [combo[0], slice(None), *combo[1:]]
+            label = ", ".join(f"{self.axes[d]} {self.values[self.axes[d]][k]:g}" for d, k in zip(others, combo))
+            extra = combo[1:]
+            style = {"color": _viridis(cmap_vals[combo[0]]),
+                     "linestyle": styles[(sum(extra) if extra else 0) % len(styles)]}
+            out.append((tuple(idx), label, style))
+        return out
 
-def _save(fig: Any, canvas_cls: Any, path: Path) -> Path:
-    canvas_cls(fig)
-    fig.savefig(path, dpi=110)
-    return path
+
+def _viridis(x: float) -> Any:
+    from matplotlib import colormaps
+
+    return colormaps["viridis"](x)
 
 
-def _envelope(F: _File, Figure: Any, Canvas: Any, out: Path, name: str) -> Path:
+def _envelope(F: _File, Figure: Any, out: Path, name: str) -> Path:
+    from schedgen.schedule.reasons import summarize_reasons
+
     fig = Figure(figsize=(11, 6.5), layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
     S, A = np.meshgrid(F.spd, F.alt)
     ax.scatter(S[F.feasible], A[F.feasible], c="tab:green", marker="o", s=40, label="feasible trim", zorder=3)
-    classes: dict[str, list[tuple[float, float]]] = {}
+    classes: dict[str, list[tuple[tuple[float, float], str]]] = {}
     for (i, j), ok in np.ndenumerate(F.feasible):
         if not ok:
-            classes.setdefault(reason_class(str(F.reason[i, j])), []).append((F.spd[j], F.alt[i]))
-    for k, (cls, pts) in enumerate(sorted(classes.items(), key=lambda kv: -len(kv[1]))):
+            text = str(F.reason[i, j])
+            classes.setdefault(reason_class(text), []).append(((F.spd[j], F.alt[i]), text))
+    for k, (_, members) in enumerate(sorted(classes.items(), key=lambda kv: -len(kv[1]))):
         c = _CLASS_COLOURS[k % len(_CLASS_COLOURS)]
-        ax.scatter(*zip(*pts), marker="s", s=55, color=c, label=f"infeasible ({len(pts)}): {cls}", zorder=3)
+        shown = summarize_reasons([t for _, t in members], split=False)[0][0]
+        ax.scatter(*zip(*[p for p, _ in members]), marker="s", s=55, color=c,
+                   label=f"infeasible ({len(members)}): {_short(shown)}", zorder=3)
     markers = ["x", "+", "1", "2", "3", "4"]
     for k, (loop, d) in enumerate(F.loops.items()):
         if "designed" not in d:
             continue
-        und = F.feasible & ~d["designed"].astype(bool)
+        und = F.feasible & ~d["designed"][F.sel].astype(bool)
         if und.any():
-            why = reason_class(str(d["reason"][und][0])) if d["reason"] is not None else ""
+            why = _short(str(d["reason"][und][0])) if d["reason"] is not None else ""
             ax.scatter(S[und], A[und], marker=markers[k % len(markers)], s=80, color="k", zorder=4,
                        label=f"feasible, loop '{loop}' not designed ({int(und.sum())}): {why}")
     ax.set_xlabel(F.xlabel())
@@ -144,96 +204,167 @@ def _envelope(F: _File, Figure: Any, Canvas: Any, out: Path, name: str) -> Path:
     ax.set_title(f"{name}: envelope, {int(F.feasible.sum())}/{F.feasible.size} nodes feasible{F.note}")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), fontsize=8, ncol=1, frameon=False)
-    return _save(fig, Canvas, out / "envelope.png")
+    return save_figure(fig, out / "envelope.png")
 
 
-def _heat(ax: Any, fig: Any, F: _File, Z: np.ndarray, title: str, cmap: str = "viridis", vmin: Any = None, vmax: Any = None) -> Any:
-    ax.set_facecolor(_GREY)
-    mesh = ax.pcolormesh(_edges(F.spd), _edges(F.alt), np.ma.masked_invalid(Z), cmap=cmap, shading="flat", vmin=vmin, vmax=vmax)
-    fig.colorbar(mesh, ax=ax, shrink=0.9)
-    ax.set_title(title, fontsize=8)
+def _lines(ax: Any, F: _File, Z: np.ndarray, legend: bool) -> None:
+    """``Z`` grid-shaped: one line per series against airspeed (NaN breaks the line)."""
+    for idx, label, style in F.series():
+        ax.plot(F.spd, Z[idx], marker=".", markersize=4, label=label if legend else None, **style)
+    ax.grid(True, alpha=0.3)
     ax.tick_params(labelsize=7)
-    return mesh
 
 
-def _gains(F: _File, loop: str, Figure: Any, Canvas: Any, out: Path, name: str) -> Path | None:
+def _grid_figure(Figure: Any, n: int, ncols: int, width: float = 4.4, height: float = 3.0) -> tuple[Any, int, int]:
+    # a fixed layout: matplotlib's constrained layout costs more than the drawing with many panels
+    nc = max(1, min(ncols, n))
+    nr = -(-n // nc)
+    H = height * nr + 1.4
+    fig = Figure(figsize=(width * nc, H))
+    fig.subplots_adjust(left=0.06, right=0.98, top=1.0 - 0.55 / H, bottom=1.05 / H, hspace=0.5, wspace=0.28)
+    return fig, nr, nc
+
+
+def _series_legend(fig: Any, ax: Any, F: _File) -> None:
+    handles, labels = ax.get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="lower center", ncol=min(8, len(labels)), fontsize=7, frameon=False)
+
+
+def _gains(F: _File, loop: str, Figure: Any, out: Path, name: str) -> Path | None:
     d = F.loops[loop]
     panels = []
-    cols_of = {"K_I": ("loop_output", "1/s"), "K_Px": ("loop_state", ""), "K_Pxref": ("ref_state", "")}
+    cols_of = {"K_I": "loop_output", "K_Px": "loop_state", "K_Pxref": "ref_state"}
     for k in ("K_I", "K_Px", "K_Pxref"):
         if k not in d:
             continue
         Z = d[k]
         rows, rows_u = d["loop_input"], d["loop_input_units"]
-        cl, extra = cols_of[k]
+        cl = cols_of[k]
         cols, cols_u = d[cl], d[cl + "_units"]
         for i in range(Z.shape[-2]):
             for j in range(Z.shape[-1]):
-                ru = rows_u[i] if i < len(rows_u) else ""
-                cu = cols_u[j] if j < len(cols_u) else ""
+                ru = (rows_u[i] if i < len(rows_u) else "") or "1"
+                cu = (cols_u[j] if j < len(cols_u) else "") or "1"
                 unit = f"{ru}/({cu} s)" if k == "K_I" else f"{ru}/{cu}"
                 rn = rows[i] if i < len(rows) else str(i)
                 cn = cols[j] if j < len(cols) else str(j)
-                panels.append((f"{k}[{rn}, {cn}] [{unit}]", Z[..., i, j]))
+                panels.append((f"{k}[{rn}, {cn}]  [{unit}]", Z[..., i, j]))
     if not panels:
         return None
-    nc = min(4, len(panels))
-    nr = -(-len(panels) // nc)
-    fig = Figure(figsize=(4.2 * nc, 3.3 * nr + 0.6), layout="constrained")
+    fig, nr, nc = _grid_figure(Figure, len(panels), 4)
+    first = None
     for n, (title, Z) in enumerate(panels):
         ax = fig.add_subplot(nr, nc, n + 1)
-        _heat(ax, fig, F, Z, title)
-        if n % nc == 0:
-            ax.set_ylabel(F.ylabel(), fontsize=8)
+        _lines(ax, F, Z, legend=n == 0)
+        ax.set_title(title, fontsize=8)
+        first = first or ax
         if n >= len(panels) - nc:
             ax.set_xlabel(F.xlabel(), fontsize=8)
-    fig.suptitle(f"{name}: loop '{loop}' gains over the grid (grey: no design){F.note}", fontsize=10)
-    return _save(fig, Canvas, out / f"gains_{loop}.png")
+    _series_legend(fig, first, F)
+    fig.suptitle(f"{name}: loop '{loop}' gains against {F.axes[1]}, one line per {F.axes[0]}"
+                 + (f" and {', '.join(F.axes[2:])}" if len(F.axes) > 2 else "") + " (gaps: no design)", fontsize=10)
+    return save_figure(fig, out / f"gains_{loop}.png")
 
 
-def _requirement_line(ax: Any, S: np.ndarray, A: np.ndarray, Z: np.ndarray, level: float, above_ok: bool) -> None:
-    """Contour at the requirement, or a note that it is met (missed) at every node."""
-    if not np.isfinite(level) or not np.isfinite(Z).any():
-        return
-    lo, hi = np.nanmin(Z), np.nanmax(Z)
-    if lo < level < hi and np.isfinite(Z).sum() >= 4:
-        ax.contour(S, A, np.ma.masked_invalid(Z), levels=[level], colors="k", linewidths=1.5)
-        return
-    met = (lo >= level) if above_ok else (hi <= level)
-    ax.text(0.98, 0.02, "requirement met at every node" if met else "requirement missed at every node",
-            transform=ax.transAxes, ha="right", va="bottom", fontsize=8, bbox={"fc": "white", "alpha": 0.8})
+# (stored suffix, label, unit, requirement rule) for the per-channel kinds, in plot order
+_KINDS = (
+    ("gm_lower_db", "lower gain margin", "dB", "gm_lower"),
+    ("gm_upper_db", "upper gain margin", "dB", "gm_upper"),
+    ("pm_deg", "phase margin", "deg", "pm"),
+    ("delay_margin_s", "delay margin", "s", None),
+    ("disk_margin", "disk margin alpha", "1", None),
+    ("disk_gm_db", "disk gain margin", "dB", "gm_upper"),
+    ("disk_pm_deg", "disk phase margin", "deg", "pm"),
+)
 
 
-def _margins(F: _File, loop: str, Figure: Any, Canvas: Any, out: Path, name: str) -> Path | None:
+def _requirement(rule: str | None, req: tuple[float, float]) -> tuple[float, str] | None:
+    """(level, 'above'|'below'|'abs'): the value must lie above (below) the level, or |value| above."""
+    gm, pm = req
+    if rule == "gm_lower":
+        return -gm, "below"
+    if rule == "gm_upper":
+        return gm, "above"
+    if rule == "pm":
+        return pm, "abs"
+    return None
+
+
+def _misses(Z: np.ndarray, level: float, how: str) -> np.ndarray:
+    with np.errstate(invalid="ignore"):
+        if how == "below":
+            return ~np.isnan(Z) & ~(Z <= level)
+        if how == "above":
+            return ~np.isnan(Z) & ~(Z >= level)
+        return ~np.isnan(Z) & ~(np.abs(Z) >= level)
+
+
+def _margin_panel(ax: Any, F: _File, Z: np.ndarray, title: str, unit: str, rule: str | None, legend: bool) -> int:
+    """Lines of one margin kind; the requirement as a red dashed line; missing nodes marked."""
+    Z = np.asarray(Z, float)
+    shown = Z
+    if unit == "dB":
+        shown = np.clip(np.where(np.isposinf(Z), _CLIP_DB, np.where(np.isneginf(Z), -_CLIP_DB, Z)), -_CLIP_DB, _CLIP_DB)
+    _lines(ax, F, shown, legend)
+    req = _requirement(rule, F.requirement) if hasattr(F, "requirement") else None
+    n_bad = 0
+    if req is not None and np.isfinite(req[0]):
+        level, how = req
+        ax.axhline(level, color="tab:red", linestyle="--", linewidth=1.2)
+        if how == "abs":
+            ax.axhline(-level, color="tab:red", linestyle="--", linewidth=1.2)
+        bad = _misses(Z, level, how)
+        n_bad = int(bad.sum())
+        if n_bad:
+            spd = np.broadcast_to(F.spd.reshape((1, -1) + (1,) * (Z.ndim - 2)), Z.shape)
+            xs, ys, vs = spd[bad], shown[bad], Z[bad]
+            ax.scatter(xs, ys, marker="x", s=60, color="tab:red", zorder=5, linewidths=1.8)
+            order = np.argsort(np.abs(vs - level))[::-1][:8]  # annotate the worst few
+            for k in order:
+                ax.annotate(f"{vs[k]:.3g}", (xs[k], ys[k]), textcoords="offset points", xytext=(3, 4), fontsize=6,
+                            color="tab:red")
+    ax.set_title(title + (f"  ({n_bad} node(s) miss the requirement)" if n_bad else ""), fontsize=8,
+                 color="tab:red" if n_bad else "black")
+    return n_bad
+
+
+def _margins(F: _File, loop: str, Figure: Any, out: Path, name: str) -> Path | None:
     m = F.margins[loop]
-    gm_req, pm_req = m["requirement"]
-    chans = m["loop_input"]
-    if not chans or "input_pm_deg" not in m:
+    panels: list[tuple[str, np.ndarray, str, str | None]] = []
+    for pre, lab, where in (("input", "loop_input", "input"), ("output", "loop_state", "state")):
+        for suffix, label, unit, rule in _KINDS:
+            key = f"{pre}_{suffix}"
+            if key not in m:
+                continue
+            for c, ch in enumerate(m[lab]):
+                clip = f" (beyond +-{_CLIP_DB:g} or none: drawn at +-{_CLIP_DB:g})" if unit == "dB" else ""
+                panels.append((f"{label} at {where} '{ch}' [{unit}]{clip}", m[key][..., c], unit, rule))
+    for key in ("multiloop_input_disk_margin", "multiloop_output_disk_margin"):
+        if key in m:
+            where = "plant input" if "input" in key else "measured states"
+            panels.append((f"multiloop disk margin alpha at the {where} [1]", m[key], "1", None))
+    if not panels:
         return None
-    fig = Figure(figsize=(9, 3.4 * len(chans) + 0.6), layout="constrained")
-    S, A = np.meshgrid(F.spd, F.alt)
-    for c, ch in enumerate(chans):
-        pm = np.abs(m["input_pm_deg"][..., c])
-        ax = fig.add_subplot(len(chans), 2, 2 * c + 1)
-        _heat(ax, fig, F, pm, f"|phase margin| at input '{ch}' [deg]; line: {pm_req:g} deg requirement", cmap="RdYlGn",
-              vmin=0.0, vmax=max(90.0, 2 * pm_req if np.isfinite(pm_req) else 90.0))
-        _requirement_line(ax, S, A, pm, pm_req, above_ok=True)
-        ax.set_ylabel(F.ylabel(), fontsize=8)
-        ax.set_xlabel(F.xlabel(), fontsize=8)
-        if "input_gm_lower_db" in m:
-            gl = m["input_gm_lower_db"][..., c].astype(float)
-            gl = np.where(np.isneginf(gl), -40.0, np.clip(gl, -40.0, 0.0))  # -inf: no lower crossover
-            ax = fig.add_subplot(len(chans), 2, 2 * c + 2)
-            _heat(ax, fig, F, gl, f"lower gain margin at input '{ch}' [dB] (<= -40 shown as -40); line: -{gm_req:g} dB",
-                  cmap="RdYlGn_r", vmin=-40.0, vmax=0.0)
-            _requirement_line(ax, S, A, gl, -gm_req, above_ok=False)
+    fig, nr, nc = _grid_figure(Figure, len(panels), 4)
+    first = None
+    total = 0
+    for n, (title, Z, unit, rule) in enumerate(panels):
+        ax = fig.add_subplot(nr, nc, n + 1)
+        total += _margin_panel(ax, F, Z, title, unit, rule, legend=n == 0)
+        first = first or ax
+        if n >= len(panels) - nc:
             ax.set_xlabel(F.xlabel(), fontsize=8)
-    fig.suptitle(f"{name}: loop '{loop}' input margins (requirement +-{gm_req:g} dB, {pm_req:g} deg){F.note}", fontsize=10)
-    return _save(fig, Canvas, out / f"margins_{loop}.png")
+    _series_legend(fig, first, F)
+    gm, pm = F.requirement
+    fig.suptitle(f"{name}: loop '{loop}' margins against {F.axes[1]}; requirement (red dashed) gain margin "
+                 f"+-{gm:g} dB, |phase margin| >= {pm:g} deg; x: nodes that miss it{F.note if len(F.axes) > 2 else ''}",
+                 fontsize=10)
+    return save_figure(fig, out / f"margins_{loop}.png")
 
 
 def plot_schedule(path: str | Path, outdir: str | Path, loops: Sequence[str] | None = None) -> list[Path]:
-    """Write the envelope map, gain heat maps and (if stored) margin maps of a schedule.
+    """Write the envelope map, gain plots and (if stored) margin plots of a schedule.
 
     Parameters
     ----------
@@ -256,24 +387,35 @@ def plot_schedule(path: str | Path, outdir: str | Path, loops: Sequence[str] | N
     ScheduleFileError
         The file cannot be read.
     """
-    Figure, Canvas = _matplotlib()
+    Figure, _ = matplotlib_classes()
     path, out = Path(path), Path(outdir)
     F = _File(path)
     names = list(F.loops) if loops is None else list(loops)
     unknown = [n for n in names if n not in F.loops]
     if unknown:
         raise SchedgenError(f"plot: no loop(s) {unknown} in '{path}'; available loops: {list(F.loops)}")
+    _mkdir(out)
+    written = [_envelope(F, Figure, out, path.name)]
+    for loop in names:
+        p = _gains(F, loop, Figure, out, path.name)
+        if p:
+            written.append(p)
+        if loop in F.margins:
+            p = _margins(F, loop, Figure, out, path.name)
+            if p:
+                written.append(p)
+    return written
+
+
+def _mkdir(out: Path) -> None:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise SchedgenError(f"plot: cannot create '{out}': {exc.strerror or exc}") from None
-    written = [_envelope(F, Figure, Canvas, out, path.name)]
-    for loop in names:
-        p = _gains(F, loop, Figure, Canvas, out, path.name)
-        if p:
-            written.append(p)
-        if loop in F.margins:
-            p = _margins(F, loop, Figure, Canvas, out, path.name)
-            if p:
-                written.append(p)
-    return written
+
+
+def plot_point(*args: Any, **kwargs: Any) -> list[Path]:
+    """Bode, Nichols and step-response plots at one flight condition (:func:`schedgen.export.point.plot_point`)."""
+    from schedgen.export.point import plot_point as _plot_point
+
+    return _plot_point(*args, **kwargs)

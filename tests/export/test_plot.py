@@ -1,5 +1,5 @@
 """schedgen plot: the PNGs are written (non-trivial size, PNG signature), with and without /margins,
-for 2-D and 3-D grids; a missing matplotlib is one clear line."""
+for 2-D and 3-D grids, and at one flight condition (--at); a missing matplotlib is one clear line."""
 
 from __future__ import annotations
 
@@ -71,3 +71,72 @@ def test_missing_matplotlib(with_margins, tmp_path, monkeypatch):
         plot_schedule(with_margins, tmp_path / "none")
     r = runner.invoke(app, ["plot", str(with_margins), "-o", str(tmp_path / "none")])
     assert r.exit_code == 1 and r.output.strip() == "error: plot: matplotlib is not installed; pip install schedgen[plot]"
+
+
+def test_plot_at_flight_condition(with_margins, tmp_path):
+    out = tmp_path / "at"
+    r = runner.invoke(app, ["plot", str(with_margins), "-o", str(out), "--loop", "lateral",
+                            "--at", "altitude=10000,airspeed=450"])
+    assert r.exit_code == 0, r.output
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["bode_lateral.png", "envelope.png", "gains_lateral.png", "margins_lateral.png",
+                     "nichols_lateral.png", "step_lateral.png"]
+    for p in out.iterdir():
+        _png(p)
+    # a hole: the CLI suggests its own option, not the Python keyword
+    r = runner.invoke(app, ["plot", str(with_margins), "-o", str(out), "--at", "altitude=40000,airspeed=150"])
+    assert r.exit_code == 1 and "--holes nearest" in r.output and "holes='nearest'" not in r.output
+    assert "Traceback" not in r.output
+    r = runner.invoke(app, ["plot", str(with_margins), "-o", str(out), "--at", "altitude=40000,airspeed=150",
+                            "--holes", "nearest", "--loop", "pitch"])
+    assert r.exit_code == 0, r.output
+    assert "Warning" not in r.output  # no raw Python warnings
+
+
+def test_plot_point_simulator_hook(with_margins, tmp_path):
+    """The ``simulate`` hook replaces the linear step responses (what a nonlinear simulator plugs into)."""
+    import numpy as np
+
+    from schedgen.export.plot import plot_point
+
+    calls = []
+
+    def fake(models, t, k):
+        calls.append(k)
+        return {y: np.tanh(t) for y in models.outputs}
+
+    written = plot_point(with_margins, tmp_path, {"altitude": 0.0, "airspeed": 550.0}, ["lateral"], simulate=fake)
+    assert calls == [0, 1] and {p.name for p in written} == {"bode_lateral.png", "nichols_lateral.png", "step_lateral.png"}
+
+
+def test_plots_are_written_atomically(with_margins, tmp_path, monkeypatch):
+    """A failure while rendering leaves neither a partial PNG nor a temporary file."""
+    from matplotlib.figure import Figure
+
+    from schedgen.export.plot import plot_schedule
+
+    def boom(self, *a, **k):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(Figure, "savefig", boom)
+    out = tmp_path / "atomic"
+    with pytest.raises(RuntimeError):
+        plot_schedule(with_margins, out)
+    assert list(out.iterdir()) == []
+
+
+def test_margin_failures_marked(with_margins):
+    """The panel counts exactly the nodes whose stored value misses the requirement."""
+    import h5py
+    import numpy as np
+
+    from schedgen.export.plot import _File, _margin_panel, matplotlib_classes
+
+    Figure, _ = matplotlib_classes()
+    F = _File(with_margins)
+    with h5py.File(with_margins) as f:
+        pm = f["margins/lateral/input_pm_deg"][()][..., 0]
+        req = f["margins"].attrs["phase_margin_requirement_deg"]
+    ax = Figure().add_subplot(1, 1, 1)
+    n = _margin_panel(ax, F, pm, "pm", "deg", "pm", legend=False)
+    assert n == int((np.isfinite(pm) & (np.abs(pm) < req)).sum())
