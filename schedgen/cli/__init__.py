@@ -6,8 +6,10 @@ and a non-zero exit; the README lists the exit codes.
 """
 
 from schedgen.cli import consumers as _consumers
+from schedgen.cli import report as _report
 from schedgen.cli.stages import app
 
 _consumers.register(app)
+_report.register(app)
 
 __all__ = ["app"]

@@ -76,6 +76,7 @@ def save_figure(fig: Any, path: Path, dpi: int = 110) -> Path:
     except OSError as exc:
         raise SchedgenError(f"plot: cannot write to '{directory}': {exc.strerror or exc}") from None
     try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private; a plot is an ordinary file
         with os.fdopen(fd, "wb") as fh:
             fig.savefig(fh, format="png", dpi=dpi)
         os.replace(tmp, path)
@@ -419,3 +420,9 @@ def plot_point(*args: Any, **kwargs: Any) -> list[Path]:
     from schedgen.export.point import plot_point as _plot_point
 
     return _plot_point(*args, **kwargs)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

@@ -284,7 +284,8 @@ def compute_margins(
                     failures.append(MarginFailure(int(i), pre, name, "gm_upper_db", float(hi), req.gain_margin_db))
                     ok = False
                 if not abs(pm) >= req.phase_margin_deg:
-                    failures.append(MarginFailure(int(i), pre, name, "pm_deg", float(pm), req.phase_margin_deg))
+                    failures.append(MarginFailure(int(i), pre, name, "pm_deg", float(pm), req.phase_margin_deg,
+                                                  float(out[f"{pre}_crossover_rad_s"][i, j])))
                     ok = False
         meets[i] = 1 if ok else 0
 

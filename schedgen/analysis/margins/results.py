@@ -54,6 +54,9 @@ class MarginFailure:
         ``"gm_lower_db"``, ``"gm_upper_db"``, ``"pm_deg"`` or ``"stability"``.
     value, required : float
         The margin found and the requirement it misses.
+    frequency_rad_s : float
+        Where the margin is measured: the gain crossover (``|L_i| = 1``) of a phase margin; NaN
+        when not recorded (gain margins).
     """
 
     point: int
@@ -62,6 +65,7 @@ class MarginFailure:
     quantity: str
     value: float
     required: float
+    frequency_rad_s: float = float("nan")
 
     def __str__(self) -> str:
         if self.quantity == "stability":
@@ -69,10 +73,17 @@ class MarginFailure:
         unit = "deg" if self.quantity == "pm_deg" else "dB"
         short = abs(abs(self.value) - abs(self.required))
         label = {"gm_lower_db": "lower gain margin", "gm_upper_db": "upper gain margin", "pm_deg": "phase margin"}[self.quantity]
-        req = f"<= {self.required:g}" if self.quantity == "gm_lower_db" else f">= {self.required:g}"
+        at = f" at {self.frequency_rad_s:.3g} rad/s" if self.frequency_rad_s == self.frequency_rad_s else ""
+        if self.quantity == "pm_deg":
+            req = f"|PM| >= {self.required:g}"
+            convention = "PM = 180 deg + arg L where |L| = 1, L the negative-feedback loop broken at this channel"
+        else:
+            req = f"<= {self.required:g}" if self.quantity == "gm_lower_db" else f">= {self.required:g}"
+            convention = ("loop gain scale, in dB, at which the closed loop goes unstable; "
+                          f"{'lower: a gain reduction' if self.quantity == 'gm_lower_db' else 'upper: a gain increase'}")
         return (
-            f"point {self.point}: {self.break_point} {self.channel}: {label} {self.value:.2f} {unit}, "
-            f"required {req} {unit} (short by {short:.2f} {unit})"
+            f"point {self.point}: {self.break_point} {self.channel}: {label} {self.value:.2f} {unit}{at}, "
+            f"required {req} {unit} (short by {short:.2f} {unit}; {convention})"
         )
 
 
