@@ -6,10 +6,12 @@ and a non-zero exit; the README lists the exit codes.
 """
 
 from schedgen.cli import consumers as _consumers
+from schedgen.cli import init as _init
 from schedgen.cli import report as _report
 from schedgen.cli.stages import app
 
 _consumers.register(app)
 _report.register(app)
+_init.register(app)
 
 __all__ = ["app"]
