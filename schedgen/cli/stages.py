@@ -5,7 +5,6 @@ Every :class:`~schedgen.errors.SchedgenError` becomes one line on stderr and exi
 
 from __future__ import annotations
 
-import collections
 import sys
 import time
 import warnings
@@ -17,7 +16,9 @@ import typer
 
 from schedgen import __version__
 from schedgen.errors import SchedgenError
-from schedgen.schedule.file import grid_location, reason_pattern
+from schedgen.cli.progress import StageProgress, print_table
+from schedgen.schedule.file import grid_location
+from schedgen.schedule.reasons import summarize_reasons
 
 app = typer.Typer(
     name="schedgen",
@@ -25,6 +26,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # help texts render as written: "[[design]]" is config syntax, not markup
 )
 
 
@@ -49,21 +51,9 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
     typer.echo(f"warning: {message}", err=True)
 
 
-class _Progress:
-    """A one-line progress indicator on stderr, redrawn at most five times a second."""
-
-    def __init__(self, label: str, quiet: bool) -> None:
-        self.label, self.quiet, self.last = label, quiet, 0.0
-
-    def __call__(self, done: int, total: int) -> None:
-        now = time.monotonic()
-        if self.quiet or (now - self.last < 0.2 and done < total):
-            return
-        self.last = now
-        sys.stderr.write(f"\r{self.label}: {done}/{total} points")
-        if done >= total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+def _Progress(label: str, quiet: bool) -> StageProgress:
+    """Progress of a stage on stderr (rich bar on a terminal, plain lines in logs)."""
+    return StageProgress(label, quiet)
 
 
 def _fail(exc: SchedgenError) -> None:
@@ -72,12 +62,8 @@ def _fail(exc: SchedgenError) -> None:
 
 
 def _reason_classes(reasons: list[str]) -> list[tuple[str, int]]:
-    """Count infeasibility reasons with the numbers masked, most common first."""
-    counter: collections.Counter[str] = collections.Counter()
-    for text in reasons:
-        for part in text.split("; "):
-            counter[reason_pattern(part)] += 1
-    return counter.most_common()
+    """Count reasons by kind, most common first, with their numbers as ranges (never masked)."""
+    return summarize_reasons(reasons)
 
 
 def _trim_summary(env, seconds: float) -> None:  # type: ignore[no-untyped-def]
@@ -105,7 +91,8 @@ def trim(
     try:
         cfg = pipeline.load_config(config)
         t0 = time.perf_counter()
-        env = pipeline.trim_envelope(cfg, progress=_Progress("trim", quiet), workers=workers or pipeline.default_workers())
+        with _Progress("trim (and linearize)", quiet) as bar:
+            env = pipeline.trim_envelope(cfg, progress=bar, workers=workers or pipeline.default_workers())
         pipeline.write_trim(env, output)
     except SchedgenError as exc:
         _fail(exc)
@@ -211,7 +198,7 @@ def run(
     output: Annotated[Path, typer.Option("--output", "-o", help="Schedule file to write (HDF5).")],
     workers: Workers = None,
     resume: Annotated[bool, typer.Option("--resume", help="Finish an interrupted run of the same config, keeping its finished chunks.")] = False,
-    dask: Annotated[bool, typer.Option("--dask", help="Distribute chunks on a local Dask cluster (pip install 'schedgen\\[dask]').")] = False,
+    dask: Annotated[bool, typer.Option("--dask", help="Distribute chunks on a local Dask cluster (pip install 'schedgen[dask]').")] = False,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Distribute chunks on the Dask scheduler at this address.")] = None,
     chunk_points: Annotated[int, typer.Option("--chunk-points", min=1, help="Grid points per chunk (the unit of parallel and resumable work).")] = 256,
     quiet: Quiet = False,
@@ -226,8 +213,10 @@ def run(
     try:
         cfg = pipeline.load_config(config)
         t0 = time.perf_counter()
-        result = pipeline.run(cfg, output, progress=_Progress("run", quiet), workers=n_workers, resume=resume,
-                              dask=dask, scheduler=scheduler, chunk_points=chunk_points)
+        stages = "trim, linearize, design, margins" if cfg.design else "trim, linearize"
+        with _Progress(f"run ({stages})", quiet) as bar:
+            result = pipeline.run(cfg, output, progress=bar, workers=n_workers, resume=resume,
+                                  dask=dask, scheduler=scheduler, chunk_points=chunk_points)
     except SchedgenError as exc:
         _fail(exc)
     except KeyboardInterrupt:
@@ -244,8 +233,8 @@ def run(
         _margins_summary(result.env, result.designs, result.margins, cfg.margins, timing["margins"].seconds)
     where = "Dask" if (dask or scheduler) else f"{result.workers} worker(s)"
     typer.echo(f"chunks: {result.chunks} on {where}" + (f", {result.resumed} resumed from {partial}" if result.resumed else ""))
-    typer.echo("stage              time (s)   points   points/s   (stage times are summed over workers)")
-    for t in result.timings:
-        typer.echo(f"{t.stage:<18} {t.seconds:8.3f} {t.points:8d} {t.rate:10.0f}")
-    typer.echo(f"{'total (wall)':<18} {wall:8.3f}")
+    rows = [[t.stage, f"{t.seconds:.3f}", t.points, f"{t.rate:.0f}"] for t in result.timings]
+    rows.append(["total (wall)", f"{wall:.3f}", "", ""])
+    print_table("stages", ["stage", "time (s)", "points", "points/s"], rows, numeric=(1, 2, 3),
+                caption="stage times are summed over workers")
     typer.echo(f"wrote {output}")
