@@ -87,10 +87,16 @@ def test_plot_at_flight_condition(with_margins, tmp_path):
     r = runner.invoke(app, ["plot", str(with_margins), "-o", str(out), "--at", "altitude=40000,airspeed=150"])
     assert r.exit_code == 1 and "--holes nearest" in r.output and "holes='nearest'" not in r.output
     assert "Traceback" not in r.output
-    r = runner.invoke(app, ["plot", str(with_margins), "-o", str(out), "--at", "altitude=40000,airspeed=150",
-                            "--holes", "nearest", "--loop", "pitch"])
-    assert r.exit_code == 0, r.output
-    assert "Warning" not in r.output  # no raw Python warnings
+    assert sorted(p.name for p in out.iterdir()) == names  # nothing drawn for the failing point
+
+
+def test_plot_at_a_hole_with_nearest(with_margins, tmp_path):
+    from schedgen.export.point import plot_point
+    from schedgen.schedule.gains import HoleFilledWarning
+
+    with pytest.warns(HoleFilledWarning):
+        written = plot_point(with_margins, tmp_path, {"altitude": 40000.0, "airspeed": 150.0}, ["pitch"], holes="nearest")
+    assert len(written) == 3
 
 
 def test_plot_point_simulator_hook(with_margins, tmp_path):

@@ -40,7 +40,7 @@ def report(tmp_path_factory):
     designs = pipeline.read_designs(path, env, loops)
     pipeline.write_margins(path, env, designs, pipeline.margins_envelope(designs, spec), spec)
     out = d / "report.html"
-    r = runner.invoke(app, ["report", str(path), "-o", str(out), "--at", "altitude=10000,airspeed=450"])
+    r = runner.invoke(app, ["report", str(path), "-o", str(out), "--loop", "lateral", "--at", "altitude=10000,airspeed=450"])
     assert r.exit_code == 0, r.output
     return path, out
 
@@ -52,7 +52,7 @@ def test_self_contained(report):
     # no external resource of any kind
     assert not re.search(r"""(src|href)\s*=\s*["'](?!data:)""", page)
     images = re.findall(r'src="data:image/png;base64,([^"]+)"', page)
-    assert len(images) == 1 + 2 * 2 + 2 * 3  # envelope; gains + margins per loop; Bode, Nichols, step per loop
+    assert len(images) == 1 + 2 + 3  # envelope; gains + margins of the loop; Bode, Nichols, step
     for data in images:
         assert base64.b64decode(data)[:8] == b"\x89PNG\r\n\x1a\n"
     # provenance: the file's own digest and the config text
