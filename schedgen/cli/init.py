@@ -8,9 +8,11 @@ inputs (with limits), outputs, parameters, units and validity ranges in comments
   airspeeds where steady level flight exists, so most nodes of the written grid trim;
 * the design loops: for the built-in models the pitch and lateral loops of ``configs/``; for any
   other model one loop from the linearization at a trimmed point in the middle of the grid: the
-  non-throttle inputs, the states they drive directly (largest ``|B|`` entry per input: the
-  regulated outputs) and the states two-way coupled with those in ``A`` (the short-period-like
-  subset), unit LQR weights and a 1 s first-order reference model per output;
+  non-throttle inputs; per input the regulated output: the rate-like state (one that another state
+  integrates with unit coefficient, as ``theta' = q``) it drives most (largest ``|B|``); the loop
+  states: those and the states two-way coupled with them (``|A_ij A_ji|``, unit-free, at least a
+  tenth of the strongest coupling: alpha with q, beta with p and r); unit LQR weights and a 1 s
+  first-order reference model per output;
 * ``[margins]`` with the MIL-F-9490D requirement and an example actuator per input (commented).
 
 The text is validated with :func:`schedgen.config.parse_config` before it is returned.
@@ -163,19 +165,27 @@ def _auto_loop(model: Any, alt: tuple[float, float], spd: tuple[float, float]) -
     A, B = lin.A[0], lin.B[0]
     controls = [j for j, n in enumerate(model.inputs) if not _THROTTLE.search(n)] or list(range(model.nu))
     scale = np.abs(B[:, controls]).max() or 1.0
-    moving = [i for i in range(model.nx) if np.abs(A[:, i]).max() > 0 or np.abs(A[i, :]).max() > 0]
-    primary, states = [], []
+    nx = model.nx
+    # rate-like states: integrated with unit coefficient by another state (theta' = q, phi' = p, ...);
+    # their B entries share a unit class (angular acceleration per input unit), so they compare
+    # (an attitude angle, which feeds back through gravity: not a position such as north' = vt)
+    feeds_back = [bool(np.abs(np.delete(A[:, j], j)).max() > 0) if nx > 1 else False for j in range(nx)]
+    rates = [i for i in range(nx)
+             if any(j != i and feeds_back[j] and abs(abs(A[j, i]) - 1.0) < 1e-6 for j in range(nx))]
+    primary: list[int] = []
     for j in controls:
         col = np.abs(B[:, j])
-        order = [i for i in np.argsort(-col) if col[i] > 1e-9 * scale and i not in primary]
+        pool = [i for i in rates if col[i] > 1e-9 * scale] or list(range(nx))
+        order = [i for i in sorted(pool, key=lambda i: -col[i]) if col[i] > 1e-9 * scale and i not in primary]
         if order:
             primary.append(int(order[0]))
+    # states two-way coupled with a regulated one: |A_ij A_ji| (1/s^2, unit-free) at least a tenth of
+    # the strongest such coupling of that state (alpha with q, beta with p and r; not positions)
+    states = list(primary)
     for i in primary:
-        states.append(i)
-        for jj in moving:
-            if jj not in states and jj not in primary and abs(A[i, jj]) > 0 and abs(A[jj, i]) > 0 \
-                    and np.abs(A[:, jj]).max() > 0:
-                states.append(jj)
+        prod = np.array([abs(A[i, j] * A[j, i]) if j != i else 0.0 for j in range(nx)])
+        if prod.max() > 0:
+            states += [j for j in range(nx) if prod[j] >= 0.1 * prod.max() and j not in states]
     states = sorted(set(states))
     outputs = primary[: len(controls)]
     if not outputs:

@@ -16,8 +16,10 @@ from schedgen.models import load
 runner = CliRunner()
 
 
-@pytest.mark.parametrize("model", ["f16", "aerosonde", "user"])
+@pytest.mark.parametrize("model", ["f16", "aerosonde", "user", "schedgen.models.aerosonde:build"])
 def test_init_then_run(tmp_path, model):
+    """The last case is a 6-DoF model given by reference (not by built-in name): its loop is chosen
+    from the linearization, as for any user model."""
     if model == "user":
         (tmp_path / "models").mkdir()
         shutil.copy(ROOT / "configs" / "example_user_model.py", tmp_path / "models" / "light.py")
