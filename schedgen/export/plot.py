@@ -160,7 +160,8 @@ class _File:
         out = []
         for combo in combos:
             idx: list[Any] = [combo[0], slice(None), *combo[1:]]
-            label = ", ".join(f"{self.axes[d]} {self.values[self.axes[d]][k]:g}" for d, k in zip(others, combo))
+            label = ", ".join(f"{self.axes[d]} {self.values[self.axes[d]][k]:g} {self.units[self.axes[d]]}".rstrip()
+                              for d, k in zip(others, combo))
             extra = combo[1:]
             style = {"color": _viridis(cmap_vals[combo[0]]),
                      "linestyle": styles[(sum(extra) if extra else 0) % len(styles)]}
@@ -222,7 +223,7 @@ def _grid_figure(Figure: Any, n: int, ncols: int, width: float = 4.4, height: fl
     nr = -(-n // nc)
     H = height * nr + 1.4
     fig = Figure(figsize=(width * nc, H))
-    fig.subplots_adjust(left=0.06, right=0.98, top=1.0 - 0.55 / H, bottom=1.05 / H, hspace=0.5, wspace=0.28)
+    fig.subplots_adjust(left=0.06, right=0.98, top=1.0 - 0.85 / H, bottom=1.05 / H, hspace=0.5, wspace=0.28)
     return fig, nr, nc
 
 

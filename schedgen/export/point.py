@@ -70,8 +70,10 @@ def _frequencies(models: Any, spec: Any, wc: np.ndarray) -> np.ndarray:
     acts = [d.natural_frequency or (1.0 / d.time_constant if d.time_constant else 0.0) for d in spec.actuators.values()]
     if acts:
         hi = max(hi, 10.0 * max(acts))
-    w = np.logspace(np.log10(lo), np.log10(hi), 3000)
     extra = wc[np.isfinite(wc) & (wc > 0)]
+    if extra.size:  # show a decade either side of every gain crossover
+        lo, hi = min(lo, extra.min() / 10.0), max(hi, extra.max() * 10.0)
+    w = np.logspace(np.log10(lo), np.log10(hi), 3000)
     return np.unique(np.concatenate([w, extra]))
 
 
@@ -152,7 +154,9 @@ def plot_point(path: str | Path, outdir: str | Path, point: Mapping[str, float],
             axp.semilogx(w, phase, color="tab:blue")
             # the -180 deg lines (mod 360) within the phase range
             for k in range(int(np.floor((phase.min() + 180) / 360)), int(np.ceil((phase.max() + 180) / 360)) + 1):
-                axp.axhline(-180.0 + 360.0 * k, color="k", linewidth=0.8, linestyle=":")
+                level = -180.0 + 360.0 * k
+                if phase.min() - 60.0 <= level <= phase.max() + 60.0:
+                    axp.axhline(level, color="k", linewidth=0.8, linestyle=":")
             pm, wci = res.input_pm_deg[0, i], wc[i]
             if np.isfinite(wci):
                 ok = abs(pm) >= pm_req
@@ -173,8 +177,8 @@ def plot_point(path: str | Path, outdir: str | Path, point: Mapping[str, float],
             axp.set_xlabel("frequency [rad/s]")
             for ax in (axm, axp):
                 ax.grid(True, which="both", alpha=0.3)
-        fig.suptitle(f"{Path(path).name}: loop '{loop}' broken at the plant input, {where}; actuators and delays of "
-                     f"[margins]; negative feedback, critical point L = -1", fontsize=9)
+        fig.suptitle(f"{Path(path).name}: loop '{loop}' broken at the plant input, {where}\nactuators and delays of "
+                     f"[margins]; negative feedback, critical point L = -1 (0 dB, -180 deg)", fontsize=9)
         written.append(save_figure(fig, out / f"bode_{loop}.png"))
         # --- Nichols
         fig = Figure(figsize=(6.0 * m, 5.0), layout="constrained")
@@ -224,7 +228,7 @@ def plot_point(path: str | Path, outdir: str | Path, point: Mapping[str, float],
             ax.set_title(f"unit step on {cmd} ({'simulation' if simulate else 'linear closed loop, 30.28'})", fontsize=9)
             ax.grid(True, alpha=0.3)
             ax.legend(fontsize=7)
-        fig.suptitle(f"{Path(path).name}: loop '{loop}' closed-loop step responses (deviations from trim), {where}",
+        fig.suptitle(f"{Path(path).name}: loop '{loop}' closed-loop step responses\n(deviations from trim), {where}",
                      fontsize=9)
         written.append(save_figure(fig, out / f"step_{loop}.png"))
     return written
