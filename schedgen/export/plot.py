@@ -150,6 +150,10 @@ class _File:
     def ylabel(self) -> str:
         return f"{self.axes[0]} [{self.units[self.axes[0]]}]"
 
+    def _unit(self, axis: str) -> str:
+        u = self.units.get(axis, "")
+        return "" if u == "1" else u
+
     def series(self) -> list[tuple[tuple[Any, ...], str, dict[str, Any]]]:
         """One line per altitude and per value of every further axis: (index, label, style)."""
         others = [0] + list(range(2, len(self.axes)))
@@ -160,7 +164,7 @@ class _File:
         out = []
         for combo in combos:
             idx: list[Any] = [combo[0], slice(None), *combo[1:]]
-            label = ", ".join(f"{self.axes[d]} {self.values[self.axes[d]][k]:g} {self.units[self.axes[d]]}".rstrip()
+            label = ", ".join(f"{self.axes[d]} {self.values[self.axes[d]][k]:g} {self._unit(self.axes[d])}".rstrip()
                               for d, k in zip(others, combo))
             extra = combo[1:]
             style = {"color": _viridis(cmap_vals[combo[0]]),
