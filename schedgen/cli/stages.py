@@ -71,8 +71,11 @@ def _trim_summary(env, seconds: float) -> None:  # type: ignore[no-untyped-def]
     ok = int(env.feasible.sum())
     typer.echo(f"trim: {ok}/{total} points feasible in {seconds:.2f} s ({total / max(seconds, 1e-9):.0f} points/s)")
     reasons = [r for r, f in zip(env.reason.ravel(), env.feasible.ravel()) if not f]
-    for text, count in _reason_classes(reasons)[:8]:
-        typer.echo(f"  {count:6d} x {text}")
+    kinds = _reason_classes(reasons)
+    if kinds:
+        more = f"{len(kinds) - 8} more kinds in /trim/reason" if len(kinds) > 8 else None
+        print_table("why points are infeasible (numbers: range over the points)", ["points", "reason"],
+                    [[count, text] for text, count in kinds[:8]], numeric=(0,), caption=more)
 
 
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")]
