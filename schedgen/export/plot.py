@@ -10,7 +10,8 @@
   lines;
 * ``margins_<loop>.png`` (when ``/margins/<loop>`` exists): every stored margin kind at the plant
   input (lower and upper gain margin, phase margin, delay margin, disk margin) per input channel,
-  the same at the measured states, and the multiloop disk margins; lines against airspeed per
+  the same at the measured states, and the multiloop disk margins (alpha and the gain and phase
+  margins it implies); lines against airspeed per
   altitude, the requirement drawn, nodes that miss it marked and annotated with their value.
 
 :func:`schedgen.export.point.plot_point` draws the loop at one flight condition (Bode, Nichols,
@@ -346,10 +347,13 @@ def _margins(F: _File, loop: str, Figure: Any, out: Path, name: str) -> Path | N
             for c, ch in enumerate(m[lab]):
                 clip = f" (beyond +-{_CLIP_DB:g} or none: drawn at +-{_CLIP_DB:g})" if unit == "dB" else ""
                 panels.append((f"{label} at {where} '{ch}' [{unit}]{clip}", m[key][..., c], unit, rule))
-    for key in ("multiloop_input_disk_margin", "multiloop_output_disk_margin"):
-        if key in m:
-            where = "plant input" if "input" in key else "measured states"
-            panels.append((f"multiloop disk margin alpha at the {where} [1]", m[key], "1", None))
+    for pre in ("multiloop_input", "multiloop_output"):
+        where = "plant input" if "input" in pre else "measured states"
+        for suffix, label, unit, rule in (("disk_margin", "disk margin alpha", "1", None),
+                                          ("disk_gm_db", "disk gain margin", "dB", "gm_upper"),
+                                          ("disk_pm_deg", "disk phase margin", "deg", "pm")):
+            if f"{pre}_{suffix}" in m:
+                panels.append((f"multiloop {label}, all loops at the {where} [{unit}]", m[f"{pre}_{suffix}"], unit, rule))
     if not panels:
         return None
     fig, nr, nc = _grid_figure(Figure, len(panels), 4)
