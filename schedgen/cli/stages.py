@@ -5,7 +5,6 @@ Every :class:`~schedgen.errors.SchedgenError` becomes one line on stderr and exi
 
 from __future__ import annotations
 
-import sys
 import time
 import warnings
 from pathlib import Path
@@ -15,8 +14,8 @@ import numpy as np
 import typer
 
 from schedgen import __version__
-from schedgen.errors import SchedgenError
 from schedgen.cli.progress import StageProgress, print_table
+from schedgen.errors import SchedgenError
 from schedgen.schedule.file import grid_location
 from schedgen.schedule.reasons import summarize_reasons
 
