@@ -98,7 +98,20 @@ class StageProgress:
 
 def print_table(title: str, header: Sequence[str], rows: Sequence[Sequence[Any]], numeric: Sequence[int] = (),
                 caption: str | None = None) -> None:
-    """A summary as a rich table on stdout (cells are plain text: no markup is interpreted)."""
+    """A summary as a rich table on stdout (cells are plain text: no markup is interpreted).
+
+    Parameters
+    ----------
+    title : str
+    header : sequence of str
+        Column titles.
+    rows : sequence of sequence
+        Cell values (shown with ``str``).
+    numeric : sequence of int
+        Right-aligned columns.
+    caption : str, optional
+        A line under the table.
+    """
     from rich import box
     from rich.console import Console
     from rich.table import Table

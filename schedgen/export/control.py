@@ -82,6 +82,24 @@ def loop_plant(schedule: Any, loop: str, *, method: str = "linear", extrapolate:
 
     Holes are filled from the nearest designed node (as the lookup does); whether a query may use
     one is decided by the gain lookup, which runs first in :func:`to_control`.
+
+    Parameters
+    ----------
+    schedule : Schedule
+        An open schedule.
+    loop : str
+        Loop name.
+    method, extrapolate : str
+        As in :meth:`Schedule.lookup` (the same stencils and weights).
+    holes : str
+        Accepted for symmetry with :func:`to_control`; holes are always filled here.
+    **point : float
+        One value per grid axis.
+
+    Returns
+    -------
+    tuple of numpy.ndarray
+        ``(A_p, B_p, C_p, D_p)`` at the point (deviations from trim).
     """
     from schedgen.schedule.file import read_design_groups
     from schedgen.schedule.tables import Axis, stencil_scalar

@@ -67,7 +67,20 @@ def _short(text: str, width: int = 90) -> str:
 
 
 def save_figure(fig: Any, path: Path, dpi: int = 110) -> Path:
-    """Render ``fig`` to ``path`` (PNG) atomically: a temporary file beside it, then a rename."""
+    """Render ``fig`` to ``path`` (PNG) atomically: a temporary file beside it, then a rename.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : Path
+        PNG file to write.
+    dpi : int
+        Resolution.
+
+    Returns
+    -------
+    Path
+    """
     _, Canvas = matplotlib_classes()
     Canvas(fig)
     path = Path(path)

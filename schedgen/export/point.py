@@ -45,7 +45,20 @@ def _spec(sched: Any) -> Any:
 
 
 def point_margins(models: Any, spec: Any) -> Any:
-    """Margins of the interpolated loop at this condition (a one-point :class:`MarginResult`)."""
+    """Margins of the interpolated loop at this condition.
+
+    Parameters
+    ----------
+    models : ControlModels
+        From :func:`schedgen.export.control.to_control`.
+    spec : MarginsSpec
+        Requirement, actuators, delays and sensors.
+
+    Returns
+    -------
+    MarginResult
+        One point.
+    """
     from schedgen.analysis.margins import compute_margins
 
     g = models.gains
@@ -54,7 +67,22 @@ def point_margins(models: Any, spec: Any) -> Any:
 
 
 def linear_step(models: Any, t: np.ndarray, command: int) -> dict[str, np.ndarray]:
-    """Unit step on command ``command`` of the linear closed loop: every output of ``closed_loop``."""
+    """Unit step on one command of the linear closed loop.
+
+    Parameters
+    ----------
+    models : ControlModels
+        From :func:`schedgen.export.control.to_control`.
+    t : numpy.ndarray
+        Times, s.
+    command : int
+        Index of the command stepped.
+
+    Returns
+    -------
+    dict of str to numpy.ndarray
+        Every output of ``models.closed_loop`` by name, over ``t``.
+    """
     import control as ct
 
     resp = ct.step_response(models.closed_loop, T=t, input=command)

@@ -82,6 +82,14 @@ def is_unit(text: str) -> bool:
     A unit expression is built of numbers, the operators ``* / ^ ( ) . -`` and symbols of at most
     six letters (or a unit word such as ``percent``); ``"mixed"``, ``"see /state_units"`` or
     ``"fraction of mean aerodynamic chord"`` are not units.
+
+    Parameters
+    ----------
+    text : str
+
+    Returns
+    -------
+    bool
     """
     text = text.strip()
     if not text or not re.fullmatch(r"[A-Za-z0-9_^*/().+\- %]+", text):
@@ -93,7 +101,14 @@ def is_unit(text: str) -> bool:
 
 
 def set_units(obj: h5py.Dataset, units: str) -> None:
-    """Set ``units`` when it is a unit; otherwise record it as ``element_units`` (mixed-unit array)."""
+    """Set ``units`` when it is a unit; otherwise record it as ``element_units`` (mixed-unit array).
+
+    Parameters
+    ----------
+    obj : h5py.Dataset
+    units : str
+        A unit, or how each element's unit follows from the label units.
+    """
     if is_unit(units):
         obj.attrs["units"] = units
     else:
