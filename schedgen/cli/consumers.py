@@ -54,7 +54,7 @@ class Extrapolate(str, enum.Enum):
     error = "error"
 
 
-def _parse_at(items: list[str]) -> dict[str, float]:
+def _parse_at(items: list[str], command: str = "lookup") -> dict[str, float]:
     out: dict[str, float] = {}
     for item in items:
         name, sep, value = item.partition("=")
@@ -63,7 +63,7 @@ def _parse_at(items: list[str]) -> dict[str, float]:
                 raise ValueError
             out[name.strip()] = float(value)
         except ValueError:
-            raise SchedgenError(f"lookup: --at {item!r}: expected NAME=VALUE with a number, e.g. --at xcg=0.3") from None
+            raise SchedgenError(f"{command}: --at {item!r}: expected NAME=VALUE with a number, e.g. --at xcg=0.3") from None
     return out
 
 
@@ -199,7 +199,7 @@ def register(app: typer.Typer) -> None:
         try:
             written = []
             if at:  # first: a bad point fails before anything is drawn
-                point = _parse_at([part for item in at for part in item.split(",") if part.strip()])
+                point = _parse_at([part for item in at for part in item.split(",") if part.strip()], "plot")
                 written += plot_point(schedule_file, output, point, loop or None, holes=holes.value)
             written = plot_schedule(schedule_file, output, loop or None) + written
         except SchedgenError as exc:

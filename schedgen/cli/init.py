@@ -319,13 +319,18 @@ def register(app: typer.Typer) -> None:
         from schedgen.export.report import _write_atomic
 
         try:
+            if output.is_dir():
+                raise SchedgenError(f"init: output '{output}' is a directory; give a file name such as {output / 'my.toml'}")
             if output.exists() and not force:
                 raise SchedgenError(f"init: '{output}' exists; choose another name or give --force")
             directory = output.parent if str(output.parent) else Path(".")
             if not directory.is_dir():
                 raise SchedgenError(f"init: directory '{directory}' does not exist")
             text = starter_config(model, directory)
-            _write_atomic(output, text)
+            try:
+                _write_atomic(output, text, "init")
+            except OSError as exc:
+                raise SchedgenError(f"init: cannot write '{output}': {exc.strerror or exc}") from None
         except SchedgenError as exc:
             _fail(exc)
         typer.echo(f"wrote {output}; run it with: schedgen run {output} -o {output.with_suffix('.h5').name}")

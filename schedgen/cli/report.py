@@ -28,7 +28,7 @@ def register(app: typer.Typer) -> None:
         from schedgen.export.report import write_report
 
         try:
-            point = _parse_at([p for p in at.split(",") if p.strip()]) if at else None
+            point = _parse_at([p for p in at.split(",") if p.strip()], "report") if at else None
             path = write_report(schedule_file, output, loop or None, point)
         except SchedgenError as exc:
             _fail(exc, cli_hint=True)

@@ -161,19 +161,30 @@ def write_report(path: str | Path, output: str | Path, loops: Sequence[str] | No
     ScheduleFileError
         The file cannot be read.
     """
-    from schedgen import __version__
-    from schedgen.export.plot import plot_point, plot_schedule
-    from schedgen.schedule.reasons import summarize_reasons
-
     path, output = Path(path), Path(output)
     info = _read(path)
     directory = output.parent if str(output.parent) else Path(".")
     if not directory.is_dir():
         raise SchedgenError(f"report: directory '{directory}' does not exist")
+    if output.is_dir():
+        raise SchedgenError(f"report: output '{output}' is a directory; give a file name such as {output / 'report.html'}")
     names = list(info["loops"]) if loops is None else list(loops)
     unknown = [n for n in names if n not in info["loops"]]
     if unknown:
         raise SchedgenError(f"report: no loop(s) {unknown} in '{path}'; available loops: {list(info['loops'])}")
+    try:
+        return _write_atomic(output, _page(path, info, names, at, directory, failure_limit))
+    except OSError as exc:
+        raise SchedgenError(f"report: cannot write '{output}': {exc.strerror or exc}") from None
+
+
+def _page(path: Path, info: dict[str, Any], names: list[str], at: Mapping[str, float] | None, directory: Path,
+          failure_limit: int) -> str:
+    """The HTML text (plots rendered into a temporary directory beside the output)."""
+    from schedgen import __version__
+    from schedgen.export.plot import plot_point, plot_schedule
+    from schedgen.schedule.reasons import summarize_reasons
+
     axis_names = [a for a, _, _ in info["axes"]]
     with tempfile.TemporaryDirectory(prefix=".schedgen-report-", dir=directory) as tmp:
         pngs = {p.name: p for p in plot_schedule(path, tmp, names)}
@@ -241,15 +252,15 @@ def write_report(path: str | Path, output: str | Path, loops: Sequence[str] | No
         page = ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
                 f"<title>schedgen report: {_esc(path.name)}</title><style>{_CSS}</style></head><body>"
                 + "\n".join(body) + f"<script>{_SCRIPT}</script></body></html>\n")
-    return _write_atomic(output, page)
+    return page
 
 
-def _write_atomic(output: Path, text: str) -> Path:
+def _write_atomic(output: Path, text: str, what: str = "report") -> Path:
     directory = output.parent if str(output.parent) else Path(".")
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{output.name}.", suffix=".tmp", dir=directory)
     except OSError as exc:
-        raise SchedgenError(f"report: cannot write to '{directory}': {exc.strerror or exc}") from None
+        raise SchedgenError(f"{what}: cannot write to '{directory}': {exc.strerror or exc}") from None
     try:
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private; the report is an ordinary file
         with os.fdopen(fd, "w", encoding="utf-8") as fh:

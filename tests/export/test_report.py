@@ -102,3 +102,11 @@ def test_report_errors(report, tmp_path):
     assert r.exit_code == 1 and "available loops" in r.output
     assert not (tmp_path / "r.html").exists()
     assert list(tmp_path.iterdir()) == []  # no temporary files left behind
+
+
+def test_report_output_is_a_directory(report, tmp_path):
+    path, _ = report
+    r = runner.invoke(app, ["report", str(path), "-o", str(tmp_path)])
+    assert r.exit_code == 1 and "is a directory" in r.output and "Traceback" not in r.output
+    r = runner.invoke(app, ["report", str(path), "-o", str(tmp_path / "r.html"), "--at", "altitude=abc"])
+    assert r.exit_code == 1 and r.output.startswith("error: report: --at 'altitude=abc'")
