@@ -107,3 +107,43 @@ def test_to_control_errors(sched):
     with pytest.warns(HoleFilledWarning):
         cm = sched.to_control("pitch", altitude=40000.0, airspeed=150.0, holes="nearest")
     assert np.isfinite(cm.A_p).all()
+
+
+def test_gain_margin_failures_name_their_frequency(sched):
+    """A gain-margin failure's frequency is a phase crossover: there L_i (independently evaluated
+    here) is real and negative and -20 log10 |L_i| is the reported margin; PM failures name the
+    gain crossover."""
+    from schedgen.analysis.margins import compute_margins
+    from schedgen.analysis.margins.spec import MarginsSpec, Requirements
+    from schedgen.export.control import loop_at_a_time
+
+    spec = MarginsSpec(requirements=Requirements(40.0, 89.0))  # strict: the margins fail
+    checked = set()
+    for loop, point in (("pitch", dict(altitude=0.0, airspeed=150.0)), ("pitch", dict(altitude=10000.0, airspeed=550.0)),
+                        ("lateral", dict(altitude=0.0, airspeed=150.0))):
+        cm = sched.to_control(loop, **point)
+        g = cm.gains
+        res = compute_margins(cm.A_p[None], cm.B_p[None], cm.C_p[None], cm.D_p[None], g.K_I[None], g.K_Px[None],
+                              list(g.inputs), list(g.states), spec)
+        checked |= _check_failure_frequencies(cm, spec, [f for f in res.failures if f.break_point == "input"])
+    assert checked == {"pm_deg", "gm_lower_db", "gm_lower_db at DC"}
+
+
+def _check_failure_frequencies(cm, spec, fails):
+    from schedgen.export.control import loop_at_a_time
+
+    checked = set()
+    for f in fails:
+        assert np.isfinite(f.frequency_rad_s), f
+        assert "rad/s" in str(f)
+        if f.frequency_rad_s == 0.0:
+            checked.add(f.quantity + " at DC")
+            continue
+        L = loop_at_a_time(cm, np.array([f.frequency_rad_s]), spec)[0, list(cm.gains.inputs).index(f.channel)]
+        if f.quantity == "pm_deg":
+            assert abs(L) == pytest.approx(1.0, abs=1e-8)
+        else:
+            assert abs(L.imag) <= 1e-6 * abs(L) and L.real < 0
+            assert -20 * np.log10(abs(L)) == pytest.approx(f.value, abs=1e-7)
+        checked.add(f.quantity)
+    return checked

@@ -248,12 +248,14 @@ def compute_margins(
     sens_tau = np.array([spec.sensor_delays.get(k, 0.0) for k in state_names], dtype=float)
     tau_max = float(max(act_tau.max(initial=0.0), sens_tau.max(initial=0.0)))
 
+    gm_w = {f"{pre}_{q}": np.full((N, c), np.nan) for pre, c in (("input", m), ("output", n))
+            for q in ("gm_lower_db", "gm_upper_db")}
     with np.errstate(all="ignore"):
         if vidx.size:
             stable_v = _compute(
                 out, vidx, A_p[vidx], B_p[vidx], C_p[vidx], D_p[vidx], K_I[vidx], K_Px[vidx],
                 list(input_names), list(state_names), spec, (act_coef, act_tau), (sens_coef, sens_tau),
-                tau_max, c_skew, sigma, n_frequencies,
+                tau_max, c_skew, sigma, n_frequencies, gm_w,
             )
             stable_out[vidx] = stable_v
 
@@ -278,10 +280,12 @@ def compute_margins(
             for j, name in enumerate(names):
                 lo, hi, pm = out[f"{pre}_gm_lower_db"][i, j], out[f"{pre}_gm_upper_db"][i, j], out[f"{pre}_pm_deg"][i, j]
                 if not lo <= -req.gain_margin_db:
-                    failures.append(MarginFailure(int(i), pre, name, "gm_lower_db", float(lo), -req.gain_margin_db))
+                    failures.append(MarginFailure(int(i), pre, name, "gm_lower_db", float(lo), -req.gain_margin_db,
+                                                  float(gm_w[f"{pre}_gm_lower_db"][i, j])))
                     ok = False
                 if not hi >= req.gain_margin_db:
-                    failures.append(MarginFailure(int(i), pre, name, "gm_upper_db", float(hi), req.gain_margin_db))
+                    failures.append(MarginFailure(int(i), pre, name, "gm_upper_db", float(hi), req.gain_margin_db,
+                                                  float(gm_w[f"{pre}_gm_upper_db"][i, j])))
                     ok = False
                 if not abs(pm) >= req.phase_margin_deg:
                     failures.append(MarginFailure(int(i), pre, name, "pm_deg", float(pm), req.phase_margin_deg,
@@ -293,8 +297,9 @@ def compute_margins(
 
 
 def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec, act, sens, tau_max, c_skew, sigma,
-             n_frequencies) -> np.ndarray:
-    """Fill ``out[...][vidx]`` for the valid points; returns their stability flags."""
+             n_frequencies, gm_w=None) -> np.ndarray:
+    """Fill ``out[...][vidx]`` for the valid points; returns their stability flags. ``gm_w``
+    receives the frequency of each gain margin (0 when set at DC, NaN when infinite)."""
     Nv, n, m, p = Ap.shape[0], Ap.shape[1], Bp.shape[2], Cp.shape[1]
     # controller x_m -> u_c:  e' = -D K_I e + (C - D K_Px) x_m,  u_c = -K_I e - K_Px x_m
     Ak, Bk, Ck, Dk = -Dp @ KI, Cp - Dp @ KPx, -KI, -KPx
@@ -455,6 +460,13 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         below = kg < 1.0
         np.maximum.at(gl, (pp[below], cc[below]), 20.0 * np.log10(kg[below]))
         np.minimum.at(gu, (pp[~below], cc[~below]), 20.0 * np.log10(kg[~below]))
+        # the frequency of the crossing that set each gain margin (for the failure messages)
+        wl, wu = np.full((Ns, nch), np.nan), np.full((Ns, nch), np.nan)
+        dbk, wk = 20.0 * np.log10(kg), w_root[ph][real_neg]
+        hit = below & (dbk == gl[pp, cc])
+        wl[pp[hit], cc[hit]] = wk[hit]
+        hit = ~below & (dbk == gu[pp, cc])
+        wu[pp[hit], cc[hit]] = wk[hit]
         # DC: 1 + k L(0) = 0 for real L(0) < 0 (L(0) infinite with integral action)
         s_dc = s0[kd]
         with np.errstate(divide="ignore"):
@@ -463,6 +475,9 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         db0 = 20.0 * np.log10(k0)
         gl = np.where(k0 < 1.0, np.maximum(gl, db0), gl)
         gu = np.where(k0 > 1.0, np.minimum(gu, db0), gu)
+        if gm_w is not None:
+            gm_w[f"{pre}_gm_lower_db"][rows] = np.where(gl == db0, 0.0, wl)
+            gm_w[f"{pre}_gm_upper_db"][rows] = np.where(gu == db0, 0.0, wu)
         for name, val in (("gm_lower_db", gl), ("gm_upper_db", gu), ("pm_deg", pm), ("delay_margin_s", dm), ("crossover_rad_s", wc)):
             out[f"{pre}_{name}"][rows] = val
 

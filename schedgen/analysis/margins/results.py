@@ -55,8 +55,9 @@ class MarginFailure:
     value, required : float
         The margin found and the requirement it misses.
     frequency_rad_s : float
-        Where the margin is measured: the gain crossover (``|L_i| = 1``) of a phase margin; NaN
-        when not recorded (gain margins).
+        Where the margin is measured: the gain crossover (``|L_i| = 1``) of a phase margin, the
+        phase crossover (``L_i`` real negative) of a gain margin, 0 for a gain margin set at DC;
+        NaN when not recorded.
     """
 
     point: int
