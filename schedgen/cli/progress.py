@@ -123,4 +123,6 @@ def print_table(title: str, header: Sequence[str], rows: Sequence[Sequence[Any]]
         table.add_column(Text(h), justify="right" if k in numeric else "left", overflow="fold")
     for row in rows:
         table.add_row(*(Text(str(v)) for v in row))
-    Console(file=sys.stdout, width=max(100, Console(file=sys.stdout).width), soft_wrap=False).print(table)
+    probe = Console(file=sys.stdout)
+    # a terminal wraps at its width; a log or pipe gets the table at its natural width (up to 200)
+    Console(file=sys.stdout, width=probe.width if probe.is_terminal else 200, soft_wrap=False).print(table)

@@ -16,7 +16,6 @@ import typer
 from schedgen import __version__
 from schedgen.cli.progress import StageProgress, print_table
 from schedgen.errors import SchedgenError
-from schedgen.schedule.file import grid_location
 from schedgen.schedule.reasons import summarize_reasons
 
 app = typer.Typer(
@@ -154,17 +153,28 @@ def design(
 
 
 def _margins_summary(env, designs, results, spec, seconds: float, limit: int = 20) -> None:  # type: ignore[no-untyped-def]
+    from schedgen.analysis.margins.results import MarginFailure
+
     req = spec.requirements
-    typer.echo(f"margins: requirement +-{req.gain_margin_db:g} dB, +-{req.phase_margin_deg:g} deg")
+    typer.echo(f"margins: requirement +-{req.gain_margin_db:g} dB, |PM| >= {req.phase_margin_deg:g} deg")
+    any_failed = False
     for d, res in zip(designs, results):
         designed = int(d.result.designed.sum())
         ok = int(res.meets_requirements.sum())
         typer.echo(f"margins '{d.result.name}': {ok}/{designed} designed points meet the requirement")
+        if not res.failures:
+            continue
+        any_failed = True
+        rows = []
         for failure in res.failures[:limit]:
-            text = str(failure).split(": ", 1)[1]
-            typer.echo(f"  FAIL [{grid_location(env, failure.point)}] {text}")
-        if len(res.failures) > limit:
-            typer.echo(f"  ... and {len(res.failures) - limit} more (all in /margins/{d.result.name}/failures)")
+            idx = np.unravel_index(failure.point, env.shape)
+            rows.append([*(f"{values[i]:g}" for (_, values, _), i in zip(env.axes, idx)), failure.describe(convention=False)])
+        more = f"... and {len(res.failures) - limit} more (all in /margins/{d.result.name}/failures)" \
+            if len(res.failures) > limit else None
+        print_table(f"loop '{d.result.name}': failed requirements", [*env.axis_names, "failure"], rows,
+                    numeric=tuple(range(len(env.axes))), caption=more)
+    if any_failed:
+        typer.echo(f"(sign conventions: {MarginFailure.CONVENTIONS})")
     n = sum(int(d.result.designed.sum()) for d in designs)
     typer.echo(f"margins: {len(designs)} loop(s) in {seconds:.2f} s ({n / max(seconds, 1e-9):.0f} loop-points/s)")
 

@@ -68,24 +68,43 @@ class MarginFailure:
     required: float
     frequency_rad_s: float = float("nan")
 
+    #: The sign conventions, said once where many failures are listed.
+    CONVENTIONS = ("PM = 180 deg + arg L where |L| = 1, L the negative-feedback loop broken at the channel (others "
+                   "closed); a gain margin is the loop gain scale, in dB, at which the closed loop goes unstable "
+                   "(lower: a reduction, upper: an increase), at the phase crossover where L is real and negative")
+
     def __str__(self) -> str:
+        return f"point {self.point}: " + self.describe()
+
+    def describe(self, convention: bool = True) -> str:
+        """The failure without its point: ``"input aileron: phase margin ... (short by ...)"``.
+
+        Parameters
+        ----------
+        convention : bool
+            Append the sign convention of the quantity (leave it out where
+            :attr:`CONVENTIONS` is said once for a list).
+
+        Returns
+        -------
+        str
+        """
         if self.quantity == "stability":
-            return f"point {self.point}: closed loop unstable"
+            return "closed loop unstable"
         unit = "deg" if self.quantity == "pm_deg" else "dB"
         short = abs(abs(self.value) - abs(self.required))
         label = {"gm_lower_db": "lower gain margin", "gm_upper_db": "upper gain margin", "pm_deg": "phase margin"}[self.quantity]
-        at = f" at {self.frequency_rad_s:.3g} rad/s" if self.frequency_rad_s == self.frequency_rad_s else ""
+        w = self.frequency_rad_s
+        at = "" if w != w else (" at DC (0 rad/s)" if w == 0.0 else f" at {w:.3g} rad/s")
         if self.quantity == "pm_deg":
             req = f"|PM| >= {self.required:g}"
-            convention = "PM = 180 deg + arg L where |L| = 1, L the negative-feedback loop broken at this channel"
+            rule = "PM = 180 deg + arg L where |L| = 1, L the negative-feedback loop broken at this channel"
         else:
             req = f"<= {self.required:g}" if self.quantity == "gm_lower_db" else f">= {self.required:g}"
-            convention = ("loop gain scale, in dB, at which the closed loop goes unstable; "
-                          f"{'lower: a gain reduction' if self.quantity == 'gm_lower_db' else 'upper: a gain increase'}")
-        return (
-            f"point {self.point}: {self.break_point} {self.channel}: {label} {self.value:.2f} {unit}{at}, "
-            f"required {req} {unit} (short by {short:.2f} {unit}; {convention})"
-        )
+            rule = ("loop gain scale, in dB, at which the closed loop goes unstable; "
+                    f"{'lower: a gain reduction' if self.quantity == 'gm_lower_db' else 'upper: a gain increase'}")
+        text = f"{self.break_point} {self.channel}: {label} {self.value:.2f} {unit}{at}, required {req} {unit} (short by {short:.2f} {unit}"
+        return text + (f"; {rule})" if convention else ")")
 
 
 @dataclass(frozen=True)
