@@ -5,10 +5,9 @@ Every :class:`~schedgen.errors.SchedgenError` becomes one line on stderr and exi
 
 from __future__ import annotations
 
-import collections
 import os
-import sys
 import time
+import warnings
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -22,10 +21,11 @@ from schedgen.cli.exit_codes import (
     interrupted_code,
 )
 from schedgen.cli.exit_codes import fail as _exit_fail
+from schedgen.cli.progress import StageProgress, print_table
 from schedgen.errors import SchedgenError
 from schedgen.noise import capture_stderr
 from schedgen.noise import note as noise_note
-from schedgen.schedule.file import grid_location, reason_pattern
+from schedgen.schedule.reasons import summarize_reasons
 
 __all__ = ["app"]
 
@@ -36,6 +36,7 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
     cls=SchedgenGroup,
+    rich_markup_mode=None,  # help texts render as written: "[[design]]" is config syntax, not markup
 )
 
 
@@ -52,31 +53,17 @@ def main(
     ] = None,
 ) -> None:
     """Trim, linearize, design, analyse and look up gain schedules."""
+    warnings.showwarning = _one_line_warning
 
 
-def _isatty(stream) -> bool:  # type: ignore[no-untyped-def]
-    try:
-        return bool(stream.isatty())
-    except (AttributeError, ValueError):
-        return False
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:  # type: ignore[no-untyped-def]
+    """Python warnings on the CLI: one line ``warning: ...`` on stderr, no source line."""
+    typer.echo(f"warning: {message}", err=True)
 
 
-class _Progress:
-    """A one-line progress indicator on stderr, redrawn at most five times a second."""
-
-    def __init__(self, label: str, quiet: bool) -> None:
-        # only on a terminal: piped or captured stderr (CI, scripts) holds nothing but errors and notes
-        self.label, self.quiet, self.last = label, quiet or not _isatty(sys.stderr), 0.0
-
-    def __call__(self, done: int, total: int) -> None:
-        now = time.monotonic()
-        if self.quiet or (now - self.last < 0.2 and done < total):
-            return
-        self.last = now
-        sys.stderr.write(f"\r{self.label}: {done}/{total} points")
-        if done >= total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+def _Progress(label: str, quiet: bool) -> StageProgress:
+    """Progress of a stage on stderr (rich bar on a terminal, plain lines in logs)."""
+    return StageProgress(label, quiet)
 
 
 def _fail(exc: SchedgenError) -> None:
@@ -84,12 +71,8 @@ def _fail(exc: SchedgenError) -> None:
 
 
 def _reason_classes(reasons: list[str]) -> list[tuple[str, int]]:
-    """Count infeasibility reasons with the numbers masked, most common first."""
-    counter: collections.Counter[str] = collections.Counter()
-    for text in reasons:
-        for part in text.split("; "):
-            counter[reason_pattern(part)] += 1
-    return counter.most_common()
+    """Count reasons by kind, most common first, with their numbers as ranges (never masked)."""
+    return summarize_reasons(reasons)
 
 
 def _trim_summary(env, seconds: float) -> None:  # type: ignore[no-untyped-def]
@@ -97,8 +80,11 @@ def _trim_summary(env, seconds: float) -> None:  # type: ignore[no-untyped-def]
     ok = int(env.feasible.sum())
     typer.echo(f"trim: {ok}/{total} points feasible in {seconds:.2f} s ({total / max(seconds, 1e-9):.0f} points/s)")
     reasons = [r for r, f in zip(env.reason.ravel(), env.feasible.ravel()) if not f]
-    for text, count in _reason_classes(reasons)[:8]:
-        typer.echo(f"  {count:6d} x {text}")
+    kinds = _reason_classes(reasons)
+    if kinds:
+        more = f"{len(kinds) - 8} more kinds in /trim/reason" if len(kinds) > 8 else None
+        print_table("why points are infeasible (numbers: range over the points)", ["points", "reason"],
+                    [[count, text] for text, count in kinds[:8]], numeric=(0,), caption=more)
 
 
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")]
@@ -153,8 +139,9 @@ def trim(
         cfg = pipeline.load_config(config)
         check_output(output, _inputs(config, cfg))
         t0 = time.perf_counter()
-        env = pipeline.trim_envelope(cfg, progress=_Progress("trim", quiet), workers=workers or pipeline.default_workers(),
-                                     max_points=max_points, notes=notes)
+        with _Progress("trim (and linearize)", quiet) as bar:
+            env = pipeline.trim_envelope(cfg, progress=bar, workers=workers or pipeline.default_workers(),
+                                         max_points=max_points, notes=notes)
         pipeline.write_trim(env, output, _inputs(config, cfg))
     except SchedgenError as exc:
         _fail(exc)
@@ -220,17 +207,28 @@ def design(
 
 
 def _margins_summary(env, designs, results, spec, seconds: float, limit: int = 20) -> None:  # type: ignore[no-untyped-def]
+    from schedgen.analysis.margins.results import MarginFailure
+
     req = spec.requirements
-    typer.echo(f"margins: requirement +-{req.gain_margin_db:g} dB, +-{req.phase_margin_deg:g} deg")
+    typer.echo(f"margins: requirement +-{req.gain_margin_db:g} dB, |PM| >= {req.phase_margin_deg:g} deg")
+    any_failed = False
     for d, res in zip(designs, results):
         designed = int(d.result.designed.sum())
         ok = int(res.meets_requirements.sum())
         typer.echo(f"margins '{d.result.name}': {ok}/{designed} designed points meet the requirement")
+        if not res.failures:
+            continue
+        any_failed = True
+        rows = []
         for failure in res.failures[:limit]:
-            text = str(failure).split(": ", 1)[1]
-            typer.echo(f"  FAIL [{grid_location(env, failure.point)}] {text}")
-        if len(res.failures) > limit:
-            typer.echo(f"  ... and {len(res.failures) - limit} more (all in /margins/{d.result.name}/failures)")
+            idx = np.unravel_index(failure.point, env.shape)
+            rows.append([*(f"{values[i]:g}" for (_, values, _), i in zip(env.axes, idx)), failure.describe(convention=False)])
+        more = f"... and {len(res.failures) - limit} more (all in /margins/{d.result.name}/failures)" \
+            if len(res.failures) > limit else None
+        print_table(f"loop '{d.result.name}': failed requirements", [*env.axis_names, "failure"], rows,
+                    numeric=tuple(range(len(env.axes))), caption=more)
+    if any_failed:
+        typer.echo(f"(sign conventions: {MarginFailure.CONVENTIONS})")
     n = sum(int(d.result.designed.sum()) for d in designs)
     typer.echo(f"margins: {len(designs)} loop(s) in {seconds:.2f} s ({n / max(seconds, 1e-9):.0f} loop-points/s)")
 
@@ -285,7 +283,7 @@ def run(
     output: Annotated[Path, typer.Option("--output", "-o", help="Schedule file to write (HDF5).")],
     workers: Workers = None,
     resume: Annotated[bool, typer.Option("--resume", help="Finish an interrupted run of the same config, keeping its finished chunks.")] = False,
-    dask: Annotated[bool, typer.Option("--dask", help="Distribute chunks on a local Dask cluster (pip install 'schedgen\\[dask]').")] = False,
+    dask: Annotated[bool, typer.Option("--dask", help="Distribute chunks on a local Dask cluster (pip install 'schedgen[dask]').")] = False,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Distribute chunks on the Dask scheduler at this address.")] = None,
     chunk_points: Annotated[int, typer.Option("--chunk-points", min=1, help="Grid points per chunk (the unit of parallel and resumable work).")] = 256,
     quiet: Quiet = False,
@@ -304,8 +302,10 @@ def run(
         cfg = pipeline.load_config(config)
         check_output(output, _inputs(config, cfg))
         t0 = time.perf_counter()
-        result = pipeline.run(cfg, output, progress=_Progress("run", quiet), workers=n_workers, resume=resume,
-                              dask=dask, scheduler=scheduler, chunk_points=chunk_points, max_points=max_points)
+        stages = "trim, linearize, design, margins" if cfg.design else "trim, linearize"
+        with _Progress(f"run ({stages})", quiet) as bar:
+            result = pipeline.run(cfg, output, progress=bar, workers=n_workers, resume=resume,
+                                  dask=dask, scheduler=scheduler, chunk_points=chunk_points, max_points=max_points)
     except SchedgenError as exc:
         _fail(exc)
     except KeyboardInterrupt as exc:
@@ -322,10 +322,10 @@ def run(
         _margins_summary(result.env, result.designs, result.margins, cfg.margins, timing["margins"].seconds)
     where = "Dask" if (dask or scheduler) else f"{result.workers} worker(s)"
     typer.echo(f"chunks: {result.chunks} on {where}" + (f", {result.resumed} resumed from {partial}" if result.resumed else ""))
-    typer.echo("stage              time (s)   points   points/s   (stage times are summed over workers)")
-    for t in result.timings:
-        typer.echo(f"{t.stage:<18} {t.seconds:8.3f} {t.points:8d} {t.rate:10.0f}")
-    typer.echo(f"{'total (wall)':<18} {wall:8.3f}")
+    rows = [[t.stage, f"{t.seconds:.3f}", t.points, f"{t.rate:.0f}"] for t in result.timings]
+    rows.append(["total (wall)", f"{wall:.3f}", "", ""])
+    print_table("stages", ["stage", "time (s)", "points", "points/s"], rows, numeric=(1, 2, 3),
+                caption="stage times are summed over workers")
     typer.echo(f"wrote {output}")
     _notes(result.notes)
     if strict:

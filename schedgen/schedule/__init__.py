@@ -3,9 +3,12 @@
 - :mod:`~schedgen.schedule.file`: the HDF5 contract, the one writer and reader of the file;
 - :mod:`~schedgen.schedule.lookup`: :func:`open_schedule`, :class:`Schedule` (interpolated lookups);
 - :mod:`~schedgen.schedule.tables`: axes, per-axis stencils and hole filling;
-- :mod:`~schedgen.schedule.gains`: :class:`Gains`, what a lookup returns.
+- :mod:`~schedgen.schedule.gains`: :class:`Gains`, what a lookup returns;
+- :mod:`~schedgen.schedule.control`: python-control objects of a loop at a flight condition
+  (:meth:`Schedule.to_control`).
 """
 
+from schedgen.schedule.control import ControlModels, loop_at_a_time, to_control
 from schedgen.schedule.gains import (
     FIELDS,
     GAIN_FIELDS,
@@ -24,6 +27,9 @@ from schedgen.schedule.lookup import (
 
 __all__ = [
     "EXTRAPOLATE_MODES",
+    "ControlModels",
+    "loop_at_a_time",
+    "to_control",
     "FIELDS",
     "GAIN_FIELDS",
     "HOLE_MODES",

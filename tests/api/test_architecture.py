@@ -125,11 +125,10 @@ def test_all_names_exist(name: str) -> None:
 
 
 def test_old_import_paths_keep_working() -> None:
-    from schedgen import open_schedule, pipeline
-    from schedgen.models import load
-
     import schedgen.atmosphere
     import schedgen.pipeline
+    from schedgen import open_schedule, pipeline
+    from schedgen.models import load
 
     assert open_schedule is importlib.import_module("schedgen.schedule.lookup").open_schedule
     assert pipeline is importlib.import_module("schedgen.run.pipeline")

@@ -27,7 +27,13 @@ from typer.testing import CliRunner
 
 import schedgen
 from schedgen.cli import app
-from schedgen.cli.exit_codes import INTERRUPTED, REQUIREMENTS_NOT_MET, TERMINATED, USAGE_ERROR, USER_ERROR
+from schedgen.cli.exit_codes import (
+    INTERRUPTED,
+    REQUIREMENTS_NOT_MET,
+    TERMINATED,
+    USAGE_ERROR,
+    USER_ERROR,
+)
 from schedgen.errors import LookupError_, ScheduleFileError
 from schedgen.run import pipeline
 
@@ -720,7 +726,7 @@ def test_exit_code_policy(tiny, copy, tmp_path, monkeypatch):
     slow = tmp_path / "slow_act.toml"
     slow.write_text(TINY + '\n[margins.actuators]\nelevator = { type = "first_order", time_constant = 0.8 }\n')
     code, out, err = cli("run", slow, "-o", tmp_path / "a.h5", "-q")
-    assert code == 0 and "FAIL" in out  # without --strict a requirement miss is reported, not an error
+    assert code == 0 and "failed requirements" in out  # without --strict a requirement miss is reported, not an error
     code, out, err = cli("run", slow, "-o", tmp_path / "b.h5", "-q", "--strict")
     assert code == REQUIREMENTS_NOT_MET
     one_line(err, "strict", "miss the margin requirement")

@@ -24,8 +24,8 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 from typer.testing import CliRunner
 
-from schedgen.design import adaptive as ad
 from schedgen.cli import app
+from schedgen.design import adaptive as ad
 from schedgen.errors import ConfigError, DesignError
 
 LATERAL = SimpleNamespace(states=("beta", "p", "r"), inputs=("aileron", "rudder"), outputs=("p_stab", "beta"))

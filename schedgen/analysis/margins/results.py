@@ -54,6 +54,10 @@ class MarginFailure:
         ``"gm_lower_db"``, ``"gm_upper_db"``, ``"pm_deg"`` or ``"stability"``.
     value, required : float
         The margin found and the requirement it misses.
+    frequency_rad_s : float
+        Where the margin is measured: the gain crossover (``|L_i| = 1``) of a phase margin, the
+        phase crossover (``L_i`` real negative) of a gain margin, 0 for a gain margin set at DC;
+        NaN when not recorded.
     """
 
     point: int
@@ -62,18 +66,45 @@ class MarginFailure:
     quantity: str
     value: float
     required: float
+    frequency_rad_s: float = float("nan")
+
+    #: The sign conventions, said once where many failures are listed.
+    CONVENTIONS = ("PM = 180 deg + arg L where |L| = 1, L the negative-feedback loop broken at the channel (others "
+                   "closed); a gain margin is the loop gain scale, in dB, at which the closed loop goes unstable "
+                   "(lower: a reduction, upper: an increase), at the phase crossover where L is real and negative")
 
     def __str__(self) -> str:
+        return f"point {self.point}: " + self.describe()
+
+    def describe(self, convention: bool = True) -> str:
+        """The failure without its point: ``"input aileron: phase margin ... (short by ...)"``.
+
+        Parameters
+        ----------
+        convention : bool
+            Append the sign convention of the quantity (leave it out where
+            :attr:`CONVENTIONS` is said once for a list).
+
+        Returns
+        -------
+        str
+        """
         if self.quantity == "stability":
-            return f"point {self.point}: closed loop unstable"
+            return "closed loop unstable"
         unit = "deg" if self.quantity == "pm_deg" else "dB"
         short = abs(abs(self.value) - abs(self.required))
         label = {"gm_lower_db": "lower gain margin", "gm_upper_db": "upper gain margin", "pm_deg": "phase margin"}[self.quantity]
-        req = f"<= {self.required:g}" if self.quantity == "gm_lower_db" else f">= {self.required:g}"
-        return (
-            f"point {self.point}: {self.break_point} {self.channel}: {label} {self.value:.2f} {unit}, "
-            f"required {req} {unit} (short by {short:.2f} {unit})"
-        )
+        w = self.frequency_rad_s
+        at = "" if w != w else (" at DC (0 rad/s)" if w == 0.0 else f" at {w:.3g} rad/s")
+        if self.quantity == "pm_deg":
+            req = f"|PM| >= {self.required:g}"
+            rule = "PM = 180 deg + arg L where |L| = 1, L the negative-feedback loop broken at this channel"
+        else:
+            req = f"<= {self.required:g}" if self.quantity == "gm_lower_db" else f">= {self.required:g}"
+            rule = ("loop gain scale, in dB, at which the closed loop goes unstable; "
+                    f"{'lower: a gain reduction' if self.quantity == 'gm_lower_db' else 'upper: a gain increase'}")
+        text = f"{self.break_point} {self.channel}: {label} {self.value:.2f} {unit}{at}, required {req} {unit} (short by {short:.2f} {unit}"
+        return text + (f"; {rule})" if convention else ")")
 
 
 @dataclass(frozen=True)
