@@ -23,7 +23,7 @@ from schedgen.models import Model, load
 
 __all__ = ["Axis", "Condition", "TrimOptions", "Config", "load_config", "parse_config", "parse_analysis", "read_text"]
 
-TOP_LEVEL_KEYS = ("model", "grid", "condition", "trim", "design", "margins")
+TOP_LEVEL_KEYS = ("model", "grid", "condition", "trim", "design", "margins", "rate_limits", "simulate")
 
 
 @dataclass(frozen=True)
@@ -108,6 +108,10 @@ class Config:
         Validated design loops (:class:`schedgen.design.DesignLoop`).
     margins : object
         Validated margins settings (:class:`schedgen.analysis.margins.MarginsSpec`).
+    rate_limits : dict
+        ``[rate_limits]``: input name -> largest surface rate (input unit / s), for simulation.
+    simulate : list
+        Validated ``[[simulate]]`` scenarios (:class:`schedgen.analysis.simulate.Scenario`).
     base_dir : Path
         Directory of the config file (user model paths are relative to it).
     """
@@ -122,6 +126,8 @@ class Config:
     design: list[Any] = field(default_factory=list)
     margins: Any = None
     base_dir: Path = Path(".")
+    rate_limits: dict[str, float] = field(default_factory=dict)
+    simulate: list[Any] = field(default_factory=list)
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -243,6 +249,8 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
         raise ConfigError("design: expected [[design]] tables (an array of tables)")
     design = parse_design(design_raw, model)
     margins = parse_margins(raw.get("margins"), model)
+    rate_limits, simulate = parse_simulation(raw, model, design, {a.name: (float(a.values[0]), float(a.values[-1]), a.unit)
+                                                                  for a in axes})
     return Config(
         text=text,
         sha256=hashlib.sha256(text.encode()).hexdigest(),
@@ -254,7 +262,22 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
         design=design,
         margins=margins,
         base_dir=base_dir,
+        rate_limits=rate_limits,
+        simulate=simulate,
     )
+
+
+def parse_simulation(raw: dict[str, Any], model: Any, design: list[Any],
+                     axes: dict[str, tuple[float, float, str]]) -> tuple[dict[str, float], list[Any]]:
+    """Parse ``[rate_limits]`` and ``[[simulate]]`` against the model's names, the loops'
+    regulated outputs and driven inputs, and the grid's range (``axes``: name -> (lo, hi, unit))."""
+    from schedgen.analysis.simulate.spec import parse_rate_limits, parse_simulate
+
+    regulated = {y: loop.name for loop in design for y in loop.outputs}
+    driven = [u for loop in design for u in loop.inputs]
+    if raw.get("simulate") and not design:
+        raise ConfigError("simulate: [[simulate]] needs [[design]] loops to fly; the config has none")
+    return parse_rate_limits(raw.get("rate_limits"), model), parse_simulate(raw.get("simulate"), model, regulated, axes, driven)
 
 
 def _parse_toml(text: str) -> dict[str, Any]:

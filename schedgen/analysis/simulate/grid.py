@@ -1,0 +1,50 @@
+"""Every ``[[simulate]]`` scenario of a configuration over a schedule: the simulation stage.
+
+A stage function of in-memory objects (no files): the configuration (model, condition, trim
+settings, actuators, rate limits, scenarios), the stored trims at the nodes and an open schedule.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from schedgen.analysis.simulate.core import ScenarioResult, simulate_scenario
+from schedgen.analysis.simulate.points import scenario_points
+
+__all__ = ["simulate_envelope"]
+
+
+def simulate_envelope(config: Any, env: Any, schedule: Any, scenarios: Sequence[Any] | None = None,
+                      histories: Sequence[Any] | None = None, loops: Sequence[str] | None = None) -> list[ScenarioResult]:
+    """Fly every scenario (default: ``config.simulate``) with all loops of ``schedule`` together.
+
+    Parameters
+    ----------
+    config : Config
+        Model, condition, trim settings, ``[margins.actuators]``, ``[rate_limits]``.
+    env : EnvelopeData
+        Trims at the nodes (``where = "nodes"``).
+    schedule : Schedule
+    scenarios : sequence of Scenario, optional
+    histories : sequence, optional
+        Extra history points for every scenario (flat indices or axis-value dicts).
+    loops : sequence of str, optional
+        Loops to fly (default: all loops of the schedule).
+
+    Returns
+    -------
+    list of ScenarioResult
+    """
+    names = list(loops) if loops is not None else list(schedule.loops)
+    actuators = dict(config.margins.actuators) if config.margins is not None else {}
+
+    def model_for(params: dict[str, float]) -> Any:
+        fixed = {a.name: float(a.values[0]) for a in config.axes[2:]}
+        return config.model(**{**fixed, **params})
+
+    out = []
+    for sc in (config.simulate if scenarios is None else scenarios):
+        pts = scenario_points(sc, config, env, schedule, names)
+        out.append(simulate_scenario(sc, schedule, model_for, pts, actuators, config.rate_limits, names, list(histories or [])))
+    return out

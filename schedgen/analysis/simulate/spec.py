@@ -1,0 +1,303 @@
+"""The ``[[simulate]]`` scenarios and the ``[rate_limits]`` table of a configuration.
+
+A scenario flies the scheduled law (:mod:`schedgen.schedule.controller`) on the nonlinear model
+at a set of points (METHOD §7): grid nodes, cell centres (trimmed there) or listed points, with
+commands on regulated outputs (deviations from trim) and optional schedules of the inputs no loop
+drives (throttle). A ``manoeuvre`` is one start point flown through a command/throttle sequence
+while the flight condition moves and the gains are re-looked-up.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from schedgen._validate import as_float, as_float_list, as_int, as_str, as_table, check_keys, require
+from schedgen.errors import ConfigError
+
+__all__ = ["SIGNAL_TYPES", "SCENARIO_TYPES", "Signal", "Requirements", "Scenario", "parse_simulate", "parse_rate_limits"]
+
+#: Command / input signal forms.
+SIGNAL_TYPES: tuple[str, ...] = ("step", "pulse", "doublet", "ramp", "table")
+#: Scenario types.
+SCENARIO_TYPES: tuple[str, ...] = ("steps", "manoeuvre")
+_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
+_KEYS = ("name", "type", "where", "duration", "rate", "commands", "inputs", "requirements", "histories",
+         "max_step", "holes", "method")
+
+
+@dataclass(frozen=True)
+class Signal:
+    """One command or input signal, a deviation from trim in the variable's unit.
+
+    ``step``: ``amplitude`` from ``start`` on. ``pulse``: ``amplitude`` during ``[start, start +
+    width)``. ``doublet``: ``+amplitude`` for ``width`` then ``-amplitude`` for ``width``.
+    ``ramp``: linear from 0 at ``start`` to ``amplitude`` at ``start + width``, then held.
+    ``table``: piecewise linear through ``(times, values)``, held beyond the ends. ``repeat``
+    (pulse, doublet): period after which the shape repeats.
+    """
+
+    kind: str
+    amplitude: float = 0.0
+    start: float = 0.0
+    width: float = 0.0
+    repeat: float | None = None
+    times: tuple[float, ...] = ()
+    values: tuple[float, ...] = ()
+
+    def __call__(self, t: np.ndarray) -> np.ndarray:
+        """Values at times ``t`` (array)."""
+        t = np.asarray(t, float)
+        if self.kind == "table":
+            return np.interp(t, self.times, self.values)
+        s = t - self.start
+        if self.repeat is not None:
+            s = np.where(s >= 0, np.mod(s, self.repeat), s)
+        A, w = self.amplitude, self.width
+        if self.kind == "step":
+            return np.where(s >= 0, A, 0.0)
+        if self.kind == "pulse":
+            return np.where((s >= 0) & (s < w), A, 0.0)
+        if self.kind == "doublet":
+            return np.where((s >= 0) & (s < w), A, np.where((s >= w) & (s < 2 * w), -A, 0.0))
+        return A * np.clip(s / w, 0.0, 1.0)  # ramp
+
+    @property
+    def first_window(self) -> tuple[float, float, float]:
+        """``(t_start, t_end, level)`` of the first constant command level this signal sets up:
+        where step-response metrics are measured (``t_end`` may be ``inf``)."""
+        if self.kind == "table":
+            v = np.asarray(self.values)
+            k = int(np.argmax(v != v[0])) if np.any(v != v[0]) else 0
+            return (self.times[max(k - 1, 0)], np.inf, float(v[-1] - v[0]))
+        if self.kind in ("pulse", "doublet"):
+            return (self.start, self.start + self.width, self.amplitude)
+        return (self.start, np.inf, self.amplitude)
+
+
+@dataclass(frozen=True)
+class Requirements:
+    """Optional step-response requirements of a scenario.
+
+    Parameters
+    ----------
+    rise_time_ratio : float, optional
+        Each commanded output's 10-90 % rise time must be at most this times the reference
+        model's own rise time.
+    tracking_error : float, optional
+        Peak ``|y - y_ref| / |amplitude|`` allowed, each commanded output.
+    """
+
+    rise_time_ratio: float | None = None
+    tracking_error: float | None = None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One validated ``[[simulate]]`` table.
+
+    Attributes
+    ----------
+    name : str
+    kind : {"steps", "manoeuvre"}
+    where : str or tuple of dict
+        ``"nodes"``, ``"cell_centres"`` or points (axis name -> value).
+    duration, rate : float
+        s, Hz (controller rate; the plant is integrated with RK4 at ``<= max_step``).
+    commands : dict of str to tuple of Signal
+        Regulated output -> signals (summed); deviations from trim.
+    inputs : dict of str to tuple of Signal
+        Undriven model input -> signals added to its trim value.
+    requirements : Requirements
+    histories : tuple
+        Points whose time histories are stored: flat point indices (int) or points (dict).
+    max_step : float
+        Largest RK4 step, s.
+    holes : {"nearest", "stop"}
+    method : {"linear", "nearest", "cubic"}
+    """
+
+    name: str
+    kind: str
+    where: Any
+    duration: float
+    rate: float
+    commands: dict[str, tuple[Signal, ...]]
+    inputs: dict[str, tuple[Signal, ...]] = field(default_factory=dict)
+    requirements: Requirements = field(default_factory=Requirements)
+    histories: tuple[Any, ...] = ()
+    max_step: float = 0.005
+    holes: str = "nearest"
+    method: str = "linear"
+
+    @property
+    def period(self) -> float:
+        """Controller period, s."""
+        return 1.0 / self.rate
+
+    @property
+    def n_samples(self) -> int:
+        """Controller samples (the last one at ``duration``)."""
+        return int(round(self.duration * self.rate))
+
+
+def _signal(value: Any, where: str, duration: float) -> Signal:
+    t = as_table(value, where)
+    kind = as_str(require(t, "type", where), f"{where}.type", SIGNAL_TYPES)
+    if kind == "table":
+        check_keys(t, ["type", "times", "values"], where)
+        times = as_float_list(require(t, "times", where), f"{where}.times")
+        values = as_float_list(require(t, "values", where), f"{where}.values", length=len(times))
+        if not times or np.any(np.diff(times) <= 0):
+            raise ConfigError(f"{where}.times: got {times}, expected a non-empty strictly increasing list of s")
+        return Signal(kind, times=tuple(times), values=tuple(values))
+    keys = ["type", "amplitude", "start"] + (["width"] if kind != "step" else []) + (["repeat"] if kind in ("pulse", "doublet") else [])
+    check_keys(t, keys, where)
+    amp = as_float(require(t, "amplitude", where), f"{where}.amplitude")
+    start = as_float(t.get("start", 0.0), f"{where}.start", nonnegative=True)
+    width = as_float(require(t, "width", where), f"{where}.width", positive=True) if kind != "step" else 0.0
+    repeat = None
+    if "repeat" in t:
+        repeat = as_float(t["repeat"], f"{where}.repeat", positive=True)
+        span = 2 * width if kind == "doublet" else width
+        if repeat < span:
+            raise ConfigError(f"{where}.repeat: got {repeat}, expected a period >= the {kind}'s length {span:g} s")
+    return Signal(kind, amp, start, width, repeat)
+
+
+def _signals(value: Any, where: str, duration: float) -> tuple[Signal, ...]:
+    if isinstance(value, list):
+        if not value:
+            raise ConfigError(f"{where}: got an empty list, expected a signal table or a list of them")
+        return tuple(_signal(v, f"{where}[{i}]", duration) for i, v in enumerate(value))
+    return (_signal(value, where, duration),)
+
+
+def _point(value: Any, where: str, axes: Mapping[str, tuple[float, float, str]]) -> dict[str, float]:
+    t = as_table(value, where)
+    check_keys(t, list(axes), where)
+    point = {}
+    for name, (lo, hi, unit) in axes.items():
+        v = as_float(require(t, name, where), f"{where}.{name}")
+        if not lo - 1e-9 * max(1.0, abs(lo)) <= v <= hi + 1e-9 * max(1.0, abs(hi)):
+            raise ConfigError(f"{where}.{name}: got {v:g}, outside the grid [{lo:g}, {hi:g}] {unit}".rstrip()
+                              + "; expected a point inside the envelope")
+        point[name] = v
+    return point
+
+
+def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Mapping[str, tuple[float, float, str]],
+                   driven: Sequence[str]) -> list[Scenario]:
+    """Validate the ``[[simulate]]`` tables.
+
+    Parameters
+    ----------
+    raw : list of dict or None
+        The parsed array of tables.
+    model : object
+        Has ``states``, ``inputs``, ``outputs`` name lists.
+    regulated : dict of str to str
+        Regulated output -> the loop regulating it.
+    axes : dict of str to (float, float, str)
+        Grid axis -> (lowest, highest breakpoint, unit): listed points must lie inside.
+    driven : sequence of str
+        Inputs driven by a loop (they cannot be scheduled in ``inputs``).
+
+    Returns
+    -------
+    list of Scenario
+
+    Raises
+    ------
+    ConfigError
+        One line naming the field, the value and what was expected.
+    """
+    if raw is None:
+        return []
+    if not isinstance(raw, list):
+        raise ConfigError("simulate: expected [[simulate]] tables (an array of tables)")
+    out: list[Scenario] = []
+    seen: set[str] = set()
+    for i, table in enumerate(raw):
+        w = f"simulate[{i}]"
+        t = as_table(table, w)
+        check_keys(t, _KEYS, w)
+        name = as_str(require(t, "name", w), f"{w}.name")
+        if not _NAME_RE.match(name):
+            raise ConfigError(f"{w}.name: got {name!r}, expected letters, digits, '_' or '-' not starting with a digit "
+                              "(it names a group in the schedule file)")
+        if name in seen:
+            raise ConfigError(f"{w}.name: got '{name}', already used; expected a unique scenario name")
+        seen.add(name)
+        kind = as_str(t.get("type", "steps"), f"{w}.type", SCENARIO_TYPES)
+        where_raw = require(t, "where", w)
+        if isinstance(where_raw, str):
+            where: Any = as_str(where_raw, f"{w}.where", ("nodes", "cell_centres"))
+        elif isinstance(where_raw, list) and where_raw:
+            where = tuple(_point(p, f"{w}.where[{k}]", axes) for k, p in enumerate(where_raw))
+        else:
+            raise ConfigError(f"{w}.where: got {where_raw!r}, expected \"nodes\", \"cell_centres\" or a non-empty list "
+                              "of points like [{altitude = 10000.0, airspeed = 500.0}]")
+        if kind == "manoeuvre" and (isinstance(where, str) or len(where) != 1):
+            raise ConfigError(f"{w}.where: a manoeuvre starts from one point; got {where_raw!r}, expected "
+                              "[{altitude = ..., airspeed = ...}]")
+        duration = as_float(require(t, "duration", w), f"{w}.duration", positive=True)
+        rate = as_float(require(t, "rate", w), f"{w}.rate", positive=True)
+        if duration * rate < 1:
+            raise ConfigError(f"{w}.duration: {duration:g} s at {rate:g} Hz is less than one controller period")
+        max_step = as_float(t.get("max_step", 0.005), f"{w}.max_step", positive=True)
+        cmds_t = as_table(t.get("commands", {}), f"{w}.commands")
+        commands = {}
+        for y, val in cmds_t.items():
+            if y not in regulated:
+                known = y in model.outputs or y in model.states
+                raise ConfigError(
+                    f"{w}.commands.{y}: " + (f"'{y}' is not regulated by any loop; regulated outputs are {list(regulated)}"
+                                             if known else f"unknown output '{y}'; expected a regulated output {list(regulated)}")
+                )
+            commands[y] = _signals(val, f"{w}.commands.{y}", duration)
+        inputs_t = as_table(t.get("inputs", {}), f"{w}.inputs")
+        inputs = {}
+        for u, val in inputs_t.items():
+            if u not in model.inputs:
+                raise ConfigError(f"{w}.inputs.{u}: unknown input '{u}'; expected one of {list(model.inputs)}")
+            if u in driven:
+                raise ConfigError(f"{w}.inputs.{u}: '{u}' is driven by a loop; only inputs no loop drives "
+                                  f"({[x for x in model.inputs if x not in driven]}) can be scheduled")
+            inputs[u] = _signals(val, f"{w}.inputs.{u}", duration)
+        req_t = as_table(t.get("requirements", {}), f"{w}.requirements")
+        check_keys(req_t, ["rise_time_ratio", "tracking_error"], f"{w}.requirements")
+        req = Requirements(
+            as_float(req_t["rise_time_ratio"], f"{w}.requirements.rise_time_ratio", positive=True) if "rise_time_ratio" in req_t else None,
+            as_float(req_t["tracking_error"], f"{w}.requirements.tracking_error", positive=True) if "tracking_error" in req_t else None,
+        )
+        hist_raw = t.get("histories", [0] if kind == "manoeuvre" else [])
+        if not isinstance(hist_raw, list):
+            raise ConfigError(f"{w}.histories: got {hist_raw!r}, expected a list of point indices or points")
+        histories: list[Any] = []
+        for k, h in enumerate(hist_raw):
+            if isinstance(h, Mapping):
+                histories.append(_point(h, f"{w}.histories[{k}]", axes))
+            else:
+                histories.append(as_int(h, f"{w}.histories[{k}]", minimum=0))
+        holes = as_str(t.get("holes", "nearest"), f"{w}.holes", ("nearest", "stop"))
+        method = as_str(t.get("method", "linear"), f"{w}.method", ("linear", "nearest", "cubic"))
+        out.append(Scenario(name, kind, where, duration, rate, commands, inputs, req, tuple(histories), max_step, holes, method))
+    return out
+
+
+def parse_rate_limits(raw: Any, model: Any) -> dict[str, float]:
+    """The ``[rate_limits]`` table: input name -> largest surface rate, input unit per second."""
+    if raw is None:
+        return {}
+    t = as_table(raw, "rate_limits")
+    out = {}
+    for name, value in t.items():
+        if name not in model.inputs:
+            raise ConfigError(f"rate_limits.{name}: unknown input {name!r}; expected one of {list(model.inputs)}")
+        out[name] = as_float(value, f"rate_limits.{name}", positive=True)
+    return out
