@@ -21,7 +21,8 @@ from schedgen.design.loops import parse_design
 from schedgen.errors import ConfigError, SchedgenError
 from schedgen.models import Model, load
 
-__all__ = ["Axis", "Condition", "TrimOptions", "Config", "load_config", "parse_config", "parse_analysis", "read_text"]
+__all__ = ["Axis", "Condition", "TrimOptions", "Config", "load_config", "parse_config", "parse_analysis", "parse_simulation",
+           "parse_simulate_sections", "read_text"]
 
 TOP_LEVEL_KEYS = ("model", "grid", "condition", "trim", "design", "margins", "rate_limits", "simulate")
 
@@ -307,6 +308,22 @@ def parse_analysis(text: str, labels: Any) -> tuple[list[Any], Any]:
     if not isinstance(design_raw, list):
         raise ConfigError("design: expected [[design]] tables (an array of tables)")
     return parse_design(design_raw, labels), parse_margins(raw.get("margins"), labels)
+
+
+def parse_simulate_sections(text: str, model: Any, loops: Any, axes: dict[str, tuple[float, float, str]]) -> tuple[Any, dict[str, float], list[Any]]:
+    """Parse only ``[margins]`` (its actuators), ``[rate_limits]`` and ``[[simulate]]`` of ``text``.
+
+    This is what ``schedgen simulate --config`` needs: the model comes from the schedule's own
+    configuration, the loops (``name``, ``inputs``, ``outputs``) and grid range from the file.
+
+    Returns
+    -------
+    margins : MarginsSpec
+    rate_limits : dict of str to float
+    scenarios : list of Scenario
+    """
+    raw = _parse_toml(text)
+    return parse_margins(raw.get("margins"), model), *parse_simulation(raw, model, list(loops), axes)
 
 
 def read_text(path: str | Path) -> str:

@@ -1,13 +1,15 @@
 """The ``schedgen`` command line: thin typer commands over the Python API.
 
 ``stages`` holds the commands that compute (trim, design, margins, run); ``consumers`` those that
-read a finished schedule (lookup, check, plot, export-c). Domain errors become one line on stderr
+read a finished schedule (lookup, check, plot, export-c); ``simulate`` flies it. Domain errors become one line on stderr
 and a non-zero exit; the README lists the exit codes.
 """
 
 from schedgen.cli import consumers as _consumers
+from schedgen.cli import simulate as _simulate
 from schedgen.cli.stages import app
 
 _consumers.register(app)
+_simulate.register(app)
 
 __all__ = ["app"]

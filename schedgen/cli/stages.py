@@ -209,7 +209,7 @@ def run(
     chunk_points: Annotated[int, typer.Option("--chunk-points", min=1, help="Grid points per chunk (the unit of parallel and resumable work).")] = 256,
     quiet: Quiet = False,
 ) -> None:
-    """The whole pipeline: trim -> linearize -> design -> margins, into one FILE.h5."""
+    """The whole pipeline: trim -> linearize -> design -> margins (-> simulate when [[simulate]] is given), into one FILE.h5."""
     from concurrent.futures.process import BrokenProcessPool
 
     from schedgen.run import pipeline
@@ -235,6 +235,11 @@ def run(
     if result.designs:
         _design_summary(result.designs, timing["design"].seconds)
         _margins_summary(result.env, result.designs, result.margins, cfg.margins, timing["margins"].seconds)
+    if result.simulations:
+        from schedgen.cli.simulate import simulation_summary
+
+        for line in simulation_summary(result.simulations):
+            typer.echo(line)
     where = "Dask" if (dask or scheduler) else f"{result.workers} worker(s)"
     typer.echo(f"chunks: {result.chunks} on {where}" + (f", {result.resumed} resumed from {partial}" if result.resumed else ""))
     typer.echo("stage              time (s)   points   points/s   (stage times are summed over workers)")

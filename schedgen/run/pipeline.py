@@ -1,4 +1,4 @@
-"""The pipeline as Python calls: trim -> linearize -> design -> margins -> schedule file.
+"""The pipeline as Python calls: trim -> linearize -> design -> margins (-> simulate) -> schedule file.
 
 Each function here is what one CLI command does, usable from a notebook just the same::
 
@@ -13,6 +13,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -59,6 +60,8 @@ __all__ = [
     "margins_envelope",
     "write_margins",
     "read_designs",
+    "simulate_envelope",
+    "write_simulation",
     "write_linear_models",
     "RunResult",
     "run",
@@ -311,6 +314,47 @@ def write_linear_models(
     return write_trim(env, path)
 
 
+def simulate_envelope(config: Config, env: EnvelopeData, schedule: Any, scenarios: list[Any] | None = None,
+                      histories: list[Any] | None = None, timings: list[StageTiming] | None = None) -> list[Any]:
+    """Fly the ``[[simulate]]`` scenarios (:func:`schedgen.analysis.simulate.simulate_envelope`).
+
+    Parameters
+    ----------
+    config : Config
+        The schedule's configuration (model, condition, trim settings, actuators, rate limits).
+    env : EnvelopeData
+    schedule : Schedule
+        Open schedule (a file's, or :func:`schedgen.schedule.lookup.schedule_from_design`).
+    scenarios : list of Scenario, optional
+        Default ``config.simulate``.
+    histories : list, optional
+        Extra history points for every scenario.
+    timings : list, optional
+        Receives one :class:`StageTiming` ``simulate`` (points flown over all scenarios).
+
+    Returns
+    -------
+    list of ScenarioResult
+    """
+    from schedgen.analysis.simulate import simulate_envelope as fly_all
+
+    t0 = time.perf_counter()
+    out = fly_all(config, env, schedule, scenarios, histories)
+    if timings is not None:
+        timings.append(StageTiming("simulate", time.perf_counter() - t0, sum(int(r.metrics["flown"].sum()) for r in out),
+                                   {"scenarios": len(out)}))
+    return out
+
+
+def write_simulation(path: str | Path, results: list[Any], config_text: str) -> None:
+    """Replace ``/simulation`` of an existing schedule file (atomically)."""
+    from schedgen.analysis.simulate import METRICS
+    from schedgen.schedule.controller import ANTI_WINDUP
+
+    with atomic_update(path) as f:
+        schedule.write_simulation(f, results, METRICS, config_text, ANTI_WINDUP)
+
+
 @dataclass
 class RunResult:
     """What :func:`run` produced: the envelope, designs, margins, stage timings and chunk counts."""
@@ -320,6 +364,7 @@ class RunResult:
     margins: list[MarginResult]
     timings: list[StageTiming]
     path: Path
+    simulations: list[Any] = field(default_factory=list)
     chunks: int = 0
     resumed: int = 0
     workers: int = 1
@@ -382,12 +427,22 @@ def run(
     margins = [assemble_points([r.margins[k] for r in results], pts, n) for k in range(len(config.design))] if config.design else []
     timings = _chunk_timings(results, ("trim", "linearize", *(("design", "margins") if designs else ())))
     timings.append(StageTiming("compute (wall)", t_compute, n))
+    simulations: list[Any] = []
+    if designs and config.simulate:
+        from schedgen.schedule.lookup import schedule_from_design
+
+        simulations = simulate_envelope(config, env, schedule_from_design(env, designs, CONTROL_LAW), timings=timings)
     t0 = time.perf_counter()
     with atomic_new_file(path) as f:
         write_envelope(f, env)
         if designs:
             schedule.write_design(f, env, designs, CONTROL_LAW)
             schedule.write_margins(f, env, designs, margins, config.margins, MARGIN_FIELDS)
+        if simulations:
+            from schedgen.analysis.simulate import METRICS
+            from schedgen.schedule.controller import ANTI_WINDUP
+
+            schedule.write_simulation(f, simulations, METRICS, config.text, ANTI_WINDUP)
     timings.append(StageTiming("write", time.perf_counter() - t0, n))
     store.clear()
-    return RunResult(env, designs, margins, timings, path, len(chunks), resumed, workers)
+    return RunResult(env, designs, margins, timings, path, simulations, len(chunks), resumed, workers)

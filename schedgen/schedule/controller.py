@@ -61,6 +61,7 @@ from schedgen.schedule.gains import Gains, HoleFilledWarning
 from schedgen.schedule.lookup import Schedule
 
 __all__ = [
+    "ANTI_WINDUP",
     "HOLE_POLICIES",
     "AIRSPEED_NAMES",
     "ALTITUDE_NAMES",
@@ -73,6 +74,10 @@ __all__ = [
     "Actuators",
     "zoh",
 ]
+
+#: The anti-windup scheme, as recorded in the file (``/simulation`` attribute ``anti_windup``).
+ANTI_WINDUP: str = ("conditional integration: while a loop's input is limited (position, or rate with an ideal actuator), "
+                    "the loop's integrator update is skipped whenever it would drive that input further into the limit")
 
 #: Accepted hole policies of the law.
 HOLE_POLICIES: tuple[str, ...] = ("nearest", "stop")

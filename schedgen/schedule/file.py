@@ -2,7 +2,7 @@
 
 Layout (documented in the README): root dimension scales for the grid axes (``altitude``,
 ``airspeed`` and any parameter axes) and the labels ``state``, ``state_wrt``, ``input``,
-``output``; groups ``/trim``, ``/linear``, ``/design/<loop>``, ``/margins/<loop>``. Every axis of
+``output``; groups ``/trim``, ``/linear``, ``/design/<loop>``, ``/margins/<loop>``, ``/simulation/<scenario>``. Every axis of
 every dataset has a dimension scale, every variable has ``units`` and ``long_name``, flags are
 int8, so the file opens in xarray (``engine="h5netcdf"``), h5dump, MATLAB and C alike.
 
@@ -41,6 +41,8 @@ __all__ = [
     "write_design",
     "write_margins",
     "read_design_groups",
+    "write_simulation",
+    "read_simulation",
     "ensure_scale",
     "grid_scales",
     "grid_location",
@@ -526,3 +528,150 @@ def write_margins(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], resul
         ds.dims[0].attach_scale(g["failure"])
         ds.attrs["units"] = "1"
         ds.attrs["long_name"] = "requirement failures, one line each, located by grid axis values"
+
+
+# --------------------------------------------------------------------------- simulation
+
+
+def _scenario_text(sc: Any) -> dict[str, Any]:
+    def sig(s: Any) -> str:
+        if s.kind == "table":
+            return f"table(times={list(s.times)}, values={list(s.values)})"
+        extra = f", width {s.width:g}" if s.kind != "step" else ""
+        rep = f", repeat {s.repeat:g}" if s.repeat else ""
+        return f"{s.kind}(amplitude {s.amplitude:g}, start {s.start:g}{extra}{rep})"
+
+    where = sc.where if isinstance(sc.where, str) else "; ".join(", ".join(f"{k}={v:g}" for k, v in p.items()) for p in sc.where)
+    req = sc.requirements
+    return {
+        "type": sc.kind, "where": where, "duration_s": sc.duration, "rate_hz": sc.rate, "max_step_s": sc.max_step,
+        "holes": sc.holes, "method": sc.method,
+        "commands": "; ".join(f"{y}: " + " + ".join(sig(s) for s in sigs) for y, sigs in sc.commands.items()) or "none",
+        "inputs": "; ".join(f"{u}: trim + " + " + ".join(sig(s) for s in sigs) for u, sigs in sc.inputs.items()) or "trim",
+        "rise_time_ratio_requirement": req.rise_time_ratio if req.rise_time_ratio is not None else np.nan,
+        "tracking_error_requirement": req.tracking_error if req.tracking_error is not None else np.nan,
+    }
+
+
+def _unit_of(kind: str, dim: str | None) -> str:
+    if kind == "output":
+        return "see regulated_output_units"
+    if kind == "state":
+        return "see state_units"
+    return {"": "1"}.get(kind, kind)
+
+
+def write_simulation(f: h5py.File, results: Sequence[Any], metrics: dict[str, tuple[str | None, str, str]],
+                     config_text: str, anti_windup: str = "") -> None:
+    """Replace ``/simulation`` with one group per scenario (``results``: :class:`schedgen.analysis.simulate.ScenarioResult`).
+
+    Grid-shaped over the axes for ``where = "nodes"``, over a ``point`` dimension (with one
+    coordinate variable per axis, named in each variable's ``coordinates`` attribute) otherwise;
+    ``history/`` holds the chosen points' time histories over ``(history_point, time, ...)``.
+    """
+    import hashlib
+
+    if "simulation" in f:
+        del f["simulation"]
+    top = f.create_group("simulation")
+    top.attrs["long_name"] = "closed-loop simulations of the scheduled law on the nonlinear model, one group per scenario"
+    top.attrs["config"] = config_text
+    top.attrs["config_sha256"] = hashlib.sha256(config_text.encode()).hexdigest()
+    top.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    top.attrs["schedgen_version"] = __version__
+    top.attrs["anti_windup"] = anti_windup
+    top.attrs["scenarios"] = ",".join(r.scenario.name for r in results)
+    for res in results:
+        sc, pts = res.scenario, res.points
+        g = top.create_group(sc.name)
+        for key, value in _scenario_text(sc).items():
+            g.attrs[key] = value
+        g.attrs["seconds"] = res.seconds
+        names = [a for a, _, _ in pts.axes]
+        for name, values, unit in pts.axes:
+            if pts.kind == "nodes":
+                ensure_scale(g, name, values, unit, f"grid axis: {name}")
+        if pts.kind == "nodes":
+            lead, extra_attrs = names, {}
+        else:
+            ensure_scale(g, "point", np.arange(pts.n), "1", "simulated point index")
+            for name, _, unit in pts.axes:
+                write_variable(g, name, pts.coords[name], ["point"], unit, f"{name} of the point")
+            lead, extra_attrs = ["point"], {"coordinates": " ".join(names)}
+        _unit_labels(g, "regulated_output", res.regulated, res.units, "regulated output")
+        _unit_labels(g, "input", res.inputs, res.units, "model input")
+        _unit_labels(g, "state", res.states, res.units, "model state")
+        shape = pts.shape
+        for name, (dim, kind, long_name) in metrics.items():
+            data = np.asarray(res.metrics[name])
+            if data.dtype == bool:
+                data = data.astype(np.int8)
+            if data.dtype == object:
+                data = np.array([str(x) for x in data.ravel()], dtype=object)
+            data = data.reshape(*shape, *data.shape[1:])
+            write_variable(g, name, data, [*lead, *([dim] if dim else [])], _unit_of(kind, dim), long_name, **extra_attrs)
+        failures = [f"{res.location(i)}: {text}" for i, text in res.failures]
+        ds = g.create_dataset("failures", data=np.array(failures, dtype=object), dtype=STR)
+        ensure_scale(g, "failure", np.arange(len(failures)), "1", "failure index")
+        ds.dims[0].attach_scale(g["failure"])
+        ds.attrs["units"] = "1"
+        ds.attrs["long_name"] = "points that did not complete or miss the requirements, one line each"
+        fl = res.history
+        if fl is None or not res.history_index:
+            continue
+        h = g.create_group("history")
+        h.attrs["long_name"] = "time histories of the chosen points"
+        ensure_scale(h, "time", fl.time, "s", "time since the start of the scenario")
+        idx = np.array(res.history_index)
+        ensure_scale(h, "history_point", idx, "1", "index of the point in the scenario (C order over the grid for nodes)")
+        for name, _, unit in pts.axes:
+            write_variable(h, name, pts.coords[name][idx], ["history_point"], unit, f"{name} of the point")
+        _unit_labels(h, "regulated_output", res.regulated, res.units, "regulated output")
+        _unit_labels(h, "input", res.inputs, res.units, "model input")
+        _unit_labels(h, "driven_input", res.driven, res.units, "input driven by a loop")
+        _unit_labels(h, "state", res.states, res.units, "model state")
+        co = {"coordinates": " ".join(names)}
+        hp = ["history_point", "time"]
+        write_variable(h, "x", fl.x, [*hp, "state"], "see state_units", "aircraft state", **co)
+        write_variable(h, "u", fl.u, [*hp, "input"], "see input_units", "inputs the aircraft sees (surfaces after actuators)", **co)
+        write_variable(h, "u_command", fl.u_command, [*hp, "driven_input"], "see driven_input_units",
+                       "the law's command to the actuators (after position and rate limits)", **co)
+        write_variable(h, "limited", fl.limited.astype(np.int8), [*hp, "driven_input"], "1",
+                       "1 where the law's command was limited", **co)
+        for name, long_name in (("y", "regulated output, deviation from trim at the current flight condition"),
+                                ("y_ref", "reference-model output"), ("command", "command r (deviation from trim)"),
+                                ("error", "tracking error y - y_ref")):
+            write_variable(h, name, getattr(fl, name), [*hp, "regulated_output"], "see regulated_output_units", long_name, **co)
+        write_variable(h, "completed", fl.completed.astype(np.int8), ["history_point"], "1", "1 where the flight completed", **co)
+        write_variable(h, "reason", np.array(fl.reason, dtype=object), ["history_point"], "1", "why the flight stopped", **co)
+
+
+def read_simulation(path: str | Path) -> dict[str, dict[str, Any]]:
+    """Every dataset and attribute of ``/simulation/<scenario>`` (and ``history/``), as numpy arrays.
+
+    Raises
+    ------
+    ScheduleFileError
+        If the file has no ``/simulation`` group.
+    """
+    check_schedule_file(path)
+    out: dict[str, dict[str, Any]] = {}
+    with h5py.File(path, "r") as f:
+        if "simulation" not in f:
+            raise ScheduleFileError(f"schedule: '{path}' has no /simulation group; run 'schedgen simulate' first")
+        for name, g in f["simulation"].items():
+            data: dict[str, Any] = {"attrs": dict(g.attrs)}
+
+            def grab(group: h5py.Group, into: dict[str, Any]) -> None:
+                for key, ds in group.items():
+                    if isinstance(ds, h5py.Group):
+                        sub: dict[str, Any] = {"attrs": dict(ds.attrs)}
+                        grab(ds, sub)
+                        into[key] = sub
+                        continue
+                    value = ds[()]
+                    into[key] = decode_strings(value) if value.dtype.kind in "OS" else value
+
+            grab(g, data)
+            out[name] = data
+    return out

@@ -96,6 +96,7 @@ __all__ = [
     "ScheduleLoop",
     "Schedule",
     "open_schedule",
+    "schedule_from_design",
 ]
 
 # ------------------------------------------------------------------------------------------ loops
@@ -500,6 +501,23 @@ class Schedule:
             self._warn(L, filled)
         point = {a: arr for a, arr in zip(self.axes, arrays)}
         return Gains(L, res, layout, lead, point, outside.reshape(lead), touched.reshape(lead), filled, method)
+
+
+def schedule_from_design(env: Any, designs: Sequence[Any], control_law: str, name: str = "in-memory") -> Schedule:
+    """A :class:`Schedule` of designs still in memory (what ``schedgen run`` flies before writing).
+
+    The envelope and designs are written with the file contract's own writers into an HDF5 file
+    that lives in memory only, and loaded from it: exactly what a lookup of the written file gives.
+    """
+    from schedgen.schedule.file import write_design, write_envelope
+
+    sched = Schedule.__new__(Schedule)
+    sched.path = Path(name)
+    with h5py.File(f"{name}-{id(sched)}.h5", "w", driver="core", backing_store=False) as f:
+        write_envelope(f, env)
+        write_design(f, env, designs, control_law)
+        sched._load(f)
+    return sched
 
 
 def open_schedule(path: str | Path) -> Schedule:

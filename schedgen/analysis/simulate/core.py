@@ -7,7 +7,7 @@ integrate the aircraft and actuators over ``T`` (:class:`~.integrate.PlantIntegr
 over points). Inputs no loop drives hold their trim plus the scenario's ``inputs`` schedule,
 clipped to the model's limits. A point stops (and is frozen) when its state is not finite or
 exceeds 1e9 in magnitude (``diverged``), when a state or output leaves the model's validity range
-(``left the model's data range``) or when the law's hole policy is ``stop`` and a lookup touched a
+(``left the model's data range``, beyond it by more than 1 % of its width) or when the law's hole policy is ``stop`` and a lookup touched a
 hole; the reason names the variable and the time. No point's failure stops the others.
 """
 
@@ -23,10 +23,13 @@ from schedgen.analysis.simulate.integrate import PlantIntegrator
 from schedgen.analysis.simulate.metrics import compute_metrics
 from schedgen.schedule.controller import Actuators, ScheduledLaw
 
-__all__ = ["DIVERGENCE_BOUND", "Flight", "ScenarioResult", "fly", "simulate_scenario"]
+__all__ = ["DIVERGENCE_BOUND", "VALIDITY_SLACK", "Flight", "ScenarioResult", "fly", "simulate_scenario"]
 
 #: A state beyond this magnitude (any unit) counts as diverged.
 DIVERGENCE_BOUND: float = 1e9
+#: A validity range is left when a variable is beyond it by more than this fraction of its width
+#: (numerical drift at a range edge, e.g. a sea-level node at h = -1e-10 ft, is not a departure).
+VALIDITY_SLACK: float = 0.01
 
 
 @dataclass
@@ -145,15 +148,17 @@ def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: 
         # --- stops: divergence, validity, holes (checked on the new sample) ---
         bad = alive & ~(np.isfinite(z).all(axis=1) & np.isfinite(y).all(axis=1) & (np.abs(z) < DIVERGENCE_BOUND).all(axis=1))
         for i in np.flatnonzero(bad):
-            j = int(np.argmax(~np.isfinite(z[i]) | (np.abs(z[i]) >= DIVERGENCE_BOUND))) if not np.isfinite(z[i]).all() or \
-                (np.abs(z[i]) >= DIVERGENCE_BOUND).any() else 0
-            var = model.states[j] if j < nx else f"actuator state {j - nx}"
+            wrong = ~np.isfinite(z[i]) | (np.abs(z[i]) >= DIVERGENCE_BOUND)
+            j = int(np.argmax(wrong))
+            var = (model.states[j] if j < nx else f"actuator state {j - nx}") if wrong.any() else \
+                model.outputs[int(np.argmax(~np.isfinite(y[i])))]
             reason[i] = f"diverged: {var} not finite or beyond {DIVERGENCE_BOUND:g} at t = {t:.3f} s"
             stop[i] = t
         alive &= ~bad
         for name, (kind, j), (vlo, vhi) in validity:
             v = (x if kind == "state" else y)[:, j]
-            out = alive & ((v < vlo) | (v > vhi))
+            slack = VALIDITY_SLACK * (vhi - vlo)
+            out = alive & ((v < vlo - slack) | (v > vhi + slack))
             for i in np.flatnonzero(out):
                 side = "above" if v[i] > vhi else "below"
                 reason[i] = (f"left the model's data range: {name} {_fmt_value(model, name, v[i])} {side} "
@@ -206,6 +211,8 @@ class ScenarioResult:
         Per regulated output: commanded in this scenario.
     states, inputs : list of str
         Model state and input names.
+    driven : list of str
+        Inputs the loops drive (the ``driven_input`` dimension of ``u_command``).
     units : dict of str to str
     metrics : dict of str to numpy.ndarray
         Name -> ``(P, ...)`` array (see :data:`schedgen.analysis.simulate.metrics.METRICS`).
@@ -223,11 +230,16 @@ class ScenarioResult:
     commanded: list[bool]
     states: list[str]
     inputs: list[str]
+    driven: list[str]
     units: dict[str, str]
     metrics: dict[str, np.ndarray]
     history_index: list[int] = field(default_factory=list)
     history: Flight | None = None
     seconds: float = 0.0
+
+    def location(self, i: int) -> str:
+        """``"altitude 0, airspeed 150"`` of point ``i``."""
+        return ", ".join(f"{a} {self.points.coords[a][i]:g}" for a, _, _ in self.points.axes)
 
     @property
     def failures(self) -> list[tuple[int, str]]:
@@ -297,11 +309,10 @@ def simulate_scenario(scenario: Any, schedule: Any, model_for: Any, points: Any,
     for key, members in groups.items():
         idx = np.array(members)
         model = model_for(dict(zip(params_axes, key)))
-        act = Actuators(tuple(), {}, {}, {})
-        law = ScheduledLaw(schedule, model.states, model.inputs, model.outputs, loops=loops, method=scenario.method,
-                           holes=scenario.holes, input_limits=model.input_limits)
-        act = Actuators(law.driven, {u: actuators[u] for u in law.driven if u in actuators},
-                        {u: model.input_limits[u] for u in law.driven}, {u: rate_limits[u] for u in law.driven if u in rate_limits})
+        base = ScheduledLaw(schedule, model.states, model.inputs, model.outputs, loops=loops)
+        act = Actuators(base.driven, {u: actuators[u] for u in base.driven if u in actuators},
+                        {u: model.input_limits[u] for u in base.driven},
+                        {u: rate_limits[u] for u in base.driven if u in rate_limits})
         law = ScheduledLaw(schedule, model.states, model.inputs, model.outputs, loops=loops, method=scenario.method,
                            holes=scenario.holes, input_limits=model.input_limits, rate_limits=rate_limits,
                            ideal_actuator=act.ideal())
@@ -317,7 +328,8 @@ def simulate_scenario(scenario: Any, schedule: Any, model_for: Any, points: Any,
     metrics = compute_metrics(scenario, points, flights, regulated, model, law)
     units = dict(model.units)
     h_flight = _gather_history(flights, hist, points.n) if hist else None
-    return ScenarioResult(scenario, points, regulated, commanded, list(model.states), list(model.inputs), units, metrics,
+    return ScenarioResult(scenario, points, regulated, commanded, list(model.states), list(model.inputs), list(law.driven),
+                          units, metrics,
                           hist, h_flight, _time.perf_counter() - t0)
 
 

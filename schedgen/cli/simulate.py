@@ -1,0 +1,130 @@
+"""``schedgen simulate``: fly the scheduled law on the nonlinear model and store the metrics.
+
+Thin wrapper over :func:`schedgen.run.pipeline.simulate_envelope`; :func:`register` adds the
+command to the ``schedgen`` typer app. Every :class:`~schedgen.errors.SchedgenError` becomes one
+line ``error: ...`` on stderr and exit code 1, and the file is left untouched.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Annotated, Any, Optional
+
+import numpy as np
+import typer
+
+from schedgen.errors import ConfigError, SchedgenError
+
+__all__ = ["register", "simulation_summary", "parse_history"]
+
+
+def _fail(exc: SchedgenError) -> None:
+    typer.echo(f"error: {exc}", err=True)
+    raise typer.Exit(1)
+
+
+def parse_history(item: str, axes: dict[str, tuple[float, float, str]]) -> Any:
+    """``"7"`` -> point index 7; ``"altitude=10000,airspeed=500"`` -> the nearest point to it."""
+    text = item.strip()
+    if text.isdigit():
+        return int(text)
+    point: dict[str, float] = {}
+    for part in text.split(","):
+        name, sep, value = part.partition("=")
+        name = name.strip()
+        try:
+            if not sep or name not in axes:
+                raise ValueError
+            point[name] = float(value)
+        except ValueError:
+            raise ConfigError(f"simulate: --histories {item!r}: expected a point index or {','.join(f'{a}=VALUE' for a in axes)}") from None
+    missing = [a for a in axes if a not in point]
+    if missing:
+        raise ConfigError(f"simulate: --histories {item!r}: missing {missing}")
+    for a, v in point.items():
+        lo, hi, unit = axes[a]
+        if not lo <= v <= hi:
+            raise ConfigError(f"simulate: --histories {item!r}: {a} {v:g} is outside the grid [{lo:g}, {hi:g}] {unit}".rstrip())
+    return point
+
+
+def simulation_summary(results: list[Any], limit: int = 20) -> list[str]:
+    """Per scenario: completion, requirement, the range of each commanded output's metrics and the
+    failing points (like the margins summary)."""
+    lines = []
+    for r in results:
+        M, sc = r.metrics, r.scenario
+        flown, done, ok = int(M["flown"].sum()), int(M["completed"].sum()), int(M["meets_requirements"].sum())
+        req = sc.requirements
+        need = ", ".join(x for x in (f"rise time <= {req.rise_time_ratio:g} x reference" if req.rise_time_ratio else "",
+                                     f"peak tracking error <= {req.tracking_error:g} x amplitude" if req.tracking_error else "") if x)
+        lines.append(f"simulate '{sc.name}' ({sc.where if isinstance(sc.where, str) else f'{len(sc.where)} point(s)'}, "
+                     f"{sc.duration:g} s at {sc.rate:g} Hz): {done}/{flown} flown points complete, {ok} meet the requirements"
+                     + (f" ({need})" if need else "") + f" [{r.seconds:.2f} s]")
+        for j, y in enumerate(r.regulated):
+            unit = r.units.get(y, "")
+            if r.commanded[j]:
+                rt, rr = M["rise_time"][:, j], M["reference_rise_time"][:, j]
+                te = M["tracking_error_peak"][:, j]
+                fin = np.isfinite(rt)
+                rise = f"{np.nanmin(rt):.3g}-{np.nanmax(rt):.3g} s" if fin.any() else "never reached 90 %"
+                never = int((~fin & M["completed"]).sum())
+                lines.append(f"  {y}: rise time {rise} (reference {np.nanmin(rr):.3g}-{np.nanmax(rr):.3g} s)"
+                             + (f", {never} completed point(s) never reach 90 %" if never else "")
+                             + f"; peak tracking error {np.nanmin(te):.3g}-{np.nanmax(te):.3g} x amplitude")
+            elif np.isfinite(M["peak_error"][:, j]).any():
+                lines.append(f"  {y} (not commanded): peak deviation from its reference up to "
+                             f"{np.nanmax(M['peak_error'][:, j]):.3g} {unit}".rstrip())
+        fails = r.failures
+        for i, text in fails[:limit]:
+            lines.append(f"  FAIL [{r.location(i)}] {text}")
+        if len(fails) > limit:
+            lines.append(f"  ... and {len(fails) - limit} more (all in /simulation/{sc.name}/failures)")
+    return lines
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``simulate`` to ``app``."""
+
+    @app.command()
+    def simulate(
+        schedule_file: Annotated[Path, typer.Argument(help="Schedule file with designs (schedgen design).")],
+        config: Annotated[Optional[Path], typer.Option("--config", "-c", help="Config whose [[simulate]], [rate_limits] and [margins.actuators] replace the stored ones.")] = None,
+        histories: Annotated[Optional[list[str]], typer.Option("--histories", help="Store the time history of this point in every scenario: an index or altitude=A,airspeed=V (repeatable).")] = None,
+        scenario: Annotated[Optional[list[str]], typer.Option("--scenario", "-s", help="Only this scenario (repeatable; default: all).")] = None,
+        limit: Annotated[int, typer.Option(help="Failing points listed per scenario at most.")] = 20,
+    ) -> None:
+        """Fly the scheduled law on the nonlinear model ([[simulate]] scenarios) and add /simulation to FILE.h5 (replacing any)."""
+        from schedgen.config import parse_config, parse_simulate_sections, read_text
+        from schedgen.run import pipeline
+        from schedgen.schedule.lookup import open_schedule
+
+        try:
+            sched = open_schedule(schedule_file)
+            if not sched.config_text.strip():
+                raise ConfigError(f"simulate: '{schedule_file}' has no stored configuration; the model to fly is unknown")
+            cfg = parse_config(sched.config_text, base_dir=schedule_file.parent)
+            axes = {a: (float(v[0]), float(v[-1]), sched.axis_units[a]) for a, v in sched.breakpoints.items()}
+            if config is not None:
+                model0 = cfg.model(**{a.name: float(a.values[0]) for a in cfg.axes[2:]})
+                loops = [sched.loop(n) for n in sched.loops]
+                margins, rates, scenarios = parse_simulate_sections(read_text(config), model0, loops, axes)
+                cfg = dataclasses.replace(cfg, margins=margins, rate_limits=rates, simulate=scenarios)
+            chosen = list(cfg.simulate)
+            if scenario:
+                unknown = [s for s in scenario if s not in [c.name for c in chosen]]
+                if unknown:
+                    raise ConfigError(f"simulate: --scenario {unknown[0]!r} unknown; expected one of {[c.name for c in chosen]}")
+                chosen = [c for c in chosen if c.name in scenario]
+            if not chosen:
+                raise ConfigError("simulate: the config has no [[simulate]] tables; nothing to fly")
+            extra = [parse_history(h, axes) for h in histories or []]
+            env = pipeline.read_envelope(schedule_file)
+            results = pipeline.simulate_envelope(cfg, env, sched, chosen, extra)
+            pipeline.write_simulation(schedule_file, results, config.read_text() if config is not None else sched.config_text)
+        except SchedgenError as exc:
+            _fail(exc)
+        for line in simulation_summary(results, limit):
+            typer.echo(line)
+        typer.echo(f"wrote {schedule_file}")
