@@ -49,6 +49,11 @@ def parse_history(item: str, axes: dict[str, tuple[float, float, str]]) -> Any:
     return point
 
 
+def _span(a: np.ndarray, fmt: str = ".3g") -> str:
+    a = a[np.isfinite(a)]
+    return f"{a.min():{fmt}}-{a.max():{fmt}}" if a.size else "n/a"
+
+
 def simulation_summary(results: list[Any], limit: int = 20) -> list[str]:
     """Per scenario: completion, requirement, the range of each commanded output's metrics and the
     failing points (like the margins summary)."""
@@ -68,14 +73,14 @@ def simulation_summary(results: list[Any], limit: int = 20) -> list[str]:
                 rt, rr = M["rise_time"][:, j], M["reference_rise_time"][:, j]
                 te = M["tracking_error_peak"][:, j]
                 fin = np.isfinite(rt)
-                rise = f"{np.nanmin(rt):.3g}-{np.nanmax(rt):.3g} s" if fin.any() else "never reached 90 %"
+                rise = f"{_span(rt)} s" if fin.any() else "never reached 90 %"
                 never = int((~fin & M["completed"]).sum())
-                lines.append(f"  {y}: rise time {rise} (reference {np.nanmin(rr):.3g}-{np.nanmax(rr):.3g} s)"
+                lines.append(f"  {y}: rise time {rise} (reference {_span(rr)} s)"
                              + (f", {never} completed point(s) never reach 90 %" if never else "")
-                             + f"; peak tracking error {np.nanmin(te):.3g}-{np.nanmax(te):.3g} x amplitude")
+                             + f"; peak tracking error {_span(te)} x amplitude")
             elif np.isfinite(M["peak_error"][:, j]).any():
                 lines.append(f"  {y} (not commanded): peak deviation from its reference up to "
-                             f"{np.nanmax(M['peak_error'][:, j]):.3g} {unit}".rstrip())
+                             f"{np.nanmax(M['peak_error'][:, j]):.3g} {unit}".rstrip())  # finite entries exist
         fails = r.failures
         for i, text in fails[:limit]:
             lines.append(f"  FAIL [{r.location(i)}] {text}")

@@ -540,15 +540,19 @@ class ScheduledLaw:
         return out
 
     def _discrete_ref(self, name: str, A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """ZOH of the looked-up reference model, reused while it does not change (it is constant
-        over the envelope for first- and second-order reference models)."""
-        hit = self._zoh_cache.get(name)
-        if hit is not None and hit[2] == dt and hit[0].shape == A.shape and np.array_equal(hit[0], A) \
-                and np.array_equal(hit[1], B):
+        """ZOH of the looked-up reference model. First- and second-order reference models are the
+        same at every node, so interpolated ones agree to round-off: then one discretization
+        (of the first row) serves the batch and is cached."""
+        A0, B0 = A[0], B[0]
+        tol = 1e-13 * (1.0 + np.abs(A0).max(initial=0.0) + np.abs(B0).max(initial=0.0))
+        if np.abs(A - A0).max(initial=0.0) <= tol and np.abs(B - B0).max(initial=0.0) <= tol:
+            hit = self._zoh_cache.get(name)
+            if hit is None or hit[2] != dt or not (np.array_equal(hit[0], A0) and np.array_equal(hit[1], B0)):
+                Phi, Gam = zoh(A0, B0, dt)
+                hit = (A0.copy(), B0.copy(), dt, Phi, Gam)
+                self._zoh_cache[name] = hit
             return hit[3], hit[4]
-        Phi, Gam = zoh(A, B, dt)
-        self._zoh_cache[name] = (A.copy(), B.copy(), dt, Phi, Gam)
-        return Phi, Gam
+        return zoh(A, B, dt)
 
 
 def _mv(M: np.ndarray, v: np.ndarray) -> np.ndarray:

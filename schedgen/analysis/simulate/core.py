@@ -141,9 +141,9 @@ def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: 
     reason = ["" if a else "no trim to start from" for a in alive]
     stop = np.full(N, np.nan)
     uo = u0.copy()
+    y, u_seen = plant.measure(z, c, uo)
     for k in range(K + 1):
         t = time[k]
-        y, u_seen = plant.measure(z, c, uo)
         x = z[:, :nx]
         # --- stops: divergence, validity, holes (checked on the new sample) ---
         bad = alive & ~(np.isfinite(z).all(axis=1) & np.isfinite(y).all(axis=1) & (np.abs(z) < DIVERGENCE_BOUND).all(axis=1))
@@ -191,8 +191,9 @@ def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: 
             break
         c = np.where(alive[:, None], out_.u, c)
         uo = np.clip(u0 + held[k], lo, hi)
-        z_new = plant.step(z, c, uo)
+        z_new, y_new, u_new = plant.step(z, c, uo)
         z = np.where(alive[:, None], z_new, z)
+        y, u_seen = np.where(alive[:, None], y_new, y), np.where(alive[:, None], u_new, u_seen)
     completed = alive.copy()
     return Flight(time, X, U, UC, LIM, Y, YR, R, E, completed, reason, stop, state.filled.copy(), state.outside.copy())
 

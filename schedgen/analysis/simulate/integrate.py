@@ -4,18 +4,32 @@ One controller period ``T`` with the law's command ``c`` held (ZOH) is ``n_sub``
 steps of ``h = T / n_sub <= max_step`` on ``z = (x, a)``: ``dx/dt = f(x, u)`` (the model's CasADi
 dynamics), ``da/dt`` the actuators (:class:`schedgen.schedule.controller.Actuators`), ``u`` the
 surfaces from the actuators for driven inputs and the held values for the others. The period is
-one CasADi function mapped over the N points (no per-point Python loop).
+one CasADi function mapped over the N points (no per-point Python loop). It also returns the
+outputs and inputs at the period's end (the next sample's measurement, same held command).
+
+Where a C compiler is found (``cc``/``gcc``), the RK4 step is compiled with CasADi's JIT
+(``-O1``, about 1.5 s once per model and period, cached for the process): about 8x faster than
+CasADi's virtual machine on the F-16. ``SCHEDGEN_NO_JIT=1`` switches it off.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import shutil
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-__all__ = ["PlantIntegrator", "linear_plant"]
+__all__ = ["PlantIntegrator", "linear_plant", "jit_available"]
+
+_CACHE: dict[tuple[Any, ...], tuple[Any, ca.Function, ca.Function]] = {}
+
+
+def jit_available() -> bool:
+    """True when CasADi's JIT will be used (a C compiler on PATH and ``SCHEDGEN_NO_JIT`` unset)."""
+    return os.environ.get("SCHEDGEN_NO_JIT", "") in ("", "0") and (shutil.which("gcc") or shutil.which("cc")) is not None
 
 
 class PlantIntegrator:
@@ -44,6 +58,17 @@ class PlantIntegrator:
         self.n_sub = max(1, math.ceil(period / max_step - 1e-9))
         h = period / self.n_sub
         m = len(driven_index)
+        key = (id(dynamics), id(outputs), tuple(int(k) for k in driven_index), repr(actuators), h, self.n_sub, jit_available())
+        hit = _CACHE.get(key)
+        if hit is None:
+            hit = (dynamics, outputs, *self._build(dynamics, outputs, driven_index, actuators, h))  # keep the models alive
+            _CACHE[key] = hit
+        self._advance, self._measure = hit[2], hit[3]
+        self._maps: dict[tuple[str, int], ca.Function] = {}
+
+    def _build(self, dynamics: ca.Function, outputs: ca.Function, driven_index: np.ndarray, actuators: Any,
+               h: float) -> tuple[ca.Function, ca.Function]:
+        nx, nu, m = self.nx, self.nu, len(driven_index)
         x, a, c, uo = ca.SX.sym("x", nx), ca.SX.sym("a", self.na), ca.SX.sym("c", m), ca.SX.sym("uo", nu)
         da, surf = actuators.expressions(a, c)
         pos = {int(k): j for j, k in enumerate(driven_index)}
@@ -54,27 +79,29 @@ class PlantIntegrator:
         k2 = rhs(z + h / 2 * k1, c, uo)
         k3 = rhs(z + h / 2 * k2, c, uo)
         k4 = rhs(z + h * k3, c, uo)
-        rk4 = ca.Function("rk4", [z, c, uo], [z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+        opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}} if jit_available() else {}
+        rk4 = ca.Function("rk4", [z, c, uo], [z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)], opts)
+        measure = ca.Function("measure", [z, c, uo], [outputs(x, u), u], opts)
         zs = ca.MX.sym("z", self.nz)
         cs, us = ca.MX.sym("c", m), ca.MX.sym("uo", nu)
         zk = zs
         for _ in range(self.n_sub):
             zk = rk4(zk, cs, us)
-        self._period = ca.Function("period", [zs, cs, us], [zk])
-        self._measure = ca.Function("measure", [z, c, uo], [outputs(x, u), u])
-        self._maps: dict[tuple[str, int], ca.Function] = {}
+        y_end, u_end = measure(zk, cs, us)
+        return ca.Function("period", [zs, cs, us], [zk, y_end, u_end]), measure
 
     def _mapped(self, which: str, n: int) -> ca.Function:
         key = (which, n)
         if key not in self._maps:
-            fn = self._period if which == "period" else self._measure
+            fn = self._advance if which == "period" else self._measure
             self._maps[key] = fn.map(n)
         return self._maps[key]
 
-    def step(self, z: np.ndarray, c: np.ndarray, uo: np.ndarray) -> np.ndarray:
-        """``(N, nz)`` state one period later from ``z`` (N, nz), command ``c`` (N, m), held inputs ``uo`` (N, nu)."""
-        out = self._mapped("period", z.shape[0])(z.T, c.T, uo.T)
-        return np.asarray(out).T
+    def step(self, z: np.ndarray, c: np.ndarray, uo: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """State ``(N, nz)`` one period later from ``z`` (N, nz), command ``c`` (N, m) and held inputs
+        ``uo`` (N, nu), with the outputs ``y`` (N, ny) and inputs ``u`` (N, nu) there."""
+        zn, y, u = self._mapped("period", z.shape[0])(z.T, c.T, uo.T)
+        return np.asarray(zn).T, np.asarray(y).T, np.asarray(u).T
 
     def measure(self, z: np.ndarray, c: np.ndarray, uo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Outputs ``y`` (N, ny) and the full input vector ``u`` (N, nu) the aircraft sees."""

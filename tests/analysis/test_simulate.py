@@ -1,0 +1,360 @@
+"""simulate: the batched flight against independent oracles, trim hold, file layout and bad input.
+
+Oracles:
+* one point's sampled-data closed loop written again here (lookups via ``Schedule.lookup``, the
+  law by hand, ``scipy.linalg.expm`` for the reference model, ``solve_ivp`` RK45 at rtol 1e-10 per
+  controller period) against :func:`fly` (RK4, h = 5 ms): states agree to 1e-6 of their
+  excursion (RK4's global error at h = 5 ms on the F-16's fastest closed-loop modes, ~10 rad/s,
+  is ~1e-8 relative; 1e-6 leaves margin without hiding a wrong sign, gain or hold, which are O(1));
+* the linear plant from ``/linear`` at a node, flown by :func:`fly` with ``nearest`` lookups
+  (constant gains), against python-control's ``forced_response`` of the closed loop assembled here
+  from the stored design matrices and ``control.c2d`` (exact ZOH): regulated outputs agree to 1e-6
+  of the command amplitude (RK4 at h = T/4 against the exact discretization);
+* :func:`zoh` against ``scipy.linalg.expm`` (1e-13);
+* zero command from trim: the aircraft stays at trim (bound stated in the test).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import h5py
+import numpy as np
+import pytest
+import scipy.linalg
+from scipy.integrate import solve_ivp
+from typer.testing import CliRunner
+
+from schedgen.analysis.simulate import Signal, fly, linear_plant
+from schedgen.cli import app
+from schedgen.run import pipeline
+from schedgen.schedule import open_schedule
+from schedgen.schedule.controller import Actuators, ScheduledLaw, zoh
+
+runner = CliRunner()
+
+GRID = """
+[model]
+name = "f16"
+parameters = { xcg = 0.35 }
+[grid]
+altitude = [10000.0, 20000.0]
+airspeed = [300.0, 400.0, 500.0]
+[condition]
+flight_path_angle = 0.0
+"""
+
+LOOPS = """
+[[design]]
+name = "pitch"
+states = ["alpha", "q"]
+inputs = ["elevator"]
+outputs = ["nz"]
+reference_model = { type = "first_order", time_constants = [0.5] }
+[design.weights]
+integral = [10.0]
+state = [1000.0, 100.0]
+input = [1.0]
+
+[[design]]
+name = "lateral"
+states = ["beta", "p", "r"]
+inputs = ["aileron", "rudder"]
+outputs = ["p_stab", "beta"]
+reference_model = { type = "first_order", time_constants = [0.5, 1.0] }
+[design.weights]
+integral = [2500.0, 2500.0]
+state = [0.0, 100.0, 100.0]
+input = [1.0, 1.0]
+
+[margins.actuators]
+elevator = { type = "first_order", time_constant = 0.0495 }
+"""
+
+SCENARIOS = """
+[rate_limits]
+elevator = 60.0
+
+[[simulate]]
+name = "roll"
+where = "nodes"
+duration = 2.0
+rate = 50.0
+[simulate.commands]
+p_stab = { type = "step", amplitude = 0.2, start = 0.1 }
+[simulate.requirements]
+rise_time_ratio = 1.5
+
+[[simulate]]
+name = "pull"
+where = [{ altitude = 15000.0, airspeed = 450.0 }]
+duration = 1.0
+rate = 50.0
+histories = [0]
+[simulate.commands]
+nz = { type = "doublet", amplitude = 0.3, start = 0.1, width = 0.3 }
+"""
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    d = tmp_path_factory.mktemp("sim")
+    cfg_path = d / "cfg.toml"
+    cfg_path.write_text(GRID + LOOPS + SCENARIOS)
+    cfg = pipeline.load_config(cfg_path)
+    env = pipeline.trim_envelope(cfg)
+    path = d / "sched.h5"
+    pipeline.write_trim(env, path)
+    pipeline.write_design(path, env, pipeline.design_envelope(env, cfg.design), cfg.text)
+    return cfg, env, path
+
+
+def _scenario(cfg, name, **kw):
+    sc = next(s for s in cfg.simulate if s.name == name)
+    return dataclasses.replace(sc, **kw)
+
+
+def test_zoh_matches_expm():
+    rng = np.random.default_rng(1)
+    for n, p, T in ((1, 1, 0.01), (3, 2, 0.05), (4, 2, 2.0)):
+        A = rng.normal(size=(n, n)) * 3 - 2 * np.eye(n)
+        B = rng.normal(size=(n, p))
+        M = np.zeros((n + p, n + p))
+        M[:n, :n], M[:n, n:] = A * T, B * T
+        E = scipy.linalg.expm(M)
+        Phi, Gam = zoh(A, B, T)
+        assert np.allclose(Phi, E[:n, :n], rtol=0, atol=1e-13 * np.abs(E).max())
+        assert np.allclose(Gam, E[:n, n:], rtol=0, atol=1e-13 * np.abs(E).max())
+
+
+def test_one_point_against_solve_ivp(built):
+    """The law written again, sampled at 50 Hz, the plant by solve_ivp per period (actuator on the elevator)."""
+    cfg, env, path = built
+    sched = open_schedule(path)
+    model = cfg.model()
+    node = (1, 1)  # altitude 20000, airspeed 400
+    x0, u0 = env.x[node].copy(), env.u[node].copy()
+    T, K, tau = 0.02, 40, 0.0495
+    cmd = {"p_stab": 0.2, "beta": 0.0, "nz": 0.3}
+    start = 0.1
+    # --- the oracle ---
+    S, I, O = model.states, model.inputs, model.outputs
+    loops = {n: sched.loop(n) for n in sched.loops}
+    eI = {n: np.zeros(len(L.outputs)) for n, L in loops.items()}
+    xr = {n: np.zeros(len(L.ref_states)) for n, L in loops.items()}
+    iel = I.index("elevator")
+    z = np.r_[x0, u0[iel]]  # aircraft + elevator actuator state
+    held = u0.copy()
+    traj = [x0.copy()]
+    prev = u0.copy()
+    for k in range(K):
+        t = k * T
+        x = z[:13]
+        u_now = prev.copy()
+        u_now[iel] = z[13]
+        y = model.evaluate_outputs(x, u_now)
+        c = u0.copy()
+        for n, L in loops.items():
+            g = sched.lookup(n, altitude=float(x[S.index("h")]), airspeed=float(x[S.index("vt")]))
+            r = np.array([cmd[o] if t >= start else 0.0 for o in L.outputs])
+            yp = np.array([y[O.index(o)] if o in O else x[S.index(o)] for o in L.outputs])
+            xp = np.array([x[S.index(s)] for s in L.states])
+            yref = g.C_ref @ xr[n] + g.D_ref @ r
+            e = yp - g.y_trim - yref
+            u = g.u_trim - g.K_I @ eI[n] - g.K_Px @ (xp - g.x_trim) - g.K_Pxref @ xr[n]
+            for j, name in enumerate(L.inputs):
+                c[I.index(name)] = u[j]
+            eI[n] = eI[n] + T * e
+            nr = len(L.ref_states)
+            M = np.zeros((nr + len(r), nr + len(r)))
+            M[:nr, :nr], M[:nr, nr:] = g.A_ref * T, g.B_ref * T
+            E = scipy.linalg.expm(M)
+            xr[n] = E[:nr, :nr] @ xr[n] + E[:nr, nr:] @ r
+        held = c.copy()
+
+        def rhs(_t, zz, held=held):
+            uu = held.copy()
+            uu[iel] = zz[13]
+            return np.r_[model.evaluate(zz[:13], uu), (held[iel] - zz[13]) / tau]
+
+        z = solve_ivp(rhs, (0, T), z, rtol=1e-10, atol=1e-10, method="RK45").y[:, -1]
+        prev = held
+        traj.append(z[:13].copy())
+    oracle = np.array(traj)
+    # --- the code under test ---
+    sc = dataclasses.replace(_scenario(cfg, "roll"), duration=K * T, commands={
+        "p_stab": (Signal("step", 0.2, start),), "nz": (Signal("step", 0.3, start),)})
+    law = ScheduledLaw(sched, S, I, O, input_limits=model.input_limits, ideal_actuator={"elevator": False})
+    act = Actuators(law.driven, {"elevator": cfg.margins.actuators["elevator"]}, {u: model.input_limits[u] for u in law.driven}, {})
+    fl = fly(sc, law, model, act, x0[None], u0[None])
+    assert fl.completed[0]
+    scale = np.abs(oracle - x0).max(axis=0) + 1e-9
+    err = np.abs(fl.x[0] - oracle).max(axis=0)
+    assert (err <= 1e-6 * scale + 1e-12).all(), dict(zip(S, err / scale))
+    assert np.abs(oracle[:, S.index("p")]).max() > 0.1  # the roll command really moved the aircraft
+
+
+def test_linear_plant_against_python_control(built):
+    control = pytest.importorskip("control")
+    cfg, env, path = built
+    sched = open_schedule(path)
+    model = cfg.model()
+    node = (0, 1)
+    x0, u0, y0 = env.x[node], env.u[node], env.y[node]
+    A, B, C, D = env.A[node], env.B[node], env.C[node], env.D[node]
+    T, K = 0.02, 60
+    amp = {"nz": 0.2, "p_stab": 0.1, "beta": 0.02}
+    sc = dataclasses.replace(_scenario(cfg, "roll"), duration=K * T, method="nearest",
+                             commands={y: (Signal("step", a, 0.0),) for y, a in amp.items()})
+    dyn, out = linear_plant(A, B, C, D, x0, u0, y0)
+    law = ScheduledLaw(sched, model.states, model.inputs, model.outputs, method="nearest")
+    fl = fly(sc, law, model, Actuators(law.driven), x0[None], u0[None], dynamics=dyn, outputs=out)
+    # --- oracle: closed loop assembled from the stored design matrices, python-control ---
+    S, I, O = model.states, model.inputs, model.outputs
+    plant = control.c2d(control.ss(A, B, C, D), T, "zoh")
+    Pa, Pb, Pc, Pd = (np.asarray(m) for m in (plant.A, plant.B, plant.C, plant.D))
+    # closed-loop state (dx, q = per loop (e_yI, x_ref), u_prev): the sensors read y = C dx + D u_prev,
+    # the surfaces held over the last period (the sampled-data convention of fly)
+    nq = sum(len(sched.loop(n).outputs) + len(sched.loop(n).ref_states) for n in sched.loops)
+    n = 13 + nq + 4
+    Acl, Bcl = np.zeros((n, n)), np.zeros((n, 3))
+    Kq = np.zeros((4, n))  # du_k = Kq @ state_k
+    at, ri = 13, 0
+    loops = []
+    for name in sched.loops:
+        L = sched.loop(name)
+        g = sched.lookup(name, method="nearest", altitude=float(x0[S.index("h")]), airspeed=float(x0[S.index("vt")]))
+        p, nr = len(L.outputs), len(L.ref_states)
+        ie, ix = slice(at, at + p), slice(at + p, at + p + nr)
+        sx = [S.index(s) for s in L.states]
+        for j, uname in enumerate(L.inputs):
+            iu = I.index(uname)
+            Kq[iu, ie] = -g.K_I[j]
+            Kq[iu, sx] = -g.K_Px[j]
+            Kq[iu, ix] = -g.K_Pxref[j]
+        loops.append((L, g, ie, ix, slice(ri, ri + p)))
+        at += p + nr
+        ri += p
+    iu = slice(13 + nq, n)
+    Acl[:13, :13] = Pa
+    Acl[:13] += Pb @ Kq
+    Acl[iu] = Kq
+    Ccl, Dcl = [], []
+    for L, g, ie, ix, rs in loops:
+        p, nr = len(L.outputs), len(L.ref_states)
+        Sy = np.zeros((p, len(O) + 13))  # regulated outputs are model outputs or states
+        for j, o in enumerate(L.outputs):
+            Sy[j, O.index(o) if o in O else len(O) + S.index(o)] = 1.0
+        Call = np.zeros((len(O) + 13, n))
+        Call[:len(O), :13], Call[:len(O), iu], Call[len(O):, :13] = C, D, np.eye(13)
+        Cy = Sy @ Call  # y_p deviation in closed-loop states
+        Acl[ie] = np.eye(n)[ie] + T * Cy
+        Acl[ie, ix] -= T * g.C_ref
+        Bcl[ie, rs] = -T * g.D_ref
+        M = np.zeros((nr + p, nr + p))
+        M[:nr, :nr], M[:nr, nr:] = g.A_ref * T, g.B_ref * T
+        E = scipy.linalg.expm(M)
+        Acl[ix, ix] = E[:nr, :nr]
+        Bcl[ix, rs] = E[:nr, nr:]
+        Ccl.append(Cy)
+        Dcl.append(np.zeros((p, 3)))
+    sys = control.ss(Acl, Bcl, np.vstack(Ccl), np.vstack(Dcl), T)
+    regs = [o for L, *_ in loops for o in L.outputs]
+    r = np.tile(np.array([amp[o] for o in regs])[:, None], (1, K + 1))
+    resp = control.forced_response(sys, T=np.arange(K + 1) * T, U=r)
+    yo = np.asarray(resp.outputs)
+    for j, o in enumerate(regs):
+        ours = fl.y[0, :, j]
+        assert np.abs(ours - yo[j]).max() <= 1e-6 * amp[o], o
+    assert np.abs(yo[regs.index("nz")]).max() > 0.02  # the loop responded (slowly: the shipped nz weights)
+
+
+def test_zero_command_stays_at_trim(built):
+    """Trims are solved to 1e-8 residual accelerations: over 4 s the drift is bounded by
+    ~residual t^2 / 2 ~ 1e-7 (unit/s^2 -> unit), amplified by no more than the slow open modes
+    (phugoid, spiral); bound 1e-5 in every state's unit and no surface moves more than 1e-6 deg."""
+    cfg, env, path = built
+    sched = open_schedule(path)
+    model = cfg.model()
+    flat = env.x.reshape(-1, 13)
+    sc = dataclasses.replace(_scenario(cfg, "roll"), duration=4.0, commands={})
+    law = ScheduledLaw(sched, model.states, model.inputs, model.outputs, input_limits=model.input_limits)
+    x0, u0 = flat, env.u.reshape(-1, 4)
+    fl = fly(sc, law, model, Actuators(law.driven, {}, {u: model.input_limits[u] for u in law.driven}, {}), x0, u0)
+    assert fl.completed.all()
+    ignore = [model.states.index(s) for s in ("north", "east", "psi")]  # positions grow along the flight path
+    drift = np.abs(fl.x - x0[:, None, :])
+    drift[..., ignore] = 0.0
+    drift[..., model.states.index("h")] /= 1.0
+    assert drift.max() <= 1e-5, drift.max(axis=(0, 1))
+    assert np.abs(fl.u - u0[:, None, :]).max() <= 1e-6
+
+
+def test_cli_writes_simulation(built, tmp_path):
+    import shutil
+
+    cfg, env, path = built
+    p = tmp_path / "s.h5"
+    shutil.copy(path, p)
+    res = runner.invoke(app, ["simulate", str(p), "--histories", "altitude=20000,airspeed=500"])
+    assert res.exit_code == 0, res.output
+    assert "simulate 'roll'" in res.output and "simulate 'pull'" in res.output
+    xr = pytest.importorskip("xarray")
+    ds = xr.open_dataset(p, engine="h5netcdf", group="simulation/roll")
+    assert ds["rise_time"].dims == ("altitude", "airspeed", "regulated_output")
+    assert ds["completed"].dtype == np.int8 and int(ds["completed"].sum()) == 6
+    rt = ds["rise_time"].sel(regulated_output="p_stab").values
+    assert np.isfinite(rt).sum() >= 4 and (rt[np.isfinite(rt)] > 0).all()  # slow at 300 ft/s: not within 1.9 s
+    # first-order reference, tau = 0.5 s: 10-90 % rise time tau ln 9 (sampled at 50 Hz, interpolated)
+    rr = ds["reference_rise_time"].sel(regulated_output="p_stab").values
+    assert np.allclose(rr, 0.5 * np.log(9.0), atol=2e-3)
+    assert ds["state_max"].dims == ("altitude", "airspeed", "state")
+    ds2 = xr.open_dataset(p, engine="h5netcdf", group="simulation/pull")
+    assert ds2["overshoot"].dims == ("point", "regulated_output") and "altitude" in ds2.coords
+    h = xr.open_dataset(p, engine="h5netcdf", group="simulation/pull/history")
+    assert h["y"].dims == ("history_point", "time", "regulated_output") and h.sizes["time"] == 51
+    h = xr.open_dataset(p, engine="h5netcdf", group="simulation/roll/history")
+    assert list(h["history_point"].values) == [5]  # (20000, 500): C order index 1 * 3 + 2
+    with h5py.File(p) as f:
+        assert f["simulation/roll/rise_time"].attrs["units"] == "s"
+
+
+BAD = [
+    ("[[simulate]]\nname='a'\nwhere='nodes'\nduration=1.0\nrate=50.0\n[simulate.commands]\nfoo={type='step',amplitude=1.0}\n",
+     "unknown output 'foo'"),
+    ("[[simulate]]\nname='a'\nwhere='nodes'\nduration=1.0\nrate=50.0\n[simulate.commands]\nny={type='step',amplitude=1.0}\n",
+     "not regulated by any loop"),
+    ("[[simulate]]\nname='a'\nwhere='nodes'\nduration=0.0\nrate=50.0\n", "duration: got 0.0"),
+    ("[[simulate]]\nname='a'\nwhere='nodes'\nduration=1.0\nrate=-5.0\n", "rate: got -5.0"),
+    ("[[simulate]]\nname='a'\nwhere=[{altitude=5000.0, airspeed=400.0}]\nduration=1.0\nrate=50.0\n", "outside the grid"),
+    ("[[simulate]]\nname='a'\nwhere='everywhere'\nduration=1.0\nrate=50.0\n", "where: got 'everywhere'"),
+]
+
+
+@pytest.mark.parametrize("text,needle", BAD)
+def test_bad_input_one_line_file_untouched(built, tmp_path, text, needle):
+    import shutil
+
+    cfg, env, path = built
+    p = tmp_path / "s.h5"
+    shutil.copy(path, p)
+    before = p.read_bytes()
+    c = tmp_path / "bad.toml"
+    c.write_text(text)
+    res = runner.invoke(app, ["simulate", str(p), "--config", str(c)])
+    assert res.exit_code == 1
+    lines = [x for x in res.output.splitlines() if x.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], res.output
+    assert p.read_bytes() == before
+    with pytest.raises(Exception):  # noqa: B017 - the same text in a whole config fails parsing too
+        pipeline.parse_config(GRID + LOOPS + text)
+
+
+def test_without_design_one_line(built, tmp_path):
+    cfg, env, path = built
+    p = tmp_path / "trim.h5"
+    pipeline.write_trim(env, p)
+    before = p.read_bytes()
+    res = runner.invoke(app, ["simulate", str(p)])
+    assert res.exit_code == 1 and res.output.count("\n") == 1 and "/design" in res.output
+    assert p.read_bytes() == before
