@@ -32,10 +32,12 @@ from schedgen import __version__
 from schedgen.errors import LookupError_, ScheduleFileError
 from schedgen.schedule.lookup import Schedule, ScheduleLoop, open_schedule
 
-__all__ = ["C_FIELDS", "header_text", "export_c"]
+__all__ = ["C_FIELDS", "REF_FIELDS", "header_text", "export_c"]
 
 #: The quantities exported per loop, in argument order of the lookup function.
 C_FIELDS: tuple[str, ...] = ("K_I", "K_Px", "K_Pxref", "x_trim", "u_trim", "y_trim")
+#: The reference model, looked up by ``<prefix>_<loop>_lookup_ref`` for the discrete law.
+REF_FIELDS: tuple[str, ...] = ("A_ref", "B_ref", "C_ref", "D_ref")
 
 _IDENT = re.compile(r"[^A-Za-z0-9_]")
 
@@ -71,6 +73,180 @@ def _field_doc(L: ScheduleLoop, name: str, width: int) -> str:
         return (f"{name}[i * {len(cols)} + j] ({width} values, {unit}): rows i = {', '.join(rows)}; "
                 f"columns j = {', '.join(cols) or '(none)'}")
     return f"{name}[i] ({width} values): {', '.join(rows)}"
+
+
+def _lookup_function(fname: str, lp: str, fields: Sequence[str], widths: dict[str, int], axes: list[str],
+                     strides: list[int], D: int, P: str, prefix: str) -> list[str]:
+    """A multilinear lookup of ``fields`` (clamped, NULL outputs allowed), as the Python lookup."""
+    args = ", ".join(f"double {a}" for a in axes)
+    outs = ", ".join(f"double *{k}" for k in fields)
+    body = [f"static inline int {fname}({args}, {outs})", "{"]
+    body.append(f"    static const int n_bp[{D}] = {{{', '.join(f'{P}_N_{a.upper()}' for a in axes)}}};")
+    body.append(f"    static const int stride[{D}] = {{{', '.join(str(s) for s in strides)}}};")
+    body.append(f"    const double *bp[{D}];")
+    body.append(f"    double q[{D}], t[{D}];")
+    body.append(f"    int i[{D}], d, c, k, clamped = 0, filled = 0;")
+    for d, a in enumerate(axes):
+        body.append(f"    bp[{d}] = {prefix}_bp_{a}; q[{d}] = {a};")
+    body.append(f"    for (d = 0; d < {D}; ++d) {prefix}_find(bp[d], n_bp[d], q[d], &i[d], &t[d], &clamped);")
+    for k in fields:
+        if widths[k]:
+            body.append(f"    if ({k}) for (k = 0; k < {widths[k]}; ++k) {k}[k] = 0.0;")
+    body.append("    /* corners in the Python lookup's order: axis 0 is the most significant bit */")
+    body.append(f"    for (c = 0; c < (1 << {D}); ++c) {{")
+    body.append("        double w = 1.0;")
+    body.append("        int node = 0, ok = 1;")
+    body.append(f"        for (d = 0; d < {D}; ++d) {{")
+    body.append(f"            int bit = (c >> ({D} - 1 - d)) & 1;")
+    body.append("            if (n_bp[d] == 1) { if (bit) { ok = 0; break; } node += i[d] * stride[d]; continue; }")
+    body.append("            w = (d == 0) ? (bit ? t[d] : 1.0 - t[d]) : w * (bit ? t[d] : 1.0 - t[d]);")
+    body.append("            node += (i[d] + bit) * stride[d];")
+    body.append("        }")
+    body.append("        if (!ok || w == 0.0) continue; /* a zero weight does not use the node */")
+    body.append(f"        if (!{lp}_designed[node]) filled = 1;")
+    for k in fields:
+        if widths[k]:
+            body.append(f"        if ({k}) for (k = 0; k < {widths[k]}; ++k) {k}[k] += w * {lp}_{k}[node][k];")
+    body.append("    }")
+    for k in fields:
+        if not widths[k]:
+            body.append(f"    (void){k};")
+    body.append("    return filled | (clamped << 1);")
+    body.append("}")
+    return body + [""]
+
+
+def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], axes: list[str],
+                   limits: dict[str, tuple[float, float, float]]) -> list[str]:
+    """The discrete law of one loop (schedgen.schedule.controller.ScheduledLaw.step, N = 1)."""
+    m, p, n, nr = len(L.inputs), len(L.outputs), len(L.states), len(L.ref_states)
+    q = nr + p
+    inf = "HUGE_VAL"
+
+    def lit(v: float) -> str:
+        return _num(v) if np.isfinite(v) else (inf if v > 0 else f"-{inf}")
+
+    lo = ", ".join(lit(limits.get(u, (-np.inf, np.inf, np.inf))[0]) for u in L.inputs)
+    hi = ", ".join(lit(limits.get(u, (-np.inf, np.inf, np.inf))[1]) for u in L.inputs)
+    rt = ", ".join(lit(limits.get(u, (-np.inf, np.inf, np.inf))[2]) for u in L.inputs)
+    doc = _comment(
+        f"Discrete law of loop '{L.name}' at period dt (ZOH), what schedgen simulate flies: lookup at the flight "
+        "condition; y_ref = C_ref x_ref + D_ref r; e = (y_p - y_trim) - y_ref; u = u_trim - K_I e_yI - K_Px (x_p - x_trim) "
+        "- K_Pxref x_ref; u clipped to [u_min, u_max] and slewed by at most rate_max * dt from the last command; "
+        "anti-windup by conditional integration (e_yI += dt e unless that drives a limited input further into its limit); "
+        "x_ref = Phi x_ref + Gamma r with [Phi Gamma] = expm([[A_ref B_ref] [0 0]] dt) (scaling and squaring of a "
+        "16-term Taylor series). x_p, y_p absolute (model units), r a deviation from trim. Limits default to the "
+        "model's position limits and the config's [rate_limits]; change them in the state after _init. "
+        "Returns the lookup's flags (1 filled hole, 2 clamped). "
+        f"Inputs {list(L.inputs)}, states {list(L.states)}, outputs {list(L.outputs)}.")
+    A = max(nr, 1)
+    o = [doc, "typedef struct {",
+         f"    double e_yI[{max(p, 1)}];   /* integrated tracking error, loop_output unit * s */",
+         f"    double x_ref[{A}];  /* reference-model state */",
+         f"    double u_applied[{m}]; /* last command (rate limiter memory) */",
+         f"    double u_min[{m}], u_max[{m}], rate_max[{m}];",
+         "    int started;",
+         f"}} {lp}_state;", "",
+         f"static inline void {lp}_init({lp}_state *s)", "{",
+         f"    static const double lo[{m}] = {{{lo}}}, hi[{m}] = {{{hi}}}, rt[{m}] = {{{rt}}};",
+         "    int k;",
+         f"    for (k = 0; k < {max(p, 1)}; ++k) s->e_yI[k] = 0.0;",
+         f"    for (k = 0; k < {A}; ++k) s->x_ref[k] = 0.0;",
+         f"    for (k = 0; k < {m}; ++k) {{ s->u_applied[k] = 0.0; s->u_min[k] = lo[k]; s->u_max[k] = hi[k]; s->rate_max[k] = rt[k]; }}",
+         "    s->started = 0;", "}", ""]
+    args = ", ".join(f"double {a}" for a in axes)
+    o += [f"static inline int {lp}_step({lp}_state *s, {args}, const double *x_p, const double *y_p, const double *r, "
+          "double dt, double *u)", "{",
+          f"    double K_I[{max(widths['K_I'], 1)}], K_Px[{max(widths['K_Px'], 1)}], K_Pxref[{max(widths['K_Pxref'], 1)}];",
+          f"    double x_trim[{max(n, 1)}], u_trim[{m}], y_trim[{max(p, 1)}];",
+          f"    double A_ref[{max(nr * nr, 1)}], B_ref[{max(nr * p, 1)}], C_ref[{max(p * nr, 1)}], D_ref[{max(p * p, 1)}];",
+          f"    double y_ref[{max(p, 1)}], e[{max(p, 1)}], ub[{m}], ul[{m}];",
+          f"    double M[{q}][{q}], X[{q}][{q}], E[{q}][{q}], W[{q}][{q}], xn[{A}];",
+          "    double norm = 0.0;",
+          "    int i, j, k, jt, sq = 0, hold = 0, flags;",
+          f"    flags = {lp}_lookup({', '.join(axes)}, {'K_I' if widths['K_I'] else 'NULL'}, {'K_Px' if widths['K_Px'] else 'NULL'}, "
+          f"{'K_Pxref' if widths['K_Pxref'] else 'NULL'}, {'x_trim' if n else 'NULL'}, u_trim, {'y_trim' if p else 'NULL'});",
+          f"    {lp}_lookup_ref({', '.join(axes)}, {'A_ref' if widths['A_ref'] else 'NULL'}, {'B_ref' if widths['B_ref'] else 'NULL'}, "
+          f"{'C_ref' if widths['C_ref'] else 'NULL'}, {'D_ref' if widths['D_ref'] else 'NULL'});",
+          f"    for (i = 0; i < {p}; ++i) {{",
+          "        double v = 0.0;",
+          f"        for (j = 0; j < {nr}; ++j) v += C_ref[i * {max(nr, 1)} + j] * s->x_ref[j];",
+          f"        for (j = 0; j < {p}; ++j) v += D_ref[i * {p} + j] * r[j];",
+          "        y_ref[i] = v;",
+          "        e[i] = (y_p[i] - y_trim[i]) - v;",
+          "    }",
+          f"    for (i = 0; i < {m}; ++i) {{",
+          "        double v = u_trim[i], step;",
+          f"        for (j = 0; j < {p}; ++j) v -= K_I[i * {p} + j] * s->e_yI[j];",
+          f"        for (j = 0; j < {n}; ++j) v -= K_Px[i * {n} + j] * (x_p[j] - x_trim[j]);",
+          f"        for (j = 0; j < {nr}; ++j) v -= K_Pxref[i * {max(nr, 1)} + j] * s->x_ref[j];",
+          "        ub[i] = v;",
+          "        v = v < s->u_min[i] ? s->u_min[i] : (v > s->u_max[i] ? s->u_max[i] : v);",
+          "        if (dt > 0.0) {",
+          "            double prev = s->started ? s->u_applied[i] : v, d = v - prev;",
+          "            step = s->rate_max[i] * dt;",
+          "            d = d < -step ? -step : (d > step ? step : d);",
+          "            v = prev + d;",
+          "        }",
+          "        ul[i] = v;",
+          "    }",
+          "    /* conditional integration */",
+          f"    for (i = 0; i < {m}; ++i) {{",
+          "        double ex = ub[i] - ul[i], du = 0.0;",
+          f"        for (j = 0; j < {p}; ++j) du -= K_I[i * {p} + j] * e[j];",
+          "        if ((ex > 0.0 && du > 0.0) || (ex < 0.0 && du < 0.0)) hold = 1;",
+          "    }",
+          f"    for (j = 0; j < {p}; ++j) s->e_yI[j] += dt * (hold ? 0.0 : e[j]);"]
+    if nr:
+        o += ["    /* ZOH of the reference model: expm([[A_ref, B_ref], [0, 0]] dt) */",
+              f"    for (i = 0; i < {q}; ++i) for (j = 0; j < {q}; ++j) M[i][j] = 0.0;",
+              f"    for (i = 0; i < {nr}; ++i) {{",
+              f"        for (j = 0; j < {nr}; ++j) M[i][j] = A_ref[i * {nr} + j] * dt;",
+              f"        for (j = 0; j < {p}; ++j) M[i][{nr} + j] = B_ref[i * {p} + j] * dt;",
+              "    }",
+              f"    for (j = 0; j < {q}; ++j) {{ double c = 0.0; for (i = 0; i < {q}; ++i) c += fabs(M[i][j]); if (c > norm) norm = c; }}",
+              "    if (norm > 0.5) sq = (int)ceil(log2(norm / 0.5));",
+              f"    for (i = 0; i < {q}; ++i) for (j = 0; j < {q}; ++j) {{ X[i][j] = M[i][j] / pow(2.0, sq); E[i][j] = (i == j); }}",
+              "    for (jt = 16; jt >= 1; --jt) {",
+              f"        for (i = 0; i < {q}; ++i) for (j = 0; j < {q}; ++j) {{",
+              f"            double v = 0.0; for (k = 0; k < {q}; ++k) v += X[i][k] * E[k][j]; W[i][j] = (i == j) + v / jt;",
+              "        }",
+              f"        for (i = 0; i < {q}; ++i) for (j = 0; j < {q}; ++j) E[i][j] = W[i][j];",
+              "    }",
+              "    for (k = 0; k < sq; ++k) {",
+              f"        for (i = 0; i < {q}; ++i) for (j = 0; j < {q}; ++j) {{",
+              f"            double v = 0.0; int l; for (l = 0; l < {q}; ++l) v += E[i][l] * E[l][j]; W[i][j] = v;",
+              "        }",
+              f"        for (i = 0; i < {q}; ++i) for (j = 0; j < {q}; ++j) E[i][j] = W[i][j];",
+              "    }",
+              f"    for (i = 0; i < {nr}; ++i) {{",
+              "        double v = 0.0;",
+              f"        for (j = 0; j < {nr}; ++j) v += E[i][j] * s->x_ref[j];",
+              f"        for (j = 0; j < {p}; ++j) v += E[i][{nr} + j] * r[j];",
+              "        xn[i] = v;",
+              "    }",
+              f"    for (i = 0; i < {nr}; ++i) s->x_ref[i] = xn[i];"]
+    else:
+        o += ["    (void)M; (void)X; (void)E; (void)W; (void)xn; (void)norm; (void)sq; (void)jt; (void)k;",
+              "    (void)A_ref; (void)B_ref; (void)C_ref;"]
+    o += [f"    for (i = 0; i < {m}; ++i) {{ s->u_applied[i] = ul[i]; u[i] = ul[i]; }}",
+          "    (void)y_ref;",
+          "    s->started = 1;",
+          "    return flags;", "}", ""]
+    return o
+
+
+def _limits(sched: Schedule) -> dict[str, tuple[float, float, float]]:
+    """Input -> (lower, upper, rate) from the schedule's stored configuration (model limits and
+    ``[rate_limits]``); empty when the model cannot be loaded (external linear models)."""
+    try:
+        from schedgen.config import parse_config
+
+        cfg = parse_config(sched.config_text, base_dir=sched.path.parent)
+        model = cfg.model(**{a.name: float(a.values[0]) for a in cfg.axes[2:]})
+    except Exception:  # noqa: BLE001 - no model: the law runs unlimited unless the caller sets limits
+        return {}
+    return {u: (*model.input_limits[u], cfg.rate_limits.get(u, np.inf)) for u in model.inputs}
 
 
 def header_text(sched: Schedule, loops: Sequence[str] | None = None, prefix: str = "schedgen") -> str:
@@ -118,7 +294,8 @@ def header_text(sched: Schedule, loops: Sequence[str] | None = None, prefix: str
         "Output pointers may be NULL.\n\n"
         f"Control law: {sched.control_law}"
     )
-    out += [_comment(prov), f"#ifndef {guard}", f"#define {guard}", ""]
+    out += [_comment(prov), f"#ifndef {guard}", f"#define {guard}", "", "#include <math.h>", ""]
+    limits = _limits(sched)
     out.append(f"#define {P}_N_AXES {D}")
     out.append(f"#define {P}_N_NODES {n_nodes}")
     for a, name, n in zip(axes, sched.axes, sched.shape):
@@ -150,7 +327,7 @@ static inline void {prefix}_find(const double *bp, int n, double x, int *i, doub
         lid = _ident(L.name)
         LP = f"{P}_{lid.upper()}"
         lp = f"{prefix}_{lid}"
-        widths = {k: int(np.prod(L.shapes[k])) for k in C_FIELDS}
+        widths = {k: int(np.prod(L.shapes[k])) for k in (*C_FIELDS, *REF_FIELDS)}
         doc = [f"Loop '{L.name}': states {list(L.states)}, inputs {list(L.inputs)}, regulated outputs "
                f"{list(L.outputs)}, reference states {list(L.ref_states)}.",
                f"Designed at {int(L.designed.sum())} of {n_nodes} nodes.", "Caller arrays:"]
@@ -165,49 +342,16 @@ static inline void {prefix}_find(const double *bp, int n, double x, int *i, doub
         mask = ",\n    ".join(", ".join(str(int(v)) for v in row) for row in
                               np.array_split(L.designed.ravel().astype(int), max(1, n_nodes // 24)))
         out.append(f"static const unsigned char {lp}_designed[{n_nodes}] = {{\n    {mask}\n}};")
-        for k in C_FIELDS:
+        for k in (*C_FIELDS, *REF_FIELDS):
             if widths[k] == 0:
                 continue  # C has no zero-length arrays; the lookup writes nothing for this field
             vals = L.filled_nodes(k).reshape(n_nodes, widths[k])
             out.append(f"static const double {lp}_{k}[{n_nodes}][{widths[k]}] = {{")
             out.append(",\n".join("    {" + ", ".join(_num(v) for v in row) + "}" for row in vals))
             out.append("};")
-        args = ", ".join(f"double {a}" for a in axes)
-        outs = ", ".join(f"double *{k}" for k in C_FIELDS)
-        body = [f"static inline int {lp}_lookup({args}, {outs})", "{"]
-        body.append(f"    static const int n_bp[{D}] = {{{', '.join(f'{P}_N_{a.upper()}' for a in axes)}}};")
-        body.append(f"    static const int stride[{D}] = {{{', '.join(str(s) for s in strides)}}};")
-        body.append(f"    const double *bp[{D}];")
-        body.append(f"    double q[{D}], t[{D}];")
-        body.append(f"    int i[{D}], d, c, k, clamped = 0, filled = 0;")
-        for d, a in enumerate(axes):
-            body.append(f"    bp[{d}] = {prefix}_bp_{a}; q[{d}] = {a};")
-        body.append(f"    for (d = 0; d < {D}; ++d) {prefix}_find(bp[d], n_bp[d], q[d], &i[d], &t[d], &clamped);")
-        for k in C_FIELDS:
-            if widths[k]:
-                body.append(f"    if ({k}) for (k = 0; k < {widths[k]}; ++k) {k}[k] = 0.0;")
-        body.append("    /* corners in the Python lookup's order: axis 0 is the most significant bit */")
-        body.append(f"    for (c = 0; c < (1 << {D}); ++c) {{")
-        body.append("        double w = 1.0;")
-        body.append("        int node = 0, ok = 1;")
-        body.append(f"        for (d = 0; d < {D}; ++d) {{")
-        body.append(f"            int bit = (c >> ({D} - 1 - d)) & 1;")
-        body.append("            if (n_bp[d] == 1) { if (bit) { ok = 0; break; } node += i[d] * stride[d]; continue; }")
-        body.append("            w = (d == 0) ? (bit ? t[d] : 1.0 - t[d]) : w * (bit ? t[d] : 1.0 - t[d]);")
-        body.append("            node += (i[d] + bit) * stride[d];")
-        body.append("        }")
-        body.append("        if (!ok || w == 0.0) continue; /* a zero weight does not use the node */")
-        body.append(f"        if (!{lp}_designed[node]) filled = 1;")
-        for k in C_FIELDS:
-            if widths[k]:
-                body.append(f"        if ({k}) for (k = 0; k < {widths[k]}; ++k) {k}[k] += w * {lp}_{k}[node][k];")
-        body.append("    }")
-        for k in C_FIELDS:
-            if not widths[k]:
-                body.append(f"    (void){k};")
-        body.append("    return filled | (clamped << 1);")
-        body.append("}")
-        out += body + [""]
+        out += _lookup_function(f"{lp}_lookup", lp, C_FIELDS, widths, axes, strides, D, P, prefix)
+        out += _lookup_function(f"{lp}_lookup_ref", lp, REF_FIELDS, widths, axes, strides, D, P, prefix)
+        out += _step_function(lp, LP, L, widths, axes, limits)
     out += [f"#endif /* {guard} */", ""]
     return "\n".join(out)
 
