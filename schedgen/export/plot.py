@@ -232,8 +232,96 @@ def _margins(F: _File, loop: str, Figure: Any, Canvas: Any, out: Path, name: str
     return _save(fig, Canvas, out / f"margins_{loop}.png")
 
 
+_SIM_MAPS: tuple[tuple[str, str], ...] = (("rise_ratio", "rise time / reference rise time"),
+                                          ("tracking_error_peak", "peak tracking error / amplitude"),
+                                          ("overshoot", "overshoot (fraction)"), ("settling_time", "settling time [s]"))
+
+
+def _simulation_maps(F: _File, scen: str, d: dict[str, Any], Figure: Any, Canvas: Any, out: Path, name: str) -> Path | None:
+    """Envelope maps of each step-response metric of one scenario, per commanded output (grid
+    scenarios as heat maps, point scenarios as coloured markers); stopped points hatched grey."""
+    regs = list(d["regulated_output"])
+    amp = np.asarray(d["amplitude"])
+    cmd = [j for j in range(len(regs)) if np.nanmax(np.abs(amp[..., j]), initial=0.0) > 0]
+    if not cmd:
+        return None
+    grid = "point" not in d
+    fig = Figure(figsize=(4.2 * len(_SIM_MAPS), 3.4 * len(cmd)), layout="constrained")
+    for row, j in enumerate(cmd):
+        for col, (key, label) in enumerate(_SIM_MAPS):
+            ax = fig.add_subplot(len(cmd), len(_SIM_MAPS), row * len(_SIM_MAPS) + col + 1)
+            if key == "rise_ratio":
+                Z = np.asarray(d["rise_time"])[..., j] / np.asarray(d["reference_rise_time"])[..., j]
+            else:
+                Z = np.asarray(d[key])[..., j]
+            Z = np.where(np.asarray(d["completed"]).astype(bool), Z, np.nan)
+            title = f"{scen}: {regs[j]} {label}"
+            if grid:
+                _heat(ax, fig, F, Z[F.sel] if Z.ndim > 2 else Z, title)
+            else:
+                ax.set_facecolor("white")
+                sc = ax.scatter(d[F.axes[1]], d[F.axes[0]], c=Z, s=60, cmap="viridis", edgecolors="k", linewidths=0.3)
+                fig.colorbar(sc, ax=ax, shrink=0.9)
+                ax.set_title(title, fontsize=8)
+                ax.tick_params(labelsize=7)
+            ax.set_xlabel(F.xlabel(), fontsize=7)
+            ax.set_ylabel(F.ylabel(), fontsize=7)
+    return _save(fig, Canvas, out / f"simulation_{scen}_maps.png")
+
+
+def _step_overlays(F: _File, scen: str, d: dict[str, Any], Figure: Any, Canvas: Any, out: Path) -> list[Path]:
+    """Per stored history point: each regulated output with its reference-model output and command,
+    and the surfaces (the law's command and what the aircraft sees)."""
+    h = d.get("history")
+    if not isinstance(h, dict):
+        return []
+    t = np.asarray(h["time"])
+    regs, drv = list(h["regulated_output"]), list(h["driven_input"])
+    inputs = list(h["input"])
+    units = dict(zip(regs, h.get("regulated_output_units", [""] * len(regs))))
+    written = []
+    for k, idx in enumerate(np.asarray(h["history_point"])):
+        fig = Figure(figsize=(11, 2.4 * (len(regs) + 1)), layout="constrained")
+        where = ", ".join(f"{a} {float(np.asarray(h[a])[k]):g}" for a in F.axes if a in h)
+        for j, y in enumerate(regs):
+            ax = fig.add_subplot(len(regs) + 1, 1, j + 1)
+            ax.plot(t, h["y"][k, :, j], label=f"{y}", color="tab:blue")
+            ax.plot(t, h["y_ref"][k, :, j], "--", label="reference model", color="tab:orange")
+            ax.plot(t, h["command"][k, :, j], ":", label="command", color="k")
+            ax.set_ylabel(f"{y} [{units.get(y, '')}]", fontsize=8)
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=7, loc="best")
+        ax = fig.add_subplot(len(regs) + 1, 1, len(regs) + 1)
+        for j, u in enumerate(drv):
+            line = ax.plot(t, h["u_command"][k, :, j], ":", label=f"{u} command")[0]
+            ax.plot(t, h["u"][k, :, inputs.index(u)], color=line.get_color(), label=f"{u}")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("surfaces", fontsize=8)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="best", ncol=2)
+        fig.suptitle(f"{scen}, point {int(idx)} ({where}): {str(np.asarray(h['reason'])[k]) or 'completed'}", fontsize=9)
+        written.append(_save(fig, Canvas, out / f"simulation_{scen}_point{int(idx)}.png"))
+    return written
+
+
+def plot_simulations(F: _File, path: Path, Figure: Any, Canvas: Any, out: Path) -> list[Path]:
+    """Metric maps and step-response overlays of every stored scenario (nothing without ``/simulation``)."""
+    from schedgen.schedule.file import read_simulation
+
+    with h5py.File(path, "r") as f:
+        if "simulation" not in f:
+            return []
+    written: list[Path] = []
+    for scen, d in read_simulation(path).items():
+        p = _simulation_maps(F, scen, d, Figure, Canvas, out, path.name)
+        if p:
+            written.append(p)
+        written += _step_overlays(F, scen, d, Figure, Canvas, out)
+    return written
+
+
 def plot_schedule(path: str | Path, outdir: str | Path, loops: Sequence[str] | None = None) -> list[Path]:
-    """Write the envelope map, gain heat maps and (if stored) margin maps of a schedule.
+    """Write the envelope map, gain heat maps and (if stored) margin maps and simulation plots of a schedule.
 
     Parameters
     ----------
@@ -276,4 +364,5 @@ def plot_schedule(path: str | Path, outdir: str | Path, loops: Sequence[str] | N
             p = _margins(F, loop, Figure, Canvas, out, path.name)
             if p:
                 written.append(p)
+    written += plot_simulations(F, path, Figure, Canvas, out)
     return written
