@@ -64,19 +64,19 @@ def simulation_summary(results: list[Any], limit: int = 20) -> list[str]:
         req = sc.requirements
         need = ", ".join(x for x in (f"rise time <= {req.rise_time_ratio:g} x reference" if req.rise_time_ratio else "",
                                      f"peak tracking error <= {req.tracking_error:g} x amplitude" if req.tracking_error else "") if x)
+        verdict = f", {ok} meet the requirements ({need})" if need else " (no requirements)"
         lines.append(f"simulate '{sc.name}' ({sc.where if isinstance(sc.where, str) else f'{len(sc.where)} point(s)'}, "
-                     f"{sc.duration:g} s at {sc.rate:g} Hz): {done}/{flown} flown points complete, {ok} meet the requirements"
-                     + (f" ({need})" if need else "") + f" [{r.seconds:.2f} s]")
+                     f"{sc.duration:g} s at {sc.rate:g} Hz): {done}/{flown} flown points complete{verdict} [{r.seconds:.2f} s]")
         for j, y in enumerate(r.regulated):
             unit = r.units.get(y, "")
             if r.commanded[j]:
                 rt, rr = M["rise_time"][:, j], M["reference_rise_time"][:, j]
                 te = M["tracking_error_peak"][:, j]
                 fin = np.isfinite(rt)
-                rise = f"{_span(rt)} s" if fin.any() else "never reached 90 %"
                 never = int((~fin & M["completed"]).sum())
-                lines.append(f"  {y}: rise time {rise} (reference {_span(rr)} s)"
-                             + (f", {never} completed point(s) never reach 90 %" if never else "")
+                rise = f"rise time {_span(rt)} s" + (f" ({never} completed point(s) never reach 90 %)" if never else "") \
+                    if fin.any() else "never reaches 90 % of the command"
+                lines.append(f"  {y}: {rise}, reference model {_span(rr)} s"
                              + f"; peak tracking error {_span(te)} x amplitude")
             elif np.isfinite(M["peak_error"][:, j]).any():
                 lines.append(f"  {y} (not commanded): peak deviation from its reference up to "

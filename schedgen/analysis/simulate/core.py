@@ -80,7 +80,7 @@ def _fmt_value(model: Any, name: str, value: float) -> str:
     unit = model.units.get(name, "")
     if unit == "rad":
         return f"{math.degrees(value):.4g} deg"
-    return f"{value:.6g} {unit}".rstrip()
+    return f"{value:.6g} {unit if unit != '1' else ''}".rstrip()
 
 
 def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: np.ndarray, u0: np.ndarray,
@@ -140,8 +140,12 @@ def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: 
     alive = np.isfinite(z).all(axis=1) & np.isfinite(u0).all(axis=1)
     reason = ["" if a else "no trim to start from" for a in alive]
     stop = np.full(N, np.nan)
+    stop_k = np.where(alive, K + 1, 0)  # first sample that is not part of the flight
     uo = u0.copy()
     y, u_seen = plant.measure(z, c, uo)
+    if not alive.any():
+        return Flight(time, X, U, UC, LIM, Y, YR, R, E, alive.copy(), reason, stop, np.zeros(N, bool), np.zeros(N, bool))
+    x_rest = np.where(alive[:, None], x0, x0[np.argmax(alive)])  # what stopped points show the law
     for k in range(K + 1):
         t = time[k]
         x = z[:, :nx]
@@ -165,27 +169,29 @@ def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: 
                              f"[{_fmt_value(model, name, vlo)}, {_fmt_value(model, name, vhi)}] at t = {t:.3f} s")
                 stop[i] = t
             alive &= ~out
+        stop_k[(stop_k > k) & ~alive] = k
         if not alive.any():
             break
-        X[alive, k], U[alive, k] = x[alive], u_seen[alive]
-        # --- the law (every point evaluates; stopped points are frozen and masked) ---
-        xs, ys = np.where(alive[:, None], x, x0), np.where(alive[:, None], y, np.nan_to_num(y))
+        X[:, k], U[:, k] = x, u_seen
+        # --- the law (every point evaluates; stopped points see their trim and are masked later) ---
+        xs, ys = np.where(alive[:, None], x, x_rest), np.where(alive[:, None], y, np.nan_to_num(y))
         r = {L.name: np.broadcast_to(cmd[L.name][k], (N, len(L.outputs))) for L in law.loops}
         out_ = law.step(state, xs, ys, r, T)
         holes = alive & state.hole_stop
         for i in np.flatnonzero(holes):
             reason[i] = f"gain lookup touched a hole (holes = 'stop') at t = {t:.3f} s"
             stop[i] = t
+            stop_k[i] = k
         alive &= ~holes
-        UC[alive, k], LIM[alive, k] = out_.u[alive], out_.limited[alive]
+        UC[:, k], LIM[:, k] = out_.u, out_.limited
         col = 0
         for L in law.loops:
             p = len(L.outputs)
             sl = slice(col, col + p)
-            YR[alive, k, sl] = out_.y_ref[L.name][alive]
-            E[alive, k, sl] = out_.error[L.name][alive]
-            Y[alive, k, sl] = (out_.error[L.name] + out_.y_ref[L.name])[alive]
-            R[alive, k, sl] = cmd[L.name][k]
+            YR[:, k, sl] = out_.y_ref[L.name]
+            E[:, k, sl] = out_.error[L.name]
+            Y[:, k, sl] = out_.error[L.name] + out_.y_ref[L.name]
+            R[:, k, sl] = cmd[L.name][k]
             col += p
         if k == K:
             break
@@ -194,6 +200,11 @@ def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: 
         z_new, y_new, u_new = plant.step(z, c, uo)
         z = np.where(alive[:, None], z_new, z)
         y, u_seen = np.where(alive[:, None], y_new, y), np.where(alive[:, None], u_new, u_seen)
+    for i in np.flatnonzero(stop_k <= K):  # samples from the stop on are not part of the flight
+        ks = stop_k[i]
+        for a in (X, U, UC, Y, YR, R, E):
+            a[i, ks:] = np.nan
+        LIM[i, ks:] = False
     completed = alive.copy()
     return Flight(time, X, U, UC, LIM, Y, YR, R, E, completed, reason, stop, state.filled.copy(), state.outside.copy())
 

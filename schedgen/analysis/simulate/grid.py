@@ -39,9 +39,15 @@ def simulate_envelope(config: Any, env: Any, schedule: Any, scenarios: Sequence[
     names = list(loops) if loops is not None else list(schedule.loops)
     actuators = dict(config.margins.actuators) if config.margins is not None else {}
 
+    models: dict[tuple[tuple[str, float], ...], Any] = {}
+
     def model_for(params: dict[str, float]) -> Any:
+        # one model per parameter value for all scenarios: the compiled plant is cached per model
         fixed = {a.name: float(a.values[0]) for a in config.axes[2:]}
-        return config.model(**{**fixed, **params})
+        key = tuple(sorted({**fixed, **params}.items()))
+        if key not in models:
+            models[key] = config.model(**dict(key))
+        return models[key]
 
     out = []
     for sc in (config.simulate if scenarios is None else scenarios):

@@ -94,7 +94,7 @@ class PlantIntegrator:
         key = (which, n)
         if key not in self._maps:
             fn = self._advance if which == "period" else self._measure
-            self._maps[key] = fn.map(n)
+            self._maps[key] = fn.map(n)  # serial: CasADi's thread map gained nothing on the shared 2-core machine
         return self._maps[key]
 
     def step(self, z: np.ndarray, c: np.ndarray, uo: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
