@@ -358,3 +358,118 @@ def test_without_design_one_line(built, tmp_path):
     res = runner.invoke(app, ["simulate", str(p)])
     assert res.exit_code == 1 and res.output.count("\n") == 1 and "/design" in res.output
     assert p.read_bytes() == before
+
+
+def test_metrics_of_a_known_second_order_response():
+    """Underdamped unit-DC-gain second-order step response (zeta = 0.4, w = 3 rad/s) sampled at
+    1 kHz: overshoot exp(-zeta pi / sqrt(1 - zeta^2)) (exact), 2 % settling time = the last root of
+    |y - A| = 0.02 A of the analytic response (brentq; within one 1 ms sample), zero steady-state
+    error, first-order reference rise time tau ln 9."""
+    from scipy.optimize import brentq
+    from schedgen.analysis.simulate.metrics import _window_metrics
+
+    z, w, tau, A = 0.4, 3.0, 0.5, 2.0
+    t = np.arange(0, 20.0001, 0.001)
+    wd = w * np.sqrt(1 - z * z)
+    y = A * (1 - np.exp(-z * w * t) * (np.cos(wd * t) + z / np.sqrt(1 - z * z) * np.sin(wd * t)))
+    yr = A * (1 - np.exp(-t / tau))
+    M = _window_metrics(t, y[None], yr[None], (y - yr)[None], 0.0, np.inf, A)
+    assert M["overshoot"][0] == pytest.approx(np.exp(-z * np.pi / np.sqrt(1 - z * z)), rel=1e-4)
+    assert M["reference_rise_time"][0] == pytest.approx(tau * np.log(9.0), abs=1e-5)
+    def band(tt):
+        return abs(A * np.exp(-z * w * tt) * (np.cos(wd * tt) + z / np.sqrt(1 - z * z) * np.sin(wd * tt))) - 0.02 * A
+
+    fine = np.linspace(0.0, 20.0, 200001)
+    f = np.array([band(v) for v in fine])
+    k = np.flatnonzero(np.sign(f[:-1]) != np.sign(f[1:]))[-1]
+    t_settle = brentq(band, fine[k], fine[k + 1])
+    assert M["settling_time"][0] == pytest.approx(t_settle, abs=1.001e-3)
+    assert abs(M["steady_state_error"][0]) < 1e-6
+    assert M["tracking_error_peak"][0] == pytest.approx(np.abs(y - yr).max() / A)
+
+
+MORE_BAD = [
+    ("[[simulate]]\nname='a'\nwhere='nodes'\nduration=1.0\nrate=50.0\n[simulate.commands]\n"
+     "nz={type='pulse',amplitude=1.0,width=0.5,repeat=0.2}\n", "repeat: got 0.2"),
+    ("[[simulate]]\nname='a'\ntype='manoeuvre'\nwhere='nodes'\nduration=1.0\nrate=50.0\n", "a manoeuvre starts from one point"),
+    ("[[simulate]]\nname='a'\nwhere='nodes'\nduration=1.0\nrate=50.0\n[simulate.inputs]\n"
+     "elevator={type='step',amplitude=1.0}\n", "driven by a loop"),
+    ("[[simulate]]\nname='a'\nwhere='nodes'\nduration=1.0\nrate=50.0\nspeed=2\n", "speed: unknown key"),
+    ("[[simulate]]\nname='a'\nwhere='nodes'\nduration=1.0\nrate=50.0\n[[simulate]]\nname='a'\nwhere='nodes'\n"
+     "duration=1.0\nrate=50.0\n", "already used"),
+    ("[[simulate]]\nname='a'\nwhere='nodes'\nduration=0.01\nrate=50.0\n", "less than one controller period"),
+    ("[rate_limits]\nflaps=3.0\n", "rate_limits.flaps: unknown input"),
+    ("[rate_limits]\nelevator=-3.0\n", "rate_limits.elevator: got -3.0"),
+    ("[[simulate]]\nname='a'\nwhere='nodes'\nduration=1.0\nrate=50.0\n[simulate.commands]\n"
+     "nz={type='step',amplitude=1.0,start=-1.0}\n", "start: got -1.0"),
+]
+
+
+@pytest.mark.parametrize("text,needle", MORE_BAD)
+def test_more_bad_config(built, tmp_path, text, needle):
+    _bad(built, tmp_path, text, needle)
+
+
+def _bad(built, tmp_path, text, needle):
+    import shutil
+
+    cfg, env, path = built
+    p = tmp_path / "s.h5"
+    shutil.copy(path, p)
+    before = p.read_bytes()
+    c = tmp_path / "bad.toml"
+    c.write_text(text)
+    res = runner.invoke(app, ["simulate", str(p), "--config", str(c)])
+    lines = [x for x in res.output.splitlines() if x.strip()]
+    assert res.exit_code == 1 and len(lines) == 1 and lines[0].startswith("error: ") and needle in lines[0], res.output
+    assert p.read_bytes() == before
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--histories", "altitude=1,airspeed=400"], "outside the grid"),
+    (["--histories", "speed=3"], "expected a point index"),
+    (["--histories", "99"], "point 99 does not exist"),
+    (["--scenario", "nope"], "--scenario 'nope' unknown"),
+])
+def test_bad_cli_options(built, tmp_path, args, needle):
+    import shutil
+
+    cfg, env, path = built
+    p = tmp_path / "s.h5"
+    shutil.copy(path, p)
+    before = p.read_bytes()
+    res = runner.invoke(app, ["simulate", str(p), *args])
+    lines = [x for x in res.output.splitlines() if x.strip()]
+    assert res.exit_code == 1 and len(lines) == 1 and needle in lines[0], res.output
+    assert p.read_bytes() == before
+
+
+def test_run_flies_and_plots(tmp_path):
+    """schedgen run with [[simulate]]: /simulation in the one written file, failures listed, plots drawn."""
+    text = GRID + LOOPS + """
+[[simulate]]
+name = "pitch"
+where = "cell_centres"
+duration = 0.6
+rate = 50.0
+histories = [0]
+[simulate.commands]
+nz = { type = "step", amplitude = 0.5, start = 0.1 }
+[simulate.requirements]
+tracking_error = 0.1
+"""
+    c = tmp_path / "c.toml"
+    c.write_text(text)
+    out = tmp_path / "r.h5"
+    res = runner.invoke(app, ["run", str(c), "-o", str(out), "-q", "-j", "1"])
+    assert res.exit_code == 0, res.output
+    assert "simulate 'pitch' (cell_centres" in res.output and "FAIL [altitude 15000, airspeed 350]" in res.output
+    with h5py.File(out) as f:
+        assert f["simulation/pitch/completed"].shape == (2,)
+        assert len(f["simulation/pitch/failures"]) == 2  # the slow nz loop misses 0.1
+    pytest.importorskip("matplotlib")
+    from schedgen.export.plot import plot_schedule
+
+    names = [p.name for p in plot_schedule(out, tmp_path / "png")]
+    assert "simulation_pitch_maps.png" in names and "simulation_pitch_point0.png" in names
+    assert (tmp_path / "png" / "simulation_pitch_point0.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
