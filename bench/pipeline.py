@@ -39,7 +39,7 @@ def one(n: int, workers: int) -> dict:
     cfg = pipeline.parse_config(text)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        result = pipeline.run(cfg, Path(tmp) / "bench.h5", workers=workers)
+        result = pipeline.run(cfg, Path(tmp) / "bench.h5", workers=workers, simulate=False)
         wall = time.perf_counter() - t0
     own = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     kids = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss

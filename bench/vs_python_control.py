@@ -109,7 +109,7 @@ def run_schedgen(text: str, repeat: int, workers: int = 1):
         cfg = pipeline.parse_config(text, base_dir=CONFIG.parent)
         with tempfile.TemporaryDirectory() as tmp:
             t0 = time.perf_counter()
-            result = pipeline.run(cfg, Path(tmp) / "f16_bench.h5", workers=workers)
+            result = pipeline.run(cfg, Path(tmp) / "f16_bench.h5", workers=workers, simulate=False)
             wall = time.perf_counter() - t0
         for t in result.timings:
             best[t.stage] = min(best.get(t.stage, np.inf), t.seconds)

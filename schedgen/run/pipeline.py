@@ -385,8 +385,9 @@ def run(
     dask: bool = False,
     scheduler: str | None = None,
     chunk_points: int = CHUNK_POINTS,
+    simulate: bool = True,
 ) -> RunResult:
-    """The whole pipeline: trim -> linearize -> design -> margins, written once, atomically.
+    """The whole pipeline: trim -> linearize -> design -> margins (-> simulate), written once, atomically.
 
     Parameters
     ----------
@@ -403,6 +404,8 @@ def run(
         Distribute the chunks on a local Dask cluster, or on the scheduler at this address.
     chunk_points : int
         Grid points per chunk.
+    simulate : bool
+        Fly the config's ``[[simulate]]`` scenarios (when it has any) before writing.
 
     Returns
     -------
@@ -428,7 +431,7 @@ def run(
     timings = _chunk_timings(results, ("trim", "linearize", *(("design", "margins") if designs else ())))
     timings.append(StageTiming("compute (wall)", t_compute, n))
     simulations: list[Any] = []
-    if designs and config.simulate:
+    if designs and config.simulate and simulate:
         from schedgen.schedule.lookup import schedule_from_design
 
         simulations = simulate_envelope(config, env, schedule_from_design(env, designs, CONTROL_LAW), timings=timings)

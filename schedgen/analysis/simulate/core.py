@@ -146,6 +146,7 @@ def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: 
     if not alive.any():
         return Flight(time, X, U, UC, LIM, Y, YR, R, E, alive.copy(), reason, stop, np.zeros(N, bool), np.zeros(N, bool))
     x_rest = np.where(alive[:, None], x0, x0[np.argmax(alive)])  # what stopped points show the law
+    filled, outside = np.zeros(N, bool), np.zeros(N, bool)
     for k in range(K + 1):
         t = time[k]
         x = z[:, :nx]
@@ -177,6 +178,7 @@ def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: 
         xs, ys = np.where(alive[:, None], x, x_rest), np.where(alive[:, None], y, np.nan_to_num(y))
         r = {L.name: np.broadcast_to(cmd[L.name][k], (N, len(L.outputs))) for L in law.loops}
         out_ = law.step(state, xs, ys, r, T)
+        filled[alive], outside[alive] = state.filled[alive], state.outside[alive]  # stopped points look up x_rest
         holes = alive & state.hole_stop
         for i in np.flatnonzero(holes):
             reason[i] = f"gain lookup touched a hole (holes = 'stop') at t = {t:.3f} s"
@@ -206,7 +208,7 @@ def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: 
             a[i, ks:] = np.nan
         LIM[i, ks:] = False
     completed = alive.copy()
-    return Flight(time, X, U, UC, LIM, Y, YR, R, E, completed, reason, stop, state.filled.copy(), state.outside.copy())
+    return Flight(time, X, U, UC, LIM, Y, YR, R, E, completed, reason, stop, filled, outside)
 
 
 @dataclass
