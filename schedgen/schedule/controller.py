@@ -413,16 +413,19 @@ class ScheduledLaw:
     def _measure(self, L: LoopLaw, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         return np.stack([(y if kind == "output" else x)[:, i] for kind, i in L.output_index], axis=-1)
 
-    def _lookup(self, name: str, point: Mapping[str, np.ndarray], state: LawState) -> Gains:
+    def _lookup_all(self, point: Mapping[str, np.ndarray], state: LawState) -> dict[str, Gains]:
+        """Every loop's lookup at once (one stencil), holes filled, flags recorded in ``state``."""
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", HoleFilledWarning)
-            g = self.schedule.lookup(name, method=self.method, extrapolate="clamp", holes="nearest", **point)
-        filled = np.asarray(g.filled, bool).reshape(-1)
-        if self.holes == "stop":
-            state.hole_stop |= filled
-        state.filled |= filled
-        state.outside |= np.asarray(g.outside, bool).reshape(-1)
-        return g
+            out = self.schedule.lookup_loops([L.name for L in self.loops], method=self.method, extrapolate="clamp",
+                                             holes="nearest", **point)
+        for g in out.values():
+            filled = np.asarray(g.filled, bool).reshape(-1)
+            if self.holes == "stop":
+                state.hole_stop |= filled
+            state.filled |= filled
+            state.outside |= np.asarray(g.outside, bool).reshape(-1)
+        return out
 
     def initial_state(self, n_points: int, u_trim: np.ndarray | None = None,
                       parameters: Mapping[str, Any] | None = None) -> LawState:
@@ -477,12 +480,11 @@ class ScheduledLaw:
         m = len(self.driven)
         u = np.empty((N, m))
         y_ref, err, y_trim, dxr = {}, {}, {}, {}
-        lookups = {}
         if dt is None and self.augmentation is not None:
             raise ConfigError("simulate: the augmentation hook runs in the discrete form only (give dt)")
+        lookups = self._lookup_all(point, state)
         for L in self.loops:
-            g = self._lookup(L.name, point, state)
-            lookups[L.name] = g
+            g = lookups[L.name]
             r = commands.get(L.name)
             r = np.zeros((N, len(L.outputs))) if r is None else np.broadcast_to(r, (N, len(L.outputs)))
             xr, eI = state.x_ref[L.name], state.e_yI[L.name]

@@ -447,6 +447,10 @@ class Schedule:
 
     def _vector(self, L: ScheduleLoop, values: list[Any], method: str, extrapolate: str, holes: str,
                 sel: tuple[str, ...]) -> Gains:
+        return self._gather(L, self._stencil(values, method, extrapolate), holes, sel, method)
+
+    def _stencil(self, values: list[Any], method: str, extrapolate: str) -> tuple[Any, ...]:
+        """Per-query base node, constant corner offsets and corner weights (shared by every loop)."""
         try:
             arrays = np.broadcast_arrays(*[np.asarray(v, dtype=float) for v in values])
         except ValueError as exc:
@@ -468,6 +472,10 @@ class Schedule:
             for d in range(1, len(combo)):
                 w = w * per_axis[d][1][:, combo[d]]
             wcols.append(w)
+        return arrays, lead, qs, M, outside, base, offs, wcols
+
+    def _gather(self, L: ScheduleLoop, stencil: tuple[Any, ...], holes: str, sel: tuple[str, ...], method: str) -> Gains:
+        arrays, lead, qs, M, outside, base, offs, wcols = stencil
         designed = L.designed.ravel()
         touched = np.zeros(M, dtype=bool)
         hole_ids: set[int] = set()
@@ -501,6 +509,31 @@ class Schedule:
             self._warn(L, filled)
         point = {a: arr for a, arr in zip(self.axes, arrays)}
         return Gains(L, res, layout, lead, point, outside.reshape(lead), touched.reshape(lead), filled, method)
+
+    def lookup_loops(self, loops: Sequence[str], *, method: str = "linear", extrapolate: str = "clamp",
+                     holes: str = "error", **at: Any) -> dict[str, Gains]:
+        """:meth:`lookup` of several loops at the same (array) query: the stencil is computed once.
+
+        Every field of every loop is returned; the arguments are those of :meth:`lookup` (arrays only).
+
+        Returns
+        -------
+        dict of str to Gains
+        """
+        Ls = [self.loop(n) for n in loops]
+        if method not in METHODS:
+            raise LookupError_(f"lookup: method {method!r} unknown; expected one of {list(METHODS)}")
+        if extrapolate not in EXTRAPOLATE_MODES:
+            raise LookupError_(f"lookup: extrapolate {extrapolate!r} unknown; expected one of {list(EXTRAPOLATE_MODES)}")
+        if holes not in HOLE_MODES:
+            raise LookupError_(f"lookup: holes {holes!r} unknown; expected one of {list(HOLE_MODES)}")
+        if at.keys() != self._axis_set:
+            raise LookupError_(f"lookup: the grid axes of '{self.path.name}' are {list(self.axes)}; give one keyword per axis")
+        for L in Ls:
+            if not L.any_designed:
+                raise LookupError_(f"lookup: loop '{L.name}' has no designed node in '{self.path.name}'")
+        stencil = self._stencil([at[a] for a in self.axes], method, extrapolate)
+        return {L.name: self._gather(L, stencil, holes, FIELDS, method) for L in Ls}
 
 
 def schedule_from_design(env: Any, designs: Sequence[Any], control_law: str, name: str = "in-memory") -> Schedule:

@@ -54,6 +54,7 @@ class PlantIntegrator:
                  period: float, max_step: float) -> None:
         nx, nu = dynamics.size_in(0)[0], dynamics.size_in(1)[0]
         self.nx, self.nu, self.na = nx, nu, actuators.n_states
+        self.ny = outputs.size_out(0)[0]
         self.nz = nx + self.na
         self.n_sub = max(1, math.ceil(period / max_step - 1e-9))
         h = period / self.n_sub
@@ -64,7 +65,7 @@ class PlantIntegrator:
             hit = (dynamics, outputs, *self._build(dynamics, outputs, driven_index, actuators, h))  # keep the models alive
             _CACHE[key] = hit
         self._advance, self._measure = hit[2], hit[3]
-        self._maps: dict[tuple[str, int], ca.Function] = {}
+        self._maps: dict[tuple[str, int], tuple[Any, Any, Any]] = {}
 
     def _build(self, dynamics: ca.Function, outputs: ca.Function, driven_index: np.ndarray, actuators: Any,
                h: float) -> tuple[ca.Function, ca.Function]:
@@ -90,23 +91,39 @@ class PlantIntegrator:
         y_end, u_end = measure(zk, cs, us)
         return ca.Function("period", [zs, cs, us], [zk, y_end, u_end]), measure
 
-    def _mapped(self, which: str, n: int) -> ca.Function:
+    def _mapped(self, which: str, n: int) -> tuple[Any, Any]:
+        """The function mapped over ``n`` points and its zero-copy evaluation buffer (CasADi's
+        column-major ``(k, n)`` is numpy's C-order ``(n, k)``: no transposes, no DM conversions)."""
         key = (which, n)
         if key not in self._maps:
             fn = self._advance if which == "period" else self._measure
-            self._maps[key] = fn.map(n)  # serial: CasADi's thread map gained nothing on the shared 2-core machine
-        return self._maps[key]
+            mapped = fn.map(n)  # serial: CasADi's thread map gained nothing on the shared 2-core machine
+            buf, run = mapped.buffer()
+            self._maps[key] = (mapped, buf, run)
+        return self._maps[key][1], self._maps[key][2]
+
+    def _call(self, which: str, args: tuple[np.ndarray, ...], sizes: tuple[int, ...]) -> list[np.ndarray]:
+        n = args[0].shape[0]
+        buf, run = self._mapped(which, n)
+        ins = [np.ascontiguousarray(a, dtype=float) for a in args]
+        outs = [np.empty((n, k)) for k in sizes]
+        for i, a in enumerate(ins):
+            buf.set_arg(i, memoryview(a))
+        for i, o in enumerate(outs):
+            buf.set_res(i, memoryview(o))
+        run()
+        return outs
 
     def step(self, z: np.ndarray, c: np.ndarray, uo: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """State ``(N, nz)`` one period later from ``z`` (N, nz), command ``c`` (N, m) and held inputs
         ``uo`` (N, nu), with the outputs ``y`` (N, ny) and inputs ``u`` (N, nu) there."""
-        zn, y, u = self._mapped("period", z.shape[0])(z.T, c.T, uo.T)
-        return np.asarray(zn).T, np.asarray(y).T, np.asarray(u).T
+        zn, y, u = self._call("period", (z, c, uo), (self.nz, self.ny, self.nu))
+        return zn, y, u
 
     def measure(self, z: np.ndarray, c: np.ndarray, uo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Outputs ``y`` (N, ny) and the full input vector ``u`` (N, nu) the aircraft sees."""
-        y, u = self._mapped("measure", z.shape[0])(z.T, c.T, uo.T)
-        return np.asarray(y).T, np.asarray(u).T
+        y, u = self._call("measure", (z, c, uo), (self.ny, self.nu))
+        return y, u
 
 
 def linear_plant(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray, x0: np.ndarray,
