@@ -473,3 +473,81 @@ tracking_error = 0.1
     names = [p.name for p in plot_schedule(out, tmp_path / "png")]
     assert "simulation_pitch_maps.png" in names and "simulation_pitch_point0.png" in names
     assert (tmp_path / "png" / "simulation_pitch_point0.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_continuous_form_against_python_control(built):
+    """The continuous law (evaluate without dt) closing the linear plant, integrated by solve_ivp,
+    against python-control's forced_response of the continuous closed loop assembled here:
+    regulated outputs agree to 1e-6 of the command (solve_ivp at rtol 1e-10)."""
+    control = pytest.importorskip("control")
+    cfg, env, path = built
+    sched = open_schedule(path)
+    model = cfg.model()
+    node = (0, 1)
+    x0, u0, y0 = env.x[node], env.u[node], env.y[node]
+    A, B, C, D = env.A[node], env.B[node], env.C[node], env.D[node]
+    S, O = model.states, model.outputs
+    law = ScheduledLaw(sched, S, model.inputs, O, method="nearest")
+    amp = {"pitch": np.array([[0.2]]), "lateral": np.array([[0.1, 0.02]])}
+    sizes = [(L.name, len(L.outputs), L.n_ref) for L in law.loops]
+    nq = sum(p + r for _, p, r in sizes)
+
+    def unpack(w):
+        st = law.initial_state(1)
+        at = 13
+        for name, p, r in sizes:
+            st.e_yI[name] = w[None, at:at + p]
+            st.x_ref[name] = w[None, at + p:at + p + r]
+            at += p + r
+        return st
+
+    def rhs(_t, w):
+        st = unpack(w)
+        x = x0 + w[:13]
+        y_guess = (y0 + C @ w[:13])[None]  # u does not depend on y: evaluate, then measure with u
+        u_d = law.evaluate(st, x[None], y_guess, amp).u[0]
+        u = u0.copy()
+        u[law.driven_index] = u_d
+        out = law.evaluate(st, x[None], (y0 + C @ w[:13] + D @ (u - u0))[None], amp)
+        d = [A @ w[:13] + B @ (u - u0)]
+        for name, p, r in sizes:
+            d += [out.d_e_yI[name][0], out.d_x_ref[name][0]]
+        return np.concatenate(d)
+
+    t = np.linspace(0, 1.5, 76)
+    sol = solve_ivp(rhs, (0, 1.5), np.zeros(13 + nq), t_eval=t, rtol=1e-10, atol=1e-12)
+    # --- python-control: the closed loop from the stored design matrices ---
+    n = 13 + nq
+    Acl, Bcl = np.zeros((n, n)), np.zeros((n, 3))
+    Kq = np.zeros((4, n))
+    rows, at, ri = [], 13, 0
+    for name, p, r in sizes:
+        L = sched.loop(name)
+        g = sched.lookup(name, method="nearest", altitude=float(x0[S.index("h")]), airspeed=float(x0[S.index("vt")]))
+        for j, uname in enumerate(L.inputs):
+            iu = model.inputs.index(uname)
+            Kq[iu, at:at + p] = -g.K_I[j]
+            Kq[iu, [S.index(s) for s in L.states]] = -g.K_Px[j]
+            Kq[iu, at + p:at + p + r] = -g.K_Pxref[j]
+        rows.append((L, g, at, p, r, ri))
+        at += p + r
+        ri += p
+    Acl[:13] = np.c_[A, np.zeros((13, nq))] + B @ Kq
+    Cys = []
+    for L, g, at, p, r, ri in rows:
+        Sy = np.zeros((p, len(O) + 13))
+        for j, o in enumerate(L.outputs):
+            Sy[j, O.index(o) if o in O else len(O) + S.index(o)] = 1.0
+        Cy = Sy @ np.r_[np.c_[C, np.zeros((len(O), nq))] + D @ Kq, np.eye(13, n)]
+        Acl[at:at + p] = Cy
+        Acl[at:at + p, at + p:at + p + r] -= g.C_ref
+        Bcl[at:at + p, ri:ri + p] = -g.D_ref
+        Acl[at + p:at + p + r, at + p:at + p + r] = g.A_ref
+        Bcl[at + p:at + p + r, ri:ri + p] = g.B_ref
+        Cys.append(Cy)
+    sys = control.ss(Acl, Bcl, np.vstack(Cys), np.zeros((3, 3)))
+    r = np.array([0.2, 0.1, 0.02])
+    resp = control.forced_response(sys, T=t, U=np.tile(r[:, None], (1, t.size)))
+    ours = np.vstack(Cys) @ sol.y
+    for j in range(3):
+        assert np.abs(ours[j] - np.asarray(resp.outputs)[j]).max() <= 1e-6 * r[j]

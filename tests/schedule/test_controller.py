@@ -170,3 +170,22 @@ def test_signals():
     assert Signal("pulse", 1.0, 0.5, 0.5, repeat=1.0)(t).tolist() == [0, 1, 0, 1, 0, 1, 0, 1]
     assert Signal("ramp", 2.0, 1.0, 2.0)(t).tolist() == [0, 0, 0, 0.5, 1.0, 1.5, 2.0, 2.0]
     assert Signal("table", times=(0.0, 2.0), values=(1.0, 3.0))(t).tolist() == [1, 1.5, 2, 2.5, 3, 3, 3, 3]
+
+
+def test_lookup_loops_is_lookup(sched_env):
+    """One shared stencil gives what a lookup per loop gives, through holes and outside the grid."""
+    import warnings
+
+    sched, env = sched_env
+    rng = np.random.default_rng(7)
+    alt = rng.uniform(-5000.0, 45000.0, 300)
+    spd = rng.uniform(100.0, 800.0, 300)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        many = sched.lookup_loops(["pitch", "lateral"], holes="nearest", altitude=alt, airspeed=spd)
+        for name in ("pitch", "lateral"):
+            one = sched.lookup(name, holes="nearest", altitude=alt, airspeed=spd)
+            for k in ("K_I", "K_Px", "K_Pxref", "A_ref", "D_ref", "x_trim", "u_trim", "y_trim"):
+                assert np.array_equal(many[name].get(k), one.get(k))
+            assert np.array_equal(many[name].filled, one.filled) and np.array_equal(many[name].outside, one.outside)
+            assert many[name].filled.any() and many[name].outside.any()
