@@ -551,3 +551,44 @@ def test_continuous_form_against_python_control(built):
     ours = np.vstack(Cys) @ sol.y
     for j in range(3):
         assert np.abs(ours[j] - np.asarray(resp.outputs)[j]).max() <= 1e-6 * r[j]
+
+
+def test_departures_stop_one_point_not_the_others(built):
+    """A linear plant with one mode e^{50 t} (on 'north', outside every loop): the point started at
+    equilibrium completes, the point started 1 ft off diverges; the reason names the state, and the
+    stop is the first 50 Hz sample after e^{50 t} passes 1e9 (t = ln(1e9) / 50)."""
+    cfg, env, path = built
+    sched = open_schedule(path)
+    model = cfg.model()
+    x0, u0, y0 = env.x[0, 1], env.u[0, 1], env.y[0, 1]
+    A = np.zeros((13, 13))
+    A[model.states.index("north"), model.states.index("north")] = 50.0
+    dyn, out = linear_plant(A, np.zeros((13, 4)), np.zeros((7, 13)), np.zeros((7, 4)), x0, u0, y0)
+    x_start = np.array([x0, x0])
+    x_start[1, model.states.index("north")] += 1.0  # starts off its equilibrium: e^{50 t} growth
+    sc = dataclasses.replace(_scenario(cfg, "roll"), duration=1.0, commands={})
+    law = ScheduledLaw(sched, model.states, model.inputs, model.outputs)
+    fl = fly(sc, law, model, Actuators(law.driven), x_start, np.array([u0, u0]), dynamics=dyn, outputs=out)
+    assert fl.completed.tolist() == [True, False]
+    assert fl.reason[1].startswith("diverged: north") and np.isnan(fl.x[1, -1]).all()
+    t_hit = np.log(1e9) / 50.0
+    assert abs(fl.stop_time[1] - t_hit) <= 0.03  # the first 50 Hz sample after e^{50 t} passes 1e9
+
+
+def test_alpha_beyond_the_data_stops_with_the_reason(built):
+    cfg, env, path = built
+    sched = open_schedule(path)
+    model = cfg.model()
+    sc = dataclasses.replace(_scenario(cfg, "roll"), duration=3.0, commands={"nz": (Signal("step", 8.0, 0.1),)})
+    law = ScheduledLaw(sched, model.states, model.inputs, model.outputs, input_limits=model.input_limits)
+    fl = fly(sc, law, model, Actuators(law.driven, {}, {u: model.input_limits[u] for u in law.driven}, {}),
+             env.x[0, :1], env.u[0, :1])  # 10000 ft, 300 ft/s: +8 g is far past the stall
+    assert not fl.completed[0]
+    assert fl.reason[0].startswith("left the model's data range: alpha") and "above" in fl.reason[0]
+    k = int(np.flatnonzero(np.isnan(fl.x[0, :, 0]))[0])
+    assert np.degrees(np.nanmax(fl.x[0, :k, 1])) <= 45.0 + 0.01 * 55.0  # stopped within the 1 % slack
+
+
+def test_too_long_a_flight_is_a_config_error():
+    with pytest.raises(Exception, match="controller samples"):
+        pipeline.parse_config(GRID + LOOPS + "[[simulate]]\nname='a'\nwhere='nodes'\nduration=1e6\nrate=100.0\n")

@@ -27,6 +27,8 @@ __all__ = ["DIVERGENCE_BOUND", "VALIDITY_SLACK", "Flight", "ScenarioResult", "fl
 
 #: A state beyond this magnitude (any unit) counts as diverged.
 DIVERGENCE_BOUND: float = 1e9
+#: Largest memory (bytes) the sampled time histories of one flight may take.
+MEMORY_LIMIT: float = 4e9
 #: A validity range is left when a variable is beyond it by more than this fraction of its width
 #: (numerical drift at a range edge, e.g. a sea-level node at h = -1e-10 ft, is not a departure).
 VALIDITY_SLACK: float = 0.01
@@ -116,6 +118,12 @@ def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: 
     reg = [(L.name, j, y) for L in law.loops for j, y in enumerate(L.outputs)]
     n_reg = len(reg)
     m = len(di)
+    mem = N * (K + 1) * (nx + nu + 2 * m + 4 * n_reg) * 8
+    if mem > MEMORY_LIMIT:
+        from schedgen.errors import ConfigError
+
+        raise ConfigError(f"simulate '{scenario.name}': {N} points x {K + 1} samples would keep {mem / 1e9:.1f} GB of "
+                          f"time histories (limit {MEMORY_LIMIT / 1e9:.0f} GB); shorten the flight, lower the rate or fly fewer points")
     time = np.arange(K + 1) * T
     X = np.full((N, K + 1, nx), np.nan)
     U = np.full((N, K + 1, nu), np.nan)

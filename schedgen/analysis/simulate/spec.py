@@ -19,12 +19,14 @@ import numpy as np
 from schedgen._validate import as_float, as_float_list, as_int, as_str, as_table, check_keys, require
 from schedgen.errors import ConfigError
 
-__all__ = ["SIGNAL_TYPES", "SCENARIO_TYPES", "Signal", "Requirements", "Scenario", "parse_simulate", "parse_rate_limits"]
+__all__ = ["MAX_SAMPLES", "SIGNAL_TYPES", "SCENARIO_TYPES", "Signal", "Requirements", "Scenario", "parse_simulate", "parse_rate_limits"]
 
 #: Command / input signal forms.
 SIGNAL_TYPES: tuple[str, ...] = ("step", "pulse", "doublet", "ramp", "table")
 #: Scenario types.
 SCENARIO_TYPES: tuple[str, ...] = ("steps", "manoeuvre")
+#: Largest number of controller samples of one scenario (time histories are kept in memory).
+MAX_SAMPLES: int = 200_000
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
 _KEYS = ("name", "type", "where", "duration", "rate", "commands", "inputs", "requirements", "histories",
          "max_step", "holes", "method")
@@ -249,6 +251,9 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
         rate = as_float(require(t, "rate", w), f"{w}.rate", positive=True)
         if duration * rate < 1:
             raise ConfigError(f"{w}.duration: {duration:g} s at {rate:g} Hz is less than one controller period")
+        if duration * rate > MAX_SAMPLES:
+            raise ConfigError(f"{w}.duration: {duration:g} s at {rate:g} Hz is {duration * rate:.3g} controller samples; "
+                              f"expected at most {MAX_SAMPLES:,} (shorten the flight or lower the rate)")
         max_step = as_float(t.get("max_step", 0.005), f"{w}.max_step", positive=True)
         cmds_t = as_table(t.get("commands", {}), f"{w}.commands")
         commands = {}
