@@ -84,7 +84,7 @@ def main() -> None:
                 r = {L.name: np.array([[float(sig(k * T)) for sig in [sum_sig(sc, o) for o in L.outputs]]]) for L in law.loops}
                 c = law.step(st, x[None], y[None], r, T).u[0]
 
-                def rhs(_t, z, c=c):
+                def rhs(_t, z, c=c, i=i, tau=tau):
                     u_ = u0[i].copy()
                     u_[di] = z[13:]
                     return np.r_[model.evaluate(z[:13], u_), (c - z[13:]) / tau]

@@ -109,7 +109,11 @@ def register(app: typer.Typer) -> None:
             sched = open_schedule(schedule_file)
             if not sched.config_text.strip():
                 raise ConfigError(f"simulate: '{schedule_file}' has no stored configuration; the model to fly is unknown")
-            cfg = parse_config(sched.config_text, base_dir=schedule_file.parent)
+            try:
+                cfg = parse_config(sched.config_text, base_dir=schedule_file.parent)
+            except SchedgenError as exc:
+                raise ConfigError(f"simulate: the model to fly comes from the configuration stored in '{schedule_file}', "
+                                  f"which cannot be used: {exc}") from None
             axes = {a: (float(v[0]), float(v[-1]), sched.axis_units[a]) for a, v in sched.breakpoints.items()}
             if config is not None:
                 model0 = cfg.model(**{a.name: float(a.values[0]) for a in cfg.axes[2:]})

@@ -5,7 +5,7 @@ Oracles:
   law by hand, ``scipy.linalg.expm`` for the reference model, ``solve_ivp`` RK45 at rtol 1e-10 per
   controller period) against :func:`fly` (RK4, h = 5 ms): states agree to 1e-6 of their
   excursion (RK4's global error at h = 5 ms on the F-16's fastest closed-loop modes, ~10 rad/s,
-  is ~1e-8 relative; 1e-6 leaves margin without hiding a wrong sign, gain or hold, which are O(1));
+  is ~1e-8 relative; 1e-6 leaves margin without hiding a wrong sign, gain or hold, which are OUT(1));
 * the linear plant from ``/linear`` at a node, flown by :func:`fly` with ``nearest`` lookups
   (constant gains), against python-control's ``forced_response`` of the closed loop assembled here
   from the stored design matrices and ``control.c2d`` (exact ZOH): regulated outputs agree to 1e-6
@@ -138,11 +138,11 @@ def test_one_point_against_solve_ivp(built):
     cmd = {"p_stab": 0.2, "beta": 0.0, "nz": 0.3}
     start = 0.1
     # --- the oracle ---
-    S, I, O = model.states, model.inputs, model.outputs
+    S, IN, OUT = model.states, model.inputs, model.outputs
     loops = {n: sched.loop(n) for n in sched.loops}
     eI = {n: np.zeros(len(L.outputs)) for n, L in loops.items()}
     xr = {n: np.zeros(len(L.ref_states)) for n, L in loops.items()}
-    iel = I.index("elevator")
+    iel = IN.index("elevator")
     z = np.r_[x0, u0[iel]]  # aircraft + elevator actuator state
     held = u0.copy()
     traj = [x0.copy()]
@@ -157,13 +157,13 @@ def test_one_point_against_solve_ivp(built):
         for n, L in loops.items():
             g = sched.lookup(n, altitude=float(x[S.index("h")]), airspeed=float(x[S.index("vt")]))
             r = np.array([cmd[o] if t >= start else 0.0 for o in L.outputs])
-            yp = np.array([y[O.index(o)] if o in O else x[S.index(o)] for o in L.outputs])
+            yp = np.array([y[OUT.index(o)] if o in OUT else x[S.index(o)] for o in L.outputs])
             xp = np.array([x[S.index(s)] for s in L.states])
             yref = g.C_ref @ xr[n] + g.D_ref @ r
             e = yp - g.y_trim - yref
             u = g.u_trim - g.K_I @ eI[n] - g.K_Px @ (xp - g.x_trim) - g.K_Pxref @ xr[n]
             for j, name in enumerate(L.inputs):
-                c[I.index(name)] = u[j]
+                c[IN.index(name)] = u[j]
             eI[n] = eI[n] + T * e
             nr = len(L.ref_states)
             M = np.zeros((nr + len(r), nr + len(r)))
@@ -184,7 +184,7 @@ def test_one_point_against_solve_ivp(built):
     # --- the code under test ---
     sc = dataclasses.replace(_scenario(cfg, "roll"), duration=K * T, commands={
         "p_stab": (Signal("step", 0.2, start),), "nz": (Signal("step", 0.3, start),)})
-    law = ScheduledLaw(sched, S, I, O, input_limits=model.input_limits, ideal_actuator={"elevator": False})
+    law = ScheduledLaw(sched, S, IN, OUT, input_limits=model.input_limits, ideal_actuator={"elevator": False})
     act = Actuators(law.driven, {"elevator": cfg.margins.actuators["elevator"]}, {u: model.input_limits[u] for u in law.driven}, {})
     fl = fly(sc, law, model, act, x0[None], u0[None])
     assert fl.completed[0]
@@ -210,7 +210,7 @@ def test_linear_plant_against_python_control(built):
     law = ScheduledLaw(sched, model.states, model.inputs, model.outputs, method="nearest")
     fl = fly(sc, law, model, Actuators(law.driven), x0[None], u0[None], dynamics=dyn, outputs=out)
     # --- oracle: closed loop assembled from the stored design matrices, python-control ---
-    S, I, O = model.states, model.inputs, model.outputs
+    S, IN, OUT = model.states, model.inputs, model.outputs
     plant = control.c2d(control.ss(A, B, C, D), T, "zoh")
     Pa, Pb, Pc, Pd = (np.asarray(m) for m in (plant.A, plant.B, plant.C, plant.D))
     # closed-loop state (dx, q = per loop (e_yI, x_ref), u_prev): the sensors read y = C dx + D u_prev,
@@ -228,7 +228,7 @@ def test_linear_plant_against_python_control(built):
         ie, ix = slice(at, at + p), slice(at + p, at + p + nr)
         sx = [S.index(s) for s in L.states]
         for j, uname in enumerate(L.inputs):
-            iu = I.index(uname)
+            iu = IN.index(uname)
             Kq[iu, ie] = -g.K_I[j]
             Kq[iu, sx] = -g.K_Px[j]
             Kq[iu, ix] = -g.K_Pxref[j]
@@ -242,11 +242,11 @@ def test_linear_plant_against_python_control(built):
     Ccl, Dcl = [], []
     for L, g, ie, ix, rs in loops:
         p, nr = len(L.outputs), len(L.ref_states)
-        Sy = np.zeros((p, len(O) + 13))  # regulated outputs are model outputs or states
+        Sy = np.zeros((p, len(OUT) + 13))  # regulated outputs are model outputs or states
         for j, o in enumerate(L.outputs):
-            Sy[j, O.index(o) if o in O else len(O) + S.index(o)] = 1.0
-        Call = np.zeros((len(O) + 13, n))
-        Call[:len(O), :13], Call[:len(O), iu], Call[len(O):, :13] = C, D, np.eye(13)
+            Sy[j, OUT.index(o) if o in OUT else len(OUT) + S.index(o)] = 1.0
+        Call = np.zeros((len(OUT) + 13, n))
+        Call[:len(OUT), :13], Call[:len(OUT), iu], Call[len(OUT):, :13] = C, D, np.eye(13)
         Cy = Sy @ Call  # y_p deviation in closed-loop states
         Acl[ie] = np.eye(n)[ie] + T * Cy
         Acl[ie, ix] -= T * g.C_ref
@@ -366,6 +366,7 @@ def test_metrics_of_a_known_second_order_response():
     |y - A| = 0.02 A of the analytic response (brentq; within one 1 ms sample), zero steady-state
     error, first-order reference rise time tau ln 9."""
     from scipy.optimize import brentq
+
     from schedgen.analysis.simulate.metrics import _window_metrics
 
     z, w, tau, A = 0.4, 3.0, 0.5, 2.0
@@ -486,8 +487,8 @@ def test_continuous_form_against_python_control(built):
     node = (0, 1)
     x0, u0, y0 = env.x[node], env.u[node], env.y[node]
     A, B, C, D = env.A[node], env.B[node], env.C[node], env.D[node]
-    S, O = model.states, model.outputs
-    law = ScheduledLaw(sched, S, model.inputs, O, method="nearest")
+    S, OUT = model.states, model.outputs
+    law = ScheduledLaw(sched, S, model.inputs, OUT, method="nearest")
     amp = {"pitch": np.array([[0.2]]), "lateral": np.array([[0.1, 0.02]])}
     sizes = [(L.name, len(L.outputs), L.n_ref) for L in law.loops]
     nq = sum(p + r for _, p, r in sizes)
@@ -510,7 +511,7 @@ def test_continuous_form_against_python_control(built):
         u[law.driven_index] = u_d
         out = law.evaluate(st, x[None], (y0 + C @ w[:13] + D @ (u - u0))[None], amp)
         d = [A @ w[:13] + B @ (u - u0)]
-        for name, p, r in sizes:
+        for name, _p, _r in sizes:
             d += [out.d_e_yI[name][0], out.d_x_ref[name][0]]
         return np.concatenate(d)
 
@@ -535,10 +536,10 @@ def test_continuous_form_against_python_control(built):
     Acl[:13] = np.c_[A, np.zeros((13, nq))] + B @ Kq
     Cys = []
     for L, g, at, p, r, ri in rows:
-        Sy = np.zeros((p, len(O) + 13))
+        Sy = np.zeros((p, len(OUT) + 13))
         for j, o in enumerate(L.outputs):
-            Sy[j, O.index(o) if o in O else len(O) + S.index(o)] = 1.0
-        Cy = Sy @ np.r_[np.c_[C, np.zeros((len(O), nq))] + D @ Kq, np.eye(13, n)]
+            Sy[j, OUT.index(o) if o in OUT else len(OUT) + S.index(o)] = 1.0
+        Cy = Sy @ np.r_[np.c_[C, np.zeros((len(OUT), nq))] + D @ Kq, np.eye(13, n)]
         Acl[at:at + p] = Cy
         Acl[at:at + p, at + p:at + p + r] -= g.C_ref
         Bcl[at:at + p, ri:ri + p] = -g.D_ref

@@ -102,7 +102,7 @@ def test_rate_limit_slews(sched_env):
     st = law.initial_state(1, u_trim=u[:, law.driven_index])
     prev = u[0, law.driven_index][0]
     st.e_yI["pitch"] = np.array([[1.0]])  # a large integrator: the unlimited command jumps by K_I
-    for k in range(5):
+    for _ in range(5):
         out = law.step(st, x, y, {"pitch": np.array([[1.0]])}, 0.01)
         assert abs(out.u[0, 0] - prev) <= 20.0 * 0.01 + 1e-12
         assert out.limited[0, 0]  # still slewing towards the law's input

@@ -10,12 +10,24 @@
 The law itself is :class:`schedgen.schedule.controller.ScheduledLaw`.
 """
 
-from schedgen.analysis.simulate.core import DIVERGENCE_BOUND, Flight, ScenarioResult, fly, simulate_scenario
+from schedgen.analysis.simulate.core import (
+    DIVERGENCE_BOUND,
+    Flight,
+    ScenarioResult,
+    fly,
+    simulate_scenario,
+)
 from schedgen.analysis.simulate.grid import simulate_envelope
 from schedgen.analysis.simulate.integrate import PlantIntegrator, linear_plant
 from schedgen.analysis.simulate.metrics import METRICS
 from schedgen.analysis.simulate.points import ScenarioPoints, scenario_points
-from schedgen.analysis.simulate.spec import Requirements, Scenario, Signal, parse_rate_limits, parse_simulate
+from schedgen.analysis.simulate.spec import (
+    Requirements,
+    Scenario,
+    Signal,
+    parse_rate_limits,
+    parse_simulate,
+)
 
 __all__ = [
     "DIVERGENCE_BOUND",

@@ -58,7 +58,6 @@ class PlantIntegrator:
         self.nz = nx + self.na
         self.n_sub = max(1, math.ceil(period / max_step - 1e-9))
         h = period / self.n_sub
-        m = len(driven_index)
         key = (id(dynamics), id(outputs), tuple(int(k) for k in driven_index), repr(actuators), h, self.n_sub, jit_available())
         hit = _CACHE.get(key)
         if hit is None:

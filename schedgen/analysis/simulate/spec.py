@@ -16,7 +16,15 @@ from typing import Any
 
 import numpy as np
 
-from schedgen._validate import as_float, as_float_list, as_int, as_str, as_table, check_keys, require
+from schedgen._validate import (
+    as_float,
+    as_float_list,
+    as_int,
+    as_str,
+    as_table,
+    check_keys,
+    require,
+)
 from schedgen.errors import ConfigError
 
 __all__ = ["MAX_SAMPLES", "SIGNAL_TYPES", "SCENARIO_TYPES", "Signal", "Requirements", "Scenario", "parse_simulate", "parse_rate_limits"]
