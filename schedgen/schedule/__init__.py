@@ -3,9 +3,18 @@
 - :mod:`~schedgen.schedule.file`: the HDF5 contract, the one writer and reader of the file;
 - :mod:`~schedgen.schedule.lookup`: :func:`open_schedule`, :class:`Schedule` (interpolated lookups);
 - :mod:`~schedgen.schedule.tables`: axes, per-axis stencils and hole filling;
-- :mod:`~schedgen.schedule.gains`: :class:`Gains`, what a lookup returns.
+- :mod:`~schedgen.schedule.gains`: :class:`Gains`, what a lookup returns;
+- :mod:`~schedgen.schedule.controller`: :class:`ScheduledLaw`, the scheduled law flown on the aircraft.
 """
 
+from schedgen.schedule.controller import (
+    Actuators,
+    Augmentation,
+    LawState,
+    LoopSignals,
+    ScheduledLaw,
+    StepOutput,
+)
 from schedgen.schedule.gains import (
     FIELDS,
     GAIN_FIELDS,
@@ -23,6 +32,12 @@ from schedgen.schedule.lookup import (
 )
 
 __all__ = [
+    "Actuators",
+    "Augmentation",
+    "LawState",
+    "LoopSignals",
+    "ScheduledLaw",
+    "StepOutput",
     "EXTRAPOLATE_MODES",
     "FIELDS",
     "GAIN_FIELDS",
