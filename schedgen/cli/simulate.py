@@ -97,7 +97,7 @@ def register(app: typer.Typer) -> None:
         schedule_file: Annotated[Path, typer.Argument(help="Schedule file with designs (schedgen design).")],
         config: Annotated[Optional[Path], typer.Option("--config", "-c", help="Config whose [[simulate]], [rate_limits] and [margins.actuators] replace the stored ones.")] = None,
         histories: Annotated[Optional[list[str]], typer.Option("--histories", help="Store the time history of this point in every scenario: an index or altitude=A,airspeed=V (repeatable).")] = None,
-        scenario: Annotated[Optional[list[str]], typer.Option("--scenario", "-s", help="Only this scenario (repeatable; default: all).")] = None,
+        scenario: Annotated[Optional[list[str]], typer.Option("--scenario", "-s", help="Only this scenario (repeatable; default: all, replacing /simulation); the file's other scenarios are kept.")] = None,
         limit: Annotated[int, typer.Option(help="Failing points listed per scenario at most.")] = 20,
     ) -> None:
         """Fly the scheduled law on the nonlinear model ([[simulate]] scenarios) and add /simulation to FILE.h5 (replacing any)."""
@@ -131,7 +131,8 @@ def register(app: typer.Typer) -> None:
             extra = [parse_history(h, axes) for h in histories or []]
             env = pipeline.read_envelope(schedule_file)
             results = pipeline.simulate_envelope(cfg, env, sched, chosen, extra)
-            pipeline.write_simulation(schedule_file, results, config.read_text() if config is not None else sched.config_text)
+            pipeline.write_simulation(schedule_file, results, config.read_text() if config is not None else sched.config_text,
+                                      keep_others=bool(scenario))
         except SchedgenError as exc:
             _fail(exc)
         for line in simulation_summary(results, limit):

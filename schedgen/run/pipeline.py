@@ -346,13 +346,14 @@ def simulate_envelope(config: Config, env: EnvelopeData, schedule: Any, scenario
     return out
 
 
-def write_simulation(path: str | Path, results: list[Any], config_text: str) -> None:
-    """Replace ``/simulation`` of an existing schedule file (atomically)."""
+def write_simulation(path: str | Path, results: list[Any], config_text: str, keep_others: bool = False) -> None:
+    """Replace ``/simulation`` of an existing schedule file (atomically); with ``keep_others`` only
+    the scenarios in ``results`` are replaced."""
     from schedgen.analysis.simulate import METRICS
     from schedgen.schedule.controller import ANTI_WINDUP
 
     with atomic_update(path) as f:
-        schedule.write_simulation(f, results, METRICS, config_text, ANTI_WINDUP)
+        schedule.write_simulation(f, results, METRICS, config_text, ANTI_WINDUP, keep_others)
 
 
 @dataclass

@@ -562,8 +562,11 @@ def _unit_of(kind: str, dim: str | None) -> str:
 
 
 def write_simulation(f: h5py.File, results: Sequence[Any], metrics: dict[str, tuple[str | None, str, str]],
-                     config_text: str, anti_windup: str = "") -> None:
+                     config_text: str, anti_windup: str = "", keep_others: bool = False) -> None:
     """Replace ``/simulation`` with one group per scenario (``results``: :class:`schedgen.analysis.simulate.ScenarioResult`).
+
+    With ``keep_others`` only the groups of these scenarios are replaced and the file's other
+    scenarios stay (``schedgen simulate --scenario``).
 
     Grid-shaped over the axes for ``where = "nodes"``, over a ``point`` dimension (with one
     coordinate variable per axis, named in each variable's ``coordinates`` attribute) otherwise;
@@ -571,16 +574,20 @@ def write_simulation(f: h5py.File, results: Sequence[Any], metrics: dict[str, tu
     """
     import hashlib
 
-    if "simulation" in f:
+    if "simulation" in f and not keep_others:
         del f["simulation"]
-    top = f.create_group("simulation")
+    top = f.require_group("simulation")
+    for res in results:
+        if res.scenario.name in top:
+            del top[res.scenario.name]
     top.attrs["long_name"] = "closed-loop simulations of the scheduled law on the nonlinear model, one group per scenario"
     top.attrs["config"] = config_text
     top.attrs["config_sha256"] = hashlib.sha256(config_text.encode()).hexdigest()
     top.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     top.attrs["schedgen_version"] = __version__
     top.attrs["anti_windup"] = anti_windup
-    top.attrs["scenarios"] = ",".join(r.scenario.name for r in results)
+    top.attrs["scenarios"] = ",".join(dict.fromkeys([*[n for n in top if n not in {r.scenario.name for r in results}],
+                                                     *[r.scenario.name for r in results]]))
     for res in results:
         sc, pts = res.scenario, res.points
         g = top.create_group(sc.name)

@@ -593,3 +593,16 @@ def test_alpha_beyond_the_data_stops_with_the_reason(built):
 def test_too_long_a_flight_is_a_config_error():
     with pytest.raises(Exception, match="controller samples"):
         pipeline.parse_config(GRID + LOOPS + "[[simulate]]\nname='a'\nwhere='nodes'\nduration=1e6\nrate=100.0\n")
+
+
+def test_scenario_option_keeps_the_others(built, tmp_path):
+    import shutil
+
+    cfg, env, path = built
+    p = tmp_path / "s.h5"
+    shutil.copy(path, p)
+    assert runner.invoke(app, ["simulate", str(p)]).exit_code == 0
+    res = runner.invoke(app, ["simulate", str(p), "--scenario", "pull"])
+    assert res.exit_code == 0 and "simulate 'roll'" not in res.output
+    with h5py.File(p) as f:
+        assert set(f["simulation"]) == {"roll", "pull"} and f["simulation"].attrs["scenarios"] == "roll,pull"
