@@ -474,6 +474,13 @@ class ScheduledLaw:
         Returns
         -------
         StepOutput
+
+        Notes
+        -----
+        The input does not depend on ``y`` (only the tracking error and so the integrator
+        derivative do). With output feedthrough (``D != 0``, e.g. F-16 ``nz`` on the elevator) a
+        continuous-form caller evaluates once for ``u``, measures ``y(x, u)`` and evaluates again
+        for the derivatives; the discrete form measures with the surfaces of the last period.
         """
         N = x.shape[0]
         point = self.flight_condition(x, y, state.parameters)
