@@ -9,7 +9,8 @@ outputs and inputs at the period's end (the next sample's measurement, same held
 
 Where a C compiler is found (``cc``/``gcc``), the RK4 step is compiled with CasADi's JIT
 (``-O1``, about 1.5 s once per model and period, cached for the process): about 8x faster than
-CasADi's virtual machine on the F-16. ``SCHEDGEN_NO_JIT=1`` switches it off.
+CasADi's virtual machine on the F-16. ``SCHEDGEN_NO_JIT=1`` switches it off. Batches of 32 points
+or more are split over two threads.
 """
 
 from __future__ import annotations
@@ -96,7 +97,9 @@ class PlantIntegrator:
         key = (which, n)
         if key not in self._maps:
             fn = self._advance if which == "period" else self._measure
-            mapped = fn.map(n)  # serial: CasADi's thread map gained nothing on the shared 2-core machine
+            # two threads split the points (bit-identical results: the same function per point)
+            threads = min(2, os.cpu_count() or 1)
+            mapped = fn.map(n, "thread", threads) if threads > 1 and n >= 32 else fn.map(n)
             buf, run = mapped.buffer()
             self._maps[key] = (mapped, buf, run)
         return self._maps[key][1], self._maps[key][2]
