@@ -606,3 +606,25 @@ def test_scenario_option_keeps_the_others(built, tmp_path):
     assert res.exit_code == 0 and "simulate 'roll'" not in res.output
     with h5py.File(p) as f:
         assert set(f["simulation"]) == {"roll", "pull"} and f["simulation"].attrs["scenarios"] == "roll,pull"
+
+
+def test_shipped_configs_parse_with_their_scenarios():
+    """configs/f16.toml flies roll, sideslip and nz steps at nodes and cell centres and a manoeuvre,
+    with the issue's requirements (not loosened), and the README's config block is valid."""
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    cfg = pipeline.load_config(root / "configs" / "f16.toml")
+    kinds = {(next(iter(s.commands)) if s.kind == "steps" else "manoeuvre", s.where if isinstance(s.where, str) else "points")
+             for s in cfg.simulate}
+    for y in ("p_stab", "beta", "nz"):
+        assert {(y, "nodes"), (y, "cell_centres")} <= kinds
+    assert ("manoeuvre", "points") in kinds
+    for s in cfg.simulate:
+        if s.kind == "steps":
+            assert (s.requirements.rise_time_ratio, s.requirements.tracking_error) == (1.5, 0.2)
+    readme = (root / "README.md").read_text()
+    block = re.search(r"## The config file.*?```toml\n(.*?)```", readme, re.S).group(1)
+    parsed = pipeline.parse_config(block, base_dir=root / "configs")
+    assert parsed.simulate[0].name == "roll" and parsed.rate_limits == {"elevator": 60.0}
