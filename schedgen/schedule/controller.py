@@ -301,7 +301,7 @@ def _find(names: Sequence[str], where: Sequence[tuple[str, Sequence[str]]], what
     if given:
         raise ConfigError(f"simulate: scheduling variable '{given}' for {what} is not a model state or output")
     raise ConfigError(f"simulate: no model state or output named one of {list(names)} to schedule {what} on; "
-                      "give scheduling={...} to the law")
+                      f"set scheduling = {{ {what} = \"NAME\" }} in the scenario")
 
 
 class ScheduledLaw:

@@ -400,6 +400,10 @@ MORE_BAD = [
      "duration=1.0\nrate=50.0\n", "already used"),
     ("[[simulate]]\nname='a'\nwhere='nodes'\nduration=0.01\nrate=50.0\n", "less than one controller period"),
     ("[rate_limits]\nflaps=3.0\n", "rate_limits.flaps: unknown input"),
+    ("[[simulate]]\nname='a'\nwhere='nodes'\nduration=1.0\nrate=50.0\nscheduling={airspeed='mach'}\n",
+     "the law reads airspeed from 'mach'"),
+    ("[[simulate]]\nname='a'\nwhere='nodes'\nduration=1.0\nrate=50.0\nscheduling={airspeed='speed'}\n",
+     "scheduling.airspeed: got 'speed'"),
     ("[rate_limits]\nelevator=-3.0\n", "rate_limits.elevator: got -3.0"),
     ("[[simulate]]\nname='a'\nwhere='nodes'\nduration=1.0\nrate=50.0\n[simulate.commands]\n"
      "nz={type='step',amplitude=1.0,start=-1.0}\n", "start: got -1.0"),

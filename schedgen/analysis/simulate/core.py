@@ -331,14 +331,15 @@ def simulate_scenario(scenario: Any, schedule: Any, model_for: Any, points: Any,
     for key, members in groups.items():
         idx = np.array(members)
         model = model_for(dict(zip(params_axes, key)))
-        base = ScheduledLaw(schedule, model.states, model.inputs, model.outputs, loops=loops)
+        base = ScheduledLaw(schedule, model.states, model.inputs, model.outputs, loops=loops, scheduling=scenario.scheduling)
         act = Actuators(base.driven, {u: actuators[u] for u in base.driven if u in actuators},
                         {u: model.input_limits[u] for u in base.driven},
                         {u: rate_limits[u] for u in base.driven if u in rate_limits})
         law = ScheduledLaw(schedule, model.states, model.inputs, model.outputs, loops=loops, method=scenario.method,
                            holes=scenario.holes, input_limits=model.input_limits, rate_limits=rate_limits,
-                           ideal_actuator=act.ideal())
+                           ideal_actuator=act.ideal(), scheduling=scenario.scheduling)
         run = idx[points.ok[idx]]
+        _check_scheduling(scenario, law, model, points, run)
         if run.size:
             fl = fly(scenario, law, model, act, points.x0[run], points.u0[run],
                      {a: points.coords[a][run] for a in params_axes})
@@ -353,6 +354,27 @@ def simulate_scenario(scenario: Any, schedule: Any, model_for: Any, points: Any,
     return ScenarioResult(scenario, points, regulated, commanded, list(model.states), list(model.inputs), list(law.driven),
                           units, metrics,
                           hist, h_flight, _time.perf_counter() - t0)
+
+
+def _check_scheduling(scenario: Any, law: ScheduledLaw, model: Any, points: Any, run: np.ndarray) -> None:
+    """At the start points the variables the law schedules on must read the points' own altitude and
+    airspeed (a wrong variable would fly every point with another point's gains)."""
+    if not run.size:
+        return
+    from schedgen.errors import ConfigError
+
+    x0, u0 = points.x0[run], points.u0[run]
+    y0 = np.array([model.evaluate_outputs(a, b) for a, b in zip(x0[:1], u0[:1])])
+    sigma = law.flight_condition(x0[:1], y0, {a: points.coords[a][run[:1]] for a, _, _ in points.axes[2:]})
+    for axis in ("altitude", "airspeed"):
+        if axis not in sigma:
+            continue
+        want, got = float(points.coords[axis][run[0]]), float(sigma[axis][0])
+        if abs(got - want) > 1e-6 * max(1.0, abs(want)):
+            kind, i = law._axis_source[axis]
+            var = (model.states if kind == "state" else model.outputs)[i]
+            raise ConfigError(f"simulate '{scenario.name}': the law reads {axis} from '{var}' = {got:g} at the point with "
+                              f"{axis} {want:g}; set scheduling = {{ {axis} = \"...\" }} to the model variable that is the {axis}")
 
 
 def _gather_history(flights: list[tuple[np.ndarray, Flight, Any]], hist: list[int], P: int) -> Flight | None:

@@ -37,7 +37,7 @@ SCENARIO_TYPES: tuple[str, ...] = ("steps", "manoeuvre")
 MAX_SAMPLES: int = 200_000
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
 _KEYS = ("name", "type", "where", "duration", "rate", "commands", "inputs", "requirements", "histories",
-         "max_step", "holes", "method")
+         "max_step", "holes", "method", "scheduling")
 
 
 @dataclass(frozen=True)
@@ -129,6 +129,9 @@ class Scenario:
         Largest RK4 step, s.
     holes : {"nearest", "stop"}
     method : {"linear", "nearest", "cubic"}
+    scheduling : dict of str to str
+        ``altitude`` / ``airspeed`` -> the model state or output the law reads as that grid axis
+        (default: found by name, see :data:`schedgen.schedule.controller.AIRSPEED_NAMES`).
     """
 
     name: str
@@ -143,6 +146,7 @@ class Scenario:
     max_step: float = 0.005
     holes: str = "nearest"
     method: str = "linear"
+    scheduling: dict[str, str] = field(default_factory=dict)
 
     @property
     def period(self) -> float:
@@ -299,7 +303,17 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
                 histories.append(as_int(h, f"{w}.histories[{k}]", minimum=0))
         holes = as_str(t.get("holes", "nearest"), f"{w}.holes", ("nearest", "stop"))
         method = as_str(t.get("method", "linear"), f"{w}.method", ("linear", "nearest", "cubic"))
-        out.append(Scenario(name, kind, where, duration, rate, commands, inputs, req, tuple(histories), max_step, holes, method))
+        sch_t = as_table(t.get("scheduling", {}), f"{w}.scheduling")
+        check_keys(sch_t, ["altitude", "airspeed"], f"{w}.scheduling")
+        scheduling = {}
+        for axis, var in sch_t.items():
+            var = as_str(var, f"{w}.scheduling.{axis}")
+            if var not in model.states and var not in model.outputs:
+                raise ConfigError(f"{w}.scheduling.{axis}: got '{var}', expected a model state {list(model.states)} "
+                                  f"or output {list(model.outputs)}")
+            scheduling[axis] = var
+        out.append(Scenario(name, kind, where, duration, rate, commands, inputs, req, tuple(histories), max_step, holes,
+                            method, scheduling))
     return out
 
 
