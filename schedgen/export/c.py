@@ -294,7 +294,7 @@ def header_text(sched: Schedule, loops: Sequence[str] | None = None, prefix: str
         "Output pointers may be NULL.\n\n"
         f"Control law: {sched.control_law}"
     )
-    out += [_comment(prov), f"#ifndef {guard}", f"#define {guard}", "", "#include <math.h>", ""]
+    out += [_comment(prov), f"#ifndef {guard}", f"#define {guard}", "", "#include <math.h>", "#include <stddef.h>", ""]
     limits = _limits(sched)
     out.append(f"#define {P}_N_AXES {D}")
     out.append(f"#define {P}_N_NODES {n_nodes}")

@@ -26,8 +26,21 @@ CC = shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
 pytestmark = pytest.mark.skipif(CC is None, reason="no C compiler")
 
 
-def test_c_step_matches_python(tmp_path):
-    path = build_schedule(tmp_path, SMALL)
+REFERENCES = {
+    "first_order": None,
+    "none": '{ type = "none" }',
+    "second_order": '{ type = "second_order", natural_frequency = [2.0, 1.5], damping = [0.7, 0.9] }',
+}
+
+
+@pytest.mark.parametrize("reference", list(REFERENCES))
+def test_c_step_matches_python(tmp_path, reference):
+    text = SMALL
+    if REFERENCES[reference]:
+        text = text.replace('reference_model = { type = "first_order", time_constants = [0.5, 1.0] }',
+                            f"reference_model = {REFERENCES[reference]}")
+        assert REFERENCES[reference] in text
+    path = build_schedule(tmp_path, text)
     sched = open_schedule(path)
     L = sched.loop("lateral")
     alt, spd, T, K = 10000.0, 450.0, 0.01, 300
