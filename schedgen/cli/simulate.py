@@ -16,7 +16,27 @@ import typer
 
 from schedgen.errors import ConfigError, SchedgenError
 
-__all__ = ["register", "simulation_summary", "parse_history"]
+__all__ = ["register", "simulation_summary", "parse_history", "SampleProgress"]
+
+
+class SampleProgress:
+    """``simulate 'roll': 300/1000 samples`` on stderr, redrawn at most five times a second."""
+
+    def __init__(self, quiet: bool) -> None:
+        self.quiet, self.last = quiet, 0.0
+
+    def __call__(self, name: str, done: int, total: int) -> None:
+        import sys
+        import time
+
+        now = time.monotonic()
+        if self.quiet or (now - self.last < 0.2 and done < total):
+            return
+        self.last = now
+        sys.stderr.write(f"\rsimulate '{name}': {done}/{total} samples")
+        if done >= total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
 
 
 def _fail(exc: SchedgenError) -> None:
@@ -99,6 +119,7 @@ def register(app: typer.Typer) -> None:
         histories: Annotated[Optional[list[str]], typer.Option("--histories", help="Store the time history of this point in every scenario: an index or altitude=A,airspeed=V (repeatable).")] = None,
         scenario: Annotated[Optional[list[str]], typer.Option("--scenario", "-s", help="Only this scenario (repeatable; default: all, replacing /simulation); the file's other scenarios are kept.")] = None,
         limit: Annotated[int, typer.Option(help="Failing points listed per scenario at most.")] = 20,
+        quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")] = False,
     ) -> None:
         """Fly the scheduled law on the nonlinear model ([[simulate]] scenarios) and add /simulation to FILE.h5 (replacing any)."""
         from schedgen.config import parse_config, parse_simulate_sections, read_text
@@ -130,7 +151,7 @@ def register(app: typer.Typer) -> None:
                 raise ConfigError("simulate: the config has no [[simulate]] tables; nothing to fly")
             extra = [parse_history(h, axes) for h in histories or []]
             env = pipeline.read_envelope(schedule_file)
-            results = pipeline.simulate_envelope(cfg, env, sched, chosen, extra)
+            results = pipeline.simulate_envelope(cfg, env, sched, chosen, extra, progress=SampleProgress(quiet))
             pipeline.write_simulation(schedule_file, results, config.read_text() if config is not None else sched.config_text,
                                       keep_others=bool(scenario))
         except SchedgenError as exc:

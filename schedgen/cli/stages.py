@@ -213,6 +213,7 @@ def run(
     """The whole pipeline: trim -> linearize -> design -> margins (-> simulate when [[simulate]] is given), into one FILE.h5."""
     from concurrent.futures.process import BrokenProcessPool
 
+    from schedgen.cli.simulate import SampleProgress
     from schedgen.run import pipeline
 
     n_workers = workers or pipeline.default_workers()
@@ -221,7 +222,8 @@ def run(
         cfg = pipeline.load_config(config)
         t0 = time.perf_counter()
         result = pipeline.run(cfg, output, progress=_Progress("run", quiet), workers=n_workers, resume=resume,
-                              dask=dask, scheduler=scheduler, chunk_points=chunk_points, simulate=not no_simulate)
+                              dask=dask, scheduler=scheduler, chunk_points=chunk_points, simulate=not no_simulate,
+                              simulate_progress=SampleProgress(quiet))
     except SchedgenError as exc:
         _fail(exc)
     except KeyboardInterrupt:

@@ -315,7 +315,8 @@ def write_linear_models(
 
 
 def simulate_envelope(config: Config, env: EnvelopeData, schedule: Any, scenarios: list[Any] | None = None,
-                      histories: list[Any] | None = None, timings: list[StageTiming] | None = None) -> list[Any]:
+                      histories: list[Any] | None = None, timings: list[StageTiming] | None = None,
+                      progress: Any = None) -> list[Any]:
     """Fly the ``[[simulate]]`` scenarios (:func:`schedgen.analysis.simulate.simulate_envelope`).
 
     Parameters
@@ -331,6 +332,8 @@ def simulate_envelope(config: Config, env: EnvelopeData, schedule: Any, scenario
         Extra history points for every scenario.
     timings : list, optional
         Receives one :class:`StageTiming` ``simulate`` (points flown over all scenarios).
+    progress : callable, optional
+        ``progress(scenario_name, samples_done, samples_total)``.
 
     Returns
     -------
@@ -339,7 +342,7 @@ def simulate_envelope(config: Config, env: EnvelopeData, schedule: Any, scenario
     from schedgen.analysis.simulate import simulate_envelope as fly_all
 
     t0 = time.perf_counter()
-    out = fly_all(config, env, schedule, scenarios, histories)
+    out = fly_all(config, env, schedule, scenarios, histories, progress=progress)
     if timings is not None:
         timings.append(StageTiming("simulate", time.perf_counter() - t0, sum(int(r.metrics["flown"].sum()) for r in out),
                                    {"scenarios": len(out)}))
@@ -387,6 +390,7 @@ def run(
     scheduler: str | None = None,
     chunk_points: int = CHUNK_POINTS,
     simulate: bool = True,
+    simulate_progress: Any = None,
 ) -> RunResult:
     """The whole pipeline: trim -> linearize -> design -> margins (-> simulate), written once, atomically.
 
@@ -407,6 +411,8 @@ def run(
         Grid points per chunk.
     simulate : bool
         Fly the config's ``[[simulate]]`` scenarios (when it has any) before writing.
+    simulate_progress : callable, optional
+        ``simulate_progress(scenario_name, samples_done, samples_total)``.
 
     Returns
     -------
@@ -435,7 +441,8 @@ def run(
     if designs and config.simulate and simulate:
         from schedgen.schedule.lookup import schedule_from_design
 
-        simulations = simulate_envelope(config, env, schedule_from_design(env, designs, CONTROL_LAW), timings=timings)
+        simulations = simulate_envelope(config, env, schedule_from_design(env, designs, CONTROL_LAW), timings=timings,
+                                        progress=simulate_progress)
     t0 = time.perf_counter()
     with atomic_new_file(path) as f:
         write_envelope(f, env)

@@ -86,7 +86,8 @@ def _fmt_value(model: Any, name: str, value: float) -> str:
 
 
 def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: np.ndarray, u0: np.ndarray,
-        parameters: dict[str, np.ndarray] | None = None, dynamics: Any = None, outputs: Any = None) -> Flight:
+        parameters: dict[str, np.ndarray] | None = None, dynamics: Any = None, outputs: Any = None,
+        progress: Any = None) -> Flight:
     """Fly ``scenario`` from trims ``x0`` (N, nx), ``u0`` (N, nu) with ``law``.
 
     Parameters
@@ -101,6 +102,8 @@ def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: 
         ``(N,)`` values of the schedule's parameter axes.
     dynamics, outputs : casadi.Function, optional
         Replace the model's dynamics (e.g. :func:`~.integrate.linear_plant`).
+    progress : callable, optional
+        ``progress(samples_done, samples_total)``, called every 50 samples.
 
     Returns
     -------
@@ -203,6 +206,8 @@ def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: 
             Y[:, k, sl] = out_.error[L.name] + out_.y_ref[L.name]
             R[:, k, sl] = cmd[L.name][k]
             col += p
+        if progress is not None and (k % 50 == 0 or k == K):
+            progress(k, K)
         if k == K:
             break
         c = np.where(alive[:, None], out_.u, c)
@@ -295,7 +300,7 @@ def _history_index(scenario: Any, points: Any, extra: list[Any]) -> list[int]:
 
 def simulate_scenario(scenario: Any, schedule: Any, model_for: Any, points: Any, actuators: dict[str, Any],
                       rate_limits: dict[str, float], loops: list[str] | None = None,
-                      histories: list[Any] | None = None) -> ScenarioResult:
+                      histories: list[Any] | None = None, progress: Any = None) -> ScenarioResult:
     """Fly one scenario at all its points and compute the metrics.
 
     Parameters
@@ -313,6 +318,8 @@ def simulate_scenario(scenario: Any, schedule: Any, model_for: Any, points: Any,
         Loops flown together (default: all of the schedule).
     histories : list, optional
         Extra history points (indices or points), e.g. from ``--histories``.
+    progress : callable, optional
+        ``progress(scenario_name, samples_done, samples_total)``.
 
     Returns
     -------
@@ -342,7 +349,8 @@ def simulate_scenario(scenario: Any, schedule: Any, model_for: Any, points: Any,
         _check_scheduling(scenario, law, model, points, run)
         if run.size:
             fl = fly(scenario, law, model, act, points.x0[run], points.u0[run],
-                     {a: points.coords[a][run] for a in params_axes})
+                     {a: points.coords[a][run] for a in params_axes},
+                     progress=None if progress is None else (lambda d, n: progress(scenario.name, d, n)))
             flights.append((run, fl, model))
     assert law is not None
     model = model_for({a: float(points.coords[a][0]) for a in params_axes})

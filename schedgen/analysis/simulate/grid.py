@@ -16,7 +16,8 @@ __all__ = ["simulate_envelope"]
 
 
 def simulate_envelope(config: Any, env: Any, schedule: Any, scenarios: Sequence[Any] | None = None,
-                      histories: Sequence[Any] | None = None, loops: Sequence[str] | None = None) -> list[ScenarioResult]:
+                      histories: Sequence[Any] | None = None, loops: Sequence[str] | None = None,
+                      progress: Any = None) -> list[ScenarioResult]:
     """Fly every scenario (default: ``config.simulate``) with all loops of ``schedule`` together.
 
     Parameters
@@ -31,6 +32,8 @@ def simulate_envelope(config: Any, env: Any, schedule: Any, scenarios: Sequence[
         Extra history points for every scenario (flat indices or axis-value dicts).
     loops : sequence of str, optional
         Loops to fly (default: all loops of the schedule).
+    progress : callable, optional
+        ``progress(scenario_name, samples_done, samples_total)``.
 
     Returns
     -------
@@ -52,5 +55,6 @@ def simulate_envelope(config: Any, env: Any, schedule: Any, scenarios: Sequence[
     out = []
     for sc in (config.simulate if scenarios is None else scenarios):
         pts = scenario_points(sc, config, env, schedule, names)
-        out.append(simulate_scenario(sc, schedule, model_for, pts, actuators, config.rate_limits, names, list(histories or [])))
+        out.append(simulate_scenario(sc, schedule, model_for, pts, actuators, config.rate_limits, names,
+                                     list(histories or []), progress))
     return out
