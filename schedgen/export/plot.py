@@ -232,40 +232,59 @@ def _margins(F: _File, loop: str, Figure: Any, Canvas: Any, out: Path, name: str
     return _save(fig, Canvas, out / f"margins_{loop}.png")
 
 
-_SIM_MAPS: tuple[tuple[str, str], ...] = (("rise_ratio", "rise time / reference rise time"),
-                                          ("tracking_error_peak", "peak tracking error / amplitude"),
-                                          ("overshoot", "overshoot (fraction)"), ("settling_time", "settling time [s]"))
+_SIM_MAPS: tuple[tuple[str, str], ...] = (
+    ("rise_ratio", "rise time / reference rise time"), ("rise_time", "rise time [s]"),
+    ("overshoot", "overshoot (fraction)"), ("settling_time", "settling time [s]"),
+    ("steady_state_error", "steady-state error"), ("tracking_error_peak", "peak tracking error / amplitude"),
+    ("tracking_error_rms", "rms tracking error / amplitude"),
+)
+
+
+def _map(ax: Any, fig: Any, F: _File, d: dict[str, Any], Z: np.ndarray, title: str, cmap: str = "viridis") -> None:
+    """One metric over the envelope: a heat map for node scenarios, coloured markers for points."""
+    if "point" not in d:
+        _heat(ax, fig, F, Z[F.sel] if Z.ndim > 2 else Z, title, cmap)
+    else:
+        sc = ax.scatter(d[F.axes[1]], d[F.axes[0]], c=Z, s=60, cmap=cmap, edgecolors="k", linewidths=0.3)
+        fig.colorbar(sc, ax=ax, shrink=0.9)
+        ax.set_title(title, fontsize=8)
+        ax.tick_params(labelsize=7)
+    ax.set_xlabel(F.xlabel(), fontsize=7)
+    ax.set_ylabel(F.ylabel(), fontsize=7)
 
 
 def _simulation_maps(F: _File, scen: str, d: dict[str, Any], Figure: Any, Canvas: Any, out: Path, name: str) -> Path | None:
-    """Envelope maps of each step-response metric of one scenario, per commanded output (grid
-    scenarios as heat maps, point scenarios as coloured markers); stopped points hatched grey."""
+    """Envelope maps of every metric of one scenario: a row per commanded output (step-response
+    metrics of completed flights), then the outcome (2 meets the requirements, 1 completed, 0
+    stopped, NaN not flown), the saturation time of each input and the peak deviation of each
+    output that was not commanded."""
     regs = list(d["regulated_output"])
+    inputs = list(d["input"])
     amp = np.asarray(d["amplitude"])
     cmd = [j for j in range(len(regs)) if np.nanmax(np.abs(amp[..., j]), initial=0.0) > 0]
-    if not cmd:
-        return None
-    grid = "point" not in d
-    fig = Figure(figsize=(4.2 * len(_SIM_MAPS), 3.4 * len(cmd)), layout="constrained")
+    other = [j for j in range(len(regs)) if j not in cmd]
+    done = np.asarray(d["completed"]).astype(bool)
+    cols = max(len(_SIM_MAPS), 1 + len(inputs) + len(other))
+    rows = len(cmd) + 1
+    fig = Figure(figsize=(3.6 * cols, 3.0 * rows), layout="constrained")
     for row, j in enumerate(cmd):
         for col, (key, label) in enumerate(_SIM_MAPS):
-            ax = fig.add_subplot(len(cmd), len(_SIM_MAPS), row * len(_SIM_MAPS) + col + 1)
+            ax = fig.add_subplot(rows, cols, row * cols + col + 1)
             if key == "rise_ratio":
                 Z = np.asarray(d["rise_time"])[..., j] / np.asarray(d["reference_rise_time"])[..., j]
             else:
                 Z = np.asarray(d[key])[..., j]
-            Z = np.where(np.asarray(d["completed"]).astype(bool), Z, np.nan)
-            title = f"{scen}: {regs[j]} {label}"
-            if grid:
-                _heat(ax, fig, F, Z[F.sel] if Z.ndim > 2 else Z, title)
-            else:
-                ax.set_facecolor("white")
-                sc = ax.scatter(d[F.axes[1]], d[F.axes[0]], c=Z, s=60, cmap="viridis", edgecolors="k", linewidths=0.3)
-                fig.colorbar(sc, ax=ax, shrink=0.9)
-                ax.set_title(title, fontsize=8)
-                ax.tick_params(labelsize=7)
-            ax.set_xlabel(F.xlabel(), fontsize=7)
-            ax.set_ylabel(F.ylabel(), fontsize=7)
+            _map(ax, fig, F, d, np.where(done, Z, np.nan), f"{scen}: {regs[j]} {label}")
+    base = len(cmd) * cols
+    outcome = np.where(np.asarray(d["flown"]).astype(bool),
+                       done.astype(float) + np.asarray(d["meets_requirements"]).astype(float), np.nan)
+    _map(fig.add_subplot(rows, cols, base + 1), fig, F, d, outcome, f"{scen}: 2 meets, 1 completed, 0 stopped", "RdYlGn")
+    for k, u in enumerate(inputs):
+        _map(fig.add_subplot(rows, cols, base + 2 + k), fig, F, d, np.asarray(d["saturation_time"])[..., k],
+             f"{scen}: {u} saturation time [s]", "magma")
+    for k, j in enumerate(other):
+        _map(fig.add_subplot(rows, cols, base + 2 + len(inputs) + k), fig, F, d, np.asarray(d["peak_error"])[..., j],
+             f"{scen}: {regs[j]} peak deviation (not commanded)", "magma")
     return _save(fig, Canvas, out / f"simulation_{scen}_maps.png")
 
 
