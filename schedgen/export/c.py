@@ -17,6 +17,21 @@ nearest designed node, as :meth:`schedgen.schedule.lookup.Schedule.lookup` with 
 computes with ``method="linear", holes="nearest"``: the tables are the Python lookup's own
 filled tables, printed with 17 significant digits (which round-trips every double exactly).
 A NaN query gives NaN outputs.
+
+The discrete law of each loop (what :meth:`schedgen.schedule.controller.ScheduledLaw.step`
+computes for one point, chapter 30.27 at period ``dt`` with ZOH) is there too:
+
+.. code-block:: c
+
+    typedef struct { double e_yI[p], x_ref[n_ref], u_applied[m], u_min[m], u_max[m], rate_max[m]; int started; }
+        <prefix>_<loop>_state;
+    static inline void <prefix>_<loop>_init(<prefix>_<loop>_state *s);
+    static inline int <prefix>_<loop>_step(<prefix>_<loop>_state *s, double altitude, double airspeed, ...,
+                                           const double *x_p, const double *y_p, const double *r, double dt, double *u);
+
+with the reference model looked up by ``<prefix>_<loop>_lookup_ref`` and discretized by the same
+scaling-and-squaring Taylor series as :func:`schedgen.schedule.controller.zoh`; limits default to
+the model's input limits and the stored ``[rate_limits]``. It needs ``<math.h>`` (link ``-lm``).
 """
 
 from __future__ import annotations

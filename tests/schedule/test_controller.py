@@ -189,3 +189,31 @@ def test_lookup_loops_is_lookup(sched_env):
                 assert np.array_equal(many[name].get(k), one.get(k))
             assert np.array_equal(many[name].filled, one.filled) and np.array_equal(many[name].outside, one.outside)
             assert many[name].filled.any() and many[name].outside.any()
+
+
+def test_hole_policies_in_flight(sched_env):
+    """From the node (20000 ft, 350 ft/s), next to the hole at 150 ft/s, a pull slows the aircraft:
+    the lookup stencil reaches the hole as soon as airspeed < 350. "nearest" flies on and flags the
+    point; "stop" stops it then, with the reason; the neighbour at 550 ft/s completes either way."""
+    import dataclasses
+
+    from schedgen.analysis.simulate import Scenario, fly
+    from schedgen.schedule.controller import Actuators
+
+    sched, env = sched_env
+    m = load("f16")
+    idx = [5, 2]  # (20000, 350) and (0, 550), whose stencils never reach a hole
+    x, u, _ = _at(env, m, idx)
+    sc = Scenario("pull", "steps", "nodes", 2.0, 50.0, {"nz": (Signal("step", 0.5, 0.1),)})
+    for holes in ("nearest", "stop"):
+        law = ScheduledLaw(sched, m.states, m.inputs, m.outputs, holes=holes, input_limits=m.input_limits)
+        fl = fly(dataclasses.replace(sc, holes=holes), law, m, Actuators(law.driven), x, u)
+        assert fl.completed[1] and not fl.filled[1]
+        if holes == "nearest":
+            assert fl.completed[0] and fl.filled[0]
+            vt = fl.x[0, :, m.states.index("vt")]
+            first_below = int(np.flatnonzero(vt < 350.0)[0])
+        else:
+            assert not fl.completed[0] and fl.reason[0].startswith("gain lookup touched a hole")
+            k = int(np.flatnonzero(np.isnan(fl.x[0, :, 0]))[0])
+            assert k == first_below  # stopped at the first sample the speed was below the node's
