@@ -115,13 +115,13 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def simulate(
         schedule_file: Annotated[Path, typer.Argument(help="Schedule file with designs (schedgen design).")],
-        config: Annotated[Optional[Path], typer.Option("--config", "-c", help="Config whose [[simulate]], [rate_limits] and [margins.actuators] replace the stored ones.")] = None,
+        config: Annotated[Optional[Path], typer.Option("--config", "-c", help="Config whose \\[\\[simulate]], \\[rate_limits] and \\[margins.actuators] replace the stored ones.")] = None,
         histories: Annotated[Optional[list[str]], typer.Option("--histories", help="Store the time history of this point in every scenario: an index or altitude=A,airspeed=V (repeatable).")] = None,
         scenario: Annotated[Optional[list[str]], typer.Option("--scenario", "-s", help="Only this scenario (repeatable; default: all, replacing /simulation); the file's other scenarios are kept.")] = None,
         limit: Annotated[int, typer.Option(help="Failing points listed per scenario at most.")] = 20,
         quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")] = False,
     ) -> None:
-        """Fly the scheduled law on the nonlinear model ([[simulate]] scenarios) and add /simulation to FILE.h5 (replacing any)."""
+        r"""Fly the scheduled law on the nonlinear model (\[\[simulate]] scenarios) and add /simulation to FILE.h5 (replacing any)."""
         from schedgen.config import parse_config, parse_simulate_sections, read_text
         from schedgen.run import pipeline
         from schedgen.schedule.lookup import open_schedule

@@ -207,10 +207,10 @@ def run(
     dask: Annotated[bool, typer.Option("--dask", help="Distribute chunks on a local Dask cluster (pip install 'schedgen\\[dask]').")] = False,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Distribute chunks on the Dask scheduler at this address.")] = None,
     chunk_points: Annotated[int, typer.Option("--chunk-points", min=1, help="Grid points per chunk (the unit of parallel and resumable work).")] = 256,
-    no_simulate: Annotated[bool, typer.Option("--no-simulate", help="Skip the [[simulate]] scenarios (run 'schedgen simulate' later).")] = False,
+    no_simulate: Annotated[bool, typer.Option("--no-simulate", help="Skip the \\[\\[simulate]] scenarios (run 'schedgen simulate' later).")] = False,
     quiet: Quiet = False,
 ) -> None:
-    """The whole pipeline: trim -> linearize -> design -> margins (-> simulate when [[simulate]] is given), into one FILE.h5."""
+    r"""The whole pipeline: trim -> linearize -> design -> margins (-> simulate when \[\[simulate]] is given), into one FILE.h5."""
     from concurrent.futures.process import BrokenProcessPool
 
     from schedgen.cli.simulate import SampleProgress
