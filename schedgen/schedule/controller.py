@@ -52,13 +52,16 @@ import math
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from schedgen.errors import ConfigError
 from schedgen.schedule.gains import Gains, HoleFilledWarning
 from schedgen.schedule.lookup import Schedule
+
+if TYPE_CHECKING:
+    from schedgen.analysis.margins.spec import Dynamics
 
 __all__ = [
     "ANTI_WINDUP",
@@ -600,7 +603,7 @@ class Actuators:
     """
 
     inputs: tuple[str, ...]
-    dynamics: dict[str, Any] = field(default_factory=dict)
+    dynamics: dict[str, Dynamics] = field(default_factory=dict)
     limits: dict[str, tuple[float, float]] = field(default_factory=dict)
     rates: dict[str, float] = field(default_factory=dict)
 
