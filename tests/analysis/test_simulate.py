@@ -315,8 +315,19 @@ def test_cli_writes_simulation(built, tmp_path):
     assert h["y"].dims == ("history_point", "time", "regulated_output") and h.sizes["time"] == 51
     h = xr.open_dataset(p, engine="h5netcdf", group="simulation/roll/history")
     assert list(h["history_point"].values) == [5]  # (20000, 500): C order index 1 * 3 + 2
+    bad = []
+
+    def visit(name, obj):
+        if isinstance(obj, h5py.Dataset):
+            if "units" not in obj.attrs or "long_name" not in obj.attrs:
+                bad.append(name)
+            if not obj.is_scale and any(len(dim) == 0 for dim in obj.dims):
+                bad.append(name)
+
     with h5py.File(p) as f:
         assert f["simulation/roll/rise_time"].attrs["units"] == "s"
+        f["simulation"].visititems(visit)
+    assert bad == []  # every dataset: units, long_name and a dimension scale on every axis
 
 
 BAD = [
