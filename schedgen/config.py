@@ -18,13 +18,15 @@ import numpy as np
 from schedgen import _validate as v
 from schedgen.analysis.margins.spec import parse_margins
 from schedgen.design.loops import parse_design
+from schedgen.envelope.conditions import Condition, TrimOptions
 from schedgen.errors import ConfigError, SchedgenError
 from schedgen.limits import MAX_AXIS_POINTS
 from schedgen.models import Model, load
 
-__all__ = ["Axis", "Condition", "TrimOptions", "Config", "load_config", "parse_config", "parse_analysis", "read_text"]
+__all__ = ["Axis", "Condition", "TrimOptions", "Config", "load_config", "parse_config", "parse_analysis", "parse_simulation",
+           "parse_simulate_sections", "read_text"]
 
-TOP_LEVEL_KEYS = ("model", "grid", "condition", "trim", "design", "margins")
+TOP_LEVEL_KEYS = ("model", "grid", "condition", "trim", "design", "margins", "rate_limits", "simulate")
 
 
 @dataclass(frozen=True)
@@ -50,44 +52,6 @@ class Axis:
 
 
 @dataclass(frozen=True)
-class Condition:
-    """The steady flight condition trimmed at every grid point.
-
-    Parameters
-    ----------
-    flight_path_angle_deg : float
-        Climb angle gamma, deg (positive climbing).
-    turn_rate : float
-        Steady coordinated turn rate psi_dot, rad/s.
-    pitch_rate : float
-        Steady symmetric pull-up pitch rate, rad/s.
-    """
-
-    flight_path_angle_deg: float = 0.0
-    turn_rate: float = 0.0
-    pitch_rate: float = 0.0
-
-
-@dataclass(frozen=True)
-class TrimOptions:
-    """Numerical settings of the trim stage.
-
-    Parameters
-    ----------
-    tolerance : float
-        A point is trimmed only when every residual acceleration is below this (model units/s).
-    max_iterations : int
-        Newton iterations per attempt.
-    nlp_fallback : bool
-        Try a bounded IPOPT solve from several starts where Newton fails.
-    """
-
-    tolerance: float = 1e-8
-    max_iterations: int = 40
-    nlp_fallback: bool = True
-
-
-@dataclass(frozen=True)
 class Config:
     """A validated schedgen configuration.
 
@@ -109,6 +73,10 @@ class Config:
         Validated design loops (:class:`schedgen.design.DesignLoop`).
     margins : object
         Validated margins settings (:class:`schedgen.analysis.margins.MarginsSpec`).
+    rate_limits : dict
+        ``[rate_limits]``: input name -> largest surface rate (input unit / s), for simulation.
+    simulate : list
+        Validated ``[[simulate]]`` scenarios (:class:`schedgen.analysis.simulate.Scenario`).
     base_dir : Path
         Directory of the config file (user model paths are relative to it).
     """
@@ -123,6 +91,8 @@ class Config:
     design: list[Any] = field(default_factory=list)
     margins: Any = None
     base_dir: Path = Path(".")
+    rate_limits: dict[str, float] = field(default_factory=dict)
+    simulate: list[Any] = field(default_factory=list)
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -257,6 +227,8 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
         raise ConfigError("design: expected [[design]] tables (an array of tables)")
     design = parse_design(design_raw, model)
     margins = parse_margins(raw.get("margins"), model)
+    rate_limits, simulate = parse_simulation(raw, model, design, {a.name: (float(a.values[0]), float(a.values[-1]), a.unit)
+                                                                  for a in axes})
     return Config(
         text=text,
         sha256=hashlib.sha256(text.encode()).hexdigest(),
@@ -268,7 +240,22 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
         design=design,
         margins=margins,
         base_dir=base_dir,
+        rate_limits=rate_limits,
+        simulate=simulate,
     )
+
+
+def parse_simulation(raw: dict[str, Any], model: Any, design: list[Any],
+                     axes: dict[str, tuple[float, float, str]]) -> tuple[dict[str, float], list[Any]]:
+    """Parse ``[rate_limits]`` and ``[[simulate]]`` against the model's names, the loops'
+    regulated outputs and driven inputs, and the grid's range (``axes``: name -> (lo, hi, unit))."""
+    from schedgen.analysis.simulate.spec import parse_rate_limits, parse_simulate
+
+    regulated = {y: loop.name for loop in design for y in loop.outputs}
+    driven = [u for loop in design for u in loop.inputs]
+    if raw.get("simulate") and not design:
+        raise ConfigError("simulate: [[simulate]] needs [[design]] loops to fly; the config has none")
+    return parse_rate_limits(raw.get("rate_limits"), model), parse_simulate(raw.get("simulate"), model, regulated, axes, driven)
 
 
 def _parse_toml(text: str) -> dict[str, Any]:
@@ -300,6 +287,22 @@ def parse_analysis(text: str, labels: Any) -> tuple[list[Any], Any]:
     if not isinstance(design_raw, list):
         raise ConfigError("design: expected [[design]] tables (an array of tables)")
     return parse_design(design_raw, labels), parse_margins(raw.get("margins"), labels)
+
+
+def parse_simulate_sections(text: str, model: Any, loops: Any, axes: dict[str, tuple[float, float, str]]) -> tuple[Any, dict[str, float], list[Any]]:
+    """Parse only ``[margins]`` (its actuators), ``[rate_limits]`` and ``[[simulate]]`` of ``text``.
+
+    This is what ``schedgen simulate --config`` needs: the model comes from the schedule's own
+    configuration, the loops (``name``, ``inputs``, ``outputs``) and grid range from the file.
+
+    Returns
+    -------
+    margins : MarginsSpec
+    rate_limits : dict of str to float
+    scenarios : list of Scenario
+    """
+    raw = _parse_toml(text)
+    return parse_margins(raw.get("margins"), model), *parse_simulation(raw, model, list(loops), axes)
 
 
 def read_text(path: str | Path) -> str:

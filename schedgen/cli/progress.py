@@ -29,10 +29,13 @@ class StageProgress:
         Default ``sys.stderr``.
     interval : float
         Seconds between plain lines.
+    unit : str
+        What ``done`` and ``total`` count (``"points"``, ``"samples"``).
     """
 
-    def __init__(self, label: str, quiet: bool = False, stream: Any = None, interval: float = 5.0) -> None:
-        self.label, self.quiet, self.interval = label, quiet, interval
+    def __init__(self, label: str, quiet: bool = False, stream: Any = None, interval: float = 5.0,
+                 unit: str = "points") -> None:
+        self.label, self.quiet, self.interval, self.unit = label, quiet, interval, unit
         self.stream = stream if stream is not None else sys.stderr
         self.t0: float | None = None
         self.last = 0.0
@@ -55,7 +58,7 @@ class StageProgress:
             )
 
             self._bar = Progress(
-                TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("points"),
+                TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn(self.unit),
                 TextColumn("{task.fields[rate]}"), TextColumn("elapsed"), TimeElapsedColumn(), TextColumn("ETA"),
                 TimeRemainingColumn(), console=Console(file=self.stream), transient=False,
             )
@@ -66,11 +69,11 @@ class StageProgress:
 
     def _line(self, done: int, total: int) -> None:
         elapsed = time.monotonic() - (self.t0 or time.monotonic())
-        text = f"{self.label}: {done}/{total} points"
+        text = f"{self.label}: {done}/{total} {self.unit}"
         if done and elapsed > 0:
             rate = done / elapsed
             eta = (total - done) / rate if rate > 0 else float("inf")
-            text += f" ({100 * done / max(total, 1):.0f} %, {rate:.0f} points/s, {elapsed:.1f} s elapsed, ETA {eta:.0f} s)"
+            text += f" ({100 * done / max(total, 1):.0f} %, {rate:.0f} {self.unit}/s, {elapsed:.1f} s elapsed, ETA {eta:.0f} s)"
         self.stream.write(text + "\n")
         self.stream.flush()
         self.last = time.monotonic()
@@ -82,7 +85,7 @@ class StageProgress:
             self._start(total)
         if self.tty:
             elapsed = time.monotonic() - (self.t0 or 0.0)
-            rate = f"{done / elapsed:.0f} points/s" if done and elapsed > 0 else ""
+            rate = f"{done / elapsed:.0f} {self.unit}/s" if done and elapsed > 0 else ""
             self._bar.update(self._task, completed=done, total=total, rate=rate)
         elif done >= total or time.monotonic() - self.last >= self.interval:
             self._line(done, total)

@@ -286,13 +286,15 @@ def run(
     dask: Annotated[bool, typer.Option("--dask", help="Distribute chunks on a local Dask cluster (pip install 'schedgen[dask]').")] = False,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Distribute chunks on the Dask scheduler at this address.")] = None,
     chunk_points: Annotated[int, typer.Option("--chunk-points", min=1, help="Grid points per chunk (the unit of parallel and resumable work).")] = 256,
+    no_simulate: Annotated[bool, typer.Option("--no-simulate", help="Skip the [[simulate]] scenarios (run 'schedgen simulate' later).")] = False,
     quiet: Quiet = False,
     max_points: MaxPoints = None,
     strict: Strict = False,
 ) -> None:
-    """The whole pipeline: trim -> linearize -> design -> margins, into one FILE.h5."""
+    """The whole pipeline: trim -> linearize -> design -> margins (-> simulate when [[simulate]] is given), into one FILE.h5."""
     from concurrent.futures.process import BrokenProcessPool
 
+    from schedgen.cli.simulate import SampleProgress
     from schedgen.run import pipeline
     from schedgen.safe_io import check_output
 
@@ -305,7 +307,8 @@ def run(
         stages = "trim, linearize, design, margins" if cfg.design else "trim, linearize"
         with _Progress(f"run ({stages})", quiet) as bar:
             result = pipeline.run(cfg, output, progress=bar, workers=n_workers, resume=resume,
-                                  dask=dask, scheduler=scheduler, chunk_points=chunk_points, max_points=max_points)
+                                  dask=dask, scheduler=scheduler, chunk_points=chunk_points, max_points=max_points,
+                                  simulate=not no_simulate, simulate_progress=SampleProgress(quiet))
     except SchedgenError as exc:
         _fail(exc)
     except KeyboardInterrupt as exc:
@@ -320,6 +323,11 @@ def run(
     if result.designs:
         _design_summary(result.designs, timing["design"].seconds)
         _margins_summary(result.env, result.designs, result.margins, cfg.margins, timing["margins"].seconds)
+    if result.simulations:
+        from schedgen.cli.simulate import simulation_summary
+
+        for line in simulation_summary(result.simulations):
+            typer.echo(line)
     where = "Dask" if (dask or scheduler) else f"{result.workers} worker(s)"
     typer.echo(f"chunks: {result.chunks} on {where}" + (f", {result.resumed} resumed from {partial}" if result.resumed else ""))
     rows = [[t.stage, f"{t.seconds:.3f}", t.points, f"{t.rate:.0f}"] for t in result.timings]
@@ -329,4 +337,7 @@ def run(
     typer.echo(f"wrote {output}")
     _notes(result.notes)
     if strict:
+        from schedgen.cli.simulate import strict_exit as simulation_strict_exit
+
         _strict_exit(result.designs, result.margins)
+        simulation_strict_exit(result.simulations)

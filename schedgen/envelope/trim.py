@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from schedgen.config import Condition, TrimOptions
+from schedgen.envelope.conditions import Condition, TrimOptions
 from schedgen.models import CONDITION, Model
 
 __all__ = ["TrimResult", "trim_grid", "condition_matrix", "residual_function", "feasibility"]

@@ -346,8 +346,133 @@ def _margins(F: _File, loop: str, Figure: Any, out: Path, name: str) -> Path | N
     return save_figure(fig, out / f"margins_{loop}.png")
 
 
+_SIM_MAPS: tuple[tuple[str, str], ...] = (
+    ("rise_ratio", "rise time / reference rise time"), ("rise_time", "rise time [s]"),
+    ("overshoot", "overshoot (fraction)"), ("settling_time", "settling time [s]"),
+    ("steady_state_error", "steady-state error"), ("tracking_error_peak", "peak tracking error / amplitude"),
+    ("tracking_error_rms", "rms tracking error / amplitude"),
+)
+
+
+def _edges(v: np.ndarray) -> np.ndarray:
+    """Cell edges around node-centred values (half-way between nodes, mirrored at the ends)."""
+    if len(v) == 1:
+        return np.array([v[0] - 0.5, v[0] + 0.5])
+    mid = (v[:-1] + v[1:]) / 2
+    return np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
+
+
+def _heat(ax: Any, fig: Any, F: _File, Z: np.ndarray, title: str, cmap: str = "viridis") -> Any:
+    """A metric over altitude x airspeed nodes, one cell per node, NaN grey."""
+    ax.set_facecolor(_GREY)
+    mesh = ax.pcolormesh(_edges(F.spd), _edges(F.alt), np.ma.masked_invalid(Z), cmap=cmap, shading="flat")
+    fig.colorbar(mesh, ax=ax, shrink=0.9)
+    ax.set_title(title, fontsize=8)
+    ax.tick_params(labelsize=7)
+    return mesh
+
+
+def _map(ax: Any, fig: Any, F: _File, d: dict[str, Any], Z: np.ndarray, title: str, cmap: str = "viridis") -> None:
+    """One metric over the envelope: a heat map for node scenarios, coloured markers for points."""
+    if "point" not in d:
+        _heat(ax, fig, F, Z[F.sel] if Z.ndim > 2 else Z, title, cmap)
+    else:
+        sc = ax.scatter(d[F.axes[1]], d[F.axes[0]], c=Z, s=60, cmap=cmap, edgecolors="k", linewidths=0.3)
+        fig.colorbar(sc, ax=ax, shrink=0.9)
+        ax.set_title(title, fontsize=8)
+        ax.tick_params(labelsize=7)
+    ax.set_xlabel(F.xlabel(), fontsize=7)
+    ax.set_ylabel(F.ylabel(), fontsize=7)
+
+
+def _simulation_maps(F: _File, scen: str, d: dict[str, Any], Figure: Any, out: Path, name: str) -> Path | None:
+    """Envelope maps of every metric of one scenario: a row per commanded output (step-response
+    metrics of completed flights), then the outcome (2 meets the requirements, 1 completed, 0
+    stopped, NaN not flown), the saturation time of each input and the peak deviation of each
+    output that was not commanded."""
+    regs = list(d["regulated_output"])
+    inputs = list(d["input"])
+    amp = np.asarray(d["amplitude"])
+    cmd = [j for j in range(len(regs)) if np.nanmax(np.abs(amp[..., j]), initial=0.0) > 0]
+    other = [j for j in range(len(regs)) if j not in cmd]
+    done = np.asarray(d["completed"]).astype(bool)
+    cols = max(len(_SIM_MAPS), 1 + len(inputs) + len(other))
+    rows = len(cmd) + 1
+    fig = Figure(figsize=(3.6 * cols, 3.0 * rows), layout="constrained")
+    for row, j in enumerate(cmd):
+        for col, (key, label) in enumerate(_SIM_MAPS):
+            ax = fig.add_subplot(rows, cols, row * cols + col + 1)
+            if key == "rise_ratio":
+                Z = np.asarray(d["rise_time"])[..., j] / np.asarray(d["reference_rise_time"])[..., j]
+            else:
+                Z = np.asarray(d[key])[..., j]
+            _map(ax, fig, F, d, np.where(done, Z, np.nan), f"{scen}: {regs[j]} {label}")
+    base = len(cmd) * cols
+    outcome = np.where(np.asarray(d["flown"]).astype(bool),
+                       done.astype(float) + np.asarray(d["meets_requirements"]).astype(float), np.nan)
+    _map(fig.add_subplot(rows, cols, base + 1), fig, F, d, outcome, f"{scen}: 2 meets, 1 completed, 0 stopped", "RdYlGn")
+    for k, u in enumerate(inputs):
+        _map(fig.add_subplot(rows, cols, base + 2 + k), fig, F, d, np.asarray(d["saturation_time"])[..., k],
+             f"{scen}: {u} saturation time [s]", "magma")
+    for k, j in enumerate(other):
+        _map(fig.add_subplot(rows, cols, base + 2 + len(inputs) + k), fig, F, d, np.asarray(d["peak_error"])[..., j],
+             f"{scen}: {regs[j]} peak deviation (not commanded)", "magma")
+    return save_figure(fig, out / f"simulation_{scen}_maps.png")
+
+
+def _step_overlays(F: _File, scen: str, d: dict[str, Any], Figure: Any, out: Path) -> list[Path]:
+    """Per stored history point: each regulated output with its reference-model output and command,
+    and the surfaces (the law's command and what the aircraft sees)."""
+    h = d.get("history")
+    if not isinstance(h, dict):
+        return []
+    t = np.asarray(h["time"])
+    regs, drv = list(h["regulated_output"]), list(h["driven_input"])
+    inputs = list(h["input"])
+    units = dict(zip(regs, h.get("regulated_output_units", [""] * len(regs))))
+    written = []
+    for k, idx in enumerate(np.asarray(h["history_point"])):
+        fig = Figure(figsize=(11, 2.4 * (len(regs) + 1)), layout="constrained")
+        where = ", ".join(f"{a} {float(np.asarray(h[a])[k]):g}" for a in F.axes if a in h)
+        for j, y in enumerate(regs):
+            ax = fig.add_subplot(len(regs) + 1, 1, j + 1)
+            ax.plot(t, h["y"][k, :, j], label=f"{y}", color="tab:blue")
+            ax.plot(t, h["y_ref"][k, :, j], "--", label="reference model", color="tab:orange")
+            ax.plot(t, h["command"][k, :, j], ":", label="command", color="k")
+            ax.set_ylabel(f"{y} [{units.get(y, '')}]", fontsize=8)
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=7, loc="best")
+        ax = fig.add_subplot(len(regs) + 1, 1, len(regs) + 1)
+        for j, u in enumerate(drv):
+            line = ax.plot(t, h["u_command"][k, :, j], ":", label=f"{u} command")[0]
+            ax.plot(t, h["u"][k, :, inputs.index(u)], color=line.get_color(), label=f"{u}")
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("surfaces", fontsize=8)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7, loc="best", ncol=2)
+        fig.suptitle(f"{scen}, point {int(idx)} ({where}): {str(np.asarray(h['reason'])[k]) or 'completed'}", fontsize=9)
+        written.append(save_figure(fig, out / f"simulation_{scen}_point{int(idx)}.png"))
+    return written
+
+
+def plot_simulations(F: _File, path: Path, Figure: Any, out: Path) -> list[Path]:
+    """Metric maps and step-response overlays of every stored scenario (nothing without ``/simulation``)."""
+    from schedgen.schedule.file import read_simulation
+
+    with h5py.File(path, "r") as f:
+        if "simulation" not in f:
+            return []
+    written: list[Path] = []
+    for scen, d in read_simulation(path).items():
+        p = _simulation_maps(F, scen, d, Figure, out, path.name)
+        if p:
+            written.append(p)
+        written += _step_overlays(F, scen, d, Figure, out)
+    return written
+
+
 def plot_schedule(path: str | Path, outdir: str | Path, loops: Sequence[str] | None = None) -> list[Path]:
-    """Write the envelope map, gain plots and (if stored) margin plots of a schedule.
+    """Write the envelope map, gain heat maps and (if stored) margin maps and simulation plots of a schedule.
 
     Parameters
     ----------
@@ -392,4 +517,5 @@ def plot_schedule(path: str | Path, outdir: str | Path, loops: Sequence[str] | N
             p = _margins(F, loop, Figure, out, path.name)
             if p:
                 written.append(p)
+    written += plot_simulations(F, path, Figure, out)
     return written

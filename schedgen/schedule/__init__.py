@@ -5,10 +5,19 @@
 - :mod:`~schedgen.schedule.tables`: axes, per-axis stencils and hole filling;
 - :mod:`~schedgen.schedule.gains`: :class:`Gains`, what a lookup returns;
 - :mod:`~schedgen.schedule.control`: python-control objects of a loop at a flight condition
-  (:meth:`Schedule.to_control`).
+  (:meth:`Schedule.to_control`);
+- :mod:`~schedgen.schedule.controller`: :class:`ScheduledLaw`, the scheduled law flown on the aircraft.
 """
 
 from schedgen.schedule.control import ControlModels, loop_at_a_time, to_control
+from schedgen.schedule.controller import (
+    Actuators,
+    Augmentation,
+    LawState,
+    LoopSignals,
+    ScheduledLaw,
+    StepOutput,
+)
 from schedgen.schedule.gains import (
     FIELDS,
     GAIN_FIELDS,
@@ -26,6 +35,12 @@ from schedgen.schedule.lookup import (
 )
 
 __all__ = [
+    "Actuators",
+    "Augmentation",
+    "LawState",
+    "LoopSignals",
+    "ScheduledLaw",
+    "StepOutput",
     "EXTRAPOLATE_MODES",
     "ControlModels",
     "loop_at_a_time",

@@ -98,6 +98,8 @@ def test_public_parameters_documented(name: str, obj: object) -> None:
         return
     if inspect.isclass(obj) and not dataclasses.is_dataclass(obj) and obj.__init__ is object.__init__:
         return
+    if getattr(obj, "_is_protocol", False):
+        return  # a typing.Protocol describes methods; it has no constructor parameters
     documented = documented_names(obj.__doc__ or "")
     missing = sorted(params - documented)
     assert not missing, f"{name}: parameters {missing} are not documented in its docstring"
