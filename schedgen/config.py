@@ -18,6 +18,7 @@ import numpy as np
 from schedgen import _validate as v
 from schedgen.analysis.margins.spec import parse_margins
 from schedgen.design.loops import parse_design
+from schedgen.design.tune_spec import attach_margins
 from schedgen.errors import ConfigError, SchedgenError
 from schedgen.models import Model, load
 
@@ -243,6 +244,7 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
         raise ConfigError("design: expected [[design]] tables (an array of tables)")
     design = parse_design(design_raw, model)
     margins = parse_margins(raw.get("margins"), model)
+    design = attach_margins(design, margins)
     return Config(
         text=text,
         sha256=hashlib.sha256(text.encode()).hexdigest(),
@@ -283,7 +285,8 @@ def parse_analysis(text: str, labels: Any) -> tuple[list[Any], Any]:
     design_raw = raw.get("design", [])
     if not isinstance(design_raw, list):
         raise ConfigError("design: expected [[design]] tables (an array of tables)")
-    return parse_design(design_raw, labels), parse_margins(raw.get("margins"), labels)
+    margins = parse_margins(raw.get("margins"), labels)
+    return attach_margins(parse_design(design_raw, labels), margins), margins
 
 
 def read_text(path: str | Path) -> str:

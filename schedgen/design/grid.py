@@ -1,7 +1,8 @@
 """Design over the envelope: every loop at every feasible trim point (the grid-level design stage).
 
 Cuts each loop plant out of the stored linearizations (30.11), marks infeasible trims as holes and
-runs :func:`~schedgen.design.lqr_pi.design_points`; the result carries the plant and the trim
+runs :func:`~schedgen.design.lqr_pi.design_points` (or, for a loop with ``[design.tune]``, the tuner
+:func:`~schedgen.design.tune.tune_points`); the result carries the plant and the trim
 values the scheduled law needs (``x_trim``, ``u_trim``, ``y_trim``).
 """
 
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -35,6 +36,7 @@ class LoopDesign:
     x_trim: np.ndarray
     u_trim: np.ndarray
     y_trim: np.ndarray
+    tune: Any = None  # schedgen.design.tune.TuneResult where the loop has [design.tune]
 
 
 def design_envelope(env: EnvelopeData, loops: list[DesignLoop]) -> list[LoopDesign]:
@@ -61,12 +63,21 @@ def design_envelope(env: EnvelopeData, loops: list[DesignLoop]) -> list[LoopDesi
         A_p, B_p, C_p, D_p = cut_plant(A, B, C, D, env, loop)
         for M in (A_p, B_p, C_p, D_p):
             M[infeasible] = np.nan  # infeasible points are holes, never designs
-        res = design_points(A_p, B_p, C_p, D_p, loop)
+        tuned = None
+        if loop.tune is not None:
+            from schedgen.design.tune import tune_points  # the tuner imports the margins stage
+
+            res, tuned = tune_points(A_p, B_p, C_p, D_p, loop)
+        else:
+            res = design_points(A_p, B_p, C_p, D_p, loop)
         reason = [f"trim infeasible: {trim_reason[k]}" if infeasible[k] else r for k, r in enumerate(res.reason)]
         res = dataclasses.replace(res, reason=reason)
         si = [env.states.index(s) for s in loop.states]
         ui = [env.inputs.index(i) for i in loop.inputs]
         y_trim = np.stack([y[:, env.outputs.index(o)] if kind == "output" else x[:, env.states.index(o)]
                            for o, kind in zip(loop.outputs, loop.output_kinds)], axis=1)
-        out.append(LoopDesign(res, A_p, B_p, C_p, D_p, x[:, si], u[:, ui], y_trim))
+        if tuned is not None:
+            tuned = dataclasses.replace(tuned, tune_reason=np.array(
+                [f"trim infeasible: {trim_reason[k]}" if infeasible[k] else r for k, r in enumerate(tuned.tune_reason)], dtype=object))
+        out.append(LoopDesign(res, A_p, B_p, C_p, D_p, x[:, si], u[:, ui], y_trim, tuned))
     return out

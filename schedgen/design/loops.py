@@ -23,6 +23,7 @@ from schedgen._validate import (
     check_keys,
     require,
 )
+from schedgen.design.tune_spec import TuneSpec, parse_tune
 from schedgen.errors import ConfigError
 
 __all__ = ["REFERENCE_TYPES", "ReferenceModelSpec", "DesignLoop", "parse_design"]
@@ -114,6 +115,9 @@ class DesignLoop:
         changes the Riccati solution but not the gains (see the module docstring).
     R : numpy.ndarray
         ``(m, m)`` input weight, positive definite.
+    tune : TuneSpec or None
+        The ``[design.tune]`` goals and weight ranges (:mod:`schedgen.design.tune`); ``None``: the
+        weights are used as given.
 
     Notes
     -----
@@ -130,6 +134,7 @@ class DesignLoop:
     Q_x: np.ndarray
     Q_ref: np.ndarray
     R: np.ndarray
+    tune: TuneSpec | None = None
 
     @property
     def n_ref(self) -> int:
@@ -187,7 +192,7 @@ def _parse_outputs(value: Any, where: str, model: Any, states: list[str]) -> tup
 
 
 def _parse_loop(table: Mapping[str, Any], where: str, model: Any) -> DesignLoop:
-    check_keys(table, ["name", "states", "inputs", "outputs", "reference_model", "weights"], where)
+    check_keys(table, ["name", "states", "inputs", "outputs", "reference_model", "weights", "tune"], where)
     name = as_str(require(table, "name", where), f"{where}.name")
     if not _NAME_RE.match(name):
         raise ConfigError(
@@ -222,6 +227,12 @@ def _parse_loop(table: Mapping[str, Any], where: str, model: Any) -> DesignLoop:
     raw_ref = weights.get("reference", [0.0] * n_ref)
     q_ref = as_matrix_or_diagonal(raw_ref, f"{w_where}.reference", n_ref)
     r = as_matrix_or_diagonal(require(weights, "input", w_where), f"{w_where}.input", m, positive_definite=True)
+    tune = parse_tune(table["tune"], f"{where}.tune", outputs, inputs, q_i) if "tune" in table else None
+    if tune is not None and spec.type not in ("first_order", "second_order"):
+        raise ConfigError(
+            f"{where}.tune: reference_model type '{spec.type}' given, expected 'first_order' or 'second_order': the goals "
+            "are measured against a reference model that the weights do not change"
+        )
     return DesignLoop(
         name=name,
         states=tuple(states),
@@ -233,6 +244,7 @@ def _parse_loop(table: Mapping[str, Any], where: str, model: Any) -> DesignLoop:
         Q_x=_readonly(q_x),
         Q_ref=_readonly(q_ref),
         R=_readonly(r),
+        tune=tune,
     )
 
 
