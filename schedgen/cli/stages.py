@@ -124,6 +124,16 @@ def _analysis(path: Path, config: Optional[Path]):  # type: ignore[no-untyped-de
     return env, loops, margins, text
 
 
+def _tune_summary(d) -> None:  # type: ignore[no-untyped-def]
+    """How many designed points meet all [design.tune] goals, and why the others do not."""
+    t, r = d.tune, d.result
+    designed = r.designed == 1
+    typer.echo(f"tune '{r.name}': {int(t.tuned[designed].sum())}/{int(designed.sum())} designed points meet all goals ({t.goals})")
+    reasons = [x for x, ok, tu in zip(t.tune_reason, designed, t.tuned) if ok and not tu]
+    for text, count in _reason_classes(reasons)[:6]:
+        typer.echo(f"  {count:6d} x {text}")
+
+
 def _design_summary(designs, seconds: float) -> None:  # type: ignore[no-untyped-def]
     for d in designs:
         r = d.result
@@ -132,6 +142,8 @@ def _design_summary(designs, seconds: float) -> None:  # type: ignore[no-untyped
         reasons = [x for x, ok in zip(r.reason, r.designed) if not ok and not x.startswith("trim infeasible")]
         for text, count in _reason_classes(reasons)[:5]:
             typer.echo(f"  {count:6d} x {text}")
+        if getattr(d, "tune", None) is not None:
+            _tune_summary(d)
     n = sum(int(d.result.designed.sum()) for d in designs)
     typer.echo(f"design: {len(designs)} loop(s) in {seconds:.2f} s ({n / max(seconds, 1e-9):.0f} loop-points/s)")
 

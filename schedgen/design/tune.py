@@ -22,18 +22,24 @@ The search
 Every candidate is a batched CARE: the servomechanism Riccati equation (30.25) on
 ``(A~_s, B~_s)`` (30.81) by the stable invariant subspace of its Hamiltonian (batched eigenvectors),
 the reference-state gain from the Sylvester equation of the block-triangular CARE (see
-:mod:`schedgen.design.lqr_pi`). Two coordinate sweeps: for each free integral weight, a lattice of
-``LEVELS`` values (log-spaced over its range) for all points at once; the weight chosen is the
-smallest at which its output's rise-time and tracking goals hold, interpolated between lattice
-values, capped by the largest at which the peak-input goal still holds; where the goals are not
-reachable, the value minimizing the worst goal ratio. The state multiplier takes the soft minimizer (:func:`_argmin_refined`) of the worst goal ratio
-over all outputs. Then the margins:
-where they fail, every integral weight is pulled back along the line (in log) from its lower bound
-by bisection to the largest fraction that meets them.
+:mod:`schedgen.design.lqr_pi`). Candidates are evaluated ``LEVELS`` at a time for all points at once
+(log-spaced lattices), and every choice is interpolated between lattice values:
 
-Because each choice is a threshold crossing of metrics that vary continuously with the plant, the
-weights vary continuously between neighbouring grid points (no bound-to-bound jumps); each point
-is tuned on its own data only, so results do not depend on the chunking of the grid.
+1. each free integral weight (two sweeps when there are several): the smallest value at which its
+   output's rise-time and tracking goals hold, capped by the largest at which the peak-input goal
+   holds; where the goals are out of reach, the soft minimizer of the goal ratio below the cap;
+2. margins: the largest fraction ``c`` of the way (in log) from the lower bounds to those weights
+   at which a margin screen passes — loop-at-a-time gain and phase margins at the plant input and
+   output on a fixed frequency grid (:data:`SCREEN_W`), required with 5 % to spare;
+3. the state multiplier (if it may move): the soft minimizer of the worst goal ratio over all
+   outputs among candidates meeting the hard goals; then 1 and 2 again;
+4. the exact check, :func:`~schedgen.analysis.margins.compute_margins`; where it fails, ``c`` is
+   bisected on it.
+
+Each choice is a threshold crossing or a soft minimum of metrics that vary continuously with the
+plant, so the weights vary continuously between neighbouring grid points (no bound-to-bound
+jumps); each point is tuned on its own data only, so results do not depend on the chunking of the
+grid or the number of workers.
 
 The final gains come from :func:`~schedgen.design.lqr_pi.design_points` with each point's weights
 (exact CARE, checks and reasons as untuned), and the goals are re-evaluated on them with a finer
@@ -363,7 +369,7 @@ class TuneResult:
 
 #: Frequencies of the margin screen in the search (log-spaced, rad/s); the final check is
 #: :func:`~schedgen.analysis.margins.compute_margins`.
-SCREEN_W = np.logspace(-2.0, 3.0, 60)
+SCREEN_W = np.logspace(-1.5, 2.5, 80)
 #: The screen must show ``required / achieved <= SCREEN_TARGET`` (e.g. 47.4 deg for 45): the
 #: search sits on the margin boundary, so a little room keeps the exact check from failing.
 SCREEN_TARGET = 0.95
@@ -605,6 +611,7 @@ def tune_points(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarr
     log_s = np.full(nv, np.clip(0.0, lo_s, hi_s))
 
     integral = [j for kind, j in spec.tunable if kind == "integral"]
+    pulled = np.zeros(nv, dtype=bool)  # integral weights lowered for the margins
 
     def lattice(cand_w: np.ndarray, cand_s: np.ndarray, screen: bool) -> tuple[np.ndarray, np.ndarray]:
         """Goal ratios ``(speed, hard)``, each ``(L, nv, p)``, of ``L`` candidates per point."""
@@ -636,6 +643,7 @@ def tune_points(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarr
                 k = bad[0]
                 frac[i] = 0.0 if k == 0 else _cross(c[k - 1], c[k], h[k - 1, i], h[k, i])
         log_w[:] = lo_w + frac[:, None] * (log_w - lo_w)
+        pulled[:] |= frac < 1.0
 
     if nv:
         integral_sweeps()
@@ -674,8 +682,9 @@ def tune_points(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarr
                              loop.inputs, loop.states, spec.margins_spec)
         return (mr.meets_requirements == 1) & ok
 
-    pulled = np.zeros(nv, dtype=bool)
-    fail = np.flatnonzero(~margins_ok(log_w, log_s, valid))
+    results = design_at(log_w, log_s, valid)
+    met = margins_of(results, valid)
+    fail = np.flatnonzero(~met)
     if fail.size:
         target = log_w[fail].copy()
         lo_f, hi_f = np.zeros(fail.size), np.ones(fail.size)
@@ -685,8 +694,19 @@ def tune_points(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarr
             lo_f, hi_f = np.where(good, c, lo_f), np.where(good, hi_f, c)
         log_w[fail] = lo_w + lo_f[:, None] * (target - lo_w)
         pulled[fail] = True
-    results = design_at(log_w, log_s, valid)
-    met = margins_of(results, valid)
+        redone = design_at(log_w[fail], log_s[fail], valid[fail])
+        met[fail] = margins_of(redone, valid[fail])
+        for i, k in enumerate(fail):
+            results[k] = redone[i]
+        # never worse than the configured weights: where those meet the margins and the tuned do not
+        still = fail[~met[fail]]
+        if still.size:
+            cfg_w = np.log10(np.diag(np.asarray(loop.Q_I)))
+            keep = margins_of([design_at(cfg_w[None], np.zeros(1), valid[[k]])[0] for k in still], valid[still])
+            for k in still[keep]:
+                log_w[k], log_s[k] = cfg_w, 0.0
+                results[k] = design_at(cfg_w[None], np.zeros(1), valid[[k]])[0]
+                met[k] = True
 
     # --- assemble the final design and evaluate the goals on it ---
     out = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
@@ -752,13 +772,12 @@ def tune_points(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarr
         if spec.margins and not margins_met[k]:
             why.append("margins: [margins] requirement not met even at the lower integral weights")
         if why:
-            limits = []
             if pulled_all[k]:
-                limits.append("integral weights pulled back to meet the margins")
+                why.append("limited by the margins (integral weights lowered to meet them)")
             upper = [y for j, y in enumerate(loop.outputs) if at_upper[k, j] and ("integral", j) in spec.tunable]
             if upper:
-                limits.append(f"integral weight at its upper bound for {upper}")
-            reasons[k] = "; ".join(why) + (f" [{'; '.join(limits)}]" if limits else "")
+                why.append(f"limited by integral_range: weight at its maximum for {', '.join(upper)}")
+            reasons[k] = "; ".join(why)
         else:
             tuned[k] = 1
     tr = TuneResult(

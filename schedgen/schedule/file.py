@@ -458,6 +458,33 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
         for name, data, dims in (("x_trim", d.x_trim, ["loop_state"]), ("u_trim", d.u_trim, ["loop_input"]),
                                  ("y_trim", d.y_trim, ["loop_output"])):
             put(name, data, dims, f"see {dims[0]}_units", f"trim value of the loop's {dims[0].split('_')[1]}s")
+        if getattr(d, "tune", None) is not None:
+            _write_tune(g, d.tune, put)
+
+
+def _write_tune(g: h5py.Group, tune: Any, put: Any) -> None:
+    """The ``[design.tune]`` outcome of one loop (:class:`schedgen.design.tune.TuneResult`) into its group."""
+    from schedgen.design.tune import TUNE_FIELDS
+
+    g.attrs["tune_goals"] = tune.goals
+    for dim in ("loop_output", "loop_input"):
+        ensure_scale(g, f"{dim}_wrt", [str(v.decode() if isinstance(v, bytes) else v) for v in g[dim][()]], "1",
+                     f"{dim.replace('_', ' ')} (with respect to) names")
+    put("weights_integral", tune.weights_integral, ["loop_output", "loop_output_wrt"], "1 / (loop_output unit * s)^2",
+        "integral weight Q_I used at this point (CARE 30.25; tuned)")
+    put("weights_state", tune.weights_state, ["loop_state", "loop_state_wrt"], "1 / loop_state unit^2",
+        "state weight Q_x used at this point (weights.state x state_scale)")
+    put("weights_input", tune.weights_input, ["loop_input", "loop_input_wrt"], "1 / loop_input unit^2",
+        "input weight R used at this point")
+    put("state_scale", tune.state_scale, [], "1", "multiplier applied to weights.state")
+    for name, (unit, long_name) in TUNE_FIELDS.items():
+        data = np.asarray(getattr(tune, name))
+        dims = {1: [], 2: ["loop_output"], 3: ["loop_output", "loop_input"]}[data.ndim]
+        if data.dtype.kind == "O":
+            data = np.array(["" if v is None else str(v) for v in data], dtype=object)
+        elif name in ("tuned", "margins_met"):
+            data = data.astype(np.int8)
+        put(name, data, dims, unit, long_name)
 
 
 def read_design_groups(path: str | Path, loops: Sequence[str]) -> dict[str, dict[str, Any]]:
