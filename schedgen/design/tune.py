@@ -74,6 +74,8 @@ __all__ = ["LEVELS", "TUNE_FIELDS", "TuneResult", "closed_loop", "step_responses
 LEVELS = 7
 #: Samples per step response in the search, and in the final evaluation.
 SEARCH_STEPS, FINAL_STEPS = 200, 1500
+#: Regula falsi steps refining each speed-goal crossing.
+REFINE = 3
 #: Bisection steps of the margin pull-back (fraction resolution 2^-7 of the log range).
 BISECTIONS = 7
 
@@ -373,6 +375,9 @@ SCREEN_W = np.logspace(-1.5, 2.5, 80)
 #: The screen must show ``required / achieved <= SCREEN_TARGET`` (e.g. 47.4 deg for 45): the
 #: search sits on the margin boundary, so a little room keeps the exact check from failing.
 SCREEN_TARGET = 0.95
+#: The search aims at time-domain goal ratios <= SEARCH_TARGET: its coarser time step (SEARCH_STEPS)
+#: must not leave a design just short of a goal in the final evaluation (FINAL_STEPS).
+SEARCH_TARGET = 0.99
 
 
 def plant_response(A_p: np.ndarray, B_p: np.ndarray, inputs: Sequence[str], states: Sequence[str], spec: Any) -> np.ndarray:
@@ -481,23 +486,26 @@ class _Evaluator:
             speed = np.maximum(speed, m.rise_time_ratio / s.rise_time_ratio)
         if s.tracking_error is not None:
             speed = np.maximum(speed, m.tracking_error / s.tracking_error)
-        peak = np.zeros_like(speed) if s.peak_input is None else (m.peak_input / s.peak_input).max(axis=2)
+        speed = speed / SEARCH_TARGET
+        peak = np.zeros_like(speed) if s.peak_input is None else (m.peak_input / s.peak_input).max(axis=2) / SEARCH_TARGET
         if margin is not None:
             peak = np.maximum(peak, margin[:, None] / SCREEN_TARGET)
         bad = ~ok[:, None]
         return np.where(bad | ~np.isfinite(speed), np.inf, speed), np.where(bad, np.inf, peak)
 
 
-def _threshold(levels: np.ndarray, speed: np.ndarray, hard: np.ndarray) -> np.ndarray:
+def _threshold(levels: np.ndarray, speed: np.ndarray, hard: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per point: the smallest level where ``speed <= 1`` (interpolated), capped by the largest where
     ``hard <= 1``; if ``speed`` never reaches 1 below the cap, the soft minimizer of the piecewise
     linear ``speed`` over ``[levels[0], cap]``.
 
     ``levels`` ``(L,)`` increasing; ``speed``, ``hard`` ``(L, N)``. Every branch moves continuously
-    with the metrics, so the chosen weight does too.
+    with the metrics, so the chosen weight does too. Also returns the ``(N, 4)`` brackets
+    ``(x_lo, x_hi, f_lo, f_hi)`` of the speed crossings (NaN rows elsewhere) for refinement.
     """
     L, N = speed.shape
     out = np.empty(N)
+    brackets = np.full((N, 4), np.nan)
     for i in range(N):
         s, q = speed[:, i], hard[:, i]
         ok_q = q <= 1.0
@@ -512,6 +520,8 @@ def _threshold(levels: np.ndarray, speed: np.ndarray, hard: np.ndarray) -> np.nd
         if met.size:
             k = met[0]
             out[i] = levels[0] if k == 0 else _cross(levels[k - 1], levels[k], s[k - 1], s[k])
+            if k > 0 and np.isfinite(s[k - 1]):
+                brackets[i] = levels[k - 1], levels[k], s[k - 1], s[k]
             continue
         below = levels < cap
         nodes = np.append(levels[below], cap)
@@ -520,7 +530,7 @@ def _threshold(levels: np.ndarray, speed: np.ndarray, hard: np.ndarray) -> np.nd
         if not np.isfinite(s_cap):
             s_cap = s[k - 1] if k > 0 else np.inf
         out[i] = _argmin_refined(nodes, np.append(s[below], s_cap))
-    return out
+    return out, brackets
 
 
 def _cross(x0: float, x1: float, f0: float, f1: float) -> float:
@@ -626,7 +636,30 @@ def tune_points(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarr
                 cand_w = np.repeat(log_w[None], LEVELS, axis=0)
                 cand_w[:, :, j] = levels[:, None]
                 speed, hard = lattice(cand_w, np.repeat(log_s[None], LEVELS, axis=0), screen=False)
-                log_w[:, j] = _threshold(levels, speed[:, :, j], hard[:, :, j])
+                log_w[:, j], br = _threshold(levels, speed[:, :, j], hard[:, :, j])
+                refine(j, br)
+
+    def refine(j: int, br: np.ndarray) -> None:
+        # Illinois regula falsi on the speed crossing; ends on the side that meets the goals
+        sel = np.flatnonzero(np.isfinite(br[:, 0]))
+        if not sel.size:
+            return
+        x0, x1 = br[sel, 0].copy(), br[sel, 1].copy()
+        g0, g1 = br[sel, 2] - 1.0, br[sel, 3] - 1.0  # g0 > 0 >= g1
+        for _ in range(REFINE):
+            x = np.where(g1 != g0, x0 - g0 / (g1 - g0) * (x1 - x0), 0.5 * (x0 + x1))
+            x = np.clip(x, x0, x1)
+            cand = log_w[sel].copy()
+            cand[:, j] = x
+            metrics, ok, _ = ev(valid[sel], cand, log_s[sel], screen=False)
+            g = np.minimum(ev.ratios(metrics, ok, None)[0][:, j], 1e6) - 1.0
+            high = g > 0.0
+            # Illinois: halve the kept end's value when the same side moves again
+            g1 = np.where(high, 0.5 * g1, g)
+            x1 = np.where(high, x1, x)
+            g0 = np.where(high, g, 0.5 * g0)
+            x0 = np.where(high, x, x0)
+        log_w[sel, j] = x1
 
     def ray() -> None:
         # margins: the largest fraction c of the way (in log) from the lower bounds that passes the screen
