@@ -73,9 +73,9 @@ __all__ = ["LEVELS", "TUNE_FIELDS", "TuneResult", "closed_loop", "step_responses
 #: Lattice values per coordinate and sweep.
 LEVELS = 7
 #: Samples per step response in the search, and in the final evaluation.
-SEARCH_STEPS, FINAL_STEPS = 200, 1500
+SEARCH_STEPS, FINAL_STEPS = 300, 1500
 #: Regula falsi steps refining each speed-goal crossing.
-REFINE = 3
+REFINE = 5
 #: Bisection steps of the margin pull-back (fraction resolution 2^-7 of the log range).
 BISECTIONS = 7
 
@@ -534,10 +534,10 @@ def _threshold(levels: np.ndarray, speed: np.ndarray, hard: np.ndarray) -> tuple
 
 
 def _cross(x0: float, x1: float, f0: float, f1: float) -> float:
-    """Where the line through ``(x0, f0)``, ``(x1, f1)`` crosses 1 (``f0 <= 1 < f1``); the midpoint
-    when ``f1`` is not finite (an unstable candidate: the crossing is somewhere between)."""
+    """Where the line through ``(x0, f0)``, ``(x1, f1)`` crosses 1 (``f0 <= 1 < f1``); ``x0`` when
+    ``f1`` is not finite (an unstable candidate: stay on the side known to be stable)."""
     if not np.isfinite(f1) or not np.isfinite(f0) or f0 == f1:
-        return 0.5 * (x0 + x1)
+        return x0
     return float(x0 + np.clip((1.0 - f0) / (f1 - f0), 0.0, 1.0) * (x1 - x0))
 
 
@@ -763,10 +763,12 @@ def tune_points(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarr
     fields = {k: np.full((N, p), nan) for k in ("rise_time", "reference_rise_time", "tracking_error_peak", "overshoot")}
     peak_all = np.full((N, p, m), nan)
     ok_final = np.flatnonzero(result.designed == 1)
+    cl_stable = np.zeros(N, dtype=bool)
     if ok_final.size:
         cl = closed_loop(A_p[ok_final], B_p[ok_final], C_p[ok_final], D_p[ok_final], result.K_I[ok_final],
                          result.K_Px[ok_final], result.K_Pxref[ok_final], *ref, loop.inputs, spec.margins_spec)
         fm = loop_step_metrics(cl, t_end, FINAL_STEPS)
+        cl_stable[ok_final] = np.linalg.eigvals(cl.A).real.max(axis=1) < 0
         fields["rise_time"][ok_final], fields["reference_rise_time"][ok_final] = fm.rise_time, fm.reference_rise_time
         fields["tracking_error_peak"][ok_final], fields["overshoot"][ok_final] = fm.tracking_error, fm.overshoot
         peak_all[ok_final] = fm.peak_input
@@ -789,7 +791,7 @@ def tune_points(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarr
         if result.designed[k] != 1:
             reasons[k] = f"not designed: {result.reason[k]}"
             continue
-        why = []
+        why = [] if cl_stable[k] else ["closed loop with the actuators unstable"]
         for j, y in enumerate(loop.outputs):
             if spec.rise_time_ratio is not None and not ratio[k, j] <= spec.rise_time_ratio:
                 why.append(f"rise_time_ratio {y} {ratio[k, j]:.3g} > {spec.rise_time_ratio:g}")
