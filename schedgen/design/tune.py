@@ -809,6 +809,8 @@ def tune_points(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarr
         if why:
             if pulled_all[k]:
                 why.append("limited by the margins (integral weights lowered to meet them)")
+            if spec.peak_input is not None and (peak_all[k] >= 0.97 * spec.peak_input).any():
+                why.append("limited by peak_input (at its bound)")
             upper = [y for j, y in enumerate(loop.outputs) if at_upper[k, j] and ("integral", j) in spec.tunable]
             if upper:
                 why.append(f"limited by integral_range: weight at its maximum for {', '.join(upper)}")

@@ -161,10 +161,12 @@ def test_conflicting_goals_are_reported_not_relaxed():
 
 
 def test_peak_input_bound_is_kept():
-    goals = {"tracking_error": 0.05, "peak_input": [1.5], "margins": False, "integral_range": [[1e-2, 1e6]]}
-    _, tr = tune_points(*plants([1.0], [1.0]), first_order_loop(goals))
-    assert tr.tuned[0] == 0 and "tracking_error x" in tr.tune_reason[0]
-    assert tr.peak_input_per_command[0, 0, 0] <= 1.5 * 1.01  # capped at the bound (1 % search resolution)
+    goals = {"tracking_error": 0.05, "margins": False, "integral_range": [[1e-2, 1e6]]}
+    _, free = tune_points(*plants([1.0], [1.0]), first_order_loop(goals))
+    assert free.tuned[0] == 1 and free.peak_input_per_command[0, 0, 0] > 1.15  # needs ~1.18 per unit command
+    _, tr = tune_points(*plants([1.0], [1.0]), first_order_loop({**goals, "peak_input": [1.1]}))
+    assert tr.tuned[0] == 0 and "tracking_error x" in tr.tune_reason[0] and "limited by peak_input" in tr.tune_reason[0]
+    assert tr.peak_input_per_command[0, 0, 0] <= 1.1  # the search aims 1 % inside the bound
 
 
 def test_weights_vary_smoothly_over_a_family_of_plants():
