@@ -1,6 +1,9 @@
 """What tuning costs: the design stage of the bundled F-16 envelope with and without [design.tune].
 
-Usage: python bench/tune_speed.py [CONFIG]   (default configs/f16.toml)
+Usage: python bench/tune_speed.py [CONFIG [wall|cpu]]   (default configs/f16.toml, wall)
+
+``cpu`` times with the process CPU clock, which a machine shared with other jobs inflates less
+than wall time (run with OPENBLAS_NUM_THREADS=1 so that CPU time is single-threaded).
 
 Trims the envelope once, then times (best of 3, one process, one thread of numpy's choosing) the
 design stage with the config's [design.tune] tables and with them removed, per loop, and prints
@@ -21,16 +24,21 @@ from schedgen.design.grid import design_envelope
 from schedgen.run import pipeline
 
 
+CLOCK = time.perf_counter
+
+
 def best_of(fn, repeat: int = 3) -> tuple[float, object]:
     best, out = float("inf"), None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = CLOCK()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, CLOCK() - t0)
     return best, out
 
 
-def main(path: str = "configs/f16.toml") -> None:
+def main(path: str = "configs/f16.toml", clock: str = "wall") -> None:
+    global CLOCK
+    CLOCK = time.process_time if clock == "cpu" else time.perf_counter
     cfg = pipeline.load_config(Path(path))
     t0 = time.perf_counter()
     env = pipeline.trim_envelope(cfg)
@@ -62,7 +70,7 @@ def main(path: str = "configs/f16.toml") -> None:
                 line += f"; RHP-zero lower bound median {np.nanmedian(bound):.3f}, max {np.nanmax(bound):.3f}"
             print(line)
     print(f"design stage: {total_plain:.3f} s untuned, {total_plain + total_tuned:.3f} s with tuning "
-          f"(tuning adds {total_tuned:.2f} s on one process)")
+          f"(tuning adds {total_tuned:.2f} s on one process, {'CPU' if clock == 'cpu' else 'wall'} time)")
 
 
 if __name__ == "__main__":

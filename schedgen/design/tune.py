@@ -74,6 +74,8 @@ __all__ = ["LEVELS", "TUNE_FIELDS", "TuneResult", "closed_loop", "step_responses
 LEVELS = 7
 #: Samples per step response in the search, and in the final evaluation.
 SEARCH_STEPS, FINAL_STEPS = 300, 1500
+#: Eigenvector condition number above which a step response is stepped instead of modal.
+MODAL_COND = 1e8
 #: Regula falsi steps refining each speed-goal crossing.
 REFINE = 5
 #: Bisection steps of the margin pull-back (fraction resolution 2^-7 of the log range).
@@ -188,7 +190,10 @@ def _expm(M: np.ndarray) -> np.ndarray:
 
 
 def step_responses(cl: ClosedLoop, t_end: np.ndarray | float, n_steps: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Unit-step responses on every command, exact at the samples (zero-order hold of a step).
+    """Unit-step responses on every command, exact at the samples.
+
+    By the closed loop's modal decomposition where its eigenvectors are well conditioned, else by
+    the zero-order-hold discretization ``exp([[A, B_r], [0, 0]] dt)`` stepped (exact for a step).
 
     Parameters
     ----------
@@ -209,20 +214,40 @@ def step_responses(cl: ClosedLoop, t_end: np.ndarray | float, n_steps: int) -> t
         ``(N, m, p_cmd, n_steps + 1)`` surface positions.
     """
     N, nz, p = cl.B_r.shape
-    dt = np.broadcast_to(np.asarray(t_end, dtype=float), (N,)) / n_steps
-    M = np.zeros((N, nz + p, nz + p))
-    M[:, :nz, :nz] = cl.A * dt[:, None, None]
-    M[:, :nz, nz:] = cl.B_r * dt[:, None, None]
-    E = _expm(M)
-    Phi, Gam = E[:, :nz, :nz], E[:, :nz, nz:]
-    Z = np.empty((N, nz, p, n_steps + 1))
-    z = np.zeros((N, nz, p))
-    Z[..., 0] = z
-    for k in range(1, n_steps + 1):
-        z = Phi @ z + Gam
-        Z[..., k] = z
+    T = n_steps + 1
+    t = np.broadcast_to(np.asarray(t_end, dtype=float), (N,))[:, None] * np.linspace(0.0, 1.0, T)  # (N, T)
     O = np.concatenate([cl.C_y, cl.C_yref, cl.C_u], axis=1)  # all outputs in one batched product
-    Y = (O @ Z.reshape(N, nz, p * (n_steps + 1))).reshape(N, O.shape[1], p, n_steps + 1)
+    Y = np.empty((N, O.shape[1], p, T))
+    # modal form: z(t) = V diag(expm1(lambda t) / lambda) V^-1 B_r (no time loop); points whose
+    # eigenvectors are ill-conditioned (near-defective) are stepped exactly instead
+    with np.errstate(all="ignore"):
+        lam, V = np.linalg.eig(cl.A)
+        modal = (np.linalg.cond(V) < MODAL_COND) & (np.abs(lam) > 1e-12).all(axis=1)
+    k = np.flatnonzero(modal)
+    if k.size:
+        W = np.linalg.solve(V[k], cl.B_r[k].astype(complex))  # (K, nz, p)
+        lk = lam[k][:, :, None]
+        mu = np.exp(lk * t[k, 1][:, None, None])  # one sample's growth; powers by a running product
+        powers = np.concatenate([np.ones_like(mu), np.cumprod(np.broadcast_to(mu, (k.size, nz, T - 1)), axis=-1)], axis=-1)
+        phi = (powers - 1.0) / lk  # (K, nz, T): integral of exp(lambda s) over [0, t]
+        OV = O[k] @ V[k]  # (K, q, nz)
+        for c in range(p):
+            Y[k, :, c, :] = ((OV * W[:, None, :, c]) @ phi).real
+    k = np.flatnonzero(~modal)
+    if k.size:
+        dt = t[k, 1]
+        M = np.zeros((k.size, nz + p, nz + p))
+        M[:, :nz, :nz] = cl.A[k] * dt[:, None, None]
+        M[:, :nz, nz:] = cl.B_r[k] * dt[:, None, None]
+        E = _expm(M)
+        Phi, Gam = E[:, :nz, :nz], E[:, :nz, nz:]
+        Z = np.empty((T, k.size, nz, p))
+        z = np.zeros((k.size, nz, p))
+        Z[0] = z
+        for i in range(1, T):
+            z = Phi @ z + Gam
+            Z[i] = z
+        Y[k] = np.moveaxis(O[k][None] @ Z, 0, -1)
     q = cl.C_y.shape[1]
     y, y_ref, u = Y[:, :q], Y[:, q : 2 * q] + cl.D_yref[:, :, :, None], Y[:, 2 * q :]
     y_ref[..., 0] = 0.0  # the step starts at t = 0+: before it the command is zero
