@@ -172,11 +172,12 @@ _PADE6 = np.array([1.0, 1 / 2, 5 / 44, 1 / 66, 1 / 792, 1 / 15840, 1 / 665280])
 
 
 def _expm(M: np.ndarray) -> np.ndarray:
-    """Batched matrix exponential: [6/6] Pade with scaling and squaring (1-norm scaled to <= 1/2,
-    truncation error below 1e-16), one common scaling for the batch."""
-    norm = float(np.abs(M).sum(axis=-2).max(initial=0.0))
-    sq = max(0, int(np.ceil(np.log2(norm / 0.5)))) if norm > 0.5 else 0
-    X = M / 2.0**sq
+    """Batched matrix exponential: [6/6] Pade with scaling and squaring, each matrix scaled to a
+    1-norm <= 1/2 (truncation error below 1e-16) on its own, so a result does not depend on the
+    other matrices of the batch."""
+    norm = np.abs(M).sum(axis=-2).max(axis=-1)
+    sq = np.where(norm > 0.5, np.ceil(np.log2(np.maximum(norm, 0.5) / 0.5)), 0.0).astype(int)
+    X = M / (2.0 ** sq)[:, None, None]
     I = np.broadcast_to(np.eye(M.shape[-1]), M.shape)
     Xk, num, den = I, _PADE6[0] * I, _PADE6[0] * I
     for k in range(1, 7):
@@ -184,8 +185,8 @@ def _expm(M: np.ndarray) -> np.ndarray:
         num = num + _PADE6[k] * Xk
         den = den + (-1) ** k * _PADE6[k] * Xk
     E = np.linalg.solve(den, num)
-    for _ in range(sq):
-        E = E @ E
+    for k in range(int(sq.max(initial=0))):
+        E = np.where((k < sq)[:, None, None], E @ E, E)
     return E
 
 

@@ -241,3 +241,29 @@ def test_run_stores_tuning_and_summarizes(tmp_path):
         r = design_points(A, B, C, D, loop)
         np.testing.assert_allclose(r.K_I[0], g["K_I"][tuple(i)], rtol=1e-10)
         np.testing.assert_allclose(r.K_Px[0], g["K_Px"][tuple(i)], rtol=1e-10)
+
+
+def test_chunking_does_not_change_the_tuning(tmp_path):
+    """Each point is tuned on its own data: chunks of one altitude row give the same file."""
+    from schedgen.run import pipeline
+
+    cfg_path = tmp_path / "c.toml"
+    cfg_path.write_text(TUNED_SMALL)
+    cfg = pipeline.load_config(cfg_path)
+    one = pipeline.run(cfg, tmp_path / "one.h5", workers=1)
+    rows = pipeline.run(cfg, tmp_path / "rows.h5", workers=1, chunk_points=4)
+    a, b = one.designs[0].tune, rows.designs[0].tune
+    for name in ("weights_integral", "rise_time_ratio", "tracking_error_peak", "tuned", "margins_met"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    np.testing.assert_array_equal(one.designs[0].result.K_I, rows.designs[0].result.K_I)
+
+
+def test_expm_matches_scipy_and_does_not_depend_on_the_batch():
+    from schedgen.design.tune import _expm
+
+    rng = np.random.default_rng(1)
+    M = rng.normal(size=(40, 7, 7)) * rng.uniform(0.01, 30.0, size=(40, 1, 1))
+    ref = scipy.linalg.expm(M)
+    scale = np.maximum(1.0, np.abs(ref).max(axis=(1, 2), keepdims=True))
+    assert np.max(np.abs(_expm(M) - ref) / scale) < 1e-11  # squaring amplifies round-off ~2^s eps
+    np.testing.assert_array_equal(_expm(M[:3]), _expm(M)[:3])
