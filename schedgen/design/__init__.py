@@ -4,6 +4,8 @@
 - :mod:`~schedgen.design.systems`: loop plant (30.11), servomechanism (30.81), extended system (30.14–30.21);
 - :mod:`~schedgen.design.reference`: reference models (30.12, 30.13, 30.30, 30.84–30.86);
 - :mod:`~schedgen.design.lqr_pi`: existence checks, CARE (30.25), gains (30.26–30.28);
+- :mod:`~schedgen.design.tune_spec`, :mod:`~schedgen.design.tune`: ``[design.tune]`` goals, and the
+  weights tuned per point to them (imported on use: the tuner needs the margins stage);
 - :mod:`~schedgen.design.grid`: every loop at every feasible trim point.
 """
 

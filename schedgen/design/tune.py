@@ -25,7 +25,7 @@ the reference-state gain from the Sylvester equation of the block-triangular CAR
 :mod:`schedgen.design.lqr_pi`). Candidates are evaluated ``LEVELS`` at a time for all points at once
 (log-spaced lattices), and every choice is interpolated between lattice values:
 
-1. each free integral weight (two sweeps when there are several): the smallest value at which its
+1. each free integral weight in turn: the smallest value at which its
    output's rise-time and tracking goals hold, capped by the largest at which the peak-input goal
    holds; where the goals are out of reach, the soft minimizer of the goal ratio below the cap;
 2. margins: the largest fraction ``c`` of the way (in log) from the lower bounds to those weights
@@ -78,6 +78,8 @@ SEARCH_STEPS, FINAL_STEPS = 300, 1500
 MODAL_COND = 1e8
 #: Regula falsi steps refining each speed-goal crossing.
 REFINE = 5
+#: Coordinate sweeps over several integral weights.
+SWEEPS = 1
 #: Bisection steps of the margin pull-back (fraction resolution 2^-7 of the log range).
 BISECTIONS = 7
 
@@ -656,7 +658,7 @@ def tune_points(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarr
 
     def integral_sweeps() -> None:
         # each free integral weight: the smallest meeting its output's speed goals (peak-input cap)
-        for _ in range(2 if len(integral) > 1 else 1):
+        for _ in range(SWEEPS if len(integral) > 1 else 1):
             for j in integral:
                 levels = np.linspace(lo_w[j], hi_w[j], LEVELS)
                 cand_w = np.repeat(log_w[None], LEVELS, axis=0)
