@@ -62,6 +62,7 @@ import scipy.linalg
 from schedgen.analysis import step_metrics as sm
 from schedgen.analysis.margins.compute import compute_margins
 from schedgen.analysis.margins.frequency import channel_response
+from schedgen.analysis.margins.spec import MarginsSpec
 from schedgen.design.loops import DesignLoop
 from schedgen.design.lqr_pi import DesignResult, design_points
 from schedgen.design.reference import reference_model
@@ -634,6 +635,9 @@ def tune_points(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarr
     spec = loop.tune
     if spec is None:
         raise ValueError(f"design '{loop.name}': no [design.tune] table")
+    if spec.margins_spec is None:  # not attached by the config parser: the [margins] defaults
+        spec = dataclasses.replace(spec, margins_spec=MarginsSpec())
+        loop = dataclasses.replace(loop, tune=spec)
     A_p, B_p, C_p, D_p = (np.asarray(a, dtype=float) for a in (A_p, B_p, C_p, D_p))
     N, n, m = B_p.shape
     p = C_p.shape[1]
