@@ -23,7 +23,6 @@ import numpy as np
 from schedgen.design.grid import design_envelope
 from schedgen.run import pipeline
 
-
 CLOCK = time.perf_counter
 
 

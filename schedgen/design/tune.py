@@ -181,8 +181,8 @@ def _expm(M: np.ndarray) -> np.ndarray:
     norm = np.abs(M).sum(axis=-2).max(axis=-1)
     sq = np.where(norm > 0.5, np.ceil(np.log2(np.maximum(norm, 0.5) / 0.5)), 0.0).astype(int)
     X = M / (2.0 ** sq)[:, None, None]
-    I = np.broadcast_to(np.eye(M.shape[-1]), M.shape)
-    Xk, num, den = I, _PADE6[0] * I, _PADE6[0] * I
+    eye = np.broadcast_to(np.eye(M.shape[-1]), M.shape)
+    Xk, num, den = eye, _PADE6[0] * eye, _PADE6[0] * eye
     for k in range(1, 7):
         Xk = Xk @ X
         num = num + _PADE6[k] * Xk
