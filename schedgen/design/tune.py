@@ -11,11 +11,13 @@ What is evaluated
 -----------------
 The closed loop of the plant (30.11), the actuators of ``[margins.actuators]`` (unit DC gain, first
 or second order; the design does not see them), the integrators (30.18), the reference model
-(30.12) and the law (30.27) ``u_c = -K_I e_yI - K_P^x x_p - K_P^xref x_ref``. A unit step on each
-command in turn is stepped exactly at the samples by the zero-order-hold discretization
-``exp([[A, B_r], [0, 0]] dt)`` (one matrix exponential per point, the steps are batched matrix
-products). Metrics are :mod:`schedgen.analysis.step_metrics` — the definitions the simulator uses.
-Margins are :func:`schedgen.analysis.margins.compute_margins` on the same gains.
+(30.12) and the law (30.27) ``u_c = -K_I e_yI - K_P^x x_p - K_P^xref x_ref`` (sensors and delays
+enter the margin goal only). The response to a unit step on each command in turn is exact at the
+samples: modal (one eigendecomposition per point, no time loop) where the eigenvectors are well
+conditioned, else stepped by the zero-order-hold discretization ``exp([[A, B_r], [0, 0]] dt)``.
+Metrics are :mod:`schedgen.analysis.step_metrics` — the definitions the simulator uses. Margins
+are :func:`schedgen.analysis.margins.compute_margins` on the same gains. Closed-loop stability
+with the actuators is always required.
 
 The search
 ----------
@@ -25,7 +27,7 @@ the reference-state gain from the Sylvester equation of the block-triangular CAR
 :mod:`schedgen.design.lqr_pi`). Candidates are evaluated ``LEVELS`` at a time for all points at once
 (log-spaced lattices), and every choice is interpolated between lattice values:
 
-1. each free integral weight in turn: the smallest value at which its
+1. each free integral weight in turn (:data:`SWEEPS` passes): the smallest value at which its
    output's rise-time and tracking goals hold, capped by the largest at which the peak-input goal
    holds; where the goals are out of reach, the soft minimizer of the goal ratio below the cap;
 2. margins: the largest fraction ``c`` of the way (in log) from the lower bounds to those weights
@@ -79,7 +81,7 @@ SEARCH_STEPS, FINAL_STEPS = 300, 1500
 MODAL_COND = 1e8
 #: Regula falsi steps refining each speed-goal crossing.
 REFINE = 5
-#: Coordinate sweeps over several integral weights.
+#: Coordinate sweeps over several integral weights (a second one changed nothing on the F-16).
 SWEEPS = 1
 #: Bisection steps of the margin pull-back (fraction resolution 2^-7 of the log range).
 BISECTIONS = 7
