@@ -207,6 +207,8 @@ def test_run_stores_tuning_and_summarizes(tmp_path):
     result = CliRunner().invoke(app, ["run", str(cfg), "-o", str(out), "-q", "-j", "1"])
     assert result.exit_code == 0, result.output
     assert "tune 'pitch': " in result.output and "designed points meet all goals" in result.output
+    check = CliRunner().invoke(app, ["check", str(out)])  # tuned gains, interpolated between nodes
+    assert check.exit_code == 0 and "all checked cells pass" in check.output, check.output
     with h5py.File(out, "r") as f:
         g = f["design/pitch"]
         assert "[design.tune]" in f["design"].attrs["config"]
