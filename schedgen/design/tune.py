@@ -32,9 +32,10 @@ the reference-state gain from the Sylvester equation of the block-triangular CAR
    holds; where the goals are out of reach, the soft minimizer of the goal ratio below the cap;
 2. margins: the largest fraction ``c`` of the way (in log) from the lower bounds to those weights
    at which a margin screen passes — loop-at-a-time gain and phase margins at the plant input and
-   output on a fixed frequency grid (:data:`SCREEN_W`), required with 5 % to spare;
-3. the state multiplier (if it may move): the soft minimizer of the worst goal ratio over all
-   outputs among candidates meeting the hard goals; then 1 and 2 again;
+   output on a fixed frequency grid (:data:`SCREEN_W`), required with 2 % to spare;
+3. the state multiplier (if it may move): for each multiplier on a lattice, the integral weights
+   on the line of step 2 as far as the goals need or the hard goals allow; the multiplier whose
+   point has the smallest worst goal ratio over all outputs (soft minimum); then 1 and 2 again;
 4. the exact check, :func:`~schedgen.analysis.margins.compute_margins`; where it fails, ``c`` is
    bisected on it.
 
@@ -75,6 +76,8 @@ __all__ = ["LEVELS", "TUNE_FIELDS", "TuneResult", "closed_loop", "step_responses
 
 #: Lattice values per coordinate and sweep.
 LEVELS = 7
+#: Lattice values of the state multiplier and of the integral-weight line in the 2-D state step.
+STATE_LEVELS = 5
 #: Samples per step response in the search, and in the final evaluation.
 SEARCH_STEPS, FINAL_STEPS = 300, 1500
 #: Eigenvector condition number above which a step response is stepped instead of modal.
@@ -83,7 +86,8 @@ MODAL_COND = 1e8
 REFINE = 5
 #: Coordinate sweeps over several integral weights (a second one changed nothing on the F-16).
 SWEEPS = 1
-#: Bisection steps of the margin pull-back (fraction resolution 2^-7 of the log range).
+#: Bisection steps of the margin pull-back (after a first try at 0.9 of the way; resolution
+#: 0.1 / 2^4 of the log range near the screen's choice, 0.9 / 2^4 below it).
 BISECTIONS = 7
 
 
@@ -403,9 +407,9 @@ class TuneResult:
 #: Frequencies of the margin screen in the search (log-spaced, rad/s); the final check is
 #: :func:`~schedgen.analysis.margins.compute_margins`.
 SCREEN_W = np.logspace(-1.5, 2.5, 80)
-#: The screen must show ``required / achieved <= SCREEN_TARGET`` (e.g. 47.4 deg for 45): the
+#: The screen must show ``required / achieved <= SCREEN_TARGET`` (e.g. 45.9 deg for 45): the
 #: search sits on the margin boundary, so a little room keeps the exact check from failing.
-SCREEN_TARGET = 0.95
+SCREEN_TARGET = 0.98
 #: The search aims at time-domain goal ratios <= SEARCH_TARGET: its coarser time step (SEARCH_STEPS)
 #: must not leave a design just short of a goal in the final evaluation (FINAL_STEPS).
 SEARCH_TARGET = 0.99
@@ -712,15 +716,32 @@ def tune_points(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarr
         log_w[:] = lo_w + frac[:, None] * (log_w - lo_w)
         pulled[:] |= frac < 1.0
 
+    def state_step(target: np.ndarray) -> np.ndarray:
+        # each state multiplier with the integral weights on the ray from their lower bounds to
+        # `target`, as far as the hard goals allow (or as needed): the multiplier whose best point
+        # on its ray has the smallest worst goal ratio (soft minimum)
+        L = STATE_LEVELS
+        levels = np.linspace(lo_s, hi_s, L)
+        c = np.linspace(0.0, 1.0, L)
+        cand_w = np.broadcast_to(lo_w + c[:, None, None] * (target - lo_w)[None], (L, L, nv, p))  # (Ls, Lc, nv, p)
+        cand_s = np.broadcast_to(levels[:, None, None], (L, L, nv))
+        metrics, ok, margin = ev(np.tile(valid, L * L), cand_w.reshape(-1, p), cand_s.reshape(-1), screen=True)
+        speed, hard = (r.reshape(L, L, nv, p) for r in ev.ratios(metrics, ok, margin))
+        worst, h = speed.max(axis=3), hard.max(axis=3)  # (Ls, Lc, nv)
+        f = np.full((L, nv), np.inf)
+        for a in range(L):
+            x, _ = _threshold(c, worst[a], h[a])  # smallest c meeting the goals, else best below the cap
+            for i in range(nv):
+                if h[a, 0, i] <= 1.0:
+                    f[a, i] = np.interp(x[i], c, np.where(np.isfinite(worst[a, :, i]), worst[a, :, i], 1e6))
+        return np.array([_argmin_refined(levels, f[:, i]) for i in range(nv)])
+
     if nv:
         integral_sweeps()
+        target = log_w.copy()
         ray()
         if ("state", 0) in spec.tunable:
-            levels = np.linspace(lo_s, hi_s, LEVELS)
-            speed, hard = lattice(np.repeat(log_w[None], LEVELS, axis=0), np.repeat(levels[:, None], nv, axis=1), screen=True)
-            h = hard.max(axis=2)
-            worst = np.where(h <= 1, speed.max(axis=2), 1e6 * np.maximum(h, 1.0))  # hard goals first
-            log_s = np.array([_argmin_refined(levels, worst[:, i]) for i in range(nv)])
+            log_s = state_step(target)
             integral_sweeps()
             ray()
 
@@ -754,8 +775,10 @@ def tune_points(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarr
     fail = np.flatnonzero(~met)
     if fail.size:
         target = log_w[fail].copy()
-        lo_f, hi_f = np.zeros(fail.size), np.ones(fail.size)
-        for _ in range(BISECTIONS):
+        # the screen is close: most failures pass a little lower, so try 0.9 of the way first
+        near = margins_ok(lo_w + 0.9 * (target - lo_w), log_s[fail], valid[fail])
+        lo_f, hi_f = np.where(near, 0.9, 0.0), np.where(near, 1.0, 0.9)
+        for _ in range(BISECTIONS - 3):
             c = 0.5 * (lo_f + hi_f)
             good = margins_ok(lo_w + c[:, None] * (target - lo_w), log_s[fail], valid[fail])
             lo_f, hi_f = np.where(good, c, lo_f), np.where(good, hi_f, c)
