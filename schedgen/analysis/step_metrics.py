@@ -84,13 +84,13 @@ def rise_time(t: np.ndarray, y: np.ndarray, amplitude: np.ndarray | float, low: 
 
 def overshoot(y: np.ndarray, amplitude: np.ndarray | float) -> np.ndarray:
     """``max(y / a) - 1`` clipped at 0 (fraction of the step)."""
-    return np.maximum(np.nanmax(_normalized(y, amplitude), axis=-1) - 1.0, 0.0)
+    return np.maximum(np.nanmax(_normalized(y, amplitude), axis=-1, initial=-np.inf) - 1.0, 0.0)
 
 
 def settling_time(t: np.ndarray, y: np.ndarray, amplitude: np.ndarray | float, t0: float = 0.0, band: float = 0.02) -> np.ndarray:
     """Time after ``t0`` of the last sample with ``|y / a - 1| > band``; NaN if outside at the end."""
     t = np.asarray(t, dtype=float)
-    out = np.abs(_normalized(y, amplitude) - 1.0) > band
+    out = ~(np.abs(_normalized(y, amplitude) - 1.0) <= band)  # a non-finite sample counts as outside
     out &= t >= t0
     T = out.shape[-1]
     last = T - 1 - np.argmax(out[..., ::-1], axis=-1)

@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from schedgen.analysis import step_metrics as sm
+
 __all__ = ["METRICS", "SETTLING_BAND", "compute_metrics"]
 
 #: Settling band, fraction of |A|.
@@ -57,55 +59,24 @@ METRICS: dict[str, tuple[str | None, str, str]] = {
 }
 
 
-def _crossing(t: np.ndarray, v: np.ndarray, level: np.ndarray, start: np.ndarray) -> np.ndarray:
-    """First time ``v >= level`` at or after index ``start``, linearly interpolated; NaN if never.
-
-    ``t`` (K,), ``v`` (N, K), ``level`` (N,), ``start`` (N,) int.
-    """
-    N, K = v.shape
-    idx = np.arange(K)[None, :]
-    hit = (v >= level[:, None]) & (idx >= start[:, None]) & np.isfinite(v)
-    any_hit = hit.any(axis=1)
-    k = np.argmax(hit, axis=1)
-    out = np.full(N, np.nan)
-    rows = np.flatnonzero(any_hit)
-    for i in rows:  # interpolation needs the previous sample: a short loop over points
-        j = k[i]
-        if j == 0 or j <= start[i] or not np.isfinite(v[i, j - 1]):
-            out[i] = t[j]
-        else:
-            a, b = v[i, j - 1], v[i, j]
-            out[i] = t[j - 1] + (level[i] - a) / (b - a) * (t[j] - t[j - 1]) if b != a else t[j]
-    return out
-
-
 def _window_metrics(t: np.ndarray, y: np.ndarray, yr: np.ndarray, e: np.ndarray, ts: float, te: float, A: float) -> dict[str, np.ndarray]:
     N, K = y.shape
     k0 = int(np.searchsorted(t, ts - 1e-12))
     k1 = int(min(np.searchsorted(t, te - 1e-12) - 1, K - 1)) if np.isfinite(te) else K - 1
     k1 = max(k1, k0)
-    s = np.sign(A) if A != 0 else 1.0
     a = abs(A)
-    start = np.full(N, k0)
     out: dict[str, np.ndarray] = {}
     if a == 0:
         nan = np.full(N, np.nan)
         return {k: nan.copy() for k in ("rise_time", "reference_rise_time", "overshoot", "settling_time",
                                         "steady_state_error", "tracking_error_peak", "tracking_error_rms")}
-    w = slice(0, k1 + 1)
-    for name, v in (("rise_time", y), ("reference_rise_time", yr)):
-        vv = s * v[:, w]
-        t10 = _crossing(t[w], vv, np.full(N, 0.1 * a), start)
-        t90 = _crossing(t[w], vv, np.full(N, 0.9 * a), start)
-        out[name] = t90 - t10
-    win = s * y[:, k0:k1 + 1]
-    out["overshoot"] = np.maximum(0.0, np.nanmax(win, axis=1, initial=-np.inf) / a - 1.0)
-    outside = np.abs(y[:, k0:k1 + 1] - A) > SETTLING_BAND * a
-    outside |= ~np.isfinite(y[:, k0:k1 + 1])
-    last = (k1 - k0) - np.argmax(outside[:, ::-1], axis=1)  # index of the last sample outside the band
-    never = ~outside.any(axis=1)
-    settled = np.where(never, 0.0, t[np.minimum(k0 + last + 1, K - 1)] - ts)
-    out["settling_time"] = np.where(outside[:, -1], np.nan, settled)
+    # the first command window, measured with the shared definitions of schedgen.analysis.step_metrics
+    # (the tuner's linear metrics use the same functions)
+    w = slice(k0, k1 + 1)
+    out["rise_time"] = sm.rise_time(t[w], y[:, w], A)
+    out["reference_rise_time"] = sm.rise_time(t[w], yr[:, w], A)
+    out["overshoot"] = sm.overshoot(y[:, w], A)
+    out["settling_time"] = sm.settling_time(t[w], y[:, w], A, t0=ts, band=SETTLING_BAND)
     out["steady_state_error"] = y[:, k1] - A
     fin = np.isfinite(e)
     out["tracking_error_peak"] = np.nanmax(np.abs(np.where(fin, e, np.nan)), axis=1) / a
