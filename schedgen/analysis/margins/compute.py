@@ -79,6 +79,11 @@ from schedgen.errors import DesignError
 
 __all__ = ["compute_margins"]
 
+#: Evaluate delay-free sensitivities in the closed loop's modal form (see :class:`_ClosedLoop`);
+#: False: by the return difference ``(I - K H)^-1`` at every frequency (the independent path the
+#: tests compare against).
+MODAL = True
+
 
 @dataclass
 class _Loop:
@@ -103,6 +108,94 @@ class _Loop:
         n = SO.shape[1]
         SO[:, np.arange(n), np.arange(n)] += 1.0
         return SI, SO, R
+
+    # The delay-free loop's sensitivities are rational: S_I = I + C_o (sI - A_cl)^-1 B_o and
+    # S_O = I + C_m (sI - A_cl)^-1 B_m. With the closed loop diagonalized once per point, one
+    # entry costs a sum over the closed-loop poles and no inverse: used (when no delays are
+    # configured) at the points whose eigenvector matrix is well conditioned.
+    fast: "_ClosedLoop | None" = None
+
+    def sensitivity(self, which: int, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """``S_I`` (``which = 0``) or ``S_O`` (1) at flat (point, w) pairs."""
+        if self.fast is None:
+            return self.responses(idx, w)[which]
+        return self.fast.apply(which, idx, w, lambda i, ww: self.responses(i, ww)[which])
+
+    def diagonal(self, kind: np.ndarray, ch: np.ndarray, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """Loop-at-a-time ``S_ii`` for entries of kind 0 (input) / 1 (output), channel ``ch``."""
+        res = np.empty(idx.size, complex)
+        for kd in (0, 1):
+            sel = np.nonzero(kind == kd)[0]
+            if not sel.size:
+                continue
+            if self.fast is None:
+                S = self.responses(idx[sel], w[sel])[kd]
+                res[sel] = S[np.arange(sel.size), ch[sel], ch[sel]]
+            else:
+                res[sel] = self.fast.entry(kd, ch[sel], idx[sel], w[sel],
+                                           lambda i, ww, c, kd=kd: self.responses(i, ww)[kd][np.arange(i.size), c, c])
+        return res
+
+
+class _ClosedLoop:
+    """Modal form of the delay-free closed loop: ``C V``, ``V^-1 B`` for both break points."""
+
+    def __init__(self, lam: np.ndarray, V: np.ndarray, Bo, Co, Bm, Cm, cond_limit: float = 1e6) -> None:
+        cond = np.linalg.cond(V)
+        self.good = cond < cond_limit
+        V = np.where(self.good[:, None, None], V, np.eye(V.shape[-1]))
+        self.lam = lam
+        Vi = np.linalg.inv(V)
+        self.CV = (Co @ V, Cm @ V)
+        self.VB = (Vi @ Bo, Vi @ Bm)
+
+    def apply(self, which: int, idx: np.ndarray, w: np.ndarray, slow) -> np.ndarray:
+        g = self.good[idx]
+        if g.all():
+            return self._full(which, idx, w)
+        q = self.CV[which].shape[1]
+        out = np.empty((idx.size, q, q), complex)
+        gi, bi = np.nonzero(g)[0], np.nonzero(~g)[0]
+        out[gi] = self._full(which, idx[gi], w[gi])
+        out[bi] = slow(idx[bi], w[bi])
+        return out
+
+    def _full(self, which: int, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
+        r = 1.0 / (1j * w[:, None] - self.lam[idx])
+        S = (self.CV[which][idx] * r[:, None, :]) @ self.VB[which][idx]
+        q = S.shape[1]
+        S[:, np.arange(q), np.arange(q)] += 1.0
+        return S
+
+    def grid(self, which: int, idx: np.ndarray, W: np.ndarray, slow) -> np.ndarray:
+        """``S`` at every frequency of each point's row of ``W`` (P, F): (P, F, q, q).
+
+        ``S(jw) = I + sum_k W_k / (jw - lambda_k)`` with the residue matrices ``W_k = (C V)_:k
+        (V^-1 B)_k:`` formed once per point: one batched matrix product per point, no gathers.
+        """
+        P, F = W.shape
+        CV, VB = self.CV[which][idx], self.VB[which][idx]
+        q, nz = CV.shape[1], CV.shape[2]
+        res = (CV.transpose(0, 2, 1)[:, :, :, None] * VB[:, :, None, :]).reshape(P, nz, q * q)
+        r = 1.0 / (1j * W[:, :, None] - self.lam[idx][:, None, :])
+        S = (r @ res).reshape(P, F, q, q)
+        S[:, :, np.arange(q), np.arange(q)] += 1.0
+        bad = np.nonzero(~self.good[idx])[0]
+        if bad.size:
+            S[bad] = slow(np.repeat(idx[bad], F), W[bad].ravel()).reshape(bad.size, F, q, q)
+        return S
+
+    def entry(self, which: int, ch: np.ndarray, idx: np.ndarray, w: np.ndarray, slow) -> np.ndarray:
+        g = self.good[idx]
+        out = np.empty(idx.size, complex)
+        gi, bi = np.nonzero(g)[0], np.nonzero(~g)[0]
+        if gi.size:
+            i, c = idx[gi], ch[gi]
+            r = 1.0 / (1j * w[gi, None] - self.lam[i])
+            out[gi] = 1.0 + (self.CV[which][i, c, :] * r * self.VB[which][i, :, c]).sum(axis=1)
+        if bi.size:
+            out[bi] = slow(idx[bi], w[bi], ch[bi])
+        return out
 
 
 def _inv_small(R: np.ndarray) -> np.ndarray:
@@ -300,7 +393,7 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     act_ss = _block_diag_ss(input_names, spec.actuators)
     sens_ss = _block_diag_ss(state_names, spec.sensors)
     Acl, Bo, Co, Bm, Cm = _closed_loop(Ap, Bp, Ak, Bk, Ck, Dk, act_ss, sens_ss)
-    lam_cl = np.linalg.eigvals(Acl)
+    lam_cl, V_cl = np.linalg.eig(Acl)
     lam_o = np.linalg.eigvals(Acl - Bo @ Co) if tau_max > 0 else None
     stable = (lam_cl.real < -1e-10 * (1.0 + np.abs(lam_cl))).all(axis=1)
 
@@ -335,6 +428,8 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     s_idx = np.nonzero(stable)[0]
     loop = _Loop(Resolvent(Ap, Bp, np.broadcast_to(np.eye(n), (Nv, n, n)), np.zeros((Nv, n, m))),
                  Resolvent(Ak, Bk, Ck, Dk), act, sens, sigma)
+    if tau_max == 0 and MODAL:
+        loop.fast = _ClosedLoop(lam_cl, V_cl, Bo, Co, Bm, Cm)
     Ns = s_idx.size
     diag_I = np.empty((Ns, F, m), complex)
     diag_O = np.empty((Ns, F, n), complex)
@@ -344,7 +439,19 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     flat_idx = np.repeat(s_idx, F)
     flat_w = W[s_idx].ravel()
     dI, dO, muI, muO, rat = (x.reshape(Ns * F, *x.shape[2:]) for x in (diag_I, diag_O, mu_I, mu_O, ratio))
-    for start in range(0, flat_idx.size, CHUNK):
+    if loop.fast is not None:
+        step = max(1, CHUNK // F)
+        for start in range(0, Ns, step):
+            sl = slice(start, start + step)
+            ids = s_idx[sl]
+            SI = loop.fast.grid(0, ids, W[ids], lambda i, w: loop.responses(i, w)[0]).reshape(-1, m, m)
+            SO = loop.fast.grid(1, ids, W[ids], lambda i, w: loop.responses(i, w)[1]).reshape(-1, n, n)
+            fl = slice(start * F, (start + ids.size) * F)
+            dI[fl] = np.diagonal(SI, axis1=1, axis2=2)
+            dO[fl] = np.diagonal(SO, axis1=1, axis2=2)
+            muI[fl] = mu_upper(SI + c_skew * np.eye(m))
+            muO[fl] = mu_upper(SO + c_skew * np.eye(n))
+    for start in range(0, flat_idx.size if loop.fast is None else 0, CHUNK):
         sl = slice(start, start + CHUNK)
         SI, SO, R = loop.responses(flat_idx[sl], flat_w[sl])
         dI[sl] = np.diagonal(SI, axis1=1, axis2=2)
@@ -378,12 +485,7 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
 
     def select(kind: np.ndarray, ch: np.ndarray, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
         """Loop-at-a-time S_ii for brackets of kind 0 (input) / 1 (output)."""
-        SI, SO, _ = loop.responses(idx, w)
-        res = np.empty(idx.size, complex)
-        k0 = kind == 0
-        res[k0] = SI[np.nonzero(k0)[0], ch[k0], ch[k0]]
-        res[~k0] = SO[np.nonzero(~k0)[0], ch[~k0], ch[~k0]]
-        return res
+        return loop.diagonal(kind, ch, idx, w)
 
     # ---- loop at a time: crossings ----------------------------------------------------------
     L_coarse = [1.0 / diag_I - 1.0, 1.0 / diag_O - 1.0]
@@ -491,22 +593,15 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     eye_m, eye_n = c_skew * np.eye(m), c_skew * np.eye(n)
 
     def fpeak(sel: np.ndarray, tt: np.ndarray) -> np.ndarray:
-        SI, SO, _ = loop.responses(s_idx[dpt[sel]], np.exp(tt))
-        kd_, ch_ = dk[sel], dch[sel]
+        kd_, ch_, idx_, w_ = dk[sel], dch[sel], s_idx[dpt[sel]], np.exp(tt)
         res = np.empty(sel.size)
-        r = np.arange(sel.size)
-        for code in range(4):
-            mk = kd_ == code
-            if not mk.any():
-                continue
-            if code == 0:
-                res[mk] = np.abs(SI[r[mk], ch_[mk], ch_[mk]] + c_skew)
-            elif code == 1:
-                res[mk] = np.abs(SO[r[mk], ch_[mk], ch_[mk]] + c_skew)
-            elif code == 2:
-                res[mk] = mu_upper(SI[mk] + eye_m)
-            else:
-                res[mk] = mu_upper(SO[mk] + eye_n)
+        lat = np.nonzero(kd_ <= 1)[0]
+        if lat.size:
+            res[lat] = np.abs(loop.diagonal(kd_[lat], ch_[lat], idx_[lat], w_[lat]) + c_skew)
+        for code, eye in ((2, eye_m), (3, eye_n)):
+            mk = np.nonzero(kd_ == code)[0]
+            if mk.size:
+                res[mk] = mu_upper(loop.sensitivity(code - 2, idx_[mk], w_[mk]) + eye)
         return res
 
     t_pk, v_pk = peak_refine(fpeak, np.arange(dk.size), xs, fs)
@@ -519,8 +614,7 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         pts = s_idx[dpt[mk]]
 
         def mat(sel: np.ndarray, tt: np.ndarray) -> np.ndarray:
-            SI, SO, _ = loop.responses(pts[sel], np.exp(tt))
-            return (SI + eye_m) if code == 2 else (SO + eye_n)
+            return loop.sensitivity(code - 2, pts[sel], np.exp(tt)) + (eye_m if code == 2 else eye_n)
 
         v0, X = mu_polish(mat(np.arange(mk.size), t_pk[mk]), return_x=True)
 

@@ -11,7 +11,31 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["sigma_max", "osborne", "scaled", "mu_upper", "mu_polish"]
+__all__ = ["sigma_max", "top_pair", "osborne", "scaled", "mu_upper", "mu_polish"]
+
+
+def _herm3_top(G: np.ndarray) -> np.ndarray:
+    """Largest eigenvalue of each Hermitian positive semidefinite 3 x 3 matrix of a (K, 3, 3) batch.
+
+    Trigonometric solution of the characteristic cubic of ``B = G - (tr G / 3) I``, written on
+    the six independent entries (faster than (K, 3, 3) array arithmetic on small matrices).
+    """
+    g0, g4, g8 = G[:, 0, 0].real, G[:, 1, 1].real, G[:, 2, 2].real
+    a = (g0 + g4 + g8) / 3.0
+    b0, b4, b8 = g0 - a, g4 - a, g8 - a
+    g1, g2, g5 = G[:, 0, 1], G[:, 0, 2], G[:, 1, 2]
+    a1, a2, a5 = g1.real ** 2 + g1.imag ** 2, g2.real ** 2 + g2.imag ** 2, g5.real ** 2 + g5.imag ** 2
+    pp = np.sqrt((b0 * b0 + b4 * b4 + b8 * b8 + 2.0 * (a1 + a2 + a5)) / 6.0)
+    safe = pp > 1e-150 * np.maximum(a, 1e-300)
+    s = np.where(safe, pp, 1.0)
+    # det B = b0 b4 b8 - b0 |g5|^2 - b4 |g2|^2 - b8 |g1|^2 + 2 Re(g1 g5 conj(g2)), B Hermitian
+    det = (b0 * b4 * b8 - b0 * a5 - b4 * a2 - b8 * a1 + 2.0 * (g1 * g5 * np.conj(g2)).real) / (s * s * s)
+    phi = np.arccos(np.clip(0.5 * det, -1.0, 1.0)) / 3.0
+    return np.maximum(a + np.where(safe, 2.0 * pp * np.cos(phi), 0.0), 0.0)
+
+
+def _gram(M: np.ndarray) -> np.ndarray:
+    return np.conj(np.swapaxes(M, 1, 2)) @ M
 
 
 def sigma_max(M: np.ndarray) -> np.ndarray:
@@ -24,21 +48,48 @@ def sigma_max(M: np.ndarray) -> np.ndarray:
         f2 = (np.abs(M) ** 2).sum(axis=(1, 2))
         det = np.abs(M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0]) ** 2
         return np.sqrt(0.5 * (f2 + np.sqrt(np.maximum(f2 * f2 - 4.0 * det, 0.0))))
-    G = np.conj(np.swapaxes(M, 1, 2)) @ M
     if q == 3:
-        # largest eigenvalue of the Hermitian G by the trigonometric solution of its cubic
-        g = G.real.copy()
-        a = (g[:, 0, 0] + g[:, 1, 1] + g[:, 2, 2]) / 3.0
-        Bm = G - a[:, None, None] * np.eye(3)
-        pp = np.sqrt((np.abs(Bm) ** 2).sum(axis=(1, 2)) / 6.0)
-        safe = pp > 1e-150 * np.maximum(a, 1e-300)
-        Bn = Bm / np.where(safe, pp, 1.0)[:, None, None]
-        det = (Bn[:, 0, 0] * (Bn[:, 1, 1] * Bn[:, 2, 2] - Bn[:, 1, 2] * Bn[:, 2, 1])
-               - Bn[:, 0, 1] * (Bn[:, 1, 0] * Bn[:, 2, 2] - Bn[:, 1, 2] * Bn[:, 2, 0])
-               + Bn[:, 0, 2] * (Bn[:, 1, 0] * Bn[:, 2, 1] - Bn[:, 1, 1] * Bn[:, 2, 0])).real
-        phi = np.arccos(np.clip(0.5 * det, -1.0, 1.0)) / 3.0
-        return np.sqrt(np.maximum(a + np.where(safe, 2.0 * pp * np.cos(phi), 0.0), 0.0))
-    return np.sqrt(np.maximum(np.linalg.eigvalsh(G)[:, -1], 0.0))
+        return np.sqrt(_herm3_top(_gram(M)))
+    return np.sqrt(np.maximum(np.linalg.eigvalsh(_gram(M))[:, -1], 0.0))
+
+
+def top_pair(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``sigma_max`` and the D-scaling gradient ``|u|^2 - |v|^2`` of the top singular pair.
+
+    For 3 x 3 matrices in closed form: ``v`` spans the null space of ``M^H M - sigma^2 I``, the
+    largest cross product of two of its rows (a rank-2 Hermitian matrix), and ``u = M v / sigma``.
+    Where the top singular value is (nearly) repeated the pair is ill-defined and LAPACK's SVD
+    decides; so it does for other sizes.
+    """
+    K, q = M.shape[0], M.shape[-1]
+    if q != 3:
+        U, s, Vh = np.linalg.svd(M)
+        return s[:, 0], np.abs(U[:, :, 0]) ** 2 - np.abs(Vh[:, 0, :]) ** 2
+    G = _gram(M)
+    lam = _herm3_top(G)
+    A = G - lam[:, None, None] * np.eye(3)
+    r0, r1, r2 = A[:, 0], A[:, 1], A[:, 2]
+    cands = np.stack([np.cross(r0, r1), np.cross(r0, r2), np.cross(r1, r2)], axis=1)  # (K, 3, 3)
+    nrm = (cands.real ** 2 + cands.imag ** 2).sum(axis=2)
+    j = np.argmax(nrm, axis=1)
+    rows = np.arange(K)
+    v = cands[rows, j]
+    nv = nrm[rows, j]
+    ok = nv > (1e-10 * np.maximum(lam, 1e-300)) ** 4  # |row x row| ~ lam^2 * (relative gap)
+    v = v / np.sqrt(np.where(ok, nv, 1.0))[:, None]
+    Mv = (M @ v[:, :, None])[:, :, 0]
+    g = (Mv.real ** 2 + Mv.imag ** 2) / np.where(ok, lam, 1.0)[:, None] - (v.real ** 2 + v.imag ** 2)
+    sig = np.sqrt(lam)
+    if not ok.all():
+        bad = np.nonzero(~ok)[0]
+        sig[bad], g[bad] = top_pair_svd(M[bad])
+    return sig, g
+
+
+def top_pair_svd(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`top_pair` by LAPACK's SVD (any size)."""
+    U, s, Vh = np.linalg.svd(M)
+    return s[:, 0], np.abs(U[:, :, 0]) ** 2 - np.abs(Vh[:, 0, :]) ** 2
 
 
 def osborne(M: np.ndarray, sweeps: int = 2) -> np.ndarray:
@@ -68,32 +119,39 @@ def mu_upper(M: np.ndarray) -> np.ndarray:
     return sigma_max(scaled(M, osborne(M)))
 
 
-def mu_polish(M: np.ndarray, iters: int = 30, x0: np.ndarray | None = None, return_x: bool = False) -> Any:
+def mu_polish(M: np.ndarray, iters: int = 30, x0: np.ndarray | None = None, return_x: bool = False,
+              rtol: float = 1e-12) -> Any:
     """Tighter D-scaled bound: gradient descent on log D from the Osborne scaling.
 
-    ``d sigma_max(D M D^-1) / d log d_i = sigma (|u_i|^2 - |v_i|^2)`` for the top singular pair;
-    the bound is convex in ``log D`` (Sezginer & Overton 1990). Steps are accepted only when they
-    lower the bound, so the result is never above the starting value (Osborne's, or the
-    scaling ``x0`` when given: a warm start from a nearby frequency).
+    ``d sigma_max(D M D^-1) / d log d_i = sigma (|u_i|^2 - |v_i|^2)`` for the top singular pair
+    (:func:`top_pair`); the bound is convex in ``log D`` (Sezginer & Overton 1990). Steps are
+    accepted only when they lower the bound, so the result is never above the starting value
+    (Osborne's, or the scaling ``x0`` when given: a warm start from a nearby frequency). A matrix
+    stops early once the first-order decrease of its next step, ``step |g|^2``, is below ``rtol``
+    (relative): further steps could not change the bound by more than that.
     """
     q = M.shape[-1]
     if q <= 2:
         return (mu_upper(M), osborne(M)) if return_x else mu_upper(M)
     x = osborne(M) if x0 is None else x0.copy()
-    best = sigma_max(scaled(M, x))
+    best, g = top_pair(scaled(M, x))
     if x0 is not None:  # never worse than a fresh Osborne start
         xo = osborne(M)
-        vo = sigma_max(scaled(M, xo))
-        x = np.where((vo < best)[:, None], xo, x)
+        vo, go = top_pair(scaled(M, xo))
+        better = vo < best
+        x = np.where(better[:, None], xo, x)
+        g = np.where(better[:, None], go, g)
         best = np.minimum(vo, best)
     step = np.full(M.shape[0], 1.0)
+    act = np.nonzero((g * g).sum(axis=1) > rtol)[0]
     for _ in range(iters):
-        U, s, Vh = np.linalg.svd(scaled(M, x))
-        g = np.abs(U[:, :, 0]) ** 2 - np.abs(Vh[:, 0, :]) ** 2
-        xn = x - step[:, None] * g
-        val = sigma_max(scaled(M, xn))
-        ok = val < best
-        x = np.where(ok[:, None], xn, x)
-        best = np.where(ok, val, best)
-        step = np.where(ok, step * 1.5, step * 0.3)
+        if act.size == 0:
+            break
+        xn = x[act] - step[act, None] * g[act]
+        val, gn = top_pair(scaled(M[act], xn))
+        ok = val < best[act]
+        acc = act[ok]
+        x[acc], best[acc], g[acc] = xn[ok], val[ok], gn[ok]
+        step[act] = np.where(ok, step[act] * 1.5, step[act] * 0.3)
+        act = act[step[act] * (g[act] * g[act]).sum(axis=1) > rtol]
     return (best, x) if return_x else best
