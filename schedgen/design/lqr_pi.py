@@ -22,7 +22,9 @@ The extended state is ``x~ = (e_yI, x_p, x_ref)``. The reference-model states ar
 ``P = [[P11, P12], [P12^T, P22]]`` the CARE (30.25) splits exactly into
 
 * ``P11``: the servomechanism CARE on ``(A~_s, B~_s)`` with ``blkdiag(Q_I, Q_x)``, ``R``
-  (solved with :func:`scipy.linalg.solve_continuous_are`);
+  (all points at once from the stable eigenvectors of the Hamiltonian plus one batched
+  Newton-Kleinman step; points whose residual is not at round-off then go to an ordered Schur
+  form and finally :func:`scipy.linalg.solve_continuous_are`, one at a time);
 * ``P12``: the Sylvester equation ``A_cl^T P12 + P12 A_ref = -P11 A12``, ``A12 = [-C_ref; 0]``,
   ``A_cl = A~_s - B~_s K_servo`` (30.85);
 * ``P22``: a Lyapunov equation in ``A_ref`` (the only place ``Q_ref`` enters).
@@ -251,6 +253,55 @@ def _care(A: np.ndarray, B: np.ndarray, G: np.ndarray, Q: np.ndarray, R: np.ndar
     return scipy.linalg.solve_continuous_are(A, B, Q, R)
 
 
+def _care_batch(A: np.ndarray, G: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Stabilizing CARE solutions (30.25) of a batch by the Hamiltonian's eigenvectors.
+
+    ``P = X2 X1^-1`` from the eigenvectors ``[X1; X2]`` of the ``n`` stable eigenvalues of
+    ``H = [[A, -G], [-Q, -A']]`` (one batched eigendecomposition), polished by one batched
+    Newton-Kleinman step (a Kronecker-form Lyapunov solve). Returns ``P`` and a mask of the
+    points whose relative residual is at round-off (<= 1e-13); the others (a Hamiltonian with
+    eigenvalues on or near the imaginary axis, defective or badly scaled) are for :func:`_care`.
+    """
+    N, n, _ = A.shape
+    At = A.transpose(0, 2, 1)
+    H = np.concatenate([np.concatenate([A, -G], axis=2), np.concatenate([np.broadcast_to(-Q, A.shape), -At], axis=2)], axis=1)
+    lam, V = np.linalg.eig(H)
+    order = np.argsort(lam.real, axis=1, kind="stable")
+    split = np.take_along_axis(lam.real, order, axis=1)
+    ok = (split[:, n - 1] < 0) & (split[:, n] > 0)
+    X = np.take_along_axis(V, order[:, None, :n], axis=2)
+    X1, X2 = X[:, :n], X[:, n:]
+    good = ok & (np.linalg.cond(X1) < 1e12)  # X1 singular: no stabilizing solution this way
+    X1 = np.where(good[:, None, None], X1, np.eye(n))
+    P = np.linalg.solve(X1.transpose(0, 2, 1), X2.transpose(0, 2, 1)).transpose(0, 2, 1).real
+    P = 0.5 * (P + P.transpose(0, 2, 1))
+
+    def residual(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        lyap = At @ P + P @ A
+        quad = P @ G @ P
+        res = lyap + Q - quad
+        scale = np.maximum(1.0, np.linalg.norm(Q) + np.linalg.norm(lyap, axis=(1, 2)) + np.linalg.norm(quad, axis=(1, 2)))
+        return res, np.linalg.norm(res, axis=(1, 2)) / scale
+
+    with np.errstate(all="ignore"):
+        res, _ = residual(P)
+        Acl = A - G @ P
+        Acl = np.where(good[:, None, None], Acl, -np.eye(n))  # a solvable Lyapunov equation where unused
+        try:
+            Xn = _kron_solve(Acl.transpose(0, 2, 1), Acl, -np.where(good[:, None, None], res, 0.0))
+        except np.linalg.LinAlgError:  # a singular Lyapunov operator somewhere: drop those points
+            Xn = np.zeros_like(P)
+            for i in np.flatnonzero(good):
+                try:
+                    Xn[i] = _kron_solve(Acl[i : i + 1].transpose(0, 2, 1), Acl[i : i + 1], -res[i : i + 1])[0]
+                except np.linalg.LinAlgError:
+                    good[i] = False
+        P = P + 0.5 * (Xn + Xn.transpose(0, 2, 1))
+        _, rel = residual(P)
+    good &= np.isfinite(P).all(axis=(1, 2)) & (rel <= 1e-13)
+    return P, good
+
+
 def design_points(
     A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarray, loop: DesignLoop
 ) -> DesignResult:
@@ -314,6 +365,15 @@ def design_points(
     eig_p = np.linalg.eigvals(Ap)
     scale_a = np.maximum(1.0, np.linalg.norm(Ap, axis=(1, 2)))
     suspect = (eig_p.real >= -EXISTENCE_TOL * scale_a[:, None]).any(axis=1) & ok
+    pi, pk = np.nonzero(suspect[:, None] & (eig_p.real >= -EXISTENCE_TOL * scale_a[:, None]))
+    if pi.size:
+        # batched PBH screen: a mode clearly moved by the inputs (sigma_min well above the test's
+        # threshold) needs no per-point test; the rest get the exact test and its message
+        Mp = np.concatenate([Ap[pi] - eig_p[pi, pk][:, None, None] * np.eye(n_p), Bp[pi].astype(complex)], axis=2)
+        smin = np.linalg.svd(Mp, compute_uv=False)[:, -1]
+        scale_ab = np.maximum(1.0, np.linalg.norm(np.concatenate([Ap, Bp], axis=2), axis=(1, 2)))
+        suspect = np.zeros(N, bool)
+        suspect[pi[~(smin > 2.0 * EXISTENCE_TOL * scale_ab[pi])]] = True
     for i in np.flatnonzero(suspect):
         why = _stabilizability(Ap[i], Bp[i], loop.states, loop.inputs)
         if why:
@@ -334,7 +394,14 @@ def design_points(
     P11 = np.zeros((N, n_s, n_s))  # zeros (not NaN) where undesigned keep batched linalg finite
     servo_labels = [f"e_{y}" for y in loop.outputs] + list(loop.states)
     G_s = Bt_s @ np.linalg.solve(R, Bt_s.transpose(0, 2, 1))
-    for i in np.flatnonzero(ok):
+    if ok.any():
+        idx = np.flatnonzero(ok)
+        Pb, fine = _care_batch(At_s[idx], G_s[idx], Q_s)
+        P11[idx[fine]] = Pb[fine]
+        todo = idx[~fine]
+    else:
+        todo = idx = np.flatnonzero(ok)
+    for i in todo:  # what the batched eigenvector method could not settle: Schur / scipy per point
         try:
             P11[i] = _care(At_s[i], Bt_s[i], G_s[i], Q_s, R)
         except (np.linalg.LinAlgError, ValueError) as exc:
