@@ -77,6 +77,32 @@ def residual_function(model: Model) -> ca.Function:
     return ca.Function("trim_residual", [z, c], [r, ca.jacobian(r, z)], ["z", "c"], ["r", "J"])
 
 
+class _Functions:
+    """The CasADi functions one model's trims need, built once per model (not per chunk)."""
+
+    def __init__(self, model: Model) -> None:
+        nz = len(model.trim.free)
+        self.fn = residual_function(model)
+        self.evaluate = _Batched(self.fn)
+        zs, cs = ca.SX.sym("z", nz), ca.SX.sym("c", len(CONDITION))
+        self.residual = _Batched(ca.Function("trim_r", [zs, cs], [self.fn(zs, cs)[0]]))  # no Jacobian: line search
+        self.build = _Batched(model.trim.build)
+        self.outputs = _Batched(model.output_function)
+
+
+_CACHE: dict[int, tuple[Model, _Functions]] = {}
+
+
+def functions(model: Model) -> _Functions:
+    """The cached :class:`_Functions` of ``model`` (keyed by identity; the model is kept alive)."""
+    hit = _CACHE.get(id(model))
+    if hit is None or hit[0] is not model:
+        if len(_CACHE) > 64:
+            _CACHE.clear()
+        hit = _CACHE[id(model)] = (model, _Functions(model))
+    return hit[1]
+
+
 class _Batched:
     """A CasADi function evaluated over a batch of columns, with the map cached per size."""
 
@@ -140,6 +166,68 @@ def _newton(
     res = np.abs(r).max(axis=1)
     res[~np.isfinite(res)] = np.inf
     return z, res, res < tol
+
+
+def _bounded_lsq(
+    evaluate: _Batched, residual: _Batched, z0: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float,
+    max_iter: int = 60,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``min |r(z, c)|`` over the box ``[lo, hi]`` for every row at once (projected Levenberg-Marquardt).
+
+    Variables at a bound whose gradient points out of the box are held there; the others take
+    a damped Gauss-Newton step, clipped to the box, with backtracking. Each row's iterates depend
+    only on that row. Returns ``z`` and ``max|r|`` at it.
+    """
+    n, nz = z0.shape
+    z = np.clip(z0.copy(), lo, hi)
+    mu = np.full(n, 1e-6)
+    res = np.full(n, np.inf)
+    active = np.ones(n, bool)
+    span = hi - lo
+    for _ in range(max_iter):
+        idx = np.flatnonzero(active)
+        if idx.size == 0:
+            break
+        r, jac = evaluate(z[idx], c[idx])
+        r = r.T
+        jac = jac.reshape(nz, idx.size, nz).transpose(1, 0, 2)
+        norm = np.abs(r).max(axis=1)
+        good = np.isfinite(norm) & np.isfinite(jac).all(axis=(1, 2))
+        res[idx] = np.where(good, norm, np.inf)
+        done = ~good | (norm < tol)
+        active[idx[done]] = False
+        idx, r, jac = idx[~done], r[~done], jac[~done]
+        if idx.size == 0:
+            break
+        g = np.einsum("kij,ki->kj", jac, r)
+        zi = z[idx]
+        held = ((zi <= lo + 1e-12 * span) & (g > 0)) | ((zi >= hi - 1e-12 * span) & (g < 0))
+        Jf = np.where(held[:, None, :], 0.0, jac)
+        JtJ = Jf.transpose(0, 2, 1) @ Jf
+        scale = np.maximum(np.einsum("kii->ki", JtJ), 1e-12 * np.abs(JtJ).max(axis=(1, 2), initial=0.0)[:, None] + 1e-300)
+        merit = 0.5 * (r * r).sum(axis=1)
+        rhs = -np.where(held, 0.0, g)
+        moved = np.zeros(idx.size, bool)
+        pending = np.ones(idx.size, bool)
+        for _ in range(10):  # raise the damping until the step lowers the merit
+            p = np.flatnonzero(pending)
+            if p.size == 0:
+                break
+            M = JtJ[p] + (mu[idx[p], None] * scale[p])[:, :, None] * np.eye(nz)
+            step = _solve(M, rhs[p])
+            trial = np.clip(zi[p] + step, lo, hi)
+            rt = residual(trial, c[idx[p]])[0].T
+            mt = 0.5 * (rt * rt).sum(axis=1)
+            ok = np.isfinite(mt) & (mt < merit[p] * (1 - 1e-10))
+            z[idx[p[ok]]] = trial[ok]
+            moved[p[ok]] = True
+            pending[p[ok]] = False
+            mu[idx[p[ok]]] = np.maximum(mu[idx[p[ok]]] * 0.2, 1e-12)
+            mu[idx[p[~ok]]] *= 10.0
+        active[idx[~moved]] = False  # no decrease at any damping: a (local) minimum in the box
+    r = residual(z, c)[0].T
+    res = np.abs(r).max(axis=1)
+    return z, np.where(np.isfinite(res), res, np.inf)
 
 
 def _solve(jac: np.ndarray, rhs: np.ndarray) -> np.ndarray:
@@ -218,64 +306,49 @@ def _neighbours(shape: tuple[int, int], k: int) -> list[int]:
     return out
 
 
-class _TrimNLP:
-    """Bounded least-squares trim ``min 1/2 |r(z, c)|^2`` over the real control limits (IPOPT).
+def _explain(model: Model, z: np.ndarray, res: float, lo: np.ndarray, hi: np.ndarray) -> str:
+    """Why the best bounded least-squares point ``z`` (residual ``res``) is no trim: the inputs it
+    holds at a limit (the real limits, never Newton's widened box)."""
+    at_limit = []
+    for k, name in enumerate(model.trim.free):
+        span = hi[k] - lo[k]
+        if name in model.inputs and min(abs(z[k] - lo[k]), abs(z[k] - hi[k])) < 1e-6 * span:
+            val, unit = _fmt(model, name, z[k])
+            note = f"{name} {val}{' ' + unit if unit and unit != '1' else ''} at limit"
+            if name == "throttle":
+                note += ": insufficient thrust" if z[k] >= hi[k] - 1e-6 * span else ": excess thrust at idle"
+            at_limit.append(note)
+    if not np.isfinite(res):
+        return "no trim found: the model is not finite at any start"
+    if at_limit:
+        return f"no trim: residual {res:.2g} with " + "; ".join(at_limit)
+    return f"no trim: no solution within the limits (best residual {res:.2g})"
 
-    Built once per model with the flight condition as a parameter; its optimum, where no exact
-    trim exists, shows which limit blocks the trim.
-    """
 
-    def __init__(self, model: Model, fn: ca.Function) -> None:
-        tf = model.trim
-        # SX (not MX): IPOPT's derivative evaluations then run on one flat expression graph.
-        z = ca.SX.sym("z", len(tf.free))
-        c = ca.SX.sym("c", len(CONDITION))
-        r = fn(z, c)[0]
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.mu_strategy": "adaptive", "ipopt.max_iter": 60, "ipopt.tol": 1e-10}
-        self.solver = ca.nlpsol("trim_nlp", "ipopt", {"x": z, "p": c, "f": 0.5 * ca.sumsqr(r)}, opts)
-        self.model, self.fn = model, fn
-        self.lo, self.hi = tf.lower.astype(float).copy(), tf.upper.astype(float).copy()
-        for k, name in enumerate(tf.free):
-            if name in model.inputs:
-                self.lo[k], self.hi[k] = model.input_limits[name]
+def _real_box(model: Model) -> tuple[np.ndarray, np.ndarray]:
+    """The formulation's bounds with the inputs' real limits."""
+    tf = model.trim
+    lo, hi = tf.lower.astype(float).copy(), tf.upper.astype(float).copy()
+    for k, name in enumerate(tf.free):
+        if name in model.inputs:
+            lo[k], hi[k] = model.input_limits[name]
+    return lo, hi
 
-    def solve(self, z_starts: list[np.ndarray], c: np.ndarray, tol: float) -> tuple[np.ndarray, float, str]:
-        """Best ``z`` over the starts, its largest residual and, if it is no trim, why not."""
-        model, lo, hi = self.model, self.lo, self.hi
-        best_z, best_r, best_f = None, math.inf, []
-        for z0 in z_starts:
-            if not np.isfinite(z0).all():
-                continue
-            try:
-                sol = self.solver(x0=np.clip(z0, lo, hi), p=c, lbx=lo, ubx=hi)
-            except RuntimeError:
-                continue
-            zs = np.asarray(sol["x"]).ravel()
-            rs = float(np.abs(np.asarray(self.fn(zs, c)[0])).max())
-            if not np.isfinite(rs):
-                continue
-            best_f.append(float(sol["f"]))
-            if rs < best_r:
-                best_z, best_r = zs, rs
-            # Done on success, or when two starts end in the same (infeasible) optimum.
-            if best_r < tol or (len(best_f) >= 2 and abs(best_f[-1] - min(best_f[:-1])) <= 1e-6 * max(best_f[-1], 1e-300)):
-                break
-        if best_z is None:
-            return np.full(len(lo), np.nan), math.inf, "no trim found: every solver start failed"
-        if best_r < tol:
-            return best_z, best_r, ""
-        at_limit = []
-        for k, name in enumerate(model.trim.free):
-            span = hi[k] - lo[k]
-            if name in model.inputs and min(abs(best_z[k] - lo[k]), abs(best_z[k] - hi[k])) < 1e-6 * span:
-                val, unit = _fmt(model, name, best_z[k])
-                note = f"{name} {val}{' ' + unit if unit and unit != '1' else ''} at limit"
-                if name == "throttle":
-                    note += ": insufficient thrust" if best_z[k] >= hi[k] - 1e-6 * span else ": excess thrust at idle"
-                at_limit.append(note)
-        if at_limit:
-            return best_z, best_r, f"no trim: residual {best_r:.2g} with " + "; ".join(at_limit)
-        return best_z, best_r, f"no trim: Newton and IPOPT did not converge (best residual {best_r:.2g})"
+
+def _in_limits(model: Model, u: np.ndarray) -> np.ndarray:
+    ok = np.ones(len(u), bool)
+    for j, name in enumerate(model.inputs):
+        lo, hi = model.input_limits[name]
+        ok &= (u[:, j] >= lo) & (u[:, j] <= hi)
+    return ok
+
+
+def _in_range(model: Model, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    ok = np.ones(len(x), bool)
+    for name, (lo, hi) in model.validity.items():
+        v = x[:, model.states.index(name)] if name in model.states else y[:, model.outputs.index(name)]
+        ok &= (v >= lo) & (v <= hi)
+    return ok
 
 
 def trim_grid(
@@ -309,16 +382,15 @@ def trim_grid(
     shape = (len(altitudes), len(airspeeds))
     c = condition_matrix(np.asarray(altitudes, float), np.asarray(airspeeds, float), condition)
     n, nz = len(c), len(tf.free)
-    fn = residual_function(model)
-    evaluate = _Batched(fn)
-    zs, cs = ca.SX.sym("z", nz), ca.SX.sym("c", len(CONDITION))
-    residual = _Batched(ca.Function("trim_r", [zs, cs], [fn(zs, cs)[0]]))  # no Jacobian: line search
+    F = functions(model)
+    evaluate, residual = F.evaluate, F.residual
     lo, hi = _search_box(model)
     tol, iters = options.tolerance, options.max_iterations
 
     # Pass 1: every point from the model's default guess, all at once.
     z, res, ok = _newton(evaluate, residual, np.tile(tf.guess, (n, 1)), c, lo, hi, tol, iters)
     method = np.where(ok, "newton", "").astype(object)
+    z_pass1 = z.copy()  # point-local: every row of pass 1 depends on its own point only
     if progress:
         progress(int(ok.sum()), n)
 
@@ -347,35 +419,49 @@ def trim_grid(
         if not progressed:
             break
 
-    # Pass 3: bounded NLP from several starts for what Newton could not solve.
-    nlp_reason: dict[int, str] = {}
-    unsolved = np.flatnonzero(~ok)
-    if options.nlp_fallback and unsolved.size:
-        nlp = _TrimNLP(model, fn)
-        for k in unsolved:
-            starts = [z[nb] for nb in _neighbours(shape, int(k)) if ok[nb]][:2] + [tf.guess, z[k]]
-            zk, rk, why = nlp.solve(starts, c[k], tol)
-            if tol <= rk < 1e-3:  # IPOPT stops on its own tolerance: polish a near-trim with Newton
-                zp, rp, okp = _newton(evaluate, residual, zk[None], c[k : k + 1], lo, hi, tol, iters)
-                if okp[0]:
-                    zk, rk = zp[0], rp[0]
-            if rk < tol:
-                z[k], res[k], ok[k], method[k] = zk, rk, True, "ipopt"
-            else:
-                nlp_reason[int(k)] = why
-                if np.isfinite(rk):
-                    res[k] = rk
-
+    # Pass 3: explain (and possibly solve) what has no trim inside the limits, by a bounded
+    # least-squares solve over the real limits from point-local starts only (the model's guess
+    # and pass 1's end point), so that a reason never depends on how the grid was chunked.
+    # A Newton trim beyond an input limit is quoted as such ("throttle 1.159 above limits") only
+    # when pass 1 found it (point-local) and the model is inside its data range there; otherwise
+    # its numbers are artefacts of the widened search box and the bounded solve explains instead.
     if progress:
         progress(n, n)
-    build = _Batched(tf.build)
-    x, u = build(z, c)
+    x, u = F.build(z, c)
     x, u = x.T.copy(), u.T.copy()
-    y = _Batched(model.output_function)(x, u)[0].T.copy()
+    y = F.outputs(x, u)[0].T.copy()
+    limits_ok, range_ok = _in_limits(model, u), _in_range(model, x, y)
+    # continuation's trims depend on which neighbours a chunk holds: never quoted beyond limits
+    explain = ~ok | (~limits_ok & (~range_ok | (method != "newton")))
+    bounded_reason: dict[int, str] = {}
+    if options.nlp_fallback and explain.any():
+        e = np.flatnonzero(explain)
+        blo, bhi = _real_box(model)
+        starts = np.concatenate([np.tile(tf.guess, (e.size, 1)), z_pass1[e]])
+        zb, rb = _bounded_lsq(F.evaluate, F.residual, starts, np.concatenate([c[e], c[e]]), blo, bhi, tol)
+        second = rb[e.size:] < rb[: e.size]
+        zb = np.where(second[:, None], zb[e.size:], zb[: e.size])
+        rb = np.where(second, rb[e.size:], rb[: e.size])
+        found = rb < tol
+        if found.any():  # a trim inside the limits that Newton missed
+            k = e[found]
+            xb, ub = F.build(zb[found], c[k])
+            xb, ub = xb.T.copy(), ub.T.copy()
+            x[k], u[k], y[k] = xb, ub, F.outputs(xb, ub)[0].T
+            z[k], res[k], ok[k] = zb[found], rb[found], True
+            method[k] = "bounded"
+        for q in np.flatnonzero(~found):
+            k = int(e[q])
+            bounded_reason[k] = _explain(model, zb[q], float(rb[q]), blo, bhi)
+            ok[k] = False
+            if np.isfinite(rb[q]):
+                res[k] = rb[q]
     reason = feasibility(model, x, u, y)
     for k in range(n):
-        if not ok[k]:
-            reason[k] = nlp_reason.get(k) or f"no trim: Newton did not converge (best residual {res[k]:.2g})"
+        if k in bounded_reason:
+            reason[k] = bounded_reason[k]
+        elif not ok[k]:
+            reason[k] = f"no trim: Newton did not converge (best residual {res[k]:.2g})"
     feasible = np.array([ok[k] and not reason[k] for k in range(n)], dtype=np.int8)
     bad = feasible == 0
     x[bad], u[bad], y[bad] = np.nan, np.nan, np.nan
