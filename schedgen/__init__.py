@@ -4,12 +4,9 @@ The pipeline is trim -> linearize -> design -> margins -> schedule file; each st
 function of grid-shaped arrays and is usable from Python as well as from the ``schedgen`` CLI.
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version("schedgen")
-except PackageNotFoundError:  # running from a source tree without installation
-    __version__ = "0.0.0+unknown"
+# the version lives in one place, read by setuptools at build time (pyproject dynamic version):
+# no importlib.metadata scan of site-packages on every start
+from schedgen._version import __version__
 
 from schedgen.schedule.lookup import open_schedule  # noqa: E402  (needs __version__ set first)
 

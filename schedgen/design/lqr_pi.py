@@ -42,7 +42,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from schedgen.design.loops import DesignLoop
 from schedgen.design.reference import reference_model
@@ -218,6 +217,18 @@ def _kron_solve(A1: np.ndarray, A2: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     return np.linalg.solve(K, rhs.reshape(N, n1 * n2, 1)).reshape(N, n1, n2)
 
 
+def _block_diag(*blocks: np.ndarray) -> np.ndarray:
+    """Block-diagonal matrix of square blocks (scipy.linalg.block_diag without importing scipy)."""
+    n = sum(b.shape[0] for b in blocks)
+    out = np.zeros((n, n))
+    k = 0
+    for b in blocks:
+        r = b.shape[0]
+        out[k : k + r, k : k + r] = b
+        k += r
+    return out
+
+
 def _care(A: np.ndarray, B: np.ndarray, G: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Stabilizing solution of the CARE ``A'P + PA + Q - P G P = 0`` (``G = B R^-1 B'``), (30.25).
 
@@ -227,6 +238,8 @@ def _care(A: np.ndarray, B: np.ndarray, G: np.ndarray, Q: np.ndarray, R: np.ndar
     Where the answer's relative residual is not at round-off level (badly scaled or nearly
     uncontrollable problems), scipy's balanced symplectic solver decides.
     """
+    import scipy.linalg  # only here: a run whose batched CARE settles every point never loads scipy
+
     n = A.shape[0]
     H = np.block([[A, -G], [-Q, -A.T]])
 
@@ -389,7 +402,7 @@ def design_points(
 
     # --- servomechanism CARE, one per point ---
     At_s, Bt_s = servo_system(Ap, Bp, Cp, Dp)
-    Q_s = scipy.linalg.block_diag(loop.Q_I, loop.Q_x)
+    Q_s = _block_diag(np.atleast_2d(loop.Q_I), np.atleast_2d(loop.Q_x))
     R = np.asarray(loop.R)
     P11 = np.zeros((N, n_s, n_s))  # zeros (not NaN) where undesigned keep batched linalg finite
     servo_labels = [f"e_{y}" for y in loop.outputs] + list(loop.states)
@@ -452,7 +465,7 @@ def design_points(
     K = Rinv @ Bt.transpose(0, 2, 1) @ P
 
     # --- checks on the full extended system ---
-    Q = scipy.linalg.block_diag(loop.Q_I, loop.Q_x, loop.Q_ref)
+    Q = _block_diag(np.atleast_2d(loop.Q_I), np.atleast_2d(loop.Q_x), np.atleast_2d(loop.Q_ref).reshape(n_ref, n_ref))
     lyap = At.transpose(0, 2, 1) @ P + P @ At
     quad = P @ Bt @ Rinv @ Bt.transpose(0, 2, 1) @ P
     res = np.linalg.norm(lyap + Q - quad, axis=(1, 2)) / np.maximum(

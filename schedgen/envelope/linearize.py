@@ -41,6 +41,21 @@ def jacobian_function(model: Model) -> ca.Function:
     )
 
 
+_CACHE: dict[int, tuple[Model, object]] = {}
+
+
+def _jacobians(model: Model):  # type: ignore[no-untyped-def]
+    """The model's batched :func:`jacobian_function`, built once per model (not per chunk)."""
+    from schedgen.envelope.trim import _Batched
+
+    hit = _CACHE.get(id(model))
+    if hit is None or hit[0] is not model:
+        if len(_CACHE) > 64:
+            _CACHE.clear()
+        hit = _CACHE[id(model)] = (model, _Batched(jacobian_function(model)))
+    return hit[1]
+
+
 def linearize(model: Model, x: np.ndarray, u: np.ndarray) -> LinearModels:
     """Linearize ``model`` at each row of ``x`` (N, nx) and ``u`` (N, nu).
 
@@ -61,8 +76,7 @@ def linearize(model: Model, x: np.ndarray, u: np.ndarray) -> LinearModels:
     good = np.flatnonzero(np.isfinite(x).all(axis=1) & np.isfinite(u).all(axis=1))
     if good.size == 0:
         return out
-    mapped = jacobian_function(model).map(good.size)
-    results = mapped(x[good].T, u[good].T)
+    results = _jacobians(model)(x[good], u[good])
     for target, value, rows in zip((out.A, out.B, out.C, out.D), results, (nx, nx, ny, ny)):
         cols = target.shape[2]
         # map() concatenates the per-point matrices horizontally: (rows, N * cols).

@@ -107,6 +107,9 @@ def load(name: str, base_dir: Path | None = None, **parameters: float) -> Model:
     >>> f16.states[:3]
     ['vt', 'alpha', 'beta']
     """
+    key = (name, tuple(sorted(parameters.items())))
+    if name in BUILTIN and key in _LOADED:  # built once per process (config parsing, then chunks)
+        return _LOADED[key]
     factory = resolve_factory(name, base_dir)
     try:
         sig = inspect.signature(factory)
@@ -125,4 +128,12 @@ def load(name: str, base_dir: Path | None = None, **parameters: float) -> Model:
         raise ModelError(f"model '{name}': factory failed: {type(exc).__name__}: {exc}") from exc
     if not isinstance(model, Model):
         raise ModelError(f"model '{name}': factory returned {type(model).__name__}, expected schedgen.models.Model")
+    if name in BUILTIN:
+        if len(_LOADED) > 64:
+            _LOADED.clear()
+        _LOADED[key] = model
     return model
+
+
+#: Built-in models already built in this process (models are immutable), by name and parameters.
+_LOADED: dict[tuple[str, tuple[tuple[str, float], ...]], Model] = {}
