@@ -150,15 +150,37 @@ def stencil_vector(ax: Axis, q: np.ndarray, method: str, extrapolate: str) -> tu
 
 
 def nearest_source(designed: np.ndarray) -> np.ndarray:
-    """Flat index of the nearest designed node of every node (grid-index Euclidean distance)."""
+    """Flat index of the nearest designed node of every node (grid-index Euclidean distance).
+
+    Ties go to the lowest C-order index. A k-d tree over the designed nodes answers every hole
+    at once (O(N log N), not O(holes x designed)); squared distances are integers, so they are
+    compared exactly, and where all ``k`` returned candidates are equally near (ties may go on
+    beyond them) every node at that distance is collected and the lowest index taken.
+    """
     shape = designed.shape
-    idx = np.indices(shape).reshape(len(shape), -1).T.astype(float)  # (N, D)
-    flat = designed.ravel()
+    flat = np.asarray(designed).ravel() != 0
     good = np.flatnonzero(flat)
+    holes = np.flatnonzero(~flat)
     src = np.arange(flat.size)
     if good.size == 0:
         return np.full(shape, -1, dtype=np.intp)
-    for k in np.flatnonzero(~flat):
-        d2 = ((idx[good] - idx[k]) ** 2).sum(axis=1)
-        src[k] = good[int(np.argmin(d2))]  # argmin: first minimum = lowest C-order index
+    if holes.size == 0:
+        return src.reshape(shape)
+    from scipy.spatial import cKDTree  # only when there are holes to fill
+
+    coords = np.indices(shape).reshape(len(shape), -1).T  # (N, D) integer grid indices
+    tree = cKDTree(coords[good].astype(float))
+    k = min(good.size, 8)
+    hc = coords[holes]
+    _, j = tree.query(hc.astype(float), k=k)
+    j = j.reshape(holes.size, k)
+    cand = good[j]
+    d2 = ((coords[cand] - hc[:, None, :]) ** 2).sum(axis=2)
+    best = d2.min(axis=1)
+    out = np.where(d2 == best[:, None], cand, np.iinfo(np.intp).max).min(axis=1)
+    for q in np.flatnonzero((d2 == best[:, None]).all(axis=1) & (k < good.size)):
+        ids = good[np.asarray(tree.query_ball_point(hc[q].astype(float), math.sqrt(best[q]) * (1 + 1e-9)), dtype=np.intp)]
+        dq = ((coords[ids] - hc[q]) ** 2).sum(axis=1)
+        out[q] = ids[dq == dq.min()].min()
+    src[holes] = out
     return src.reshape(shape)
