@@ -81,11 +81,15 @@ class _Functions:
     """The CasADi functions one model's trims need, built once per model (not per chunk)."""
 
     def __init__(self, model: Model) -> None:
+        from schedgen.envelope.compiled import compiled
+
         nz = len(model.trim.free)
         self.fn = residual_function(model)
-        self.evaluate = _Batched(self.fn)
         zs, cs = ca.SX.sym("z", nz), ca.SX.sym("c", len(CONDITION))
-        self.residual = _Batched(ca.Function("trim_r", [zs, cs], [self.fn(zs, cs)[0]]))  # no Jacobian: line search
+        r_only = ca.Function("trim_r", [zs, cs], [self.fn(zs, cs)[0]])  # no Jacobian: line search
+        # generated C code when cached (bit-identical results, ~10x faster per evaluation)
+        self.evaluate = _Batched(compiled(self.fn))
+        self.residual = _Batched(compiled(r_only))
         self.build = _Batched(model.trim.build)
         self.outputs = _Batched(model.output_function)
 
@@ -148,20 +152,22 @@ def _newton(
         step = _solve(jac, -r)
         # Backtracking on the 2-norm of the residual; rows that cannot decrease stop.
         merit = np.linalg.norm(r, axis=1)
-        t = np.ones(idx.size)
-        pending = np.ones(idx.size, bool)
-        for _ in range(12):
-            p = np.flatnonzero(pending)
-            if p.size == 0:
-                break
-            trial = np.clip(z[idx[p]] + t[p, None] * step[p], lo, hi)
-            rt = residual(trial, c[idx[p]])[0].T
-            mt = np.linalg.norm(rt, axis=1)
-            ok = np.isfinite(mt) & (mt <= (1 - 1e-4 * t[p]) * merit[p])
-            z[idx[p[ok]]] = trial[ok]
-            pending[p[ok]] = False
-            t[p[~ok]] *= 0.5
-        active[idx[pending]] = False  # no descent: stalled
+        # Full steps first; rows that do not descend try t = 1/2, ..., 1/2^11 in one batched call
+        # and take the largest t that descends (what halving one at a time would find).
+        trial = np.clip(z[idx] + step, lo, hi)
+        mt = np.linalg.norm(residual(trial, c[idx])[0].T, axis=1)
+        ok = np.isfinite(mt) & (mt <= (1 - 1e-4) * merit)
+        z[idx[ok]] = trial[ok]
+        p = np.flatnonzero(~ok)
+        if p.size:
+            ts = 0.5 ** np.arange(1, 12)
+            trial = np.clip(z[idx[p]][:, None, :] + ts[None, :, None] * step[p][:, None, :], lo, hi).reshape(-1, nz)
+            mt = np.linalg.norm(residual(trial, np.repeat(c[idx[p]], ts.size, axis=0))[0].T, axis=1).reshape(p.size, ts.size)
+            good = np.isfinite(mt) & (mt <= (1 - 1e-4 * ts[None, :]) * merit[p][:, None])
+            first = np.argmax(good, axis=1)
+            found = good.any(axis=1)
+            z[idx[p[found]]] = trial.reshape(p.size, ts.size, nz)[found, first[found]]
+            active[idx[p[~found]]] = False  # no descent: stalled
     r = residual(z, c)[0].T
     res = np.abs(r).max(axis=1)
     res[~np.isfinite(res)] = np.inf
@@ -207,23 +213,21 @@ def _bounded_lsq(
         scale = np.maximum(np.einsum("kii->ki", JtJ), 1e-12 * np.abs(JtJ).max(axis=(1, 2), initial=0.0)[:, None] + 1e-300)
         merit = 0.5 * (r * r).sum(axis=1)
         rhs = -np.where(held, 0.0, g)
-        moved = np.zeros(idx.size, bool)
-        pending = np.ones(idx.size, bool)
-        for _ in range(10):  # raise the damping until the step lowers the merit
-            p = np.flatnonzero(pending)
-            if p.size == 0:
-                break
-            M = JtJ[p] + (mu[idx[p], None] * scale[p])[:, :, None] * np.eye(nz)
-            step = _solve(M, rhs[p])
-            trial = np.clip(zi[p] + step, lo, hi)
-            rt = residual(trial, c[idx[p]])[0].T
-            mt = 0.5 * (rt * rt).sum(axis=1)
-            ok = np.isfinite(mt) & (mt < merit[p] * (1 - 1e-10))
-            z[idx[p[ok]]] = trial[ok]
-            moved[p[ok]] = True
-            pending[p[ok]] = False
-            mu[idx[p[ok]]] = np.maximum(mu[idx[p[ok]]] * 0.2, 1e-12)
-            mu[idx[p[~ok]]] *= 10.0
+        # the damping ladder mu, 10 mu, ..., 10^9 mu in one batched call: the least damping that
+        # lowers the merit wins
+        ladder = 10.0 ** np.arange(10)
+        L = ladder.size
+        mus = mu[idx][:, None] * ladder[None, :]
+        M = JtJ[:, None] + (mus[:, :, None] * scale[:, None, :])[..., None] * np.eye(nz)
+        step = _solve(M.reshape(-1, nz, nz), np.repeat(rhs, L, axis=0))
+        trial = np.clip(np.repeat(zi, L, axis=0) + step, lo, hi)
+        rt = residual(trial, np.repeat(c[idx], L, axis=0))[0].T
+        mt = (0.5 * (rt * rt).sum(axis=1)).reshape(idx.size, L)
+        good = np.isfinite(mt) & (mt < merit[:, None] * (1 - 1e-10))
+        first = np.argmax(good, axis=1)
+        moved = good.any(axis=1)
+        z[idx[moved]] = trial.reshape(idx.size, L, nz)[moved, first[moved]]
+        mu[idx] = np.where(moved, np.maximum(mus[np.arange(idx.size), first] * 0.2, 1e-12), mu[idx])
         active[idx[~moved]] = False  # no decrease at any damping: a (local) minimum in the box
     r = residual(z, c)[0].T
     res = np.abs(r).max(axis=1)

@@ -26,7 +26,7 @@ from schedgen.models import Model
 from schedgen.schedule.file import EnvelopeData
 
 __all__ = ["CHUNK_POINTS", "STAGES", "Chunk", "ChunkResult", "plan_chunks", "compute_chunk", "assemble_envelope",
-           "assemble_points"]
+           "assemble_points", "region", "placeholders", "fill_light", "LIGHT_FIELDS"]
 
 #: Default number of grid points per chunk: large enough to amortize the batched Newton and the
 #: vectorized margins, small enough to balance two or more workers on a 40 x 40 grid.
@@ -195,3 +195,76 @@ def assemble_points(items: list[Any], points: list[np.ndarray], n: int) -> Any:
         else:
             kwargs[f.name] = v0
     return type(first)(**kwargs)
+
+
+# ------------------------------------------------------------------------------------ streaming
+
+#: Per-point fields a streamed run keeps in memory for its summary (the rest goes to the file).
+LIGHT_FIELDS = ("feasible", "reason", "residual", "method", "designed", "riccati_residual", "stable", "meets_requirements")
+
+
+def region(chunk: Chunk) -> tuple[Any, ...]:
+    """The chunk's part of the grid as an index into grid-shaped arrays (a hyperslab)."""
+    return (slice(*chunk.rows), slice(None), *chunk.combo)
+
+
+def _fill(dtype: np.dtype) -> Any:
+    return np.nan if dtype.kind in "fc" else ("" if dtype.kind in "OUS" else 0)
+
+
+def placeholders(config: Config, first: ChunkResult) -> tuple[EnvelopeData, list[Any], list[Any]]:
+    """Full-grid envelope, designs and margins shaped like ``first``: light fields
+    (:data:`LIGHT_FIELDS`) as real arrays to be filled, every other array a memory-free
+    broadcast of NaN / 0 / ''."""
+    shape, n = config.shape, int(np.prod(config.shape))
+    k = first.env.feasible.ndim
+
+    def stand_in(name: str, v: np.ndarray, lead: tuple[int, ...], tail: tuple[int, ...]) -> np.ndarray:
+        fill = _fill(v.dtype)
+        if name in LIGHT_FIELDS:
+            out = np.empty((*lead, *tail), dtype=v.dtype)
+            out.fill(fill)
+            return out
+        return np.broadcast_to(np.array(fill, dtype=v.dtype), (*lead, *tail))
+
+    env = dataclasses.replace(
+        first.env,
+        axes=[(a.name, a.values, a.unit) for a in config.axes],
+        **{f: stand_in(f, getattr(first.env, f), shape, getattr(first.env, f).shape[k:])
+           for f in ("x", "u", "y", "feasible", "reason", "residual", "method", "A", "B", "C", "D")},
+    )
+
+    def flat(item: Any) -> Any:
+        kwargs: dict[str, Any] = {}
+        for f in dataclasses.fields(item):
+            v = getattr(item, f.name)
+            if dataclasses.is_dataclass(v):
+                kwargs[f.name] = flat(v)
+            elif isinstance(v, np.ndarray) and v.ndim >= 1:
+                kwargs[f.name] = stand_in(f.name, v, (n,), v.shape[1:])
+            elif f.name == "reason":
+                kwargs[f.name] = [""] * n
+            elif f.name == "failures":
+                kwargs[f.name] = []
+            else:
+                kwargs[f.name] = v
+        return type(item)(**kwargs)
+
+    return env, [flat(d) for d in first.designs], [flat(m) for m in first.margins]
+
+
+def fill_light(env: EnvelopeData, designs: list[Any], margins: list[Any], r: ChunkResult) -> None:
+    """Copy a chunk's light fields into the full-grid stand-ins of :func:`placeholders`; failures
+    are appended with global point indices (sort them by point at the end)."""
+    idx = region(r.chunk)
+    for f in ("feasible", "reason", "residual", "method"):
+        getattr(env, f)[idx] = getattr(r.env, f)
+    for full, part in zip(designs, r.designs):
+        for f in ("designed", "riccati_residual"):
+            getattr(full.result, f)[r.points] = getattr(part.result, f)
+        for text, k in zip(part.result.reason, r.points):
+            full.result.reason[int(k)] = text
+    for full, part in zip(margins, r.margins):
+        for f in ("stable", "meets_requirements"):
+            getattr(full, f)[r.points] = getattr(part, f)
+        full.failures.extend(dataclasses.replace(x, point=int(r.points[x.point])) for x in part.failures)

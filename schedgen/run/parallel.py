@@ -14,7 +14,7 @@ import os
 import pickle
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
@@ -136,6 +136,7 @@ def execute(
     store: ChunkStore | None = None,
     dask: bool = False,
     scheduler: str | None = None,
+    on_result: Callable[[ChunkResult], None] | None = None,
 ) -> tuple[list[ChunkResult], int]:
     """Compute every chunk (those already in ``store`` are loaded instead).
 
@@ -153,6 +154,9 @@ def execute(
         Saves each finished chunk and supplies the ones finished earlier (resume).
     dask, scheduler : bool, str
         Run on a local Dask cluster, or on the cluster at ``scheduler``.
+    on_result : callable, optional
+        Streaming: called with each chunk's result as it is finished (or loaded from ``store``);
+        results are then not kept and the returned list is empty.
 
     Returns
     -------
@@ -163,20 +167,29 @@ def execute(
     """
     total = sum(len(c.points(config.shape)) for c in chunks)
     results: dict[int, ChunkResult] = {}
+    have: set[int] = set()
+    done = 0
     if store is not None:
         for c in chunks:
             r = store.load(c)
             if r is not None:
-                results[c.index] = r
-    resumed = len(results)
-    todo = [c for c in chunks if c.index not in results]
-    done = sum(len(results[i].points) for i in results)
+                have.add(c.index)
+                done += len(r.points)
+                if on_result is None:
+                    results[c.index] = r
+                else:
+                    on_result(r)
+    resumed = len(have)
+    todo = [c for c in chunks if c.index not in have]
 
     def finish(r: ChunkResult) -> None:
         nonlocal done
         if store is not None:
             store.save(r)
-        results[r.chunk.index] = r
+        if on_result is None:
+            results[r.chunk.index] = r
+        else:
+            on_result(r)
         done += len(r.points)
         if progress:
             progress(done, total)
@@ -208,4 +221,4 @@ def execute(
         with threadpool_limits(limits=1, user_api="blas"):
             for c in todo:
                 finish(compute_chunk(config, c, stages))
-    return [results[c.index] for c in chunks], resumed
+    return ([] if on_result is not None else [results[c.index] for c in chunks]), resumed

@@ -33,7 +33,10 @@ from schedgen.run.chunks import (
     ChunkResult,
     assemble_envelope,
     assemble_points,
+    fill_light,
+    placeholders,
     plan_chunks,
+    region,
 )
 from schedgen.run.parallel import ChunkStore, default_workers, execute
 from schedgen.schedule import file as schedule
@@ -311,6 +314,57 @@ def write_linear_models(
     return write_trim(env, path)
 
 
+#: Grids above this many points are streamed into the file by :func:`run` (chunk by chunk).
+STREAM_POINTS = 20_000
+
+
+def _run_streamed(config: Config, path: Path, chunks: list, stages: tuple[str, ...], store: ChunkStore,
+                  t_wall: float, **kwargs: object) -> RunResult:
+    """:func:`run` with each chunk written into the (temporary) file as soon as it is finished.
+
+    The layout comes from the standard writers applied once to full-grid stand-ins shaped like
+    the first chunk; every chunk then fills its hyperslab (:func:`schedgen.schedule.file.write_region`)
+    and only the light per-point fields stay in memory. Margin failures are written at the end.
+    """
+    state: dict[str, object] = {}
+    seconds: dict[str, float] = {}
+    counts = {"trim": 0, "linearize": 0, "design": 0, "margins": 0}
+    with atomic_new_file(path) as f:
+
+        def on_result(r: ChunkResult) -> None:
+            if not state:
+                env0, des0, mar0 = placeholders(config, r)
+                write_envelope(f, env0)
+                if des0:
+                    schedule.write_design(f, env0, des0, CONTROL_LAW)
+                    schedule.write_margins(f, env0, des0, mar0, config.margins, MARGIN_FIELDS)
+                schedule.check_region_coverage(f, env0, des0, mar0)
+                state.update(env=env0, designs=des0, margins=mar0)
+            schedule.write_region(f, region(r.chunk), r.env, r.designs, r.margins)
+            fill_light(state["env"], state["designs"], state["margins"], r)  # type: ignore[arg-type]
+            for k, v in r.seconds.items():
+                seconds[k] = seconds.get(k, 0.0) + v
+            counts["trim"] += len(r.points)
+            counts["linearize"] += int(r.env.feasible.sum())
+            d = sum(int(x.result.designed.sum()) for x in r.designs)
+            counts["design"] += d
+            counts["margins"] += d
+
+        _, resumed = execute(config, chunks, stages, store=store, on_result=on_result, **kwargs)  # type: ignore[arg-type]
+        t_compute = time.perf_counter() - t_wall
+        env, designs, margins = state["env"], state["designs"], state["margins"]
+        t0 = time.perf_counter()
+        for d, m in zip(designs, margins):  # type: ignore[call-overload]
+            m.failures.sort(key=lambda x: x.point)
+            schedule.write_failures(f["margins"][d.result.name], env, m.failures)
+    n = int(np.prod(config.shape))
+    timings = [StageTiming(s, seconds.get(s, 0.0), counts[s]) for s in ("trim", "linearize", *(("design", "margins") if designs else ()))]
+    timings.append(StageTiming("compute (wall)", t_compute, n))
+    timings.append(StageTiming("write", time.perf_counter() - t0, n, {"streamed": True}))
+    store.clear()
+    return RunResult(env, designs, margins, timings, path, len(chunks), resumed, int(kwargs.get("workers", 1)))  # type: ignore[arg-type]
+
+
 @dataclass
 class RunResult:
     """What :func:`run` produced: the envelope, designs, margins, stage timings and chunk counts."""
@@ -340,6 +394,7 @@ def run(
     dask: bool = False,
     scheduler: str | None = None,
     chunk_points: int = CHUNK_POINTS,
+    stream: bool | None = None,
 ) -> RunResult:
     """The whole pipeline: trim -> linearize -> design -> margins, written once, atomically.
 
@@ -358,6 +413,12 @@ def run(
         Distribute the chunks on a local Dask cluster, or on the scheduler at this address.
     chunk_points : int
         Grid points per chunk.
+    stream : bool, optional
+        Write each chunk into the file as it finishes instead of holding every result until the
+        end (default: for grids above :data:`STREAM_POINTS` points). The file is the same either
+        way; a streamed :class:`RunResult` holds only the per-point fields the summary needs
+        (feasibility, reasons, residuals, designed, stability, requirement flags, failures) and
+        memory-free NaN stand-ins for the rest: read the file for those.
 
     Returns
     -------
@@ -372,6 +433,10 @@ def run(
         store.clear()
     t_wall = time.perf_counter()
     chunks = plan_chunks(config, chunk_points)
+    n = int(np.prod(config.shape))
+    if (n > STREAM_POINTS) if stream is None else stream:
+        return _run_streamed(config, path, chunks, stages, store, t_wall, progress=progress, workers=workers,
+                             dask=dask, scheduler=scheduler)
     results, resumed = execute(config, chunks, stages, workers=workers, progress=progress, store=store,
                                dask=dask, scheduler=scheduler)
     t_compute = time.perf_counter() - t_wall

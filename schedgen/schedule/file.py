@@ -520,9 +520,88 @@ def write_margins(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], resul
             if name in ("stable", "meets_requirements"):
                 data = data.astype(np.int8)
             write_variable(g, name, data, dims, unit, long_name)
-        failures = [f"{grid_location(env, x.point)}: {str(x).split(': ', 1)[1]}" for x in res.failures]
-        ds = g.create_dataset("failures", data=np.array(failures, dtype=object), dtype=STR)
-        ensure_scale(g, "failure", np.arange(len(failures)), "1", "failure index")
-        ds.dims[0].attach_scale(g["failure"])
-        ds.attrs["units"] = "1"
-        ds.attrs["long_name"] = "requirement failures, one line each, located by grid axis values"
+        write_failures(g, env, res.failures)
+
+
+def write_failures(g: h5py.Group, env: EnvelopeData, failures: Sequence[Any]) -> None:
+    """(Re)write ``failures`` of one ``/margins/<loop>`` group: one located line per failure."""
+    for name in ("failures", "failure"):
+        if name in g:
+            del g[name]
+    lines = [f"{grid_location(env, x.point)}: {str(x).split(': ', 1)[1]}" for x in failures]
+    ds = g.create_dataset("failures", data=np.array(lines, dtype=object), dtype=STR)
+    ensure_scale(g, "failure", np.arange(len(lines)), "1", "failure index")
+    ds.dims[0].attach_scale(g["failure"])
+    ds.attrs["units"] = "1"
+    ds.attrs["long_name"] = "requirement failures, one line each, located by grid axis values"
+
+
+# --------------------------------------------------------------------------- streamed writing
+
+
+def _region_sources(env: Any, designs: Sequence[Any], margins: Sequence[Any]) -> dict[str, Any]:
+    """Every grid-shaped dataset path and the per-point array it holds (the layout's rule: a
+    dataset is named after the field of the object it comes from; ``poles`` is split into
+    ``poles_real`` and ``poles_imag``)."""
+    out: dict[str, Any] = {}
+    for name in ("x", "u", "y", "feasible", "reason", "residual", "method"):
+        out[f"trim/{name}"] = getattr(env, name)
+    for name in ("A", "B", "C", "D"):
+        out[f"linear/{name}"] = getattr(env, name)
+    for d in designs:
+        res, loop = d.result, d.result.name
+        for fld in res.__dataclass_fields__:
+            value = getattr(res, fld)
+            if fld == "poles":
+                out[f"design/{loop}/poles_real"], out[f"design/{loop}/poles_imag"] = value.real, value.imag
+            elif isinstance(value, (np.ndarray, list)) and fld not in ("loop_states", "loop_inputs", "loop_outputs", "ref_states"):
+                out[f"design/{loop}/{fld}"] = value
+        for fld in ("A_p", "B_p", "C_p", "D_p", "x_trim", "u_trim", "y_trim"):
+            out[f"design/{loop}/{fld}"] = getattr(d, fld)
+    for d, res in zip(designs, margins):
+        for fld in res.__dataclass_fields__:
+            value = getattr(res, fld)
+            if isinstance(value, np.ndarray):
+                out[f"margins/{d.result.name}/{fld}"] = value
+    return out
+
+
+def grid_datasets(f: h5py.File, shape: tuple[int, ...]) -> list[str]:
+    """Paths of the datasets of ``f`` whose leading dimensions are the grid ``shape``."""
+    found: list[str] = []
+    first = str(f.attrs["axes"]).split(",")[0]
+
+    def visit(name: str, obj: Any) -> None:
+        if isinstance(obj, h5py.Dataset) and obj.ndim >= len(shape) and obj.shape[: len(shape)] == shape \
+                and len(obj.dims[0]) and obj.dims[0][0].name.endswith("/" + first):
+            found.append(name)
+
+    f.visititems(visit)
+    return found
+
+
+def write_region(f: h5py.File, index: tuple[Any, ...], env: Any, designs: Sequence[Any], margins: Sequence[Any]) -> None:
+    """Write one chunk's results into the grid region ``index`` of a file whose datasets exist.
+
+    ``env`` is the chunk's :class:`EnvelopeData` (grid-shaped over the chunk), ``designs`` and
+    ``margins`` its per-loop results (flat over the chunk's points, in C order of the region).
+    The file was laid out beforehand by :func:`write_envelope`, :func:`write_design` and
+    :func:`write_margins` on full-grid placeholders; :func:`check_region_coverage` verifies that
+    every grid dataset they made is written here.
+    """
+    cshape = env.feasible.shape
+    for path, value in _region_sources(env, designs, margins).items():
+        ds = f[path]
+        data = np.asarray(value, dtype=object) if isinstance(value, list) else np.asarray(value)
+        data = data.reshape(*cshape, *data.shape[1:]) if data.shape[: len(cshape)] != cshape else data
+        if data.dtype == bool:
+            data = data.astype(np.int8)
+        ds[index] = data
+
+
+def check_region_coverage(f: h5py.File, env: Any, designs: Sequence[Any], margins: Sequence[Any]) -> None:
+    """Raise ``RuntimeError`` if a grid dataset of ``f`` is not written by :func:`write_region`."""
+    covered = set(_region_sources(env, designs, margins))
+    missing = [p for p in grid_datasets(f, env.feasible.shape) if p not in covered]
+    if missing:
+        raise RuntimeError(f"streamed write does not cover datasets {missing}")
