@@ -1,8 +1,13 @@
 """Shared fixtures and builders: small configs and schedules made with the real pipeline."""
 
+import os
 from pathlib import Path
 
 import pytest
+
+# The suite never starts background compiles of model code (tests/envelope/test_compiled.py
+# compiles into its own temporary cache on purpose).
+os.environ.setdefault("SCHEDGEN_COMPILE", "0")
 
 from schedgen.run import pipeline
 

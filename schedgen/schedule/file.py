@@ -273,7 +273,7 @@ def write_envelope(f: h5py.File, env: EnvelopeData) -> None:
     write_variable(trim, "reason", env.reason, grid, "1", "why the point is not a valid trim ('' where feasible)")
     write_variable(trim, "residual", env.residual, grid, "model units / s",
                    "largest absolute trim residual (accelerations) at the solution")
-    write_variable(trim, "method", env.method, grid, "1", "solver that found the trim (newton, continuation, ipopt)")
+    write_variable(trim, "method", env.method, grid, "1", "solver that found the trim (newton, continuation, bounded)")
     lin = f.create_group("linear")
     lin.attrs["long_name"] = "linear models at the trim points: xdot = A dx + B du, y = C dx + D du (deviations from trim)"
     grid_scales(lin, env, ["state", "state_wrt", "input", "output"])

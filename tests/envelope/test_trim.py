@@ -144,3 +144,29 @@ def test_compose_by_names_places_each_role():
         compose_by_names(states, {"speed": "vt"})
     with pytest.raises(ModelError, match="not in"):
         compose_by_names(states, {"airspeed": "V"})
+
+
+def test_reasons_do_not_depend_on_chunking_and_quote_no_search_box_values():
+    """Infeasibility reasons are a property of the point: the same with 1, 2 or 6 altitude rows
+    per chunk (continuation sees different neighbours), and no control deflection is quoted
+    beyond its limits (the values Newton's widened search box allows are not a trim)."""
+    import re
+
+    from schedgen.run import pipeline
+
+    text = """
+[model]
+name = "f16"
+[grid]
+altitude = { start = 20000.0, stop = 40000.0, num = 6 }
+airspeed = { start = 150.0, stop = 450.0, num = 8 }
+xcg = [0.35, 0.38]
+"""
+    cfg = pipeline.parse_config(text)
+    envs = [pipeline.trim_envelope(cfg, chunk_points=k) for k in (8, 16, 48)]
+    assert (envs[0].feasible == 0).sum() >= 10
+    for env in envs[1:]:
+        np.testing.assert_array_equal(env.feasible, envs[0].feasible)
+        np.testing.assert_array_equal(env.reason, envs[0].reason)
+    for reason in envs[0].reason.ravel():
+        assert not re.search(r"(elevator|aileron|rudder) -?[\d.]+ deg (above|below) limits", reason), reason

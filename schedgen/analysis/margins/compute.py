@@ -638,7 +638,7 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         trip_f = np.stack([fl, fc, fr], axis=1)
         t2, _ = peak_refine(fopt, allsel, trip_x, trip_f, iters=8)
         # converge the D-scaling fully at the peak (the search used a few warm-started steps)
-        v_pk[mk] = mu_polish(mat(allsel, t2), iters=40, x0=X)
+        v_pk[mk] = mu_polish(mat(allsel, t2), iters=60, x0=X)
     # the supremum may be approached at w -> 0 (exact DC sensitivities) or w -> inf (S -> I,
     # since the plant is strictly proper), where no grid refinement can reach
     ends = [np.abs(s0[0] + c_skew).ravel(), np.abs(s0[1] + c_skew).ravel(),

@@ -15,15 +15,18 @@ __all__ = ["sigma_max", "top_pair", "osborne", "scaled", "mu_upper", "mu_polish"
 
 
 def _herm3_top(G: np.ndarray) -> np.ndarray:
-    """Largest eigenvalue of each Hermitian positive semidefinite 3 x 3 matrix of a (K, 3, 3) batch.
+    """Largest eigenvalue of each Hermitian positive semidefinite 3 x 3 matrix of a (K, 3, 3) batch."""
+    return _herm3_top_parts(G[:, 0, 0].real, G[:, 1, 1].real, G[:, 2, 2].real, G[:, 0, 1], G[:, 0, 2], G[:, 1, 2])
+
+
+def _herm3_top_parts(g0, g4, g8, g1, g2, g5) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """Largest eigenvalue of Hermitian PSD 3 x 3 matrices given by their six independent entries.
 
     Trigonometric solution of the characteristic cubic of ``B = G - (tr G / 3) I``, written on
-    the six independent entries (faster than (K, 3, 3) array arithmetic on small matrices).
+    the entries (faster than (K, 3, 3) array arithmetic on small matrices).
     """
-    g0, g4, g8 = G[:, 0, 0].real, G[:, 1, 1].real, G[:, 2, 2].real
     a = (g0 + g4 + g8) / 3.0
     b0, b4, b8 = g0 - a, g4 - a, g8 - a
-    g1, g2, g5 = G[:, 0, 1], G[:, 0, 2], G[:, 1, 2]
     a1, a2, a5 = g1.real ** 2 + g1.imag ** 2, g2.real ** 2 + g2.imag ** 2, g5.real ** 2 + g5.imag ** 2
     pp = np.sqrt((b0 * b0 + b4 * b4 + b8 * b8 + 2.0 * (a1 + a2 + a5)) / 6.0)
     safe = pp > 1e-150 * np.maximum(a, 1e-300)
@@ -32,6 +35,85 @@ def _herm3_top(G: np.ndarray) -> np.ndarray:
     det = (b0 * b4 * b8 - b0 * a5 - b4 * a2 - b8 * a1 + 2.0 * (g1 * g5 * np.conj(g2)).real) / (s * s * s)
     phi = np.arccos(np.clip(0.5 * det, -1.0, 1.0)) / 3.0
     return np.maximum(a + np.where(safe, 2.0 * pp * np.cos(phi), 0.0), 0.0)
+
+
+def _osborne3(M: np.ndarray, sweeps: int = 2) -> np.ndarray:
+    """:func:`osborne` for 3 x 3 matrices on the six off-diagonal entries (same iteration)."""
+    K = M.shape[0]
+    a = {(i, j): np.abs(M[:, i, j]) ** 2 for i in range(3) for j in range(3) if i != j}
+    tiny = 1e-300 + 1e-24 * np.maximum.reduce(list(a.values()))
+    x = np.zeros((3, K))
+    e = np.ones((3, K))  # exp(2 x)
+    for _ in range(sweeps):
+        for i in range(3):
+            j, k = [t for t in range(3) if t != i]
+            row = a[i, j] / e[j] + a[i, k] / e[k]
+            col = a[j, i] * e[j] + a[k, i] * e[k]
+            x[i] = np.clip(0.25 * np.log((col + tiny) / (row + tiny)), -30.0, 30.0)
+            e[i] = np.exp(2.0 * x[i])
+    return x.T
+
+
+def _scaled_gram3(M: np.ndarray, x: np.ndarray):  # type: ignore[no-untyped-def]
+    """Six entries of the Gram matrix of ``D M D^-1``, ``D = diag(exp(x))``, 3 x 3, built entry-wise:
+    ``G_kl = d_k^-1 d_l^-1 sum_i d_i^2 conj(M_ik) M_il``; also the entries of ``M`` and ``D``."""
+    f2 = np.exp(2.0 * x)  # (K, 3)
+    g = np.exp(-x)
+    c = [[M[:, i, k] for k in range(3)] for i in range(3)]
+    w = [[f2[:, i] * c[i][k] for k in range(3)] for i in range(3)]  # d_i^2 M_ik
+
+    def H(k: int, m: int) -> np.ndarray:
+        return (np.conj(c[0][k]) * w[0][m] + np.conj(c[1][k]) * w[1][m] + np.conj(c[2][k]) * w[2][m]) * (g[:, k] * g[:, m])
+
+    def Hd(k: int) -> np.ndarray:
+        return (f2[:, 0] * np.abs(c[0][k]) ** 2 + f2[:, 1] * np.abs(c[1][k]) ** 2 + f2[:, 2] * np.abs(c[2][k]) ** 2) * g[:, k] ** 2
+
+    return (Hd(0), Hd(1), Hd(2), H(0, 1), H(0, 2), H(1, 2)), c, f2, g
+
+
+def _sigma3_scaled(M: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``sigma_max(D M D^-1)`` for 3 x 3 matrices, ``D = diag(exp(x))``."""
+    parts, _, _, _ = _scaled_gram3(M, x)
+    return np.sqrt(_herm3_top_parts(*parts))
+
+
+def _top_pair3_scaled(M: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`top_pair` of ``D M D^-1`` for 3 x 3 matrices, entry-wise (no (K, 3, 3) temporaries)."""
+    (g0, g4, g8, g1, g2, g5), c, f2, gi = _scaled_gram3(M, x)
+    lam = _herm3_top_parts(g0, g4, g8, g1, g2, g5)
+    # rows of the Hermitian G - lam I; the null vector is the largest cross product of two rows
+    r0 = (g0 - lam, g1, g2)
+    r1 = (np.conj(g1), g4 - lam, g5)
+    r2 = (np.conj(g2), np.conj(g5), g8 - lam)
+
+    def cross(a, b):  # type: ignore[no-untyped-def]
+        return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+    best = None
+    for a, b in ((r0, r1), (r0, r2), (r1, r2)):
+        v = cross(a, b)
+        nv = sum(t.real ** 2 + t.imag ** 2 for t in v)
+        if best is None:
+            best = (v, nv)
+        else:
+            take = nv > best[1]
+            best = (tuple(np.where(take, t, u) for t, u in zip(v, best[0])), np.where(take, nv, best[1]))
+    v, nv = best  # type: ignore[misc]
+    ok = nv > (1e-10 * np.maximum(lam, 1e-300)) ** 4
+    inv = 1.0 / np.sqrt(np.where(ok, nv, 1.0))
+    v = [t * inv for t in v]
+    # u = D M D^-1 v / sigma: (D M D^-1)_ik = d_i M_ik / d_k
+    d = np.sqrt(f2)
+    lam_safe = np.where(ok, lam, 1.0)
+    g = np.empty((M.shape[0], 3))
+    for i in range(3):
+        Mv = d[:, i] * (c[i][0] * gi[:, 0] * v[0] + c[i][1] * gi[:, 1] * v[1] + c[i][2] * gi[:, 2] * v[2])
+        g[:, i] = (Mv.real ** 2 + Mv.imag ** 2) / lam_safe - (v[i].real ** 2 + v[i].imag ** 2)
+    sig = np.sqrt(lam)
+    if not ok.all():
+        bad = np.nonzero(~ok)[0]
+        sig[bad], g[bad] = top_pair_svd(scaled(M[bad], x[bad]))
+    return sig, g
 
 
 def _gram(M: np.ndarray) -> np.ndarray:
@@ -116,10 +198,12 @@ def mu_upper(M: np.ndarray) -> np.ndarray:
     """Osborne-scaled upper bound on mu (diagonal complex structure); exact optimum for q <= 2."""
     if M.shape[-1] == 1:
         return np.abs(M[:, 0, 0])
+    if M.shape[-1] == 3:
+        return _sigma3_scaled(M, _osborne3(M))
     return sigma_max(scaled(M, osborne(M)))
 
 
-def mu_polish(M: np.ndarray, iters: int = 30, x0: np.ndarray | None = None, return_x: bool = False,
+def mu_polish(M: np.ndarray, iters: int = 60, x0: np.ndarray | None = None, return_x: bool = False,
               rtol: float = 1e-12) -> Any:
     """Tighter D-scaled bound: gradient descent on log D from the Osborne scaling.
 
@@ -133,11 +217,13 @@ def mu_polish(M: np.ndarray, iters: int = 30, x0: np.ndarray | None = None, retu
     q = M.shape[-1]
     if q <= 2:
         return (mu_upper(M), osborne(M)) if return_x else mu_upper(M)
-    x = osborne(M) if x0 is None else x0.copy()
-    best, g = top_pair(scaled(M, x))
+    pair = _top_pair3_scaled if q == 3 else (lambda A, y: top_pair(scaled(A, y)))
+    balance = _osborne3 if q == 3 else osborne
+    x = balance(M) if x0 is None else x0.copy()
+    best, g = pair(M, x)
     if x0 is not None:  # never worse than a fresh Osborne start
-        xo = osborne(M)
-        vo, go = top_pair(scaled(M, xo))
+        xo = balance(M)
+        vo, go = pair(M, xo)
         better = vo < best
         x = np.where(better[:, None], xo, x)
         g = np.where(better[:, None], go, g)
@@ -148,7 +234,7 @@ def mu_polish(M: np.ndarray, iters: int = 30, x0: np.ndarray | None = None, retu
         if act.size == 0:
             break
         xn = x[act] - step[act, None] * g[act]
-        val, gn = top_pair(scaled(M[act], xn))
+        val, gn = pair(M[act], xn)
         ok = val < best[act]
         acc = act[ok]
         x[acc], best[acc], g[acc] = xn[ok], val[ok], gn[ok]

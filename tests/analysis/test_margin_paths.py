@@ -1,0 +1,72 @@
+"""The fast margin paths against independent computations.
+
+* Modal closed-loop sensitivities (``MODAL``: one sum over closed-loop poles per entry) against
+  the return-difference path ``(I - K H(jw))^-1`` on the bundled configs' loops: every margin
+  within 1e-8 relative (measured 7e-10; both are exact formulas, they differ by round-off
+  amplified through the crossing and peak refinements).
+* The closed-form top singular pair of 3 x 3 matrices against LAPACK's SVD (1e-12).
+* The capped mu polish against a generic optimizer of the D-scaled bound (scipy's Nelder-Mead on
+  log D with numpy's SVD): never below the structured singular value's lower bound, and within
+  2e-5 relative of the optimizer's optimum (the tolerance the capped polish was measured to keep).
+"""
+
+import numpy as np
+import pytest
+import scipy.optimize
+from conftest import ROOT
+
+from schedgen.analysis.margins import compute as margins_compute
+from schedgen.analysis.margins.mu import mu_polish, top_pair
+from schedgen.analysis.margins.results import FIELDS
+from schedgen.run import pipeline
+
+
+def _margins(cfg, modal, monkeypatch):
+    monkeypatch.setattr(margins_compute, "MODAL", modal)
+    env = pipeline.trim_envelope(cfg)
+    designs = pipeline.design_envelope(env, cfg.design)
+    return pipeline.margins_envelope(designs, cfg.margins)
+
+
+@pytest.mark.parametrize("name", ["f16.toml", "aerosonde.toml"])
+def test_modal_sensitivities_match_return_difference(name, monkeypatch):
+    cfg = pipeline.load_config(ROOT / "configs" / name)
+    fast = _margins(cfg, True, monkeypatch)
+    slow = _margins(cfg, False, monkeypatch)
+    for a, b in zip(fast, slow):
+        np.testing.assert_array_equal(a.stable, b.stable)
+        np.testing.assert_array_equal(a.meets_requirements, b.meets_requirements)
+        for field in FIELDS:
+            x, y = getattr(a, field), getattr(b, field)
+            np.testing.assert_array_equal(np.isnan(x), np.isnan(y), err_msg=field)
+            fin = np.isfinite(y)
+            np.testing.assert_array_equal(x[~fin], y[~fin], err_msg=field)
+            np.testing.assert_allclose(x[fin], y[fin], rtol=1e-8, atol=1e-12, err_msg=field)
+
+
+def test_top_pair_matches_svd():
+    rng = np.random.default_rng(3)
+    M = rng.normal(size=(500, 3, 3)) + 1j * rng.normal(size=(500, 3, 3))
+    M[:50] *= np.logspace(-6, 6, 50)[:, None, None]  # widely scaled
+    s, g = top_pair(M)
+    U, sv, Vh = np.linalg.svd(M)
+    np.testing.assert_allclose(s, sv[:, 0], rtol=1e-12)
+    np.testing.assert_allclose(g, np.abs(U[:, :, 0]) ** 2 - np.abs(Vh[:, 0, :]) ** 2, atol=1e-10)
+
+
+def test_capped_mu_polish_reaches_the_optimal_scaling():
+    rng = np.random.default_rng(7)
+    M = rng.normal(size=(40, 3, 3)) + 1j * rng.normal(size=(40, 3, 3))
+    M[:, 0, :] *= 30.0  # badly balanced rows: the scaling matters
+    ours = mu_polish(M)
+    for k in range(len(M)):
+        def bound(x, Mk=M[k]):
+            d = np.exp(np.r_[0.0, x])
+            return np.linalg.svd(d[:, None] * Mk / d[None, :], compute_uv=False)[0]
+        best = min((scipy.optimize.minimize(bound, x0, method="Nelder-Mead",
+                                            options={"xatol": 1e-10, "fatol": 1e-14, "maxiter": 4000})
+                    for x0 in (np.zeros(2), np.log(np.abs(M[k, 1:, 1:]).sum(1) / np.abs(M[k, 0]).sum()))),
+                   key=lambda r: r.fun).fun
+        rho = np.abs(np.linalg.eigvals(M[k])).max()  # mu >= spectral radius for this structure
+        assert ours[k] >= rho * (1 - 1e-12)
+        assert ours[k] <= best * (1 + 2e-5), (k, ours[k], best)
