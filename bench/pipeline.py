@@ -86,13 +86,14 @@ def main() -> None:
             runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
         r = min(runs, key=lambda x: x["wall"])
         cpu = min(x["cpu"] for x in runs)
+        walls = ", ".join(f"{x['wall']:.3f}" for x in runs)
         print(f"\nF-16 grid {n} x {n} = {r['points']} points ({r['feasible']} feasible)")
         print(f"  {'stage':<16} {'seconds':>9} {'points':>8} {'points/s':>10}")
         for stage, seconds, points in r["stages"]:
             rate = points / seconds if seconds > 0 else float("inf")
             print(f"  {stage:<16} {seconds:9.3f} {points:8d} {rate:10.0f}")
         print(f"  {'run (wall)':<16} {r['wall']:9.3f} {r['points']:8d} {r['points'] / r['wall']:10.0f}"
-              f"   (min of {len(runs)}: {', '.join(f'{x['wall']:.3f}' for x in runs)})")
+              f"   (min of {len(runs)}: {walls})")
         print(f"  CPU {cpu:.3f} s = {cpu / r['points'] * 1e3:.3f} ms/point (parent + workers, min of {len(runs)})")
         print(f"  peak memory: parent {r['parent_mb']:.0f} MB, largest worker {r['worker_mb']:.0f} MB; "
               f"file {r['file_mb']:.0f} MB")
