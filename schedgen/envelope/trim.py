@@ -228,7 +228,9 @@ def _bounded_lsq(
         moved = good.any(axis=1)
         z[idx[moved]] = trial.reshape(idx.size, L, nz)[moved, first[moved]]
         mu[idx] = np.where(moved, np.maximum(mus[np.arange(idx.size), first] * 0.2, 1e-12), mu[idx])
-        active[idx[~moved]] = False  # no decrease at any damping: a (local) minimum in the box
+        gain = merit - mt[np.arange(idx.size), first]
+        # no decrease at any damping, or a negligible one: a (local) minimum in the box
+        active[idx[~moved | (gain <= 1e-9 * merit)]] = False
     r = residual(z, c)[0].T
     res = np.abs(r).max(axis=1)
     return z, np.where(np.isfinite(res), res, np.inf)
