@@ -345,8 +345,10 @@ def design_points(
     Per point: the existence conditions — ``(A_p, B_p)`` stabilizable (PBH with
     :data:`EXISTENCE_TOL`) and ``rank [[A_p, B_p], [C_p, D_p]] = n_p + p`` (30.83), which together
     make the servomechanism pair ``(A~_s, B~_s)`` stabilizable — then the servomechanism CARE
-    (30.25)/(30.86) with ``blkdiag(Q_I, Q_x)``, ``R`` by
-    :func:`scipy.linalg.solve_continuous_are`, the exact block completion for the reference-model
+    (30.25)/(30.86) with ``blkdiag(Q_I, Q_x)``, ``R`` for all points at once by the Hamiltonian's
+    stable eigenvectors plus a Newton-Kleinman step (:func:`_care_batch`; per point by an ordered
+    Schur form or :func:`scipy.linalg.solve_continuous_are` where that does not reach round-off),
+    the exact block completion for the reference-model
     states (module docstring; requires ``A_ref`` Hurwitz, which every reference type is), and
     ``K = R^-1 B~^T P`` (30.26, 30.37) partitioned as (30.39). A CARE failure, a non-stabilizing
     solution or a residual above :data:`RESIDUAL_TOL` gives ``designed = 0`` with the reason.

@@ -1,11 +1,16 @@
-"""Trim a model over an envelope grid: vectorized Newton, continuation, IPOPT fallback.
+"""Trim a model over an envelope grid: vectorized Newton, continuation, bounded least squares.
 
 Every point of an altitude x airspeed slice is solved at once: the residual and its Jacobian are
-one CasADi function mapped over the points, and a damped Newton step is a batched linear solve.
-Points the first pass misses are restarted from their solved grid neighbours (continuation);
-what is still unsolved goes to a bounded NLP (IPOPT) from several starts. A point is *feasible*
-only when its residual is below tolerance, every input is inside its limits and every state and
-output inside the model's validity range; otherwise it gets a reason a person can act on.
+one CasADi function mapped over the points (compiled C code when cached, see
+:mod:`schedgen.envelope.compiled`), and a damped Newton step is a batched linear solve. Points
+the first pass misses are restarted from their solved grid neighbours (continuation). What has
+no trim inside the control limits then goes to a batched projected Levenberg-Marquardt solve of
+``min |r|`` over the real limits from point-local starts (the model's guess and the first
+pass's end point): it finds the trim Newton missed or names the limits that block it, and,
+being point-local, gives a reason that does not depend on how the grid was chunked. A point is
+*feasible* only when its residual is below tolerance, every input is inside its limits and
+every state and output inside the model's validity range; otherwise it gets a reason a person
+can act on.
 """
 
 from __future__ import annotations

@@ -187,7 +187,10 @@ def _find_scale(group: h5py.Group, name: str) -> h5py.Dataset:
     """The nearest dataset ``name`` in ``group`` or its ancestors (one lookup per level)."""
     g = group
     while True:
-        ds = g.get(name)
+        try:  # one lookup (Group.get tests membership first, then opens: two)
+            ds = g[name]
+        except KeyError:
+            ds = None
         if isinstance(ds, h5py.Dataset):
             return ds
         if g.name == "/":

@@ -12,6 +12,10 @@ and delays) and ``u_c`` the commanded inputs, which reach the plant through opti
 dynamics and delays. Actuators, sensors and delays enter here only: the design did not see them.
 
 Everything is batched over the ``N`` grid points and vectorized over frequencies (pure numpy).
+Without delays the sensitivities are evaluated in the modal form of the closed loop,
+``S(jw) = I + sum_k W_k / (jw - lambda_k)`` with residue matrices ``W_k`` formed once per point
+(:class:`_ClosedLoop`; points with an ill-conditioned eigenvector matrix, and every point when
+delays are configured, use the return difference ``(I - K H(jw))^-1``).
 
 Conventions
 -----------
@@ -31,7 +35,9 @@ so one inverse per frequency gives every channel.
   ``alpha = 1 / max_w |S_ii + (sigma - 1)/2|``; all loops at once ``alpha = 1 / max_w mu(S +
   (sigma - 1)/2 I)`` for a diagonal complex perturbation. ``mu`` is replaced by its D-scaled upper
   bound ``inf_D sigma_max(D M D^-1)``: Osborne (Frobenius) balancing, which is the exact optimum for
-  2 x 2 matrices, polished by gradient steps on ``log D`` at the peak for larger ones. The bound is
+  2 x 2 matrices, polished by gradient steps on ``log D`` at the peak for larger ones (closed-form
+  top singular pair for 3 x 3; at most 60 steps, stopping early once a step could lower the bound
+  by less than 1e-12 relative). The bound is
   exact for up to three loops when the optimum is reached, otherwise >= mu, so the multiloop disk
   margin is conservative.
 
