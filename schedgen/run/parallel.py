@@ -9,13 +9,14 @@ been written (atomically, by the caller).
 from __future__ import annotations
 
 import contextlib
+import itertools
 import multiprocessing
 import os
 import pickle
 import shutil
 import tempfile
 from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
@@ -204,16 +205,31 @@ def execute(
             futures = [client.submit(_task, *args, c, stages, pure=False) for c in todo]
             for fut in dask_completed(futures):
                 finish(fut.result())
+                if on_result is not None:
+                    fut.release()  # streaming: the cluster need not keep the chunk either
     elif workers > 1 and len(todo) > 1:
         # fork: workers inherit the imported modules (casadi, scipy) instead of importing anew
         ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
         with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
-            futures = [pool.submit(_task, *args, c, stages) for c in todo]
+            # A window of submitted chunks, refilled as they finish: a finished future holds its
+            # result, so submitting everything at once would keep every chunk in memory.
+            queue = iter(todo)
+            pending: set[Any] = set()
+
+            def submit(k: int) -> None:
+                for c in itertools.islice(queue, k):
+                    pending.add(pool.submit(_task, *args, c, stages))
+
+            submit(4 * workers)
             try:
-                for fut in as_completed(futures):
-                    finish(fut.result())
+                while pending:
+                    finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        pending.discard(fut)
+                        finish(fut.result())
+                    submit(len(finished))
             except BaseException:
-                for fut in futures:
+                for fut in pending:
                     fut.cancel()
                 raise
     else:
