@@ -164,15 +164,17 @@ def _newton(
         ok = np.isfinite(mt) & (mt <= (1 - 1e-4) * merit)
         z[idx[ok]] = trial[ok]
         p = np.flatnonzero(~ok)
-        if p.size:
-            ts = 0.5 ** np.arange(1, 12)
+        for ts in (0.5 ** np.arange(1, 4), 0.5 ** np.arange(4, 12)):  # two batched calls at most
+            if not p.size:
+                break
             trial = np.clip(z[idx[p]][:, None, :] + ts[None, :, None] * step[p][:, None, :], lo, hi).reshape(-1, nz)
             mt = np.linalg.norm(residual(trial, np.repeat(c[idx[p]], ts.size, axis=0))[0].T, axis=1).reshape(p.size, ts.size)
             good = np.isfinite(mt) & (mt <= (1 - 1e-4 * ts[None, :]) * merit[p][:, None])
             first = np.argmax(good, axis=1)
             found = good.any(axis=1)
             z[idx[p[found]]] = trial.reshape(p.size, ts.size, nz)[found, first[found]]
-            active[idx[p[~found]]] = False  # no descent: stalled
+            p = p[~found]
+        active[idx[p]] = False  # no descent: stalled
     r = residual(z, c)[0].T
     res = np.abs(r).max(axis=1)
     res[~np.isfinite(res)] = np.inf
@@ -220,20 +222,28 @@ def _bounded_lsq(
         rhs = -np.where(held, 0.0, g)
         # the damping ladder mu, 10 mu, ..., 10^9 mu in one batched call: the least damping that
         # lowers the merit wins
-        ladder = 10.0 ** np.arange(10)
-        L = ladder.size
-        mus = mu[idx][:, None] * ladder[None, :]
-        M = JtJ[:, None] + (mus[:, :, None] * scale[:, None, :])[..., None] * np.eye(nz)
-        step = _solve(M.reshape(-1, nz, nz), np.repeat(rhs, L, axis=0))
-        trial = np.clip(np.repeat(zi, L, axis=0) + step, lo, hi)
-        rt = residual(trial, np.repeat(c[idx], L, axis=0))[0].T
-        mt = (0.5 * (rt * rt).sum(axis=1)).reshape(idx.size, L)
-        good = np.isfinite(mt) & (mt < merit[:, None] * (1 - 1e-10))
-        first = np.argmax(good, axis=1)
-        moved = good.any(axis=1)
-        z[idx[moved]] = trial.reshape(idx.size, L, nz)[moved, first[moved]]
-        mu[idx] = np.where(moved, np.maximum(mus[np.arange(idx.size), first] * 0.2, 1e-12), mu[idx])
-        gain = merit - mt[np.arange(idx.size), first]
+        moved = np.zeros(idx.size, bool)
+        gain = np.zeros(idx.size)
+        p = np.arange(idx.size)
+        for ladder in (10.0 ** np.arange(2), 10.0 ** np.arange(2, 10)):  # two batched calls at most
+            if not p.size:
+                break
+            L = ladder.size
+            mus = mu[idx[p]][:, None] * ladder[None, :]
+            M = JtJ[p][:, None] + (mus[:, :, None] * scale[p][:, None, :])[..., None] * np.eye(nz)
+            step = _solve(M.reshape(-1, nz, nz), np.repeat(rhs[p], L, axis=0))
+            trial = np.clip(np.repeat(zi[p], L, axis=0) + step, lo, hi)
+            rt = residual(trial, np.repeat(c[idx[p]], L, axis=0))[0].T
+            mt = (0.5 * (rt * rt).sum(axis=1)).reshape(p.size, L)
+            good = np.isfinite(mt) & (mt < merit[p][:, None] * (1 - 1e-10))
+            first = np.argmax(good, axis=1)
+            found = good.any(axis=1)
+            q = p[found]
+            z[idx[q]] = trial.reshape(p.size, L, nz)[found, first[found]]
+            mu[idx[q]] = np.maximum(mus[found, first[found]] * 0.2, 1e-12)
+            gain[q] = merit[q] - mt[found, first[found]]
+            moved[q] = True
+            p = p[~found]
         # no decrease at any damping, or a negligible one: a (local) minimum in the box
         active[idx[~moved | (gain <= 1e-9 * merit)]] = False
     r = residual(z, c)[0].T
