@@ -574,7 +574,8 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
             out[f"{pre}_{name}"][rows] = val
 
     # ---- disk margins: refine each coarse peak (parabolic search) -----------------------------
-    peaks = [np.abs(diag_I + c_skew), np.abs(diag_O + c_skew), mu_I[:, :, None], mu_O[:, :, None]]
+    peaks = [np.sqrt((diag_I.real + c_skew) ** 2 + diag_I.imag ** 2), np.sqrt((diag_O.real + c_skew) ** 2 + diag_O.imag ** 2),
+             mu_I[:, :, None], mu_O[:, :, None]]
     sel_kind, sel_pt, sel_ch, xs, fs = [], [], [], [], []
     logW = np.log(Ws)
     for kd, P in enumerate(peaks):

@@ -198,6 +198,14 @@ def mu_upper(M: np.ndarray) -> np.ndarray:
     """Osborne-scaled upper bound on mu (diagonal complex structure); exact optimum for q <= 2."""
     if M.shape[-1] == 1:
         return np.abs(M[:, 0, 0])
+    if M.shape[-1] == 2:
+        # the balanced off-diagonal entries both have modulus sqrt(|m01 m10|) and the determinant
+        # does not change under scaling: sigma_max of the balanced matrix in closed form
+        a, b, c, d = M[:, 0, 0], M[:, 1, 1], M[:, 0, 1], M[:, 1, 0]
+        f2 = a.real ** 2 + a.imag ** 2 + b.real ** 2 + b.imag ** 2 + 2.0 * np.abs(c * d)
+        det = a * b - c * d
+        det2 = det.real ** 2 + det.imag ** 2
+        return np.sqrt(0.5 * (f2 + np.sqrt(np.maximum(f2 * f2 - 4.0 * det2, 0.0))))
     if M.shape[-1] == 3:
         return _sigma3_scaled(M, _osborne3(M))
     return sigma_max(scaled(M, osborne(M)))
