@@ -217,7 +217,7 @@ def write_variable(
     else:
         ds = group.create_dataset(name, data=data)
     for i, dim in enumerate(dims):
-        ds.dims[i].attach_scale(_find_scale(group, dim))
+        h5py.h5ds.attach_scale(ds.id, _find_scale(group, dim).id, i)  # low-level: the dims API costs ~10x more
     ds.attrs["units"] = units
     ds.attrs["long_name"] = long_name
     for key, value in attrs.items():
