@@ -78,7 +78,8 @@ class TrimOptions:
     max_iterations : int
         Newton iterations per attempt.
     nlp_fallback : bool
-        Try a bounded IPOPT solve from several starts where Newton fails.
+        Bounded least-squares solve over the real limits (from point-local starts) where Newton finds
+        no trim inside them: it may find the trim, else it names the limits that block it.
     """
 
     tolerance: float = 1e-8

@@ -45,7 +45,7 @@ class TrimResult:
     residual : numpy.ndarray
         (N,) largest absolute trim residual at the returned solution (NaN if none).
     method : list of str
-        ``"newton"``, ``"continuation"``, ``"ipopt"`` or ``""`` per point.
+        ``"newton"``, ``"continuation"``, ``"bounded"`` or ``""`` per point.
     """
 
     x: np.ndarray
