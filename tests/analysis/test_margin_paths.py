@@ -70,3 +70,26 @@ def test_capped_mu_polish_reaches_the_optimal_scaling():
         rho = np.abs(np.linalg.eigvals(M[k])).max()  # mu >= spectral radius for this structure
         assert ours[k] >= rho * (1 - 1e-12)
         assert ours[k] <= best * (1 + 2e-5), (k, ours[k], best)
+
+
+def test_points_with_ill_conditioned_modes_take_the_return_difference(monkeypatch):
+    """Mixed batches: every other point flagged as ill-conditioned (as a defective closed loop
+    would be) is evaluated by the return difference inside the modal path; same margins."""
+    cfg = pipeline.load_config(ROOT / "configs" / "f16.toml")
+    env = pipeline.trim_envelope(cfg)
+    designs = pipeline.design_envelope(env, cfg.design)
+    plain = pipeline.margins_envelope(designs, cfg.margins)
+    init = margins_compute._ClosedLoop.__init__
+
+    def flagged(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        self.good[::2] = False
+
+    monkeypatch.setattr(margins_compute._ClosedLoop, "__init__", flagged)
+    mixed = pipeline.margins_envelope(designs, cfg.margins)
+    for a, b in zip(plain, mixed):
+        for field in FIELDS:
+            x, y = getattr(a, field), getattr(b, field)
+            fin = np.isfinite(x)
+            np.testing.assert_array_equal(np.isfinite(y), fin, err_msg=field)
+            np.testing.assert_allclose(y[fin], x[fin], rtol=1e-8, atol=1e-12, err_msg=field)
