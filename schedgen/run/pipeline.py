@@ -13,6 +13,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -35,11 +36,14 @@ from schedgen.run.chunks import (
     ChunkResult,
     assemble_envelope,
     assemble_points,
+    fill_light,
     messages_note,
+    placeholders,
     plan_chunks,
+    region,
 )
 from schedgen.run.parallel import ChunkStore, default_workers, execute, work_tag
-from schedgen.safe_io import check_output
+from schedgen.safe_io import atomic_path, check_output
 from schedgen.schedule import file as schedule
 from schedgen.schedule.file import (
     EnvelopeData,
@@ -390,6 +394,80 @@ def write_simulation(path: str | Path, results: list[Any], config_text: str, kee
         schedule.write_simulation(f, results, METRICS, config_text, ANTI_WINDUP, keep_others)
 
 
+#: Grids above this many points are streamed into the file by :func:`run` (chunk by chunk).
+STREAM_POINTS = 20_000
+
+
+def _run_streamed(config: Config, path: Path, chunks: list, stages: tuple[str, ...], store: ChunkStore,
+                  t_wall: float, **kwargs: object) -> RunResult:
+    """:func:`run` with each chunk written into the (temporary) file as soon as it is finished.
+
+    The layout comes from the standard writers applied once to full-grid stand-ins shaped like
+    the first chunk; every chunk then fills its hyperslab (:func:`schedgen.schedule.file.write_region`)
+    and only the light per-point fields stay in memory. Margin failures are written at the end.
+    """
+    import shutil
+
+    import h5py
+
+    state: dict[str, object] = {}
+    seconds: dict[str, float] = {}
+    results: list[ChunkResult] = []  # light copies for the solver-message note only
+    counts = {"trim": 0, "linearize": 0, "design": 0, "margins": 0}
+    # A streamed file is too large to build in memory (as every other writer does): it is written
+    # to a temporary file beside the target and renamed on success. The HDF5 library crashes on a
+    # full disk, so the free space is checked first against the size estimate, with a margin.
+    from schedgen.limits import estimate
+
+    need = 1.5 * estimate(config, int(kwargs.get("workers", 1)))[2]  # type: ignore[call-overload]
+    free = shutil.disk_usage(path.parent if str(path.parent) else ".").free
+    if free < need:
+        raise SchedgenError(f"run: '{path.parent}' has {free / 1e9:.2f} GB free; the streamed file needs about "
+                            f"{need / 1.5e9:.2f} GB (checked with a 1.5x margin before any work)")
+    with atomic_path(path, (), "run") as tmp, h5py.File(tmp, "w") as f:
+
+        def on_result(r: ChunkResult) -> None:
+            if not state:
+                env0, des0, mar0 = placeholders(config, r)
+                write_envelope(f, env0)
+                if des0:
+                    schedule.write_design(f, env0, des0, CONTROL_LAW)
+                    schedule.write_margins(f, env0, des0, mar0, config.margins, MARGIN_FIELDS)
+                schedule.check_region_coverage(f, env0, des0, mar0)
+                state.update(env=env0, designs=des0, margins=mar0)
+            schedule.write_region(f, region(r.chunk), r.env, r.designs, r.margins)
+            if r.messages:  # only the count and the first message: the chunk itself is not kept
+                results.append(SimpleNamespace(messages=r.messages, first_message=r.first_message))  # type: ignore[arg-type]
+            fill_light(state["env"], state["designs"], state["margins"], r)  # type: ignore[arg-type]
+            for k, v in r.seconds.items():
+                seconds[k] = seconds.get(k, 0.0) + v
+            counts["trim"] += len(r.points)
+            counts["linearize"] += int(r.env.feasible.sum())
+            d = sum(int(x.result.designed.sum()) for x in r.designs)
+            counts["design"] += d
+            counts["margins"] += d
+
+        _, resumed = execute(config, chunks, stages, store=store, on_result=on_result, **kwargs)  # type: ignore[arg-type]
+        t_compute = time.perf_counter() - t_wall
+        env, designs, margins = state["env"], state["designs"], state["margins"]
+        t0 = time.perf_counter()
+        for d, m in zip(designs, margins):  # type: ignore[call-overload]
+            m.failures.sort(key=lambda x: x.point)
+            schedule.write_failures(f["margins"][d.result.name], env, m.failures)
+        schedule.refresh_design_ids(f)  # digests of the filled regions, not of the layout's stand-ins
+    n = int(np.prod(config.shape))
+    timings = [StageTiming(s, seconds.get(s, 0.0), counts[s]) for s in ("trim", "linearize", *(("design", "margins") if designs else ()))]
+    timings.append(StageTiming("compute (wall)", t_compute, n))
+    timings.append(StageTiming("write", time.perf_counter() - t0, n, {"streamed": True}))
+    store.clear()
+    notes = store.notes() + [m for m in [messages_note(results)] if m]
+    if designs and config.simulate:
+        notes.append(f"note: the {len(config.simulate)} [[simulate]] scenario(s) are not flown in a streamed run "
+                     f"(grid above {STREAM_POINTS} points); run 'schedgen simulate {path}'")
+    return RunResult(env, designs, margins, timings, path, [], len(chunks), resumed,  # type: ignore[arg-type]
+                     int(kwargs.get("workers", 1)), notes)  # type: ignore[call-overload]
+
+
 @dataclass
 class RunResult:
     """What :func:`run` produced: the envelope, designs, margins, stage timings and chunk counts."""
@@ -424,6 +502,7 @@ def run(
     max_points: int | None = None,
     simulate: bool = True,
     simulate_progress: Any = None,
+    stream: bool | None = None,
 ) -> RunResult:
     """The whole pipeline: trim -> linearize -> design -> margins (-> simulate), written once, atomically.
 
@@ -448,6 +527,12 @@ def run(
         Fly the config's ``[[simulate]]`` scenarios (when it has any) before writing.
     simulate_progress : callable, optional
         ``simulate_progress(scenario_name, samples_done, samples_total)``.
+    stream : bool, optional
+        Write each chunk into the file as it finishes instead of holding every result until the
+        end (default: for grids above :data:`STREAM_POINTS` points). The file is the same either
+        way; a streamed :class:`RunResult` holds only the per-point fields the summary needs
+        (feasibility, reasons, residuals, designed, stability, requirement flags, failures) and
+        memory-free NaN stand-ins for the rest: read the file for those.
 
     Returns
     -------
@@ -465,6 +550,10 @@ def run(
     store.check_writable()  # before any work: a read-only or blocked resume store fails now, not after a chunk
     t_wall = time.perf_counter()
     chunks = plan_chunks(config, chunk_points)
+    n = int(np.prod(config.shape))
+    if (n > STREAM_POINTS) if stream is None else stream:
+        return _run_streamed(config, path, chunks, stages, store, t_wall, progress=progress, workers=workers,
+                             dask=dask, scheduler=scheduler)
     results, resumed = execute(config, chunks, stages, workers=workers, progress=progress, store=store,
                                dask=dask, scheduler=scheduler)
     t_compute = time.perf_counter() - t_wall

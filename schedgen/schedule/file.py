@@ -44,10 +44,13 @@ __all__ = [
     "write_envelope",
     "read_envelope",
     "write_variable",
+    "refresh_design_ids",
     "write_design",
     "write_margins",
     "read_design_groups",
     "write_simulation",
+    "write_region",
+    "write_failures",
     "read_simulation",
     "ensure_scale",
     "grid_scales",
@@ -237,7 +240,10 @@ def _find_scale(group: h5py.Group, name: str) -> h5py.Dataset:
     """The nearest dataset ``name`` in ``group`` or its ancestors (one lookup per level)."""
     g = group
     while True:
-        ds = g.get(name)
+        try:  # one lookup (Group.get tests membership first, then opens: two)
+            ds = g[name]
+        except KeyError:
+            ds = None
         if isinstance(ds, h5py.Dataset):
             return ds
         if g.name == "/":
@@ -270,7 +276,7 @@ def write_variable(
     else:
         ds = group.create_dataset(name, data=data)
     for i, dim in enumerate(dims):
-        ds.dims[i].attach_scale(_find_scale(group, dim))
+        h5py.h5ds.attach_scale(ds.id, _find_scale(group, dim).id, i)  # low-level: the dims API costs ~10x more
     set_units(ds, units)
     if data.dtype == np.int8 and name in FLAG_MEANINGS:
         ds.attrs["flag_values"] = np.array([0, 1], dtype=np.int8)
@@ -333,7 +339,7 @@ def write_envelope(f: h5py.File, env: EnvelopeData) -> None:
     write_variable(trim, "reason", env.reason, grid, "1", "why the point is not a valid trim ('' where feasible)")
     write_variable(trim, "residual", env.residual, grid, "unit of the state / s, state by state",
                    "largest absolute trim residual (accelerations) at the solution")
-    write_variable(trim, "method", env.method, grid, "1", "solver that found the trim (newton, continuation, ipopt)")
+    write_variable(trim, "method", env.method, grid, "1", "solver that found the trim (newton, continuation, bounded)")
     lin = f.create_group("linear")
     lin.attrs["long_name"] = "linear models at the trim points: xdot = A dx + B du, y = C dx + D du (deviations from trim)"
     grid_scales(lin, env, ["state", "state_wrt", "input", "output"])
@@ -454,6 +460,20 @@ def _design_id(g: h5py.Group) -> str:
     for k in ("K_I", "K_Px", "K_Pxref", "designed"):
         h.update(np.ascontiguousarray(g[k][()]).tobytes())
     return h.hexdigest()
+
+
+def refresh_design_ids(f: h5py.File) -> None:
+    """Recompute every ``/design/<loop>`` ``design_id`` and copy it to ``/margins/<loop>``.
+
+    A streamed run lays the groups out before their regions are filled, so the digest taken at
+    layout time is of the stand-ins; this takes it again once every region is written.
+    """
+    for name, g in (f["design"].items() if "design" in f else ()):
+        if isinstance(g, h5py.Group) and "K_I" in g:
+            g.attrs["design_id"] = _design_id(g)
+            m = f.get(f"margins/{name}")
+            if isinstance(m, h5py.Group):
+                m.attrs["design_id"] = g.attrs["design_id"]
 
 
 def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], control_law: str,
@@ -693,13 +713,92 @@ def write_margins(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], resul
             if name in ("stable", "meets_requirements"):
                 data = data.astype(np.int8)
             write_variable(g, name, data, dims, unit, long_name)
-        failures = [f"{grid_location(env, x.point)}: {str(x).split(': ', 1)[1]}" for x in res.failures]
-        ds = g.create_dataset("failures", data=np.array(failures, dtype=object), dtype=STR)
-        ensure_scale(g, "failure", np.arange(len(failures)), "1", "failure index")
-        ds.dims[0].attach_scale(g["failure"])
-        ds.attrs["units"] = "1"
-        ds.attrs["long_name"] = "requirement failures, one line each, located by grid axis values"
+        write_failures(g, env, res.failures)
     return notes
+
+
+def write_failures(g: h5py.Group, env: EnvelopeData, failures: Sequence[Any]) -> None:
+    """(Re)write ``failures`` of one ``/margins/<loop>`` group: one located line per failure."""
+    for name in ("failures", "failure"):
+        if name in g:
+            del g[name]
+    lines = [f"{grid_location(env, x.point)}: {str(x).split(': ', 1)[1]}" for x in failures]
+    ds = g.create_dataset("failures", data=np.array(lines, dtype=object), dtype=STR)
+    ensure_scale(g, "failure", np.arange(len(lines)), "1", "failure index")
+    ds.dims[0].attach_scale(g["failure"])
+    ds.attrs["units"] = "1"
+    ds.attrs["long_name"] = "requirement failures, one line each, located by grid axis values"
+
+
+# --------------------------------------------------------------------------- streamed writing
+
+
+def _region_sources(env: Any, designs: Sequence[Any], margins: Sequence[Any]) -> dict[str, Any]:
+    """Every grid-shaped dataset path and the per-point array it holds (the layout's rule: a
+    dataset is named after the field of the object it comes from; ``poles`` is split into
+    ``poles_real`` and ``poles_imag``)."""
+    out: dict[str, Any] = {}
+    for name in ("x", "u", "y", "feasible", "reason", "residual", "method"):
+        out[f"trim/{name}"] = getattr(env, name)
+    for name in ("A", "B", "C", "D"):
+        out[f"linear/{name}"] = getattr(env, name)
+    for d in designs:
+        res, loop = d.result, d.result.name
+        for fld in res.__dataclass_fields__:
+            value = getattr(res, fld)
+            if fld == "poles":
+                out[f"design/{loop}/poles_real"], out[f"design/{loop}/poles_imag"] = value.real, value.imag
+            elif isinstance(value, (np.ndarray, list)) and fld not in ("loop_states", "loop_inputs", "loop_outputs", "ref_states"):
+                out[f"design/{loop}/{fld}"] = value
+        for fld in ("A_p", "B_p", "C_p", "D_p", "x_trim", "u_trim", "y_trim"):
+            out[f"design/{loop}/{fld}"] = getattr(d, fld)
+    for d, res in zip(designs, margins):
+        for fld in res.__dataclass_fields__:
+            value = getattr(res, fld)
+            if isinstance(value, np.ndarray):
+                out[f"margins/{d.result.name}/{fld}"] = value
+    return out
+
+
+def grid_datasets(f: h5py.File, shape: tuple[int, ...]) -> list[str]:
+    """Paths of the datasets of ``f`` whose leading dimensions are the grid ``shape``."""
+    found: list[str] = []
+    first = str(f.attrs["axes"]).split(",")[0]
+
+    def visit(name: str, obj: Any) -> None:
+        if isinstance(obj, h5py.Dataset) and obj.ndim >= len(shape) and obj.shape[: len(shape)] == shape \
+                and len(obj.dims[0]) and obj.dims[0][0].name.endswith("/" + first):
+            found.append(name)
+
+    f.visititems(visit)
+    return found
+
+
+def write_region(f: h5py.File, index: tuple[Any, ...], env: Any, designs: Sequence[Any], margins: Sequence[Any]) -> None:
+    """Write one chunk's results into the grid region ``index`` of a file whose datasets exist.
+
+    ``env`` is the chunk's :class:`EnvelopeData` (grid-shaped over the chunk), ``designs`` and
+    ``margins`` its per-loop results (flat over the chunk's points, in C order of the region).
+    The file was laid out beforehand by :func:`write_envelope`, :func:`write_design` and
+    :func:`write_margins` on full-grid placeholders; :func:`check_region_coverage` verifies that
+    every grid dataset they made is written here.
+    """
+    cshape = env.feasible.shape
+    for path, value in _region_sources(env, designs, margins).items():
+        ds = f[path]
+        data = np.asarray(value, dtype=object) if isinstance(value, list) else np.asarray(value)
+        data = data.reshape(*cshape, *data.shape[1:]) if data.shape[: len(cshape)] != cshape else data
+        if data.dtype == bool:
+            data = data.astype(np.int8)
+        ds[index] = data
+
+
+def check_region_coverage(f: h5py.File, env: Any, designs: Sequence[Any], margins: Sequence[Any]) -> None:
+    """Raise ``RuntimeError`` if a grid dataset of ``f`` is not written by :func:`write_region`."""
+    covered = set(_region_sources(env, designs, margins))
+    missing = [p for p in grid_datasets(f, env.feasible.shape) if p not in covered]
+    if missing:
+        raise RuntimeError(f"streamed write does not cover datasets {missing}")
 
 
 # --------------------------------------------------------------------------- simulation
