@@ -12,6 +12,7 @@ import dataclasses
 import itertools
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -104,17 +105,24 @@ def _model(config: Config, combo: tuple[int, ...]) -> Model:
     return _MODELS[key]
 
 
-def compute_chunk(config: Config, chunk: Chunk, stages: tuple[str, ...] = STAGES) -> ChunkResult:
+def compute_chunk(config: Config, chunk: Chunk, stages: tuple[str, ...] = STAGES,
+                  on_stage: Callable[[float], None] | None = None) -> ChunkResult:
     """Run ``stages`` (trim always; then design, margins) on one chunk.
 
     What the solvers print to stderr meanwhile is counted into the result (:mod:`schedgen.noise`).
+    ``on_stage(fraction)`` is told after each stage how much of the chunk's work is done (by
+    typical stage cost), so a run of one chunk still shows progress.
     """
     with capture_stderr() as noise:
-        result = _compute_chunk(config, chunk, stages)
+        result = _compute_chunk(config, chunk, stages, on_stage or (lambda fraction: None))
     return dataclasses.replace(result, messages=noise.count, first_message=noise.first)
 
 
-def _compute_chunk(config: Config, chunk: Chunk, stages: tuple[str, ...]) -> ChunkResult:
+#: Typical share of a chunk's time after each stage (F-16, two loops): what ``on_stage`` reports.
+_STAGE_DONE = {"trim": 0.35, "design": 0.7, "margins": 1.0}
+
+
+def _compute_chunk(config: Config, chunk: Chunk, stages: tuple[str, ...], on_stage: Callable[[float], None]) -> ChunkResult:
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
     model = _model(config, chunk.combo)
@@ -127,6 +135,7 @@ def _compute_chunk(config: Config, chunk: Chunk, stages: tuple[str, ...]) -> Chu
     lin = linearize(model, res.x, res.u)
     t2 = time.perf_counter()
     seconds["trim"], seconds["linearize"] = t1 - t0, t2 - t1
+    on_stage(_STAGE_DONE["trim"] if "design" in stages and config.design else 1.0)
     shape = (len(alt), len(spd))
     grid = lambda a: a.reshape(*shape, *a.shape[1:])  # noqa: E731
     env = EnvelopeData(
@@ -144,10 +153,12 @@ def _compute_chunk(config: Config, chunk: Chunk, stages: tuple[str, ...]) -> Chu
         t0 = time.perf_counter()
         designs = design_envelope(env, config.design)
         seconds["design"] = time.perf_counter() - t0
+        on_stage(_STAGE_DONE["design"] if "margins" in stages else 1.0)
         if "margins" in stages:
             t0 = time.perf_counter()
             margins = margins_envelope(designs, config.margins)
             seconds["margins"] = time.perf_counter() - t0
+            on_stage(1.0)
     return ChunkResult(chunk, chunk.points(config.shape), env, designs, margins, seconds, config.sha256)
 
 

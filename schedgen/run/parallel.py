@@ -218,5 +218,10 @@ def execute(
         # The per-point matrices are tiny: BLAS threads only contend (10x slower on 2 cores).
         with threadpool_limits(limits=1, user_api="blas"):
             for c in todo:
-                finish(_result(lambda: compute_chunk(config, c, stages)))
+                # in this process the stages of a chunk report too: a one-chunk run does not jump 0 -> all
+                def partial(fraction: float, base: int = done, n: int = len(c.points(config.shape))) -> None:
+                    if progress and fraction < 1.0:
+                        progress(base + int(fraction * n), total)
+
+                finish(_result(lambda: compute_chunk(config, c, stages, on_stage=partial)))
     return ([] if on_result is not None else [results[c.index] for c in chunks]), resumed

@@ -181,3 +181,17 @@ input = [1.0, 2.0]
             # CARE solutions agree to ~1e-10 relative for this well-conditioned problem
             np.testing.assert_allclose(np.hstack([KI[i, j], KPx[i, j], KPr[i, j]]), K, rtol=1e-8, atol=1e-10)
     assert np.isnan(KI[1, 2]).all()
+
+
+def test_progress_of_a_one_chunk_run_does_not_jump(tmp_path):
+    """A run of one chunk (the bundled configs' size) reports its stages, not just 0 and the total."""
+    from conftest import DESIGN_SECTIONS, SMALL_F16
+
+    cfg = pipeline.parse_config(SMALL_F16 + DESIGN_SECTIONS)
+    calls: list[tuple[int, int]] = []
+    pipeline.run(cfg, tmp_path / "p.h5", progress=lambda done, total: calls.append((done, total)), workers=1)
+    done = [d for d, _ in calls]
+    total = calls[-1][1]
+    assert total == 9 and done[0] == 0 and done[-1] == total
+    assert done == sorted(done)  # never backwards
+    assert any(0 < d < total for d in done), calls  # trim and design finished are reported on the way
