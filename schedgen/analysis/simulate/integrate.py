@@ -28,6 +28,26 @@ __all__ = ["PlantIntegrator", "linear_plant", "jit_available"]
 _CACHE: dict[tuple[Any, ...], tuple[Any, ca.Function, ca.Function]] = {}
 
 
+_JIT_DIR: list[str] = []
+
+
+def _jit_directory() -> str:
+    """A directory of this user's for CasADi's JIT sources and objects (in the system temp dir).
+
+    Without it CasADi writes ``jit_tmp*.c`` and ``tmp_casadi_compiler_shell*`` into the working
+    directory: litter in the user's directory, left behind when a run is killed, and a failure
+    where the working directory is not writable. CasADi removes its files when the functions are
+    unloaded (unique names: processes may share the directory).
+    """
+    if not _JIT_DIR:
+        import tempfile
+
+        path = os.path.join(tempfile.gettempdir(), f"schedgen-jit-{os.getuid() if hasattr(os, 'getuid') else 'user'}")
+        os.makedirs(path, mode=0o700, exist_ok=True)
+        _JIT_DIR.append(path)
+    return _JIT_DIR[0] + os.sep
+
+
 def jit_available() -> bool:
     """True when CasADi's JIT will be used (a C compiler on PATH and ``SCHEDGEN_NO_JIT`` unset)."""
     return os.environ.get("SCHEDGEN_NO_JIT", "") in ("", "0") and (shutil.which("gcc") or shutil.which("cc")) is not None
@@ -80,7 +100,8 @@ class PlantIntegrator:
         k2 = rhs(z + h / 2 * k1, c, uo)
         k3 = rhs(z + h / 2 * k2, c, uo)
         k4 = rhs(z + h * k3, c, uo)
-        opts = {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}} if jit_available() else {}
+        opts = {"jit": True, "compiler": "shell",
+                "jit_options": {"flags": ["-O1"], "verbose": False, "directory": _jit_directory()}} if jit_available() else {}
         rk4 = ca.Function("rk4", [z, c, uo], [z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)], opts)
         measure = ca.Function("measure", [z, c, uo], [outputs(x, u), u], opts)
         zs = ca.MX.sym("z", self.nz)
