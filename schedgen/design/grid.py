@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -37,6 +37,9 @@ class LoopDesign:
     x_trim, u_trim, y_trim : numpy.ndarray
         ``(N, n_p)``, ``(N, m)``, ``(N, p)`` trim values of the loop's states, inputs and regulated
         outputs (the law works in deviations from them).
+    adaptive : AdaptiveDesign or None
+        The adaptive augmentation's design data (30.63), (30.96)-(30.98) when the loop has a
+        ``[design.adaptive]`` table.
     """
 
     result: DesignResult
@@ -47,6 +50,7 @@ class LoopDesign:
     x_trim: np.ndarray
     u_trim: np.ndarray
     y_trim: np.ndarray
+    adaptive: Any = None  # AdaptiveDesign where the loop has a [design.adaptive] table (design/adaptive/grid.py)
 
 
 def design_envelope(env: EnvelopeData, loops: list[DesignLoop]) -> list[LoopDesign]:
@@ -80,5 +84,10 @@ def design_envelope(env: EnvelopeData, loops: list[DesignLoop]) -> list[LoopDesi
         ui = [env.inputs.index(i) for i in loop.inputs]
         y_trim = np.stack([y[:, env.outputs.index(o)] if kind == "output" else x[:, env.states.index(o)]
                            for o, kind in zip(loop.outputs, loop.output_kinds)], axis=1)
-        out.append(LoopDesign(res, A_p, B_p, C_p, D_p, x[:, si], u[:, ui], y_trim))
+        ad = None
+        if getattr(loop, "adaptive", None) is not None:
+            from schedgen.design.adaptive.grid import adaptive_points
+
+            ad = adaptive_points(A_p, B_p, C_p, D_p, res, loop.adaptive)
+        out.append(LoopDesign(res, A_p, B_p, C_p, D_p, x[:, si], u[:, ui], y_trim, ad))
     return out

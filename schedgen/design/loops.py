@@ -31,6 +31,9 @@ __all__ = ["REFERENCE_TYPES", "ReferenceModelSpec", "DesignLoop", "parse_design"
 #: Reference-model types accepted in ``[design].reference_model.type``.
 REFERENCE_TYPES: tuple[str, ...] = ("first_order", "second_order", "none", "lqr_servo")
 
+#: Optional sub-tables of a loop besides its weights ("adaptive": chapter 30.5, design/adaptive/).
+_EXTRA_KEYS: tuple[str, ...] = ("adaptive",)
+
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
 
 
@@ -115,6 +118,8 @@ class DesignLoop:
         changes the Riccati solution but not the gains (see the module docstring).
     R : numpy.ndarray
         ``(m, m)`` input weight, positive definite.
+    adaptive : AdaptiveSpec or None
+        The validated ``[design.adaptive]`` table (chapter 30.5), or ``None`` without one.
 
     Notes
     -----
@@ -131,6 +136,7 @@ class DesignLoop:
     Q_x: np.ndarray
     Q_ref: np.ndarray
     R: np.ndarray
+    adaptive: Any = None  # AdaptiveSpec of the [design.adaptive] table, or None
 
     @property
     def n_ref(self) -> int:
@@ -141,6 +147,13 @@ class DesignLoop:
     def ref_states(self) -> tuple[str, ...]:
         """Labels of the reference-model states."""
         return self.reference.state_names(self.outputs, self.states)
+
+
+@dataclass(frozen=True)
+class _Names:
+    states: Sequence[str]
+    inputs: Sequence[str]
+    outputs: Sequence[str]
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -193,7 +206,7 @@ def _parse_outputs(value: Any, where: str, model: Any, states: list[str]) -> tup
 
 
 def _parse_loop(table: Mapping[str, Any], where: str, model: Any) -> DesignLoop:
-    check_keys(table, ["name", "states", "inputs", "outputs", "reference_model", "weights"], where)
+    check_keys(table, ["name", "states", "inputs", "outputs", "reference_model", "weights", *_EXTRA_KEYS], where)
     name = as_str(require(table, "name", where), f"{where}.name")
     if not _NAME_RE.match(name):
         raise ConfigError(
@@ -228,6 +241,11 @@ def _parse_loop(table: Mapping[str, Any], where: str, model: Any) -> DesignLoop:
     raw_ref = weights.get("reference", [0.0] * n_ref)
     q_ref = as_matrix_or_diagonal(raw_ref, f"{w_where}.reference", n_ref)
     r = as_matrix_or_diagonal(require(weights, "input", w_where), f"{w_where}.input", m, positive_definite=True)
+    adaptive = None
+    if "adaptive" in table:
+        from schedgen.design.adaptive.spec import parse_adaptive
+
+        adaptive = parse_adaptive(table["adaptive"], f"{where}.adaptive", _Names(states, inputs, outputs))
     return DesignLoop(
         name=name,
         states=tuple(states),
@@ -239,6 +257,7 @@ def _parse_loop(table: Mapping[str, Any], where: str, model: Any) -> DesignLoop:
         Q_x=_readonly(q_x),
         Q_ref=_readonly(q_ref),
         R=_readonly(r),
+        adaptive=adaptive,
     )
 
 

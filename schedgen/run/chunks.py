@@ -198,7 +198,9 @@ def assemble_points(items: list[Any], points: list[np.ndarray], n: int) -> Any:
     for f in dataclasses.fields(first):
         values = [getattr(it, f.name) for it in items]
         v0 = values[0]
-        if dataclasses.is_dataclass(v0):
+        if f.metadata.get("per_point") is False:  # e.g. an adaptive design's spec and rates
+            kwargs[f.name] = v0
+        elif dataclasses.is_dataclass(v0):
             kwargs[f.name] = assemble_points(values, points, n)
         elif isinstance(v0, np.ndarray) and v0.ndim >= 1:
             kwargs[f.name] = _scatter(values, points, n)

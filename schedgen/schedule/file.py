@@ -45,6 +45,9 @@ __all__ = [
     "read_envelope",
     "write_variable",
     "write_design",
+    "write_adaptive",
+    "read_adaptive",
+    "ADAPTIVE_FIELDS",
     "write_margins",
     "read_design_groups",
     "write_simulation",
@@ -560,6 +563,8 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
         for name, data, dims in (("x_trim", d.x_trim, ["loop_state"]), ("u_trim", d.u_trim, ["loop_input"]),
                                  ("y_trim", d.y_trim, ["loop_output"])):
             put(name, data, dims, f"{dims[0]}_units[{dims[0]}]", f"trim value of the loop's {dims[0].split('_')[1]}s")
+        if getattr(d, "adaptive", None) is not None:
+            write_adaptive(g, env, d.adaptive, servo, units)
         g.attrs["design_id"] = _design_id(g)
     return notes
 
@@ -585,6 +590,8 @@ def read_design_groups(path: str | Path, loops: Sequence[str]) -> dict[str, dict
             g = f["design"][name]
             data: dict[str, Any] = {}
             for key, ds in g.items():
+                if not isinstance(ds, h5py.Dataset):  # e.g. the adaptive/ subgroup
+                    continue
                 value = ds[()]
                 data[key] = decode_strings(value) if value.dtype.kind in "OS" else value
             for dim in ("loop_state", "loop_input", "loop_output"):
@@ -821,3 +828,141 @@ def read_simulation(path: str | Path) -> dict[str, dict[str, Any]]:
             grab(g, data)
             out[name] = data
     return out
+
+
+# --------------------------------------------------------------------------- adaptive augmentation
+
+#: Interpolated fields of ``/design/<loop>/adaptive`` (per node) read by :func:`read_adaptive`.
+ADAPTIVE_FIELDS: tuple[str, ...] = ("A", "B", "A_cl", "B_cl", "K_servo", "P", "P_nu", "L_nu", "PB", "Pnu_inv_B",
+                                    "theta_max", "e0")
+
+
+def _regressor_units(reg: Any, servo_units: dict[str, str], units: dict[str, str]) -> list[str]:
+    out = []
+    for name in reg.names:
+        if name in servo_units:
+            out.append(servo_units[name])
+        elif name == "1":
+            out.append("1")
+        elif name.startswith("u_ff_"):
+            out.append(units.get(name[5:], ""))
+        else:  # abs(a)*b
+            a, b = name[4:].split(")*")
+            out.append(f"{units.get(a, '')}*{units.get(b, '')}")
+    return out
+
+
+def write_adaptive(g: h5py.Group, env: EnvelopeData, grid: Any, servo: Sequence[str], units: dict[str, str]) -> None:
+    """Write ``/design/<loop>/adaptive`` (chapter 30.5) into the loop's design group ``g``.
+
+    ``grid``: :class:`schedgen.design.adaptive.grid.AdaptiveGrid`. Datasets (grid-shaped, NaN
+    where ``designed == 0``): servo system ``A``, ``B`` (30.81); ``A_cl``, ``B_cl``, ``K_servo``
+    (the reference model of the law, 30.84-30.86); ``P`` (30.63); ``P_nu``, ``L_nu`` (30.96-30.98);
+    ``PB``, ``Pnu_inv_B``; ``theta_max`` per input (Table 30.3); ``e0`` (30.72); the residuals
+    and eigenvalue ranges; ``designed``/``reason``; ``gamma`` per regressor entry. The spec is
+    stored as attributes of the group.
+    """
+    des, spec = grid.design, grid.spec
+    if "adaptive" in g:
+        del g["adaptive"]
+    a = g.create_group("adaptive")
+    a.attrs["long_name"] = "adaptive augmentation design data (MRAC Table 30.1, observer-based MRAC Table 30.4)"
+    grid_scales(a, env)
+    p = len(des.regressor.outputs)
+    servo_units = {}
+    for k, name in enumerate(servo):
+        y = des.regressor.outputs[k] if k < p else None
+        servo_units[name] = (f"{units.get(y, '')} s".strip() if y is not None else units.get(name, ""))
+    _unit_labels(a, "servo_state", list(servo), servo_units, "servo state (e_yI, x_p)")
+    ensure_scale(a, "servo_state_wrt", list(servo), "1", "servo state (with respect to) names")
+    _unit_labels(a, "loop_input", list(des.regressor.inputs), units, "loop input")
+    _unit_labels(a, "command", [f"{y}_cmd" for y in des.regressor.outputs],
+                 {f"{y}_cmd": units.get(y, "") for y in des.regressor.outputs}, "command (one per regulated output)")
+    reg_names = list(des.regressor.names)
+    _unit_labels(a, "regressor", reg_names, dict(zip(reg_names, _regressor_units(des.regressor, servo_units, units))),
+                 "regressor entry of Phi(x)")
+    grid_dims, shape = env.axis_names, env.shape
+
+    def put(name: str, data: np.ndarray, dims: list[str], unit: str, long_name: str, **attrs: Any) -> None:
+        data = np.asarray(data)
+        write_variable(a, name, data.reshape(*shape, *data.shape[1:]), [*grid_dims, *dims], unit, long_name, **attrs)
+
+    ss = ["servo_state", "servo_state_wrt"]
+    sq = "1 / (servo_state_units[servo_state] * servo_state_units[servo_state_wrt])"
+    put("A", des.A, ss, "servo_state_units[servo_state] / (servo_state_units[servo_state_wrt] s)", "servo system state matrix [[0, C_p], [0, A_p]] (30.81)")
+    put("B", des.B, ["servo_state", "loop_input"], "servo_state_units[servo_state] / (loop_input_units[loop_input] s)", "servo system input matrix [D_p; B_p] (30.81)")
+    put("A_cl", des.A_cl, ss, "servo_state_units[servo_state] / (servo_state_units[servo_state_wrt] s)", "reference model of the adaptive law: ideal closed loop A - B K_servo (30.84-30.86)")
+    put("B_cl", des.B_cl, ["servo_state", "command"], "servo_state_units[servo_state] / (command_units[command] s)", "reference model command input [-I; 0] (30.81)")
+    put("K_servo", des.K_servo, ["loop_input", "servo_state"], "loop_input_units[loop_input] / servo_state_units[servo_state]", "baseline servo gain, u_bl = -K_servo x")
+    put("P", des.P, ss, sq, "solution of the Lyapunov equation A_cl^T P + P A_cl = -Q (30.63)")
+    put("P_nu", des.P_nu, ss, "servo_state_units[servo_state] * servo_state_units[servo_state_wrt]", "solution of the observer ARE (30.97) with Q_nu, R_nu of (30.98)")
+    put("L_nu", des.L_nu, ss, "servo_state_units[servo_state] / (servo_state_units[servo_state_wrt] s)", "observer error feedback L_nu = P_nu R_nu^-1 = (1 + 1/nu) P_nu (30.96)")
+    put("PB", des.PB, ["servo_state", "loop_input"], "1 / (servo_state_units[servo_state] * loop_input_units[loop_input] s)", "P B, the MRAC law's weight (Table 30.1)")
+    put("Pnu_inv_B", des.Pnu_inv_B, ["servo_state", "loop_input"], "1 / (servo_state_units[servo_state] * loop_input_units[loop_input] s)", "P_nu^-1 B, the observer law's weight (30.107)")
+    put("theta_max", des.theta_max, ["loop_input"], "loop_input_units[loop_input] / (unit of regressor)", "projection bound on each column of Theta (Table 30.3)")
+    put("e0", des.e0, [], "unit of servo state norm", "dead-zone radius e_0 of (30.72) (0: no dead-zone)")
+    for name, long_name in (("lyapunov_residual", "relative residual of (30.63)"), ("riccati_residual", "relative residual of (30.97)"),
+                            ("observer_residual", "relative residual of (30.103)"), ("inverse_residual", "relative residual of P_nu (P_nu^-1 B) = B")):
+        put(name, getattr(des, name), [], "1", long_name)
+    put("p_min_eig", des.p_min_eig, [], "unit of P", "smallest eigenvalue of P (> 0)")
+    put("p_nu_min_eig", des.p_nu_min_eig, [], "unit of P_nu", "smallest eigenvalue of P_nu (> 0)")
+    put("a_cl_max_real", des.a_cl_max_real, [], "1/s", "max real part of eig A_cl (< 0)")
+    put("a_nu_max_real", des.a_nu_max_real, [], "1/s", "max real part of eig (A_cl - L_nu) (30.100, < 0)")
+    put("designed", des.designed.astype(np.int8), [], "1", "1 where every adaptive design equation was solved")
+    put("reason", np.array(des.reason, dtype=object), [], "1", "why no adaptive design ('' where designed)")
+    gds = write_variable(a, "gamma", np.asarray(des.gamma), ["regressor"], "(loop_input unit / regressor_units[regressor])^2",
+                         "adaptation rate Gamma (diagonal) per regressor entry")
+    gds.attrs["block"] = ",".join(des.regressor.blocks)
+    a.attrs["mode"] = spec.mode
+    a.attrs["nu"] = spec.nu
+    a.attrs["lyapunov_q"] = np.asarray(spec.lyapunov_q)
+    a.attrs["q0"] = np.asarray(spec.q0)
+    a.attrs["regressor"] = ",".join(t.label for t in spec.regressor.terms)
+    for block, value in spec.gamma.items():
+        a.attrs[f"gamma_{block}"] = float(value)
+    a.attrs["lambda_min"] = spec.lambda_min
+    a.attrs["uncertainty_bound"] = np.asarray(spec.uncertainty_bound, dtype=float)
+    a.attrs["projection_epsilon"] = spec.projection_epsilon
+    a.attrs["noise_bound"] = spec.noise_bound
+    a.attrs["deadzone_delta"] = spec.deadzone_delta
+    a.attrs["deadzone_e0"] = np.nan if spec.deadzone_e0 is None else float(spec.deadzone_e0)
+    a.attrs["modification"] = spec.modification
+    a.attrs["sigma"] = spec.sigma
+
+
+def read_adaptive(g: h5py.Group, shape: tuple[int, ...], where: str) -> dict[str, Any] | None:
+    """The ``adaptive`` subgroup of a ``/design/<loop>`` group, or ``None`` if it has none.
+
+    Returns ``{"fields": {name: grid-shaped array}, "designed", "reason", "gamma", "regressor"
+    (entry names), "attrs"}``; validated (every field present, grid-shaped, finite where designed).
+
+    Raises
+    ------
+    ScheduleFileError
+        A field missing, mis-shaped or not finite at a designed node.
+    """
+    from schedgen.errors import ScheduleFileError
+
+    if "adaptive" not in g:
+        return None
+    a = g["adaptive"]
+    need = (*ADAPTIVE_FIELDS, "designed", "reason", "gamma", "regressor")
+    missing = [k for k in need if k not in a or not isinstance(a[k], h5py.Dataset)]
+    if missing:
+        raise ScheduleFileError(f"schedule: {where}/adaptive lacks {missing}")
+    designed = np.asarray(a["designed"][()]).astype(bool)
+    if designed.shape != tuple(shape):
+        raise ScheduleFileError(f"schedule: {where}/adaptive/designed has shape {designed.shape}, grid is {tuple(shape)}")
+    fields = {}
+    for k in ADAPTIVE_FIELDS:
+        v = np.asarray(a[k][()], dtype=float)
+        if v.shape[: len(shape)] != tuple(shape):
+            raise ScheduleFileError(f"schedule: {where}/adaptive/{k} has shape {v.shape}, grid is {tuple(shape)}")
+        if not np.isfinite(v[designed]).all():
+            raise ScheduleFileError(f"schedule: {where}/adaptive/{k} is not finite at a designed node")
+        fields[k] = v
+    return {
+        "fields": fields, "designed": designed, "reason": decode_strings(a["reason"][()]).reshape(shape),
+        "gamma": np.asarray(a["gamma"][()], dtype=float), "regressor": list(decode_strings(a["regressor"][()])),
+        "attrs": {k: (v.decode() if isinstance(v, bytes) else v) for k, v in a.attrs.items()},
+    }

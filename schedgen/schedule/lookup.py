@@ -246,6 +246,14 @@ class Schedule:
             else np.full(self.shape, "", dtype=object)
         self._loops = {n: self._load_loop(top[n], n, trim_reason) for n in loop_names}
         self.loops = tuple(self._loops)
+        from schedgen.schedule.adaptive_lookup import adaptive_loop
+        from schedgen.schedule.file import read_adaptive
+
+        self._adaptive = {}  # loop -> AdaptiveTables (schedule/adaptive_lookup.py)
+        for n in loop_names:
+            data = read_adaptive(top[n], self.shape, f"'{p}' /design/{n}")
+            if data is not None:
+                self._adaptive[n] = adaptive_loop(self._loops[n], data)
 
     def _load_loop(self, g: h5py.Group, name: str, trim_reason: np.ndarray) -> ScheduleLoop:
         shape, D = self.shape, len(self.shape)
@@ -550,6 +558,29 @@ class Schedule:
             self._warn(L, filled)
         point = {a: arr for a, arr in zip(self.axes, arrays)}
         return Gains(L, res, layout, lead, point, outside.reshape(lead), touched.reshape(lead), filled, method)
+
+    @property
+    def adaptive_loops(self) -> tuple[str, ...]:
+        """Loops with adaptive design data (``/design/<loop>/adaptive``)."""
+        return tuple(self._adaptive)
+
+    def lookup_adaptive(self, loop: str, *, method: str = "linear", extrapolate: str = "clamp", holes: str = "error",
+                        **at: Any) -> Any:
+        """Interpolate a loop's adaptive design data (chapter 30.5) at query points (arrays).
+
+        Same schemes, extrapolation and hole policies as :meth:`lookup`; returns an
+        :class:`schedgen.schedule.adaptive_lookup.AdaptiveLookup` (``A``, ``B``, ``A_cl``, ``B_cl``,
+        ``K_servo``, ``P``, ``P_nu``, ``L_nu``, ``PB``, ``Pnu_inv_B``, ``theta_max``, ``e0``, ``WB``,
+        ``L``, ``gamma``, ``mode``, ``spec``).
+
+        Raises
+        ------
+        LookupError_
+            Unknown loop, a loop without adaptive data, bad axes, or a hole with ``holes="error"``.
+        """
+        from schedgen.schedule.adaptive_lookup import lookup_adaptive
+
+        return lookup_adaptive(self, loop, method=method, extrapolate=extrapolate, holes=holes, **at)
 
     def lookup_loops(self, loops: Sequence[str], *, method: str = "linear", extrapolate: str = "clamp",
                      holes: str = "error", **at: Any) -> dict[str, Gains]:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
@@ -186,7 +186,7 @@ class AdaptiveDesign:
     designed: np.ndarray
     reason: list[str]
     regressor: Regressor
-    gamma: np.ndarray
+    gamma: np.ndarray = field(metadata={"per_point": False})
 
     @property
     def n_points(self) -> int:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -91,7 +90,7 @@ class AdaptiveSpec:
     gamma_vector: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "gamma", MappingProxyType(dict(self.gamma)))
+        object.__setattr__(self, "gamma", {str(k): float(v) for k, v in dict(self.gamma).items()})
         object.__setattr__(self, "gamma_vector", _readonly(self.regressor.gamma_vector(self.gamma)))
 
 

@@ -1,0 +1,125 @@
+"""Lookup of the adaptive design data of ``/design/<loop>/adaptive`` (chapter 30.5).
+
+The adaptive law's scheduled matrices (servo system ``A``, ``B``; reference model ``A_cl``,
+``B_cl``; baseline ``K_servo``; ``P``, ``P_nu``, ``L_nu``, ``P B``, ``P_nu^-1 B``; ``theta_max``;
+``e0``) are interpolated between nodes exactly like the gains (same stencils, same hole
+policy: :meth:`schedgen.schedule.lookup.Schedule.lookup`), through
+:meth:`Schedule.lookup_adaptive`. ``Theta`` is a state of the law, never a table.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from schedgen.errors import LookupError_
+from schedgen.schedule.file import ADAPTIVE_FIELDS
+from schedgen.schedule.tables import nearest_source
+
+if TYPE_CHECKING:
+    from schedgen.schedule.lookup import Schedule, ScheduleLoop
+
+__all__ = ["ADAPTIVE_FIELDS", "AdaptiveTables", "AdaptiveLookup", "adaptive_loop", "lookup_adaptive"]
+
+
+@dataclass(frozen=True, eq=False)
+class AdaptiveTables:
+    """A loop's adaptive data in memory: the interpolation table and the law's constants.
+
+    Attributes
+    ----------
+    loop : ScheduleLoop
+        Table of :data:`ADAPTIVE_FIELDS` in the layout the lookup's gather uses.
+    gamma : numpy.ndarray
+        ``(N_phi,)`` diagonal of ``Gamma``.
+    regressor : list of str
+        Entry names of ``Phi``.
+    attrs : dict
+        The ``[design.adaptive]`` spec as stored (mode, nu, epsilon, delta, modification, sigma, ...).
+    """
+
+    loop: Any
+    gamma: np.ndarray
+    regressor: list[str]
+    attrs: dict[str, Any]
+
+
+def adaptive_loop(base: ScheduleLoop, data: Mapping[str, Any]) -> AdaptiveTables:
+    """Build the in-memory adaptive tables of a loop from :func:`schedgen.schedule.file.read_adaptive`."""
+    from schedgen.schedule.lookup import ScheduleLoop
+
+    designed = np.asarray(data["designed"], bool)
+    shape = designed.shape
+    n_nodes = int(np.prod(shape))
+    raw, shapes, offsets, cols, at = {}, {}, {}, [], 0
+    for k in ADAPTIVE_FIELDS:
+        a = np.asarray(data["fields"][k], float)
+        raw[k], shapes[k] = a, a.shape[len(shape):]
+        w = int(np.prod(shapes[k], dtype=np.int64))
+        offsets[k] = (at, at + w)
+        cols.append(a.reshape(n_nodes, w))
+        at += w
+    table = np.concatenate(cols, axis=1)
+    source = nearest_source(designed)
+    src = source.ravel()
+    table = np.ascontiguousarray(table[src]) if (src >= 0).all() else np.zeros_like(table)
+    reason = np.array(data["reason"], dtype=object).reshape(shape)
+    reason[designed] = ""
+    reason[~designed & (reason == "")] = "no adaptive design"
+    L = ScheduleLoop(name=base.name, states=base.states, inputs=base.inputs, outputs=base.outputs,
+                     ref_states=base.ref_states, commands=base.commands, units=base.units, control_law=base.control_law,
+                     designed=designed, reason=reason, shapes=shapes, source=source, _raw=raw, _table=table,
+                     _offsets=offsets)
+    return AdaptiveTables(L, np.asarray(data["gamma"], float), list(data["regressor"]), dict(data["attrs"]))
+
+
+class AdaptiveLookup:
+    """Interpolated adaptive matrices of one loop (attribute per field of :data:`ADAPTIVE_FIELDS`).
+
+    ``A``, ``A_cl``, ``P``, ``P_nu``, ``L_nu``: ``(..., n, n)``; ``B``, ``PB``, ``Pnu_inv_B``:
+    ``(..., n, m)``; ``B_cl``: ``(..., n, p)``; ``K_servo``: ``(..., m, n)``; ``theta_max``:
+    ``(..., m)``; ``e0``: ``(...)``. ``WB`` and ``L`` are the mode's law weight and reference-model
+    error feedback. Also: ``gamma``, ``regressor``, ``mode``, ``spec`` (stored attributes),
+    ``outside``, ``filled``.
+    """
+
+    def __init__(self, gains: Any, tables: AdaptiveTables) -> None:
+        self._g, self.tables = gains, tables
+        self.gamma, self.regressor, self.spec = tables.gamma, tables.regressor, tables.attrs
+        self.mode = str(tables.attrs.get("mode", "mrac"))
+        self.outside, self.filled, self.point = gains.outside, gains.filled, gains.point
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        if name in ADAPTIVE_FIELDS:
+            return self._g.get(name)
+        raise AttributeError(name)
+
+    @property
+    def WB(self) -> np.ndarray:
+        """The law's ``W B``: ``P B`` (mrac) or ``P_nu^-1 B`` (observer)."""
+        return self.PB if self.mode == "mrac" else self.Pnu_inv_B
+
+    @property
+    def L(self) -> np.ndarray:
+        """Reference-model error feedback: 0 (mrac) or ``L_nu`` (observer, 30.91)."""
+        return np.zeros_like(self.L_nu) if self.mode == "mrac" else self.L_nu
+
+
+def lookup_adaptive(sched: Schedule, loop: str, *, method: str = "linear", extrapolate: str = "clamp",
+                    holes: str = "error", **at: Any) -> AdaptiveLookup:
+    """:meth:`Schedule.lookup_adaptive` (see there)."""
+    sched.loop(loop)
+    tables = sched._adaptive.get(loop)
+    if tables is None:
+        raise LookupError_(f"lookup: loop '{loop}' of '{sched.path}' has no adaptive design "
+                           "(add a [design.adaptive] table to the loop and run 'schedgen design')")
+    if at.keys() != sched._axis_set:
+        raise LookupError_(f"lookup: the grid axes of '{sched.path.name}' are {list(sched.axes)}; give one keyword per axis")
+    if not tables.loop.any_designed:
+        raise LookupError_(f"lookup: loop '{loop}' has no adaptive design at any node of '{sched.path.name}'")
+    stencil = sched._stencil([np.asarray(at[a], float) for a in sched.axes], method, extrapolate)
+    g = sched._gather(tables.loop, stencil, holes, ADAPTIVE_FIELDS, method)
+    return AdaptiveLookup(g, tables)
