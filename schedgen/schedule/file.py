@@ -696,7 +696,24 @@ def _scenario_text(sc: Any) -> dict[str, Any]:
         "inputs": "; ".join(f"{u}: trim + " + " + ".join(sig(s) for s in sigs) for u, sigs in sc.inputs.items()) or "trim",
         "rise_time_ratio_requirement": req.rise_time_ratio if req.rise_time_ratio is not None else np.nan,
         "tracking_error_requirement": req.tracking_error if req.tracking_error is not None else np.nan,
+        **_controller_text(sc),
     }
+
+
+def _controller_text(sc: Any) -> dict[str, Any]:
+    """``controller`` (baseline | adaptive), its twin's group and the uncertainty, as attributes."""
+    ctl = tuple(getattr(sc, "controllers", ("baseline",)))
+    out: dict[str, Any] = {"controller": ctl[0]}
+    if ctl[0] == "adaptive" and sc.name.endswith("_adaptive"):
+        out["baseline_scenario"] = sc.name[: -len("_adaptive")]
+    unc = getattr(sc, "uncertainty", None)
+    if unc is not None:
+        out["effectiveness"] = "; ".join(f"{k}: {v:g}" for k, v in unc.effectiveness.items()) or "nominal"
+        out["matched"] = "; ".join(f"{u}: " + " + ".join(f"{c:g} {a if b is None else f'abs({a})*{b}'}" for a, b, c in terms)
+                                   for u, terms in unc.matched.items()) or "none"
+        out["noise"] = "; ".join(f"{k}: +-{v:g}" for k, v in unc.noise.items()) or "none"
+        out["noise_seed"] = int(unc.seed)
+    return out
 
 
 def _unit_of(kind: str, dim: str | None) -> str:

@@ -87,7 +87,7 @@ def _fmt_value(model: Any, name: str, value: float) -> str:
 
 def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: np.ndarray, u0: np.ndarray,
         parameters: dict[str, np.ndarray] | None = None, dynamics: Any = None, outputs: Any = None,
-        progress: Any = None) -> Flight:
+        progress: Any = None, input_map: Any = None, noise: Any = None) -> Flight:
     """Fly ``scenario`` from trims ``x0`` (N, nx), ``u0`` (N, nu) with ``law``.
 
     Parameters
@@ -104,6 +104,10 @@ def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: 
         Replace the model's dynamics (e.g. :func:`~.integrate.linear_plant`).
     progress : callable, optional
         ``progress(samples_done, samples_total)``, called every 50 samples.
+    input_map : casadi.Function, optional
+        What the aircraft sees of the inputs (:func:`~.uncertainty.input_map`).
+    noise : tuple of numpy.ndarray, optional
+        ``(K + 1, N, nx)``, ``(K + 1, N, ny)`` sensor noise added to what the law measures.
 
     Returns
     -------
@@ -114,7 +118,7 @@ def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: 
     K = scenario.n_samples
     nx, nu = model.nx, model.nu
     plant = PlantIntegrator(dynamics or model.dynamics, outputs or model.output_function, law.driven_index,
-                            actuators, T, scenario.max_step)
+                            actuators, T, scenario.max_step, input_map)
     di = law.driven_index
     lo = np.array([model.input_limits[u][0] for u in model.inputs])
     hi = np.array([model.input_limits[u][1] for u in model.inputs])
@@ -187,6 +191,8 @@ def fly(scenario: Any, law: ScheduledLaw, model: Any, actuators: Actuators, x0: 
         X[:, k], U[:, k] = x, u_seen
         # --- the law (every point evaluates; stopped points see their trim and are masked later) ---
         xs, ys = np.where(alive[:, None], x, x_rest), np.where(alive[:, None], y, np.nan_to_num(y))
+        if noise is not None:
+            xs, ys = xs + noise[0][k], ys + noise[1][k]
         r = {L.name: np.broadcast_to(cmd[L.name][k], (N, len(L.outputs))) for L in law.loops}
         out_ = law.step(state, xs, ys, r, T)
         filled[alive], outside[alive] = state.filled[alive], state.outside[alive]  # stopped points look up x_rest
@@ -342,15 +348,19 @@ def simulate_scenario(scenario: Any, schedule: Any, model_for: Any, points: Any,
         act = Actuators(base.driven, {u: actuators[u] for u in base.driven if u in actuators},
                         {u: model.input_limits[u] for u in base.driven},
                         {u: rate_limits[u] for u in base.driven if u in rate_limits})
+        from schedgen.analysis.simulate.uncertainty import flight_options
+
+        aug, imap, noise = flight_options(scenario, schedule, model, base, loops, points, idx)
         law = ScheduledLaw(schedule, model.states, model.inputs, model.outputs, loops=loops, method=scenario.method,
                            holes=scenario.holes, input_limits=model.input_limits, rate_limits=rate_limits,
-                           ideal_actuator=act.ideal(), scheduling=scenario.scheduling)
+                           ideal_actuator=act.ideal(), scheduling=scenario.scheduling, augmentation=aug)
         run = idx[points.ok[idx]]
         _check_scheduling(scenario, law, model, points, run)
         if run.size:
             fl = fly(scenario, law, model, act, points.x0[run], points.u0[run],
                      {a: points.coords[a][run] for a in params_axes},
-                     progress=None if progress is None else (lambda d, n: progress(scenario.name, d, n)))
+                     progress=None if progress is None else (lambda d, n: progress(scenario.name, d, n)),
+                     input_map=imap, noise=None if noise is None else noise(run.size))
             flights.append((run, fl, model))
     assert law is not None
     model = model_for({a: float(points.coords[a][0]) for a in params_axes})

@@ -52,9 +52,12 @@ def simulate_envelope(config: Any, env: Any, schedule: Any, scenarios: Sequence[
             models[key] = config.model(**dict(key))
         return models[key]
 
+    from schedgen.analysis.simulate.uncertainty import per_controller
+
     out = []
-    for sc in (config.simulate if scenarios is None else scenarios):
-        pts = scenario_points(sc, config, env, schedule, names)
-        out.append(simulate_scenario(sc, schedule, model_for, pts, actuators, config.rate_limits, names,
-                                     list(histories or []), progress))
+    for sc0 in (config.simulate if scenarios is None else scenarios):
+        pts = scenario_points(sc0, config, env, schedule, names)
+        for sc in per_controller(sc0):  # baseline in <name>, adaptive in <name>_adaptive
+            out.append(simulate_scenario(sc, schedule, model_for, pts, actuators, config.rate_limits, names,
+                                         list(histories or []), progress))
     return out

@@ -49,20 +49,25 @@ class PlantIntegrator:
         Controller period T, s.
     max_step : float
         Largest RK4 step, s.
+    input_map : casadi.Function, optional
+        ``(x, u, uo) -> u'``: what the aircraft sees of the inputs (scenario uncertainty,
+        :func:`~.uncertainty.input_map`); default ``u``.
     """
 
     def __init__(self, dynamics: ca.Function, outputs: ca.Function, driven_index: np.ndarray, actuators: Any,
-                 period: float, max_step: float) -> None:
+                 period: float, max_step: float, input_map: ca.Function | None = None) -> None:
+        self._input_map = input_map
         nx, nu = dynamics.size_in(0)[0], dynamics.size_in(1)[0]
         self.nx, self.nu, self.na = nx, nu, actuators.n_states
         self.ny = outputs.size_out(0)[0]
         self.nz = nx + self.na
         self.n_sub = max(1, math.ceil(period / max_step - 1e-9))
         h = period / self.n_sub
-        key = (id(dynamics), id(outputs), tuple(int(k) for k in driven_index), repr(actuators), h, self.n_sub, jit_available())
+        key = (id(dynamics), id(outputs), tuple(int(k) for k in driven_index), repr(actuators), h, self.n_sub, jit_available(),
+               id(input_map))
         hit = _CACHE.get(key)
         if hit is None:
-            hit = (dynamics, outputs, *self._build(dynamics, outputs, driven_index, actuators, h))  # keep the models alive
+            hit = (dynamics, outputs, *self._build(dynamics, outputs, driven_index, actuators, h), input_map)  # keep alive
             _CACHE[key] = hit
         self._advance, self._measure = hit[2], hit[3]
         self._maps: dict[tuple[str, int], tuple[Any, Any, Any]] = {}
@@ -74,6 +79,8 @@ class PlantIntegrator:
         da, surf = actuators.expressions(a, c)
         pos = {int(k): j for j, k in enumerate(driven_index)}
         u = ca.vertcat(*[surf[pos[k]] if k in pos else uo[k] for k in range(nu)])
+        if self._input_map is not None:
+            u = self._input_map(x, u, uo)
         z = ca.vertcat(x, a)
         rhs = ca.Function("rhs", [z, c, uo], [ca.vertcat(dynamics(x, u), da)])
         k1 = rhs(z, c, uo)

@@ -37,7 +37,10 @@ SCENARIO_TYPES: tuple[str, ...] = ("steps", "manoeuvre")
 MAX_SAMPLES: int = 200_000
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
 _KEYS = ("name", "type", "where", "duration", "rate", "commands", "inputs", "requirements", "histories",
-         "max_step", "holes", "method", "scheduling")
+         "max_step", "holes", "method", "scheduling", "uncertainty", "controllers")
+#: Controllers a scenario can fly (``controllers = [...]``); results of ``"adaptive"`` are stored
+#: in the group ``<name>_adaptive`` next to ``<name>`` (the baseline).
+CONTROLLERS: tuple[str, ...] = ("baseline", "adaptive")
 
 
 @dataclass(frozen=True)
@@ -132,6 +135,10 @@ class Scenario:
     scheduling : dict of str to str
         ``altitude`` / ``airspeed`` -> the model state or output the law reads as that grid axis
         (default: found by name, see :data:`schedgen.schedule.controller.AIRSPEED_NAMES`).
+    uncertainty : Uncertainty or None
+        Lost effectiveness, matched terms, sensor noise (:mod:`.uncertainty`).
+    controllers : tuple of str
+        ``"baseline"`` and/or ``"adaptive"`` (:data:`CONTROLLERS`), flown side by side.
     """
 
     name: str
@@ -147,6 +154,8 @@ class Scenario:
     holes: str = "nearest"
     method: str = "linear"
     scheduling: dict[str, str] = field(default_factory=dict)
+    uncertainty: Any = None
+    controllers: tuple[str, ...] = ("baseline",)
 
     @property
     def period(self) -> float:
@@ -312,8 +321,22 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
                 raise ConfigError(f"{w}.scheduling.{axis}: got '{var}', expected a model state {list(model.states)} "
                                   f"or output {list(model.outputs)}")
             scheduling[axis] = var
+        unc = None
+        if "uncertainty" in t:
+            from schedgen.analysis.simulate.uncertainty import parse_uncertainty
+
+            unc = parse_uncertainty(t["uncertainty"], f"{w}.uncertainty", model, driven)
+        ctl_raw = t.get("controllers", ["baseline"])
+        if not isinstance(ctl_raw, list) or not ctl_raw:
+            raise ConfigError(f"{w}.controllers: got {ctl_raw!r}, expected a non-empty list of {list(CONTROLLERS)}")
+        controllers = tuple(dict.fromkeys(as_str(c, f"{w}.controllers[{k}]", CONTROLLERS) for k, c in enumerate(ctl_raw)))
         out.append(Scenario(name, kind, where, duration, rate, commands, inputs, req, tuple(histories), max_step, holes,
-                            method, scheduling))
+                            method, scheduling, unc, controllers))
+    names = {sc.name for sc in out}
+    for k, sc in enumerate(out):
+        if "adaptive" in sc.controllers and f"{sc.name}_adaptive" in names:
+            raise ConfigError(f"simulate[{k}].controllers: the adaptive results of '{sc.name}' go to '{sc.name}_adaptive', "
+                              "which is another scenario's name; expected distinct names")
     return out
 
 
