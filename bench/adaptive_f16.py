@@ -49,7 +49,8 @@ nu = {nu}
 gamma = {gamma}
 lambda_min = 0.25
 uncertainty_bound = 30.0
-regressor = ["state", "bias", "abs(beta)*p", "feedforward"]
+regressor = {regressor}
+{extra}
 [rate_limits]
 aileron = 80.0
 rudder = 120.0
@@ -79,8 +80,11 @@ p_stab = {{ type = "doublet", amplitude = 0.3, start = 0.5, width = 1.0, repeat 
 """
 
 
-def fly(mode: str, gamma: float, nu: float = 0.1, T: float = 20.0, env=None):
-    cfg = parse_config(BASE.format(mode=mode, gamma=gamma, nu=nu, T=T), "bench")
+REGRESSOR = '["state", "bias", "abs(beta)*p", "feedforward"]'
+
+
+def fly(mode: str, gamma: float, nu: float = 0.1, T: float = 20.0, env=None, regressor: str = REGRESSOR, extra: str = ""):
+    cfg = parse_config(BASE.format(mode=mode, gamma=gamma, nu=nu, T=T, regressor=regressor, extra=extra), "bench")
     if env is None:
         env = pipeline.trim_envelope(cfg)
     designs = design_envelope(env, cfg.design)

@@ -13,6 +13,10 @@ implementation uses) are applied:
 * the stability margins at the plant input (:func:`schedgen.analysis.margins.compute_margins` with the
   configuration's ``[margins]``: actuators, delays, requirement), loop at a time.
 
+Loops with adaptive design data are also checked halfway between nodes (every edge midpoint, face
+and cell centre): the interpolated ``P`` (or ``P_nu^-1``) must still satisfy the Lyapunov
+inequality with the interpolated ``A_cl`` (or ``A_cl - L_nu``), :mod:`schedgen.analysis.adaptive_check`.
+
 A cell *fails* when the interpolated loop is unstable there or misses the input gain/phase
 margin requirement. For each failing cell the report says whether its corner nodes (with their
 own design) meet the requirement, which separates an interpolation problem from a design that
@@ -138,11 +142,12 @@ class CheckResult:
     units: dict[str, str]
     requirement: tuple[float, float]
     loops: list[LoopCheck]
+    adaptive: list[Any] = field(default_factory=list)  # AdaptiveLoopCheck per loop with adaptive data
 
     @property
     def ok(self) -> bool:
-        """True when no checked cell of any loop fails."""
-        return not any(lc.failing for lc in self.loops)
+        """True when no checked cell of any loop fails (adaptive Lyapunov inequality included)."""
+        return not any(lc.failing for lc in self.loops) and not any(a.failing for a in self.adaptive)
 
     def loop(self, name: str) -> LoopCheck:
         """The check of loop ``name``."""
@@ -335,7 +340,10 @@ def check_schedule(path: str | Path, config: str | Path | None = None, loops: Se
                                        failures=fails, corners_meet=corners))
             results.append(LoopCheck(name, cells, int(ok.size - ok.sum()), L.inputs))
     req = spec.requirements
-    return CheckResult(path, sched.axes, dict(sched.axis_units), (req.gain_margin_db, req.phase_margin_deg), results)
+    from schedgen.analysis.adaptive_check import check_adaptive
+
+    return CheckResult(path, sched.axes, dict(sched.axis_units), (req.gain_margin_db, req.phase_margin_deg), results,
+                       check_adaptive(sched, names))
 
 
 def _centre_plants(g: h5py.Group, ti: tuple[np.ndarray, ...], span: Sequence[int]) -> list[np.ndarray]:
@@ -391,6 +399,9 @@ def format_report(result: CheckResult, limit: int = 30) -> list[str]:
                 else "corners already miss it with their own designs"
             lines.append(f"  {c.status.upper()} cell {cell} (centre {_fmt(c.centre)}): " + "; ".join(c.failures)
                          + f" [{corners}]")
-    bad = sum(len(lc.failing) for lc in result.loops)
+    from schedgen.analysis.adaptive_check import format_adaptive
+
+    lines += format_adaptive(result.adaptive, result.axes, u, limit)
+    bad = sum(len(lc.failing) for lc in result.loops) + sum(len(a.failing) for a in result.adaptive)
     lines.append("check: all checked cells pass" if bad == 0 else f"check: {bad} cell(s) fail")
     return lines
