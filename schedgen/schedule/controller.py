@@ -515,7 +515,9 @@ class ScheduledLaw:
         if dt is not None:
             step = self.rate_max * dt
             prev = np.where(np.isfinite(state.u_applied), state.u_applied, u_lim)
-            u_lim = prev + np.clip(u_lim - prev, -step, step)
+            # only where a rate limit exists: prev + (u - prev) != u in floating point, and a spurious
+            # "limited" flag would hold the integrator (conditional integration) for nothing
+            u_lim = np.where(np.isfinite(step), prev + np.clip(u_lim - prev, -step, step), u_lim)
         excess = u - u_lim
         limited = excess != 0.0
         deI = {}
