@@ -124,3 +124,54 @@ def cfg_scenario(cfg, env):
     c = parse_config(CFG.format(mode="mrac", gamma=1.0) + SCENARIO.format(name="s", T=6.0, controllers='["baseline"]',
                                                                            uncertainty=""))
     return c.simulate[0]
+
+
+def rms_rate(u):
+    return np.sqrt(np.mean((np.diff(u, axis=0) * 100.0) ** 2, axis=0))
+
+
+def _p(res, name):
+    r = res[name]
+    return r.history.y[0, :, r.regulated.index("p_stab")], r.history.u_command[0]
+
+
+# Gamma chosen on bench/adaptive_f16.py: the largest rates that still fly the degraded aircraft calmly
+# (mrac 3000 / observer 1000 start to excite the SLJ actuators, 10000 / 3000 diverge: actuator lag and
+# rate limits are not in the reference model); the observer's W = P_nu^-1 makes the same Gamma faster.
+GAMMA = {"mrac": 1000.0, "observer": 300.0}
+#: RMS roll-rate error against the ideal loop, adaptive / baseline, must stay below (measured 0.49 / 0.57
+#: over these 10 s; 0.51 / 0.56 over 20 s): the chapter's claim holds, the error roughly halves.
+RATIO = {"mrac": 0.7, "observer": 0.75}
+
+
+def test_degraded_f16_lateral_adaptive_beats_baseline(envelope):
+    env = envelope
+    ideal = SCENARIO.format(name="ideal", T=10.0, controllers='["baseline"]', uncertainty="")
+    deg = SCENARIO.format(name="deg", T=10.0, controllers='["baseline", "adaptive"]', uncertainty=DEGRADED)
+    from schedgen.analysis.simulate import simulate_envelope
+
+    cfg, sched = _schedule(env, "mrac", GAMMA["mrac"], ideal + deg)
+    res = {r.scenario.name: r for r in simulate_envelope(cfg, env, sched)}
+    assert set(res) == {"ideal", "deg", "deg_adaptive"}
+    cfg_o, sched_o = _schedule(env, "observer", GAMMA["observer"], deg.replace('["baseline", "adaptive"]', '["adaptive"]'))
+    res["obs_adaptive"] = simulate_envelope(cfg_o, env, sched_o)[0]
+    p_ideal, u_ideal = _p(res, "ideal")
+    p_base, u_base = _p(res, "deg")
+    rms = lambda v: float(np.sqrt(np.mean(v**2)))  # noqa: E731
+    e_base = rms(p_base - p_ideal)
+    assert e_base > 0.03  # the degraded baseline really misses the ideal loop (rad/s)
+    for mode, name in (("mrac", "deg_adaptive"), ("observer", "obs_adaptive")):
+        assert res[name].metrics["completed"].all()
+        p_ad, u_ad = _p(res, name)
+        ratio = rms(p_ad - p_ideal) / e_base
+        assert ratio < RATIO[mode], (mode, ratio)
+        # the cost: more surface than the degraded baseline, but inside the limits (aileron 21.5, rudder 30 deg)
+        travel = np.abs(u_ad - u_ad[0]).max(axis=0)
+        assert travel[0] < 21.5 and travel[1] < 30.0, (mode, travel)
+        print(f"{mode}: RMS p error ratio {ratio:.3f}; peak ratio "
+              f"{np.abs(p_ad - p_ideal).max() / np.abs(p_base - p_ideal).max():.3f}; surface travel (deg) ideal "
+              f"{np.abs(u_ideal - u_ideal[0]).max(axis=0).round(2)}, baseline {np.abs(u_base - u_base[0]).max(axis=0).round(2)},"
+              f" adaptive {travel.round(2)}; RMS rate (deg/s) baseline {rms_rate(u_base).round(1)}, adaptive {rms_rate(u_ad).round(1)}")
+    # tracking_error_peak stored for both controllers
+    for name in ("deg", "deg_adaptive"):
+        assert np.isfinite(res[name].metrics["tracking_error_peak"][0, res[name].regulated.index("p_stab")])

@@ -105,12 +105,25 @@ def parse_uncertainty(value: Any, where: str, model: Any, driven: Sequence[str])
     return Uncertainty(eff, matched, noise, seed)
 
 
+_MAPS: dict[tuple[Any, ...], tuple[Any, Any]] = {}
+
+
 def input_map(model: Any, driven_index: Sequence[int], unc: Uncertainty) -> Any:
     """CasADi ``(x, u, uo) -> u'``: the inputs the aircraft sees under ``unc``.
 
     ``uo`` holds the trim in the driven inputs' slots (the simulator's held-input vector), so
     ``u'_j = uo_j + lambda_j (u_j - uo_j + f_j(x))`` for driven inputs, ``u'_k = u_k`` otherwise.
+    Cached per model and uncertainty (the compiled plant is cached per function).
     """
+    key = (id(model), tuple(int(k) for k in driven_index), repr(unc))
+    hit = _MAPS.get(key)
+    if hit is None:
+        hit = (model, _input_map(model, driven_index, unc))
+        _MAPS[key] = hit
+    return hit[1]
+
+
+def _input_map(model: Any, driven_index: Sequence[int], unc: Uncertainty) -> Any:
     import casadi as ca
 
     nx, nu = model.nx, model.nu
