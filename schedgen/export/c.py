@@ -141,8 +141,12 @@ def _lookup_function(fname: str, lp: str, fields: Sequence[str], widths: dict[st
 
 
 def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], axes: list[str],
-                   limits: dict[str, tuple[float, float, float]]) -> list[str]:
-    """The discrete law of one loop (schedgen.schedule.controller.ScheduledLaw.step, N = 1)."""
+                   limits: dict[str, tuple[float, float, float]], hook: Sequence[str] | None = None) -> list[str]:
+    """The discrete law of one loop (schedgen.schedule.controller.ScheduledLaw.step, N = 1).
+
+    With ``hook`` (C lines that may change ``ub``, the baseline input before limits): the
+    ``<lp>_step_adaptive`` variant with an extra ``<lp>_adaptive *a`` argument (export/c_adaptive.py).
+    """
     m, p, n, nr = len(L.inputs), len(L.outputs), len(L.states), len(L.ref_states)
     q = nr + p
     inf = "HUGE_VAL"
@@ -165,7 +169,12 @@ def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], ax
         "flight condition: then the state is untouched and u holds the last applied command (NaN before the first step). "
         f"Inputs {list(L.inputs)}, states {list(L.states)}, outputs {list(L.outputs)}.")
     A = max(nr, 1)
-    o = [doc, "typedef struct {",
+    if hook is not None:
+        o = [_comment(f"Loop '{L.name}' with its adaptive augmentation: as {lp}_step, with u = u_bl - Theta^T Phi "
+                      "before the limits and Theta, x_m of *a advanced in the same sample (schedgen.schedule.adaptive_law). "
+                      f"Initialise *a with {lp}_adaptive_init.")]
+    else:
+        o = [doc, "typedef struct {",
          f"    double e_yI[{max(p, 1)}];   /* integrated tracking error, loop_output unit * s */",
          f"    double x_ref[{A}];  /* reference-model state */",
          f"    double u_applied[{m}]; /* last command (rate limiter memory) */",
@@ -180,7 +189,8 @@ def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], ax
          f"    for (k = 0; k < {m}; ++k) {{ s->u_applied[k] = 0.0; s->u_min[k] = lo[k]; s->u_max[k] = hi[k]; s->rate_max[k] = rt[k]; }}",
          "    s->started = 0;", "}", ""]
     args = ", ".join(f"double {a}" for a in axes)
-    o += [f"static inline int {lp}_step({lp}_state *s, {args}, const double *x_p, const double *y_p, const double *r, "
+    name, extra = (f"{lp}_step", "") if hook is None else (f"{lp}_step_adaptive", f"{lp}_adaptive *a, ")
+    o += [f"static inline int {name}({lp}_state *s, {extra}{args}, const double *x_p, const double *y_p, const double *r, "
           "double dt, double *u)", "{",
           f"    double K_I[{max(widths['K_I'], 1)}], K_Px[{max(widths['K_Px'], 1)}], K_Pxref[{max(widths['K_Pxref'], 1)}];",
           f"    double x_trim[{max(n, 1)}], u_trim[{m}], y_trim[{max(p, 1)}];",
@@ -205,11 +215,15 @@ def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], ax
           "        e[i] = (y_p[i] - y_trim[i]) - v;",
           "    }",
           f"    for (i = 0; i < {m}; ++i) {{",
-          "        double v = u_trim[i], step;",
+          "        double v = u_trim[i];",
           f"        for (j = 0; j < {p}; ++j) v -= K_I[i * {p} + j] * s->e_yI[j];",
           f"        for (j = 0; j < {n}; ++j) v -= K_Px[i * {n} + j] * (x_p[j] - x_trim[j]);",
           f"        for (j = 0; j < {nr}; ++j) v -= K_Pxref[i * {max(nr, 1)} + j] * s->x_ref[j];",
           "        ub[i] = v;",
+          "    }",
+          *(hook or []),
+          f"    for (i = 0; i < {m}; ++i) {{",
+          "        double v = ub[i], step;",
           "        v = v < s->u_min[i] ? s->u_min[i] : (v > s->u_max[i] ? s->u_max[i] : v);",
           "        if (dt > 0.0) {",
           "            double prev = s->started ? s->u_applied[i] : v, d = v - prev;",
@@ -393,6 +407,15 @@ static inline void {prefix}_find(const double *bp, int n, double x, int *i, doub
         out += _lookup_function(f"{lp}_lookup", lp, C_FIELDS, widths, axes, strides, D, P, prefix)
         out += _lookup_function(f"{lp}_lookup_ref", lp, REF_FIELDS, widths, axes, strides, D, P, prefix)
         out += _step_function(lp, LP, L, widths, axes, limits)
+        if L.name in sched.adaptive_loops:  # the adaptive augmentation (export/c_adaptive.py)
+            from schedgen.export import c_adaptive as cad
+
+            t = sched._adaptive[L.name]
+            lines, aw = cad.adaptive_tables(lp, t, n_nodes, _num)
+            out += lines
+            out += _lookup_function(f"{lp}_lookup_adaptive", f"{lp}_ad", cad.AD_FIELDS, aw, axes, strides, D, P, prefix)
+            out += cad.adaptive_state(lp, t, L)
+            out += _step_function(lp, LP, L, widths, axes, limits, cad.adaptive_hook(lp, t, L, axes, _num))
     out += [f"#endif /* {guard} */", ""]
     return "\n".join(out)
 
