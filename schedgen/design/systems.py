@@ -7,12 +7,14 @@ plant, integrators and reference model. All batched over leading dimensions.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from schedgen.design.loops import DesignLoop
 from schedgen.errors import DesignError
+
+if TYPE_CHECKING:  # annotations only: design/loops.py parses [design.adaptive], whose math uses this module
+    from schedgen.design.loops import DesignLoop
 
 __all__ = ["cut_plant", "servo_system", "extended_system"]
 

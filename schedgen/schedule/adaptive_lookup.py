@@ -49,8 +49,7 @@ class AdaptiveTables:
 
 def adaptive_loop(base: ScheduleLoop, data: Mapping[str, Any]) -> AdaptiveTables:
     """Build the in-memory adaptive tables of a loop from :func:`schedgen.schedule.file.read_adaptive`."""
-    from schedgen.schedule.lookup import ScheduleLoop
-
+    ScheduleLoop = type(base)  # the lookup's own loop record (no import back into schedule/lookup.py)
     designed = np.asarray(data["designed"], bool)
     shape = designed.shape
     n_nodes = int(np.prod(shape))
