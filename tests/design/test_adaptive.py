@@ -42,7 +42,7 @@ def spec_for(loop=LATERAL, **table):
 def f16_loops(tmp_path_factory):
     """The lateral and pitch loops of configs/f16.toml, every grid point, as the pipeline stores them."""
     out = tmp_path_factory.mktemp("f16") / "f16.h5"
-    result = CliRunner().invoke(app, ["run", str(ROOT / "configs" / "f16.toml"), "-o", str(out), "--quiet"])
+    result = CliRunner().invoke(app, ["run", str(ROOT / "configs" / "f16.toml"), "-o", str(out), "--quiet", "--no-simulate"])
     assert result.exit_code == 0, result.output
     loops = {}
     with h5py.File(out) as f:
