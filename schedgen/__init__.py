@@ -13,13 +13,11 @@ Subpackages by role: :mod:`schedgen.models`, :mod:`schedgen.envelope`, :mod:`sch
 from __future__ import annotations
 
 import importlib
-from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
-try:
-    __version__ = version("schedgen")
-except PackageNotFoundError:  # running from a source tree without installation
-    __version__ = "0.0.0+unknown"
+# the version lives in one place, read by setuptools at build time (pyproject dynamic version):
+# no importlib.metadata scan of site-packages on every start
+from schedgen._version import __version__
 
 #: Public name -> the module that defines it (imported lazily by :func:`__getattr__`).
 _API: dict[str, str] = {

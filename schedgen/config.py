@@ -18,6 +18,7 @@ import numpy as np
 from schedgen import _validate as v
 from schedgen.analysis.margins.spec import parse_margins
 from schedgen.design.loops import parse_design
+from schedgen.design.tune_spec import attach_margins
 from schedgen.envelope.conditions import Condition, TrimOptions
 from schedgen.errors import ConfigError, SchedgenError
 from schedgen.limits import MAX_AXIS_POINTS
@@ -227,6 +228,7 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
         raise ConfigError("design: expected [[design]] tables (an array of tables)")
     design = parse_design(design_raw, model)
     margins = parse_margins(raw.get("margins"), model)
+    design = attach_margins(design, margins)
     rate_limits, simulate = parse_simulation(raw, model, design, {a.name: (float(a.values[0]), float(a.values[-1]), a.unit)
                                                                   for a in axes})
     return Config(
@@ -286,7 +288,8 @@ def parse_analysis(text: str, labels: Any) -> tuple[list[Any], Any]:
     design_raw = raw.get("design", [])
     if not isinstance(design_raw, list):
         raise ConfigError("design: expected [[design]] tables (an array of tables)")
-    return parse_design(design_raw, labels), parse_margins(raw.get("margins"), labels)
+    margins = parse_margins(raw.get("margins"), labels)
+    return attach_margins(parse_design(design_raw, labels), margins), margins
 
 
 def parse_simulate_sections(text: str, model: Any, loops: Any, axes: dict[str, tuple[float, float, str]]) -> tuple[Any, dict[str, float], list[Any]]:

@@ -9,10 +9,11 @@ been written (atomically, by the caller).
 from __future__ import annotations
 
 import contextlib
+import itertools
 import multiprocessing
 import os
-from collections.abc import Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
@@ -113,6 +114,7 @@ def execute(
     store: ChunkStore | None = None,
     dask: bool = False,
     scheduler: str | None = None,
+    on_result: Callable[[ChunkResult], None] | None = None,
 ) -> tuple[list[ChunkResult], int]:
     """Compute every chunk (those already in ``store`` are loaded instead).
 
@@ -130,6 +132,9 @@ def execute(
         Saves each finished chunk and supplies the ones finished earlier (resume).
     dask, scheduler : bool, str
         Run on a local Dask cluster, or on the cluster at ``scheduler``.
+    on_result : callable, optional
+        Streaming: called with each chunk's result as it is finished (or loaded from ``store``);
+        results are then not kept and the returned list is empty.
 
     Returns
     -------
@@ -140,20 +145,29 @@ def execute(
     """
     total = sum(len(c.points(config.shape)) for c in chunks)
     results: dict[int, ChunkResult] = {}
+    have: set[int] = set()
+    done = 0
     if store is not None:
         for c in chunks:
             r = store.load(c, config.shape)
             if r is not None:
-                results[c.index] = r
-    resumed = len(results)
-    todo = [c for c in chunks if c.index not in results]
-    done = sum(len(results[i].points) for i in results)
+                have.add(c.index)
+                done += len(r.points)
+                if on_result is None:
+                    results[c.index] = r
+                else:
+                    on_result(r)
+    resumed = len(have)
+    todo = [c for c in chunks if c.index not in have]
 
     def finish(r: ChunkResult) -> None:
         nonlocal done
         if store is not None:
             store.save(r)
-        results[r.chunk.index] = r
+        if on_result is None:
+            results[r.chunk.index] = r
+        else:
+            on_result(r)
         done += len(r.points)
         if progress:
             progress(done, total)
@@ -168,22 +182,46 @@ def execute(
             futures = [client.submit(_task, *args, c, stages, pure=False) for c in todo]
             for fut in dask_completed(futures):
                 finish(_result(fut.result))
+                if on_result is not None:
+                    fut.release()  # streaming: the cluster need not keep the chunk either
     elif workers > 1 and len(todo) > 1:
         # fork: workers inherit the imported modules (casadi, scipy) instead of importing anew
         ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
         # workers die with the parent (SIGKILL included) and take SIGTERM's default action
-        with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx,
-                                 initializer=worker_init, initargs=(os.getpid(),)) as pool:
-            futures = [pool.submit(_task, *args, c, stages) for c in todo]
-            try:
-                for fut in as_completed(futures):
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx,
+                                   initializer=worker_init, initargs=(os.getpid(),))
+        # A window of submitted chunks, refilled as they finish: a finished future holds its
+        # result, so submitting everything at once would keep every chunk in memory.
+        queue = iter(todo)
+        pending: set[Any] = set()
+
+        def submit(k: int) -> None:
+            for c in itertools.islice(queue, k):
+                pending.add(pool.submit(_task, *args, c, stages))
+
+        try:
+            submit(4 * workers)
+            while pending:
+                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    pending.discard(fut)
                     finish(_result(fut.result))
-            except BaseException:
-                _stop_workers(pool, futures)  # do not wait for running chunks: finished ones are saved
-                raise
+                submit(len(finished))
+        except BaseException:
+            _stop_workers(pool, list(pending))  # do not wait for running chunks: finished ones are saved
+            # no waiting shutdown either: with its workers terminated the pool's management thread
+            # may never report back, and joining it hung an interrupted run (1 in ~6 under load)
+            pool.shutdown(wait=False)
+            raise
+        pool.shutdown(wait=True)
     else:
         # The per-point matrices are tiny: BLAS threads only contend (10x slower on 2 cores).
         with threadpool_limits(limits=1, user_api="blas"):
             for c in todo:
-                finish(_result(lambda: compute_chunk(config, c, stages)))
-    return [results[c.index] for c in chunks], resumed
+                # in this process the stages of a chunk report too: a one-chunk run does not jump 0 -> all
+                def partial(fraction: float, base: int = done, n: int = len(c.points(config.shape))) -> None:
+                    if progress and fraction < 1.0:
+                        progress(base + int(fraction * n), total)
+
+                finish(_result(lambda: compute_chunk(config, c, stages, on_stage=partial)))
+    return ([] if on_result is not None else [results[c.index] for c in chunks]), resumed

@@ -44,6 +44,7 @@ __all__ = [
     "write_envelope",
     "read_envelope",
     "write_variable",
+    "refresh_design_ids",
     "write_design",
     "write_adaptive",
     "read_adaptive",
@@ -51,6 +52,8 @@ __all__ = [
     "write_margins",
     "read_design_groups",
     "write_simulation",
+    "write_region",
+    "write_failures",
     "read_simulation",
     "ensure_scale",
     "grid_scales",
@@ -73,6 +76,12 @@ FLAG_MEANINGS = {
     "designed": "not_designed designed",
     "stable": "unstable stable",
     "meets_requirements": "fails_requirements meets_requirements",
+    "tuned": "goals_not_met goals_met",
+    "margins_met": "margins_not_met margins_met",
+    "completed": "stopped completed",
+    "flown": "not_flown flown",
+    "used_filled_hole": "designed_nodes_only used_filled_hole",
+    "left_grid": "inside_grid left_grid",
 }
 # words that are units although longer than the symbols the unit test below accepts
 _UNIT_WORDS = {"percent", "degree", "degrees", "radian", "radians", "second", "seconds", "meter", "meters",
@@ -234,7 +243,10 @@ def _find_scale(group: h5py.Group, name: str) -> h5py.Dataset:
     """The nearest dataset ``name`` in ``group`` or its ancestors (one lookup per level)."""
     g = group
     while True:
-        ds = g.get(name)
+        try:  # one lookup (Group.get tests membership first, then opens: two)
+            ds = g[name]
+        except KeyError:
+            ds = None
         if isinstance(ds, h5py.Dataset):
             return ds
         if g.name == "/":
@@ -267,7 +279,7 @@ def write_variable(
     else:
         ds = group.create_dataset(name, data=data)
     for i, dim in enumerate(dims):
-        ds.dims[i].attach_scale(_find_scale(group, dim))
+        h5py.h5ds.attach_scale(ds.id, _find_scale(group, dim).id, i)  # low-level: the dims API costs ~10x more
     set_units(ds, units)
     if data.dtype == np.int8 and name in FLAG_MEANINGS:
         ds.attrs["flag_values"] = np.array([0, 1], dtype=np.int8)
@@ -330,7 +342,7 @@ def write_envelope(f: h5py.File, env: EnvelopeData) -> None:
     write_variable(trim, "reason", env.reason, grid, "1", "why the point is not a valid trim ('' where feasible)")
     write_variable(trim, "residual", env.residual, grid, "unit of the state / s, state by state",
                    "largest absolute trim residual (accelerations) at the solution")
-    write_variable(trim, "method", env.method, grid, "1", "solver that found the trim (newton, continuation, ipopt)")
+    write_variable(trim, "method", env.method, grid, "1", "solver that found the trim (newton, continuation, bounded)")
     lin = f.create_group("linear")
     lin.attrs["long_name"] = "linear models at the trim points: xdot = A dx + B du, y = C dx + D du (deviations from trim)"
     grid_scales(lin, env, ["state", "state_wrt", "input", "output"])
@@ -453,6 +465,20 @@ def _design_id(g: h5py.Group) -> str:
     return h.hexdigest()
 
 
+def refresh_design_ids(f: h5py.File) -> None:
+    """Recompute every ``/design/<loop>`` ``design_id`` and copy it to ``/margins/<loop>``.
+
+    A streamed run lays the groups out before their regions are filled, so the digest taken at
+    layout time is of the stand-ins; this takes it again once every region is written.
+    """
+    for name, g in (f["design"].items() if "design" in f else ()):
+        if isinstance(g, h5py.Group) and "K_I" in g:
+            g.attrs["design_id"] = _design_id(g)
+            m = f.get(f"margins/{name}")
+            if isinstance(m, h5py.Group):
+                m.attrs["design_id"] = g.attrs["design_id"]
+
+
 def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], control_law: str,
                  config_text: str | None = None) -> list[str]:
     """Write one ``/design/<loop>`` group per design, replacing exactly those loops.
@@ -563,10 +589,37 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
         for name, data, dims in (("x_trim", d.x_trim, ["loop_state"]), ("u_trim", d.u_trim, ["loop_input"]),
                                  ("y_trim", d.y_trim, ["loop_output"])):
             put(name, data, dims, f"{dims[0]}_units[{dims[0]}]", f"trim value of the loop's {dims[0].split('_')[1]}s")
+        if getattr(d, "tune", None) is not None:
+            _write_tune(g, d.tune, put)
         if getattr(d, "adaptive", None) is not None:
             write_adaptive(g, env, d.adaptive, servo, units)
         g.attrs["design_id"] = _design_id(g)
     return notes
+
+
+def _write_tune(g: h5py.Group, tune: Any, put: Any) -> None:
+    """The ``[design.tune]`` outcome of one loop (:class:`schedgen.design.tune.TuneResult`) into its group."""
+    from schedgen.design.tune import TUNE_FIELDS
+
+    g.attrs["tune_goals"] = tune.goals
+    for dim in ("loop_output", "loop_input"):
+        ensure_scale(g, f"{dim}_wrt", [str(v.decode() if isinstance(v, bytes) else v) for v in g[dim][()]], "1",
+                     f"{dim.replace('_', ' ')} (with respect to) names")
+    put("weights_integral", tune.weights_integral, ["loop_output", "loop_output_wrt"], "1 / (loop_output unit * s)^2",
+        "integral weight Q_I used at this point (CARE 30.25; tuned)")
+    put("weights_state", tune.weights_state, ["loop_state", "loop_state_wrt"], "1 / loop_state unit^2",
+        "state weight Q_x used at this point (weights.state x state_scale)")
+    put("weights_input", tune.weights_input, ["loop_input", "loop_input_wrt"], "1 / loop_input unit^2",
+        "input weight R used at this point")
+    put("state_scale", tune.state_scale, [], "1", "multiplier applied to weights.state")
+    for name, (unit, long_name) in TUNE_FIELDS.items():
+        data = np.asarray(getattr(tune, name))
+        dims = {1: [], 2: ["loop_output"], 3: ["loop_output", "loop_input"]}[data.ndim]
+        if data.dtype.kind == "O":
+            data = np.array(["" if v is None else str(v) for v in data], dtype=object)
+        elif name in ("tuned", "margins_met"):
+            data = data.astype(np.int8)
+        put(name, data, dims, unit, long_name)
 
 
 def read_design_groups(path: str | Path, loops: Sequence[str]) -> dict[str, dict[str, Any]]:
@@ -667,13 +720,92 @@ def write_margins(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], resul
             if name in ("stable", "meets_requirements"):
                 data = data.astype(np.int8)
             write_variable(g, name, data, dims, unit, long_name)
-        failures = [f"{grid_location(env, x.point)}: {str(x).split(': ', 1)[1]}" for x in res.failures]
-        ds = g.create_dataset("failures", data=np.array(failures, dtype=object), dtype=STR)
-        ensure_scale(g, "failure", np.arange(len(failures)), "1", "failure index")
-        ds.dims[0].attach_scale(g["failure"])
-        ds.attrs["units"] = "1"
-        ds.attrs["long_name"] = "requirement failures, one line each, located by grid axis values"
+        write_failures(g, env, res.failures)
     return notes
+
+
+def write_failures(g: h5py.Group, env: EnvelopeData, failures: Sequence[Any]) -> None:
+    """(Re)write ``failures`` of one ``/margins/<loop>`` group: one located line per failure."""
+    for name in ("failures", "failure"):
+        if name in g:
+            del g[name]
+    lines = [f"{grid_location(env, x.point)}: {str(x).split(': ', 1)[1]}" for x in failures]
+    ds = g.create_dataset("failures", data=np.array(lines, dtype=object), dtype=STR)
+    ensure_scale(g, "failure", np.arange(len(lines)), "1", "failure index")
+    ds.dims[0].attach_scale(g["failure"])
+    ds.attrs["units"] = "1"
+    ds.attrs["long_name"] = "requirement failures, one line each, located by grid axis values"
+
+
+# --------------------------------------------------------------------------- streamed writing
+
+
+def _region_sources(env: Any, designs: Sequence[Any], margins: Sequence[Any]) -> dict[str, Any]:
+    """Every grid-shaped dataset path and the per-point array it holds (the layout's rule: a
+    dataset is named after the field of the object it comes from; ``poles`` is split into
+    ``poles_real`` and ``poles_imag``)."""
+    out: dict[str, Any] = {}
+    for name in ("x", "u", "y", "feasible", "reason", "residual", "method"):
+        out[f"trim/{name}"] = getattr(env, name)
+    for name in ("A", "B", "C", "D"):
+        out[f"linear/{name}"] = getattr(env, name)
+    for d in designs:
+        res, loop = d.result, d.result.name
+        for fld in res.__dataclass_fields__:
+            value = getattr(res, fld)
+            if fld == "poles":
+                out[f"design/{loop}/poles_real"], out[f"design/{loop}/poles_imag"] = value.real, value.imag
+            elif isinstance(value, (np.ndarray, list)) and fld not in ("loop_states", "loop_inputs", "loop_outputs", "ref_states"):
+                out[f"design/{loop}/{fld}"] = value
+        for fld in ("A_p", "B_p", "C_p", "D_p", "x_trim", "u_trim", "y_trim"):
+            out[f"design/{loop}/{fld}"] = getattr(d, fld)
+    for d, res in zip(designs, margins):
+        for fld in res.__dataclass_fields__:
+            value = getattr(res, fld)
+            if isinstance(value, np.ndarray):
+                out[f"margins/{d.result.name}/{fld}"] = value
+    return out
+
+
+def grid_datasets(f: h5py.File, shape: tuple[int, ...]) -> list[str]:
+    """Paths of the datasets of ``f`` whose leading dimensions are the grid ``shape``."""
+    found: list[str] = []
+    first = str(f.attrs["axes"]).split(",")[0]
+
+    def visit(name: str, obj: Any) -> None:
+        if isinstance(obj, h5py.Dataset) and obj.ndim >= len(shape) and obj.shape[: len(shape)] == shape \
+                and len(obj.dims[0]) and obj.dims[0][0].name.endswith("/" + first):
+            found.append(name)
+
+    f.visititems(visit)
+    return found
+
+
+def write_region(f: h5py.File, index: tuple[Any, ...], env: Any, designs: Sequence[Any], margins: Sequence[Any]) -> None:
+    """Write one chunk's results into the grid region ``index`` of a file whose datasets exist.
+
+    ``env`` is the chunk's :class:`EnvelopeData` (grid-shaped over the chunk), ``designs`` and
+    ``margins`` its per-loop results (flat over the chunk's points, in C order of the region).
+    The file was laid out beforehand by :func:`write_envelope`, :func:`write_design` and
+    :func:`write_margins` on full-grid placeholders; :func:`check_region_coverage` verifies that
+    every grid dataset they made is written here.
+    """
+    cshape = env.feasible.shape
+    for path, value in _region_sources(env, designs, margins).items():
+        ds = f[path]
+        data = np.asarray(value, dtype=object) if isinstance(value, list) else np.asarray(value)
+        data = data.reshape(*cshape, *data.shape[1:]) if data.shape[: len(cshape)] != cshape else data
+        if data.dtype == bool:
+            data = data.astype(np.int8)
+        ds[index] = data
+
+
+def check_region_coverage(f: h5py.File, env: Any, designs: Sequence[Any], margins: Sequence[Any]) -> None:
+    """Raise ``RuntimeError`` if a grid dataset of ``f`` is not written by :func:`write_region`."""
+    covered = set(_region_sources(env, designs, margins))
+    missing = [p for p in grid_datasets(f, env.feasible.shape) if p not in covered]
+    if missing:
+        raise RuntimeError(f"streamed write does not cover datasets {missing}")
 
 
 # --------------------------------------------------------------------------- simulation

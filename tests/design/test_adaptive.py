@@ -40,9 +40,20 @@ def spec_for(loop=LATERAL, **table):
 
 @pytest.fixture(scope="module")
 def f16_loops(tmp_path_factory):
-    """The lateral and pitch loops of configs/f16.toml, every grid point, as the pipeline stores them."""
-    out = tmp_path_factory.mktemp("f16") / "f16.h5"
-    result = CliRunner().invoke(app, ["run", str(ROOT / "configs" / "f16.toml"), "-o", str(out), "--quiet", "--no-simulate"])
+    """The lateral and pitch loops of configs/f16.toml with its shipped (untuned) weights, every grid
+    point, as the pipeline stores them: METHOD §5's independent eigenvalues are for those weights."""
+    d = tmp_path_factory.mktemp("f16")
+    out, cfg = d / "f16.h5", d / "f16_untuned.toml"
+    lines, skip = [], False
+    for line in (ROOT / "configs" / "f16.toml").read_text().splitlines():
+        skip = skip or line.strip() == "[design.tune]"
+        if skip and not line.strip():
+            skip = False
+        if not skip:
+            lines.append(line)
+    cfg.write_text("\n".join(lines) + "\n")
+    assert "[design.tune]" not in cfg.read_text()
+    result = CliRunner().invoke(app, ["run", str(cfg), "-o", str(out), "--quiet", "--no-simulate"])
     assert result.exit_code == 0, result.output
     loops = {}
     with h5py.File(out) as f:

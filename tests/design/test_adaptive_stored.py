@@ -19,8 +19,20 @@ from schedgen.schedule.lookup import open_schedule
 
 @pytest.fixture(scope="module")
 def f16(tmp_path_factory):
-    text = (ROOT / "configs" / "f16.toml").read_text()
-    text = text[: text.index("[[simulate]]")]  # trim and design only
+    """configs/f16.toml's envelope and loops with their adaptive tables, trimmed and designed, with the
+    shipped *untuned* weights (the [design.tune] tables dropped): the weights the phase-1 independent
+    computation of the midpoint below used."""
+    lines, skip = [], False
+    for line in (ROOT / "configs" / "f16.toml").read_text().splitlines():
+        if line.strip() == "[[simulate]]":
+            break  # trim and design only
+        skip = skip or line.strip() == "[design.tune]"
+        if skip and (not line.strip() or line.startswith("#")):
+            skip = False
+        if not skip:
+            lines.append(line)
+    text = "\n".join(lines) + "\n"
+    assert "[design.tune]" not in text and "[design.adaptive]" in text
     return build_schedule(tmp_path_factory.mktemp("adaptive"), text, "f16.h5")
 
 

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from schedgen.analysis.margins.compute import compute_margins
 from schedgen.analysis.margins.results import MarginResult
 from schedgen.analysis.margins.spec import MarginsSpec
-from schedgen.design.grid import LoopDesign
+
+if TYPE_CHECKING:  # the design stage (and its tuner) uses the margins, not the other way round
+    from schedgen.design.grid import LoopDesign
 
 __all__ = ["margins_envelope"]
 
