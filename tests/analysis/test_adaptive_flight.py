@@ -74,6 +74,16 @@ DEGRADED = ('uncertainty = { effectiveness = { aileron = 0.3, rudder = 0.3 }, ma
             '"abs(beta)*p" = 20.0 }, rudder = { beta = 20.0 } } }')
 
 
+class Probe(AdaptiveAugmentation):
+    """Keeps the signals and looked-up data of a mid-flight sample (t = 1 s)."""
+
+    def augment(self, signals, dt):
+        self._k = getattr(self, "_k", -1) + 1
+        if self._k == 100:
+            self.signals, self.last = signals, self._data(signals)
+        return super().augment(signals, dt)
+
+
 @pytest.fixture(scope="module")
 def envelope():
     cfg = parse_config(CFG.format(mode="mrac", gamma=1000.0))
@@ -109,12 +119,20 @@ def test_theta_zero_is_the_baseline_on_the_design_plant(envelope, mode):
     sc = dataclasses.replace(cfg_scenario(cfg, env), duration=6.0)
     fl = {}
     for kind in ("baseline", "adaptive"):
-        aug = AdaptiveAugmentation(sched, record=True) if kind == "adaptive" else None
+        aug = Probe(sched, record=True) if kind == "adaptive" else None
         law = ScheduledLaw(sched, S, IN, OUT, augmentation=aug)
         fl[kind] = fly(sc, law, model, Actuators(law.driven), x0[None], u0[None], dynamics=dyn, outputs=out)
         if aug is not None:
             theta_max = max(float(np.max(h)) for h in aug.history["lateral"])
+            probe = aug
     assert theta_max <= 1e-9, theta_max  # e = 0 to round-off: nothing to adapt to
+    # the continuous form at a sample with x_m = x: dTheta/dt = 0 and dx_m/dt is the nominal servo system's
+    # dx/dt = A x + B (u_bl - u_trim) + B_c y_cmd (30.81)
+    sig = probe.signals
+    dth, dxm = probe.rates(sig, sig.x_servo, np.zeros_like(probe.theta["lateral"]))
+    want = (np.einsum("nij,nj->ni", probe.last.A, sig.x_servo) + np.einsum("nij,nj->ni", probe.last.B, sig.u_baseline - sig.gains.u_trim)
+            + np.einsum("nij,nj->ni", probe.last.B_cl, sig.y_ref))
+    assert np.array_equal(dth, np.zeros_like(dth)) and np.allclose(dxm, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
     dx = np.abs(fl["adaptive"].x - fl["baseline"].x).max()
     assert dx <= 1e-10 * max(1.0, np.abs(fl["baseline"].x[..., si]).max()), dx
     assert np.abs(fl["baseline"].x[0, :, S.index("p")]).max() > 0.1  # the doublets really rolled it

@@ -20,8 +20,8 @@ from schedgen.schedule.lookup import open_schedule
 @pytest.fixture(scope="module")
 def f16(tmp_path_factory):
     """configs/f16.toml's envelope and loops with their adaptive tables, trimmed and designed, with the
-    shipped *untuned* weights (the [design.tune] tables dropped): the weights the phase-1 independent
-    computation of the midpoint below used."""
+    shipped *untuned* weights (the [design.tune] tables dropped) and mode mrac: the weights and law the
+    phase-1 independent computation of the midpoint below used."""
     lines, skip = [], False
     for line in (ROOT / "configs" / "f16.toml").read_text().splitlines():
         if line.strip() == "[[simulate]]":
@@ -32,7 +32,8 @@ def f16(tmp_path_factory):
         if not skip:
             lines.append(line)
     text = "\n".join(lines) + "\n"
-    assert "[design.tune]" not in text and "[design.adaptive]" in text
+    assert "[design.tune]" not in text and 'mode = "observer"' in text
+    text = text.replace('mode = "observer"', 'mode = "mrac"')  # the law whose Lyapunov midpoint the check must report
     return build_schedule(tmp_path_factory.mktemp("adaptive"), text, "f16.h5")
 
 
@@ -120,3 +121,4 @@ def test_check_reports_the_lyapunov_midpoint(f16):
     lhs = np.linalg.eigvalsh(0.5 * (Acl.T @ P + P @ Acl + (Acl.T @ P + P @ Acl).T))[-1] / np.linalg.eigvalsh(P)[-1]
     assert lhs > 0 and abs(c.mrac_margin - lhs) <= 1e-9 * abs(lhs)
     assert len(lc.cells) > 300 and all(re.match(r"^[A-Za-z_]", k) for k in c.centre)
+    assert all(x.observer_margin < 0 for x in lc.cells)  # the observer's inequality holds at every midpoint
