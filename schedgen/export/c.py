@@ -32,6 +32,10 @@ computes for one point, chapter 30.27 at period ``dt`` with ZOH) is there too:
 with the reference model looked up by ``<prefix>_<loop>_lookup_ref`` and discretized by the same
 scaling-and-squaring Taylor series as :func:`schedgen.schedule.controller.zoh`; limits default to
 the model's input limits and the stored ``[rate_limits]``. It needs ``<math.h>`` (link ``-lm``).
+
+A loop with adaptive design data (``/design/<loop>/adaptive``) also gets the adaptive law's tables,
+``<prefix>_<loop>_lookup_adaptive``, the ``<prefix>_<loop>_adaptive`` state and
+``<prefix>_<loop>_step_adaptive`` (:mod:`schedgen.export.c_adaptive`).
 """
 
 from __future__ import annotations
