@@ -40,6 +40,9 @@ class LoopDesign:
         outputs (the law works in deviations from them).
     tune : TuneResult, optional
         The ``[design.tune]`` outcome (weights used, goal metrics, flags) when the loop is tuned.
+    adaptive : AdaptiveDesign or None
+        The adaptive augmentation's design data (30.63), (30.96)-(30.98) when the loop has a
+        ``[design.adaptive]`` table.
     """
 
     result: DesignResult
@@ -51,6 +54,7 @@ class LoopDesign:
     u_trim: np.ndarray
     y_trim: np.ndarray
     tune: Any = None  # schedgen.design.tune.TuneResult where the loop has [design.tune]
+    adaptive: Any = None  # AdaptiveGrid where the loop has a [design.adaptive] table (design/adaptive/grid.py)
 
 
 def design_envelope(env: EnvelopeData, loops: list[DesignLoop]) -> list[LoopDesign]:
@@ -92,8 +96,13 @@ def design_envelope(env: EnvelopeData, loops: list[DesignLoop]) -> list[LoopDesi
         ui = [env.inputs.index(i) for i in loop.inputs]
         y_trim = np.stack([y[:, env.outputs.index(o)] if kind == "output" else x[:, env.states.index(o)]
                            for o, kind in zip(loop.outputs, loop.output_kinds)], axis=1)
+        ad = None
+        if getattr(loop, "adaptive", None) is not None:  # on the final (possibly tuned) baseline
+            from schedgen.design.adaptive.grid import adaptive_points
+
+            ad = adaptive_points(A_p, B_p, C_p, D_p, res, loop.adaptive)
         if tuned is not None:
             tuned = dataclasses.replace(tuned, tune_reason=np.array(
                 [f"trim infeasible: {trim_reason[k]}" if infeasible[k] else r for k, r in enumerate(tuned.tune_reason)], dtype=object))
-        out.append(LoopDesign(res, A_p, B_p, C_p, D_p, x[:, si], u[:, ui], y_trim, tuned))
+        out.append(LoopDesign(res, A_p, B_p, C_p, D_p, x[:, si], u[:, ui], y_trim, tuned, ad))
     return out

@@ -32,6 +32,9 @@ __all__ = ["REFERENCE_TYPES", "ReferenceModelSpec", "DesignLoop", "parse_design"
 #: Reference-model types accepted in ``[design].reference_model.type``.
 REFERENCE_TYPES: tuple[str, ...] = ("first_order", "second_order", "none", "lqr_servo")
 
+#: Optional sub-tables of a loop besides its weights ("adaptive": chapter 30.5, design/adaptive/).
+_EXTRA_KEYS: tuple[str, ...] = ("adaptive",)
+
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
 
 
@@ -119,6 +122,8 @@ class DesignLoop:
     tune : TuneSpec or None
         The ``[design.tune]`` goals and weight ranges (:mod:`schedgen.design.tune`); ``None``: the
         weights are used as given.
+    adaptive : AdaptiveSpec or None
+        The validated ``[design.adaptive]`` table (chapter 30.5), or ``None`` without one.
 
     Notes
     -----
@@ -136,6 +141,7 @@ class DesignLoop:
     Q_ref: np.ndarray
     R: np.ndarray
     tune: TuneSpec | None = None
+    adaptive: Any = None  # AdaptiveSpec of the [design.adaptive] table, or None
 
     @property
     def n_ref(self) -> int:
@@ -146,6 +152,13 @@ class DesignLoop:
     def ref_states(self) -> tuple[str, ...]:
         """Labels of the reference-model states."""
         return self.reference.state_names(self.outputs, self.states)
+
+
+@dataclass(frozen=True)
+class _Names:
+    states: Sequence[str]
+    inputs: Sequence[str]
+    outputs: Sequence[str]
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -198,7 +211,7 @@ def _parse_outputs(value: Any, where: str, model: Any, states: list[str]) -> tup
 
 
 def _parse_loop(table: Mapping[str, Any], where: str, model: Any) -> DesignLoop:
-    check_keys(table, ["name", "states", "inputs", "outputs", "reference_model", "weights", "tune"], where)
+    check_keys(table, ["name", "states", "inputs", "outputs", "reference_model", "weights", "tune", *_EXTRA_KEYS], where)
     name = as_str(require(table, "name", where), f"{where}.name")
     if not _NAME_RE.match(name):
         raise ConfigError(
@@ -239,6 +252,11 @@ def _parse_loop(table: Mapping[str, Any], where: str, model: Any) -> DesignLoop:
             f"{where}.tune: reference_model type '{spec.type}' given, expected 'first_order' or 'second_order': the goals "
             "are measured against a reference model that the weights do not change"
         )
+    adaptive = None
+    if "adaptive" in table:
+        from schedgen.design.adaptive.spec import parse_adaptive
+
+        adaptive = parse_adaptive(table["adaptive"], f"{where}.adaptive", _Names(states, inputs, outputs))
     return DesignLoop(
         name=name,
         states=tuple(states),
@@ -251,6 +269,7 @@ def _parse_loop(table: Mapping[str, Any], where: str, model: Any) -> DesignLoop:
         Q_ref=_readonly(q_ref),
         R=_readonly(r),
         tune=tune,
+        adaptive=adaptive,
     )
 
 
