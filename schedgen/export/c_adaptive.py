@@ -233,7 +233,7 @@ def adaptive_hook(lp: str, tables: Any, L: Any, axes: list[str], num: Any) -> li
           "            }",
           f"            for (ak = 0; ak < {nphi}; ++ak) {{",
           f"                double rate = gy[ak], *t = &a->theta[ak * {m} + aj];",
-          f"                if (f > 0.0 && od > 0.0) rate = gy[ak] - gam[ak] * (c * *t) * (od * f / den);",
+          "                if (f > 0.0 && od > 0.0) rate = gy[ak] - gam[ak] * (c * *t) * (od * f / den);",
           "                *t = *t + dt * (mu * rate);",
           "                nn += *t * *t;",
           "            }",

@@ -209,9 +209,9 @@ def execute(
                 submit(len(finished))
         except BaseException:
             _stop_workers(pool, list(pending))  # do not wait for running chunks: finished ones are saved
-            # no waiting shutdown either: with its workers terminated the pool's management thread
-            # may never report back, and joining it hung an interrupted run (1 in ~6 under load)
-            pool.shutdown(wait=False)
+            # the workers are gone: drop what is queued and let the pool's manager thread end now
+            # (leaving it to the interpreter's exit hook raced with its closed wake-up pipe)
+            pool.shutdown(wait=True, cancel_futures=True)
             raise
         pool.shutdown(wait=True)
     else:

@@ -133,7 +133,7 @@ class AdaptiveAugmentation:
         A, B = ad.A, ad.B
         p = ad.B_cl.shape[-1]
         A_p, B_p, C_p, D_p = A[..., p:, p:], B[..., p:, :], A[..., :p, p:], B[..., :p, :]
-        n, m = A.shape[-1], B.shape[-1]
+        n = A.shape[-1]
         N = A.shape[0]
         Phi_p, Gam_p = zoh(A_p, B_p, dt)
         F = np.zeros((N, n, n))

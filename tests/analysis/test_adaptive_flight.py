@@ -14,7 +14,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from schedgen.analysis.simulate import Signal, fly, linear_plant
+from schedgen.analysis.simulate import fly, linear_plant
 from schedgen.config import parse_config
 from schedgen.run import pipeline
 from schedgen.schedule.adaptive_law import AdaptiveAugmentation
