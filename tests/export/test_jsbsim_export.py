@@ -1,16 +1,40 @@
 """The schedule as a JSBSim FCS (schedgen.export.jsbsim), flown in JSBSim itself.
 
 A c172x schedule (pitch nz loop and lateral p_stab/beta loop) is exported; JSBSim 1.3.3 flies the
-aircraft with that system as its only FCS from schedgen's trim at a grid point, a step of the nz
-command is applied, and the response is compared with an independent simulation of the imported
-model under the documented law (scipy's adaptive RK45 at 1e-9, gains interpolated bilinearly
-with scipy's RegularGridInterpolator from the HDF5 arrays).
+aircraft with that system as its only FCS from schedgen's trim at a grid point (4000 ft, 150 ft/s)
+and a step of one command is applied: 0.1 g of nz, 0.1 rad/s of p_stab, 0.02 rad of beta. The
+response is compared with ``schedgen simulate`` of the same steps on the imported model at the
+same point (its stored time histories), at JSBSim's frame rate: the scenarios' ``rate`` is 120 Hz.
 
-Tolerance: 2 % of the step in nz and 2 % of the largest elevator excursion, over 3 s (observed:
-0.3 %). The physics are the same (to 1e-8, see test_jsbsim_validation); the differences are
-JSBSim's time discretization at 120 Hz: its states integrate with Adams-Bashforth, its FCS
-integrators are trapezoidal, and the law reads accelerations/Nz and JSBSim's alpha-rate one frame
-(8.3 ms) late, a phase lag of about 2 deg at the loop's 4 rad/s crossover.
+What differs is only the time discretization of the same law on the same physics (the import's
+accelerations equal JSBSim's to 1e-8, test_jsbsim_validation):
+
+* schedgen's law is the discrete one (README "The control law"): sampled at 120 Hz, the command
+  held over the period (ZOH), ``e_yI += T e``, the reference model by its exact ZOH, the plant
+  integrated by RK4 (two steps per period);
+* the exported law is JSBSim's continuous-time components evaluated once a frame (120 Hz):
+  trapezoidal integrators (a command step enters the reference model as a ramp over one frame,
+  i.e. half a frame late), ``accelerations/Nz`` read one frame late (JSBSim computes it after the
+  FCS), and the plant integrated by JSBSim's defaults (rectangular Euler for the body rates and
+  attitude, Adams-Bashforth 2 and 3 for the velocities and position).
+
+Both are first order in the frame time T: flown at 120, 240 and 480 Hz (both), the commanded
+outputs' differences halve with T (nz 2.8e-4, 1.4e-4, 6.8e-5 g; p_stab 3.4e-4, 1.7e-4, 8.4e-5 rad/s;
+beta 8.3e-5, 4.2e-5, 2.1e-5 rad), and so do the surfaces' (aileron in the roll 6.0e-3, 3.0e-3,
+1.5e-3 deg; elevator in the nz step 2.7e-3, 1.6e-3, 1.0e-3 deg): the two discretizations converge
+on one continuous law. What does not shrink with T is a lateral coupling of the nz step below
+4e-5 rad/s of p_stab and 7e-4 deg of aileron (0.5 % of its excursion), through the propeller
+(airspeed and propeller speed change in the pull-up; JSBSim's piston engine adds a
+manifold-pressure lag the import neglects). Tolerance: 2 % of the step for the commanded output
+and of each driven surface's excursion (> 0.05 deg), and 2 % of a typical step (0.1 g, 0.1 rad/s,
+0.02 rad) for the outputs not commanded; 2 % is about the largest difference a one-frame delay
+can make on the reference model's steepest slope (T / tau = 8.3 ms / 0.6 s = 1.4 % of the step).
+Observed at 120 Hz: 0.28-0.42 % of the step, 0.25-0.65 % of the surface excursions, coupled
+outputs within 3.2e-5 g, 3.9e-5 rad/s and 9.1e-5 rad.
+
+A second, independent oracle of both (the documented law in continuous time, integrated by
+scipy's RK45 at 1e-9 with gains interpolated by scipy's RegularGridInterpolator from the HDF5
+arrays) agrees with JSBSim's nz step to the same 2 %.
 """
 
 from __future__ import annotations
@@ -30,6 +54,7 @@ from typer.testing import CliRunner
 from schedgen.cli import app
 from schedgen.errors import DesignError
 from schedgen.export.jsbsim import fcs_xml, write_fcs
+from schedgen.schedule.file import read_simulation
 
 jsbsim = pytest.importorskip("jsbsim")
 
@@ -37,6 +62,27 @@ from jsbsim_oracle import G0, R_FLAT
 
 LOOPS = ["pitch", "lateral"]
 STEP = 0.1  # g
+POINT = {"altitude": 4000.0, "airspeed": 150.0}  # the grid centre
+T_END = 3.0
+#: scenario -> (commanded output, JSBSim command property, amplitude)
+STEPS = {
+    "nz_step": ("nz", "schedgen/pitch/command-0", STEP),
+    "roll_step": ("p_stab", "schedgen/lateral/command-0", 0.1),
+    "sideslip_step": ("beta", "schedgen/lateral/command-1", 0.02),
+}
+SIMULATE = "".join(
+    f"""
+[[simulate]]
+name = "{name}"
+where = [{{ altitude = {POINT["altitude"]}, airspeed = {POINT["airspeed"]} }}]
+duration = {T_END}
+rate = 120.0
+histories = [0]
+[simulate.commands]
+{out} = {{ type = "step", amplitude = {amp}, start = 0.0 }}
+"""
+    for name, (out, _, amp) in STEPS.items()
+)  # no [margins.actuators]: the exported FCS writes the surfaces directly, as the import reads them
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +99,26 @@ def schedule(tmp_path_factory):
     return out
 
 
-def _jsbsim_with(system_xml: str, workdir: Path):
+@pytest.fixture(scope="module")
+def simulated(schedule, tmp_path_factory):
+    """``schedgen simulate`` of the three steps (ideal actuators, 120 Hz): the stored histories."""
+    d = tmp_path_factory.mktemp("simulate")
+    path = d / "c172x.h5"
+    path.write_bytes(schedule.read_bytes())
+    (d / "sim.toml").write_text(SIMULATE)
+    res = CliRunner().invoke(app, ["simulate", str(path), "--config", str(d / "sim.toml"), "--quiet"])
+    assert res.exit_code == 0, res.output
+    return {name: g["history"] for name, g in read_simulation(path).items()}
+
+
+@pytest.fixture(scope="module")
+def model():
+    from schedgen.models.jsbsim import build
+
+    return build("c172x", mixture=1.0, **{"fcs/flap-pos-deg": 0.0})
+
+
+def _jsbsim_with(system_xml: str, workdir: Path, dt: float = 1.0 / 120.0):
     src = Path(jsbsim.get_default_root_dir()) / "aircraft" / "c172x" / "c172x.xml"
     tree = ET.parse(src)
     root = tree.getroot()
@@ -72,12 +137,100 @@ def _jsbsim_with(system_xml: str, workdir: Path):
     )
     fdm = jsbsim.FGFDMExec(None)
     fdm.set_debug_level(0)
+    fdm.set_dt(dt)  # before the model: JSBSim's FCS integrators take the time step when they are loaded
     assert fdm.load_planet(str(workdir / "planet.xml"), False)
     pkg = Path(jsbsim.get_default_root_dir())
     assert fdm.load_model_with_paths("c172x", str(workdir / "aircraft"), str(pkg / "engine"), str(pkg / "systems"))
     fdm.disable_output()
     fdm["simulation/gravity-model"] = 0
     return fdm
+
+
+def _jsbsim_in_trim(system_xml: str, workdir: Path, x0: np.ndarray, u0: np.ndarray, dt: float = 1.0 / 120.0):
+    """JSBSim with the exported FCS at schedgen's trim ``x0``, ``u0`` (c172x states and inputs)."""
+    fdm = _jsbsim_with(system_xml, workdir, dt)
+    fdm["ic/h-sl-ft"] = x0[11]
+    fdm["ic/u-fps"] = x0[0] * math.cos(x0[1]) * math.cos(x0[2])
+    fdm["ic/v-fps"] = x0[0] * math.sin(x0[2])
+    fdm["ic/w-fps"] = x0[0] * math.sin(x0[1]) * math.cos(x0[2])
+    fdm["ic/phi-rad"], fdm["ic/theta-rad"], fdm["ic/psi-rad"] = x0[3], x0[4], 0.0
+    fdm["ic/p-rad_sec"], fdm["ic/q-rad_sec"], fdm["ic/r-rad_sec"] = x0[6], x0[7], x0[8]
+    fdm["schedgen/hold"] = -1.0  # integrators at zero until the law is engaged
+    fdm.run_ic()
+    fdm["propulsion/set-running"] = -1
+    fdm["propulsion/magneto_cmd"] = 3
+    fdm.suspend_integration()
+    fdm.run()
+    fdm.get_propulsion().get_steady_state()
+    for _ in range(3):  # JSBSim's alpha-rate is the previous frame's: let it settle at trim
+        fdm.run()
+    fdm.resume_integration()
+    # again, now with the engine running: run_ic seeds the Adams-Bashforth history of the
+    # velocities with the derivatives at the IC, and the first run_ic saw the engine stopped (no
+    # thrust: a 0.01 ft/s jump of u in the first frame, 1.5e-4 g of nz, without this)
+    fdm.run_ic()
+    # in trim: JSBSim's own accelerations are near zero (to the propeller speed its steady-state
+    # iteration settles at, ~1e-6 relative) and the surfaces are schedgen's trim
+    assert abs(fdm["accelerations/udot-ft_sec2"]) < 1e-3 and abs(fdm["accelerations/wdot-ft_sec2"]) < 1e-3
+    assert abs(fdm["accelerations/qdot-rad_sec2"]) < 1e-4
+    assert fdm["fcs/elevator-pos-rad"] == pytest.approx(math.radians(u0[1]), abs=1e-9)
+    assert fdm["propulsion/engine/propeller-rpm"] == pytest.approx(x0[12], rel=1e-4)
+    return fdm
+
+
+def _fly_jsbsim(fdm, command: str, amplitude: float, t_end: float) -> dict[str, np.ndarray]:
+    """Engage the law, step ``command`` and fly; per frame (after the frame's FCS and forces):
+    nz, p_stab, beta (JSBSim's) and the surfaces in deg."""
+    fdm["schedgen/hold"] = 0.0
+    fdm[command] = amplitude
+    rec = []
+
+    def sample() -> None:
+        a, p, r = fdm["aero/alpha-rad"], fdm["velocities/p-rad_sec"], fdm["velocities/r-rad_sec"]
+        rec.append((fdm.get_sim_time(), fdm["accelerations/Nz"], p * math.cos(a) + r * math.sin(a), fdm["aero/beta-rad"],
+                    math.degrees(fdm["fcs/elevator-pos-rad"]), math.degrees(fdm["fcs/effective-aileron-pos"]),
+                    math.degrees(fdm["fcs/rudder-pos-rad"])))
+
+    sample()
+    while fdm.get_sim_time() < t_end - 1e-9:
+        fdm.run()
+        sample()
+    a = np.array(rec)
+    return dict(zip(("time", "nz", "p_stab", "beta", "elevator", "aileron", "rudder"), a.T))
+
+
+@pytest.mark.parametrize("scenario", list(STEPS))
+def test_exported_fcs_flies_like_schedgen_simulate(schedule, simulated, model, scenario, tmp_path):
+    """JSBSim with the exported FCS against ``schedgen simulate`` (same point, command, 120 Hz)."""
+    out, command, amplitude = STEPS[scenario]
+    h = simulated[scenario]
+    assert bool(h["completed"][0])
+    X, U, UC = h["x"][0], h["u"][0], h["u_command"][0]
+    driven = [str(n) for n in h["driven_input"]]
+    # JSBSim frame k records the state after k frames and the forces of the surfaces its FCS set
+    # in that frame: schedgen's state at sample k with the command of sample k (ideal actuators:
+    # the surfaces of the period that follows)
+    seen = U.copy()
+    seen[:, [model.inputs.index(n) for n in driven]] = UC
+    y = np.array([model.evaluate_outputs(x, u) for x, u in zip(X, seen)])
+    ours = {"nz": y[:, model.outputs.index("nz")], "p_stab": y[:, model.outputs.index("p_stab")],
+            "beta": X[:, model.states.index("beta")], **{n: UC[:, j] for j, n in enumerate(driven)}}
+    fdm = _jsbsim_in_trim(fcs_xml(schedule, LOOPS), tmp_path, X[0], U[0])
+    jsb = _fly_jsbsim(fdm, command, amplitude, T_END)
+    assert np.allclose(jsb["time"], h["time"], atol=1e-9)
+    # the command is followed (the designs are slow: nz 69 %, p_stab 89 %, beta 52 % of the step after 3 s)
+    resp = ours[out] - ours[out][0]
+    assert 0.4 * amplitude < resp[-1] < amplitude
+    err = {k: np.abs(jsb[k] - ours[k]).max() for k in ours}
+    rel = {k: err[k] / (amplitude if k == out else np.ptp(ours[k])) for k in [out, *driven] if k == out or np.ptp(ours[k]) > 0.05}
+    print(f"\nexport vs schedgen simulate, {scenario} ({amplitude:g}): "
+          + ", ".join(f"{k} {v:.2%}" for k, v in rel.items()) + "; coupled: "
+          + ", ".join(f"{k} {err[k]:.1e}" for k in ("nz", "p_stab", "beta") if k != out))
+    assert all(v < 0.02 for v in rel.values()), rel
+    # outputs not commanded (coupling): within 2 % of a typical step of each (0.1 g, 0.1 rad/s, 0.02 rad)
+    for k, scale in (("nz", 0.1), ("p_stab", 0.1), ("beta", 0.02)):
+        if k != out:
+            assert err[k] < 0.02 * scale, (k, err[k])
 
 
 class _Law:
@@ -150,60 +303,23 @@ def _simulate_ours(model, laws, x0, r_cmd, t_end):
     return sol.t, np.array(nz), np.array(el)
 
 
-def test_exported_fcs_flies_like_schedgens_law(schedule, tmp_path):
-    from schedgen.models.jsbsim import build
-
-    model = build("c172x", mixture=1.0, **{"fcs/flap-pos-deg": 0.0})
-    text = fcs_xml(schedule, LOOPS)
-    fdm = _jsbsim_with(text, tmp_path)
-    with h5py.File(schedule) as f:
-        i, j = 1, 1  # the grid centre: 4000 ft, 150 ft/s
-        x0, u0 = f["trim/x"][i, j], f["trim/u"][i, j]
-    # JSBSim at schedgen's trim; its FCS outputs the trim inputs there
-    fdm["ic/h-sl-ft"] = x0[11]
-    fdm["ic/u-fps"] = x0[0] * math.cos(x0[1]) * math.cos(x0[2])
-    fdm["ic/v-fps"] = x0[0] * math.sin(x0[2])
-    fdm["ic/w-fps"] = x0[0] * math.sin(x0[1]) * math.cos(x0[2])
-    fdm["ic/phi-rad"], fdm["ic/theta-rad"], fdm["ic/psi-rad"] = x0[3], x0[4], 0.0
-    fdm["ic/p-rad_sec"], fdm["ic/q-rad_sec"], fdm["ic/r-rad_sec"] = x0[6], x0[7], x0[8]
-    fdm["schedgen/hold"] = -1.0  # integrators at zero until the law is engaged
-    fdm.run_ic()
-    fdm["propulsion/set-running"] = -1
-    fdm["propulsion/magneto_cmd"] = 3
-    fdm.suspend_integration()
-    fdm.run()
-    fdm.get_propulsion().get_steady_state()
-    for _ in range(3):  # JSBSim's alpha-rate is the previous frame's: let it settle at trim
-        fdm.run()
-    fdm.resume_integration()
-    # in trim: JSBSim's own accelerations are near zero (to the propeller speed its steady-state
-    # iteration settles at, ~1e-6 relative) and the surfaces are schedgen's trim
-    assert abs(fdm["accelerations/udot-ft_sec2"]) < 1e-3 and abs(fdm["accelerations/wdot-ft_sec2"]) < 1e-3
-    assert abs(fdm["accelerations/qdot-rad_sec2"]) < 1e-4
-    assert fdm["fcs/elevator-pos-rad"] == pytest.approx(math.radians(u0[1]), abs=1e-9)
-    assert fdm["propulsion/engine/propeller-rpm"] == pytest.approx(x0[12], rel=1e-4)
-    # engage, step the nz command and fly 3 s
-    fdm["schedgen/hold"] = 0.0
-    fdm["schedgen/pitch/command-0"] = STEP
-    t_end = 3.0
-    jt, jnz, jel = [0.0], [fdm["accelerations/Nz"]], [math.degrees(fdm["fcs/elevator-pos-rad"])]
-    while fdm.get_sim_time() < t_end - 1e-9:
-        fdm.run()
-        jt.append(fdm.get_sim_time())
-        jnz.append(fdm["accelerations/Nz"])
-        jel.append(math.degrees(fdm["fcs/elevator-pos-rad"]))
+def test_exported_fcs_flies_like_the_continuous_law(schedule, simulated, model, tmp_path):
+    """The independent oracle: the documented law in continuous time (scipy RK45) against JSBSim."""
+    h = simulated["nz_step"]
+    x0, u0 = h["x"][0, 0], h["u"][0, 0]
+    fdm = _jsbsim_in_trim(fcs_xml(schedule, LOOPS), tmp_path, x0, u0)
+    jsb = _fly_jsbsim(fdm, "schedgen/pitch/command-0", STEP, T_END)
     laws = [_Law(schedule, loop) for loop in LOOPS]
     x_ours = np.array(x0, dtype=float)
     x_ours[12] = fdm["propulsion/engine/propeller-rpm"]
-    t, nz, el = _simulate_ours(model, laws, (x_ours, np.array(u0, dtype=float)), [np.array([STEP]), np.zeros(2)], t_end)
-    jnz_i = np.interp(t, jt, jnz)
-    jel_i = np.interp(t, jt, jel)
+    t, nz, el = _simulate_ours(model, laws, (x_ours, np.array(u0, dtype=float)), [np.array([STEP]), np.zeros(2)], T_END)
+    jnz_i = np.interp(t, jsb["time"], jsb["nz"])
+    jel_i = np.interp(t, jsb["time"], jsb["elevator"])
     nz_err = np.abs(jnz_i - nz).max() / STEP
     el_err = np.abs(jel_i - el).max() / np.abs(el - el[0]).max()
-    # the command is followed (this design's nz response is slow: 69 % of the step after 3 s)
     assert 0.5 * STEP < nz[-1] - nz[0] < STEP and np.all(np.diff(nz[::30]) > 0)
     assert nz_err < 0.02 and el_err < 0.02, f"nz difference {nz_err:.1%} of the step, elevator {el_err:.1%}"
-    print(f"\nexport: JSBSim vs schedgen law on the imported model, 3 s after a {STEP} g step: nz {nz_err:.2%} of the step, elevator {el_err:.2%}")
+    print(f"\nexport: JSBSim vs the continuous law (RK45), 3 s after a {STEP} g step: nz {nz_err:.2%} of the step, elevator {el_err:.2%}")
 
 
 def test_export_errors_and_atomic_write(schedule, tmp_path):
