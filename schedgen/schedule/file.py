@@ -617,8 +617,10 @@ def _write_tune(g: h5py.Group, tune: Any, put: Any) -> None:
         put(name, data, dims, unit, long_name)
 
 
-def read_design_groups(path: str | Path, loops: Sequence[str]) -> dict[str, dict[str, Any]]:
+def read_design_groups(path: str | Path, loops: Sequence[str], command: str = "margins") -> dict[str, dict[str, Any]]:
     """Every dataset of ``/design/<loop>`` for the named loops (strings decoded, labels as lists).
+
+    ``command`` names the caller in the error messages.
 
     Raises
     ------
@@ -631,10 +633,10 @@ def read_design_groups(path: str | Path, loops: Sequence[str]) -> dict[str, dict
     out: dict[str, dict[str, Any]] = {}
     with h5py.File(path, "r") as f:
         if "design" not in f:
-            raise DesignError(f"margins: '{path}' has no /design group; run 'schedgen design' first")
+            raise DesignError(f"{command}: '{path}' has no /design group; run 'schedgen design' first")
         for name in loops:
             if name not in f["design"]:
-                raise DesignError(f"margins: '{path}' has no /design/{name}; run 'schedgen design' with this config first")
+                raise DesignError(f"{command}: '{path}' has no /design/{name}; run 'schedgen design' with this config first")
             g = f["design"][name]
             data: dict[str, Any] = {}
             for key, ds in g.items():
