@@ -11,9 +11,20 @@ eqs. 30.11-30.41) is written as JSBSim flight-control components, evaluated ever
   the property ``schedgen/hold`` is 0, freeze while it is positive and are held at zero while it
   is negative: JSBSim integrates FCS components even when its integration is suspended, e.g.
   during ``run_ic``, so hold them until the law is engaged);
-* the input ``u = u_trim - K_I e_yI - K_Px (x_p - x_p_trim) - K_Pxref x_ref``, in the model's
-  units (surfaces in deg), then written to the JSBSim properties the aircraft's aerodynamics
-  reads, with the factors of :data:`~schedgen.models.jsbsim.model.INPUT_PROPERTIES`.
+* the input ``u = u_trim - K_I e_yI - K_Px (x_p - x_p_trim) - K_Pxref x_ref``
+  (``schedgen/<loop>/<input>-unlimited``), in the model's units (surfaces in deg), clipped to the
+  model's input limits (``schedgen/<loop>/<input>``, a ``<clipto>``), then written to the JSBSim
+  properties the aircraft's aerodynamics reads, with the factors of
+  :data:`~schedgen.models.jsbsim.model.INPUT_PROPERTIES`;
+* anti-windup by conditional integration, as in :class:`schedgen.schedule.controller.ScheduledLaw`:
+  ``schedgen/<loop>/windup`` is 1 while, for one of the loop's inputs, the integrator update's
+  change of it (``-K_I e``) has the sign of its excess over the limit; the loop's error
+  integrators are frozen while it is set (their trigger ``schedgen/<loop>/e-trigger``). JSBSim runs
+  the components in order, so the integrators see the previous frame's flag.
+
+Not exported: ``[rate_limits]`` and ``[margins.actuators]`` (the aircraft's actuators are JSBSim's
+to model; this system writes the surface positions directly, as the import reads them).
+JSBSim's components take the time step when the aircraft is loaded: set ``dt`` before loading it.
 
 Every gain, trim value and reference-model entry that varies over the envelope is a JSBSim
 ``<table>`` of ``position/h-sl-ft`` (rows) and ``velocities/vt-fps`` (columns) with the schedule's
@@ -186,8 +197,9 @@ def fcs_xml(schedule: str | Path, loops: Sequence[str], parameters: dict[str, fl
     alt, vt = env.axes[0][1], env.axes[1][1]
     inputs, u_trim_all, feasible = list(env.inputs), env.u, env.feasible.astype(bool)
     aero_text, n_engines = _aero_properties(model_name)
+    model = _stored_model(model_name, env.config_text, schedule)
     if parameters is None:
-        parameters = _model_parameters(model_name, env.config_text, schedule)
+        parameters = dict(model.parameters)
     designs = read_design_groups(schedule, list(loops), "export-jsbsim")
     w = _Writer(np.asarray(alt, dtype=float), np.asarray(vt, dtype=float))
     root = ET.Element("system", name=f"schedgen: {', '.join(loops)}")
@@ -209,7 +221,7 @@ def fcs_xml(schedule: str | Path, loops: Sequence[str], parameters: dict[str, fl
         for cmd in range(len(d["loop_output"])):
             ET.SubElement(root, "property", value="0.0").text = f"schedgen/{loop}/command-{cmd}"
         ch = ET.SubElement(root, "channel", name=f"schedgen {loop}")
-        _loop_channel(ch, w, loop, d, ok)
+        _loop_channel(ch, w, loop, d, ok, model.input_limits)
     # inputs of no exported loop: their scheduled trim values
     hold = ET.SubElement(root, "channel", name="schedgen trim inputs and fixed parameters")
     for k, name in enumerate(inputs):
@@ -245,8 +257,8 @@ def fcs_xml(schedule: str | Path, loops: Sequence[str], parameters: dict[str, fl
     return '<?xml version="1.0"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
-def _model_parameters(model_name: str, config_text: str, schedule: str | Path) -> dict[str, float]:
-    """The fixed parameters the schedule's model was built with (from its config's [model])."""
+def _stored_model(model_name: str, config_text: str, schedule: str | Path) -> Any:
+    """The schedule's model as built from its stored config's [model] (fixed parameters, input limits)."""
     import tomllib
 
     try:
@@ -256,11 +268,11 @@ def _model_parameters(model_name: str, config_text: str, schedule: str | Path) -
     from schedgen.models.jsbsim.model import build
 
     given = {k: float(v) for k, v in cfg.get("model", {}).get("parameters", {}).items()}
-    model = build(model_name[len("jsbsim:") :], None, **given)
-    return dict(model.parameters)
+    return build(model_name[len("jsbsim:") :], None, **given)
 
 
-def _loop_channel(ch: ET.Element, w: _Writer, loop: str, d: dict[str, Any], ok: np.ndarray) -> None:
+def _loop_channel(ch: ET.Element, w: _Writer, loop: str, d: dict[str, Any], ok: np.ndarray,
+                  limits: dict[str, tuple[float, float]]) -> None:
     states, outs, inps = d["loop_state"], d["loop_output"], d["loop_input"]
     nref = d["A_ref"].shape[-1]
     g = {k: _fill_holes(d[k], ok) for k in ("K_I", "K_Px", "K_Pxref", "A_ref", "B_ref", "C_ref", "D_ref", "x_trim", "u_trim", "y_trim")}
@@ -288,11 +300,22 @@ def _loop_channel(ch: ET.Element, w: _Writer, loop: str, d: dict[str, Any], ok: 
         body.append(w.value(g["y_trim"][..., i]))
         body.append(_sum_of_products(w, yref))
         _function(ch, f"{base}/e-dot-{i}", body)
+    # the error integrators' trigger: -1 (held at zero) while HOLD < 0, else max(HOLD, windup):
+    # conditional integration freezes them while the last frame's windup flag is set (below)
+    trig = ET.Element("ifthen")
+    lt = ET.SubElement(trig, "lt")
+    lt.append(_Writer.prop(HOLD))
+    ET.SubElement(lt, "value").text = "0.0"
+    ET.SubElement(trig, "value").text = "-1.0"
+    mx = ET.SubElement(trig, "max")
+    mx.append(_Writer.prop(HOLD))
+    mx.append(_Writer.prop(f"{base}/windup"))
+    _function(ch, f"{base}/e-trigger", trig)
     for i in range(len(outs)):
         it = ET.SubElement(ch, "integrator", name=f"{base}/e-{i}")
         ET.SubElement(it, "input").text = f"{base}/e-dot-{i}"
         ET.SubElement(it, "c1").text = "1.0"
-        ET.SubElement(it, "trigger").text = HOLD
+        ET.SubElement(it, "trigger").text = f"{base}/e-trigger"
     # state deviations
     for k, s in enumerate(states):
         body = ET.Element("difference")
@@ -308,7 +331,33 @@ def _loop_channel(ch: ET.Element, w: _Writer, loop: str, d: dict[str, Any], ok: 
             + [(g["K_Px"][..., m, k], _Writer.prop(f"{base}/dx-{k}")) for k in range(len(states))]
             + [(g["K_Pxref"][..., m, j], _Writer.prop(f"{base}/xref-{j}")) for j in range(nref)]
         ))  # fmt: skip
-        _function(ch, f"{base}/{name}", body)
+        _function(ch, f"{base}/{name}-unlimited", body)
+        lo, hi = limits[name]
+        clipped = ET.SubElement(ch, "pure_gain", name=f"{base}/{name}")
+        ET.SubElement(clipped, "input").text = f"{base}/{name}-unlimited"
+        ET.SubElement(clipped, "gain").text = "1.0"
+        clip = ET.SubElement(clipped, "clipto")
+        ET.SubElement(clip, "min").text = repr(float(lo))
+        ET.SubElement(clip, "max").text = repr(float(hi))
+    # conditional integration (schedgen.schedule.controller.ANTI_WINDUP): windup while, for some
+    # input, the integrator update's change of it, -K_I e, has the sign of its excess over the limit
+    flags = []
+    for m, name in enumerate(inps):
+        prod = ET.Element("product")
+        excess = ET.SubElement(prod, "difference")
+        excess.append(_Writer.prop(f"{base}/{name}-unlimited"))
+        excess.append(_Writer.prop(f"{base}/{name}"))
+        prod.append(_sum_of_products(w, [(g["K_I"][..., m, i], _Writer.prop(f"{base}/e-dot-{i}")) for i in range(len(outs))]))
+        flag = ET.Element("lt")  # excess * (K_I e) < 0  <=>  excess * (-K_I e) > 0
+        flag.append(prod)
+        ET.SubElement(flag, "value").text = "0.0"
+        flags.append(flag)
+    if len(flags) == 1:
+        windup = flags[0]
+    else:
+        windup = ET.Element("or")
+        windup.extend(flags)
+    _function(ch, f"{base}/windup", windup)
 
 
 def _write_input(ch: ET.Element, name: str, source: str, aero_text: str, n_engines: int, scaled: dict[str, float]) -> None:

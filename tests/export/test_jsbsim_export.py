@@ -2,9 +2,12 @@
 
 A c172x schedule (pitch nz loop and lateral p_stab/beta loop) is exported; JSBSim 1.3.3 flies the
 aircraft with that system as its only FCS from schedgen's trim at a grid point (4000 ft, 150 ft/s)
-and a step of one command is applied: 0.1 g of nz, 0.1 rad/s of p_stab, 0.02 rad of beta. The
-response is compared with ``schedgen simulate`` of the same steps on the imported model at the
-same point (its stored time histories), at JSBSim's frame rate: the scenarios' ``rate`` is 120 Hz.
+and a step of one command is applied: 0.1 g of nz, 0.1 rad/s of p_stab, 0.02 rad of beta, and a
+3 rad/s roll that holds the aileron at its 30 deg limit for the last 0.4 s (clipping and
+conditional integration: without either in the export this case misses by 5 deg of aileron, and
+without the anti-windup alone by 1.2 deg of rudder). The response is compared with ``schedgen
+simulate`` of the same steps on the imported model at the same point (its stored time
+histories), at JSBSim's frame rate: the scenarios' ``rate`` is 120 Hz, no actuators.
 
 What differs is only the time discretization of the same law on the same physics (the import's
 accelerations equal JSBSim's to 1e-8, test_jsbsim_validation):
@@ -15,22 +18,24 @@ accelerations equal JSBSim's to 1e-8, test_jsbsim_validation):
 * the exported law is JSBSim's continuous-time components evaluated once a frame (120 Hz):
   trapezoidal integrators (a command step enters the reference model as a ramp over one frame,
   i.e. half a frame late), ``accelerations/Nz`` read one frame late (JSBSim computes it after the
-  FCS), and the plant integrated by JSBSim's defaults (rectangular Euler for the body rates and
-  attitude, Adams-Bashforth 2 and 3 for the velocities and position).
+  FCS), the anti-windup flag one frame late, and the plant integrated by JSBSim's defaults
+  (rectangular Euler for the body rates and attitude, Adams-Bashforth 2 and 3 for the velocities
+  and position).
 
 Both are first order in the frame time T: flown at 120, 240 and 480 Hz (both), the commanded
 outputs' differences halve with T (nz 2.8e-4, 1.4e-4, 6.8e-5 g; p_stab 3.4e-4, 1.7e-4, 8.4e-5 rad/s;
-beta 8.3e-5, 4.2e-5, 2.1e-5 rad), and so do the surfaces' (aileron in the roll 6.0e-3, 3.0e-3,
-1.5e-3 deg; elevator in the nz step 2.7e-3, 1.6e-3, 1.0e-3 deg): the two discretizations converge
-on one continuous law. What does not shrink with T is a lateral coupling of the nz step below
-4e-5 rad/s of p_stab and 7e-4 deg of aileron (0.5 % of its excursion), through the propeller
-(airspeed and propeller speed change in the pull-up; JSBSim's piston engine adds a
-manifold-pressure lag the import neglects). Tolerance: 2 % of the step for the commanded output
-and of each driven surface's excursion (> 0.05 deg), and 2 % of a typical step (0.1 g, 0.1 rad/s,
-0.02 rad) for the outputs not commanded; 2 % is about the largest difference a one-frame delay
-can make on the reference model's steepest slope (T / tau = 8.3 ms / 0.6 s = 1.4 % of the step).
-Observed at 120 Hz: 0.28-0.42 % of the step, 0.25-0.65 % of the surface excursions, coupled
-outputs within 3.2e-5 g, 3.9e-5 rad/s and 9.1e-5 rad.
+beta 8.3e-5, 4.2e-5, 2.1e-5 rad; the saturated roll's p_stab 1.0e-2, 5.1e-3, 2.5e-3 rad/s and
+aileron 0.18, 0.09, 0.045 deg), and so do the surfaces': the two discretizations converge on one
+continuous law. What does not shrink with T is a lateral coupling of the nz step, below 4e-5
+rad/s of p_stab and 7e-4 deg of aileron (0.5 % of its excursion; not identified). Tolerances: 2 %
+of the step for the commanded output, 2 % of the excursion (at least of a typical step: 0.1 g,
+0.1 rad/s, 0.02 rad) for the outputs not commanded and 2 % of each surface's excursion (at least
+0.05 deg); 2 % is about the largest difference a one-frame delay can make on the reference
+model's steepest slope (T / tau = 8.3 ms / 0.6 s = 1.4 % of the step). The elevator also gets
+1.5 x the integral of a one-frame-late Nz, |K_I| T max|dnz| (|K_I| = sqrt(10) deg/(g s) at every
+node): in the saturated roll nz drops by 0.59 g and the pitch integrator accumulates that lag
+(observed 0.014 deg against 0.016 predicted). Observed at 120 Hz: 0.28-0.42 % of the step, every
+other signal within 1-61 % of its tolerance.
 
 A second, independent oracle of both (the documented law in continuous time, integrated by
 scipy's RK45 at 1e-9 with gains interpolated by scipy's RegularGridInterpolator from the HDF5
@@ -64,24 +69,26 @@ LOOPS = ["pitch", "lateral"]
 STEP = 0.1  # g
 POINT = {"altitude": 4000.0, "airspeed": 150.0}  # the grid centre
 T_END = 3.0
-#: scenario -> (commanded output, JSBSim command property, amplitude)
+#: scenario -> (commanded output, JSBSim command property, amplitude, duration in s); the 3 rad/s
+#: roll drives the aileron into its 30 deg limit after 1.1 s: clipping and conditional integration
 STEPS = {
-    "nz_step": ("nz", "schedgen/pitch/command-0", STEP),
-    "roll_step": ("p_stab", "schedgen/lateral/command-0", 0.1),
-    "sideslip_step": ("beta", "schedgen/lateral/command-1", 0.02),
+    "nz_step": ("nz", "schedgen/pitch/command-0", STEP, T_END),
+    "roll_step": ("p_stab", "schedgen/lateral/command-0", 0.1, T_END),
+    "sideslip_step": ("beta", "schedgen/lateral/command-1", 0.02, T_END),
+    "roll_saturated": ("p_stab", "schedgen/lateral/command-0", 3.0, 1.5),
 }
 SIMULATE = "".join(
     f"""
 [[simulate]]
 name = "{name}"
 where = [{{ altitude = {POINT["altitude"]}, airspeed = {POINT["airspeed"]} }}]
-duration = {T_END}
+duration = {duration}
 rate = 120.0
 histories = [0]
 [simulate.commands]
 {out} = {{ type = "step", amplitude = {amp}, start = 0.0 }}
 """
-    for name, (out, _, amp) in STEPS.items()
+    for name, (out, _, amp, duration) in STEPS.items()
 )  # no [margins.actuators]: the exported FCS writes the surfaces directly, as the import reads them
 
 
@@ -106,7 +113,9 @@ def simulated(schedule, tmp_path_factory):
     path = d / "c172x.h5"
     path.write_bytes(schedule.read_bytes())
     (d / "sim.toml").write_text(SIMULATE)
-    res = CliRunner().invoke(app, ["simulate", str(path), "--config", str(d / "sim.toml"), "--quiet"])
+    with pytest.MonkeyPatch.context() as mp:  # one point: CasADi's VM beats a 1.5 s JIT compile
+        mp.setenv("SCHEDGEN_NO_JIT", "1")
+        res = CliRunner().invoke(app, ["simulate", str(path), "--config", str(d / "sim.toml"), "--quiet"])
     assert res.exit_code == 0, res.output
     return {name: g["history"] for name, g in read_simulation(path).items()}
 
@@ -202,7 +211,7 @@ def _fly_jsbsim(fdm, command: str, amplitude: float, t_end: float) -> dict[str, 
 @pytest.mark.parametrize("scenario", list(STEPS))
 def test_exported_fcs_flies_like_schedgen_simulate(schedule, simulated, model, scenario, tmp_path):
     """JSBSim with the exported FCS against ``schedgen simulate`` (same point, command, 120 Hz)."""
-    out, command, amplitude = STEPS[scenario]
+    out, command, amplitude, duration = STEPS[scenario]
     h = simulated[scenario]
     assert bool(h["completed"][0])
     X, U, UC = h["x"][0], h["u"][0], h["u_command"][0]
@@ -216,21 +225,27 @@ def test_exported_fcs_flies_like_schedgen_simulate(schedule, simulated, model, s
     ours = {"nz": y[:, model.outputs.index("nz")], "p_stab": y[:, model.outputs.index("p_stab")],
             "beta": X[:, model.states.index("beta")], **{n: UC[:, j] for j, n in enumerate(driven)}}
     fdm = _jsbsim_in_trim(fcs_xml(schedule, LOOPS), tmp_path, X[0], U[0])
-    jsb = _fly_jsbsim(fdm, command, amplitude, T_END)
+    jsb = _fly_jsbsim(fdm, command, amplitude, duration)
     assert np.allclose(jsb["time"], h["time"], atol=1e-9)
     # the command is followed (the designs are slow: nz 69 %, p_stab 89 %, beta 52 % of the step after 3 s)
     resp = ours[out] - ours[out][0]
     assert 0.4 * amplitude < resp[-1] < amplitude
     err = {k: np.abs(jsb[k] - ours[k]).max() for k in ours}
-    rel = {k: err[k] / (amplitude if k == out else np.ptp(ours[k])) for k in [out, *driven] if k == out or np.ptp(ours[k]) > 0.05}
-    print(f"\nexport vs schedgen simulate, {scenario} ({amplitude:g}): "
-          + ", ".join(f"{k} {v:.2%}" for k, v in rel.items()) + "; coupled: "
-          + ", ".join(f"{k} {err[k]:.1e}" for k in ("nz", "p_stab", "beta") if k != out))
-    assert all(v < 0.02 for v in rel.values()), rel
-    # outputs not commanded (coupling): within 2 % of a typical step of each (0.1 g, 0.1 rad/s, 0.02 rad)
-    for k, scale in (("nz", 0.1), ("p_stab", 0.1), ("beta", 0.02)):
-        if k != out:
-            assert err[k] < 0.02 * scale, (k, err[k])
+    # tolerances (module docstring): 2 % of the step for the commanded output; 2 % of the excursion
+    # (at least of a typical step) for the others; 2 % of the excursion (at least 0.05 deg) for the
+    # surfaces, and for the elevator at least 1.5 x what integrating a one-frame-late Nz makes:
+    # |K_I| T max|dnz|, |K_I| = sqrt(Q_I / R) = sqrt(10) deg/(g s) at every node (K_I' R K_I = Q_I)
+    typical = {"nz": 0.1, "p_stab": 0.1, "beta": 0.02}
+    tol = {k: 0.02 * (amplitude if k == out else max(np.ptp(ours[k]), typical[k])) for k in typical}
+    tol |= {k: 0.02 * max(np.ptp(ours[k]), 0.05) for k in driven}
+    tol["elevator"] = max(tol["elevator"], 1.5 * math.sqrt(10.0) * (h["time"][1] - h["time"][0]) * np.ptp(ours["nz"]))
+    print(f"\nexport vs schedgen simulate, {scenario} ({amplitude:g}): {out} {err[out] / amplitude:.2%} of the step; "
+          + ", ".join(f"{k} {err[k]:.1e} ({err[k] / tol[k]:.0%} of tol)" for k in tol if k != out))
+    assert all(err[k] < tol[k] for k in tol), {k: (err[k], tol[k]) for k in tol}
+    if scenario == "roll_saturated":  # both clip the aileron at the model's limit
+        lo, hi = model.input_limits["aileron"]
+        assert ours["aileron"].max() == hi and h["limited"][0].any()
+        assert jsb["aileron"].max() == pytest.approx(hi, abs=1e-9)
 
 
 class _Law:
