@@ -332,7 +332,8 @@ def _loop_channel(ch: ET.Element, w: _Writer, loop: str, d: dict[str, Any], ok: 
             + [(g["K_Pxref"][..., m, j], _Writer.prop(f"{base}/xref-{j}")) for j in range(nref)]
         ))  # fmt: skip
         _function(ch, f"{base}/{name}-unlimited", body)
-        lo, hi = limits[name]
+        lo, hi = limits.get(name, (-np.inf, np.inf))
+        lo, hi = max(float(lo), -1e300), min(float(hi), 1e300)  # an unbounded input: finite numbers for JSBSim
         clipped = ET.SubElement(ch, "pure_gain", name=f"{base}/{name}")
         ET.SubElement(clipped, "input").text = f"{base}/{name}-unlimited"
         ET.SubElement(clipped, "gain").text = "1.0"

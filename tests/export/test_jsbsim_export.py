@@ -347,6 +347,10 @@ def test_export_errors_and_atomic_write(schedule, tmp_path):
     assert root.tag == "system" and not list(tmp_path.glob(".*.tmp"))
     names = {el.get("name") for el in root.iter() if el.get("name")}
     assert "schedgen/pitch/elevator" in names and "schedgen/trim/aileron" in names
+    # the law's input limits (the model's, +-30 deg) and its anti-windup flag
+    clip = next(el for el in root.iter("pure_gain") if el.get("name") == "schedgen/pitch/elevator").find("clipto")
+    assert (float(clip.findtext("min")), float(clip.findtext("max"))) == (-30.0, 30.0)
+    assert {"schedgen/pitch/elevator-unlimited", "schedgen/pitch/windup", "schedgen/pitch/e-trigger"} <= names
 
 
 def test_export_refuses_other_models(tmp_path, write_config):
