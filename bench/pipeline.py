@@ -12,7 +12,9 @@ assembling and writing the file), the CPU time of the run (the parent's and its 
 ``getrusage``) per point, and the peak memory. ``--repeat R`` runs each grid R times and reports
 the minimum wall and CPU time (the machine may be shared; CPU time is the steadier figure).
 Grids above 20,000 points are streamed into the file. The design loops and margins settings
-are those of configs/f16.toml; only the grid changes. Compiled model code is used when it is in
+are those of configs/f16.toml; only the grid changes, and its per-point weight tuning
+([design.tune], bench/tune_speed.py) is left out unless ``--tune`` is given (the speed targets
+are for the fixed-weight pipeline). Compiled model code is used when it is in
 the cache (run once to build it: the first run of a model compiles in the background).
 """
 
@@ -22,7 +24,6 @@ import argparse
 import json
 import os
 import platform
-import re
 import resource
 import subprocess
 import sys
@@ -30,17 +31,15 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from _configs import ROOT, f16_grid  # noqa: E402 - bench/ is on sys.path when run as a script
 
 
-def one(n: int, workers: int) -> dict:
+def one(n: int, workers: int, tune: bool = False) -> dict:
     """Run the pipeline once on an n x n grid; return the timings."""
     from schedgen.run import pipeline
 
-    text = (ROOT / "configs" / "f16.toml").read_text()
-    text = re.sub(r"altitude = \{[^}]*\}", f"altitude = {{ start = 0.0, stop = 40000.0, num = {n} }}", text)
-    text = re.sub(r"airspeed = \{[^}]*\}", f"airspeed = {{ start = 150.0, stop = 900.0, num = {n} }}", text)
-    cfg = pipeline.parse_config(text)
+    text = f16_grid(n, tune=tune)
+    cfg = pipeline.parse_config(text, base_dir=ROOT / "configs")
 
     def cpu() -> float:
         a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -71,17 +70,19 @@ def main() -> None:
     parser.add_argument("--sizes", type=int, nargs="+", default=[10, 40, 100], help="grid sizes n (n x n points)")
     parser.add_argument("--workers", type=int, default=0, help="worker processes (0: all cores)")
     parser.add_argument("--repeat", type=int, default=1, help="runs per grid; minimum wall and CPU time reported")
+    parser.add_argument("--tune", action="store_true", help="keep the config's [design.tune] tables")
     parser.add_argument("--one", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args()
     workers = args.workers or len(os.sched_getaffinity(0))
     if args.one:
-        print(json.dumps(one(args.one, workers)))
+        print(json.dumps(one(args.one, workers, args.tune)))
         return
     print(f"machine: {os.cpu_count()} CPUs, {platform.platform()}, python {platform.python_version()}; workers {workers}")
     for n in args.sizes:
         runs = []
         for _ in range(args.repeat):
-            out = subprocess.run([sys.executable, __file__, "--one", str(n), "--workers", str(workers)],
+            out = subprocess.run([sys.executable, __file__, "--one", str(n), "--workers", str(workers),
+                                  *(["--tune"] if args.tune else [])],
                                  capture_output=True, text=True, check=True)
             runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
         r = min(runs, key=lambda x: x["wall"])

@@ -66,6 +66,9 @@ class SchedgenGroup(TyperGroup):
     """
 
     def main(self, *args: Any, **kwargs: Any) -> Any:
+        from schedgen.cli.fast_params import install
+
+        install()  # well-formed option values parsed without importing pydantic (typer >= 0.20)
         with handle_sigterm():
             return super().main(*args, **kwargs)
 
