@@ -9,30 +9,36 @@
 - :mod:`~schedgen.schedule.controller`: :class:`ScheduledLaw`, the scheduled law flown on the aircraft.
 """
 
-from schedgen.schedule.control import ControlModels, loop_at_a_time, to_control
-from schedgen.schedule.controller import (
-    Actuators,
-    Augmentation,
-    LawState,
-    LoopSignals,
-    ScheduledLaw,
-    StepOutput,
-)
-from schedgen.schedule.gains import (
-    FIELDS,
-    GAIN_FIELDS,
-    FilledNode,
-    Gains,
-    HoleFilledWarning,
-)
-from schedgen.schedule.lookup import (
-    EXTRAPOLATE_MODES,
-    HOLE_MODES,
-    METHODS,
-    Schedule,
-    ScheduleLoop,
-    open_schedule,
-)
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+# Names are imported on first use (PEP 562): a command that only writes a schedule (``schedgen
+# run``) imports ``schedule.file`` without paying for the lookup, the law and python-control.
+_EXPORTS = {
+    "ControlModels": "control", "loop_at_a_time": "control", "to_control": "control",
+    "Actuators": "controller", "Augmentation": "controller", "LawState": "controller",
+    "LoopSignals": "controller", "ScheduledLaw": "controller", "StepOutput": "controller",
+    "FIELDS": "gains", "GAIN_FIELDS": "gains", "FilledNode": "gains", "Gains": "gains",
+    "HoleFilledWarning": "gains",
+    "EXTRAPOLATE_MODES": "lookup", "HOLE_MODES": "lookup", "METHODS": "lookup", "Schedule": "lookup",
+    "ScheduleLoop": "lookup", "open_schedule": "lookup",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'schedgen.schedule' has no attribute '{name}'")
+    value = getattr(importlib.import_module(f"schedgen.schedule.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_EXPORTS})
+
 
 __all__ = [
     "Actuators",
