@@ -5,7 +5,8 @@ What it measures
 The wall time of trim -> linearize -> model-following LQR PI design -> stability margins over an
 altitude x airspeed grid of the built-in F-16 (``configs/f16.toml`` with its ``[grid]`` replaced by
 the benchmark grid: altitude 0-40,000 ft, airspeed 200-900 ft/s, ``--grid N`` gives N x N,
-default 40 x 40 = 1,600 points, the grid of the speed target), done two ways:
+default 40 x 40 = 1,600 points, the grid of the speed target; its per-point weight tuning
+``[design.tune]`` is left out: both sides design with the fixed weights), done two ways:
 
 * **schedgen**: ``pipeline.run(parse_config(text), tmp_path)``; stage times are
   ``result.timings`` (vectorized Newton trim on CasADi, AD linearization, batched CARE, batched
@@ -62,7 +63,6 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import platform  # noqa: E402
-import re  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
@@ -71,7 +71,8 @@ from pathlib import Path  # noqa: E402
 import control  # noqa: E402
 import numpy as np  # noqa: E402
 
-from schedgen import models
+from _configs import f16_grid  # noqa: E402 - bench/ is on sys.path when run as a script
+from schedgen import models  # noqa: E402
 from schedgen.run import pipeline  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -81,16 +82,10 @@ OMEGA = np.logspace(-3, 3, 1000)  # disk-margin frequency grid, rad/s
 
 
 def benchmark_config_text(n: int) -> str:
-    """``configs/f16.toml`` with its [grid] replaced by the n x n benchmark grid."""
-    grid = (
-        "[grid]\n"
-        f"altitude = {{ start = 0.0, stop = 40000.0, num = {n} }}     # ft\n"
-        f"airspeed = {{ start = 200.0, stop = 900.0, num = {n} }}     # ft/s\n\n"
-    )
-    text, count = re.subn(r"^\[grid\]\n.*?(?=^\[)", grid, CONFIG.read_text(), count=1, flags=re.S | re.M)
-    if count != 1:
-        raise SystemExit(f"{CONFIG}: no [grid] section to replace")
-    return text
+    """``configs/f16.toml`` with its [grid] replaced by the n x n benchmark grid, without its
+    ``[design.tune]`` tables (python-control designs with the fixed weights; tuning has its own
+    bench, bench/tune_speed.py) and without its ``[[simulate]]`` scenarios."""
+    return f16_grid(n, airspeed=(200.0, 900.0))
 
 
 # ----------------------------------------------------------------------------------------------
