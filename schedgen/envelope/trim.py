@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -139,17 +140,57 @@ def functions(model: Model) -> _Functions:
 
 
 class _Batched:
-    """A CasADi function evaluated over a batch of columns, with the map cached per size."""
+    """A CasADi function evaluated over a batch of columns, with the map cached per size.
+
+    Evaluated through a CasADi ``FunctionBuffer`` writing straight into numpy arrays: calling the
+    map with numpy arguments converts every input and output element by element through DM
+    (~150 us per call for a trim Jacobian of 100 points, against ~20 us for the evaluation).
+    The numbers are the same function's, bit for bit; the arrays are laid out as ``np.asarray``
+    of the DM outputs was, ``(rows, n * cols)``.
+    """
 
     def __init__(self, fn: ca.Function) -> None:
         self.fn = fn
-        self._maps: dict[int, ca.Function] = {}
+        self._maps: dict[int, Any] = {}
+        # each output's nonzeros in column-major order within its dense (rows, cols) block
+        self._out = []
+        for i in range(fn.n_out()):
+            sp = fn.sparsity_out(i)
+            rows, cols = sp.get_triplet()
+            lin = np.asarray(cols, dtype=np.intp) * sp.size1() + np.asarray(rows, dtype=np.intp)
+            self._out.append((sp.size1(), sp.size2(), None if sp.is_dense() else lin))
+        self._buffered = all(fn.sparsity_in(i).is_dense() and fn.size2_in(i) == 1 for i in range(fn.n_in()))
 
     def __call__(self, *args: np.ndarray) -> list[np.ndarray]:
         n = args[0].shape[0]
+        if not self._buffered or n == 0:
+            return self._call_dm(n, args)
+        hit = self._maps.get(n)
+        if hit is None:
+            mapped = self.fn.map(n)
+            hit = self._maps[n] = (mapped, *mapped.buffer())
+        _, buf, evaluate = hit
+        # an (n, k) C-ordered array is the mapped (k, n) input in CasADi's column-major layout
+        ins = [np.ascontiguousarray(a, dtype=float) for a in args]
+        for i, a in enumerate(ins):
+            buf.set_arg(i, memoryview(a))
+        nz = [np.empty((n, r * c if lin is None else lin.size)) for r, c, lin in self._out]
+        for i, a in enumerate(nz):
+            buf.set_res(i, memoryview(a))
+        evaluate()
+        out = []
+        for a, (r, c, lin) in zip(nz, self._out):
+            if lin is not None:
+                dense = np.zeros((n, r * c))
+                dense[:, lin] = a
+                a = dense
+            out.append(np.ascontiguousarray(a.reshape(n * c, r).T))
+        return out
+
+    def _call_dm(self, n: int, args: tuple[np.ndarray, ...]) -> list[np.ndarray]:
         if n not in self._maps:
-            self._maps[n] = self.fn.map(n)
-        out = self._maps[n](*[a.T for a in args])
+            self._maps[n] = (self.fn.map(n), None, None)
+        out = self._maps[n][0](*[a.T for a in args])
         if not isinstance(out, (list, tuple)):
             out = [out]
         return [np.asarray(o) for o in out]
