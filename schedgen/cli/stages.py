@@ -25,7 +25,6 @@ from schedgen.cli.progress import StageProgress, print_table
 from schedgen.errors import SchedgenError
 from schedgen.noise import capture_stderr
 from schedgen.noise import note as noise_note
-from schedgen.schedule.reasons import summarize_reasons
 
 __all__ = ["app"]
 
@@ -72,6 +71,8 @@ def _fail(exc: SchedgenError) -> None:
 
 def _reason_classes(reasons: list[str]) -> list[tuple[str, int]]:
     """Count reasons by kind, most common first, with their numbers as ranges (never masked)."""
+    from schedgen.schedule.reasons import summarize_reasons  # imports h5py: not for --help
+
     return summarize_reasons(reasons)
 
 
