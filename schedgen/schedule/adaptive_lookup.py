@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from schedgen.design.adaptive.data import ModeMatrices
 from schedgen.errors import LookupError_
 from schedgen.schedule.file import ADAPTIVE_FIELDS
 from schedgen.schedule.tables import nearest_source
@@ -75,7 +76,7 @@ def adaptive_loop(base: ScheduleLoop, data: Mapping[str, Any]) -> AdaptiveTables
     return AdaptiveTables(L, np.asarray(data["gamma"], float), list(data["regressor"]), dict(data["attrs"]))
 
 
-class AdaptiveLookup:
+class AdaptiveLookup(ModeMatrices):
     """Interpolated adaptive matrices of one loop (attribute per field of :data:`ADAPTIVE_FIELDS`).
 
     ``A``, ``A_cl``, ``P``, ``P_nu``, ``L_nu``: ``(..., n, n)``; ``B``, ``PB``, ``Pnu_inv_B``:
@@ -95,16 +96,6 @@ class AdaptiveLookup:
         if name in ADAPTIVE_FIELDS:
             return self._g.get(name)
         raise AttributeError(name)
-
-    @property
-    def WB(self) -> np.ndarray:
-        """The law's ``W B``: ``P B`` (mrac) or ``P_nu^-1 B`` (observer)."""
-        return self.PB if self.mode == "mrac" else self.Pnu_inv_B
-
-    @property
-    def L(self) -> np.ndarray:
-        """Reference-model error feedback: 0 (mrac) or ``L_nu`` (observer, 30.91)."""
-        return np.zeros_like(self.L_nu) if self.mode == "mrac" else self.L_nu
 
 
 def lookup_adaptive(sched: Schedule, loop: str, *, method: str = "linear", extrapolate: str = "clamp",

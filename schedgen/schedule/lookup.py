@@ -55,7 +55,7 @@ from __future__ import annotations
 import itertools
 import os
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -367,6 +367,23 @@ class Schedule:
 
     # -- lookup ------------------------------------------------------------------------------
 
+    def _check_query(self, method: str, extrapolate: str, holes: str, at: Mapping[str, Any]) -> None:
+        """The options and axis keywords of a lookup call (one clear line for each mistake)."""
+        if method not in METHODS:
+            raise LookupError_(f"lookup: method {method!r} unknown; expected one of {list(METHODS)}")
+        if extrapolate not in EXTRAPOLATE_MODES:
+            raise LookupError_(f"lookup: extrapolate {extrapolate!r} unknown; expected one of {list(EXTRAPOLATE_MODES)}")
+        if holes not in HOLE_MODES:
+            raise LookupError_(f"lookup: holes {holes!r} unknown; expected one of {list(HOLE_MODES)}")
+        if at.keys() != self._axis_set:
+            missing = [a for a in self.axes if a not in at]
+            extra = [a for a in at if a not in self.axes]
+            raise LookupError_(
+                f"lookup: the grid axes of '{self.path.name}' are {list(self.axes)}; give one keyword per axis"
+                + (f" (missing {missing})" if missing else "") + (f" (unknown {extra})" if extra else "")
+            )
+
+
     def lookup(
         self,
         loop: str,
@@ -407,19 +424,7 @@ class Schedule:
             loop with no designed node at all.
         """
         L = self.loop(loop)
-        if method not in METHODS:
-            raise LookupError_(f"lookup: method {method!r} unknown; expected one of {list(METHODS)}")
-        if extrapolate not in EXTRAPOLATE_MODES:
-            raise LookupError_(f"lookup: extrapolate {extrapolate!r} unknown; expected one of {list(EXTRAPOLATE_MODES)}")
-        if holes not in HOLE_MODES:
-            raise LookupError_(f"lookup: holes {holes!r} unknown; expected one of {list(HOLE_MODES)}")
-        if at.keys() != self._axis_set:
-            missing = [a for a in self.axes if a not in at]
-            extra = [a for a in at if a not in self.axes]
-            raise LookupError_(
-                f"lookup: the grid axes of '{self.path.name}' are {list(self.axes)}; give one keyword per axis"
-                + (f" (missing {missing})" if missing else "") + (f" (unknown {extra})" if extra else "")
-            )
+        self._check_query(method, extrapolate, holes, at)
         if fields is None:
             sel = FIELDS
         else:
@@ -593,14 +598,7 @@ class Schedule:
         dict of str to Gains
         """
         Ls = [self.loop(n) for n in loops]
-        if method not in METHODS:
-            raise LookupError_(f"lookup: method {method!r} unknown; expected one of {list(METHODS)}")
-        if extrapolate not in EXTRAPOLATE_MODES:
-            raise LookupError_(f"lookup: extrapolate {extrapolate!r} unknown; expected one of {list(EXTRAPOLATE_MODES)}")
-        if holes not in HOLE_MODES:
-            raise LookupError_(f"lookup: holes {holes!r} unknown; expected one of {list(HOLE_MODES)}")
-        if at.keys() != self._axis_set:
-            raise LookupError_(f"lookup: the grid axes of '{self.path.name}' are {list(self.axes)}; give one keyword per axis")
+        self._check_query(method, extrapolate, holes, at)
         for L in Ls:
             if not L.any_designed:
                 raise LookupError_(f"lookup: loop '{L.name}' has no designed node in '{self.path.name}'")

@@ -16,7 +16,7 @@ from schedgen.design.adaptive.regressor import HURWITZ_TOL, RESIDUAL_TOL, Regres
 from schedgen.design.adaptive.spec import AdaptiveSpec
 from schedgen.errors import DesignError
 
-__all__ = ['AdaptiveDesign', 'servo_system', 'adaptive_design', 'theta_max_bound', 'dead_zone_radius', 'lyapunov_margin', 'ideal_parameters']
+__all__ = ['AdaptiveDesign', 'ModeMatrices', 'servo_system', 'adaptive_design', 'theta_max_bound', 'dead_zone_radius', 'lyapunov_margin', 'ideal_parameters']
 
 # --------------------------------------------------------------------------------------------
 # Design data per point
@@ -110,8 +110,28 @@ def _dual_are(A: np.ndarray, Q: np.ndarray, r: float) -> tuple[np.ndarray, np.nd
     return X, rel
 
 
+class ModeMatrices:
+    """The two matrices that depend on the mode, for anything holding ``mode``, ``PB``, ``Pnu_inv_B``
+    and ``L_nu`` (the design data per point, or their interpolation at a flight condition)."""
+
+    mode: str
+    PB: np.ndarray
+    Pnu_inv_B: np.ndarray
+    L_nu: np.ndarray
+
+    @property
+    def WB(self) -> np.ndarray:
+        """``(..., n, m)`` the law's ``W B``: ``P B`` (mrac) or ``P_nu^-1 B`` (observer)."""
+        return self.PB if self.mode == "mrac" else self.Pnu_inv_B
+
+    @property
+    def L(self) -> np.ndarray:
+        """``(..., n, n)`` reference-model error feedback: 0 (mrac) or ``L_nu`` (observer, 30.91)."""
+        return np.zeros_like(self.L_nu) if self.mode == "mrac" else self.L_nu
+
+
 @dataclass(frozen=True, eq=False)
-class AdaptiveDesign:
+class AdaptiveDesign(ModeMatrices):
     """Adaptive design data of one loop at ``N`` points (module docstring for the equations).
 
     Where ``designed[i] == 0`` every per-point array is NaN and ``reason[i]`` says why.
@@ -192,16 +212,6 @@ class AdaptiveDesign:
     def n_points(self) -> int:
         """Number of points ``N``."""
         return len(self.designed)
-
-    @property
-    def WB(self) -> np.ndarray:
-        """``(N, n, m)`` the law's ``W B``: ``P B`` (mrac) or ``P_nu^-1 B`` (observer)."""
-        return self.PB if self.mode == "mrac" else self.Pnu_inv_B
-
-    @property
-    def L(self) -> np.ndarray:
-        """``(N, n, n)`` reference-model error feedback: 0 (mrac) or ``L_nu`` (observer, 30.91)."""
-        return np.zeros_like(self.L_nu) if self.mode == "mrac" else self.L_nu
 
     @property
     def A_m(self) -> np.ndarray:
