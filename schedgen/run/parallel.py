@@ -24,7 +24,7 @@ from schedgen.envelope.trim import Progress
 from schedgen.errors import SchedgenError
 from schedgen.run.chunks import STAGES, Chunk, ChunkResult, compute_chunk
 from schedgen.run.store import ChunkStore, work_tag
-from schedgen.signals import worker_init
+from schedgen.signals import deferred, worker_init
 
 __all__ = ["ChunkStore", "work_tag", "execute", "default_workers"]
 
@@ -82,6 +82,14 @@ def _stop_workers(pool: ProcessPoolExecutor, futures: list[Any]) -> None:
     for p in procs:
         with contextlib.suppress(Exception):
             p.join(timeout=5)
+    # A worker killed while sending its result leaves half a message in the result pipe, and the
+    # pool's manager thread then blocks in recv() for the rest: shutdown() would wait forever.
+    # With the workers gone the parent holds the pipe's last write end; closing it turns that
+    # read into EOF, which the manager handles as a broken pool and ends.
+    writer = getattr(getattr(pool, "_result_queue", None), "_writer", None)
+    if writer is not None:
+        with contextlib.suppress(Exception):
+            writer.close()
 
 
 @contextlib.contextmanager
@@ -162,13 +170,14 @@ def execute(
 
     def finish(r: ChunkResult) -> None:
         nonlocal done
-        if store is not None:
-            store.save(r)
-        if on_result is None:
-            results[r.chunk.index] = r
-        else:
-            on_result(r)
-        done += len(r.points)
+        with deferred():  # a chunk file or the streamed output is never cut half-way
+            if store is not None:
+                store.save(r)
+            if on_result is None:
+                results[r.chunk.index] = r
+            else:
+                on_result(r)
+            done += len(r.points)
         if progress:
             progress(done, total)
 
@@ -199,21 +208,31 @@ def execute(
             for c in itertools.islice(queue, k):
                 pending.add(pool.submit(_task, *args, c, stages))
 
-        try:
-            submit(4 * workers)
-            while pending:
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    pending.discard(fut)
-                    finish(_result(fut.result))
-                submit(len(finished))
-        except BaseException:
+        def stop() -> None:
             _stop_workers(pool, list(pending))  # do not wait for running chunks: finished ones are saved
             # the workers are gone: drop what is queued and let the pool's manager thread end now
             # (leaving it to the interpreter's exit hook raced with its closed wake-up pipe)
             pool.shutdown(wait=True, cancel_futures=True)
-            raise
-        pool.shutdown(wait=True)
+
+        # Ctrl-C/SIGTERM are held while the pool is driven (an exception landing inside
+        # concurrent.futures can leave its locks taken) and polled here; leaving the block
+        # delivers them once the workers are stopped.
+        with deferred() as interrupted:
+            try:
+                submit(4 * workers)
+                while pending and not interrupted:
+                    finished, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                    for fut in finished:
+                        pending.discard(fut)
+                        finish(_result(fut.result))
+                    submit(len(finished))
+            except BaseException:
+                stop()
+                raise
+            if interrupted:
+                stop()
+            else:
+                pool.shutdown(wait=True)
     else:
         # The per-point matrices are tiny: BLAS threads only contend (10x slower on 2 cores).
         with threadpool_limits(limits=1, user_api="blas"):
