@@ -400,3 +400,98 @@ def test_parse_full_section():
 def test_config_errors(raw, match):
     with pytest.raises(ConfigError, match=match):
         parse_margins(raw, MODEL)
+
+
+# ---------------------------------------------------------------------------------------------
+# Features narrower than the coarse grid (F-16 lateral loop, configs/f16.toml at xcg 0.35)
+# ---------------------------------------------------------------------------------------------
+
+# Five designed points of the lateral loop (aileron, rudder; beta, p, r) of a 40 x 40 run of
+# configs/f16.toml without tuning, where the 120-frequency coarse grid once hid a feature: a
+# |L| > 1 bump 3 % wide near the Dutch roll (rudder delay margin 0.53 s reported as 4.52 s), a
+# phase crossing (output gain margin 27.8 dB reported as 40.7 dB), and two peaks of the
+# multiloop bound under one peak of Osborne's (disk margin 0.614 reported as 0.631).
+LATERAL = "data/f16_lateral_points.npz"
+LAG = 0.0495  # s, the configs' first-order actuators
+
+
+@pytest.fixture(scope="module")
+def lateral():
+    from pathlib import Path
+
+    d = np.load(Path(__file__).parent / LATERAL)
+    mats = [d[k] for k in ("A_p", "B_p", "C_p", "D_p", "K_I", "K_Px")]
+    spec = MarginsSpec(actuators={k: Dynamics("first_order", time_constant=LAG) for k in d["inputs"]})
+    return mats, list(d["inputs"]), list(d["states"]), spec
+
+
+def ct_loops_lagged(A, B, C, D, KI, KPx):
+    """Input and output loop transfer matrices with a first-order lag on every input."""
+    n, m = B.shape
+    P = ct.ss(A, B, np.eye(n), 0)
+    K = ct.ss(-D @ KI, C - D @ KPx, -KI, -KPx)
+    act = ct.ss(-np.eye(m) / LAG, np.eye(m) / LAG, np.eye(m), 0)
+    return -(K * P * act), -(P * act * K)
+
+
+@pytest.mark.parametrize("i", [0, 1], ids=["delay-margin-bump", "hidden-phase-crossing"])
+def test_crossings_between_coarse_samples_match_python_control(lateral, i):
+    mats, inputs, states, spec = lateral
+    res = compute_margins(*(x[i : i + 1] for x in mats), inputs, states, spec)
+    L_in, L_out = ct_loops_lagged(*(x[i] for x in mats))
+    for pre, L, q in (("input", L_in, 2), ("output", L_out, 3)):
+        for ch in range(q):
+            lower, upper, pm, wgc, delay = ct_margins(loop_at_a_time(L, ch))
+            # python-control: crossings from polynomial roots (as in test_against_python_control)
+            assert getattr(res, f"{pre}_gm_lower_db")[0, ch] == pytest.approx(lower, rel=1e-6, abs=1e-6)
+            assert getattr(res, f"{pre}_gm_upper_db")[0, ch] == pytest.approx(upper, rel=1e-6, abs=1e-6)
+            assert getattr(res, f"{pre}_pm_deg")[0, ch] == pytest.approx(pm, rel=1e-6)
+            assert getattr(res, f"{pre}_delay_margin_s")[0, ch] == pytest.approx(delay, rel=1e-6)
+
+
+def test_multiloop_peak_is_the_highest_of_two(lateral):
+    """The optimized D-scaled bound has two peaks (1.40 and 1.86 rad/s) under one of Osborne's:
+    the margin is set by the higher one, found by an independent scipy D optimization."""
+    from scipy.optimize import minimize
+
+    mats, inputs, states, spec = lateral
+    i = 2
+    res = compute_margins(*(x[i : i + 1] for x in mats), inputs, states, spec)
+    _, L_out = ct_loops_lagged(*(x[i] for x in mats))
+    S = ct.feedback(ct.ss([], [], [], np.eye(3)), L_out)
+    w = np.logspace(np.log10(1.2), np.log10(2.2), 121)
+    M = np.moveaxis(S(1j * w), -1, 0) - 0.5 * np.eye(3)
+    x, vals = np.zeros(2), []
+    for Mk in M:  # warm-started along the frequencies
+        f = lambda y, Mk=Mk: np.linalg.norm(np.diag(np.exp(np.r_[0, y])) @ Mk @ np.diag(np.exp(-np.r_[0, y])), 2)
+        r = minimize(f, x, method="Nelder-Mead", options={"xatol": 1e-9, "fatol": 1e-13})
+        x = r.x
+        vals.append(r.fun)
+    vals = np.array(vals)
+    inner = (vals[1:-1] > vals[:-2]) & (vals[1:-1] > vals[2:])
+    assert inner.sum() == 2  # the two peaks the coarse search has to tell apart
+    ours = 1.0 / res.multiloop_output_disk_margin[0]
+    # the 0.5 %-spaced oracle grid may sit just below the flat top: 1e-5; our stated tolerance 2e-4
+    assert ours >= vals.max() * (1 - 1e-5)
+    assert ours == pytest.approx(vals.max(), rel=2e-4)
+
+
+def test_multiloop_input_peak_off_the_coarse_maximum(lateral):
+    """2 x 2 (exact mu by brute force, as in test_multiloop_input_matches_brute_force_mu): the
+    supremum sits at a sampled local maximum other than the highest sample."""
+    mats, inputs, states, spec = lateral
+    i = 3
+    res = compute_margins(*(x[i : i + 1] for x in mats), inputs, states, spec)
+    L_in, _ = ct_loops_lagged(*(x[i] for x in mats))
+    S = ct.feedback(ct.ss([], [], [], np.eye(2)), L_in)
+    w = np.logspace(-2, 2, 8001)
+    M = np.moveaxis(S(1j * w), -1, 0) - 0.5 * np.eye(2)
+    Q = np.exp(1j * np.linspace(0, 2 * np.pi, 1441))
+    tr = M[:, None, 0, 0] + M[:, None, 1, 1] * Q
+    det = (M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0])[:, None] * Q
+    disc = np.sqrt(tr**2 - 4 * det)
+    mu = (np.maximum(np.abs(tr + disc), np.abs(tr - disc)) / 2).max()
+    ours = 1.0 / res.multiloop_input_disk_margin[0]
+    # Osborne is exact for 2 x 2; the sampled brute force (2000/decade, 0.25 deg) sits below
+    assert ours >= mu * (1 - 1e-9)
+    assert ours == pytest.approx(mu, rel=1e-5)

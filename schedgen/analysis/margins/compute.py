@@ -46,9 +46,21 @@ zeros of the return difference), log-spaced over their magnitude span widened 10
 plus points at and around each pole magnitude, plus a linear grid of spacing ``1 / tau_max`` when
 delays are configured (so the phase of a delay turns by at most 1 rad per step). Every gain and
 phase crossing found on that grid is refined on the exact frequency response (Illinois regula
-falsi in ``log w``) and every disk-margin peak by a safeguarded parabolic search, so a margin
-does not depend on where the grid fell. Disk-margin suprema approached at ``w -> 0`` (exact DC
-sensitivities from the closed loop) and ``w -> inf`` (``S -> I``) are included.
+falsi in ``log w``). A pair of crossings can also hide between two samples (``|L|`` poking above
+1 for a few percent of frequency near a lightly damped mode): every sampled extremum of ``log |L|``
+within 20 dB of 0 dB, and of the phase within 45 deg of -180 deg, that turns back towards its side
+is refined too, and splits into two brackets when it reaches the other side. Disk-margin peaks
+are refined by a safeguarded parabolic search from every sampled local maximum of at least half
+the highest (the highest sample may lie on the flank of a lower peak); for three or more loops,
+whose optimized bound can have two peaks under one of Osborne's, the coarse samples where
+Osborne's bound exceeds the best optimized peak found are polished as well (branch and bound:
+the optimized bound never exceeds Osborne's). Disk-margin suprema approached at ``w -> 0`` (exact
+DC sensitivities from the closed loop) and ``w -> inf`` (``S -> I``) are included.
+
+Measured against a 4x denser coarse grid (480 frequencies) on the F-16 (1,600 and 900 points, two
+c.g.s) and Aerosonde (625 points, with delays) envelopes: loop-at-a-time margins agree to 1e-8,
+the multiloop disk margin of the 2-loop break point to 1e-6, that of the 3-loop break point to
+2e-4 relative (peak location of the optimized bound, which is searched with few D-scaling steps).
 
 Closed-loop stability
 ---------------------
@@ -204,6 +216,69 @@ class _ClosedLoop:
         return out
 
 
+#: Sampled extrema of the crossing functions refined for a crossing hidden between two grid
+#: points: |L| within 20 dB of 1 (log |L| within ln 10), the phase within 45 deg of -180 deg (sin).
+_NEAR_GAIN = math.log(10.0)
+_NEAR_PHASE = math.sin(math.radians(45.0))
+#: Sampled local maxima of a disk-margin peak function refined besides the highest: those at
+#: least this share of it.
+_PEAK_SHARE = 0.5
+
+
+def _distinct_neighbours(W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per sample of the sorted rows of ``W`` (P, F), the nearest samples at a distinct frequency
+    to the left and right (-1 and F where there are none): the grid has duplicate frequencies
+    (conjugate poles, clipped delay points). Samples within 1e-9 relative count as one."""
+    P, F = W.shape
+    cols = np.broadcast_to(np.arange(F), (P, F))
+    new = np.ones((P, F), bool)
+    new[:, 1:] = W[:, 1:] > W[:, :-1] * (1.0 + 1e-9)
+    start = np.maximum.accumulate(np.where(new, cols, 0), axis=1)  # first sample of each run
+    last = np.ones((P, F), bool)
+    last[:, :-1] = new[:, 1:]
+    end = np.minimum.accumulate(np.where(last, cols, F - 1)[:, ::-1], axis=1)[:, ::-1]  # its last sample
+    return start - 1, end + 1
+
+
+def _local_maxima(g: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Interior samples ``(pt, k, ch)`` of ``g`` (P, F, C) where ``keep`` holds and no raw neighbour
+    is higher: a superset of the maxima over distinct neighbours (a duplicate equals its twin)."""
+    mid = g[:, 1:-1]
+    ok = keep[:, 1:-1] & (mid >= g[:, :-2]) & (mid >= g[:, 2:])
+    pt, k, ch = np.nonzero(ok)
+    return pt, k + 1, ch
+
+
+def _near_misses(f: np.ndarray, jl: np.ndarray, jr: np.ndarray, limit: float,
+                 extra: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+    """Interior sampled extrema of ``f`` (P, F, C) that turn back before reaching zero.
+
+    A local maximum below zero or a local minimum above it, within ``limit`` of zero, with both
+    distinct neighbours on its side of zero (otherwise the sign change is already a bracket) and
+    below it in ``sign * f``; only the first of duplicate frequencies. Returns the point, sample
+    and channel indices, the sign that turns the extremum into a maximum of ``sign * f`` pointing
+    up to zero, and the distinct neighbours' sample indices.
+    """
+    F = f.shape[1]
+    keep = np.abs(f) < limit
+    if extra is not None:
+        keep &= extra
+    fmax = np.where(f < 0, f, -np.inf)
+    fmin = np.where(f > 0, -f, -np.inf)
+    found = [_local_maxima(fmax, keep & (f < 0)), _local_maxima(fmin, keep & (f > 0))]
+    pt, k, ch = (np.concatenate(x) for x in zip(*found))
+    if not pt.size:
+        e = np.zeros(0, int)
+        return e, e, e, np.zeros(0), e, e
+    jl, jr = jl[pt, k], jr[pt, k]
+    sgn = -np.sign(f[pt, k, ch])
+    g = sgn * f[pt, k, ch]
+    gl = sgn * f[pt, np.maximum(jl, 0), ch]
+    gr = sgn * f[pt, np.minimum(jr, F - 1), ch]
+    ok = (jl == k - 1) & (jl >= 0) & (jr < F) & (gl < 0) & (gr < 0) & (g >= gl) & (g >= gr) & ((g > gl) | (g > gr))
+    return pt[ok], k[ok], ch[ok], sgn[ok], jl[ok], jr[ok]
+
+
 def _inv_small(R: np.ndarray) -> np.ndarray:
     """Batched inverse, closed form for 1 x 1 and 2 x 2 (the common loop sizes)."""
     q = R.shape[-1]
@@ -318,7 +393,9 @@ def compute_margins(
         Parsed ``[margins]`` section (defaults when omitted).
     n_frequencies : int
         Log-spaced coarse frequencies per point (pole-magnitude and delay points are added).
-        Crossings and peaks are refined, so results do not depend on it beyond ~1e-9.
+        Crossings and peaks are refined and features narrower than the grid are searched for
+        (module docstring), so results change by less than 1e-8 (loop at a time) and 2e-4
+        (multiloop, three or more loops) from 120 to 480.
 
     Returns
     -------
@@ -534,14 +611,48 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         keep = ~clean | ((amag < 1) & (amag >= 0.5 * best_lo[key])) | ((amag >= 1) & (amag <= 2.0 * best_hi[key]))
         br, fv = br[keep], fv[keep]
         kind, is_phase, pt, k, ch = br.T
-    ta, tb = np.log(Ws[pt, k]), np.log(Ws[pt, k + 1])
+    logWs = np.log(Ws)
+    ta, tb, fa, fb = logWs[pt, k], logWs[pt, k + 1], fv[:, 0], fv[:, 1]
+
+    def crossing_function(kind_, phase_, pt_, ch_, tt):
+        L = 1.0 / select(kind_, ch_, s_idx[pt_], np.exp(tt)) - 1.0
+        mag = np.abs(L)
+        return np.where(phase_ == 1, L.imag / mag, np.log(mag))
+
+    # ---- crossings hidden between two grid points ---------------------------------------------
+    # A narrow bump (|L| rising above 1 near a lightly damped mode, the phase touching -180 deg)
+    # can start and end between two samples: no sign change shows it. Every sampled local
+    # extremum that points towards zero without reaching it is refined; where the refined
+    # extremum crosses zero it splits into two brackets.
+    jl, jr = _distinct_neighbours(Ws)
+    hidden = []
+    for kind_, L in enumerate(L_coarse):
+        mag = np.abs(L)
+        for phase_, f, limit in ((0, np.log(mag), _NEAR_GAIN), (1, L.imag / mag, _NEAR_PHASE)):
+            pt_, k_, ch_, sgn, jl_, jr_ = _near_misses(f, jl, jr, limit, L.real < 0 if phase_ else None)
+            if pt_.size:
+                trip = np.stack([jl_, k_, jr_], axis=1)
+                hidden.append((np.full(pt_.size, kind_), np.full(pt_.size, phase_), pt_, ch_, sgn,
+                               logWs[pt_[:, None], trip], sgn[:, None] * f[pt_[:, None], trip, ch_[:, None]]))
+    if hidden:
+        hk, hp, hpt, hch, hs, hx, hf = (np.concatenate(x) for x in zip(*hidden))
+        t_ext, v_ext = peak_refine(lambda sel, tt: hs[sel] * crossing_function(hk[sel], hp[sel], hpt[sel], hch[sel], tt),
+                                   np.arange(hk.size), hx, hf)
+        c = np.nonzero(v_ext > 0)[0]
+        if c.size:
+            both = np.concatenate([c, c])
+            kind, is_phase = np.concatenate([kind, hk[both]]), np.concatenate([is_phase, hp[both]])
+            pt, ch = np.concatenate([pt, hpt[both]]), np.concatenate([ch, hch[both]])
+            fe = hs[c] * v_ext[c]
+            ta = np.concatenate([ta, hx[c, 0], t_ext[c]])
+            tb = np.concatenate([tb, t_ext[c], hx[c, 2]])
+            fa = np.concatenate([fa, hs[c] * hf[c, 0], fe])
+            fb = np.concatenate([fb, fe, hs[c] * hf[c, 2]])
 
     def fcross(sel: np.ndarray, tt: np.ndarray) -> np.ndarray:
-        L = 1.0 / select(kind[sel], ch[sel], s_idx[pt[sel]], np.exp(tt)) - 1.0
-        mag = np.abs(L)
-        return np.where(is_phase[sel] == 1, L.imag / mag, np.log(mag))
+        return crossing_function(kind[sel], is_phase[sel], pt[sel], ch[sel], tt)
 
-    troot = illinois(fcross, np.arange(br.shape[0]), ta, tb, fv[:, 0], fv[:, 1])
+    troot = illinois(fcross, np.arange(kind.size), ta, tb, fa, fb)
     w_root = np.exp(troot)
     L_root = 1.0 / select(kind, ch, s_idx[pt], w_root) - 1.0
 
@@ -592,22 +703,30 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     # ---- disk margins: refine each coarse peak (parabolic search) -----------------------------
     peaks = [np.sqrt((diag_I.real + c_skew) ** 2 + diag_I.imag ** 2), np.sqrt((diag_O.real + c_skew) ** 2 + diag_O.imag ** 2),
              mu_I[:, :, None], mu_O[:, :, None]]
+    # Every sampled local maximum within a factor _PEAK_SHARE of the highest is refined (a lower
+    # coarse sample may sit on the flank of the true supremum); the largest refined one counts.
     sel_kind, sel_pt, sel_ch, xs, fs = [], [], [], [], []
-    logW = np.log(Ws)
     for kd, P in enumerate(peaks):
         P = np.where(np.isfinite(P), P, -np.inf)
-        j = np.argmax(P, axis=1).ravel()  # (Ns * channels,)
-        pt_ = np.repeat(np.arange(Ns), P.shape[2])
-        ch_ = np.tile(np.arange(P.shape[2]), Ns)
-        # neighbours: the nearest grid points at distinct frequencies (the grid has duplicates)
-        wj = Ws[pt_, j]
-        jl = np.maximum((Ws[pt_] < wj[:, None] * (1.0 - 1e-9)).sum(axis=1) - 1, 0)
-        jr = np.minimum(F - (Ws[pt_] > wj[:, None] * (1.0 + 1e-9)).sum(axis=1), F - 1)
-        jj = np.stack([jl, j, jr], axis=1)
+        C = P.shape[2]
+        top = np.argmax(P, axis=1).ravel()
+        pt_, j, ch_ = _local_maxima(P, P >= _PEAK_SHARE * P.max(axis=1, keepdims=True))
+        pt_ = np.concatenate([np.repeat(np.arange(Ns), C), pt_])
+        j = np.concatenate([top, j])
+        ch_ = np.concatenate([np.tile(np.arange(C), Ns), ch_])
+        jl_, jr_ = jl[pt_, j], jr[pt_, j]
+        # the highest sample of each (point, channel), and the other sampled maxima (first of twins)
+        pick = np.ones(pt_.size, bool)
+        o = slice(Ns * C, None)
+        pv = P[pt_[o], j[o], ch_[o]]
+        pick[o] = ((jl_[o] == j[o] - 1) & (j[o] != top.reshape(Ns, C)[pt_[o], ch_[o]]) & (jr_[o] < F)
+                   & (pv >= P[pt_[o], jl_[o], ch_[o]]) & (pv >= P[pt_[o], np.minimum(jr_[o], F - 1), ch_[o]]))
+        pt_, j, ch_, jl_, jr_ = pt_[pick], j[pick], ch_[pick], jl_[pick], jr_[pick]
+        jj = np.stack([np.maximum(jl_, 0), j, np.minimum(jr_, F - 1)], axis=1)
         sel_kind.append(np.full(pt_.size, kd))
         sel_pt.append(pt_)
         sel_ch.append(ch_)
-        xs.append(logW[pt_[:, None], jj])
+        xs.append(logWs[pt_[:, None], jj])
         fs.append(P[pt_[:, None], jj, ch_[:, None]])
     dk, dpt, dch = np.concatenate(sel_kind), np.concatenate(sel_pt), np.concatenate(sel_ch)
     xs, fs = np.concatenate(xs), np.concatenate(fs)
@@ -630,24 +749,21 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     t_pk, v_pk = peak_refine(fpeak, np.arange(dk.size), xs, fs)
     # Osborne is the optimal D only for 2 x 2: for more loops search the peak again on the
     # optimized bound itself, warm-starting the D-scaling from the previous evaluation
-    for code, q in ((2, m), (3, n)):
-        mk = np.nonzero(dk == code)[0]
-        if q <= 2 or not mk.size:
-            continue
-        pts = s_idx[dpt[mk]]
+    def polish_peak(code: int, pts: np.ndarray, t0: np.ndarray, h: np.ndarray) -> np.ndarray:
+        """Peak of the optimized bound near ``t0`` (log w) at points ``pts`` (``s_idx`` space)."""
+        eye = eye_m if code == 2 else eye_n
 
         def mat(sel: np.ndarray, tt: np.ndarray) -> np.ndarray:
-            return loop.sensitivity(code - 2, pts[sel], np.exp(tt)) + (eye_m if code == 2 else eye_n)
+            return loop.sensitivity(code - 2, s_idx[pts[sel]], np.exp(tt)) + eye
 
-        v0, X = mu_polish(mat(np.arange(mk.size), t_pk[mk]), return_x=True)
+        allsel = np.arange(pts.size)
+        v0, X = mu_polish(mat(allsel, t0), return_x=True)
 
         def fopt(sel: np.ndarray, tt: np.ndarray) -> np.ndarray:
             val, X[sel] = mu_polish(mat(sel, tt), iters=4, x0=X[sel], return_x=True)
             return val
 
-        h = np.maximum(0.25 * (xs[mk, 2] - xs[mk, 0]), 1e-6)
-        tc, fc = t_pk[mk].copy(), v0
-        allsel = np.arange(mk.size)
+        tc, fc = t0.copy(), v0
         fl, fr = fopt(allsel, tc - h), fopt(allsel, tc + h)
         for _ in range(6):  # walk uphill until the middle of (tc - h, tc, tc + h) is the largest
             go_l, go_r = fl > fc, (fr > fc) & ~(fl > fc)
@@ -657,24 +773,48 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
             fr, fc, fl = (np.where(go_l, fc, np.where(go_r, fopt(allsel, tc + h), fr)),
                           np.where(go_l, fl, np.where(go_r, fr, fc)),
                           np.where(go_l, fopt(allsel, tc - h), np.where(go_r, fc, fl)))
-        trip_x = np.stack([tc - h, tc, tc + h], axis=1)
-        trip_f = np.stack([fl, fc, fr], axis=1)
-        t2, _ = peak_refine(fopt, allsel, trip_x, trip_f, iters=8)
+        t2, _ = peak_refine(fopt, allsel, np.stack([tc - h, tc, tc + h], axis=1), np.stack([fl, fc, fr], axis=1), iters=8)
         # converge the D-scaling fully at the peak (the search used a few warm-started steps)
-        v_pk[mk] = mu_polish(mat(allsel, t2), iters=60, x0=X)
+        return mu_polish(mat(allsel, t2), iters=60, x0=X)
+
+    extra = []
+    for code, q, osb in ((2, m, mu_I), (3, n, mu_O)):
+        mk = np.nonzero(dk == code)[0]
+        if q <= 2 or not mk.size:
+            continue
+        v_pk[mk] = polish_peak(code, dpt[mk], t_pk[mk], np.maximum(0.25 * (xs[mk, 2] - xs[mk, 0]), 1e-6))
+        # The optimized bound lies below Osborne's everywhere, so a higher peak than the one found
+        # can only be where Osborne's coarse samples exceed it: polish those samples, and search
+        # again from the best one that beats it (two peaks of the optimized bound can hide under
+        # one of Osborne's).
+        best = np.zeros(Ns)
+        np.maximum.at(best, dpt[mk], v_pk[mk])
+        sp, sk = np.nonzero(osb > best[:, None])
+        if not sp.size:
+            continue
+        eye = eye_m if code == 2 else eye_n
+        vals = mu_polish(loop.sensitivity(code - 2, s_idx[sp], Ws[sp, sk]) + eye, iters=60)
+        hit = np.nonzero(vals > best[sp] * (1.0 + 1e-9))[0]
+        if not hit.size:
+            continue
+        order = hit[np.lexsort((-vals[hit], sp[hit]))]  # per point, its highest sample first
+        _, first = np.unique(sp[order], return_index=True)
+        hp, hk = sp[order[first]], sk[order[first]]
+        h2 = np.maximum(0.25 * (logWs[hp, np.minimum(jr[hp, hk], F - 1)] - logWs[hp, np.maximum(jl[hp, hk], 0)]), 1e-6)
+        extra.append((np.full(hp.size, code), hp, np.zeros(hp.size, int), polish_peak(code, hp, logWs[hp, hk], h2)))
+    if extra:
+        dk, dpt, dch, v_pk = (np.concatenate([base, *(e[i] for e in extra)]) for i, base in enumerate((dk, dpt, dch, v_pk)))
     # the supremum may be approached at w -> 0 (exact DC sensitivities) or w -> inf (S -> I,
     # since the plant is strictly proper), where no grid refinement can reach
-    ends = [np.abs(s0[0] + c_skew).ravel(), np.abs(s0[1] + c_skew).ravel(),
-            mu_polish(SI0 + eye_m), mu_polish(SO0 + eye_n)]
+    ends = [np.abs(s0[0] + c_skew), np.abs(s0[1] + c_skew),
+            mu_polish(SI0 + eye_m)[:, None], mu_polish(SO0 + eye_n)[:, None]]  # (Ns, channels)
     for code in range(4):
         mk = dk == code
-        v_pk[mk] = np.maximum(np.maximum(v_pk[mk], ends[code]), abs(1.0 + c_skew))
-    alpha = 1.0 / v_pk
-    for code, key, nch in ((0, "input_disk_margin", m), (1, "output_disk_margin", n)):
+        v_pk[mk] = np.maximum(np.maximum(v_pk[mk], ends[code][dpt[mk], dch[mk]]), abs(1.0 + c_skew))
+    for code, key, nch in ((0, "input_disk_margin", m), (1, "output_disk_margin", n),
+                           (2, "multiloop_input_disk_margin", 1), (3, "multiloop_output_disk_margin", 1)):
         mk = dk == code
-        res = np.empty((Ns, nch))
-        res[dpt[mk], dch[mk]] = alpha[mk]
-        out[key][rows] = res
-    out["multiloop_input_disk_margin"][rows] = alpha[dk == 2]
-    out["multiloop_output_disk_margin"][rows] = alpha[dk == 3]
+        worst = np.zeros((Ns, nch))
+        np.maximum.at(worst, (dpt[mk], dch[mk]), v_pk[mk])
+        out[key][rows] = 1.0 / (worst if code < 2 else worst[:, 0])
     return stable.astype(np.int8)
