@@ -260,16 +260,15 @@ def _near_misses(f: np.ndarray, jl: np.ndarray, jr: np.ndarray, limit: float,
     up to zero, and the distinct neighbours' sample indices.
     """
     F = f.shape[1]
-    keep = np.abs(f) < limit
+    mid, left, right = f[:, 1:-1], f[:, :-2], f[:, 2:]
+    # raw neighbours: a superset of the test on distinct neighbours (a duplicate equals its twin)
+    up = (mid < 0) & (mid > -limit) & (mid >= left) & (mid >= right)
+    down = (mid > 0) & (mid < limit) & (mid <= left) & (mid <= right)
+    ok = up | down
     if extra is not None:
-        keep &= extra
-    fmax = np.where(f < 0, f, -np.inf)
-    fmin = np.where(f > 0, -f, -np.inf)
-    found = [_local_maxima(fmax, keep & (f < 0)), _local_maxima(fmin, keep & (f > 0))]
-    pt, k, ch = (np.concatenate(x) for x in zip(*found))
-    if not pt.size:
-        e = np.zeros(0, int)
-        return e, e, e, np.zeros(0), e, e
+        ok &= extra[:, 1:-1]
+    pt, k, ch = np.nonzero(ok)
+    k = k + 1
     jl, jr = jl[pt, k], jr[pt, k]
     sgn = -np.sign(f[pt, k, ch])
     g = sgn * f[pt, k, ch]
