@@ -221,8 +221,9 @@ class _ClosedLoop:
 _NEAR_GAIN = math.log(10.0)
 _NEAR_PHASE = math.sin(math.radians(45.0))
 #: Sampled local maxima of a disk-margin peak function refined besides the highest: those at
-#: least this share of it.
+#: least this share of it, the _PEAK_OTHERS highest of them.
 _PEAK_SHARE = 0.5
+_PEAK_OTHERS = 2
 
 
 def _distinct_neighbours(W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -702,8 +703,8 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     # ---- disk margins: refine each coarse peak (parabolic search) -----------------------------
     peaks = [np.sqrt((diag_I.real + c_skew) ** 2 + diag_I.imag ** 2), np.sqrt((diag_O.real + c_skew) ** 2 + diag_O.imag ** 2),
              mu_I[:, :, None], mu_O[:, :, None]]
-    # Every sampled local maximum within a factor _PEAK_SHARE of the highest is refined (a lower
-    # coarse sample may sit on the flank of the true supremum); the largest refined one counts.
+    # The highest sample and the next sampled local maxima (at least _PEAK_SHARE of it) are
+    # refined (the highest may sit on the flank of a lower peak); the largest refined one counts.
     sel_kind, sel_pt, sel_ch, xs, fs = [], [], [], [], []
     for kd, P in enumerate(peaks):
         P = np.where(np.isfinite(P), P, -np.inf)
@@ -720,6 +721,15 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         pv = P[pt_[o], j[o], ch_[o]]
         pick[o] = ((jl_[o] == j[o] - 1) & (j[o] != top.reshape(Ns, C)[pt_[o], ch_[o]]) & (jr_[o] < F)
                    & (pv >= P[pt_[o], jl_[o], ch_[o]]) & (pv >= P[pt_[o], np.minimum(jr_[o], F - 1), ch_[o]]))
+        # at most _PEAK_OTHERS besides the highest per (point, channel), the highest first (a delay
+        # ripples the response into many similar maxima at high frequency)
+        cand = np.nonzero(pick[o])[0] + Ns * C
+        group = pt_[cand] * C + ch_[cand]
+        order = cand[np.lexsort((-P[pt_[cand], j[cand], ch_[cand]], group))]
+        g_sorted = pt_[order] * C + ch_[order]
+        first = np.searchsorted(g_sorted, g_sorted, side="left")
+        pick[o] = False
+        pick[order[np.arange(order.size) - first < _PEAK_OTHERS]] = True
         pt_, j, ch_, jl_, jr_ = pt_[pick], j[pick], ch_[pick], jl_[pick], jr_[pick]
         jj = np.stack([np.maximum(jl_, 0), j, np.minimum(jr_, F - 1)], axis=1)
         sel_kind.append(np.full(pt_.size, kd))
