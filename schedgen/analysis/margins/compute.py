@@ -50,8 +50,9 @@ falsi in ``log w``). A pair of crossings can also hide between two samples (``|L
 1 for a few percent of frequency near a lightly damped mode): every sampled extremum of ``log |L|``
 within 20 dB of 0 dB, and of the phase within 45 deg of -180 deg, that turns back towards its side
 is refined too, and splits into two brackets when it reaches the other side. Disk-margin peaks
-are refined by a safeguarded parabolic search from every sampled local maximum of at least half
-the highest (the highest sample may lie on the flank of a lower peak); for three or more loops,
+are refined by a safeguarded parabolic search from the highest sample and from the next two
+sampled local maxima of at least half of it (the highest sample may lie on the flank of a lower
+peak); for three or more loops,
 whose optimized bound can have two peaks under one of Osborne's, the coarse samples where
 Osborne's bound exceeds the best optimized peak found are polished as well (branch and bound:
 the optimized bound never exceeds Osborne's). Disk-margin suprema approached at ``w -> 0`` (exact
