@@ -9,7 +9,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 from schedgen.design import systems
 from schedgen.design.adaptive.regressor import HURWITZ_TOL, RESIDUAL_TOL, Regressor
@@ -101,6 +100,8 @@ def _dual_are(A: np.ndarray, Q: np.ndarray, r: float) -> tuple[np.ndarray, np.nd
     rel = _rel(*_are_terms(np.nan_to_num(X), A, Q, rinv))
     rel = np.where(np.isfinite(X).all((1, 2)), rel, np.inf)
     for i in np.flatnonzero(~(rel <= RESIDUAL_TOL)):
+        import scipy.linalg  # only here: a design whose batched solve settles every point never loads scipy
+
         try:
             Xi = scipy.linalg.solve_continuous_are(A[i].T, np.eye(n), Q, r * np.eye(n))
         except (np.linalg.LinAlgError, ValueError):

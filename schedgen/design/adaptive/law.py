@@ -8,7 +8,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 
 from schedgen.design.adaptive.data import AdaptiveDesign
 from schedgen.design.adaptive.spec import AdaptiveSpec
@@ -271,6 +270,8 @@ def reference_zoh(A_m: np.ndarray, B_in: np.ndarray, dt: float) -> tuple[np.ndar
     M = np.zeros(lead + (n + k, n + k))
     M[..., :n, :n] = A_m * dt
     M[..., :n, n:] = B_in * dt
+    import scipy.linalg  # only the discrete form needs it (config parsing imports this package)
+
     E = scipy.linalg.expm(M)
     return E[..., :n, :n], E[..., :n, n:]
 
