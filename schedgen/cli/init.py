@@ -216,6 +216,14 @@ def _fmt(v: float) -> str:
     return f"{v:.6g}" if "e" not in f"{v:.6g}" else repr(float(v))
 
 
+def _key(name: str) -> str:
+    """A TOML key: bare when it can be (``xcg``), else quoted (JSBSim ``propulsion/tank/contents-lbs``)."""
+    import json
+    import re
+
+    return name if re.fullmatch(r"[A-Za-z0-9_-]+", name) else json.dumps(name)
+
+
 def _float(v: float) -> str:
     s = _fmt(v)
     return s if any(c in s for c in ".en") else s + ".0"
@@ -246,15 +254,23 @@ def starter_config(model: str = "f16", output_dir: str | Path = ".") -> str:
 
     output_dir = Path(output_dir)
     ref = model
+
+    def relative(path: Path) -> str:  # the config names files relative to itself
+        try:
+            return Path(__import__("os").path.relpath(path, output_dir.resolve())).as_posix()
+        except ValueError:  # another drive
+            return path.as_posix()
+
+    aircraft = model[len("jsbsim:"):] if model.startswith("jsbsim:") else ""
     if model not in BUILTIN and ".py:" in model:
         file, _, factory = model.rpartition(":")
         path = Path(file).resolve()
-        try:
-            rel = Path(__import__("os").path.relpath(path, output_dir.resolve()))
-        except ValueError:  # another drive
-            rel = path
-        ref = f"{rel.as_posix()}:{factory}"
+        ref = f"{relative(path)}:{factory}"
         m = load(str(path) + ":" + factory)
+    elif aircraft.endswith(".xml") or "/" in aircraft or "\\" in aircraft:  # an aircraft file, not a name
+        path = Path(aircraft).resolve()
+        ref = f"jsbsim:{relative(path)}"
+        m = load(f"jsbsim:{path}")
     else:
         m = load(model)
     alt, spd, survey = _choose_grid(m)
@@ -275,7 +291,7 @@ def starter_config(model: str = "f16", output_dir: str | Path = ".") -> str:
     params = dict(m.parameters)
     lines += ["", "[model]", f'name = "{ref}"']
     if params:
-        inner = ", ".join(f"{k} = {_float(v)}" for k, v in params.items())
+        inner = ", ".join(f"{_key(k)} = {_float(v)}" for k, v in params.items())
         units = ", ".join(f"{k} in {u.get(k, '?')}" for k in params)
         lines.append(f"parameters = {{ {inner} }}   # {units}; any parameter may also be a grid axis")
     else:

@@ -3,6 +3,7 @@ the built-in models and a user model (the README's example, from another directo
 
 from __future__ import annotations
 
+import importlib.util
 import shutil
 
 import h5py
@@ -11,15 +12,20 @@ from conftest import ROOT
 from typer.testing import CliRunner
 
 from schedgen.cli import app
+from schedgen.config import load_config
 from schedgen.models import load
 
 runner = CliRunner()
 
 
-@pytest.mark.parametrize("model", ["f16", "aerosonde", "user", "schedgen.models.aerosonde:build"])
+JSBSIM = pytest.param("jsbsim:737", marks=pytest.mark.skipif(importlib.util.find_spec("jsbsim") is None, reason="needs jsbsim"))
+
+
+@pytest.mark.parametrize("model", ["f16", "aerosonde", "user", "schedgen.models.aerosonde:build", JSBSIM])
 def test_init_then_run(tmp_path, model):
-    """The last case is a 6-DoF model given by reference (not by built-in name): its loop is chosen
-    from the linearization, as for any user model."""
+    """``schedgen.models.aerosonde:build`` is a 6-DoF model given by reference (not by built-in
+    name): its loop is chosen from the linearization, as for any user model. The 737's parameters
+    are JSBSim property names (``propulsion/tank/contents-lbs``), which TOML must quote."""
     if model == "user":
         (tmp_path / "models").mkdir()
         shutil.copy(ROOT / "configs" / "example_user_model.py", tmp_path / "models" / "light.py")
@@ -39,6 +45,10 @@ def test_init_then_run(tmp_path, model):
         assert f"{lo:.6g} to {hi:.6g}" in text
     if model == "user":
         assert 'name = "../models/light.py:build"' in text  # relative to the config file
+    # the written parameters are the model's own, every one by its name
+    written = load_config(cfg).model_parameters
+    assert written.keys() == m.parameters.keys()
+    assert all(written[k] == pytest.approx(v, rel=1e-6) for k, v in m.parameters.items())  # 6 digits written
     out = tmp_path / "my.h5"
     r = runner.invoke(app, ["run", str(cfg), "-o", str(out), "--quiet", "--workers", "1"])
     assert r.exit_code == 0, r.output
@@ -65,3 +75,19 @@ def test_shipped_user_model_config_runs(tmp_path):
     r = runner.invoke(app, ["run", str(ROOT / "configs" / "example_user_model.toml"), "-o", str(tmp_path / "u.h5"), "-q"])
     assert r.exit_code == 0, r.output
     assert "designed" in r.output
+
+
+@pytest.mark.skipif(importlib.util.find_spec("jsbsim") is None, reason="needs jsbsim")
+def test_init_jsbsim_aircraft_file_is_named_relative_to_the_config(tmp_path, monkeypatch):
+    """``--model jsbsim:PATH.xml`` given relative to the working directory is written relative to
+    the config (where ``[model] name`` is resolved), as a user model file is."""
+    import jsbsim
+
+    (tmp_path / "ac").mkdir()
+    (tmp_path / "cfg").mkdir()
+    shutil.copy(f"{jsbsim.get_default_root_dir()}/aircraft/c172x/c172x.xml", tmp_path / "ac" / "c172x.xml")
+    monkeypatch.chdir(tmp_path)
+    r = runner.invoke(app, ["init", "--model", "jsbsim:ac/c172x.xml", "-o", "cfg/my.toml"])
+    assert r.exit_code == 0, r.output
+    assert 'name = "jsbsim:../ac/c172x.xml"' in (tmp_path / "cfg" / "my.toml").read_text()
+    assert load_config(tmp_path / "cfg" / "my.toml").model().name.endswith("c172x.xml")
