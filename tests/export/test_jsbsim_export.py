@@ -3,9 +3,10 @@
 A c172x schedule (pitch nz loop and lateral p_stab/beta loop) is exported; JSBSim 1.3.3 flies the
 aircraft with that system as its only FCS from schedgen's trim at a grid point (4000 ft, 150 ft/s)
 and a step of one command is applied: 0.1 g of nz, 0.1 rad/s of p_stab, 0.02 rad of beta, and a
-3 rad/s roll that holds the aileron at its 30 deg limit for the last 0.4 s (clipping and
-conditional integration: without either in the export this case misses by 5 deg of aileron, and
-without the anti-windup alone by 1.2 deg of rudder). The response is compared with ``schedgen
+2 rad/s roll that drives the aileron into its limit (the c172x's own travel, 17.4 deg: clipping
+and conditional integration are both exercised; with the former +-30 deg limits and a 3 rad/s roll,
+the export without either missed by 5 deg of aileron, without the anti-windup alone by 1.2 deg
+of rudder). The response is compared with ``schedgen
 simulate`` of the same steps on the imported model at the same point (its stored time
 histories), at JSBSim's frame rate: the scenarios' ``rate`` is 120 Hz, no actuators.
 
@@ -69,13 +70,13 @@ LOOPS = ["pitch", "lateral"]
 STEP = 0.1  # g
 POINT = {"altitude": 4000.0, "airspeed": 150.0}  # the grid centre
 T_END = 3.0
-#: scenario -> (commanded output, JSBSim command property, amplitude, duration in s); the 3 rad/s
-#: roll drives the aileron into its 30 deg limit after 1.1 s: clipping and conditional integration
+#: scenario -> (commanded output, JSBSim command property, amplitude, duration in s); the 2 rad/s
+#: roll drives the aileron into its 17.4 deg limit after 0.95 s: clipping and conditional integration
 STEPS = {
     "nz_step": ("nz", "schedgen/pitch/command-0", STEP, T_END),
     "roll_step": ("p_stab", "schedgen/lateral/command-0", 0.1, T_END),
     "sideslip_step": ("beta", "schedgen/lateral/command-1", 0.02, T_END),
-    "roll_saturated": ("p_stab", "schedgen/lateral/command-0", 3.0, 1.5),
+    "roll_saturated": ("p_stab", "schedgen/lateral/command-0", 2.0, 1.5),
 }
 SIMULATE = "".join(
     f"""
@@ -347,9 +348,9 @@ def test_export_errors_and_atomic_write(schedule, tmp_path):
     assert root.tag == "system" and not list(tmp_path.glob(".*.tmp"))
     names = {el.get("name") for el in root.iter() if el.get("name")}
     assert "schedgen/pitch/elevator" in names and "schedgen/trim/aileron" in names
-    # the law's input limits (the model's, +-30 deg) and its anti-windup flag
+    # the law's input limits (the model's: the c172x's elevator actuator clips at +-0.34 rad) and its anti-windup flag
     clip = next(el for el in root.iter("pure_gain") if el.get("name") == "schedgen/pitch/elevator").find("clipto")
-    assert (float(clip.findtext("min")), float(clip.findtext("max"))) == (-30.0, 30.0)
+    assert (float(clip.findtext("min")), float(clip.findtext("max"))) == pytest.approx((-math.degrees(0.34), math.degrees(0.34)), abs=1e-12)
     assert {"schedgen/pitch/elevator-unlimited", "schedgen/pitch/windup", "schedgen/pitch/e-trigger"} <= names
 
 

@@ -25,7 +25,9 @@ What is imported and how it maps to JSBSim (the tests compare it with JSBSim 1.3
 * **Not imported**: ground reactions (the model is airborne only), ``<external_reactions>``
   (hook, pushback: their magnitudes come from systems), buoyant forces (rejected), and all of
   ``<flight_control>``, ``<autopilot>`` and ``<system>``: **the aircraft's own FCS is bypassed**
-  and the surfaces are model inputs.
+  and the surfaces are model inputs. Only the surface travel is read from the FCS: the input
+  limits are the range the FCS can write to the positions the aerodynamics reads
+  (:func:`_surface_limits`; +-30 deg where it states none).
 
 Inputs and the JSBSim properties they set (surface inputs in deg, JSBSim's positions in rad):
 
@@ -190,6 +192,7 @@ class Aircraft:
     aero: Element
     engines: list[EngineDef]
     declared: dict[str, float]
+    fcs: tuple[Element, ...] = ()  # components of <flight_control>, <autopilot>, <system> (for surface limits)
 
 
 @functools.lru_cache(maxsize=16)
@@ -248,7 +251,30 @@ def _parse(path: Path) -> Aircraft:
     for holder in (root, aero, *(p for p in [prop] if p is not None)):
         for pr in holder.find_all("property"):
             declared[normalize(pr.text)] = float(pr.attrib.get("value", "0") or 0)
-    return Aircraft(path, root.attrib.get("name", path.stem), metrics, rp, mb, tanks, aero, engines, declared)
+    return Aircraft(path, root.attrib.get("name", path.stem), metrics, rp, mb, tanks, aero, engines, declared, _fcs_components(root, path))
+
+
+def _fcs_components(root: Element, path: Path) -> tuple[Element, ...]:
+    """The components (in file order) of the aircraft's ``<flight_control>``, ``<autopilot>`` and
+    ``<system>`` sections, inline or in their ``file`` (beside the aircraft, in ``Systems/`` or in
+    the jsbsim package's ``systems/``); files that cannot be read are skipped (only the surface
+    limits come from here)."""
+    pkg = _jsbsim_root()
+    dirs = [path.parent, path.parent / "Systems", *([pkg / "systems"] if pkg is not None else [])]
+    out: list[Element] = []
+    for sec in root.children:
+        if sec.name not in ("flight_control", "autopilot", "system"):
+            continue
+        ref = sec.attrib.get("file", "").strip()
+        if ref:
+            found = next((d / n for d in dirs for n in (ref, f"{ref}.xml") if (d / n).is_file()), None)
+            try:
+                sec = parse_file(found) if found is not None else sec
+            except ModelError:
+                continue
+        for channel in sec.find_all("channel"):
+            out.extend(channel.children)
+    return tuple(out)
 
 
 _DEFAULT_ZERO = re.compile(r"^(fcs|gear|systems)/")
@@ -579,7 +605,7 @@ def build_with_diagnostics(
         if e.kind == "piston_engine":
             throttle_lo = max(throttle_lo, e.engine.child_value("minthrottle", None, 0.0))
             throttle_hi = min(throttle_hi, e.engine.child_value("maxthrottle", None, 1.0))
-    limits = _surface_limits(ac)
+    limits = _surface_limits(ac, {k: v for k, v in used.items() if k.endswith("/per-deg")})
     input_limits = {"throttle": (throttle_lo, throttle_hi), **limits}
 
     validity: dict[str, tuple[float, float]] = {}
@@ -633,10 +659,110 @@ def build_with_diagnostics(
     return model, diagnostics, mp
 
 
-def _surface_limits(ac: Aircraft) -> dict[str, tuple[float, float]]:
-    """Surface limits (deg): the aircraft's ``<aerodynamics>`` does not give them, so +-30 deg is
-    used (wide enough for the trims of the packaged aircraft; a design sets its own)."""
-    return {"elevator": (-30.0, 30.0), "aileron": (-30.0, 30.0), "rudder": (-30.0, 30.0)}
+#: Surface limit (deg) where the aircraft's FCS states none for the property its aerodynamics reads.
+DEFAULT_SURFACE_LIMIT = 30.0
+
+
+def _number(el: Element | None) -> float | None:
+    try:
+        return None if el is None else float(el.text.strip())
+    except ValueError:  # a property reference: not a fixed bound
+        return None
+
+
+def _fcs_interval(components: tuple[Element, ...], prop: str, depth: int = 0) -> tuple[float, float]:
+    """The range of values the aircraft's FCS can write to ``prop``: interval arithmetic through the
+    component that writes it (the last one, as JSBSim runs them in order): ``aerosurface_scale``
+    ``range`` x ``gain``, ``pure_gain``, ``summer`` (signed inputs, ``bias``) and ``actuator``
+    (follows its input, less half a hysteresis or dead-band width), each cut by its numeric
+    ``clipto``; ``(-inf, inf)`` where unknown. Inputs are taken as independent (the c172x's
+    ``0.5 (left - right)`` aileron reaches both actuators' opposite stops at once, as it does)."""
+    inf = (-math.inf, math.inf)
+    writer = None
+    for c in components:
+        outputs = [normalize(o.text) for o in c.find_all("output")]
+        if prop in outputs or normalize(c.attrib.get("name", "")) == prop:
+            writer = c
+    if writer is None or depth > 8:
+        return inf
+
+    def of_input(el: Element) -> tuple[float, float]:
+        text = el.text.strip()
+        sign = -1.0 if text.startswith("-") else 1.0
+        try:
+            v = float(text)
+            return (v, v)
+        except ValueError:
+            lo, hi = _fcs_interval(components, normalize(text.lstrip("-")), depth + 1)
+            return (lo, hi) if sign > 0 else (-hi, -lo)
+
+    def scaled(iv: tuple[float, float], k: float) -> tuple[float, float]:
+        if k == 0.0:
+            return (0.0, 0.0)
+        a, b = iv[0] * k, iv[1] * k
+        return (min(a, b), max(a, b))
+
+    gain = _number(writer.find("gain"))
+    k = 1.0 if gain is None else gain
+    inputs = writer.find_all("input")
+    if writer.name == "aerosurface_scale":
+        rng = writer.find("range")
+        lo, hi = (_number(rng.find("min")), _number(rng.find("max"))) if rng is not None else (None, None)
+        iv = scaled((-1.0 if lo is None else lo, 1.0 if hi is None else hi), k)  # JSBSim's default range is -1..1
+    elif writer.name == "pure_gain" and len(inputs) == 1 and (writer.find("gain") is None or gain is not None):
+        iv = scaled(of_input(inputs[0]), k)
+    elif writer.name == "summer" and inputs:
+        bias = _number(writer.find("bias")) or 0.0
+        ivs = [of_input(i) for i in inputs]
+        iv = (sum(a for a, _ in ivs) + bias, sum(b for _, b in ivs) + bias)
+    elif writer.name == "actuator" and len(inputs) == 1:
+        # the output follows the input; a hysteresis or dead band keeps it half its width short
+        # of the input's extremes, and a bias shifts it (FGActuator)
+        shrink = 0.5 * ((_number(writer.find("hysteresis_width")) or 0.0) + (_number(writer.find("deadband_width")) or 0.0))
+        bias = _number(writer.find("bias")) or 0.0
+        lo, hi = of_input(inputs[0])
+        iv = (lo + shrink + bias, hi - shrink + bias)
+    else:
+        iv = inf
+    clip = writer.find("clipto")
+    if clip is not None and clip.attrib.get("type", "") != "cyclic":
+        lo, hi = _number(clip.find("min")), _number(clip.find("max"))
+        iv = (max(iv[0], lo) if lo is not None else iv[0], min(iv[1], hi) if hi is not None else iv[1])
+    return iv
+
+
+def _surface_limits(ac: Aircraft, scales: dict[str, float] | None = None) -> dict[str, tuple[float, float]]:
+    """Surface limits (deg): the travel the aircraft's own FCS allows on the position properties its
+    aerodynamics reads (intersected over them; :func:`_fcs_interval`), +-30 deg where it states none.
+
+    ``scales`` are the user's ``<property>/per-deg`` scales of normalized surface signals.
+    """
+    read = set()
+    for el in ac.aero.iter():
+        if el.name in ("property", "independentVar") and el.text.strip():
+            read.add(normalize(el.text.strip().lstrip("-")))
+    for name, (inp, _) in _MAGNITUDES.items():
+        if name in read:
+            read.add(name.replace("mag-", ""))
+    factors = {inp: dict(props) for inp, props in INPUT_PROPERTIES.items()}
+    for key, value in (scales or {}).items():
+        prop = key[: -len("/per-deg")]
+        surf = "rudder" if "rudder" in prop else "aileron" if ("aileron" in prop or "elevon" in prop) else "elevator"
+        factors[surf][prop] = (-1.0 if "right-aileron" in prop else 1.0) * value
+    limits = {}
+    for inp, props in factors.items():
+        lo, hi = -math.inf, math.inf
+        for prop, factor in props.items():
+            if prop not in read or factor == 0.0:
+                continue
+            a, b = (v / factor for v in _fcs_interval(ac.fcs, prop))
+            lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
+        lo = -DEFAULT_SURFACE_LIMIT if not math.isfinite(lo) else lo
+        hi = DEFAULT_SURFACE_LIMIT if not math.isfinite(hi) else hi
+        if not lo < hi:
+            raise ModelError(f"jsbsim: {ac.file}: the FCS allows no travel of the {inp} ({lo:g} to {hi:g} deg)")
+        limits[inp] = (lo, hi)
+    return limits
 
 
 def _engine_state_names(ac: Aircraft) -> list[tuple[str, EngineDef, str]]:

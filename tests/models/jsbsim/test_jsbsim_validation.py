@@ -315,3 +315,36 @@ def test_nonlinear_rate_equations_are_solved_to_rounding(name):
         cl2 = float(diag(x, u, xdot[1], xdot[2], 0.0)[8])
         again = np.asarray(diag(x, u, xdot[1], xdot[2], cl2)[6]).ravel()
         np.testing.assert_allclose(again, xdot, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("name", "aileron"),
+    # range x gain of aerosurface_scales (737: +-0.3 rad elevator; c310: -14..4 deg), actuator
+    # clipto (c172x elevator +-0.34 rad) and the c172x's effective aileron 0.5 (left - right) of
+    # two clipped actuators (-0.35..0.26 rad each: +-0.305 rad)
+    [("737", "fcs/left-aileron-pos-rad"), ("c172x", "fcs/effective-aileron-pos"), ("c310", "fcs/left-aileron-pos-rad")],
+)
+def test_surface_limits_are_the_travel_of_the_aircrafts_own_fcs(name, aileron):
+    """Oracle: JSBSim with the aircraft's own FCS, stick and trim held at both stops until the
+    surfaces stop moving; the positions its aerodynamics reads are the model's input limits."""
+    import jsbsim
+
+    model = build_with_diagnostics(name)[0]
+    reached: dict[str, list[float]] = {"elevator": [], "aileron": [], "rudder": []}
+    for stop in (-1.0, 1.0):
+        fdm = jsbsim.FGFDMExec(None)
+        fdm.set_debug_level(0)
+        assert fdm.load_model(name)
+        fdm["ic/h-sl-ft"], fdm["ic/vt-fps"] = 5000.0, 200.0
+        fdm.run_ic()
+        for axis in ("elevator", "aileron", "rudder"):
+            fdm[f"fcs/{axis}-cmd-norm"] = stop
+        for trim in ("pitch", "roll", "yaw"):
+            fdm[f"fcs/{trim}-trim-cmd-norm"] = stop
+        fdm.suspend_integration()  # the aircraft held: only the FCS runs
+        for _ in range(600):  # 5 s at 120 Hz: every rate-limited actuator reaches its stop
+            fdm.run()
+        for axis, prop in (("elevator", "fcs/elevator-pos-rad"), ("aileron", aileron), ("rudder", "fcs/rudder-pos-rad")):
+            reached[axis].append(math.degrees(fdm[prop]))
+    for axis, values in reached.items():
+        assert model.input_limits[axis] == pytest.approx((min(values), max(values)), abs=1e-9), axis
