@@ -172,10 +172,14 @@ def _auto_loop(model: Any, alt: tuple[float, float], spd: tuple[float, float]) -
     feeds_back = [bool(np.abs(np.delete(A[:, j], j)).max() > 0) if nx > 1 else False for j in range(nx)]
     rates = [i for i in range(nx)
              if any(j != i and feeds_back[j] and abs(abs(A[j, i]) - 1.0) < 1e-6 for j in range(nx))]
+    # never the variables the gains are scheduled on (a loop cannot use them: design/loops.py)
+    from schedgen.models.base import scheduling_variables
+
+    banned = {model.states.index(v) for v in scheduling_variables(model.states, model.outputs).values() if v in model.states}
     primary: list[int] = []
     for j in controls:
         col = np.abs(B[:, j])
-        pool = [i for i in rates if col[i] > 1e-9 * scale] or list(range(nx))
+        pool = [i for i in rates if col[i] > 1e-9 * scale and i not in banned] or [i for i in range(nx) if i not in banned]
         order = [i for i in sorted(pool, key=lambda i: -col[i]) if col[i] > 1e-9 * scale and i not in primary]
         if order:
             primary.append(int(order[0]))
@@ -183,7 +187,7 @@ def _auto_loop(model: Any, alt: tuple[float, float], spd: tuple[float, float]) -
     # the strongest such coupling of that state (alpha with q, beta with p and r; not positions)
     states = list(primary)
     for i in primary:
-        prod = np.array([abs(A[i, j] * A[j, i]) if j != i else 0.0 for j in range(nx)])
+        prod = np.array([abs(A[i, j] * A[j, i]) if j != i and j not in banned else 0.0 for j in range(nx)])
         if prod.max() > 0:
             states += [j for j in range(nx) if prod[j] >= 0.1 * prod.max() and j not in states]
     states = sorted(set(states))

@@ -13,11 +13,30 @@ import numpy as np
 
 from schedgen.errors import ModelError
 
-__all__ = ["CONDITION", "Model", "TrimFormulation"]
+__all__ = ["AIRSPEED_NAMES", "ALTITUDE_NAMES", "CONDITION", "Model", "TrimFormulation", "scheduling_variables"]
 
 #: Names and order of the flight-condition vector ``c`` handed to a trim formulation.
 #: Angles are in rad and rates in rad/s here (the config takes the flight path angle in deg).
 CONDITION: tuple[str, ...] = ("altitude", "airspeed", "flight_path_angle", "turn_rate", "pitch_rate")
+
+#: Model state/output names recognised as the airspeed and altitude scheduling variables (the
+#: first one a model has is the variable the scheduled law reads as that grid axis).
+AIRSPEED_NAMES: tuple[str, ...] = ("vt", "va", "airspeed", "tas", "V")
+ALTITUDE_NAMES: tuple[str, ...] = ("h", "altitude", "alt")
+
+
+def scheduling_variables(states: list[str] | tuple[str, ...], outputs: list[str] | tuple[str, ...]) -> dict[str, str]:
+    """``axis -> model variable`` the scheduled law reads as ``altitude`` and ``airspeed`` by default.
+
+    The first of :data:`ALTITUDE_NAMES` / :data:`AIRSPEED_NAMES` that is a state or an output
+    (axes without one are left out).
+    """
+    out = {}
+    for axis, names in (("altitude", ALTITUDE_NAMES), ("airspeed", AIRSPEED_NAMES)):
+        found = next((n for n in names if n in states or n in outputs), None)
+        if found is not None:
+            out[axis] = found
+    return out
 
 
 @dataclass(frozen=True)

@@ -57,6 +57,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from schedgen.errors import ConfigError
+from schedgen.models.base import AIRSPEED_NAMES, ALTITUDE_NAMES
 from schedgen.schedule.gains import Gains, HoleFilledWarning
 from schedgen.schedule.lookup import Schedule
 
@@ -84,9 +85,6 @@ ANTI_WINDUP: str = ("conditional integration: while a loop's input is limited (p
 
 #: Accepted hole policies of the law.
 HOLE_POLICIES: tuple[str, ...] = ("nearest", "stop")
-#: Model state/output names recognised as the airspeed and altitude scheduling variables.
-AIRSPEED_NAMES: tuple[str, ...] = ("vt", "va", "airspeed", "tas", "V")
-ALTITUDE_NAMES: tuple[str, ...] = ("h", "altitude", "alt")
 
 _TAYLOR_TERMS = 16  # exp(M / 2^s) with |M / 2^s|_1 <= 0.5: truncation below 0.5^17 / 17! ~ 1e-20
 

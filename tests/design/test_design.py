@@ -504,3 +504,34 @@ def test_second_order_and_none_reference_weight_lengths():
     assert loop.n_ref == 4 and loop.ref_states == ("p_stab_ref", "p_stab_ref_dot", "beta_ref", "beta_ref_dot")
     with pytest.raises(ConfigError, match=r"design\[0\]\.weights\.reference: got 2 values .*expected 0"):
         parse_design(_mutate(["reference_model"], {"type": "none"}), MODEL)
+
+
+@pytest.mark.parametrize(("text", "key", "var", "states"), [
+    ('name = "f16"\nparameters = { xcg = 0.35 }', "outputs", "vt", ["vt", "q"]),
+    ('name = "f16"\nparameters = { xcg = 0.35 }', "states", "h", ["h", "q"]),
+    ('name = "aerosonde"', "outputs", "va", ["w", "q"]),
+])
+def test_a_loop_on_a_scheduling_variable_is_refused(text, key, var, states):
+    """The identity behind the refusal: every trim's scheduling variable *is* the grid value it was
+    trimmed at (checked on the stored trims), so ``var - var_trim(sigma)`` with sigma read from the
+    aircraft is 0 between nodes too (the trim is multilinear in sigma, exact on a line)."""
+    from schedgen.config import parse_config
+    from schedgen.run.pipeline import trim_envelope
+
+    names = ", ".join(f'"{s}"' for s in states)
+    loop = (f'[[design]]\nname = "x"\nstates = [{names}]\ninputs = ["elevator", "throttle"]\n'
+            f'outputs = ["{var if key == "outputs" else "q"}"]\nreference_model = {{ type = "first_order", time_constants = [1.0] }}\n'
+            '[design.weights]\nintegral = [1.0]\nstate = [1.0, 1.0]\ninput = [1.0, 1.0]\n')
+    base = f"[model]\n{text}\n[grid]\naltitude = [500.0, 1500.0]\nairspeed = [20.0, 25.0]\n"
+    if "f16" in text:
+        base = base.replace("[20.0, 25.0]", "[400.0, 500.0]").replace("[500.0, 1500.0]", "[5000.0, 15000.0]")
+    with pytest.raises(ConfigError, match=rf"design\[0\]\.{key}: '{var}' is the (airspeed|altitude) the gains are scheduled on") as exc:
+        parse_config(base + loop)
+    assert "\n" not in str(exc.value)
+    env = trim_envelope(parse_config(base))
+    axis = 0 if var == "h" else 1
+    k = env.states.index(var) if var in env.states else None
+    values = env.x[..., k] if k is not None else env.y[..., env.outputs.index(var)]
+    grid = np.meshgrid(env.axes[0][1], env.axes[1][1], indexing="ij")[axis]
+    ok = np.asarray(env.feasible, bool)
+    assert ok.sum() >= 3 and np.allclose(values[ok], grid[ok], rtol=1e-12, atol=0.0)
