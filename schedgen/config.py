@@ -190,7 +190,8 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
                     raise ConfigError(f"grid.{key}: unknown key; extra grid axes must be model parameters ({exc})") from None
                 raise ConfigError(f"grid.{key}: value {float(value):g} is not accepted by model '{model_name}': {exc}") from None
         assert probe is not None
-        axes.append(Axis(key, axis_values, probe.units.get(key, "1")))
+        # a JSBSim property axis is written with dots ("fcs.flap-pos-deg" for fcs/flap-pos-deg)
+        axes.append(Axis(key, axis_values, probe.units.get(key, probe.units.get(key.replace(".", "/"), "1"))))
 
     cond_t = v.as_table(raw.get("condition", {}), "condition")
     v.check_keys(cond_t, ("flight_path_angle", "turn_rate", "pitch_rate"), "condition")

@@ -637,7 +637,7 @@ def build_with_diagnostics(
             governed[e.index] = lo_rpm + (hi_rpm - lo_rpm) * adv
     trim = _trim_formulation(states, engine_states, input_limits, validity, governed)
     for k in used:
-        units.setdefault(k, "JSBSim property units")
+        units.setdefault(k, _property_unit(k))
         long_names.setdefault(k, f"JSBSim property {k}, held fixed (the FCS is bypassed)")
     model = Model(
         name=f"jsbsim:{aircraft}",
@@ -729,6 +729,21 @@ def _fcs_interval(components: tuple[Element, ...], prop: str, depth: int = 0) ->
         lo, hi = _number(clip.find("min")), _number(clip.find("max"))
         iv = (max(iv[0], lo) if lo is not None else iv[0], min(iv[1], hi) if hi is not None else iv[1])
     return iv
+
+
+#: unit of a JSBSim property by its name's suffix (JSBSim's naming convention)
+_SUFFIX_UNITS = {"deg": "deg", "rad": "rad", "norm": "1", "lbs": "lb", "ft": "ft", "fps": "ft/s", "psf": "lbf/ft^2",
+                 "rpm": "rev/min", "kts": "kt", "sec": "s", "slugs": "slug", "hp": "hp", "inhg": "inHg"}
+
+
+def _property_unit(name: str) -> str:
+    """Unit of a held JSBSim property from its suffix (``fcs/flap-pos-deg``: deg), ``1`` otherwise."""
+    if name.endswith("/per-deg"):
+        return "1/deg"
+    base = re.sub(r"\[\d+\]$", "", name.rsplit("/", 1)[-1])
+    if base == "blade-angle":  # FGPropeller's pitch, deg
+        return "deg"
+    return _SUFFIX_UNITS.get(base.rsplit("-", 1)[-1].lower(), "1") if "-" in base else "1"
 
 
 def _surface_limits(ac: Aircraft, scales: dict[str, float] | None = None) -> dict[str, tuple[float, float]]:

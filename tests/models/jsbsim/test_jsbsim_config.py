@@ -31,3 +31,16 @@ def test_bad_jsbsim_parameter_is_one_line(tmp_path):
     result = CliRunner().invoke(app, ["run", str(cfg), "-o", str(tmp_path / "x.h5")])
     assert result.exit_code != 0
     assert "fcs/flap-pos-dg" in result.output and "Traceback" not in result.output
+
+
+def test_property_axes_carry_the_units_of_jsbsim_names():
+    """JSBSim's naming convention (FGPropertyManager: the suffix is the unit) gives the units of
+    held properties and of property grid axes (written with dots): flaps in deg, tanks in lb."""
+    from schedgen.config import parse_config
+
+    text = (ROOT / "configs" / "c172x.toml").read_text().replace('"fcs/flap-pos-deg" = 0.0', '"propulsion/tank[1]/contents-lbs" = 50.0')
+    text = text.replace("[grid]\n", '[grid]\n"fcs.flap-pos-deg" = [0.0, 10.0]\n')
+    cfg = parse_config(text)
+    assert [(a.name, a.unit) for a in cfg.axes] == [("altitude", "ft"), ("airspeed", "ft/s"), ("fcs.flap-pos-deg", "deg")]
+    units = cfg.model(**{"fcs.flap-pos-deg": 0.0}).units
+    assert units["propulsion/tank[1]/contents-lbs"] == "lb" and units["mixture"] == "1"
