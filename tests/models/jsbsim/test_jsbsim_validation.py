@@ -140,11 +140,13 @@ T38_SCALES = {"fcs/elevator-pos-norm/per-deg": 1 / 20, "fcs/left-aileron-pos-nor
     # induced-velocity aerodynamics (c172p), a constant-speed propeller (c182) and a
     # four-engine bomber with governed propellers (B17); aero/cl-squared drag of a lift with an
     # alpha-rate term (J3Cub, f22: the rates' equations are non-linear and solved by Newton);
-    # normalized surface positions given a scale (T38)
-    ["737", "B747", "F4N", "f15", "fokker100", "A4", "t6texan2", "c172p", "c182", "B17", "J3Cub", "f22", "T38"],
+    # normalized surface positions given a scale (T38); a twin with governed propellers (c310) at
+    # half governor advance: at advance 1 JSBSim 1.3.3's propulsion/set-running leaves its engines
+    # stopped (the pa28's too, with its own FCS), so the oracle would have no running engine
+    ["737", "B747", "F4N", "f15", "fokker100", "A4", "t6texan2", "c172p", "c182", "B17", "J3Cub", "f22", "T38", "c310"],
 )
 def test_other_aircraft_match_jsbsim(name, tmp_path):
-    params = T38_SCALES if name == "T38" else {}
+    params = T38_SCALES if name == "T38" else {"fcs/advance-cmd-norm": 0.5, "fcs/advance-cmd-norm[1]": 0.5} if name == "c310" else {}
     model, diag, mass = build_with_diagnostics(name, **params)
     oracle = Oracle(name, tmp_path, dict(model.parameters))
     _compare(name, model, diag, mass, oracle, PROP if model.nx > 12 else JET, 25, 11)
