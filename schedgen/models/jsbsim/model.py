@@ -770,7 +770,12 @@ def _surface_limits(ac: Aircraft, scales: dict[str, float] | None = None) -> dic
         for prop, factor in props.items():
             if prop not in read or factor == 0.0:
                 continue
-            a, b = (v / factor for v in _fcs_interval(ac.fcs, prop))
+            iv = _fcs_interval(ac.fcs, prop)
+            if not all(map(math.isfinite, iv)) and prop.endswith(("-pos-rad", "-pos-deg")):
+                # JSBSim ties X-pos-rad and X-pos-deg to one position: the FCS may write the other
+                other, scale = (prop[:-3] + "deg", _D2R) if prop.endswith("rad") else (prop[:-3] + "rad", 1.0 / _D2R)
+                iv = tuple(v * scale for v in _fcs_interval(ac.fcs, other))
+            a, b = (v / factor for v in iv)
             lo, hi = max(lo, min(a, b)), min(hi, max(a, b))
         lo = -DEFAULT_SURFACE_LIMIT if not math.isfinite(lo) else lo
         hi = DEFAULT_SURFACE_LIMIT if not math.isfinite(hi) else hi

@@ -350,3 +350,21 @@ def test_surface_limits_are_the_travel_of_the_aircrafts_own_fcs(name, aileron):
             reached[axis].append(math.degrees(fdm[prop]))
     for axis, values in reached.items():
         assert model.input_limits[axis] == pytest.approx((min(values), max(values)), abs=1e-9), axis
+
+
+def test_surface_limits_through_the_tied_deg_and_rad_positions(tmp_path):
+    """JSBSim ties ``fcs/elevator-pos-deg`` to the ``-rad`` position the 737's FCS writes: an
+    aerodynamics reading the deg form gets the same travel (checked against JSBSim above)."""
+    import shutil
+
+    import jsbsim
+
+    src = Path(jsbsim.get_default_root_dir()) / "aircraft" / "737"
+    shutil.copytree(src, tmp_path / "737")
+    xml = tmp_path / "737" / "737.xml"
+    text = xml.read_text()
+    assert "<property>fcs/elevator-pos-rad</property>" in text
+    xml.write_text(text.replace("<property>fcs/elevator-pos-rad</property>",
+                                f"<property>fcs/elevator-pos-deg</property><value>{math.pi / 180.0!r}</value>"))
+    ours = build_with_diagnostics(str(xml))[0]
+    assert ours.input_limits["elevator"] == pytest.approx(build_with_diagnostics("737")[0].input_limits["elevator"], abs=1e-9)
