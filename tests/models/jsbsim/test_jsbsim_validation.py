@@ -363,8 +363,11 @@ def test_surface_limits_through_the_tied_deg_and_rad_positions(tmp_path):
     shutil.copytree(src, tmp_path / "737")
     xml = tmp_path / "737" / "737.xml"
     text = xml.read_text()
-    assert "<property>fcs/elevator-pos-rad</property>" in text
-    xml.write_text(text.replace("<property>fcs/elevator-pos-rad</property>",
-                                f"<property>fcs/elevator-pos-deg</property><value>{math.pi / 180.0!r}</value>"))
+    assert "<property>fcs/elevator-pos-rad</property>" in text and "<property>fcs/mag-elevator-pos-rad</property>" in text
+    d2r = f"<value>{math.pi / 180.0!r}</value>"  # inside <product>s: the same physics
+    text = text.replace("<property>fcs/elevator-pos-rad</property>", f"<property>fcs/elevator-pos-deg</property>{d2r}")
+    text = text.replace("<property>fcs/mag-elevator-pos-rad</property>", f"<abs><property>fcs/elevator-pos-deg</property></abs>{d2r}")
+    assert "elevator-pos-rad</property>" not in text.split("<aerodynamics>")[1]
+    xml.write_text(text)
     ours = build_with_diagnostics(str(xml))[0]
     assert ours.input_limits["elevator"] == pytest.approx(build_with_diagnostics("737")[0].input_limits["elevator"], abs=1e-9)
