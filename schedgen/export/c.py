@@ -51,6 +51,7 @@ from schedgen import __version__
 from schedgen.errors import LookupError_
 from schedgen.safe_io import atomic_text, check_output
 from schedgen.schedule.lookup import Schedule, ScheduleLoop, open_schedule
+from schedgen.schedule.tables import NODE_SNAP
 
 __all__ = ["C_FIELDS", "REF_FIELDS", "header_text", "export_c"]
 
@@ -379,6 +380,8 @@ static inline void {prefix}_find(const double *bp, int n, double x, int *i, doub
     }}
     *i = lo;
     *t = (x - bp[lo]) / (bp[lo + 1] - bp[lo]);
+    if (*t < {NODE_SNAP!r}) *t = 0.0;  /* within NODE_SNAP of a cell of a node: the node (schedgen.schedule.tables) */
+    else if (*t > 1.0 - {NODE_SNAP!r}) *t = 1.0;
 }}
 """)
     strides = [int(np.prod(sched.shape[d + 1:])) for d in range(D)]

@@ -14,7 +14,14 @@ import numpy as np
 
 from schedgen.errors import LookupError_
 
-__all__ = ["Axis", "hermite_tables", "stencil_scalar", "stencil_vector", "nearest_source"]
+__all__ = ["NODE_SNAP", "Axis", "hermite_tables", "stencil_scalar", "stencil_vector", "nearest_source"]
+
+#: A query within this fraction of its cell of a node is at the node (weights exactly 0 and 1):
+#: an aircraft trimmed at a node reads its airspeed back with rounding (the Aerosonde's
+#: ``sqrt(u^2 + v^2 + w^2)`` is 3.6e-15 m/s off), and a 1e-16 weight on a neighbour that is a
+#: hole must not count as touching it. The values change by at most this fraction of a cell's
+#: difference. The C header snaps the same way.
+NODE_SNAP: float = 1e-12
 
 
 class Axis:
@@ -97,6 +104,7 @@ def stencil_scalar(ax: Axis, q: float, method: str, extrapolate: str) -> tuple[i
     if i > n - 2:
         i = n - 2
     t = (q - ax.list[i]) / ax.hlist[i]
+    t = 0.0 if t < NODE_SNAP else 1.0 if t > 1.0 - NODE_SNAP else t
     if method == "linear":
         return i, [1.0 - t, t], outside
     if method == "nearest":
@@ -129,6 +137,8 @@ def stencil_vector(ax: Axis, q: np.ndarray, method: str, extrapolate: str) -> tu
     i = np.searchsorted(ax.v, q, side="right") - 1
     np.minimum(i, ax.n - 2, out=i)
     t = (q - ax.v[i]) / ax.h[i]  # division, not * 1/h: t is exactly 1 at the last node
+    t[t < NODE_SNAP] = 0.0
+    t[t > 1.0 - NODE_SNAP] = 1.0
     if method == "nearest":
         return i + (t > 0.5), np.ones((M, 1)), outside
     if method == "linear" or ax.cubic is None:

@@ -141,3 +141,38 @@ def test_export_errors(tmp_path):
     junk.write_text("junk")
     r = runner.invoke(app, ["export-c", str(junk), "-o", str(tmp_path / "g.h")])
     assert r.exit_code == 1 and r.output.startswith("error: schedule:") and "Traceback" not in r.output
+
+
+def test_a_query_within_rounding_of_a_node_next_to_a_hole_is_that_node(tmp_path):
+    """An aircraft trimmed at a designed node next to a hole reads its airspeed back a few ulp off
+    (the Aerosonde's sqrt(u^2 + v^2 + w^2): 3.6e-15 m/s): Python and C take the node itself (no
+    filled hole, no ``holes="error"``), values exactly the stored node's. A query 1e-9 of a cell
+    toward the hole does touch it (the snap is only rounding's width, tables.NODE_SNAP)."""
+    path = build_schedule(tmp_path, SMALL)
+    sched = open_schedule(path)
+    loop = "pitch"
+    L = sched.loop(loop)
+    alt, spd = (sched.breakpoints[a] for a in sched.axes)
+    designed = L.designed.reshape(len(alt), len(spd))
+    edge = [(i, j, d) for i in range(len(alt)) for j in range(len(spd)) for d in (-1, 1)
+            if designed[i, j] and 0 <= j + d < len(spd) and not designed[i, j + d]]
+    assert edge  # SMALL has holes beside designed nodes
+    Q, expect = [], []
+    for i, j, d in edge:
+        q = spd[j]
+        for _ in range(8):  # 8 ulp toward the hole
+            q = np.nextafter(q, np.inf if d > 0 else -np.inf)
+        Q.append((alt[i], q))
+        expect.append(L.nodes("K_Px").reshape(len(alt), len(spd), -1)[i, j])
+    Q = np.array(Q)
+    g = sched.lookup(loop, holes="error", altitude=Q[:, 0], airspeed=Q[:, 1])  # would raise on a hole
+    assert np.array_equal(g.get("K_Px").reshape(len(Q), -1), np.array(expect))
+    export_c(path, tmp_path / "gains.h")
+    exe = _compile(tmp_path, sched, loop)
+    out = subprocess.run([str(exe)], input="\n".join(f"{float(a)!r} {float(v)!r}" for a, v in Q) + "\n", capture_output=True, text=True, check=True)
+    flags = [int(line.split()[0]) for line in out.stdout.split("\n") if line.strip()]
+    assert flags == [0] * len(Q)
+    i, j, d = edge[0]
+    near = spd[j] + d * 1e-9 * abs(spd[j + d] - spd[j])
+    with pytest.raises(Exception, match="no design"):
+        sched.lookup(loop, holes="error", altitude=np.array([alt[i]]), airspeed=np.array([near]))
