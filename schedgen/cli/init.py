@@ -172,10 +172,14 @@ def _auto_loop(model: Any, alt: tuple[float, float], spd: tuple[float, float]) -
     feeds_back = [bool(np.abs(np.delete(A[:, j], j)).max() > 0) if nx > 1 else False for j in range(nx)]
     rates = [i for i in range(nx)
              if any(j != i and feeds_back[j] and abs(abs(A[j, i]) - 1.0) < 1e-6 for j in range(nx))]
+    # never the variables the gains are scheduled on (a loop cannot use them: design/loops.py)
+    from schedgen.models.base import scheduling_variables
+
+    banned = {model.states.index(v) for v in scheduling_variables(model.states, model.outputs).values() if v in model.states}
     primary: list[int] = []
     for j in controls:
         col = np.abs(B[:, j])
-        pool = [i for i in rates if col[i] > 1e-9 * scale] or list(range(nx))
+        pool = [i for i in rates if col[i] > 1e-9 * scale and i not in banned] or [i for i in range(nx) if i not in banned]
         order = [i for i in sorted(pool, key=lambda i: -col[i]) if col[i] > 1e-9 * scale and i not in primary]
         if order:
             primary.append(int(order[0]))
@@ -183,7 +187,7 @@ def _auto_loop(model: Any, alt: tuple[float, float], spd: tuple[float, float]) -
     # the strongest such coupling of that state (alpha with q, beta with p and r; not positions)
     states = list(primary)
     for i in primary:
-        prod = np.array([abs(A[i, j] * A[j, i]) if j != i else 0.0 for j in range(nx)])
+        prod = np.array([abs(A[i, j] * A[j, i]) if j != i and j not in banned else 0.0 for j in range(nx)])
         if prod.max() > 0:
             states += [j for j in range(nx) if prod[j] >= 0.1 * prod.max() and j not in states]
     states = sorted(set(states))
@@ -216,6 +220,14 @@ def _fmt(v: float) -> str:
     return f"{v:.6g}" if "e" not in f"{v:.6g}" else repr(float(v))
 
 
+def _key(name: str) -> str:
+    """A TOML key: bare when it can be (``xcg``), else quoted (JSBSim ``propulsion/tank/contents-lbs``)."""
+    import json
+    import re
+
+    return name if re.fullmatch(r"[A-Za-z0-9_-]+", name) else json.dumps(name)
+
+
 def _float(v: float) -> str:
     s = _fmt(v)
     return s if any(c in s for c in ".en") else s + ".0"
@@ -246,15 +258,23 @@ def starter_config(model: str = "f16", output_dir: str | Path = ".") -> str:
 
     output_dir = Path(output_dir)
     ref = model
+
+    def relative(path: Path) -> str:  # the config names files relative to itself
+        try:
+            return Path(__import__("os").path.relpath(path, output_dir.resolve())).as_posix()
+        except ValueError:  # another drive
+            return path.as_posix()
+
+    aircraft = model[len("jsbsim:"):] if model.startswith("jsbsim:") else ""
     if model not in BUILTIN and ".py:" in model:
         file, _, factory = model.rpartition(":")
         path = Path(file).resolve()
-        try:
-            rel = Path(__import__("os").path.relpath(path, output_dir.resolve()))
-        except ValueError:  # another drive
-            rel = path
-        ref = f"{rel.as_posix()}:{factory}"
+        ref = f"{relative(path)}:{factory}"
         m = load(str(path) + ":" + factory)
+    elif aircraft.endswith(".xml") or "/" in aircraft or "\\" in aircraft:  # an aircraft file, not a name
+        path = Path(aircraft).resolve()
+        ref = f"jsbsim:{relative(path)}"
+        m = load(f"jsbsim:{path}")
     else:
         m = load(model)
     alt, spd, survey = _choose_grid(m)
@@ -275,7 +295,7 @@ def starter_config(model: str = "f16", output_dir: str | Path = ".") -> str:
     params = dict(m.parameters)
     lines += ["", "[model]", f'name = "{ref}"']
     if params:
-        inner = ", ".join(f"{k} = {_float(v)}" for k, v in params.items())
+        inner = ", ".join(f"{_key(k)} = {_float(v)}" for k, v in params.items())
         units = ", ".join(f"{k} in {u.get(k, '?')}" for k in params)
         lines.append(f"parameters = {{ {inner} }}   # {units}; any parameter may also be a grid axis")
     else:

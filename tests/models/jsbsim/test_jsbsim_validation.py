@@ -140,11 +140,13 @@ T38_SCALES = {"fcs/elevator-pos-norm/per-deg": 1 / 20, "fcs/left-aileron-pos-nor
     # induced-velocity aerodynamics (c172p), a constant-speed propeller (c182) and a
     # four-engine bomber with governed propellers (B17); aero/cl-squared drag of a lift with an
     # alpha-rate term (J3Cub, f22: the rates' equations are non-linear and solved by Newton);
-    # normalized surface positions given a scale (T38)
-    ["737", "B747", "F4N", "f15", "fokker100", "A4", "t6texan2", "c172p", "c182", "B17", "J3Cub", "f22", "T38"],
+    # normalized surface positions given a scale (T38); a twin with governed propellers (c310) at
+    # half governor advance: at advance 1 JSBSim 1.3.3's propulsion/set-running leaves its engines
+    # stopped (the pa28's too, with its own FCS), so the oracle would have no running engine
+    ["737", "B747", "F4N", "f15", "fokker100", "A4", "t6texan2", "c172p", "c182", "B17", "J3Cub", "f22", "T38", "c310"],
 )
 def test_other_aircraft_match_jsbsim(name, tmp_path):
-    params = T38_SCALES if name == "T38" else {}
+    params = T38_SCALES if name == "T38" else {"fcs/advance-cmd-norm": 0.5, "fcs/advance-cmd-norm[1]": 0.5} if name == "c310" else {}
     model, diag, mass = build_with_diagnostics(name, **params)
     oracle = Oracle(name, tmp_path, dict(model.parameters))
     _compare(name, model, diag, mass, oracle, PROP if model.nx > 12 else JET, 25, 11)
@@ -315,3 +317,57 @@ def test_nonlinear_rate_equations_are_solved_to_rounding(name):
         cl2 = float(diag(x, u, xdot[1], xdot[2], 0.0)[8])
         again = np.asarray(diag(x, u, xdot[1], xdot[2], cl2)[6]).ravel()
         np.testing.assert_allclose(again, xdot, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("name", "aileron"),
+    # range x gain of aerosurface_scales (737: +-0.3 rad elevator; c310: -14..4 deg), actuator
+    # clipto (c172x elevator +-0.34 rad) and the c172x's effective aileron 0.5 (left - right) of
+    # two clipped actuators (-0.35..0.26 rad each: +-0.305 rad)
+    [("737", "fcs/left-aileron-pos-rad"), ("c172x", "fcs/effective-aileron-pos"), ("c310", "fcs/left-aileron-pos-rad")],
+)
+def test_surface_limits_are_the_travel_of_the_aircrafts_own_fcs(name, aileron):
+    """Oracle: JSBSim with the aircraft's own FCS, stick and trim held at both stops until the
+    surfaces stop moving; the positions its aerodynamics reads are the model's input limits."""
+    import jsbsim
+
+    model = build_with_diagnostics(name)[0]
+    reached: dict[str, list[float]] = {"elevator": [], "aileron": [], "rudder": []}
+    for stop in (-1.0, 1.0):
+        fdm = jsbsim.FGFDMExec(None)
+        fdm.set_debug_level(0)
+        assert fdm.load_model(name)
+        fdm["ic/h-sl-ft"], fdm["ic/vt-fps"] = 5000.0, 200.0
+        fdm.run_ic()
+        for axis in ("elevator", "aileron", "rudder"):
+            fdm[f"fcs/{axis}-cmd-norm"] = stop
+        for trim in ("pitch", "roll", "yaw"):
+            fdm[f"fcs/{trim}-trim-cmd-norm"] = stop
+        fdm.suspend_integration()  # the aircraft held: only the FCS runs
+        for _ in range(600):  # 5 s at 120 Hz: every rate-limited actuator reaches its stop
+            fdm.run()
+        for axis, prop in (("elevator", "fcs/elevator-pos-rad"), ("aileron", aileron), ("rudder", "fcs/rudder-pos-rad")):
+            reached[axis].append(math.degrees(fdm[prop]))
+    for axis, values in reached.items():
+        assert model.input_limits[axis] == pytest.approx((min(values), max(values)), abs=1e-9), axis
+
+
+def test_surface_limits_through_the_tied_deg_and_rad_positions(tmp_path):
+    """JSBSim ties ``fcs/elevator-pos-deg`` to the ``-rad`` position the 737's FCS writes: an
+    aerodynamics reading the deg form gets the same travel (checked against JSBSim above)."""
+    import shutil
+
+    import jsbsim
+
+    src = Path(jsbsim.get_default_root_dir()) / "aircraft" / "737"
+    shutil.copytree(src, tmp_path / "737")
+    xml = tmp_path / "737" / "737.xml"
+    text = xml.read_text()
+    assert "<property>fcs/elevator-pos-rad</property>" in text and "<property>fcs/mag-elevator-pos-rad</property>" in text
+    d2r = f"<value>{math.pi / 180.0!r}</value>"  # inside <product>s: the same physics
+    text = text.replace("<property>fcs/elevator-pos-rad</property>", f"<property>fcs/elevator-pos-deg</property>{d2r}")
+    text = text.replace("<property>fcs/mag-elevator-pos-rad</property>", f"<abs><property>fcs/elevator-pos-deg</property></abs>{d2r}")
+    assert "elevator-pos-rad</property>" not in text.split("<aerodynamics>")[1]
+    xml.write_text(text)
+    ours = build_with_diagnostics(str(xml))[0]
+    assert ours.input_limits["elevator"] == pytest.approx(build_with_diagnostics("737")[0].input_limits["elevator"], abs=1e-9)
