@@ -218,7 +218,8 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
                           "(Newton converges in tens of iterations or not at all)")
     trim = TrimOptions(
         tolerance=v.within(v.as_float(trim_t.get("tolerance", 1e-8), "trim.tolerance", positive=True), "trim.tolerance",
-                           1e-300, 1e-2, hint="a residual acceleration above 0.01 is not a steady flight"),
+                           1e-12, 1e-2, hint="a residual acceleration above 0.01 is not a steady flight; below 1e-12 "
+                           "the rounding error of the model's accelerations would mark converged trims infeasible"),
         max_iterations=max_iterations,
         nlp_fallback=nlp,
     )

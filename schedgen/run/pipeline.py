@@ -377,7 +377,10 @@ def simulate_envelope(config: Config, env: EnvelopeData, schedule: Any, scenario
     from schedgen.analysis.simulate import simulate_envelope as fly_all
 
     t0 = time.perf_counter()
-    out = fly_all(config, env, schedule, scenarios, histories, progress=progress)
+    # a flight that diverges (absurd command, uncertainty or adaptation rate) overflows numpy on
+    # every sample: it stops with its reason (state not finite), the warnings would flood stderr
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+        out = fly_all(config, env, schedule, scenarios, histories, progress=progress)
     if timings is not None:
         timings.append(StageTiming("simulate", time.perf_counter() - t0, sum(int(r.metrics["flown"].sum()) for r in out),
                                    {"scenarios": len(out)}))

@@ -358,7 +358,17 @@ def write_envelope(f: h5py.File, env: EnvelopeData) -> None:
 
 def decode_strings(values: Any) -> np.ndarray:
     """Variable-length strings as read by h5py (bytes) -> an object array of str, same shape."""
-    return np.vectorize(lambda v: v.decode() if isinstance(v, bytes) else str(v), otypes=[object])(values)
+    # errors="replace": a damaged reason or failure text must not stop a reader (names are checked
+    # as UTF-8 by schedgen.schedule.validate)
+    return np.vectorize(lambda v: v.decode(errors="replace") if isinstance(v, bytes) else str(v), otypes=[object])(values)
+
+
+def not_a_file(path: Path) -> str:
+    """Why ``path`` is not a schedule file to read: missing, a directory, or not a regular file."""
+    if not path.exists():
+        return f"schedule: file '{path}' does not exist"
+    kind = "a directory" if path.is_dir() else "not a regular file"
+    return f"schedule: '{path}' is {kind}, expected an HDF5 schedule file"
 
 
 def reason_pattern(text: str) -> str:
@@ -375,7 +385,7 @@ def check_schedule_file(path: str | Path) -> None:
     to the contract (:func:`schedgen.schedule.validate.validate_schedule`)."""
     path = Path(path)
     if not path.is_file():
-        raise ScheduleFileError(f"schedule: file '{path}' does not exist")
+        raise ScheduleFileError(not_a_file(path))
     from schedgen.schedule.validate import validate_schedule
 
     try:
@@ -1101,19 +1111,64 @@ def read_adaptive(g: h5py.Group, shape: tuple[int, ...], where: str) -> dict[str
     missing = [k for k in need if k not in a or not isinstance(a[k], h5py.Dataset)]
     if missing:
         raise ScheduleFileError(f"schedule: {where}/adaptive lacks {missing}")
-    designed = np.asarray(a["designed"][()]).astype(bool)
-    if designed.shape != tuple(shape):
-        raise ScheduleFileError(f"schedule: {where}/adaptive/designed has shape {designed.shape}, grid is {tuple(shape)}")
+    labels = {}
+    for lab in ("servo_state", "loop_input", "command", "regressor"):
+        ds = a.get(lab)
+        if not isinstance(ds, h5py.Dataset) or ds.ndim != 1:
+            raise ScheduleFileError(f"schedule: {where}/adaptive/{lab}: missing or not a 1-D list of names")
+        labels[lab] = int(ds.shape[0])
+    ns, m, p = labels["servo_state"], labels["loop_input"], labels["command"]
+    tails = {"A": (ns, ns), "B": (ns, m), "A_cl": (ns, ns), "B_cl": (ns, p), "K_servo": (m, ns), "P": (ns, ns),
+             "P_nu": (ns, ns), "L_nu": (ns, ns), "PB": (ns, m), "Pnu_inv_B": (ns, m), "theta_max": (m,), "e0": ()}
+    attrs = {k: (v.decode(errors="replace") if isinstance(v, bytes) else v) for k, v in a.attrs.items()}
+    _check_adaptive_attrs(attrs, f"{where}/adaptive")
+    designed = np.asarray(a["designed"][()])
+    if designed.shape != tuple(shape) or not np.isin(designed, (0, 1)).all():
+        raise ScheduleFileError(f"schedule: {where}/adaptive/designed has shape {designed.shape} and values "
+                                f"{np.unique(designed)[:4]}, expected 0/1 flags over the grid {tuple(shape)}")
+    designed = designed.astype(bool)
     fields = {}
     for k in ADAPTIVE_FIELDS:
+        if a[k].dtype.kind not in "iuf":
+            raise ScheduleFileError(f"schedule: {where}/adaptive/{k} has dtype {a[k].dtype}, expected numbers")
         v = np.asarray(a[k][()], dtype=float)
-        if v.shape[: len(shape)] != tuple(shape):
-            raise ScheduleFileError(f"schedule: {where}/adaptive/{k} has shape {v.shape}, grid is {tuple(shape)}")
+        if v.shape != (*shape, *tails[k]):
+            raise ScheduleFileError(f"schedule: {where}/adaptive/{k} has shape {v.shape}, expected "
+                                    f"{(*shape, *tails[k])} (grid, then its labels)")
         if not np.isfinite(v[designed]).all():
             raise ScheduleFileError(f"schedule: {where}/adaptive/{k} is not finite at a designed node")
         fields[k] = v
+    gamma = a["gamma"]
+    if gamma.dtype.kind not in "iuf" or tuple(gamma.shape) != (labels["regressor"],) \
+            or not (np.isfinite(gamma[()]).all() and (gamma[()] > 0).all()):
+        raise ScheduleFileError(f"schedule: {where}/adaptive/gamma has shape {tuple(gamma.shape)}, expected "
+                                f"{labels['regressor']} positive rates, one per regressor entry")
     return {
         "fields": fields, "designed": designed, "reason": decode_strings(a["reason"][()]).reshape(shape),
         "gamma": np.asarray(a["gamma"][()], dtype=float), "regressor": list(decode_strings(a["regressor"][()])),
-        "attrs": {k: (v.decode() if isinstance(v, bytes) else v) for k, v in a.attrs.items()},
+        "attrs": attrs,
     }
+
+
+def _check_adaptive_attrs(attrs: dict[str, Any], where: str) -> None:
+    """The stored ``[design.adaptive]`` spec that the law, C export and check read: present and valid
+    (a missing ``mode`` must not silently fly the other law)."""
+    from schedgen.errors import ScheduleFileError
+
+    def bad(key: str, expected: str) -> None:
+        raise ScheduleFileError(f"schedule: {where} attribute '{key}': got {attrs.get(key, 'nothing')!r}, expected {expected}")
+
+    if str(attrs.get("mode")) not in ("mrac", "observer"):
+        bad("mode", "'mrac' or 'observer'")
+    if str(attrs.get("modification")) not in ("none", "sigma", "e"):
+        bad("modification", "'none', 'sigma' or 'e'")
+    if not isinstance(attrs.get("regressor"), str) or not attrs["regressor"]:
+        bad("regressor", "the comma-separated regressor terms")
+    for key, low, high in (("sigma", 0.0, np.inf), ("deadzone_delta", 0.0, 1.0), ("projection_epsilon", 0.0, np.inf)):
+        v = attrs.get(key)
+        try:
+            ok = v is not None and not isinstance(v, (str, bool)) and low <= float(v) <= high and np.isfinite(float(v))
+        except (TypeError, ValueError):
+            ok = False
+        if not ok:
+            bad(key, f"a finite number in [{low:g}, {high:g}]")

@@ -204,7 +204,9 @@ class Schedule:
         self.path = Path(path)
         p = self.path
         if not p.is_file():
-            raise ScheduleFileError(f"schedule: file '{p}' does not exist")
+            from schedgen.schedule.file import not_a_file
+
+            raise ScheduleFileError(not_a_file(p))
         try:
             with h5py.File(p, "r") as f:
                 self._load(f)

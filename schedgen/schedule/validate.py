@@ -13,7 +13,14 @@ wrong answers. What is checked:
 - every ``/design/<loop>``: a group with its labels, ``designed`` grid-shaped 0/1 and never 1 at
   a node whose trim is infeasible, every gain, reference-model and trim field of shape
   ``(*grid, rows, cols)`` matching the loop's labels and finite at designed nodes;
-- every ``/margins/<loop>``: grid-shaped datasets.
+- every ``/margins/<loop>``: every margin dataset present, numeric and grid-shaped, the flags 0/1;
+- label datasets: 1-D lists of distinct UTF-8 names; a loop's ``loop_input``/``loop_state``/
+  ``loop_output`` are model inputs/states/outputs of the root ``/input``, ``/state``, ``/output``;
+- ``/trim/x`` and ``/trim/u`` finite at feasible nodes (``design`` copies them into the trims);
+- the root ``format_version`` is one this schedgen reads;
+- every ``/simulation/<scenario>``: its labels, every metric present, numeric and shaped
+  ``(*points, label)``, the flags 0/1, and the ``history`` group's arrays shaped
+  ``(history_point, time, label)`` with ``history_point`` indices of flown points.
 """
 
 from __future__ import annotations
@@ -47,6 +54,32 @@ STAGE_DESIGN_FIELDS: dict[str, tuple[str, ...]] = {
 }
 
 
+#: Datasets of every ``/margins/<loop>`` group (``input_*`` per loop input, ``output_*`` per
+#: measured state, the others grid-shaped).
+MARGIN_FIELDS: tuple[str, ...] = (
+    "stable", "meets_requirements",
+    *(f"{side}_{k}" for side in ("input", "output") for k in ("pm_deg", "gm_lower_db", "gm_upper_db", "crossover_rad_s",
+                                                            "delay_margin_s", "disk_margin", "disk_gm_db", "disk_pm_deg")),
+    *(f"multiloop_{side}_disk_{k}" for side in ("input", "output") for k in ("margin", "gm_db", "pm_deg")),
+)
+#: Per-point datasets of every ``/simulation/<scenario>`` group -> trailing label (``None``: per point).
+SIMULATION_FIELDS: dict[str, str | None] = {
+    **{k: "regulated_output" for k in ("rise_time", "reference_rise_time", "overshoot", "settling_time",
+                                       "steady_state_error", "tracking_error_peak", "tracking_error_rms",
+                                       "peak_error", "amplitude")},
+    "saturation_time": "input", "state_min": "state", "state_max": "state",
+    **{k: None for k in ("flown", "completed", "stop_time", "used_filled_hole", "left_grid", "meets_requirements",
+                         "reason")},
+}
+SIMULATION_FLAGS = ("flown", "completed", "used_filled_hole", "left_grid", "meets_requirements")
+#: Datasets of a scenario's ``history`` group -> trailing label (``None``: per history point).
+HISTORY_FIELDS: dict[str, str | None] = {
+    "x": "state", "u": "input", "u_command": "driven_input", "limited": "driven_input", "y": "regulated_output",
+    "y_ref": "regulated_output", "command": "regulated_output", "error": "regulated_output", "completed": None,
+    "reason": None,
+}
+
+
 class _Checker:
     def __init__(self, f: h5py.File, path: Path) -> None:
         self.f, self.path = f, path
@@ -75,10 +108,38 @@ class _Checker:
         return ds[()]
 
     def labels(self, name: str, group: h5py.Group | None = None) -> int:
+        return len(self.names(name, group))
+
+    def names(self, name: str, group: h5py.Group | None = None) -> list[str]:
+        """A label dataset: a 1-D list of distinct UTF-8 names."""
         ds = self.dataset(name, group)
         if ds.ndim != 1:
             self.fail(ds.name, f"is {ds.ndim}-D, expected a 1-D list of names")
-        return int(ds.shape[0])
+        if ds.dtype.kind not in "OSU":
+            self.fail(ds.name, f"has dtype {ds.dtype}, expected a list of names (strings)")
+        out = []
+        for v in ds[()]:
+            if isinstance(v, bytes):
+                try:
+                    v = v.decode()
+                except UnicodeDecodeError:
+                    self.fail(ds.name, f"holds {v[:20]!r}, expected UTF-8 names")
+            out.append(str(v))
+        if len(set(out)) != len(out):
+            dup = next(n for n in out if out.count(n) > 1)
+            self.fail(ds.name, f"names {dup!r} twice, expected distinct names")
+        return out
+
+    def subset(self, ds_name: str, names: list[str], allowed: list[str], what: str) -> None:
+        bad = [n for n in names if n not in allowed]
+        if bad:
+            self.fail(ds_name, f"names {bad[0]!r}, which is not one of the file's {what} {allowed}")
+
+    def strings(self, ds: h5py.Dataset, shape: tuple[int, ...] | None = None) -> None:
+        if ds.dtype.kind not in "OSU":
+            self.fail(ds.name, f"has dtype {ds.dtype}, expected text")
+        if shape is not None and tuple(ds.shape) != tuple(shape):
+            self.fail(ds.name, f"has shape {tuple(ds.shape)}, expected {tuple(shape)}")
 
     def flags(self, ds: h5py.Dataset, shape: tuple[int, ...]) -> np.ndarray:
         a = self.numeric(ds, shape)
@@ -104,6 +165,13 @@ class _Checker:
         f = self.f
         if f.attrs.get("format") != FORMAT:
             raise ScheduleFileError(f"schedule: '{self.path}' is not a schedgen schedule (no format='{FORMAT}' attribute)")
+        from schedgen.schedule.file import FORMAT_VERSION
+
+        version = f.attrs.get("format_version", FORMAT_VERSION)
+        if isinstance(version, (bool, np.bool_)) or not isinstance(version, (int, np.integer)) \
+                or not 1 <= int(version) <= FORMAT_VERSION:
+            self.fail("root attribute 'format_version'", f"is {version!r}, expected an integer from 1 to {FORMAT_VERSION} "
+                                                        "(a newer schedgen wrote it, or another tool)")
         raw = f.attrs.get("axes")
         if isinstance(raw, bytes):
             raw = raw.decode(errors="replace")
@@ -135,8 +203,9 @@ class _Checker:
             if isinstance(trim, h5py.Group) and "feasible" in trim:
                 return self.flags(self.dataset("feasible", trim), grid)
             return None
-        nx, nu = self.labels("state"), self.labels("input")
-        ny = self.labels("output") if "output" in f else 0
+        self.model_names = {"state": self.names("state"), "input": self.names("input"),
+                            "output": self.names("output") if "output" in f else []}
+        nx, nu, ny = (len(self.model_names[k]) for k in ("state", "input", "output"))
         if "trim" not in f or not isinstance(f["trim"], h5py.Group):
             self.fail("/trim", "missing; was it written by 'schedgen trim'?")
         if "linear" not in f or not isinstance(f["linear"], h5py.Group):
@@ -149,7 +218,10 @@ class _Checker:
             self.finite_at(ds, self.numeric(ds, (*grid, *tail)), feasible, "feasible")
         for name, tail in (("x", (nx,)), ("u", (nu,)), ("y", (ny,)), ("residual", ())):
             if name in f["trim"]:
-                self.numeric(self.dataset(name, f["trim"]), (*grid, *tail))
+                ds = self.dataset(name, f["trim"])
+                data = self.numeric(ds, (*grid, *tail))
+                if name in ("x", "u"):  # the design stage copies them into every loop's trim
+                    self.finite_at(ds, data, feasible, "feasible")
         for name in ("reason", "method"):
             if name in f["trim"]:
                 ds = self.dataset(name, f["trim"])
@@ -171,7 +243,14 @@ class _Checker:
             if not self.full and upstream is not None and root is not None and str(upstream) != str(root):
                 raise ScheduleFileError(f"schedule: '{self.path}' {g.name}: was designed on another envelope (its "
                                         "trim_config_sha256 differs from the root config_sha256); run 'schedgen design' again")
-            sizes = {lab: self.labels(lab, g) for lab in ("loop_state", "loop_input", "loop_output")}
+            loop_names = {lab: self.names(lab, g) for lab in ("loop_state", "loop_input", "loop_output")}
+            sizes = {lab: len(v) for lab, v in loop_names.items()}
+            model = getattr(self, "model_names", None)
+            if model is not None:
+                self.subset(f"{g.name}/loop_state", loop_names["loop_state"], model["state"], "states")
+                self.subset(f"{g.name}/loop_input", loop_names["loop_input"], model["input"], "inputs")
+                self.subset(f"{g.name}/loop_output", loop_names["loop_output"], model["output"] + model["state"],
+                            "outputs or states")
             sizes["ref_state"] = self.labels("ref_state", g) if "ref_state" in g else None  # type: ignore[assignment]
             designed = self.flags(self.dataset("designed", g), grid)
             hole = designed & ~feasible if feasible is not None else np.zeros(grid, dtype=bool)
@@ -210,6 +289,67 @@ class _Checker:
                     if not isinstance(ds, h5py.Dataset) or tuple(ds.shape[: len(grid)]) != grid:
                         shape = tuple(ds.shape) if isinstance(ds, h5py.Dataset) else "a group"
                         self.fail(f"{g.name}/{k}", f"has shape {shape}, expected the grid {grid} first")
+            n_in, n_out = self.labels("loop_input", g), self.labels("loop_state", g)
+            for k in MARGIN_FIELDS:
+                ds = self.dataset(k, g)
+                tail = (n_in,) if k.startswith("input_") else (n_out,) if k.startswith("output_") else ()
+                if k in ("stable", "meets_requirements"):
+                    self.flags(ds, grid)
+                else:
+                    self.numeric(ds, (*grid, *tail))
+            if "failures" in g:
+                ds = self.dataset("failures", g)
+                self.strings(ds, (ds.shape[0],) if ds.ndim == 1 else None)
+
+    def simulation(self) -> None:
+        top = self.f.get("simulation")
+        if top is None:
+            return
+        if not isinstance(top, h5py.Group):
+            self.fail("/simulation", "is not a group (one group per scenario expected)")
+        for name, g in top.items():
+            if not isinstance(g, h5py.Group):
+                self.fail(f"/simulation/{name}", "is not a group (one group per scenario expected)")
+            sizes = {lab: self.labels(lab, g) for lab in ("regulated_output", "input", "state")}
+            lead = tuple(self.dataset("completed", g).shape)
+            if not lead:
+                self.fail(f"{g.name}/completed", "is a scalar, expected one flag per simulated point")
+            for k, dim in SIMULATION_FIELDS.items():
+                ds = self.dataset(k, g)
+                shape = (*lead, sizes[dim]) if dim else lead
+                if k in SIMULATION_FLAGS:
+                    self.flags(ds, shape)
+                elif k == "reason":
+                    self.strings(ds, shape)
+                else:
+                    self.numeric(ds, shape)
+            if "failures" in g:
+                ds = self.dataset("failures", g)
+                self.strings(ds, (ds.shape[0],) if ds.ndim == 1 else None)
+            flown = self.dataset("flown", g)[()].astype(bool).ravel()
+            h = g.get("history")
+            if h is None:
+                continue
+            if not isinstance(h, h5py.Group):
+                self.fail(f"{g.name}/history", "is not a group")
+            hs = {lab: self.labels(lab, h) for lab in ("regulated_output", "input", "driven_input", "state")}
+            idx = self.numeric(self.dataset("history_point", h))
+            if idx.ndim != 1 or idx.dtype.kind not in "iu" or (idx < 0).any() or (idx >= flown.size).any():
+                self.fail(f"{h.name}/history_point", f"holds {idx!r:.60}, expected indices of the scenario's "
+                                                     f"{flown.size} points")
+            t = self.numeric(self.dataset("time", h))
+            if t.ndim != 1 or not np.isfinite(t).all() or (np.diff(t) <= 0).any():
+                self.fail(f"{h.name}/time", "is not a finite, strictly increasing 1-D time axis")
+            k, T = idx.size, t.size
+            for key, dim in HISTORY_FIELDS.items():
+                ds = self.dataset(key, h)
+                shape = (k, T, hs[dim]) if dim else (k,)
+                if key == "completed":
+                    self.flags(ds, shape)
+                elif key == "reason":
+                    self.strings(ds, shape)
+                else:
+                    self.numeric(ds, shape)
 
 
 def validate_schedule(f: h5py.File, path: str | Path, envelope: bool = True) -> tuple[int, ...]:
@@ -230,6 +370,7 @@ def validate_schedule(f: h5py.File, path: str | Path, envelope: bool = True) -> 
         feasible = c.envelope(grid, envelope)
         c.design(grid, feasible)
         c.margins(grid)
+        c.simulation()
     except ScheduleFileError:
         raise
     except (OSError, KeyError, ValueError, TypeError, IndexError, RuntimeError) as exc:

@@ -66,7 +66,7 @@ def _window_metrics(t: np.ndarray, y: np.ndarray, yr: np.ndarray, e: np.ndarray,
     k1 = max(k1, k0)
     a = abs(A)
     out: dict[str, np.ndarray] = {}
-    if a == 0:
+    if a == 0 or k0 >= K:  # no command, or a window that opens after the last sample: nothing to measure
         nan = np.full(N, np.nan)
         return {k: nan.copy() for k in ("rise_time", "reference_rise_time", "overshoot", "settling_time",
                                         "steady_state_error", "tracking_error_peak", "tracking_error_rms")}

@@ -9,6 +9,7 @@ while the flight condition moves and the gains are re-looked-up.
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -27,7 +28,7 @@ from schedgen._validate import (
 )
 from schedgen.errors import ConfigError
 
-__all__ = ["MAX_SAMPLES", "SIGNAL_TYPES", "SCENARIO_TYPES", "Signal", "Requirements", "Scenario", "parse_simulate", "parse_rate_limits"]
+__all__ = ["MAX_SAMPLES", "MAX_SUBSTEPS", "MAX_RK4_STEPS", "SIGNAL_TYPES", "SCENARIO_TYPES", "Signal", "Requirements", "Scenario", "parse_simulate", "parse_rate_limits"]
 
 #: Command / input signal forms.
 SIGNAL_TYPES: tuple[str, ...] = ("step", "pulse", "doublet", "ramp", "table")
@@ -35,6 +36,11 @@ SIGNAL_TYPES: tuple[str, ...] = ("step", "pulse", "doublet", "ramp", "table")
 SCENARIO_TYPES: tuple[str, ...] = ("steps", "manoeuvre")
 #: Largest number of controller samples of one scenario (time histories are kept in memory).
 MAX_SAMPLES: int = 200_000
+#: Largest number of RK4 steps per controller period: the period map is one CasADi graph of that
+#: many unrolled steps (a 1e-12 s ``max_step`` would build billions of nodes and exhaust memory).
+MAX_SUBSTEPS: int = 1000
+#: Largest number of RK4 steps of one flight (samples x steps per period): beyond it a flight runs for hours.
+MAX_RK4_STEPS: int = 20_000_000
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
 _KEYS = ("name", "type", "where", "duration", "rate", "commands", "inputs", "requirements", "histories",
          "max_step", "holes", "method", "scheduling", "uncertainty", "controllers")
@@ -182,6 +188,9 @@ def _signal(value: Any, where: str, duration: float) -> Signal:
     check_keys(t, keys, where)
     amp = as_float(require(t, "amplitude", where), f"{where}.amplitude")
     start = as_float(t.get("start", 0.0), f"{where}.start", nonnegative=True)
+    if start >= duration:
+        raise ConfigError(f"{where}.start: got {start:g} s, expected a time before the end of the flight "
+                          f"(duration {duration:g} s): the {kind} would never be applied")
     width = as_float(require(t, "width", where), f"{where}.width", positive=True) if kind != "step" else 0.0
     repeat = None
     if "repeat" in t:
@@ -276,6 +285,13 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
             raise ConfigError(f"{w}.duration: {duration:g} s at {rate:g} Hz is {duration * rate:.3g} controller samples; "
                               f"expected at most {MAX_SAMPLES:,} (shorten the flight or lower the rate)")
         max_step = as_float(t.get("max_step", 0.005), f"{w}.max_step", positive=True)
+        n_sub = max(1, math.ceil(1.0 / (rate * max_step) - 1e-9))
+        if n_sub > MAX_SUBSTEPS:
+            raise ConfigError(f"{w}.max_step: {max_step:g} s at {rate:g} Hz is {n_sub:,} RK4 steps per controller period; "
+                              f"expected at most {MAX_SUBSTEPS:,} (max_step >= {1.0 / (rate * MAX_SUBSTEPS):.3g} s)")
+        if duration * rate * n_sub > MAX_RK4_STEPS:
+            raise ConfigError(f"{w}.max_step: {max_step:g} s over {duration:g} s is {duration * rate * n_sub:.3g} RK4 steps "
+                              f"per flight; expected at most {MAX_RK4_STEPS:,} (raise max_step or shorten the flight)")
         cmds_t = as_table(t.get("commands", {}), f"{w}.commands")
         commands = {}
         for y, val in cmds_t.items():

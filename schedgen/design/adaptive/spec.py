@@ -17,6 +17,7 @@ from schedgen._validate import (
     as_table,
     check_keys,
     require,
+    within,
 )
 from schedgen.design.adaptive.regressor import (
     BLOCKS,
@@ -27,6 +28,11 @@ from schedgen.design.adaptive.regressor import (
     make_regressor,
 )
 from schedgen.errors import ConfigError
+
+#: Largest adaptation rate: beyond it one controller sample moves Theta by more than any surface
+#: can follow (and the law's arithmetic overflows).
+MAX_RATE = 1e12
+_RATE_HINT = "an adaptation rate that large overflows the law in one sample"
 
 __all__ = ['AdaptiveSpec', 'parse_adaptive']
 
@@ -140,7 +146,7 @@ def parse_adaptive(table: Any, where: str, loop_info: LoopInfo) -> AdaptiveSpec:
     states, inputs, outputs = (tuple(getattr(loop_info, k)) for k in ("states", "inputs", "outputs"))
     n, m = len(outputs) + len(states), len(inputs)
     mode = as_str(table.get("mode", "mrac"), f"{where}.mode", MODES)
-    nu = as_float(table.get("nu", 0.1), f"{where}.nu", positive=True)
+    nu = within(as_float(table.get("nu", 0.1), f"{where}.nu", positive=True), f"{where}.nu", 1e-6, 1e6)
     q = as_matrix_or_diagonal(table.get("lyapunov_q", [1.0] * n), f"{where}.lyapunov_q", n, positive_definite=True)
     q0 = as_matrix_or_diagonal(table.get("q0", [1.0] * n), f"{where}.q0", n)
     reg = make_regressor(table.get("regressor", ["state", "bias"]), outputs, states, inputs, f"{where}.regressor")
@@ -150,35 +156,41 @@ def parse_adaptive(table: Any, where: str, loop_info: LoopInfo) -> AdaptiveSpec:
         check_keys(raw_gamma, present, f"{where}.gamma")
         gamma = {}
         for b in present:
-            gamma[b] = as_float(require(raw_gamma, b, f"{where}.gamma"), f"{where}.gamma.{b}", positive=True)
+            gamma[b] = within(as_float(require(raw_gamma, b, f"{where}.gamma"), f"{where}.gamma.{b}", positive=True),
+                              f"{where}.gamma.{b}", 0.0, MAX_RATE, hint=_RATE_HINT)
     else:
-        g = as_float(raw_gamma, f"{where}.gamma", positive=True)
+        g = within(as_float(raw_gamma, f"{where}.gamma", positive=True), f"{where}.gamma", 0.0, MAX_RATE, hint=_RATE_HINT)
         gamma = {b: g for b in present}
     lam = as_float(require(table, "lambda_min", where), f"{where}.lambda_min", positive=True)
     if lam > 1.0:
         raise ConfigError(f"{where}.lambda_min: got {lam!r}, expected a number in (0, 1] (worst-case effectiveness)")
+    within(lam, f"{where}.lambda_min", 1e-6, 1.0, hint="theta_max grows as 1 / lambda_min")
     raw_bound = table.get("uncertainty_bound", 0.0)
     if isinstance(raw_bound, list):
         bound = tuple(as_float_list(raw_bound, f"{where}.uncertainty_bound", length=m, nonnegative=True))
     else:
         bound = (as_float(raw_bound, f"{where}.uncertainty_bound", nonnegative=True),) * m
+    for i, b in enumerate(bound):
+        within(b, f"{where}.uncertainty_bound" + (f"[{i}]" if isinstance(raw_bound, list) else ""), 0.0, 1e12)
     if lam == 1.0 and not any(bound):
         raise ConfigError(
             f"{where}.lambda_min: got 1.0 with uncertainty_bound 0, expected lambda_min < 1 or "
             "uncertainty_bound > 0 (the projection bound theta_max would be 0: nothing to adapt)"
         )
-    eps = as_float(table.get("projection_epsilon", 0.1), f"{where}.projection_epsilon", positive=True)
-    noise = as_float(table.get("noise_bound", 0.0), f"{where}.noise_bound", nonnegative=True)
+    eps = within(as_float(table.get("projection_epsilon", 0.1), f"{where}.projection_epsilon", positive=True),
+                 f"{where}.projection_epsilon", 0.0, 1e3)
+    noise = within(as_float(table.get("noise_bound", 0.0), f"{where}.noise_bound", nonnegative=True),
+                   f"{where}.noise_bound", 0.0, 1e12)
     delta = as_float(table.get("deadzone_delta", 0.5), f"{where}.deadzone_delta", positive=True)
     if delta >= 1.0:
         raise ConfigError(f"{where}.deadzone_delta: got {delta!r}, expected a number in (0, 1) (30.72)")
     e0 = None
     if "deadzone_e0" in table:
-        e0 = as_float(table["deadzone_e0"], f"{where}.deadzone_e0", positive=True)
+        e0 = within(as_float(table["deadzone_e0"], f"{where}.deadzone_e0", positive=True), f"{where}.deadzone_e0", 0.0, 1e12)
         if "noise_bound" in table:
             raise ConfigError(f"{where}.deadzone_e0: given with noise_bound, expected one of the two")
     mod = as_str(table.get("modification", "none"), f"{where}.modification", MODIFICATIONS)
-    sigma = as_float(table.get("sigma", 0.0), f"{where}.sigma", nonnegative=True)
+    sigma = within(as_float(table.get("sigma", 0.0), f"{where}.sigma", nonnegative=True), f"{where}.sigma", 0.0, 1e6)
     if mod != "none" and sigma <= 0.0:
         raise ConfigError(f"{where}.sigma: got {sigma!r}, expected a number > 0 with modification = {mod!r}")
     return AdaptiveSpec(
