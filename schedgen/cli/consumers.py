@@ -168,7 +168,7 @@ def register(app: typer.Typer) -> None:
         schedule_file: Annotated[Path, typer.Argument(help="Schedule file with designs (schedgen design).")],
         config: Annotated[Optional[Path], typer.Option("--config", "-c", help="Config whose [margins] replaces the stored one.")] = None,
         loop: Annotated[Optional[list[str]], typer.Option("--loop", "-l", help="Loop name (repeatable; default: all).")] = None,
-        limit: Annotated[int, typer.Option(help="Cells listed per loop at most.")] = 30,
+        limit: Annotated[int, typer.Option(min=0, help="Cells listed per loop at most.")] = 30,
     ) -> None:
         """Check the schedule between grid points: re-trim at cell centres, apply the interpolated gains, report stability and input margins.
 

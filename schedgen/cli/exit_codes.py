@@ -86,19 +86,32 @@ class SchedgenGroup(TyperGroup):
             fail("out of memory; use a smaller grid (fewer points or fewer axes) or a machine with more memory")
         except BrokenPipeError:  # stdout closed early (schedgen lookup ... | head): typer exits quietly
             raise
+        except OSError as exc:
+            if exc.filename is None:
+                raise_internal(exc)
+            # a path the command was given cannot be used (name too long, symlink loop, no
+            # permission, I/O error): the user's environment, not a bug
+            from schedgen.safe_io import describe_os_error
+
+            fail(f"cannot use '{exc.filename}': {describe_os_error(exc)}")
         except SystemExit as exc:
             # typer raises Exit, never SystemExit, inside a command: this came from user code
             fail(f"user code called sys.exit({exc.code!r}); schedgen stopped")
         except Exception as exc:  # noqa: BLE001 - the policy: never a traceback
-            if os.environ.get("SCHEDGEN_DEBUG"):
-                raise
-            where = ""
-            tb = exc.__traceback__
-            while tb is not None and tb.tb_next is not None:
-                tb = tb.tb_next
-            if tb is not None:
-                where = f" at {os.path.basename(tb.tb_frame.f_code.co_filename)}:{tb.tb_lineno}"
-            fail(f"internal error: {type(exc).__name__}: {exc}{where} (a bug: please report it; "
-                 "SCHEDGEN_DEBUG=1 shows the traceback)")
+            raise_internal(exc)
         return None
+
+
+def raise_internal(exc: BaseException) -> None:
+    """Report an unexpected exception as one ``internal error`` line (exit 1)."""
+    if os.environ.get("SCHEDGEN_DEBUG"):
+        raise exc
+    where = ""
+    tb = exc.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    if tb is not None:
+        where = f" at {os.path.basename(tb.tb_frame.f_code.co_filename)}:{tb.tb_lineno}"
+    fail(f"internal error: {type(exc).__name__}: {exc}{where} (a bug: please report it; "
+         "SCHEDGEN_DEBUG=1 shows the traceback)")
 

@@ -20,6 +20,8 @@ The text is validated with :func:`schedgen.config.parse_config` before it is ret
 
 from __future__ import annotations
 
+import json
+
 import math
 import re
 from pathlib import Path
@@ -221,6 +223,16 @@ def _float(v: float) -> str:
     return s if any(c in s for c in ".en") else s + ".0"
 
 
+def _toml_str(text: str) -> str:
+    """A TOML basic string (JSON's escapes are TOML's): a path with quotes or backslashes stays one string."""
+    return json.dumps(text, ensure_ascii=False)
+
+
+def _toml_key(name: str) -> str:
+    """A bare TOML key when it may be one, else quoted (JSBSim names such as ``fcs/flap-pos-deg``)."""
+    return name if re.fullmatch(r"[A-Za-z0-9_-]+", name) else _toml_str(name)
+
+
 def starter_config(model: str = "f16", output_dir: str | Path = ".") -> str:
     """A commented starting configuration for ``model`` that ``schedgen run`` accepts as written.
 
@@ -273,9 +285,9 @@ def starter_config(model: str = "f16", output_dir: str | Path = ".") -> str:
         lines.append("# Validity of the model data (trims outside are infeasible):")
         lines += [f"#   {n}: {_fmt(lo)} to {_fmt(hi)} {u.get(n, '')}".rstrip() for n, (lo, hi) in m.validity.items()]
     params = dict(m.parameters)
-    lines += ["", "[model]", f'name = "{ref}"']
+    lines += ["", "[model]", f"name = {_toml_str(ref)}"]
     if params:
-        inner = ", ".join(f"{k} = {_float(v)}" for k, v in params.items())
+        inner = ", ".join(f"{_toml_key(k)} = {_float(v)}" for k, v in params.items())
         units = ", ".join(f"{k} in {u.get(k, '?')}" for k in params)
         lines.append(f"parameters = {{ {inner} }}   # {units}; any parameter may also be a grid axis")
     else:

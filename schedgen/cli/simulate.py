@@ -66,7 +66,7 @@ def _fail(exc: SchedgenError) -> None:
 def parse_history(item: str, axes: dict[str, tuple[float, float, str]]) -> Any:
     """``"7"`` -> point index 7; ``"altitude=10000,airspeed=500"`` -> the nearest point to it."""
     text = item.strip()
-    if text.isdigit():
+    if text.isascii() and text.isdigit():
         return int(text)
     point: dict[str, float] = {}
     for part in text.split(","):
@@ -137,7 +137,7 @@ def register(app: typer.Typer) -> None:
         config: Annotated[Optional[Path], typer.Option("--config", "-c", help="Config whose [[simulate]], [rate_limits] and [margins.actuators] replace the stored ones.")] = None,
         histories: Annotated[Optional[list[str]], typer.Option("--histories", help="Store the time history of this point in every scenario: an index or altitude=A,airspeed=V (repeatable).")] = None,
         scenario: Annotated[Optional[list[str]], typer.Option("--scenario", "-s", help="Only this scenario (repeatable; default: all, replacing /simulation); the file's other scenarios are kept.")] = None,
-        limit: Annotated[int, typer.Option(help="Failing points listed per scenario at most.")] = 20,
+        limit: Annotated[int, typer.Option(min=0, help="Failing points listed per scenario at most.")] = 20,
         quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")] = False,
         strict: Annotated[bool, typer.Option("--strict", help="Exit code 3 when a flown point stops or misses the scenario's requirements (the file is still written).")] = False,
     ) -> None:

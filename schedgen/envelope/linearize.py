@@ -7,13 +7,14 @@ points, so the Jacobians are exact to round-off and cost one vectorized call.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from schedgen.models import Model
 
-__all__ = ["LinearModels", "jacobian_function", "linearize"]
+__all__ = ["LinearModels", "jacobian_function", "linearize", "drop_non_finite"]
 
 
 @dataclass(frozen=True)
@@ -115,3 +116,52 @@ def linearize(model: Model, x: np.ndarray, u: np.ndarray) -> LinearModels:
         # map() concatenates the per-point matrices horizontally: (rows, N * cols).
         target[good] = np.asarray(value).reshape(rows, good.size, cols).transpose(1, 0, 2)
     return out
+
+
+def drop_non_finite(res: Any, lin: LinearModels, model: Model) -> tuple[Any, LinearModels]:
+    """Mark infeasible the trims whose outputs or linear model are not finite.
+
+    A model whose dynamics or outputs give NaN/inf away from the trim residuals (a state
+    derivative or an output the trim does not constrain) trims "successfully"; its linear model
+    would then reach the design stage (a misleading rank-condition failure) and the schedule
+    file, which every reader refuses. Such points get ``feasible = 0`` and a reason naming the
+    first non-finite row.
+
+    Parameters
+    ----------
+    res : schedgen.envelope.trim.TrimResult
+    lin : LinearModels
+        Of ``res`` (same points).
+    model : schedgen.models.Model
+
+    Returns
+    -------
+    (TrimResult, LinearModels)
+        Copies with those points' values set to NaN.
+    """
+    import dataclasses
+
+    ok = np.asarray(res.feasible) == 1
+    rows = {"A": (lin.A, model.states, "d{}/dt"), "B": (lin.B, model.states, "d{}/dt"),
+            "C": (lin.C, model.outputs, "{}"), "D": (lin.D, model.outputs, "{}")}
+    bad_rows = {k: ~np.isfinite(m).all(axis=2) for k, (m, _, _) in rows.items()}  # (N, rows)
+    y_bad = ~np.isfinite(np.asarray(res.y, float))
+    bad = ok & (np.any([b.any(axis=1) for b in bad_rows.values()], axis=0) | y_bad.any(axis=1))
+    if not bad.any():
+        return res, lin
+    reason, feasible = list(res.reason), np.array(res.feasible, copy=True)
+    x, u, y = (np.array(a, dtype=float, copy=True) for a in (res.x, res.u, res.y))
+    A, B, C, D = (np.array(a, copy=True) for a in (lin.A, lin.B, lin.C, lin.D))
+    for i in np.flatnonzero(bad):
+        if y_bad[i].any():
+            what = f"output {model.outputs[int(np.argmax(y_bad[i]))]} at the trim"
+        else:
+            k = next(k for k in "ABCD" if bad_rows[k][i].any())
+            _, names, fmt = rows[k]
+            what = f"the linear model ({k} row {fmt.format(names[int(np.argmax(bad_rows[k][i]))])})"
+        reason[i] = f"model not finite: {what} is NaN or inf; check the model's dynamics and outputs"
+        feasible[i] = 0
+        x[i] = u[i] = y[i] = np.nan
+        A[i] = B[i] = C[i] = D[i] = np.nan
+    return (dataclasses.replace(res, x=x, u=u, y=y, feasible=feasible, reason=reason),
+            LinearModels(A=A, B=B, C=C, D=D))

@@ -8,12 +8,15 @@ callable ``factory(**parameters) -> Model``.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import importlib
 import importlib.util
 import inspect
+import io
 import sys
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -140,7 +143,8 @@ def load(name: str, base_dir: Path | None = None, **parameters: float) -> Model:
     key = (name, tuple(sorted(parameters.items())))
     if name in BUILTIN and key in _LOADED:  # built once per process (config parsing, then chunks)
         return _LOADED[key]
-    factory = resolve_factory(name, base_dir)
+    with _quiet(name):  # a user module that prints while imported
+        factory = resolve_factory(name, base_dir)
     try:
         sig = inspect.signature(factory)
         accepts_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in sig.parameters.values())
@@ -151,7 +155,8 @@ def load(name: str, base_dir: Path | None = None, **parameters: float) -> Model:
     if unknown:
         raise ModelError(f"model.parameters: unknown parameter(s) {unknown} for model '{name}'; expected some of {known}")
     try:
-        model = factory(**parameters)
+        with _quiet(name):  # ... or while it builds (once per chunk: thousands of lines)
+            model = factory(**parameters)
     except ModelError:
         raise
     except BaseException as exc:
@@ -164,6 +169,20 @@ def load(name: str, base_dir: Path | None = None, **parameters: float) -> Model:
             _LOADED.clear()
         _LOADED[key] = model
     return model
+
+
+@contextlib.contextmanager
+def _quiet(name: str) -> Iterator[None]:
+    """Count what a model prints on stdout/stderr while it loads; one warning line instead."""
+    buf = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
+            yield
+    finally:
+        lines = [line for line in buf.getvalue().splitlines() if line.strip()]
+        if lines:
+            warnings.warn(f"model '{name}' printed {len(lines):,} line(s) while loading, suppressed "
+                          f"(first: {' '.join(lines[0].split())[:120]})", stacklevel=3)
 
 
 #: Built-in models already built in this process (models are immutable), by name and parameters.

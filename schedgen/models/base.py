@@ -156,9 +156,29 @@ class Model:
         missing = [n for n in self.inputs if n not in self.input_limits]
         if missing:
             raise ModelError(f"{where}: no input limits for {missing}")
+        unknown = [n for n in self.input_limits if n not in self.inputs]
+        if unknown:
+            raise ModelError(f"{where}: input limits for unknown inputs {unknown}; expected some of {self.inputs}")
         unknown = [n for n in self.validity if n not in self.states and n not in self.outputs]
         if unknown:
             raise ModelError(f"{where}: validity range for unknown names {unknown}")
+        # a NaN or crossed range makes every trim "infeasible" with a misleading reason
+        for label, ranges in (("input_limits", self.input_limits), ("validity", self.validity)):
+            for n, rng in ranges.items():
+                try:
+                    lo, hi = (float(v) for v in rng)
+                except (TypeError, ValueError):
+                    raise ModelError(f"{where}: {label}['{n}'] is {rng!r}, expected (low, high) numbers") from None
+                if np.isnan(lo) or np.isnan(hi) or lo > hi:
+                    raise ModelError(f"{where}: {label}['{n}'] is ({lo:g}, {hi:g}), expected low <= high (not NaN)")
+        t = self.trim
+        for label, arr in (("guess", t.guess), ("lower", t.lower), ("upper", t.upper)):
+            if np.isnan(np.asarray(arr, dtype=float)).any() or (label == "guess" and not np.isfinite(arr).all()):
+                raise ModelError(f"{where}: trim.{label} is {np.asarray(arr).tolist()}, expected "
+                                 + ("finite numbers" if label == "guess" else "numbers (not NaN)"))
+        crossed = [t.free[i] for i in np.flatnonzero(np.asarray(t.lower, float) > np.asarray(t.upper, float))]
+        if crossed:
+            raise ModelError(f"{where}: trim.lower > trim.upper for {crossed}; expected lower <= upper")
         bad = [n for n in self.trim.residuals if n not in self.states]
         if bad:
             raise ModelError(f"{where}: trim residuals name unknown states {bad}")

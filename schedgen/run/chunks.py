@@ -21,7 +21,7 @@ import numpy as np
 from schedgen.analysis.margins.grid import margins_envelope
 from schedgen.config import Config
 from schedgen.design.grid import design_envelope
-from schedgen.envelope.linearize import linearize
+from schedgen.envelope.linearize import drop_non_finite, linearize
 from schedgen.envelope.trim import trim_grid
 from schedgen.models import Model
 from schedgen.noise import capture_stderr
@@ -133,6 +133,7 @@ def _compute_chunk(config: Config, chunk: Chunk, stages: tuple[str, ...], on_sta
     res = trim_grid(model, alt, spd, config.condition, config.trim)
     t1 = time.perf_counter()
     lin = linearize(model, res.x, res.u)
+    res, lin = drop_non_finite(res, lin, model)
     t2 = time.perf_counter()
     seconds["trim"], seconds["linearize"] = t1 - t0, t2 - t1
     on_stage(_STAGE_DONE["trim"] if "design" in stages and config.design else 1.0)

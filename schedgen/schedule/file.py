@@ -34,6 +34,7 @@ import numpy as np
 from schedgen import __version__
 from schedgen.errors import ScheduleFileError
 from schedgen.safe_io import atomic_hdf5
+from schedgen.schedule.validate import FORMAT_VERSION
 
 __all__ = [
     "FORMAT",
@@ -64,7 +65,6 @@ __all__ = [
 ]
 
 FORMAT = "schedgen-schedule"
-FORMAT_VERSION = 1
 STR = h5py.string_dtype()
 #: The CF conventions version the file follows (root attribute ``Conventions``).
 CONVENTIONS = "CF-1.10"

@@ -36,6 +36,8 @@ from schedgen.errors import ScheduleFileError
 __all__ = ["validate_schedule", "stale_margins", "DESIGN_FIELDS", "STAGE_DESIGN_FIELDS"]
 
 FORMAT = "schedgen-schedule"
+#: Version of the HDF5 layout this schedgen writes (and the newest it reads).
+FORMAT_VERSION = 1
 
 #: Per-node trailing dimensions of the design fields, as label-set names.
 DESIGN_FIELDS: dict[str, tuple[str, ...]] = {
@@ -115,7 +117,7 @@ class _Checker:
         ds = self.dataset(name, group)
         if ds.ndim != 1:
             self.fail(ds.name, f"is {ds.ndim}-D, expected a 1-D list of names")
-        if ds.dtype.kind not in "OSU":
+        if ds.dtype.kind not in "OSU" and ds.size:  # h5py stores an empty list as float64
             self.fail(ds.name, f"has dtype {ds.dtype}, expected a list of names (strings)")
         out = []
         for v in ds[()]:
@@ -165,8 +167,6 @@ class _Checker:
         f = self.f
         if f.attrs.get("format") != FORMAT:
             raise ScheduleFileError(f"schedule: '{self.path}' is not a schedgen schedule (no format='{FORMAT}' attribute)")
-        from schedgen.schedule.file import FORMAT_VERSION
-
         version = f.attrs.get("format_version", FORMAT_VERSION)
         if isinstance(version, (bool, np.bool_)) or not isinstance(version, (int, np.integer)) \
                 or not 1 <= int(version) <= FORMAT_VERSION:
