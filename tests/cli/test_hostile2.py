@@ -287,3 +287,19 @@ def test_init_writes_a_valid_config_for_a_jsbsim_aircraft(tmp_path):
 
     cfg = parse_config(out.read_text(), base_dir=tmp_path)
     assert "fcs/flap-pos-deg" in cfg.model_parameters
+
+
+def test_jsbsim_xml_entity_bomb_is_refused_not_expanded(tmp_path):
+    """Nested entities (billion laughs) hung the import for minutes; an external one is refused too."""
+    levels = "".join(f'<!ENTITY l{i} "{f"&l{i - 1};" * 10}">' for i in range(1, 10))
+    (tmp_path / "bomb.xml").write_text(f'<?xml version="1.0"?><!DOCTYPE x [<!ENTITY l0 "lol">{levels}]>'
+                                       '<fdm_config name="b"><metrics>&l9;</metrics></fdm_config>')
+    (tmp_path / "ext.xml").write_text('<?xml version="1.0"?><!DOCTYPE x [<!ENTITY e SYSTEM "file:///etc/passwd">]>'
+                                      '<fdm_config name="e"><metrics>&e;</metrics></fdm_config>')
+    for name, shown in (("bomb", "refers to other entities"), ("ext", "external entity")):
+        cfg = tmp_path / f"{name}.toml"
+        cfg.write_text(f'[model]\nname = "jsbsim:{name}.xml"\n[grid]\naltitude = [0.0]\nairspeed = [100.0]\n')
+        t0 = time.perf_counter()
+        code, _, err = cli("trim", cfg, "-o", tmp_path / "o.h5", "-q")
+        assert code == USER_ERROR and time.perf_counter() - t0 < 10
+        one_line(err, f"{name}.xml", "<!ENTITY", shown)

@@ -14,6 +14,7 @@ import xml.parsers.expat
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from schedgen.errors import ModelError
 
@@ -161,6 +162,10 @@ def to_unit(x: float, src: str, dst: str, where: Element | None = None) -> float
     return x * factor
 
 
+#: Longest value of an ``<!ENTITY>`` declaration accepted.
+MAX_ENTITY_CHARS = 10_000
+
+
 def parse_file(path: Path) -> Element:
     """Parse one XML file into an :class:`Element` tree (comments dropped, text stripped later).
 
@@ -192,9 +197,22 @@ def parse_file(path: Path) -> Element:
         if stack:
             stack[-1].text += text
 
+    def entity(name: str, is_parameter: int, value: str | None, base: Any, system_id: str | None,
+               public_id: str | None, notation: str | None) -> None:
+        # JSBSim files declare small literal entities (<!ENTITY left "1">); an entity that refers
+        # to another (the "billion laughs" bomb: exponential expansion, a hang) or to an external
+        # file (it would read /etc/passwd into the model) is refused
+        where = f"jsbsim: {path}:{parser.CurrentLineNumber}: <!ENTITY {name}>"
+        if value is None or system_id is not None or public_id is not None:
+            raise ModelError(f"{where}: an external entity is not allowed; expected a literal value")
+        if "&" in value or "%" in value or len(value) > MAX_ENTITY_CHARS:
+            raise ModelError(f"{where}: an entity that refers to other entities or holds more than "
+                             f"{MAX_ENTITY_CHARS:,} characters is not allowed; expected a literal value")
+
     parser.StartElementHandler = start
     parser.EndElementHandler = end
     parser.CharacterDataHandler = chars
+    parser.EntityDeclHandler = entity
     try:
         parser.Parse(data, True)
     except xml.parsers.expat.ExpatError as exc:
