@@ -303,3 +303,14 @@ def test_jsbsim_xml_entity_bomb_is_refused_not_expanded(tmp_path):
         code, _, err = cli("trim", cfg, "-o", tmp_path / "o.h5", "-q")
         assert code == USER_ERROR and time.perf_counter() - t0 < 10
         one_line(err, f"{name}.xml", "<!ENTITY", shown)
+
+
+def test_simulating_a_loop_designed_nowhere_names_the_loop(tmp_path):
+    """Was 'lookup: loop 'pitch' has no designed node in 'in-memory'' after the whole run."""
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(CONFIG.replace('inputs = ["elevator"]', 'inputs = ["throttle"]'))  # nz by throttle: rank fails
+    code, _, err = cli("run", cfg, "-o", tmp_path / "o.h5", "-q", "-j", "1")
+    assert code == USER_ERROR
+    one_line(err, "simulate: loop 'pitch' has no designed point", "rank condition", "--no-simulate")
+    code, _, err = cli("run", cfg, "-o", tmp_path / "o.h5", "-q", "-j", "1", "--no-simulate")
+    assert code == 0, err

@@ -9,8 +9,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 from schedgen.analysis.simulate.core import ScenarioResult, simulate_scenario
 from schedgen.analysis.simulate.points import scenario_points
+from schedgen.errors import ConfigError
 
 __all__ = ["simulate_envelope"]
 
@@ -40,6 +43,12 @@ def simulate_envelope(config: Any, env: Any, schedule: Any, scenarios: Sequence[
     list of ScenarioResult
     """
     names = list(loops) if loops is not None else list(schedule.loops)
+    for n in names:  # the law needs every loop's gains somewhere (else every lookup fails)
+        L = schedule.loop(n)
+        if not L.any_designed:
+            example = next((str(r) for r in np.asarray(L.reason).ravel() if str(r)), "no reason stored")
+            raise ConfigError(f"simulate: loop '{n}' has no designed point to fly (e.g. {example}); fix the loop's "
+                              "[[design]] table, or skip the flights (schedgen run --no-simulate)")
     actuators = dict(config.margins.actuators) if config.margins is not None else {}
 
     models: dict[tuple[tuple[str, float], ...], Any] = {}
