@@ -512,6 +512,9 @@ class Schedule:
         except ValueError as exc:
             raise LookupError_(f"lookup: query arrays for {list(self.axes)} do not broadcast: {exc}") from None
         lead = arrays[0].shape
+        if arrays[0].size > MAX_QUERY_POINTS:  # broadcasting (N, 1) with (1, N): refuse before allocating
+            raise LookupError_(f"lookup: the query arrays broadcast to {arrays[0].size:,} points {lead}; expected at most "
+                               f"{MAX_QUERY_POINTS:,} per call (look up in batches)")
         qs = [a.ravel() for a in arrays]
         M = qs[0].size
         per_axis = [stencil_vector(ax, q, method, extrapolate) for ax, q in zip(self._axes, qs)]
@@ -606,6 +609,10 @@ class Schedule:
                 raise LookupError_(f"lookup: loop '{L.name}' has no designed node in '{self.path.name}'")
         stencil = self._stencil([at[a] for a in self.axes], method, extrapolate)
         return {L.name: self._gather(L, stencil, holes, FIELDS, method) for L in Ls}
+
+
+#: Most query points of one lookup call: each point gathers every field of its cell's corners.
+MAX_QUERY_POINTS = 2_000_000
 
 
 def schedule_from_design(env: Any, designs: Sequence[Any], control_law: str, name: str = "in-memory") -> Schedule:

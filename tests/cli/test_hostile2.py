@@ -314,3 +314,10 @@ def test_simulating_a_loop_designed_nowhere_names_the_loop(tmp_path):
     one_line(err, "simulate: loop 'pitch' has no designed point", "rank condition", "--no-simulate")
     code, _, err = cli("run", cfg, "-o", tmp_path / "o.h5", "-q", "-j", "1", "--no-simulate")
     assert code == 0, err
+
+
+def test_python_lookup_refuses_a_broadcast_that_would_exhaust_memory(sched):
+    s = schedgen.open_schedule(sched)
+    with pytest.raises(schedgen.errors.LookupError_, match="broadcast to 10,000,000,000 points"):
+        s.lookup("pitch", altitude=np.zeros((100_000, 1)), airspeed=np.full((1, 100_000), 500.0))  # was MemoryError
+    assert s.lookup("pitch", altitude=np.zeros(3), airspeed=500.0).K_I.shape == (3, 1, 1)
