@@ -494,7 +494,8 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
     """Write one ``/design/<loop>`` group per design, replacing exactly those loops.
 
     ``designs``: :class:`schedgen.design.grid.LoopDesign`. Other loops already in the file are
-    kept; the margins of every replaced loop were computed for the old gains and are removed.
+    kept; the margins of a replaced loop are removed unless the new design is identical to the one
+    they were computed for (same ``design_id``: gains, flags and config digest).
     Gains are grid-shaped: ``K_I`` (*grid, loop_input, loop_output), ``K_Px`` (*grid,
     loop_input, loop_state), ``K_Pxref`` (*grid, loop_input, ref_state).
 
@@ -523,14 +524,10 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
     else:
         top = f.create_group("design")
         kept = []
-    if "margins" in f:
-        for name in new:
-            if name in f["margins"]:
-                del f["margins"][name]
-                notes.append(f"note: removed /margins/{name}: it was computed for the design this command replaced; "
-                              "run 'schedgen margins' to recompute it")
-        if not len(f["margins"]):
-            del f["margins"]
+    # margins of a replaced loop stay only if the new design is the one they were computed for
+    # (same gains and config digest: re-running 'design' unchanged must not discard them)
+    old_ids = {name: str(f["margins"][name].attrs.get("design_id", "")) for name in new
+               if "margins" in f and isinstance(f["margins"].get(name), h5py.Group)}
     top.attrs["control_law"] = control_law
     top.attrs["long_name"] = "model-following LQR PI designs, one group per loop"
     top.attrs["loops"] = ",".join(kept + new)
@@ -604,6 +601,13 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
         if getattr(d, "adaptive", None) is not None:
             write_adaptive(g, env, d.adaptive, servo, units)
         g.attrs["design_id"] = _design_id(g)
+    for name, old_id in old_ids.items():
+        if old_id != str(top[name].attrs["design_id"]):
+            del f["margins"][name]
+            notes.append(f"note: removed /margins/{name}: it was computed for the design this command replaced; "
+                         "run 'schedgen margins' to recompute it")
+    if "margins" in f and not len(f["margins"]):
+        del f["margins"]
     return notes
 
 

@@ -321,3 +321,17 @@ def test_python_lookup_refuses_a_broadcast_that_would_exhaust_memory(sched):
     with pytest.raises(schedgen.errors.LookupError_, match="broadcast to 10,000,000,000 points"):
         s.lookup("pitch", altitude=np.zeros((100_000, 1)), airspeed=np.full((1, 100_000), 500.0))  # was MemoryError
     assert s.lookup("pitch", altitude=np.zeros(3), airspeed=500.0).K_I.shape == (3, 1, 1)
+
+
+def test_redesign_with_the_same_config_keeps_the_margins(sched, tmp_path):
+    """Re-running 'design' unchanged removed every /margins group (same gains, same design_id)."""
+    s = tmp_path / "s.h5"
+    shutil.copyfile(sched, s)
+    with h5py.File(s) as f:
+        pm = f["margins/lateral/input_pm_deg"][()]
+    code, _, err = cli("design", s)
+    assert code == 0 and "removed" not in err, err
+    with h5py.File(s) as f:
+        assert sorted(f["margins"]) == ["lateral", "pitch"]
+        np.testing.assert_array_equal(f["margins/lateral/input_pm_deg"][()], pm)
+        assert f["margins/pitch"].attrs["design_id"] == f["design/pitch"].attrs["design_id"]
