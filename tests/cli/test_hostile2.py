@@ -13,7 +13,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import ROOT
+from conftest import DESIGN_LOOPS, ROOT
 from typer.testing import CliRunner
 
 import schedgen
@@ -33,28 +33,7 @@ parameters = { xcg = 0.35 }
 altitude = [0.0, 20000.0]
 airspeed = [400.0, 600.0]
 
-[[design]]
-name = "pitch"
-states = ["alpha", "q"]
-inputs = ["elevator"]
-outputs = ["nz"]
-reference_model = { type = "first_order", time_constants = [0.5] }
-[design.weights]
-integral = [10.0]
-state = [0.0, 100.0]
-input = [1.0]
-
-[[design]]
-name = "lateral"
-states = ["beta", "p", "r"]
-inputs = ["aileron", "rudder"]
-outputs = ["p_stab", "beta"]
-reference_model = { type = "first_order", time_constants = [0.5, 1.0] }
-[design.weights]
-integral = [2500.0, 2500.0]
-state = [0.0, 100.0, 100.0]
-input = [1.0, 1.0]
-[design.adaptive]
+""" + DESIGN_LOOPS + """[design.adaptive]
 mode = "observer"
 nu = 0.1
 gamma = 300.0
