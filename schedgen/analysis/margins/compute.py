@@ -242,42 +242,48 @@ def _distinct_neighbours(W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return start - 1, end + 1
 
 
-def _local_maxima(g: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Interior samples ``(pt, k, ch)`` of ``g`` (P, F, C) where ``keep`` holds and no raw neighbour
-    is higher: a superset of the maxima over distinct neighbours (a duplicate equals its twin)."""
+def _local_maxima(g: np.ndarray, keep: np.ndarray, jl: np.ndarray, jr: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Interior sampled local maxima ``(pt, k, ch)`` of ``g`` (P, F, C) where ``keep`` holds.
+
+    Not below either distinct neighbour (:func:`_distinct_neighbours` ``jl``, ``jr``) and above at
+    least one of them; only the first of duplicate frequencies.
+    """
+    F = g.shape[1]
     mid = g[:, 1:-1]
-    ok = keep[:, 1:-1] & (mid >= g[:, :-2]) & (mid >= g[:, 2:])
-    pt, k, ch = np.nonzero(ok)
-    return pt, k + 1, ch
+    # raw neighbours first: a superset of the test on distinct ones (a duplicate equals its twin)
+    pt, k, ch = np.nonzero(keep[:, 1:-1] & (mid >= g[:, :-2]) & (mid >= g[:, 2:]))
+    k = k + 1
+    left, right = jl[pt, k], jr[pt, k]
+    v, vl, vr = g[pt, k, ch], g[pt, np.maximum(left, 0), ch], g[pt, np.minimum(right, F - 1), ch]
+    ok = (left == k - 1) & (left >= 0) & (right < F) & (v >= vl) & (v >= vr) & ((v > vl) | (v > vr))
+    return pt[ok], k[ok], ch[ok]
 
 
 def _near_misses(f: np.ndarray, jl: np.ndarray, jr: np.ndarray, limit: float,
                  extra: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """Interior sampled extrema of ``f`` (P, F, C) that turn back before reaching zero.
 
-    A local maximum below zero or a local minimum above it, within ``limit`` of zero, with both
-    distinct neighbours on its side of zero (otherwise the sign change is already a bracket) and
-    below it in ``sign * f``; only the first of duplicate frequencies. Returns the point, sample
-    and channel indices, the sign that turns the extremum into a maximum of ``sign * f`` pointing
-    up to zero, and the distinct neighbours' sample indices.
+    A local maximum below zero or a local minimum above it, within ``limit`` of zero (its distinct
+    neighbours are then on its side of zero: otherwise the sign change is already a bracket).
+    Returns the point, sample and channel indices and the sign that turns the extremum into a
+    maximum of ``sign * f`` pointing up to zero.
     """
-    F = f.shape[1]
-    mid, left, right = f[:, 1:-1], f[:, :-2], f[:, 2:]
-    # raw neighbours: a superset of the test on distinct neighbours (a duplicate equals its twin)
-    up = (mid < 0) & (mid > -limit) & (mid >= left) & (mid >= right)
-    down = (mid > 0) & (mid < limit) & (mid <= left) & (mid <= right)
-    ok = up | down
-    if extra is not None:
-        ok &= extra[:, 1:-1]
-    pt, k, ch = np.nonzero(ok)
-    k = k + 1
-    jl, jr = jl[pt, k], jr[pt, k]
-    sgn = -np.sign(f[pt, k, ch])
-    g = sgn * f[pt, k, ch]
-    gl = sgn * f[pt, np.maximum(jl, 0), ch]
-    gr = sgn * f[pt, np.minimum(jr, F - 1), ch]
-    ok = (jl == k - 1) & (jl >= 0) & (jr < F) & (gl < 0) & (gr < 0) & (g >= gl) & (g >= gr) & ((g > gl) | (g > gr))
-    return pt[ok], k[ok], ch[ok], sgn[ok], jl[ok], jr[ok]
+    found = []
+    for sign in (1.0, -1.0):
+        g = sign * f
+        keep = (g < 0) & (g > -limit)
+        if extra is not None:
+            keep &= extra
+        pt, k, ch = _local_maxima(g, keep, jl, jr)
+        found.append((pt, k, ch, np.full(pt.size, sign)))
+    return tuple(np.concatenate(x) for x in zip(*found))
+
+
+def _highest_per_group(group: np.ndarray, value: np.ndarray, count: int) -> np.ndarray:
+    """Indices of the ``count`` largest ``value`` of each ``group`` (largest first within a group)."""
+    order = np.lexsort((-value, group))
+    g = group[order]
+    return order[np.arange(order.size) - np.searchsorted(g, g, side="left") < count]
 
 
 def _inv_small(R: np.ndarray) -> np.ndarray:
@@ -630,9 +636,9 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     for kind_, L in enumerate(L_coarse):
         mag = np.abs(L)
         for phase_, f, limit in ((0, np.log(mag), _NEAR_GAIN), (1, L.imag / mag, _NEAR_PHASE)):
-            pt_, k_, ch_, sgn, jl_, jr_ = _near_misses(f, jl, jr, limit, L.real < 0 if phase_ else None)
+            pt_, k_, ch_, sgn = _near_misses(f, jl, jr, limit, L.real < 0 if phase_ else None)
             if pt_.size:
-                trip = np.stack([jl_, k_, jr_], axis=1)
+                trip = np.stack([jl[pt_, k_], k_, jr[pt_, k_]], axis=1)
                 hidden.append((np.full(pt_.size, kind_), np.full(pt_.size, phase_), pt_, ch_, sgn,
                                logWs[pt_[:, None], trip], sgn[:, None] * f[pt_[:, None], trip, ch_[:, None]]))
     if hidden:
@@ -710,28 +716,16 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     for kd, P in enumerate(peaks):
         P = np.where(np.isfinite(P), P, -np.inf)
         C = P.shape[2]
-        top = np.argmax(P, axis=1).ravel()
-        pt_, j, ch_ = _local_maxima(P, P >= _PEAK_SHARE * P.max(axis=1, keepdims=True))
-        pt_ = np.concatenate([np.repeat(np.arange(Ns), C), pt_])
-        j = np.concatenate([top, j])
-        ch_ = np.concatenate([np.tile(np.arange(C), Ns), ch_])
-        jl_, jr_ = jl[pt_, j], jr[pt_, j]
-        # the highest sample of each (point, channel), and the other sampled maxima (first of twins)
-        pick = np.ones(pt_.size, bool)
-        o = slice(Ns * C, None)
-        pv = P[pt_[o], j[o], ch_[o]]
-        pick[o] = ((jl_[o] == j[o] - 1) & (j[o] != top.reshape(Ns, C)[pt_[o], ch_[o]]) & (jr_[o] < F)
-                   & (pv >= P[pt_[o], jl_[o], ch_[o]]) & (pv >= P[pt_[o], np.minimum(jr_[o], F - 1), ch_[o]]))
+        top = np.argmax(P, axis=1)  # (Ns, C)
+        pt_, j, ch_ = _local_maxima(P, np.isfinite(P) & (P >= _PEAK_SHARE * P.max(axis=1, keepdims=True)), jl, jr)
+        other = np.nonzero(j != top[pt_, ch_])[0]
         # at most _PEAK_OTHERS besides the highest per (point, channel), the highest first (a delay
         # ripples the response into many similar maxima at high frequency)
-        cand = np.nonzero(pick[o])[0] + Ns * C
-        group = pt_[cand] * C + ch_[cand]
-        order = cand[np.lexsort((-P[pt_[cand], j[cand], ch_[cand]], group))]
-        g_sorted = pt_[order] * C + ch_[order]
-        first = np.searchsorted(g_sorted, g_sorted, side="left")
-        pick[o] = False
-        pick[order[np.arange(order.size) - first < _PEAK_OTHERS]] = True
-        pt_, j, ch_, jl_, jr_ = pt_[pick], j[pick], ch_[pick], jl_[pick], jr_[pick]
+        other = other[_highest_per_group(pt_[other] * C + ch_[other], P[pt_[other], j[other], ch_[other]], _PEAK_OTHERS)]
+        pt_ = np.concatenate([np.repeat(np.arange(Ns), C), pt_[other]])
+        j = np.concatenate([top.ravel(), j[other]])
+        ch_ = np.concatenate([np.tile(np.arange(C), Ns), ch_[other]])
+        jl_, jr_ = jl[pt_, j], jr[pt_, j]
         jj = np.stack([np.maximum(jl_, 0), j, np.minimum(jr_, F - 1)], axis=1)
         sel_kind.append(np.full(pt_.size, kd))
         sel_pt.append(pt_)
@@ -807,9 +801,8 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         hit = np.nonzero(vals > best[sp] * (1.0 + 1e-9))[0]
         if not hit.size:
             continue
-        order = hit[np.lexsort((-vals[hit], sp[hit]))]  # per point, its highest sample first
-        _, first = np.unique(sp[order], return_index=True)
-        hp, hk = sp[order[first]], sk[order[first]]
+        best_hit = hit[_highest_per_group(sp[hit], vals[hit], 1)]  # per point, its highest sample
+        hp, hk = sp[best_hit], sk[best_hit]
         h2 = np.maximum(0.25 * (logWs[hp, np.minimum(jr[hp, hk], F - 1)] - logWs[hp, np.maximum(jl[hp, hk], 0)]), 1e-6)
         extra.append((np.full(hp.size, code), hp, np.zeros(hp.size, int), polish_peak(code, hp, logWs[hp, hk], h2)))
     if extra:
