@@ -3,6 +3,7 @@
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 # The suite never starts background compiles of model code (tests/envelope/test_compiled.py
@@ -103,3 +104,8 @@ def build_schedule(directory: Path, text: str, name: str = "sched.h5") -> Path:
     pipeline.write_trim(env, path)
     pipeline.write_design(path, env, pipeline.design_envelope(env, cfg.design))
     return path
+
+
+def c_array(a) -> str:
+    """A C initializer ``{v0, v1, ...}`` of ``a`` flattened, every value exactly (``repr``)."""
+    return "{" + ", ".join(repr(float(v)) for v in np.ravel(a)) + "}"

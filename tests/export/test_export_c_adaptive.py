@@ -17,7 +17,7 @@ import h5py
 import numpy as np
 import pytest
 import scipy.linalg
-from conftest import SMALL, build_schedule
+from conftest import SMALL, build_schedule, c_array
 
 from schedgen.export.c import export_c
 from schedgen.schedule import open_schedule
@@ -83,9 +83,7 @@ def test_c_adaptive_step_matches_python(tmp_path, mode):
     export_c(path, hdr)
     assert "schedgen_lateral_step_adaptive" in hdr.read_text()
 
-    def arr(a):
-        return "{" + ", ".join(repr(float(v)) for v in np.ravel(a)) + "}"
-
+    arr = c_array
     prog = f"""#include <stdio.h>
 #include "gains.h"
 int main(void)

@@ -16,7 +16,7 @@ import subprocess
 import numpy as np
 import pytest
 import scipy.linalg
-from conftest import SMALL, build_schedule
+from conftest import SMALL, build_schedule, c_array
 
 from schedgen.export.c import export_c
 from schedgen.schedule import open_schedule
@@ -80,9 +80,7 @@ def test_c_step_matches_python(tmp_path, reference):
     hdr = tmp_path / "gains.h"
     export_c(path, hdr)
 
-    def arr(a):
-        return "{" + ", ".join(repr(float(v)) for v in np.ravel(a)) + "}"
-
+    arr = c_array
     prog = f"""#include <stdio.h>
 #include "gains.h"
 int main(void)
