@@ -5,9 +5,11 @@
   within 1e-8 relative (measured 7e-10; both are exact formulas, they differ by round-off
   amplified through the crossing and peak refinements).
 * The closed-form top singular pair of 3 x 3 matrices against LAPACK's SVD (1e-12).
-* The capped mu polish against a generic optimizer of the D-scaled bound (scipy's Nelder-Mead on
-  log D with numpy's SVD): never below the structured singular value's lower bound, and within
-  2e-5 relative of the optimizer's optimum (the tolerance the capped polish was measured to keep).
+* The mu polish (damped Newton on log D for 3 x 3) against a generic optimizer of the D-scaled
+  bound (scipy's Nelder-Mead on log D with numpy's SVD): never below the structured singular
+  value's lower bound, and within 1e-9 relative of the optimizer's optimum (Nelder-Mead's
+  tolerance; measured 4e-13). With a threshold, a bound is either polished fully or left above
+  the full polish's value and under its threshold.
 """
 
 import numpy as np
@@ -69,7 +71,20 @@ def test_capped_mu_polish_reaches_the_optimal_scaling():
                    key=lambda r: r.fun).fun
         rho = np.abs(np.linalg.eigvals(M[k])).max()  # mu >= spectral radius for this structure
         assert ours[k] >= rho * (1 - 1e-12)
-        assert ours[k] <= best * (1 + 2e-5), (k, ours[k], best)
+        assert ours[k] <= best * (1 + 1e-9), (k, ours[k], best)
+
+
+def test_mu_polish_below_a_threshold_stops_under_it():
+    rng = np.random.default_rng(11)
+    M = rng.normal(size=(200, 3, 3)) + 1j * rng.normal(size=(200, 3, 3))
+    M[:, 0, :] *= 30.0
+    full = mu_polish(M)
+    bar = full * rng.uniform(0.98, 1.02, size=full.size)
+    part = mu_polish(M, below=bar)
+    assert (part >= full * (1 - 1e-12)).all()  # an upper bound, never below the optimum
+    stopped = part < bar
+    np.testing.assert_allclose(part[~stopped], full[~stopped], rtol=1e-12)
+    assert stopped.any() and (~stopped).any()
 
 
 def test_points_with_ill_conditioned_modes_take_the_return_difference(monkeypatch):

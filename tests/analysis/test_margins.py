@@ -449,31 +449,52 @@ def test_crossings_between_coarse_samples_match_python_control(lateral, i):
             assert getattr(res, f"{pre}_delay_margin_s")[0, ch] == pytest.approx(delay, rel=1e-6)
 
 
-def test_multiloop_peak_is_the_highest_of_two(lateral):
-    """The optimized D-scaled bound has two peaks (1.40 and 1.86 rad/s) under one of Osborne's:
-    the margin is set by the higher one, found by an independent scipy D optimization."""
-    from scipy.optimize import minimize
+def _optimized_bound_peaks(S, lo: float, hi: float) -> list[float]:
+    """Local maxima over ``[lo, hi]`` rad/s of ``inf_D sigma_max(D (S - I/2) D^-1)`` (3 x 3), by
+    scipy alone: Nelder-Mead on log D (numpy's SVD) on 121 log-spaced frequencies, warm-started
+    along them, then Brent's bounded search in log w around each sampled local maximum."""
+    from scipy.optimize import minimize, minimize_scalar
 
+    x = [np.zeros(2)]
+
+    def bound(w: float) -> float:
+        Mk = S(1j * w) - 0.5 * np.eye(3)
+
+        def f(y):
+            d = np.exp(np.r_[0.0, y])
+            return np.linalg.norm(d[:, None] * Mk / d[None, :], 2)
+
+        r = minimize(f, x[0], method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-14, "maxiter": 4000})
+        x[0] = r.x
+        return float(r.fun)
+
+    t = np.linspace(np.log(lo), np.log(hi), 121)
+    vals = np.array([bound(np.exp(tk)) for tk in t])
+    peaks = []
+    for k in np.nonzero((vals[1:-1] > vals[:-2]) & (vals[1:-1] > vals[2:]))[0] + 1:
+        r = minimize_scalar(lambda tt: -bound(np.exp(tt)), bounds=(t[k - 1], t[k + 1]), method="bounded",
+                            options={"xatol": 1e-9})
+        peaks.append(max(-r.fun, vals[k]))
+    return peaks
+
+
+# (point, coarse frequencies): 2, two peaks of the optimized bound (1.40 and 1.86 rad/s) under
+# one of Osborne's; 5, two peaks within 2e-4 of each other, the higher between coarse samples
+# (once reported 1.8e-4 optimistic); 6, on a 480-frequency grid Osborne's peak sits several grid
+# steps from the optimized one (once 2.5e-5 optimistic).
+@pytest.mark.parametrize("i, n_freq", [(2, 120), (5, 120), (6, 480)], ids=["two-peaks", "twin-peaks", "walk"])
+def test_multiloop_peak_is_the_highest_of_two(lateral, i, n_freq):
+    """The 3-loop multiloop disk margin against an independent scipy search of both peaks of the
+    optimized D-scaled bound: within 1e-8 relative (the oracle's Nelder-Mead and Brent
+    tolerances; measured 1e-10), never optimistic beyond that."""
     mats, inputs, states, spec = lateral
-    i = 2
-    res = compute_margins(*(x[i : i + 1] for x in mats), inputs, states, spec)
+    res = compute_margins(*(x[i : i + 1] for x in mats), inputs, states, spec, n_frequencies=n_freq)
     _, L_out = ct_loops_lagged(*(x[i] for x in mats))
     S = ct.feedback(ct.ss([], [], [], np.eye(3)), L_out)
-    w = np.logspace(np.log10(1.2), np.log10(2.2), 121)
-    M = np.moveaxis(S(1j * w), -1, 0) - 0.5 * np.eye(3)
-    x, vals = np.zeros(2), []
-    for Mk in M:  # warm-started along the frequencies
-        f = lambda y, Mk=Mk: np.linalg.norm(np.diag(np.exp(np.r_[0, y])) @ Mk @ np.diag(np.exp(-np.r_[0, y])), 2)
-        r = minimize(f, x, method="Nelder-Mead", options={"xatol": 1e-9, "fatol": 1e-13})
-        x = r.x
-        vals.append(r.fun)
-    vals = np.array(vals)
-    inner = (vals[1:-1] > vals[:-2]) & (vals[1:-1] > vals[2:])
-    assert inner.sum() == 2  # the two peaks the coarse search has to tell apart
+    peaks = _optimized_bound_peaks(lambda s: np.asarray(S(s)), 1.2, 2.2)
+    assert len(peaks) == 2  # the two peaks the coarse search has to tell apart
     ours = 1.0 / res.multiloop_output_disk_margin[0]
-    # the 0.5 %-spaced oracle grid may sit just below the flat top: 1e-5; our stated tolerance 2e-4
-    assert ours >= vals.max() * (1 - 1e-5)
-    assert ours == pytest.approx(vals.max(), rel=2e-4)
+    assert ours == pytest.approx(max(peaks), rel=1e-8)
 
 
 def test_multiloop_input_peak_off_the_coarse_maximum(lateral):

@@ -35,11 +35,10 @@ so one inverse per frequency gives every channel.
   ``alpha = 1 / max_w |S_ii + (sigma - 1)/2|``; all loops at once ``alpha = 1 / max_w mu(S +
   (sigma - 1)/2 I)`` for a diagonal complex perturbation. ``mu`` is replaced by its D-scaled upper
   bound ``inf_D sigma_max(D M D^-1)``: Osborne (Frobenius) balancing, which is the exact optimum for
-  2 x 2 matrices, polished by gradient steps on ``log D`` at the peak for larger ones (closed-form
-  top singular pair for 3 x 3; at most 60 steps, stopping early once a step could lower the bound
-  by less than 1e-12 relative). The bound is
-  exact for up to three loops when the optimum is reached, otherwise >= mu, so the multiloop disk
-  margin is conservative.
+  2 x 2 matrices, optimized by damped Newton steps on ``log D`` for 3 x 3 (closed-form top singular
+  pair, forward-difference Hessian; :func:`~schedgen.analysis.margins.mu.mu_polish`) and by
+  gradient steps for larger ones. The bound is exact for up to three loops at the optimum,
+  otherwise >= mu, so the multiloop disk margin is conservative.
 
 Frequencies come from each point's own open- and closed-loop poles (the closed-loop poles are the
 zeros of the return difference), log-spaced over their magnitude span widened 100 times each way,
@@ -52,16 +51,20 @@ within 20 dB of 0 dB, and of the phase within 45 deg of -180 deg, that turns bac
 is refined too, and splits into two brackets when it reaches the other side. Disk-margin peaks
 are refined by a safeguarded parabolic search from the highest sample and from the next two
 sampled local maxima of at least half of it (the highest sample may lie on the flank of a lower
-peak); for three or more loops,
-whose optimized bound can have two peaks under one of Osborne's, the coarse samples where
-Osborne's bound exceeds the best optimized peak found are polished as well (branch and bound:
-the optimized bound never exceeds Osborne's). Disk-margin suprema approached at ``w -> 0`` (exact
+peak); for three or more loops the optimized bound's own peak is bracketed from Osborne's (walking
+uphill with doubling steps: the two peaks need not coincide) and refined, with a few warm-started
+Newton steps on the D-scaling per frequency and a full optimization at the peak. The optimized
+bound can have two peaks under one of Osborne's, the higher possibly between samples: the coarse
+samples where Osborne's bound exceeds the best optimized peak found are polished (branch and
+bound: the optimized bound never exceeds Osborne's), and the peak is searched again from the
+highest polished sample that beats it, or that is a local maximum within 2 % of it away from the
+peaks already searched. Disk-margin suprema approached at ``w -> 0`` (exact
 DC sensitivities from the closed loop) and ``w -> inf`` (``S -> I``) are included.
 
 Measured against a 4x denser coarse grid (480 frequencies) on the F-16 (1,600 and 900 points, two
-c.g.s) and Aerosonde (625 points, with delays) envelopes: loop-at-a-time margins agree to 1e-8,
-the multiloop disk margin of the 2-loop break point to 1e-6, that of the 3-loop break point to
-2e-4 relative (peak location of the optimized bound, which is searched with few D-scaling steps).
+c.g.s) and Aerosonde (625 points, with delays) envelopes: every margin, loop at a time and
+multiloop, agrees to 2e-9 relative; the 3-loop multiloop disk margin also agrees to 1e-8 with an
+independent scipy search (tests).
 
 Closed-loop stability
 ---------------------
@@ -225,6 +228,12 @@ _NEAR_PHASE = math.sin(math.radians(45.0))
 #: least this share of it, the _PEAK_OTHERS highest of them.
 _PEAK_SHARE = 0.5
 _PEAK_OTHERS = 2
+#: D-scaling steps per evaluation of the optimized bound while its peak is searched (warm-started
+#: from the scaling found at the previous frequency).
+WARM_STEPS = 5
+#: A polished coarse sample within this share of the highest optimized peak found, away from the
+#: peaks searched, is searched from too (a twin peak between samples; see ``_compute``).
+_TWIN = 0.02
 
 
 def _distinct_neighbours(W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -284,6 +293,20 @@ def _highest_per_group(group: np.ndarray, value: np.ndarray, count: int) -> np.n
     order = np.lexsort((-value, group))
     g = group[order]
     return order[np.arange(order.size) - np.searchsorted(g, g, side="left") < count]
+
+
+def _within(pts: np.ndarray, t: np.ndarray, qpts: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """For each query ``(qpts, [lo, hi])``, whether some ``t`` of the same point lies in ``[lo, hi]``."""
+    order = np.argsort(pts, kind="stable")
+    ps, ts = pts[order], t[order]
+    first, last = np.searchsorted(ps, qpts, "left"), np.searchsorted(ps, qpts, "right")
+    hit = np.zeros(qpts.size, bool)
+    for j in range(int((last - first).max(initial=0))):
+        k = first + j
+        ok = k < last
+        tk = ts[np.minimum(k, ps.size - 1)]
+        hit |= ok & (tk >= lo) & (tk <= hi)
+    return hit
 
 
 def _inv_small(R: np.ndarray) -> np.ndarray:
@@ -401,8 +424,8 @@ def compute_margins(
     n_frequencies : int
         Log-spaced coarse frequencies per point (pole-magnitude and delay points are added).
         Crossings and peaks are refined and features narrower than the grid are searched for
-        (module docstring), so results change by less than 1e-8 (loop at a time) and 2e-4
-        (multiloop, three or more loops) from 120 to 480.
+        (module docstring), so results change by less than 1e-8 relative from 120 to 480
+        (measured 2e-9 on the bundled aircraft's envelopes).
 
     Returns
     -------
@@ -753,8 +776,8 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     t_pk, v_pk = peak_refine(fpeak, np.arange(dk.size), xs, fs)
     # Osborne is the optimal D only for 2 x 2: for more loops search the peak again on the
     # optimized bound itself, warm-starting the D-scaling from the previous evaluation
-    def polish_peak(code: int, pts: np.ndarray, t0: np.ndarray, h: np.ndarray) -> np.ndarray:
-        """Peak of the optimized bound near ``t0`` (log w) at points ``pts`` (``s_idx`` space)."""
+    def polish_peak(code: int, pts: np.ndarray, t0: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Peak (log w, value) of the optimized bound near ``t0`` (log w) at points ``pts`` (``s_idx`` space)."""
         eye = eye_m if code == 2 else eye_n
 
         def mat(sel: np.ndarray, tt: np.ndarray) -> np.ndarray:
@@ -764,47 +787,70 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         v0, X = mu_polish(mat(allsel, t0), return_x=True)
 
         def fopt(sel: np.ndarray, tt: np.ndarray) -> np.ndarray:
-            val, X[sel] = mu_polish(mat(sel, tt), iters=4, x0=X[sel], return_x=True)
+            val, X[sel] = mu_polish(mat(sel, tt), iters=WARM_STEPS, x0=X[sel], return_x=True, restart=False)
             return val
 
-        tc, fc = t0.copy(), v0
-        fl, fr = fopt(allsel, tc - h), fopt(allsel, tc + h)
-        for _ in range(6):  # walk uphill until the middle of (tc - h, tc, tc + h) is the largest
-            go_l, go_r = fl > fc, (fr > fc) & ~(fl > fc)
-            if not (go_l | go_r).any():
+        # bracket the peak: walk uphill, doubling the step, until the middle of three is the
+        # largest (Osborne's peak, where the search starts, can sit away from the optimized one)
+        K = pts.size
+        both = fopt(np.concatenate([allsel, allsel]), np.concatenate([t0 - h, t0 + h]))
+        x3 = np.stack([t0 - h, t0, t0 + h], axis=1)
+        f3 = np.stack([both[:K], v0, both[K:]], axis=1)
+        for _ in range(10):
+            left = f3[:, 0] > f3[:, 1]
+            mv = np.nonzero(left | (f3[:, 2] > f3[:, 1]))[0]
+            if not mv.size:
                 break
-            tc = np.where(go_l, tc - h, np.where(go_r, tc + h, tc))
-            fr, fc, fl = (np.where(go_l, fc, np.where(go_r, fopt(allsel, tc + h), fr)),
-                          np.where(go_l, fl, np.where(go_r, fr, fc)),
-                          np.where(go_l, fopt(allsel, tc - h), np.where(go_r, fc, fl)))
-        t2, _ = peak_refine(fopt, allsel, np.stack([tc - h, tc, tc + h], axis=1), np.stack([fl, fc, fr], axis=1), iters=8)
+            lf = left[mv][:, None]
+            xm, fm = x3[mv], f3[mv]
+            tn = np.where(lf[:, 0], xm[:, 0] - 2.0 * (xm[:, 1] - xm[:, 0]), xm[:, 2] + 2.0 * (xm[:, 2] - xm[:, 1]))
+            fn = fopt(mv, tn)
+            x3[mv] = np.where(lf, np.stack([tn, xm[:, 0], xm[:, 1]], 1), np.stack([xm[:, 1], xm[:, 2], tn], 1))
+            f3[mv] = np.where(lf, np.stack([fn, fm[:, 0], fm[:, 1]], 1), np.stack([fm[:, 1], fm[:, 2], fn], 1))
+        t2, _ = peak_refine(fopt, allsel, x3, f3, iters=12)
         # converge the D-scaling fully at the peak (the search used a few warm-started steps)
-        return mu_polish(mat(allsel, t2), iters=60, x0=X)
+        return t2, mu_polish(mat(allsel, t2), iters=60, x0=X)
 
     extra = []
     for code, q, osb in ((2, m, mu_I), (3, n, mu_O)):
         mk = np.nonzero(dk == code)[0]
         if q <= 2 or not mk.size:
             continue
-        v_pk[mk] = polish_peak(code, dpt[mk], t_pk[mk], np.maximum(0.25 * (xs[mk, 2] - xs[mk, 0]), 1e-6))
+        t_mk, v_pk[mk] = polish_peak(code, dpt[mk], t_pk[mk], np.maximum(0.25 * (xs[mk, 2] - xs[mk, 0]), 1e-6))
         # The optimized bound lies below Osborne's everywhere, so a higher peak than the one found
-        # can only be where Osborne's coarse samples exceed it: polish those samples, and search
-        # again from the best one that beats it (two peaks of the optimized bound can hide under
-        # one of Osborne's).
+        # can only be where Osborne's coarse samples exceed it: polish those samples (branch and
+        # bound). Two peaks of the optimized bound can hide under one of Osborne's, and the higher
+        # may lie between samples: search again from the highest polished sample per point that
+        # beats the peak found, or comes within _TWIN of it away from the peaks already searched.
         best = np.zeros(Ns)
         np.maximum.at(best, dpt[mk], v_pk[mk])
         sp, sk = np.nonzero(osb > best[:, None])
         if not sp.size:
             continue
         eye = eye_m if code == 2 else eye_n
-        vals = mu_polish(loop.sensitivity(code - 2, s_idx[sp], Ws[sp, sk]) + eye, iters=60)
-        hit = np.nonzero(vals > best[sp] * (1.0 + 1e-9))[0]
-        if not hit.size:
+        bar, near = best[sp] * (1.0 + 1e-9), best[sp] * (1.0 - _TWIN)
+        vals = mu_polish(loop.sensitivity(code - 2, s_idx[sp], Ws[sp, sk]) + eye, iters=60, below=near)
+        # local maxima of the polished samples (the unpolished ones, under the best peak, left out)
+        g = np.full((Ns, F, 1), -np.inf)
+        g[sp, sk, 0] = vals
+        lp, lk, _ = _local_maxima(g, g > -np.inf, jl, jr)
+        pos = np.full((Ns, F), -1)
+        pos[sp, sk] = np.arange(sp.size)
+        cand = pos[lp, lk]
+        cand = cand[vals[cand] > near[cand]]
+        cand = np.union1d(cand, np.nonzero(vals > bar)[0])
+        if not cand.size:
             continue
-        best_hit = hit[_highest_per_group(sp[hit], vals[hit], 1)]  # per point, its highest sample
+        lo_w = logWs[sp[cand], np.maximum(jl[sp[cand], sk[cand]], 0)]
+        hi_w = logWs[sp[cand], np.minimum(jr[sp[cand], sk[cand]], F - 1)]
+        searched = _within(dpt[mk], t_mk, sp[cand], lo_w, hi_w)
+        cand = cand[(vals[cand] > bar[cand]) | ~searched]
+        if not cand.size:
+            continue
+        best_hit = cand[_highest_per_group(sp[cand], vals[cand], 1)]  # per point, its highest sample
         hp, hk = sp[best_hit], sk[best_hit]
         h2 = np.maximum(0.25 * (logWs[hp, np.minimum(jr[hp, hk], F - 1)] - logWs[hp, np.maximum(jl[hp, hk], 0)]), 1e-6)
-        extra.append((np.full(hp.size, code), hp, np.zeros(hp.size, int), polish_peak(code, hp, logWs[hp, hk], h2)))
+        extra.append((np.full(hp.size, code), hp, np.zeros(hp.size, int), polish_peak(code, hp, logWs[hp, hk], h2)[1]))
     if extra:
         dk, dpt, dch, v_pk = (np.concatenate([base, *(e[i] for e in extra)]) for i, base in enumerate((dk, dpt, dch, v_pk)))
     # the supremum may be approached at w -> 0 (exact DC sensitivities) or w -> inf (S -> I,

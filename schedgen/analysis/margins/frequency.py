@@ -79,13 +79,16 @@ def illinois(fun: Callable[[np.ndarray, np.ndarray], np.ndarray], sel: np.ndarra
 
 
 def peak_refine(fun: Callable[[np.ndarray, np.ndarray], np.ndarray], sel: np.ndarray, x: np.ndarray, f: np.ndarray,
-                 iters: int = 14) -> np.ndarray:
+                 iters: int = 14, ftol: float = 1e-12) -> np.ndarray:
     """Vectorized safeguarded parabolic search for maxima; returns the refined maxima.
 
     ``x`` (K, 3) are increasing abscissae with values ``f`` whose middle is the largest (a coarse
     peak and its neighbours). Each step evaluates the vertex of the parabola through the three
     points, or a golden-section point of the larger half when the vertex is unusable or every
     third step (which guarantees the bracket shrinks), and keeps the best three around the peak.
+    A bracket stops once its width is below 1e-10 (relative) or its three values are within
+    ``ftol`` (relative) of each other: for a locally quadratic peak the maximum then exceeds the
+    middle value by less than that spread.
     """
     x, f = x.copy(), f.copy()
     act = np.nonzero(x[:, 2] - x[:, 0] > 1e-10)[0]
@@ -110,5 +113,6 @@ def peak_refine(fun: Callable[[np.ndarray, np.ndarray], np.ndarray], sel: np.nda
                       np.where(left[:, None], np.stack([f1, fu, f2], 1), np.stack([f2, fu, f3], 1)),
                       np.where(left[:, None], np.stack([fu, f2, f3], 1), np.stack([f1, f2, fu], 1)))
         x[act], f[act] = nx, nf
-        act = act[(nx[:, 2] - nx[:, 0] > 1e-10 * (1.0 + np.abs(nx[:, 1]))) & np.isfinite(fu)]
+        flat = nf[:, 1] - np.minimum(nf[:, 0], nf[:, 2]) <= ftol * np.abs(nf[:, 1])
+        act = act[(nx[:, 2] - nx[:, 0] > 1e-10 * (1.0 + np.abs(nx[:, 1]))) & np.isfinite(fu) & ~flat]
     return x[:, 1], f[:, 1]

@@ -1,8 +1,8 @@
 """Upper bounds of the structured singular value mu for diagonal complex perturbations.
 
 Used by the all-loops-at-once disk margins: ``mu(M) <= inf_D sigma_max(D M D^-1)``. Osborne
-(Frobenius) balancing gives the exact optimum for 2 x 2 matrices; gradient steps on ``log D`` at
-the peak polish it for larger ones. Everything is batched over a leading axis of small matrices.
+(Frobenius) balancing gives the exact optimum for 2 x 2 matrices; for 3 x 3 damped Newton steps
+on ``log D`` polish it, for larger matrices gradient steps. Everything is batched over a leading axis of small matrices.
 """
 
 from __future__ import annotations
@@ -212,15 +212,19 @@ def mu_upper(M: np.ndarray) -> np.ndarray:
 
 
 def mu_polish(M: np.ndarray, iters: int = 60, x0: np.ndarray | None = None, return_x: bool = False,
-              rtol: float = 1e-12) -> Any:
-    """Tighter D-scaled bound: gradient descent on log D from the Osborne scaling.
+              rtol: float = 1e-12, below: np.ndarray | None = None, restart: bool = True) -> Any:
+    """Tighter D-scaled bound: the bound minimized over log D from the Osborne scaling.
 
     ``d sigma_max(D M D^-1) / d log d_i = sigma (|u_i|^2 - |v_i|^2)`` for the top singular pair
-    (:func:`top_pair`); the bound is convex in ``log D`` (Sezginer & Overton 1990). Steps are
-    accepted only when they lower the bound, so the result is never above the starting value
-    (Osborne's, or the scaling ``x0`` when given: a warm start from a nearby frequency). A matrix
-    stops early once the first-order decrease of its next step, ``step |g|^2``, is below ``rtol``
-    (relative): further steps could not change the bound by more than that.
+    (:func:`top_pair`); the bound is convex in ``log D`` (Sezginer & Overton 1990). For 3 x 3
+    matrices the steps are damped Newton steps (:func:`_newton3`, a few iterations from Osborne's
+    scaling reach 1e-12), otherwise gradient steps. Steps are accepted only when they lower the
+    bound, so the result is never above the starting value (Osborne's, or the scaling ``x0`` when
+    given: a warm start from a nearby frequency, compared with a fresh Osborne start unless
+    ``restart`` is False). A matrix stops once the predicted decrease of its next step is below
+    ``rtol`` (relative), or after ``iters`` steps. With ``below`` (one threshold per matrix) a
+    matrix also stops once its bound is under its threshold: for a branch-and-bound test "can the
+    bound exceed ``below``", an upper bound under it settles it.
     """
     q = M.shape[-1]
     if q <= 2:
@@ -229,15 +233,20 @@ def mu_polish(M: np.ndarray, iters: int = 60, x0: np.ndarray | None = None, retu
     balance = _osborne3 if q == 3 else osborne
     x = balance(M) if x0 is None else x0.copy()
     best, g = pair(M, x)
-    if x0 is not None:  # never worse than a fresh Osborne start
+    if x0 is not None and restart:  # never worse than a fresh Osborne start
         xo = balance(M)
         vo, go = pair(M, xo)
         better = vo < best
         x = np.where(better[:, None], xo, x)
         g = np.where(better[:, None], go, g)
         best = np.minimum(vo, best)
+    if q == 3:
+        best, x = _newton3(M, x, iters, rtol, below)
+        return (best, x) if return_x else best
     step = np.full(M.shape[0], 1.0)
     act = np.nonzero((g * g).sum(axis=1) > rtol)[0]
+    if below is not None:
+        act = act[best[act] >= below[act]]
     for _ in range(iters):
         if act.size == 0:
             break
@@ -248,4 +257,69 @@ def mu_polish(M: np.ndarray, iters: int = 60, x0: np.ndarray | None = None, retu
         x[acc], best[acc], g[acc] = xn[ok], val[ok], gn[ok]
         step[act] = np.where(ok, step[act] * 1.5, step[act] * 0.3)
         act = act[step[act] * (g[act] * g[act]).sum(axis=1) > rtol]
+        if below is not None:
+            act = act[best[act] >= below[act]]
     return (best, x) if return_x else best
+
+
+def _newton3(M: np.ndarray, x: np.ndarray, iters: int, rtol: float,
+             below: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Damped Newton on ``log sigma_max(D M D^-1)`` over ``log D`` for 3 x 3 matrices, from ``x``.
+
+    The bound does not change when every ``log d_i`` moves by the same amount, so ``x_2`` stays
+    put and the step is over ``x_0, x_1``. The gradient is :func:`top_pair`'s; the Hessian is a
+    forward difference of it (step ``1e-4``), evaluated in the same batched call as the point, so
+    each iteration is one call on three matrices per active one. A step is taken only when it
+    lowers the bound (halved four times over on refusal, with a gradient step when the Hessian is
+    not positive definite, as at a repeated top singular value); a matrix stops once the
+    predicted decrease ``-g . d`` of its next step is under ``rtol`` (relative, as log sigma), or
+    its bound is under ``below``. Returns the bounds and the scalings.
+    """
+    K = M.shape[0]
+    h = 1e-4
+    shift = np.zeros((3, 1, 3))
+    shift[1, 0, 0] = shift[2, 0, 1] = h
+
+    def probe(Ms: np.ndarray, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        k = xs.shape[0]
+        sig, g = _top_pair3_scaled(np.concatenate([Ms, Ms, Ms]), (xs[None] + shift).reshape(3 * k, 3))
+        g = g.reshape(3, k, 3)
+        H = np.stack([g[1, :, :2] - g[0, :, :2], g[2, :, :2] - g[0, :, :2]], axis=2) / h
+        H = 0.5 * (H + np.swapaxes(H, 1, 2))
+        return sig[:k], g[0, :, :2], H
+
+    x = x.copy()
+    best, g, H = probe(M, x)
+    alpha = np.ones(K)
+    act = np.arange(K)
+    for _ in range(iters):
+        if below is not None:
+            act = act[best[act] >= below[act]]
+        if act.size == 0:
+            break
+        ga, Ha = g[act], H[act]
+        det = Ha[:, 0, 0] * Ha[:, 1, 1] - Ha[:, 0, 1] ** 2
+        pd = (Ha[:, 0, 0] > 0) & (det > 1e-12 * (Ha[:, 0, 0] ** 2 + Ha[:, 1, 1] ** 2))
+        safe = np.where(pd, det, 1.0)
+        d = np.where(pd[:, None],
+                     -np.stack([Ha[:, 1, 1] * ga[:, 0] - Ha[:, 0, 1] * ga[:, 1],
+                                Ha[:, 0, 0] * ga[:, 1] - Ha[:, 0, 1] * ga[:, 0]], axis=1) / safe[:, None],
+                     -ga)
+        size = np.abs(d).max(axis=1)
+        d *= np.minimum(1.0, 2.0 / np.maximum(size, 1e-300))[:, None]  # trust region: e^2 per step
+        dec = -(ga * d).sum(axis=1) * alpha[act]
+        go = dec > rtol
+        act = act[go]
+        if act.size == 0:
+            break
+        xn = x[act].copy()
+        xn[:, :2] += alpha[act, None] * d[go]
+        val, gn, Hn = probe(M[act], xn)
+        ok = val < best[act]
+        acc = act[ok]
+        x[acc], best[acc], g[acc], H[acc] = xn[ok], val[ok], gn[ok], Hn[ok]
+        alpha[acc] = 1.0
+        rej = act[~ok]
+        alpha[rej] *= 0.5
+        act = act[ok | (alpha[act] > 1.0 / 16.0)]
+    return best, x
