@@ -271,7 +271,11 @@ def placeholders(config: Config, first: ChunkResult) -> tuple[EnvelopeData, list
         kwargs: dict[str, Any] = {}
         for f in dataclasses.fields(item):
             v = getattr(item, f.name)
-            if dataclasses.is_dataclass(v):
+            if not f.init:  # derived in __post_init__
+                continue
+            if f.metadata.get("per_point") is False:  # e.g. an adaptive design's spec and rates
+                kwargs[f.name] = v
+            elif dataclasses.is_dataclass(v):
                 kwargs[f.name] = flat(v)
             elif isinstance(v, np.ndarray) and v.ndim >= 1:
                 kwargs[f.name] = stand_in(f.name, v, (n,), v.shape[1:])

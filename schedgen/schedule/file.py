@@ -775,6 +775,17 @@ def _region_sources(env: Any, designs: Sequence[Any], margins: Sequence[Any]) ->
                 out[f"design/{loop}/{fld}"] = value
         for fld in ("A_p", "B_p", "C_p", "D_p", "x_trim", "u_trim", "y_trim"):
             out[f"design/{loop}/{fld}"] = getattr(d, fld)
+        if getattr(d, "tune", None) is not None:
+            from schedgen.design.tune import TUNE_FIELDS
+
+            for fld in ("weights_integral", "weights_state", "weights_input", "state_scale", *TUNE_FIELDS):
+                value = getattr(d.tune, fld)
+                if isinstance(value, np.ndarray) and value.dtype.kind == "O":  # as _write_tune writes it
+                    value = ["" if v is None else str(v) for v in value]
+                out[f"design/{loop}/{fld}"] = value
+        if getattr(d, "adaptive", None) is not None:
+            for fld in ADAPTIVE_GRID_FIELDS:
+                out[f"design/{loop}/adaptive/{fld}"] = getattr(d.adaptive.design, fld)
     for d, res in zip(designs, margins):
         for fld in res.__dataclass_fields__:
             value = getattr(res, fld)
@@ -1015,6 +1026,12 @@ def _regressor_units(reg: Any, servo_units: dict[str, str], units: dict[str, str
             a, b = name[4:].split(")*")
             out.append(f"{units.get(a, '')}*{units.get(b, '')}")
     return out
+
+
+#: Grid-shaped datasets of ``/design/<loop>/adaptive``, each named after its AdaptiveDesign field.
+ADAPTIVE_GRID_FIELDS = ("A", "B", "A_cl", "B_cl", "K_servo", "P", "P_nu", "L_nu", "PB", "Pnu_inv_B", "theta_max", "e0",
+                        "lyapunov_residual", "riccati_residual", "observer_residual", "inverse_residual", "p_min_eig",
+                        "p_nu_min_eig", "a_cl_max_real", "a_nu_max_real", "designed", "reason")
 
 
 def write_adaptive(g: h5py.Group, env: EnvelopeData, grid: Any, servo: Sequence[str], units: dict[str, str]) -> None:

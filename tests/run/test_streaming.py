@@ -7,7 +7,10 @@ to the bit, on a grid with an extra parameter axis, infeasible points and margin
 
 import h5py
 import numpy as np
-from conftest import DESIGN_SECTIONS
+import re
+
+import pytest
+from conftest import DESIGN_LOOPS, DESIGN_SECTIONS, MARGINS_SECTION, ROOT
 
 from schedgen.run import pipeline
 
@@ -18,7 +21,20 @@ name = "f16"
 altitude = { start = 0.0, stop = 40000.0, num = 4 }
 airspeed = { start = 150.0, stop = 900.0, num = 5 }
 xcg = [0.3, 0.38]
-""" + DESIGN_SECTIONS.replace("phase_margin_deg = 45.0", "phase_margin_deg = 60.0")  # some points fail
+"""
+SECTIONS = DESIGN_SECTIONS.replace("phase_margin_deg = 45.0", "phase_margin_deg = 60.0")  # some points fail
+# The last loop with an adaptive table, and the bundled config with [design.tune] too: a streamed
+# run (over 20,000 points) of either once failed after its first chunk (the adaptive spec was
+# rebuilt from its derived fields; the adaptive and tune datasets were not streamed).
+ADAPTIVE = """
+[design.adaptive]
+mode = "observer"
+nu = 0.1
+gamma = 300.0
+lambda_min = 0.25
+uncertainty_bound = 30.0
+regressor = ["state", "bias"]
+"""
 
 
 def contents(path):
@@ -35,11 +51,23 @@ def contents(path):
     return out
 
 
-def test_streamed_file_equals_assembled_file(tmp_path):
-    cfg = pipeline.parse_config(CONFIG)
+def bundled_f16() -> str:
+    """configs/f16.toml ([design.tune] and [design.adaptive] tables) on a 3 x 4 grid, no scenarios."""
+    text = (ROOT / "configs" / "f16.toml").read_text().split("[[simulate]]")[0]
+    grid = "[grid]\naltitude = [0.0, 20000.0, 40000.0]\nairspeed = [150.0, 350.0, 550.0, 750.0]\n\n"
+    return re.sub(r"^\[grid\]\n.*?(?=^\[)", grid, text, count=1, flags=re.S | re.M)
+
+
+@pytest.mark.parametrize("which", ["plain", "adaptive", "bundled-f16"])
+def test_streamed_file_equals_assembled_file(tmp_path, which):
+    text = {"plain": CONFIG + SECTIONS, "adaptive": CONFIG + DESIGN_LOOPS + ADAPTIVE + MARGINS_SECTION,
+            "bundled-f16": None}[which] or bundled_f16()
+    cfg = pipeline.parse_config(text, base_dir=ROOT / "configs")
     plain = pipeline.run(cfg, tmp_path / "plain.h5", chunk_points=5, stream=False)
     streamed = pipeline.run(cfg, tmp_path / "streamed.h5", chunk_points=5, stream=True, workers=2)
-    assert sum(len(m.failures) for m in plain.margins) > 0 and (plain.env.feasible == 0).any()
+    assert (plain.env.feasible == 0).any()
+    if which == "plain":
+        assert sum(len(m.failures) for m in plain.margins) > 0
     a, b = contents(tmp_path / "plain.h5"), contents(tmp_path / "streamed.h5")
     assert a.keys() == b.keys()
     for key in a:
