@@ -23,7 +23,10 @@ default 40 x 40 = 1,600 points, the grid of the speed target; its per-point weig
   reference model) built with numpy and ``control.lqr``; then per input channel the loop broken
   at the plant input with the other loop(s) closed (``control.ss``, ``control.tf`` actuator lags
   tau = 0.0495 s, ``control.series``, ``control.feedback``), ``control.stability_margins`` and
-  ``control.disk_margins`` (skew 0) on a 1000-point log grid 1e-3..1e3 rad/s. Design loops,
+  ``control.disk_margins`` (skew 0) on a 1000-point log grid 1e-3..1e3 rad/s; the same per measured
+  state with the loop broken at the plant output (schedgen's output break point). schedgen also
+  computes the all-loops-at-once (mu) disk margins at both break points, which python-control
+  cannot without slycot: that work is in schedgen's time only. Design loops,
   weights, reference time constants and actuators are those of ``configs/f16.toml``.
 
 A python-control point counts as trimmed when ``find_operating_point`` reports success and the
@@ -221,18 +224,26 @@ class PythonControlWorkflow:
         ctrl = control.ss(-D_p @ K_I, C_p - D_p @ K_Px, -K_I, -K_Px)
         L = -control.series(act, plant, ctrl)  # negative-feedback loop at the plant input
         stable = bool(np.all(control.feedback(L, np.eye(m)).poles().real < 0))
+        out = self._loop_at_a_time(L)
+        # the same at the measured states (schedgen's output break point): L_O = -H K
+        self._loop_at_a_time(-control.series(ctrl, act, plant))
+        return stable, out
+
+    def _loop_at_a_time(self, L):
+        """(gm, pm, disk margin) of each channel of ``L`` broken alone, the other loops closed."""
+        q = L.ninputs
         out = []
-        for i in range(m):
-            if m == 1:
+        for i in range(q):
+            if q == 1:
                 Li = L
             else:
-                others = np.eye(m)
+                others = np.eye(q)
                 others[i, i] = 0.0
                 Li = control.feedback(L, others)[i, i]
             gm, pm, *_ = control.stability_margins(Li)
             dm, _, _ = control.disk_margins(Li, OMEGA, skew=self.skew)
             out.append((gm, pm, float(dm)))
-        return stable, out
+        return out
 
 
 def run_python_control(wf: PythonControlWorkflow, points: list[tuple[float, float]], repeat: int):

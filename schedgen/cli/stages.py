@@ -298,7 +298,7 @@ def run(
     resume: Annotated[bool, typer.Option("--resume", help="Finish an interrupted run of the same config, keeping its finished chunks.")] = False,
     dask: Annotated[bool, typer.Option("--dask", help="Distribute chunks on a local Dask cluster (pip install 'schedgen[dask]').")] = False,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help="Distribute chunks on the Dask scheduler at this address.")] = None,
-    chunk_points: Annotated[int, typer.Option("--chunk-points", min=1, help="Grid points per chunk (the unit of parallel and resumable work).")] = 256,
+    chunk_points: Annotated[int, typer.Option("--chunk-points", min=1, help="Grid points per chunk (the unit of parallel and resumable work).")] = 512,
     no_simulate: Annotated[bool, typer.Option("--no-simulate", help="Skip the [[simulate]] scenarios (run 'schedgen simulate' later).")] = False,
     quiet: Quiet = False,
     max_points: MaxPoints = None,

@@ -33,7 +33,7 @@ __all__ = ["CHUNK_POINTS", "STAGES", "Chunk", "ChunkResult", "plan_chunks", "com
 
 #: Default number of grid points per chunk: large enough to amortize the batched Newton and the
 #: vectorized margins, small enough to balance two or more workers on a 40 x 40 grid.
-CHUNK_POINTS = 256
+CHUNK_POINTS = 512
 
 #: Stage names a chunk can run, in order.
 STAGES = ("trim", "design", "margins")
@@ -82,13 +82,17 @@ class ChunkResult:
 
 
 def plan_chunks(config: Config, chunk_points: int = CHUNK_POINTS) -> list[Chunk]:
-    """Cut the grid of ``config`` into chunks of about ``chunk_points`` points."""
+    """Cut the grid of ``config`` into chunks of about ``chunk_points`` points: whole altitude
+    rows, as many chunks as rows of ``ceil(chunk_points / airspeeds)`` need, with the rows shared
+    out evenly (chunks differ by at most one row, so workers get even shares)."""
     n_alt, n_spd = config.shape[0], config.shape[1]
     rows = max(1, min(n_alt, math.ceil(chunk_points / n_spd)))
+    count = math.ceil(n_alt / rows)
+    bounds = [(k * n_alt) // count for k in range(count + 1)]
     chunks = []
     for combo in itertools.product(*[range(len(a)) for a in config.axes[2:]]):
-        for i0 in range(0, n_alt, rows):
-            chunks.append(Chunk(len(chunks), tuple(combo), (i0, min(n_alt, i0 + rows))))
+        for i0, i1 in zip(bounds[:-1], bounds[1:]):
+            chunks.append(Chunk(len(chunks), tuple(combo), (i0, i1)))
     return chunks
 
 

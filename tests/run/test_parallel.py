@@ -108,3 +108,20 @@ def test_resume_ignores_chunks_of_another_config(serial, tmp_path):
     result = pipeline.run(cfg, out, workers=1, resume=True, chunk_points=12)
     assert result.resumed == 0
     assert_same_files(ref, out)
+
+
+@pytest.mark.parametrize("n_alt, n_spd, points", [(40, 40, 512), (40, 40, 256), (7, 3, 10), (5, 6, 1000), (500, 500, 512)])
+def test_chunks_are_whole_rows_shared_out_evenly(n_alt, n_spd, points):
+    from schedgen.cli.stages import run as run_command
+    from schedgen.run.chunks import CHUNK_POINTS
+
+    cfg = pipeline.parse_config(CONFIG.replace("num = 5", f"num = {n_alt}").replace("num = 6", f"num = {n_spd}"))
+    chunks = plan_chunks(cfg, points)
+    rows = [c.rows[1] - c.rows[0] for c in chunks]
+    assert sum(rows) == n_alt and chunks[0].rows[0] == 0 and all(a.rows[1] == b.rows[0] for a, b in zip(chunks, chunks[1:]))
+    assert max(rows) - min(rows) <= 1
+    assert max(rows) <= max(1, -(-points // n_spd))  # at most the rows that hold chunk_points
+    import inspect
+
+    # the CLI's default is the API's
+    assert inspect.signature(run_command).parameters["chunk_points"].default == CHUNK_POINTS
