@@ -10,24 +10,33 @@
 The law itself is :class:`schedgen.schedule.controller.ScheduledLaw`.
 """
 
-from schedgen.analysis.simulate.core import (
-    DIVERGENCE_BOUND,
-    Flight,
-    ScenarioResult,
-    fly,
-    simulate_scenario,
-)
-from schedgen.analysis.simulate.grid import simulate_envelope
-from schedgen.analysis.simulate.integrate import PlantIntegrator, linear_plant
-from schedgen.analysis.simulate.metrics import METRICS
-from schedgen.analysis.simulate.points import ScenarioPoints, scenario_points
-from schedgen.analysis.simulate.spec import (
-    Requirements,
-    Scenario,
-    Signal,
-    parse_rate_limits,
-    parse_simulate,
-)
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+# Names are imported on first use (PEP 562): parsing a config's [[simulate]] scenarios needs only
+# ``spec``, not the simulator, the scheduled law and the lookup behind it.
+_EXPORTS = {
+    "DIVERGENCE_BOUND": "core", "Flight": "core", "ScenarioResult": "core", "fly": "core", "simulate_scenario": "core",
+    "simulate_envelope": "grid", "PlantIntegrator": "integrate", "linear_plant": "integrate", "METRICS": "metrics",
+    "ScenarioPoints": "points", "scenario_points": "points",
+    "Requirements": "spec", "Scenario": "spec", "Signal": "spec", "parse_rate_limits": "spec", "parse_simulate": "spec",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'schedgen.analysis.simulate' has no attribute '{name}'")
+    value = getattr(importlib.import_module(f"schedgen.analysis.simulate.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_EXPORTS})
+
 
 __all__ = [
     "DIVERGENCE_BOUND",
