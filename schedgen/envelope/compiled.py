@@ -13,6 +13,10 @@ The code is compiled without fast-math and without floating-point contraction (n
 multiply-add), so it performs the VM's operations in the VM's order: results are the same to the
 last bit either way (tested on the built-in models).
 
+The cache keeps the :data:`CACHE_KEEP` most recently used libraries (a library's modification
+time is refreshed when it is loaded); each new compile removes the least recently used beyond
+that, so editing a user model again and again does not fill the disk (a library is ~80 KB).
+
 Environment: ``SCHEDGEN_COMPILE`` (``0`` disables), ``SCHEDGEN_CACHE_DIR`` (default
 ``$XDG_CACHE_HOME/schedgen`` or ``~/.cache/schedgen``), ``CC`` (default ``cc``).
 """
@@ -31,10 +35,12 @@ from pathlib import Path
 
 import casadi as ca
 
-__all__ = ["cache_dir", "compiled", "compile_now", "enabled"]
+__all__ = ["CACHE_KEEP", "cache_dir", "compiled", "compile_now", "enabled", "prune"]
 
 FLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
 _STALE_LOCK_S = 600.0
+#: Compiled libraries kept in the cache (the most recently used).
+CACHE_KEEP = 64
 
 
 def cache_dir() -> Path:
@@ -84,9 +90,15 @@ def compiled(fn: ca.Function, background: bool = True) -> ca.Function:
     lib = _library(fn)
     if lib.is_file():
         try:
-            return ca.external(fn.name(), str(lib))
+            ext = ca.external(fn.name(), str(lib))
         except RuntimeError:  # a damaged or foreign library: rebuild it
             lib.unlink(missing_ok=True)
+        else:
+            try:
+                os.utime(lib)  # recently used: kept by prune()
+            except OSError:  # a read-only cache
+                pass
+            return ext
     if background:
         _start_background(fn, lib)
     return fn
@@ -149,7 +161,29 @@ def _build(src: Path, lib: Path) -> int:
         if done.returncode != 0 or not out.is_file():
             return 1
         os.replace(out, lib)
+    prune(lib.parent, keep=lib)
     return 0
+
+
+def prune(directory: Path, count: int | None = None, keep: Path | None = None) -> list[Path]:
+    """Remove the least recently used libraries of ``directory`` beyond the newest ``count``
+    (default :data:`CACHE_KEEP`; never ``keep``), and source or lock files left by compiles that
+    died; returns what went."""
+    count = CACHE_KEEP if count is None else count
+    gone: list[Path] = []
+    try:
+        libs = sorted(directory.glob("*.so"), key=lambda p: p.stat().st_mtime, reverse=True)
+        stale = [p for p in (*directory.glob("*.casadi"), *directory.glob("*.lock"))
+                 if time.time() - p.stat().st_mtime > _STALE_LOCK_S]
+    except OSError:
+        return gone
+    for path in [p for p in libs[count:] if p != keep] + stale:
+        try:
+            path.unlink()
+            gone.append(path)
+        except OSError:
+            pass
+    return gone
 
 
 if __name__ == "__main__":  # the background compile: python -m schedgen.envelope.compiled SRC LIB LOCK

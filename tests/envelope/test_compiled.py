@@ -64,3 +64,27 @@ def test_missing_library_is_compiled_in_the_background(cache):
         time.sleep(0.2)
     assert cc.compiled(fn, background=False) is not fn
     assert not list(cache.glob("*.lock")) and not list(cache.glob("*.casadi"))
+
+
+def test_cache_keeps_the_most_recently_used_libraries(cache, monkeypatch):
+    """A compile prunes the cache to CACHE_KEEP libraries, least recently used first; loading a
+    library counts as a use; sources and locks of compiles that died go too."""
+    import os
+
+    cache.mkdir(parents=True)
+    now = time.time()
+    for k in range(6):  # k = 0 is the oldest
+        (cache / f"fn-{k}.so").write_bytes(b"")
+        os.utime(cache / f"fn-{k}.so", (now - 1000 + k, now - 1000 + k))
+    (cache / "old.casadi").write_text("")
+    os.utime(cache / "old.casadi", (now - 4000, now - 4000))
+    (cache / "live.lock").write_text("")  # a compile under way
+    monkeypatch.setattr(cc, "CACHE_KEEP", 3)
+    fn = residual_function(load("aerosonde"))
+    cc.compile_now(fn)  # compiles a new library, then prunes
+    left = sorted(p.name for p in cache.iterdir())
+    assert left == sorted([cc._library(fn).name, "fn-4.so", "fn-5.so", "live.lock"])
+    lib = cc._library(fn)
+    os.utime(lib, (now - 3000, now - 3000))  # the oldest now
+    cc.compiled(fn)  # a use refreshes the library's time: it outlives fn-5 and fn-4
+    assert cc.prune(cache, count=1) == [cache / "fn-5.so", cache / "fn-4.so"]
