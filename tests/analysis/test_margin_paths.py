@@ -56,9 +56,10 @@ def test_top_pair_matches_svd():
     np.testing.assert_allclose(g, np.abs(U[:, :, 0]) ** 2 - np.abs(Vh[:, 0, :]) ** 2, atol=1e-10)
 
 
-def test_capped_mu_polish_reaches_the_optimal_scaling():
+@pytest.mark.parametrize("q", [3, 4])
+def test_capped_mu_polish_reaches_the_optimal_scaling(q):
     rng = np.random.default_rng(7)
-    M = rng.normal(size=(40, 3, 3)) + 1j * rng.normal(size=(40, 3, 3))
+    M = rng.normal(size=(40, q, q)) + 1j * rng.normal(size=(40, q, q))
     M[:, 0, :] *= 30.0  # badly balanced rows: the scaling matters
     ours = mu_polish(M)
     for k in range(len(M)):
@@ -66,8 +67,8 @@ def test_capped_mu_polish_reaches_the_optimal_scaling():
             d = np.exp(np.r_[0.0, x])
             return np.linalg.svd(d[:, None] * Mk / d[None, :], compute_uv=False)[0]
         best = min((scipy.optimize.minimize(bound, x0, method="Nelder-Mead",
-                                            options={"xatol": 1e-10, "fatol": 1e-14, "maxiter": 4000})
-                    for x0 in (np.zeros(2), np.log(np.abs(M[k, 1:, 1:]).sum(1) / np.abs(M[k, 0]).sum()))),
+                                            options={"xatol": 1e-10, "fatol": 1e-14, "maxiter": 8000})
+                    for x0 in (np.zeros(q - 1), np.log(np.abs(M[k, 1:, 1:]).sum(1) / np.abs(M[k, 0]).sum()))),
                    key=lambda r: r.fun).fun
         rho = np.abs(np.linalg.eigvals(M[k])).max()  # mu >= spectral radius for this structure
         assert ours[k] >= rho * (1 - 1e-12)

@@ -449,26 +449,26 @@ def test_crossings_between_coarse_samples_match_python_control(lateral, i):
             assert getattr(res, f"{pre}_delay_margin_s")[0, ch] == pytest.approx(delay, rel=1e-6)
 
 
-def _optimized_bound_peaks(S, lo: float, hi: float) -> list[float]:
-    """Local maxima over ``[lo, hi]`` rad/s of ``inf_D sigma_max(D (S - I/2) D^-1)`` (3 x 3), by
-    scipy alone: Nelder-Mead on log D (numpy's SVD) on 121 log-spaced frequencies, warm-started
+def _optimized_bound_peaks(S, lo: float, hi: float, q: int = 3, samples: int = 121) -> list[float]:
+    """Local maxima over ``[lo, hi]`` rad/s of ``inf_D sigma_max(D (S - I/2) D^-1)`` (q x q), by
+    scipy alone: Nelder-Mead on log D (numpy's SVD) on log-spaced frequencies, warm-started
     along them, then Brent's bounded search in log w around each sampled local maximum."""
     from scipy.optimize import minimize, minimize_scalar
 
-    x = [np.zeros(2)]
+    x = [np.zeros(q - 1)]
 
     def bound(w: float) -> float:
-        Mk = S(1j * w) - 0.5 * np.eye(3)
+        Mk = S(1j * w) - 0.5 * np.eye(q)
 
         def f(y):
             d = np.exp(np.r_[0.0, y])
             return np.linalg.norm(d[:, None] * Mk / d[None, :], 2)
 
-        r = minimize(f, x[0], method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-14, "maxiter": 4000})
+        r = minimize(f, x[0], method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-14, "maxiter": 8000})
         x[0] = r.x
         return float(r.fun)
 
-    t = np.linspace(np.log(lo), np.log(hi), 121)
+    t = np.linspace(np.log(lo), np.log(hi), samples)
     vals = np.array([bound(np.exp(tk)) for tk in t])
     peaks = []
     for k in np.nonzero((vals[1:-1] > vals[:-2]) & (vals[1:-1] > vals[2:]))[0] + 1:
@@ -495,6 +495,21 @@ def test_multiloop_peak_is_the_highest_of_two(lateral, i, n_freq):
     assert len(peaks) == 2  # the two peaks the coarse search has to tell apart
     ours = 1.0 / res.multiloop_output_disk_margin[0]
     assert ours == pytest.approx(max(peaks), rel=1e-8)
+
+
+def test_four_loop_multiloop_margin_against_scipy():
+    """Four loops at the output break point (beta, p, r, phi; a roll-angle loop of the F-16): the
+    optimized bound's peak against the independent scipy search over 1e-2..1e2 rad/s."""
+    from pathlib import Path
+
+    d = np.load(Path(__file__).parent / "data/f16_lateral4_point.npz")
+    mats = [d[k] for k in ("A_p", "B_p", "C_p", "D_p", "K_I", "K_Px")]
+    spec = MarginsSpec(actuators={k: Dynamics("first_order", time_constant=LAG) for k in d["inputs"]})
+    res = compute_margins(*mats, list(d["inputs"]), list(d["states"]), spec)
+    _, L_out = ct_loops_lagged(*(x[0] for x in mats))
+    S = ct.feedback(ct.ss([], [], [], np.eye(4)), L_out)
+    peaks = _optimized_bound_peaks(lambda s: np.asarray(S(s)), 1e-2, 1e2, q=4, samples=161)
+    assert 1.0 / res.multiloop_output_disk_margin[0] == pytest.approx(max(peaks), rel=1e-8)
 
 
 def test_multiloop_input_peak_off_the_coarse_maximum(lateral):

@@ -35,9 +35,9 @@ so one inverse per frequency gives every channel.
   ``alpha = 1 / max_w |S_ii + (sigma - 1)/2|``; all loops at once ``alpha = 1 / max_w mu(S +
   (sigma - 1)/2 I)`` for a diagonal complex perturbation. ``mu`` is replaced by its D-scaled upper
   bound ``inf_D sigma_max(D M D^-1)``: Osborne (Frobenius) balancing, which is the exact optimum for
-  2 x 2 matrices, optimized by damped Newton steps on ``log D`` for 3 x 3 (closed-form top singular
-  pair, forward-difference Hessian; :func:`~schedgen.analysis.margins.mu.mu_polish`) and by
-  gradient steps for larger ones. The bound is exact for up to three loops at the optimum,
+  2 x 2 matrices, optimized by damped Newton steps on ``log D`` for larger ones (forward-difference
+  Hessian, closed-form top singular pair for 3 x 3; :func:`~schedgen.analysis.margins.mu.mu_polish`).
+  The bound is exact for up to three loops at the optimum,
   otherwise >= mu, so the multiloop disk margin is conservative.
 
 Frequencies come from each point's own open- and closed-loop poles (the closed-loop poles are the

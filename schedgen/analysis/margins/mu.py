@@ -1,8 +1,8 @@
 """Upper bounds of the structured singular value mu for diagonal complex perturbations.
 
 Used by the all-loops-at-once disk margins: ``mu(M) <= inf_D sigma_max(D M D^-1)``. Osborne
-(Frobenius) balancing gives the exact optimum for 2 x 2 matrices; for 3 x 3 damped Newton steps
-on ``log D`` polish it, for larger matrices gradient steps. Everything is batched over a leading axis of small matrices.
+(Frobenius) balancing gives the exact optimum for 2 x 2 matrices; damped Newton steps on ``log D``
+polish it for larger ones (closed-form top singular pair for 3 x 3). Everything is batched over a leading axis of small matrices.
 """
 
 from __future__ import annotations
@@ -216,9 +216,9 @@ def mu_polish(M: np.ndarray, iters: int = 60, x0: np.ndarray | None = None, retu
     """Tighter D-scaled bound: the bound minimized over log D from the Osborne scaling.
 
     ``d sigma_max(D M D^-1) / d log d_i = sigma (|u_i|^2 - |v_i|^2)`` for the top singular pair
-    (:func:`top_pair`); the bound is convex in ``log D`` (Sezginer & Overton 1990). For 3 x 3
-    matrices the steps are damped Newton steps (:func:`_newton3`, a few iterations from Osborne's
-    scaling reach 1e-12), otherwise gradient steps. Steps are accepted only when they lower the
+    (:func:`top_pair`); the bound is convex in ``log D`` (Sezginer & Overton 1990). The steps are
+    damped Newton steps (:func:`_newton`; a few iterations from Osborne's scaling reach 1e-12).
+    Exact (Osborne's) for 2 x 2 matrices. Steps are accepted only when they lower the
     bound, so the result is never above the starting value (Osborne's, or the scaling ``x0`` when
     given: a warm start from a nearby frequency, compared with a fresh Osborne start unless
     ``restart`` is False). A matrix stops once the predicted decrease of its next step is below
@@ -229,64 +229,64 @@ def mu_polish(M: np.ndarray, iters: int = 60, x0: np.ndarray | None = None, retu
     q = M.shape[-1]
     if q <= 2:
         return (mu_upper(M), osborne(M)) if return_x else mu_upper(M)
-    pair = _top_pair3_scaled if q == 3 else (lambda A, y: top_pair(scaled(A, y)))
     balance = _osborne3 if q == 3 else osborne
     x = balance(M) if x0 is None else x0.copy()
-    best, g = pair(M, x)
     if x0 is not None and restart:  # never worse than a fresh Osborne start
         xo = balance(M)
-        vo, go = pair(M, xo)
-        better = vo < best
+        better = _sigma_scaled(M, xo) < _sigma_scaled(M, x)
         x = np.where(better[:, None], xo, x)
-        g = np.where(better[:, None], go, g)
-        best = np.minimum(vo, best)
-    if q == 3:
-        best, x = _newton3(M, x, iters, rtol, below)
-        return (best, x) if return_x else best
-    step = np.full(M.shape[0], 1.0)
-    act = np.nonzero((g * g).sum(axis=1) > rtol)[0]
-    if below is not None:
-        act = act[best[act] >= below[act]]
-    for _ in range(iters):
-        if act.size == 0:
-            break
-        xn = x[act] - step[act, None] * g[act]
-        val, gn = pair(M[act], xn)
-        ok = val < best[act]
-        acc = act[ok]
-        x[acc], best[acc], g[acc] = xn[ok], val[ok], gn[ok]
-        step[act] = np.where(ok, step[act] * 1.5, step[act] * 0.3)
-        act = act[step[act] * (g[act] * g[act]).sum(axis=1) > rtol]
-        if below is not None:
-            act = act[best[act] >= below[act]]
+    best, x = _newton(M, x, iters, rtol, below)
     return (best, x) if return_x else best
 
 
-def _newton3(M: np.ndarray, x: np.ndarray, iters: int, rtol: float,
-             below: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """Damped Newton on ``log sigma_max(D M D^-1)`` over ``log D`` for 3 x 3 matrices, from ``x``.
+def _sigma_scaled(M: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``sigma_max(D M D^-1)``, ``D = diag(exp(x))``."""
+    return _sigma3_scaled(M, x) if M.shape[-1] == 3 else sigma_max(scaled(M, x))
 
-    The bound does not change when every ``log d_i`` moves by the same amount, so ``x_2`` stays
-    put and the step is over ``x_0, x_1``. The gradient is :func:`top_pair`'s; the Hessian is a
-    forward difference of it (step ``1e-4``), evaluated in the same batched call as the point, so
-    each iteration is one call on three matrices per active one. A step is taken only when it
-    lowers the bound (halved four times over on refusal, with a gradient step when the Hessian is
-    not positive definite, as at a repeated top singular value); a matrix stops once the
-    predicted decrease ``-g . d`` of its next step is under ``rtol`` (relative, as log sigma), or
-    its bound is under ``below``. Returns the bounds and the scalings.
+
+def _newton(M: np.ndarray, x: np.ndarray, iters: int, rtol: float,
+            below: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Damped Newton on ``log sigma_max(D M D^-1)`` over ``log D`` for q x q matrices (q >= 3), from ``x``.
+
+    The bound does not change when every ``log d_i`` moves by the same amount, so ``x_{q-1}``
+    stays put and the step is over the others. The gradient is :func:`top_pair`'s (closed form
+    for 3 x 3, LAPACK's SVD otherwise); the Hessian is a forward difference of it (step
+    ``1e-4``), evaluated in the same batched call as the point, so each iteration is one call on
+    ``q`` matrices per active one. A step is taken only when it lowers the bound (halved four
+    times over on refusal, with a gradient step when the Hessian is not positive definite, as at
+    a repeated top singular value); a matrix stops once the predicted decrease ``-g . d`` of its
+    next step is under ``rtol`` (relative, as log sigma), or its bound is under ``below``.
+    Returns the bounds and the scalings.
     """
-    K = M.shape[0]
+    K, q = M.shape[0], M.shape[-1]
+    r = q - 1
     h = 1e-4
-    shift = np.zeros((3, 1, 3))
-    shift[1, 0, 0] = shift[2, 0, 1] = h
+    shift = np.zeros((q, 1, q))
+    shift[np.arange(1, q), 0, np.arange(r)] = h
+    pair = _top_pair3_scaled if q == 3 else (lambda A, y: top_pair(scaled(A, y)))
 
     def probe(Ms: np.ndarray, xs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         k = xs.shape[0]
-        sig, g = _top_pair3_scaled(np.concatenate([Ms, Ms, Ms]), (xs[None] + shift).reshape(3 * k, 3))
-        g = g.reshape(3, k, 3)
-        H = np.stack([g[1, :, :2] - g[0, :, :2], g[2, :, :2] - g[0, :, :2]], axis=2) / h
+        sig, g = pair(np.concatenate([Ms] * q), (xs[None] + shift).reshape(q * k, q))
+        g = g.reshape(q, k, q)[:, :, :r]
+        H = np.moveaxis(g[1:] - g[0], 0, 2) / h  # H[:, i, j] = d g_i / d x_j
         H = 0.5 * (H + np.swapaxes(H, 1, 2))
-        return sig[:k], g[0, :, :2], H
+        return sig[:k], g[0], H
+
+    def direction(ga: np.ndarray, Ha: np.ndarray) -> np.ndarray:
+        """Newton direction where the Hessian is positive definite, else the steepest descent."""
+        if r == 2:
+            det = Ha[:, 0, 0] * Ha[:, 1, 1] - Ha[:, 0, 1] ** 2
+            pd = (Ha[:, 0, 0] > 0) & (det > 1e-12 * (Ha[:, 0, 0] ** 2 + Ha[:, 1, 1] ** 2))
+            safe = np.where(pd, det, 1.0)
+            newton = -np.stack([Ha[:, 1, 1] * ga[:, 0] - Ha[:, 0, 1] * ga[:, 1],
+                                Ha[:, 0, 0] * ga[:, 1] - Ha[:, 0, 1] * ga[:, 0]], axis=1) / safe[:, None]
+        else:
+            lam, V = np.linalg.eigh(Ha)
+            pd = lam[:, 0] > 1e-6 * np.abs(lam[:, -1])
+            lam = np.where(pd[:, None], lam, 1.0)
+            newton = -np.einsum("kij,kj->ki", V, np.einsum("kji,kj->ki", V, ga) / lam)
+        return np.where(pd[:, None], newton, -ga)
 
     x = x.copy()
     best, g, H = probe(M, x)
@@ -297,23 +297,16 @@ def _newton3(M: np.ndarray, x: np.ndarray, iters: int, rtol: float,
             act = act[best[act] >= below[act]]
         if act.size == 0:
             break
-        ga, Ha = g[act], H[act]
-        det = Ha[:, 0, 0] * Ha[:, 1, 1] - Ha[:, 0, 1] ** 2
-        pd = (Ha[:, 0, 0] > 0) & (det > 1e-12 * (Ha[:, 0, 0] ** 2 + Ha[:, 1, 1] ** 2))
-        safe = np.where(pd, det, 1.0)
-        d = np.where(pd[:, None],
-                     -np.stack([Ha[:, 1, 1] * ga[:, 0] - Ha[:, 0, 1] * ga[:, 1],
-                                Ha[:, 0, 0] * ga[:, 1] - Ha[:, 0, 1] * ga[:, 0]], axis=1) / safe[:, None],
-                     -ga)
+        d = direction(g[act], H[act])
         size = np.abs(d).max(axis=1)
         d *= np.minimum(1.0, 2.0 / np.maximum(size, 1e-300))[:, None]  # trust region: e^2 per step
-        dec = -(ga * d).sum(axis=1) * alpha[act]
+        dec = -(g[act] * d).sum(axis=1) * alpha[act]
         go = dec > rtol
         act = act[go]
         if act.size == 0:
             break
         xn = x[act].copy()
-        xn[:, :2] += alpha[act, None] * d[go]
+        xn[:, :r] += alpha[act, None] * d[go]
         val, gn, Hn = probe(M[act], xn)
         ok = val < best[act]
         acc = act[ok]
