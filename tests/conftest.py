@@ -70,6 +70,16 @@ elevator = { type = "first_order", time_constant = 0.0495 }
 
 DESIGN_SECTIONS = DESIGN_LOOPS + MARGINS_SECTION
 
+# An observer-based MRAC table for the last of DESIGN_LOOPS (lateral), as in configs/f16.toml
+ADAPTIVE_SECTION = """[design.adaptive]
+mode = "observer"
+nu = 0.1
+gamma = 300.0
+lambda_min = 0.25
+uncertainty_bound = 30.0
+regressor = ["state", "bias"]
+"""
+
 # 3 x 4: the slow high corner is infeasible (3 holes), the rest designed
 SMALL = """
 [model]

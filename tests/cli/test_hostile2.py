@@ -13,7 +13,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import DESIGN_LOOPS, ROOT
+from conftest import ADAPTIVE_SECTION, DESIGN_LOOPS, ROOT
 from typer.testing import CliRunner
 
 import schedgen
@@ -33,14 +33,7 @@ parameters = { xcg = 0.35 }
 altitude = [0.0, 20000.0]
 airspeed = [400.0, 600.0]
 
-""" + DESIGN_LOOPS + """[design.adaptive]
-mode = "observer"
-nu = 0.1
-gamma = 300.0
-lambda_min = 0.25
-uncertainty_bound = 30.0
-regressor = ["state", "bias"]
-
+""" + DESIGN_LOOPS + ADAPTIVE_SECTION + """
 [[simulate]]
 name = "roll"
 where = [{ altitude = 10000.0, airspeed = 500.0 }]

@@ -10,7 +10,7 @@ import numpy as np
 import re
 
 import pytest
-from conftest import DESIGN_LOOPS, DESIGN_SECTIONS, MARGINS_SECTION, ROOT
+from conftest import ADAPTIVE_SECTION, DESIGN_LOOPS, DESIGN_SECTIONS, MARGINS_SECTION, ROOT
 
 from schedgen.run import pipeline
 
@@ -23,18 +23,9 @@ airspeed = { start = 150.0, stop = 900.0, num = 5 }
 xcg = [0.3, 0.38]
 """
 SECTIONS = DESIGN_SECTIONS.replace("phase_margin_deg = 45.0", "phase_margin_deg = 60.0")  # some points fail
-# The last loop with an adaptive table, and the bundled config with [design.tune] too: a streamed
+# The last loop with an adaptive table (conftest), and the bundled config with [design.tune] too: a streamed
 # run (over 20,000 points) of either once failed after its first chunk (the adaptive spec was
 # rebuilt from its derived fields; the adaptive and tune datasets were not streamed).
-ADAPTIVE = """
-[design.adaptive]
-mode = "observer"
-nu = 0.1
-gamma = 300.0
-lambda_min = 0.25
-uncertainty_bound = 30.0
-regressor = ["state", "bias"]
-"""
 
 
 def contents(path):
@@ -60,7 +51,7 @@ def bundled_f16() -> str:
 
 @pytest.mark.parametrize("which", ["plain", "adaptive", "bundled-f16"])
 def test_streamed_file_equals_assembled_file(tmp_path, which):
-    text = {"plain": CONFIG + SECTIONS, "adaptive": CONFIG + DESIGN_LOOPS + ADAPTIVE + MARGINS_SECTION,
+    text = {"plain": CONFIG + SECTIONS, "adaptive": CONFIG + DESIGN_LOOPS + "\n" + ADAPTIVE_SECTION + MARGINS_SECTION,
             "bundled-f16": None}[which] or bundled_f16()
     cfg = pipeline.parse_config(text, base_dir=ROOT / "configs")
     plain = pipeline.run(cfg, tmp_path / "plain.h5", chunk_points=5, stream=False)
