@@ -11,8 +11,7 @@
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from schedgen._lazy import lazy_exports
 
 # Names are imported on first use (PEP 562): a command that only writes a schedule (``schedgen
 # run``) imports ``schedule.file`` without paying for the lookup, the law and python-control.
@@ -27,18 +26,7 @@ _EXPORTS = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'schedgen.schedule' has no attribute '{name}'")
-    value = getattr(importlib.import_module(f"schedgen.schedule.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_EXPORTS})
-
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
 
 __all__ = [
     "Actuators",

@@ -12,8 +12,7 @@ The law itself is :class:`schedgen.schedule.controller.ScheduledLaw`.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from schedgen._lazy import lazy_exports
 
 # Names are imported on first use (PEP 562): parsing a config's [[simulate]] scenarios needs only
 # ``spec``, not the simulator, the scheduled law and the lookup behind it.
@@ -25,18 +24,7 @@ _EXPORTS = {
 }
 
 
-def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
-        raise AttributeError(f"module 'schedgen.analysis.simulate' has no attribute '{name}'")
-    value = getattr(importlib.import_module(f"schedgen.analysis.simulate.{module}"), name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted({*globals(), *_EXPORTS})
-
+__getattr__, __dir__ = lazy_exports(__name__, _EXPORTS, globals())
 
 __all__ = [
     "DIVERGENCE_BOUND",
