@@ -2,7 +2,8 @@
 
 Used by the all-loops-at-once disk margins: ``mu(M) <= inf_D sigma_max(D M D^-1)``. Osborne
 (Frobenius) balancing gives the exact optimum for 2 x 2 matrices; damped Newton steps on ``log D``
-polish it for larger ones (closed-form top singular pair for 3 x 3). Everything is batched over a leading axis of small matrices.
+polish it for larger ones (closed-form top singular pair for 3 x 3). Everything is batched over a
+leading axis of small matrices.
 """
 
 from __future__ import annotations
@@ -246,7 +247,7 @@ def _sigma_scaled(M: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 def _newton(M: np.ndarray, x: np.ndarray, iters: int, rtol: float,
             below: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """Damped Newton on ``log sigma_max(D M D^-1)`` over ``log D`` for q x q matrices (q >= 3), from ``x``.
+    """Damped Newton on ``log sigma_max(D M D^-1)`` over ``log D`` from ``x`` (q x q, q >= 3).
 
     The bound does not change when every ``log d_i`` moves by the same amount, so ``x_{q-1}``
     stays put and the step is over the others. The gradient is :func:`top_pair`'s (closed form
