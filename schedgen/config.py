@@ -133,6 +133,49 @@ def _axis(raw: Any, where: str) -> np.ndarray:
     return values
 
 
+#: Largest steady load factor (g) a ``[condition]`` may ask for. No winged vehicle sustains more:
+#: fighters are limited to about 9 g, aerobatic aircraft to about 10-12 g, air-to-air missiles
+#: manoeuvre at up to about 60 g. Beyond it every grid point would be infeasible.
+MAX_LOAD_FACTOR = 100.0
+
+#: Standard gravity in the airspeed unit per second (unknown units are taken as SI).
+_G0_BY_SPEED_UNIT = {"ft/s": 32.174049, "fps": 32.174049, "ft s-1": 32.174049, "m/s": 9.80665, "m s-1": 9.80665,
+                     "km/h": 35.30394, "kt": 19.06260, "kn": 19.06260, "kts": 19.06260, "knot": 19.06260,
+                     "knots": 19.06260, "mph": 21.93685}
+
+
+def _check_load_factor(condition: Condition, slowest: float, unit: str) -> None:
+    """Refuse a turn or pull-up rate no aircraft can fly steadily at any grid airspeed.
+
+    The normal load factor of the steady condition at airspeed V: a coordinated turn at rate
+    omega, climbing at gamma, needs n = cos(gamma) sqrt(1 + (omega V / g)^2) (the centripetal
+    omega V cos(gamma) and the weight's normal component g cos(gamma) are perpendicular); a
+    symmetric pull-up at pitch rate q needs n = cos(gamma) + q V / g. Both grow with V, so the
+    slowest grid airspeed asks the least: when even it needs more than :data:`MAX_LOAD_FACTOR`,
+    no point can be trimmed. A rate that is merely hard (a 9 g turn) is trimmed, and its points
+    are infeasible with their own reasons where the model runs out of lift or thrust.
+    """
+    g = _G0_BY_SPEED_UNIT.get(unit.strip().lower(), 9.80665)
+    gamma = np.radians(condition.flight_path_angle_deg)
+    with np.errstate(over="ignore"):
+        for key, rate in (("turn_rate", condition.turn_rate), ("pitch_rate", condition.pitch_rate)):
+            if rate == 0:
+                continue
+            if key == "turn_rate":
+                n = float(np.cos(gamma) * np.hypot(1.0, rate * slowest / g))
+                limit = float(np.sqrt((MAX_LOAD_FACTOR / np.cos(gamma)) ** 2 - 1.0) * g / slowest)
+            else:
+                n = float(abs(np.cos(gamma) + rate * slowest / g))
+                limit = float((MAX_LOAD_FACTOR - np.cos(gamma)) * g / slowest)
+            if not n <= MAX_LOAD_FACTOR:
+                what = "a steady coordinated turn" if key == "turn_rate" else "a steady pull-up"
+                raise ConfigError(
+                    f"condition.{key}: got {rate:g} rad/s; {what} at the slowest grid airspeed {slowest:g} {unit} "
+                    f"needs a load factor of {n:.3g} g, expected at most {MAX_LOAD_FACTOR:g} g (|{key}| <= "
+                    f"{limit:.3g} rad/s there; no winged vehicle sustains more, so no grid point could be trimmed; "
+                    "the rate is in rad/s, not deg/s)")
+
+
 def parse_config(text: str, base_dir: Path | None = None) -> Config:
     """Parse and validate configuration text.
 
@@ -207,6 +250,7 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
             f"condition.pitch_rate: got {condition.pitch_rate} with turn_rate {condition.turn_rate}; "
             "a steady turn and a steady pull-up cannot be combined, set one of them to 0"
         )
+    _check_load_factor(condition, float(axes[1].values[0]), model.airspeed_unit)
 
     trim_t = v.as_table(raw.get("trim", {}), "trim")
     v.check_keys(trim_t, ("tolerance", "max_iterations", "nlp_fallback"), "trim")

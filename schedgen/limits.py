@@ -16,7 +16,7 @@ from typing import Any
 
 from schedgen.errors import ConfigError
 
-__all__ = ["DEFAULT_MAX_POINTS", "POINTS_PER_SECOND", "MAX_AXIS_POINTS", "estimate", "check_grid"]
+__all__ = ["DEFAULT_MAX_POINTS", "POINTS_PER_SECOND", "MAX_AXIS_POINTS", "MAX_TABLE_VALUE", "estimate", "check_grid"]
 
 #: Default largest grid a run accepts without ``--max-points`` (~1-3 h on 2 cores for the F-16).
 DEFAULT_MAX_POINTS = 1_000_000
@@ -24,6 +24,14 @@ DEFAULT_MAX_POINTS = 1_000_000
 #: Largest number of breakpoints of one axis (a ``{start, stop, num}`` beyond it is refused by
 #: the config itself: it could not even be allocated).
 MAX_AXIS_POINTS = 10_000_000
+
+#: Largest magnitude of a value a schedule serves (gains, reference model, trims, adaptive
+#: matrices), in any unit. The config's own bounds keep schedgen's results many orders below
+#: (LQR weights <= 1e12, so gains scale like the square root of weight ratios times the plant's
+#: scaling); a gain of 1e12 would move a surface by one unit for a 1e-12 error, which is no
+#: control law in any unit system. A design beyond it is not designed (with the reason), and a
+#: file holding such a value at a designed node is refused by every reader (a tampered file).
+MAX_TABLE_VALUE = 1e12
 
 #: Conservative throughput of the whole pipeline per worker (the F-16 runs ~250 points/s per core).
 POINTS_PER_SECOND = 100.0

@@ -16,7 +16,7 @@ from typing import Annotated, Any, Optional
 import numpy as np
 import typer
 
-from schedgen.cli.exit_codes import REQUIREMENTS_NOT_MET
+from schedgen.cli.exit_codes import REQUIREMENTS_NOT_MET, USAGE_ERROR
 from schedgen.cli.exit_codes import fail as _exit_fail
 from schedgen.errors import SchedgenError
 
@@ -104,6 +104,57 @@ def _gains_json(g: Any) -> dict[str, Any]:
     return out
 
 
+def _adaptive_lookup(sched: Any, name: str, point: dict[str, float], **options: str) -> Any:
+    """The loop's adaptive data at the point, the reason it has none there (str), or None (no adaptive design)."""
+    from schedgen.errors import LookupError_
+
+    if name not in sched.adaptive_loops:
+        return None
+    try:
+        return sched.lookup_adaptive(name, **options, **point)
+    except LookupError_ as exc:  # e.g. an adaptive hole where the baseline is designed: the gains still stand
+        return str(exc)
+
+
+def _json_value(v: Any) -> Any:
+    """A stored attribute as strict JSON (arrays as lists, NaN as null: e.g. an unset deadzone_e0)."""
+    v = v.tolist() if isinstance(v, (np.ndarray, np.generic)) else v
+    if isinstance(v, float) and not np.isfinite(v):
+        return None
+    return [_json_value(x) for x in v] if isinstance(v, list) else v
+
+
+def _adaptive_json(a: Any) -> dict[str, Any]:
+    from schedgen.schedule.adaptive_lookup import ADAPTIVE_FIELDS
+
+    if isinstance(a, str):
+        return {"error": a}
+    out: dict[str, Any] = {"mode": a.mode, "filled": bool(np.any(a.filled)),
+                           "spec": {k: _json_value(v) for k, v in a.spec.items() if k != "long_name"},
+                           "gamma": {"rows": list(a.regressor), "values": np.asarray(a.gamma).tolist()}}
+    for name in ADAPTIVE_FIELDS:
+        rows, cols = a.labels(name)
+        out[name] = {"rows": rows, "columns": cols, "unit": a.field_unit(name), "values": np.asarray(getattr(a, name)).tolist()}
+    return out
+
+
+def _adaptive_text(a: Any) -> list[str]:
+    from schedgen.schedule.adaptive_lookup import ADAPTIVE_FIELDS
+
+    if isinstance(a, str):
+        return [f"adaptive: not available here: {a}"]
+    lines = [f"adaptive ({a.mode}; Theta and x_m are states of the law, not tables)"]
+    for name in ADAPTIVE_FIELDS:
+        rows, cols = a.labels(name)
+        value = np.asarray(getattr(a, name))
+        if not rows:  # a scalar per node (e0)
+            lines.append(f"{name}  [{a.field_unit(name)}]  {float(value): .6g}")
+            continue
+        lines += _matrix_text(name, value, rows, cols, a.field_unit(name))
+    lines += _matrix_text("gamma", np.asarray(a.gamma), list(a.regressor), [], "(input unit / regressor unit)^2")
+    return lines
+
+
 def register(app: typer.Typer) -> None:
     """Add ``lookup``, ``check``, ``plot`` and ``export-c`` to ``app``."""
 
@@ -119,7 +170,8 @@ def register(app: typer.Typer) -> None:
         extrapolate: Annotated[Extrapolate, typer.Option(help="Outside the grid: clamp onto it, or error.")] = Extrapolate.clamp,
         as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of labelled tables.")] = False,
     ) -> None:
-        """Print the interpolated gains (labelled, with units) of a loop at one flight condition."""
+        """Print the interpolated gains (labelled, with units) of a loop at one flight condition, and
+        for a loop with [design.adaptive] its interpolated adaptive data (Schedule.lookup_adaptive)."""
         from schedgen.schedule.lookup import FIELDS, HoleFilledWarning, open_schedule
 
         try:
@@ -137,8 +189,9 @@ def register(app: typer.Typer) -> None:
             names = list(loop) if loop else list(sched.loops)
             with warnings.catch_warnings(record=True) as caught:  # shown as notes below, not as raw Python warnings
                 warnings.simplefilter("always")
-                results = [sched.lookup(n, method=method.value, holes=holes.value, extrapolate=extrapolate.value, **point)
-                           for n in names]
+                options = dict(method=method.value, holes=holes.value, extrapolate=extrapolate.value)
+                results = [sched.lookup(n, **options, **point) for n in names]
+                adaptive = [_adaptive_lookup(sched, n, point, **options) for n in names]
         except SchedgenError as exc:
             _fail(exc, cli_hint=True)
         for w in caught:
@@ -146,11 +199,12 @@ def register(app: typer.Typer) -> None:
                 typer.echo(f"warning: {w.message}", err=True)
         if as_json:
             doc = {"file": str(schedule_file), "axes": list(sched.axes), "axis_units": sched.axis_units,
-                   "loops": [_gains_json(g) for g in results]}
+                   "loops": [{**_gains_json(g), **({"adaptive": _adaptive_json(a)} if a is not None else {})}
+                             for g, a in zip(results, adaptive)]}
             typer.echo(json.dumps(doc, indent=2))
             return
         where = ", ".join(f"{a} = {point[a]:g} {sched.axis_units.get(a, '')}".rstrip() for a in sched.axes)
-        for g in results:
+        for g, a in zip(results, adaptive):
             typer.echo(f"loop '{g.loop}' at {where} ({g.method})")
             if g.outside:
                 typer.echo("  note: outside the grid; clamped onto it")
@@ -161,6 +215,9 @@ def register(app: typer.Typer) -> None:
                 for line in _matrix_text(name, g.get(name), rows, cols, g.field_unit(name)):
                     typer.echo("  " + line)
             typer.echo(f"  control law: {g.control_law}")
+            if a is not None:
+                for line in _adaptive_text(a):
+                    typer.echo("  " + line)
             typer.echo("")
 
     @app.command()
@@ -225,8 +282,12 @@ def register(app: typer.Typer) -> None:
         prefix: Annotated[str, typer.Option(help="Prefix of every C identifier.")] = "schedgen",
     ) -> None:
         """Write a self-contained C99 header: tables and a static inline multilinear lookup per loop."""
-        from schedgen.export.c import export_c
+        from schedgen.export.c import check_prefix, export_c
 
+        try:
+            check_prefix(prefix)
+        except SchedgenError as exc:  # a bad option value: a usage error, before the file is opened
+            _exit_fail(str(exc), USAGE_ERROR)
         try:
             path = export_c(schedule_file, output, loop or None, prefix)
         except SchedgenError as exc:

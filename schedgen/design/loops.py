@@ -324,10 +324,16 @@ def parse_design(raw: list, model: Any) -> list[DesignLoop]:
     for i, table in enumerate(raw):
         where = f"design[{i}]"
         loop = _parse_loop(as_table(table, where), where, model)
-        if loop.name in seen:
-            raise ConfigError(
-                f"{where}.name: got '{loop.name}', already used by design[{seen[loop.name]}]; expected a unique loop name"
-            )
-        seen[loop.name] = i
+        # 'pitch' and 'Pitch' (or 'pitch-a' and 'pitch_a') are one C identifier in export-c and
+        # one file name on case-insensitive file systems: unique up to case and '-'/'_'
+        key = loop.name.lower().replace("-", "_")
+        if key in seen:
+            j = seen[key]
+            other = loops[j].name
+            same = f"already used by design[{j}]" if other == loop.name else \
+                f"which differs from design[{j}].name '{other}' only in case or '-'/'_'"
+            raise ConfigError(f"{where}.name: got '{loop.name}', {same}; expected a unique loop name (names become "
+                              "C identifiers and HDF5 groups, so they must differ in more than case or '-'/'_')")
+        seen[key] = i
         loops.append(loop)
     return loops

@@ -47,6 +47,7 @@ from schedgen.design.loops import DesignLoop
 from schedgen.design.reference import reference_model
 from schedgen.design.systems import extended_system, servo_system
 from schedgen.errors import DesignError
+from schedgen.limits import MAX_TABLE_VALUE
 
 __all__ = [
     "CONTROL_LAW",
@@ -476,6 +477,14 @@ def design_points(
     for i in np.flatnonzero(ok & ~(res <= RESIDUAL_TOL)):
         ok[i] = False
         reason[i] = f"Riccati residual {res[i]:.2g} > {RESIDUAL_TOL:g} (ill-conditioned design: check units/scaling and weights)"
+    # a gain no file may serve (schedgen.limits.MAX_TABLE_VALUE): every reader would refuse the file
+    for name, arr in (("gain", K), ("reference model A_ref", A_ref), ("reference model B_ref", B_ref),
+                      ("reference model C_ref", C_ref), ("reference model D_ref", D_ref)):
+        peak = np.abs(np.where(np.isfinite(arr), arr, 0.0)).reshape(N, -1).max(axis=1, initial=0.0)
+        for i in np.flatnonzero(ok & (peak > MAX_TABLE_VALUE)):
+            ok[i] = False
+            reason[i] = (f"{name} entry of magnitude {peak[i]:.3g} > {MAX_TABLE_VALUE:g}, the largest a schedule holds "
+                         "(check the weights' ratios and the model's units)")
     poles = np.linalg.eigvals(At - Bt @ K)
     order = np.lexsort((poles.imag, poles.real), axis=-1)
     poles = np.take_along_axis(poles, order, axis=-1)

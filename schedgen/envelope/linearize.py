@@ -12,6 +12,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from schedgen.limits import MAX_TABLE_VALUE
 from schedgen.models import Model
 
 __all__ = ["LinearModels", "jacobian_function", "linearize", "drop_non_finite"]
@@ -119,7 +120,8 @@ def linearize(model: Model, x: np.ndarray, u: np.ndarray) -> LinearModels:
 
 
 def drop_non_finite(res: Any, lin: LinearModels, model: Model) -> tuple[Any, LinearModels]:
-    """Mark infeasible the trims whose outputs or linear model are not finite.
+    """Mark infeasible the trims whose outputs or linear model are not finite, or whose trim values
+    exceed :data:`~schedgen.limits.MAX_TABLE_VALUE` (no schedule may hold them).
 
     A model whose dynamics or outputs give NaN/inf away from the trim residuals (a state
     derivative or an output the trim does not constrain) trims "successfully"; its linear model
@@ -146,13 +148,28 @@ def drop_non_finite(res: Any, lin: LinearModels, model: Model) -> tuple[Any, Lin
             "C": (lin.C, model.outputs, "{}"), "D": (lin.D, model.outputs, "{}")}
     bad_rows = {k: ~np.isfinite(m).all(axis=2) for k, (m, _, _) in rows.items()}  # (N, rows)
     y_bad = ~np.isfinite(np.asarray(res.y, float))
-    bad = ok & (np.any([b.any(axis=1) for b in bad_rows.values()], axis=0) | y_bad.any(axis=1))
+    # a trim value no schedule may hold (schedgen.limits.MAX_TABLE_VALUE: readers refuse the file)
+    values = {"state": np.asarray(res.x, float), "input": np.asarray(res.u, float), "output": np.asarray(res.y, float)}
+    huge = {k: np.abs(np.where(np.isfinite(a), a, 0.0)) > MAX_TABLE_VALUE for k, a in values.items()}
+    bad = ok & (np.any([b.any(axis=1) for b in bad_rows.values()], axis=0) | y_bad.any(axis=1)
+                | np.any([h.any(axis=1) for h in huge.values()], axis=0))
     if not bad.any():
         return res, lin
     reason, feasible = list(res.reason), np.array(res.feasible, copy=True)
     x, u, y = (np.array(a, dtype=float, copy=True) for a in (res.x, res.u, res.y))
     A, B, C, D = (np.array(a, copy=True) for a in (lin.A, lin.B, lin.C, lin.D))
+    names = {"state": model.states, "input": model.inputs, "output": model.outputs}
     for i in np.flatnonzero(bad):
+        kind = next((k for k, h in huge.items() if h[i].any()), None)
+        if kind is not None:
+            j = int(np.argmax(huge[kind][i]))
+            value = float(values[kind][i, j])
+            reason[i] = (f"trim value out of range: {kind} {names[kind][j]} = {value:.3g}, beyond the {MAX_TABLE_VALUE:g} "
+                         "a schedule holds; check the grid and the model's units")
+            feasible[i] = 0
+            x[i] = u[i] = y[i] = np.nan
+            A[i] = B[i] = C[i] = D[i] = np.nan
+            continue
         if y_bad[i].any():
             what = f"output {model.outputs[int(np.argmax(y_bad[i]))]} at the trim"
         else:

@@ -53,7 +53,7 @@ from schedgen.safe_io import atomic_text, check_output
 from schedgen.schedule.lookup import Schedule, ScheduleLoop, open_schedule
 from schedgen.schedule.tables import NODE_SNAP
 
-__all__ = ["C_FIELDS", "REF_FIELDS", "header_text", "export_c"]
+__all__ = ["C_FIELDS", "REF_FIELDS", "C_KEYWORDS", "check_prefix", "header_text", "export_c"]
 
 #: The quantities exported per loop, in argument order of the lookup function.
 C_FIELDS: tuple[str, ...] = ("K_I", "K_Px", "K_Pxref", "x_trim", "u_trim", "y_trim")
@@ -66,6 +66,50 @@ _IDENT = re.compile(r"[^A-Za-z0-9_]")
 def _ident(name: str) -> str:
     out = _IDENT.sub("_", name)
     return out if out and not out[0].isdigit() else f"_{out}"
+
+
+#: Keywords of C99, C11 and C23 (a prefix is refused when it is one, even though it is always
+#: followed by '_': a prefix should itself be a plain identifier).
+C_KEYWORDS = frozenset("""auto break case char const continue default do double else enum extern float for goto if inline int
+long register restrict return short signed sizeof static struct switch typedef union unsigned void volatile while alignas
+alignof bool constexpr false nullptr static_assert thread_local true typeof typeof_unqual""".split())
+_PREFIX_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+
+
+def check_prefix(prefix: object) -> str:
+    """The ``--prefix`` of every C identifier, or :class:`LookupError_` naming what is wrong.
+
+    It must be a C identifier that starts with a letter (``_x`` and any ``__`` are reserved for
+    the C implementation), is not a C keyword and has at most 31 characters (the significant
+    length C99 guarantees for external names); nothing is silently rewritten.
+    """
+    text = prefix if isinstance(prefix, str) else repr(prefix)
+    why = ("not a string" if not isinstance(prefix, str) else "empty" if not prefix
+           else "not a C identifier of ASCII letters, digits and '_' starting with a letter" if not _PREFIX_RE.match(prefix)
+           else "a C keyword" if prefix in C_KEYWORDS
+           else "reserved for the C implementation (it contains '__')" if "__" in prefix
+           else "ending in '_' (every identifier would contain the reserved '__')" if prefix.endswith("_")
+           else "longer than 31 characters" if len(prefix) > 31 else "")
+    if why:
+        raise LookupError_(f"export-c: --prefix {text!r} is {why}; expected a C identifier such as 'schedgen' or 'f16_gains'")
+    return prefix
+
+
+_DEFINED = re.compile(r"^(?:#define\s+(\w+)|static\s+(?:const\s+)?[\w ]*?\b(\w+)\s*[\[(]|\}\s*(\w+)\s*;)", re.M)
+
+
+def _check_unique_identifiers(text: str) -> None:
+    """Every name the header defines (macros, tables, functions, state types) is defined once:
+    a loop, axis or prefix whose names run into another's (loop 'n' and the axis macros, an
+    axis named 'axes' and ``<P>_N_AXES``) is refused instead of writing a header that does not compile."""
+    seen: set[str] = set()
+    for m in _DEFINED.finditer(text):
+        name = next(g for g in m.groups() if g)
+        if name in seen:
+            raise LookupError_(f"export-c: the C identifier '{name}' would be defined twice (a loop, axis or --prefix "
+                               "name runs into another's); export the loops separately (--loop), choose another "
+                               "--prefix or rename one")
+        seen.add(name)
 
 
 def _num(x: float) -> str:
@@ -305,7 +349,8 @@ def header_text(sched: Schedule, loops: Sequence[str] | None = None, prefix: str
     sched : Schedule
     loops : sequence of str, optional
     prefix : str
-        Prefix of every C identifier (made a valid identifier).
+        Prefix of every C identifier: a C identifier starting with a letter, not a keyword
+        (:func:`check_prefix`).
 
     Returns
     -------
@@ -316,7 +361,7 @@ def header_text(sched: Schedule, loops: Sequence[str] | None = None, prefix: str
     LookupError_
         Unknown loop, or a loop with no designed node.
     """
-    prefix = _ident(prefix)
+    prefix = check_prefix(prefix)
     names = list(sched.loops) if loops is None else list(dict.fromkeys(loops))
     Ls = [sched.loop(n) for n in names]
     for L in Ls:
@@ -424,7 +469,9 @@ static inline void {prefix}_find(const double *bp, int n, double x, int *i, doub
             out += cad.adaptive_state(lp, t, L)
             out += _step_function(lp, LP, L, widths, axes, limits, cad.adaptive_hook(lp, t, L, axes, _num))
     out += [f"#endif /* {guard} */", ""]
-    return "\n".join(out)
+    text = "\n".join(out)
+    _check_unique_identifiers(text)
+    return text
 
 
 def export_c(path: str | Path, output: str | Path, loops: Sequence[str] | None = None, prefix: str = "schedgen") -> Path:
@@ -451,6 +498,7 @@ def export_c(path: str | Path, output: str | Path, loops: Sequence[str] | None =
     ScheduleFileError, LookupError_
     """
     output = Path(output)
+    check_prefix(prefix)
     check_output(output, [path], "export-c")  # before any work: not the schedule, not a device, not read-only
     sched = open_schedule(path)
     text = header_text(sched, loops, prefix)

@@ -10,7 +10,7 @@ policy: :meth:`schedgen.schedule.lookup.Schedule.lookup`), through
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -23,7 +23,7 @@ from schedgen.schedule.tables import nearest_source
 if TYPE_CHECKING:
     from schedgen.schedule.lookup import Schedule, ScheduleLoop
 
-__all__ = ["ADAPTIVE_FIELDS", "AdaptiveTables", "AdaptiveLookup", "adaptive_loop", "lookup_adaptive"]
+__all__ = ["ADAPTIVE_FIELDS", "ADAPTIVE_DIMS", "AdaptiveTables", "AdaptiveLookup", "adaptive_loop", "lookup_adaptive"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,12 +40,27 @@ class AdaptiveTables:
         Entry names of ``Phi``.
     attrs : dict
         The ``[design.adaptive]`` spec as stored (mode, nu, epsilon, delta, modification, sigma, ...).
+    names : dict
+        Label lists ``servo_state``, ``loop_input``, ``command``, ``regressor``.
+    units : dict
+        Per field of :data:`ADAPTIVE_FIELDS`, its unit (or how each element's unit follows from the labels').
     """
 
     loop: Any
     gamma: np.ndarray
     regressor: list[str]
     attrs: dict[str, Any]
+    names: dict[str, list[str]] = field(default_factory=dict)
+    units: dict[str, str] = field(default_factory=dict)
+
+
+#: Row and column label sets of each adaptive field (``()``: a scalar per node).
+ADAPTIVE_DIMS: dict[str, tuple[str, ...]] = {
+    "A": ("servo_state", "servo_state"), "B": ("servo_state", "loop_input"), "A_cl": ("servo_state", "servo_state"),
+    "B_cl": ("servo_state", "command"), "K_servo": ("loop_input", "servo_state"), "P": ("servo_state", "servo_state"),
+    "P_nu": ("servo_state", "servo_state"), "L_nu": ("servo_state", "servo_state"), "PB": ("servo_state", "loop_input"),
+    "Pnu_inv_B": ("servo_state", "loop_input"), "theta_max": ("loop_input",), "e0": (),
+}
 
 
 def adaptive_loop(base: ScheduleLoop, data: Mapping[str, Any]) -> AdaptiveTables:
@@ -73,7 +88,8 @@ def adaptive_loop(base: ScheduleLoop, data: Mapping[str, Any]) -> AdaptiveTables
                      ref_states=base.ref_states, commands=base.commands, units=base.units, control_law=base.control_law,
                      designed=designed, reason=reason, shapes=shapes, source=source, _raw=raw, _table=table,
                      _offsets=offsets)
-    return AdaptiveTables(L, np.asarray(data["gamma"], float), list(data["regressor"]), dict(data["attrs"]))
+    return AdaptiveTables(L, np.asarray(data["gamma"], float), list(data["regressor"]), dict(data["attrs"]),
+                          dict(data.get("labels", {})), dict(data.get("units", {})))
 
 
 class AdaptiveLookup(ModeMatrices):
@@ -91,6 +107,16 @@ class AdaptiveLookup(ModeMatrices):
         self.gamma, self.regressor, self.spec = tables.gamma, tables.regressor, tables.attrs
         self.mode = str(tables.attrs.get("mode", "mrac"))
         self.outside, self.filled, self.point = gains.outside, gains.filled, gains.point
+
+    def labels(self, name: str) -> tuple[list[str], list[str]]:
+        """Row and column labels of field ``name`` (no columns for vectors, neither for ``e0``)."""
+        dims = ADAPTIVE_DIMS[name]
+        sets = [list(self.tables.names.get(d, [])) for d in dims]
+        return (sets[0] if sets else [], sets[1] if len(sets) > 1 else [])
+
+    def field_unit(self, name: str) -> str:
+        """The stored unit of field ``name`` (element units in terms of the label units for matrices)."""
+        return self.tables.units.get(name, "")
 
     def __getattr__(self, name: str) -> np.ndarray:
         if name in ADAPTIVE_FIELDS:

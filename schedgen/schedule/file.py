@@ -33,6 +33,7 @@ import numpy as np
 
 from schedgen import __version__
 from schedgen.errors import ScheduleFileError
+from schedgen.limits import MAX_TABLE_VALUE
 from schedgen.safe_io import atomic_hdf5
 from schedgen.schedule.validate import FORMAT_VERSION
 
@@ -1095,11 +1096,15 @@ def write_adaptive(g: h5py.Group, env: EnvelopeData, grid: Any, servo: Sequence[
     a.attrs["sigma"] = spec.sigma
 
 
-def read_adaptive(g: h5py.Group, shape: tuple[int, ...], where: str) -> dict[str, Any] | None:
+def read_adaptive(g: h5py.Group, shape: tuple[int, ...], where: str,
+                  axes: dict[str, np.ndarray] | None = None) -> dict[str, Any] | None:
     """The ``adaptive`` subgroup of a ``/design/<loop>`` group, or ``None`` if it has none.
 
     Returns ``{"fields": {name: grid-shaped array}, "designed", "reason", "gamma", "regressor"
-    (entry names), "attrs"}``; validated (every field present, grid-shaped, finite where designed).
+    (entry names), "attrs", "labels" (name lists of ``servo_state``, ``loop_input``, ``command``,
+    ``regressor``), "units" (per field)}``; validated (every field present, grid-shaped, finite
+    and of magnitude at most :data:`~schedgen.limits.MAX_TABLE_VALUE` where designed). ``axes``
+    (name -> breakpoints, in grid order) names a bad node by its flight condition.
 
     Raises
     ------
@@ -1141,16 +1146,28 @@ def read_adaptive(g: h5py.Group, shape: tuple[int, ...], where: str) -> dict[str
                                     f"{(*shape, *tails[k])} (grid, then its labels)")
         if not np.isfinite(v[designed]).all():
             raise ScheduleFileError(f"schedule: {where}/adaptive/{k} is not finite at a designed node")
+        big = designed & (np.abs(v.reshape(*shape, -1)) > MAX_TABLE_VALUE).any(axis=-1)
+        if big.any():
+            i = tuple(int(x) for x in np.argwhere(big)[0])
+            value = float(v[i].ravel()[np.argmax(np.abs(v[i].ravel()))])
+            node = ", ".join(f"{n} {b[j]:g}" for (n, b), j in zip(axes.items(), i)) if axes else f"index {i}"
+            raise ScheduleFileError(f"schedule: {where}/adaptive/{k} holds {value:.6g} at the designed node {node}, "
+                                    f"expected a magnitude of at most {MAX_TABLE_VALUE:g} (no design has such values)")
         fields[k] = v
     gamma = a["gamma"]
     if gamma.dtype.kind not in "iuf" or tuple(gamma.shape) != (labels["regressor"],) \
             or not (np.isfinite(gamma[()]).all() and (gamma[()] > 0).all()):
         raise ScheduleFileError(f"schedule: {where}/adaptive/gamma has shape {tuple(gamma.shape)}, expected "
                                 f"{labels['regressor']} positive rates, one per regressor entry")
+    names = {lab: [str(x) for x in decode_strings(a[lab][()])] for lab in labels}
+    units = {}
+    for k in ADAPTIVE_FIELDS:
+        u = a[k].attrs.get("units", a[k].attrs.get("element_units", ""))
+        units[k] = u.decode(errors="replace") if isinstance(u, bytes) else str(u)
     return {
         "fields": fields, "designed": designed, "reason": decode_strings(a["reason"][()]).reshape(shape),
-        "gamma": np.asarray(a["gamma"][()], dtype=float), "regressor": list(decode_strings(a["regressor"][()])),
-        "attrs": attrs,
+        "gamma": np.asarray(a["gamma"][()], dtype=float), "regressor": names["regressor"],
+        "attrs": attrs, "labels": names, "units": units,
     }
 
 

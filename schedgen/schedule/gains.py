@@ -121,7 +121,7 @@ class Gains:
         shape = self._loop.shapes[name]
         for key, a, b in self._layout:
             if key == name:
-                return self._data[..., a:b].reshape(*self._lead, *shape)
+                return self._data[..., a:b].reshape((*self._lead, *shape))  # a tuple: () for a scalar field at a scalar query
         if name not in FIELDS:
             raise KeyError(name)
         return np.empty((*self._lead, *(0 for _ in shape)))

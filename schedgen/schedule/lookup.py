@@ -253,7 +253,7 @@ class Schedule:
 
         self._adaptive = {}  # loop -> AdaptiveTables (schedule/adaptive_lookup.py)
         for n in loop_names:
-            data = read_adaptive(top[n], self.shape, f"'{p}' /design/{n}")
+            data = read_adaptive(top[n], self.shape, f"'{p}' /design/{n}", self.breakpoints)
             if data is not None:
                 self._adaptive[n] = adaptive_loop(self._loops[n], data)
 

@@ -12,7 +12,9 @@ wrong answers. What is checked:
   when present) of shape ``(*grid, ...)`` matching the labels, finite at feasible nodes;
 - every ``/design/<loop>``: a group with its labels, ``designed`` grid-shaped 0/1 and never 1 at
   a node whose trim is infeasible, every gain, reference-model and trim field of shape
-  ``(*grid, rows, cols)`` matching the loop's labels and finite at designed nodes;
+  ``(*grid, rows, cols)`` matching the loop's labels and finite at designed nodes, the served
+  fields (gains, reference model, trims) of magnitude at most
+  :data:`~schedgen.limits.MAX_TABLE_VALUE` there;
 - every ``/margins/<loop>``: every margin dataset present, numeric and grid-shaped, the flags 0/1;
 - label datasets: 1-D lists of distinct UTF-8 names; a loop's ``loop_input``/``loop_state``/
   ``loop_output`` are model inputs/states/outputs of the root ``/input``, ``/state``, ``/output``;
@@ -32,6 +34,7 @@ import h5py
 import numpy as np
 
 from schedgen.errors import ScheduleFileError
+from schedgen.limits import MAX_TABLE_VALUE
 
 __all__ = ["validate_schedule", "stale_margins", "DESIGN_FIELDS", "STAGE_DESIGN_FIELDS"]
 
@@ -153,13 +156,23 @@ class _Checker:
     def node(self, index: Sequence[int]) -> str:
         return ", ".join(f"{n} {v[i]:g}" for (n, v), i in zip(self.axes, index))
 
-    def finite_at(self, ds: h5py.Dataset, data: np.ndarray, mask: np.ndarray, what: str) -> None:
-        if data.dtype.kind != "f" or not mask.any():
+    def finite_at(self, ds: h5py.Dataset, data: np.ndarray, mask: np.ndarray, what: str,
+                  bound: float | None = None) -> None:
+        """Finite at every ``mask`` node (and, with ``bound``, of magnitude at most ``bound``)."""
+        if data.dtype.kind not in "fiu" or not mask.any():
             return
-        bad = mask & ~np.isfinite(data.reshape(*mask.shape, -1)).all(axis=-1)
+        flat = data.reshape(*mask.shape, -1)
+        bad = mask & ~np.isfinite(flat).all(axis=-1)
         if bad.any():
             i = tuple(int(x) for x in np.argwhere(bad)[0])
             self.fail(ds.name, f"is not finite (NaN or inf) at the {what} node {self.node(i)}")
+        if bound is not None and flat.size:
+            big = mask & (np.abs(flat) > bound).any(axis=-1)
+            if big.any():
+                i = tuple(int(x) for x in np.argwhere(big)[0])
+                value = float(flat[i][np.argmax(np.abs(flat[i]))])
+                self.fail(ds.name, f"holds {value:.6g} at the {what} node {self.node(i)}, expected a magnitude of at "
+                                   f"most {bound:g} (no design has such values)")
 
     # -- the parts ----------------------------------------------------------------------------
 
@@ -272,7 +285,9 @@ class _Checker:
                 data = self.numeric(ds, (*grid, *tail) if tail is not None else None, lead=grid)
                 if ds.ndim != len(grid) + len(dims):
                     self.fail(ds.name, f"has shape {tuple(ds.shape)}, expected {len(grid) + len(dims)} dimensions")
-                if k in DESIGN_FIELDS or k in ("A_p", "B_p", "C_p", "D_p"):
+                if k in DESIGN_FIELDS:  # what lookups, the law and export-c serve
+                    self.finite_at(ds, data, designed, "designed", MAX_TABLE_VALUE)
+                elif k in ("A_p", "B_p", "C_p", "D_p"):
                     self.finite_at(ds, data, designed, "designed")
 
     def margins(self, grid: tuple[int, ...]) -> None:

@@ -14,6 +14,7 @@ from schedgen.design import systems
 from schedgen.design.adaptive.regressor import HURWITZ_TOL, RESIDUAL_TOL, Regressor
 from schedgen.design.adaptive.spec import AdaptiveSpec
 from schedgen.errors import DesignError
+from schedgen.limits import MAX_TABLE_VALUE
 
 __all__ = ['AdaptiveDesign', 'ModeMatrices', 'servo_system', 'adaptive_design', 'theta_max_bound', 'dead_zone_radius', 'lyapunov_margin', 'ideal_parameters']
 
@@ -437,6 +438,14 @@ def adaptive_design(
     else:
         e0 = dead_zone_radius(W, A_m, spec.noise_bound, spec.deadzone_delta)
     th_max = theta_max_bound(K, reg, spec.lambda_min, spec.uncertainty_bound, spec.projection_epsilon)
+    # a value no file may serve (schedgen.limits.MAX_TABLE_VALUE): every reader would refuse the file
+    for name, arr in (("P", P), ("P_nu", P_nu), ("L_nu", L_nu), ("PB", PB), ("Pnu_inv_B", Pnu_inv_B), ("theta_max", th_max),
+                      ("e0", e0), ("A", A), ("B", B), ("A_cl", A_cl), ("K_servo", K)):
+        peak = np.abs(np.where(np.isfinite(arr), arr, 0.0)).reshape(N, -1).max(axis=1, initial=0.0)
+        for i in np.flatnonzero(ok & (peak > MAX_TABLE_VALUE)):
+            ok[i] = False
+            reason[i] = (f"{name} entry of magnitude {peak[i]:.3g} > {MAX_TABLE_VALUE:g}, the largest a schedule holds "
+                         "(check uncertainty_bound, lambda_min, the weights and the model's units)")
 
     bad = ~ok
     out = {
