@@ -129,7 +129,12 @@ def _axis(raw: Any, where: str) -> np.ndarray:
     else:
         raise ConfigError(f"{where}: got {raw!r}, expected a list of numbers or {{ start, stop, num }}")
     if values.size > 1 and np.any(np.diff(values) <= 0):
-        raise ConfigError(f"{where}: values {values.tolist()} are not strictly increasing")
+        k = int(np.argmax(np.diff(values) <= 0))
+        shown = f"values {values.tolist()}" if values.size <= 8 else f"the {values.size} values"
+        why = " (the breakpoints are closer than the numbers' resolution: fewer points or a wider range)" \
+            if isinstance(raw, dict) else ""
+        raise ConfigError(f"{where}: {shown} are not strictly increasing (value {k} is {float(values[k])!r}, value {k + 1} "
+                          f"{float(values[k + 1])!r}){why}")
     return values
 
 
@@ -275,7 +280,7 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
     design = parse_design(design_raw, model)
     margins = parse_margins(raw.get("margins"), model)
     design = attach_margins(design, margins)
-    rate_limits, simulate = parse_simulation(raw, model, design, {a.name: (float(a.values[0]), float(a.values[-1]), a.unit)
+    rate_limits, simulate = parse_simulation(raw, model, design, {a.name: (float(a.values[0]), float(a.values[-1]), a.unit, len(a))
                                                                   for a in axes})
     return Config(
         text=text,

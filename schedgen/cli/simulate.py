@@ -82,7 +82,7 @@ def parse_history(item: str, axes: dict[str, tuple[float, float, str]]) -> Any:
     if missing:
         raise ConfigError(f"simulate: --histories {item!r}: missing {missing}")
     for a, v in point.items():
-        lo, hi, unit = axes[a]
+        lo, hi, unit = axes[a][:3]
         if not lo <= v <= hi:
             raise ConfigError(f"simulate: --histories {item!r}: {a} {v:g} is outside the grid [{lo:g}, {hi:g}] {unit}".rstrip())
     return point
@@ -155,7 +155,7 @@ def register(app: typer.Typer) -> None:
             except SchedgenError as exc:
                 raise ConfigError(f"simulate: the model to fly comes from the configuration stored in '{schedule_file}', "
                                   f"which cannot be used: {exc}") from None
-            axes = {a: (float(v[0]), float(v[-1]), sched.axis_units[a]) for a, v in sched.breakpoints.items()}
+            axes = {a: (float(v[0]), float(v[-1]), sched.axis_units[a], len(v)) for a, v in sched.breakpoints.items()}
             if config is not None:
                 model0 = cfg.model(**{a.name: float(a.values[0]) for a in cfg.axes[2:]})
                 loops = [sched.loop(n) for n in sched.loops]

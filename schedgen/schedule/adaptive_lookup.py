@@ -136,6 +136,6 @@ def lookup_adaptive(sched: Schedule, loop: str, *, method: str = "linear", extra
         raise LookupError_(f"lookup: the grid axes of '{sched.path.name}' are {list(sched.axes)}; give one keyword per axis")
     if not tables.loop.any_designed:
         raise LookupError_(f"lookup: loop '{loop}' has no adaptive design at any node of '{sched.path.name}'")
-    stencil = sched._stencil([np.asarray(at[a], float) for a in sched.axes], method, extrapolate)
+    stencil = sched._stencil([at[a] for a in sched.axes], method, extrapolate)  # it checks the values
     g = sched._gather(tables.loop, stencil, holes, ADAPTIVE_FIELDS, method)
     return AdaptiveLookup(g, tables)

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import errno
+import os
 import re
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -367,6 +369,15 @@ def decode_strings(values: Any) -> np.ndarray:
 def not_a_file(path: Path) -> str:
     """Why ``path`` is not a schedule file to read: missing, a directory, or not a regular file."""
     if not path.exists():
+        if path.is_symlink():  # exists() follows the link: say why it leads nowhere
+            try:
+                path.resolve(strict=True)
+            except RuntimeError:
+                return f"schedule: '{path}' is a symbolic link loop, expected an HDF5 schedule file"
+            except OSError as exc:
+                if exc.errno == errno.ELOOP:
+                    return f"schedule: '{path}' is a symbolic link loop, expected an HDF5 schedule file"
+            return f"schedule: '{path}' is a symbolic link to '{os.readlink(path)}', which does not exist"
         return f"schedule: file '{path}' does not exist"
     kind = "a directory" if path.is_dir() else "not a regular file"
     return f"schedule: '{path}' is {kind}, expected an HDF5 schedule file"

@@ -438,6 +438,13 @@ class Schedule:
             raise LookupError_(f"lookup: loop '{loop}' has no designed node in '{self.path.name}' (e.g. "
                                f"{format_point(self._flat_point(0))}: {L.reason.ravel()[0]})")
         values = [at[a] for a in self.axes]
+        for k, (a, v) in enumerate(zip(self.axes, values)):
+            if type(v) is int:  # a Python int beyond the float range would raise OverflowError below
+                try:
+                    values[k] = float(v)
+                except OverflowError:
+                    raise LookupError_(f"lookup: {a} = an integer of {len(str(abs(v)))} digits is not a finite "
+                                       "number (beyond the float range)") from None
         for v in values:
             if type(v) is not float and (not isinstance(v, (int, float)) or isinstance(v, bool)):
                 return self._vector(L, values, method, extrapolate, holes, sel)
@@ -496,6 +503,9 @@ class Schedule:
             a = np.asarray(value)
         except Exception:  # noqa: BLE001 - ragged nested sequences and the like
             a = np.asarray(None, dtype=object)
+        if a.dtype.kind == "O" and isinstance(value, int) and not isinstance(value, bool):
+            raise LookupError_(f"lookup: {axis} = an integer of {len(str(abs(value)))} digits is not a finite number "
+                               "(beyond the float range)")
         if a.dtype.kind not in "iuf":
             kind = {"c": "complex", "b": "boolean", "O": "object", "U": "string", "S": "bytes"}.get(a.dtype.kind, str(a.dtype))
             raise LookupError_(f"lookup: {axis} = {what} ({kind} values): expected a real number or an array of real numbers")

@@ -213,13 +213,24 @@ def _point(value: Any, where: str, axes: Mapping[str, tuple[float, float, str]])
     t = as_table(value, where)
     check_keys(t, list(axes), where)
     point = {}
-    for name, (lo, hi, unit) in axes.items():
+    for name, (lo, hi, unit, *_) in axes.items():
         v = as_float(require(t, name, where), f"{where}.{name}")
         if not lo - 1e-9 * max(1.0, abs(lo)) <= v <= hi + 1e-9 * max(1.0, abs(hi)):
             raise ConfigError(f"{where}.{name}: got {v:g}, outside the grid [{lo:g}, {hi:g}] {unit}".rstrip()
                               + "; expected a point inside the envelope")
         point[name] = v
     return point
+
+
+def _point_count(where: Any, axes: Mapping[str, tuple]) -> int | None:
+    """How many points a scenario flies, when the config tells (a point list, or the grid's
+    nodes / cell centres when ``axes`` carries each axis's breakpoint count as a 4th entry)."""
+    if isinstance(where, tuple):
+        return len(where)
+    counts = [a[3] for a in axes.values() if len(a) > 3]
+    if not axes or len(counts) != len(axes):
+        return None
+    return int(np.prod(counts if where == "nodes" else [max(n - 1, 1) for n in counts]))  # a 1-point axis: its node
 
 
 def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Mapping[str, tuple[float, float, str]],
@@ -234,8 +245,9 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
         Has ``states``, ``inputs``, ``outputs`` name lists.
     regulated : dict of str to str
         Regulated output -> the loop regulating it.
-    axes : dict of str to (float, float, str)
-        Grid axis -> (lowest, highest breakpoint, unit): listed points must lie inside.
+    axes : dict of str to (float, float, str[, int])
+        Grid axis -> (lowest, highest breakpoint, unit[, breakpoint count]): listed points must
+        lie inside; with the counts, ``histories`` indices are checked against the points flown.
     driven : sequence of str
         Inputs driven by a loop (they cannot be scheduled in ``inputs``).
 
@@ -326,6 +338,10 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
                 histories.append(_point(h, f"{w}.histories[{k}]", axes))
             else:
                 histories.append(as_int(h, f"{w}.histories[{k}]", minimum=0))
+                n_points = _point_count(where, axes)
+                if n_points is not None and histories[-1] >= n_points:  # found here, not after the whole run
+                    raise ConfigError(f"{w}.histories[{k}]: point {histories[-1]} does not exist; the scenario has "
+                                      f"{n_points} points (0..{n_points - 1})")
         holes = as_str(t.get("holes", "nearest"), f"{w}.holes", ("nearest", "stop"))
         method = as_str(t.get("method", "linear"), f"{w}.method", ("linear", "nearest", "cubic"))
         sch_t = as_table(t.get("scheduling", {}), f"{w}.scheduling")

@@ -102,6 +102,8 @@ def parse_uncertainty(value: Any, where: str, model: Any, driven: Sequence[str])
             raise ConfigError(f"{where}.noise.{name}: expected a model state {list(model.states)} or output {list(model.outputs)}")
         noise[name] = as_float(v, f"{where}.noise.{name}", nonnegative=True)
     seed = as_int(t.get("seed", 0), f"{where}.seed", minimum=0)
+    if seed > 2**63 - 1:  # stored as an int64 attribute of the scenario group
+        raise ConfigError(f"{where}.seed: got {seed}, expected an integer from 0 to 2**63 - 1")
     return Uncertainty(eff, matched, noise, seed)
 
 
