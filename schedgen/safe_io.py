@@ -12,7 +12,11 @@ Rules (README, "Files"):
 - a new file gets the permissions the umask allows (``0666 & ~umask``), a replaced file keeps its
   mode;
 - HDF5 files are built in memory (HDF5 "core" driver) and written out in one piece, so the HDF5
-  library never meets a full disk (it can crash when it does).
+  library never meets a full disk (it can crash when it does);
+- an in-place update (read the file, change it, rename the result over it) holds an advisory
+  lock on the file's directory for that read-modify-write, so two schedgen processes updating
+  the same file at once are serialized, and neither update is lost (the lock is on the
+  directory, not on the file: HDF5 takes its own locks on the files it opens).
 
 Every problem is an :class:`~schedgen.errors.OutputError`: one line naming the path and the cause.
 """
@@ -31,8 +35,8 @@ from typing import Any
 
 from schedgen.errors import OutputError
 
-__all__ = ["check_output", "atomic_path", "atomic_bytes", "atomic_text", "atomic_hdf5", "describe_os_error",
-           "new_file_mode"]
+__all__ = ["check_output", "atomic_path", "atomic_bytes", "atomic_text", "atomic_hdf5", "update_lock", "describe_os_error",
+           "new_file_mode", "UPDATE_LOCK_TIMEOUT"]
 
 _KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
           (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISSOCK, "a socket"))
@@ -197,6 +201,44 @@ def atomic_text(path: str | Path, text: str, inputs: Iterable[str | Path] = (), 
     return atomic_bytes(path, text.encode("utf-8"), inputs, what)
 
 
+#: Longest wait for another schedgen process's in-place update of the same directory (seconds).
+UPDATE_LOCK_TIMEOUT = 120.0
+
+
+@contextlib.contextmanager
+def update_lock(path: str | Path, what: str = "output", timeout: float | None = None) -> Iterator[None]:
+    """Hold the advisory lock of ``path``'s directory for a read-modify-write of ``path``.
+
+    Waits (polling) up to ``timeout`` (default :data:`UPDATE_LOCK_TIMEOUT`) for another process's
+    update; then :class:`OutputError`. A file system without ``flock`` gets no lock (as before).
+    """
+    import fcntl
+    import time
+
+    directory = Path(path).resolve().parent
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:  # the update's own checks report an unusable directory
+        yield
+        return
+    try:
+        deadline = time.monotonic() + (UPDATE_LOCK_TIMEOUT if timeout is None else timeout)
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    raise OutputError(f"{what}: '{path}' is being updated by another schedgen process (its directory "
+                                      "stays locked); try again when that one has finished") from None
+                time.sleep(0.05)
+            except OSError:  # no flock on this file system
+                break
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
 @contextlib.contextmanager
 def atomic_hdf5(path: str | Path, inputs: Iterable[str | Path] = (), what: str = "output",
                 base: str | Path | None = None) -> Iterator[Any]:
@@ -213,9 +255,14 @@ def atomic_hdf5(path: str | Path, inputs: Iterable[str | Path] = (), what: str =
     base : str or Path, optional
         Start from a copy of this existing HDF5 file (an in-place update when it is ``path``).
     """
+    check_output(path, [i for i in inputs if base is None or not _same(Path(i), Path(base))], what)
+    with update_lock(path, what) if base is not None else contextlib.nullcontext():
+        yield from _atomic_hdf5(path, inputs, what, base)
+
+
+def _atomic_hdf5(path: str | Path, inputs: Iterable[str | Path], what: str, base: str | Path | None) -> Iterator[Any]:
     import h5py
 
-    check_output(path, [i for i in inputs if base is None or not _same(Path(i), Path(base))], what)
     buffer = None
     if base is not None:
         # the bytes, not the file: no HDF5 lock on it, so readers holding it open do not block the update

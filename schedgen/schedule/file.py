@@ -501,6 +501,15 @@ def refresh_design_ids(f: h5py.File) -> None:
                 m.attrs["design_id"] = g.attrs["design_id"]
 
 
+def _same_envelope(f: h5py.File, env: EnvelopeData, stage: str) -> None:
+    """Refuse to add results computed from ``env`` to a file whose envelope is another one (it
+    was replaced, e.g. by a 'schedgen trim -o' of the same file, while the stage ran)."""
+    root = f.attrs.get("config_sha256")
+    if root is not None and env.config_sha256 and str(root) != env.config_sha256:
+        raise ScheduleFileError(f"{stage}: the envelope of the schedule was replaced by another command while this one "
+                                f"ran (its config_sha256 changed); run 'schedgen {stage}' again (the file is unchanged)")
+
+
 def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], control_law: str,
                  config_text: str | None = None) -> list[str]:
     """Write one ``/design/<loop>`` group per design, replacing exactly those loops.
@@ -516,6 +525,7 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
     list of str
         One ``note: removed ...`` line per group removed.
     """
+    _same_envelope(f, env, "design")
     notes: list[str] = []
     new = [d.result.name for d in designs]
     if "design" in f:
@@ -708,6 +718,13 @@ def write_margins(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], resul
         "sensors": "; ".join(f"{k}: {v}" for k, v in spec.sensors.items()) or "ideal",
         "sensor_delays_s": "; ".join(f"{k}: {v}" for k, v in spec.sensor_delays.items()) or "none",
     }
+    _same_envelope(f, env, "margins")
+    for d in designs:  # the gains analysed must be the ones stored now (not replaced meanwhile)
+        g = f.get(f"design/{d.result.name}")
+        stored = None if g is None or "K_I" not in g else np.asarray(g["K_I"][()]).reshape(np.shape(d.result.K_I))
+        if stored is None or not np.array_equal(stored, np.asarray(d.result.K_I), equal_nan=True):
+            raise ScheduleFileError(f"margins: /design/{d.result.name} of '{f.filename}' was replaced by another command "
+                                    "while the margins were computed; run 'schedgen margins' again (the file is unchanged)")
     new = [d.result.name for d in designs]
     if "margins" in f:
         top = f["margins"]

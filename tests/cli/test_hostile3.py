@@ -203,3 +203,122 @@ def test_lookup_prints_the_adaptive_data(sched):
     assert a["P"]["rows"] == a["P"]["columns"] == ["e_p_stab", "e_beta", "beta", "p", "r"]
     assert a["e0"]["values"] == float(ref.e0) and np.shape(ref.e0) == ()  # e0 at a scalar query raised TypeError
     assert "adaptive" not in {d["loop"]: d for d in doc["loops"]}["pitch"]
+
+
+# ================================================================================ found by this sweep
+
+
+def test_query_values_beyond_the_float_range_or_not_real_are_lookup_errors(sched):
+    """A Python int of 400 digits raised OverflowError; lookup_adaptive passed its queries through
+    np.asarray(..., float) (TypeError for complex, a silent cast for booleans)."""
+    s = schedgen.open_schedule(sched)
+    for call in (s.lookup, s.lookup_adaptive):
+        loop = "lateral"
+        with pytest.raises(schedgen.errors.LookupError_, match="altitude = an integer of 401 digits is not a finite number"):
+            call(loop, altitude=10**400, airspeed=500.0)
+        with pytest.raises(schedgen.errors.LookupError_, match="airspeed .*complex"):
+            call(loop, altitude=0.0, airspeed=500.0 + 1j)
+        with pytest.raises(schedgen.errors.LookupError_, match="airspeed = inf is not a finite number"):
+            call(loop, altitude=0.0, airspeed=np.array([500.0, np.inf]))
+    with pytest.raises(schedgen.errors.LookupError_, match="401 digits"):
+        s.lookup_loops(["pitch"], altitude=10**400, airspeed=500.0)
+    assert s.lookup("pitch", altitude=2**70, airspeed=500).outside  # a big int that is a float: clamped
+
+
+@pytest.mark.parametrize("old, new, shown", [
+    ("start = 0.1 }", "start = 0.1 }\n[simulate.uncertainty]\nseed = 99999999999999999999",
+     "simulate[0].uncertainty.seed: got 99999999999999999999, expected an integer from 0 to 2**63 - 1"),  # internal error writing the file
+    ("histories = [0]", "histories = [3]", "simulate[0].histories[0]: point 3 does not exist; the scenario has 1 points"),
+    ('where = [{ altitude = 10000.0, airspeed = 500.0 }]', 'where = "cell_centres"', "the scenario has 1 points"),
+    ('where = [{ altitude = 10000.0, airspeed = 500.0 }]', 'where = "nodes"', "the scenario has 4 points"),
+])
+def test_simulate_values_refused_at_parse(tmp_path, old, new, shown):
+    """Both failed only after the whole pipeline had run (the seed as an internal error)."""
+    scenario = ('\n[[simulate]]\nname = "roll"\nwhere = [{ altitude = 10000.0, airspeed = 500.0 }]\nduration = 0.2\n'
+                'rate = 50.0\nhistories = [0]\n[simulate.commands]\np_stab = { type = "step", amplitude = 0.3, start = 0.1 }\n')
+    text = HEAD + DESIGN_LOOPS + scenario.replace(old, new, 1)
+    if "histories = [3]" not in text and "seed" not in text:
+        text = text.replace("histories = [0]", "histories = [4]")
+    with pytest.raises(ConfigError) as exc:
+        parse_config(text)
+    assert shown in str(exc.value)
+
+
+def test_unreadable_schedule_paths_say_why(tmp_path):
+    (tmp_path / "loop.h5").symlink_to("loop.h5")
+    (tmp_path / "dangling.h5").symlink_to("gone.h5")
+    for name, shown in (("loop.h5", "symbolic link loop"), ("dangling.h5", "symbolic link to 'gone.h5', which does not exist")):
+        code, _, err = cli("lookup", tmp_path / name, "--altitude", "0", "--airspeed", "400")  # said "does not exist"
+        assert code == USER_ERROR
+        one_line(err, shown)
+
+
+def test_an_axis_too_fine_for_float_resolution_is_one_short_line():
+    with pytest.raises(ConfigError) as exc:
+        parse_config(HEAD.replace("airspeed = [400.0, 600.0]", "airspeed = { start = 400.0, stop = 400.0000000000001, num = 50 }"))
+    assert len(str(exc.value)) < 300 and "closer than the numbers' resolution" in str(exc.value)  # listed all 50 values
+
+
+def test_concurrent_in_place_updates_wait_for_each_other(copy):
+    """Two processes updating one file: the read-modify-write windows are serialized by a lock on
+    its directory, so neither update is lost; a lock held too long is one line."""
+    import subprocess
+    import sys
+    import time
+
+    from schedgen.errors import OutputError
+    from schedgen.safe_io import update_lock
+
+    holder = subprocess.Popen([sys.executable, "-c", "import fcntl, os, sys, time; fd = os.open(sys.argv[1], os.O_RDONLY); "
+                               "fcntl.flock(fd, fcntl.LOCK_EX); print('locked', flush=True); time.sleep(0.6)",
+                               str(copy.parent)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        with pytest.raises(OutputError, match="being updated by another schedgen process"):
+            with update_lock(copy, "design", timeout=0.1):
+                pass
+        t0 = time.perf_counter()
+        code, _, err = cli("design", copy)  # waits for the holder, then updates
+        assert code == 0, err
+        assert time.perf_counter() - t0 > 0.3
+    finally:
+        holder.wait(timeout=10)
+
+
+def test_results_of_a_replaced_file_are_refused_not_mixed_in(copy, tmp_path, monkeypatch):
+    """A 'design' whose schedule was re-trimmed (or a 'margins' whose loop was re-designed) while it
+    computed wrote designs of the old envelope, or margins labelled with the new design."""
+    from schedgen.run import pipeline
+
+    real_design, real_margins = pipeline.design_envelope, pipeline.margins_envelope
+    other = tmp_path / "other.toml"
+    other.write_text(HEAD.replace("[400.0, 600.0]", "[400.0, 650.0]") + DESIGN_LOOPS)
+    redesign = tmp_path / "redesign.toml"
+    redesign.write_text(CONFIG.replace("integral = [10.0]", "integral = [20.0]"))
+
+    def design_then_retrim(env, loops, *a, **k):
+        out = real_design(env, loops, *a, **k)
+        assert cli("trim", other, "-o", copy, "-q")[0] == 0
+        return out
+
+    monkeypatch.setattr(pipeline, "design_envelope", design_then_retrim)
+    code, _, err = cli("design", copy)
+    assert code == USER_ERROR
+    one_line(err, "envelope of the schedule was replaced by another command", "run 'schedgen design' again")
+    monkeypatch.setattr(pipeline, "design_envelope", real_design)
+
+    assert cli("design", copy)[0] == 0 and cli("margins", copy)[0] == 0
+
+    redesigned = []
+
+    def margins_then_redesign(designs, spec, *a, **k):
+        out = real_margins(designs, spec, *a, **k)
+        assert cli("design", copy, "--config", redesign)[0] == 0
+        redesigned.append(digest(copy))
+        return out
+
+    monkeypatch.setattr(pipeline, "margins_envelope", margins_then_redesign)
+    code, _, err = cli("margins", copy)
+    assert code == USER_ERROR
+    one_line(err, "/design/pitch", "was replaced by another command", "run 'schedgen margins' again")
+    assert digest(copy) == redesigned[0]  # the other command's file, untouched by the refused one
