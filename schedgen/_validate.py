@@ -145,3 +145,10 @@ def within(value: float, where: str, low: float, high: float, unit: str = "", hi
         raise ConfigError(f"{where}: got {value:g}{u}, expected a value between {low:g} and {high:g}{u}"
                           + (f"; {hint}" if hint else ""))
     return value
+
+
+def name_key(name: str) -> str:
+    """The key under which two loop names are the same: case and '-'/'_' ignored ('pitch',
+    'Pitch' and 'PITCH' are one C identifier in export-c and one file on case-insensitive file
+    systems)."""
+    return name.lower().replace("-", "_")

@@ -21,6 +21,7 @@ from schedgen._validate import (
     as_str_list,
     as_table,
     check_keys,
+    name_key,
     require,
     within,
 )
@@ -326,7 +327,7 @@ def parse_design(raw: list, model: Any) -> list[DesignLoop]:
         loop = _parse_loop(as_table(table, where), where, model)
         # 'pitch' and 'Pitch' (or 'pitch-a' and 'pitch_a') are one C identifier in export-c and
         # one file name on case-insensitive file systems: unique up to case and '-'/'_'
-        key = loop.name.lower().replace("-", "_")
+        key = name_key(loop.name)
         if key in seen:
             j = seen[key]
             other = loops[j].name

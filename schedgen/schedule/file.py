@@ -530,6 +530,13 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
     new = [d.result.name for d in designs]
     if "design" in f:
         top = f["design"]
+        from schedgen._validate import name_key
+
+        for name in new:  # a --config loop 'Pitch' next to the file's 'pitch': export-c could never export both
+            twin = next((old for old in top if old != name and name_key(old) == name_key(name)), None)
+            if twin is not None:
+                raise ScheduleFileError(f"design: loop '{name}' differs from the file's loop '{twin}' only in case or "
+                                        f"'-'/'_'; use the name '{twin}' to replace it, or another name (the file is unchanged)")
         for name in new:
             if name in top:
                 del top[name]

@@ -322,3 +322,15 @@ def test_results_of_a_replaced_file_are_refused_not_mixed_in(copy, tmp_path, mon
     assert code == USER_ERROR
     one_line(err, "/design/pitch", "was replaced by another command", "run 'schedgen margins' again")
     assert digest(copy) == redesigned[0]  # the other command's file, untouched by the refused one
+
+
+def test_a_config_loop_differing_from_the_files_only_in_case_is_refused(copy, tmp_path):
+    """'design --config' with loop 'Pitch' added it next to the file's 'pitch' (export-c then refused the file)."""
+    pitch = "[[design]]" + DESIGN_LOOPS.split("[[design]]")[1]
+    cfg = tmp_path / "P.toml"
+    cfg.write_text(HEAD + pitch.replace('name = "pitch"', 'name = "Pitch"'))
+    before = digest(copy)
+    code, _, err = cli("design", copy, "--config", cfg)
+    assert code == USER_ERROR
+    one_line(err, "loop 'Pitch' differs from the file's loop 'pitch' only in case")
+    assert digest(copy) == before
