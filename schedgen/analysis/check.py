@@ -227,6 +227,7 @@ def check_schedule(path: str | Path, config: str | Path | None = None, loops: Se
     from schedgen.design import cut_plant
     from schedgen.envelope.linearize import linearize
     from schedgen.envelope.trim import trim_grid
+    from schedgen.schedule.file import check_model_names
 
     path = Path(path)
     sched: Schedule = open_schedule(path)
@@ -267,6 +268,8 @@ def check_schedule(path: str | Path, config: str | Path | None = None, loops: Se
     for combo in itertools.product(*[range(n_cells[d]) for d in extra]) if not external else ():
         params = {sched.axes[d]: float(centres[d][k]) for d, k in zip(extra, combo)}
         model = cfg.model(**params)
+        if A is None:
+            check_model_names(path, model, "check")
         res = trim_grid(model, centres[0], centres[1], cfg.condition, cfg.trim)
         lin = linearize(model, res.x, res.u)
         if A is None:

@@ -144,6 +144,7 @@ def register(app: typer.Typer) -> None:
         """Fly the scheduled law on the nonlinear model ([[simulate]] scenarios) and add /simulation to FILE.h5 (replacing any)."""
         from schedgen.config import parse_config, parse_simulate_sections, read_text
         from schedgen.run import pipeline
+        from schedgen.schedule.file import check_model_names
         from schedgen.schedule.lookup import open_schedule
 
         try:
@@ -156,8 +157,9 @@ def register(app: typer.Typer) -> None:
                 raise ConfigError(f"simulate: the model to fly comes from the configuration stored in '{schedule_file}', "
                                   f"which cannot be used: {exc}") from None
             axes = {a: (float(v[0]), float(v[-1]), sched.axis_units[a], len(v)) for a, v in sched.breakpoints.items()}
+            model0 = cfg.model(**{a.name: float(a.values[0]) for a in cfg.axes[2:]})
+            check_model_names(schedule_file, model0, "simulate")  # the law flies the model by the file's names
             if config is not None:
-                model0 = cfg.model(**{a.name: float(a.values[0]) for a in cfg.axes[2:]})
                 loops = [sched.loop(n) for n in sched.loops]
                 margins, rates, scenarios = parse_simulate_sections(read_text(config), model0, loops, axes)
                 cfg = dataclasses.replace(cfg, margins=margins, rate_limits=rates, simulate=scenarios)

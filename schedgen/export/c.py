@@ -122,7 +122,14 @@ def _array(values: np.ndarray, per_line: int = 6) -> str:
     return "{\n    " + ",\n    ".join(lines) + "\n}"
 
 
+def comment_text(text: object) -> str:
+    """Text from the file (a name, unit or attribute: a user model's, or a tampered file's) made
+    safe inside a C comment: a ``*/`` in it would end the comment and turn the rest into code."""
+    return str(text).replace("*/", "* /").replace("/*", "/ *")
+
+
 def _comment(text: str, width: int = 100) -> str:
+    text = comment_text(text)
     body = []
     for para in text.split("\n"):
         body += textwrap.wrap(para, width - 3) or [""]
@@ -408,7 +415,7 @@ def header_text(sched: Schedule, loops: Sequence[str] | None = None, prefix: str
     out.append("")
     for a, name in zip(axes, sched.axes):
         unit = sched.axis_units[name]
-        out.append(f"/* {name} breakpoints [{unit}] */")
+        out.append(f"/* {comment_text(name)} breakpoints [{comment_text(unit)}] */")
         out.append(f"static const double {prefix}_bp_{a}[{len(sched.breakpoints[name])}] = {_array(sched.breakpoints[name])};")
     out.append("")
     # shared: per-axis interval search with clamping (searchsorted(side='right') - 1, as the Python lookup)

@@ -44,10 +44,12 @@ def _node_tables(tables: Any) -> dict[str, np.ndarray]:
 
 def adaptive_tables(lp: str, tables: Any, n_nodes: int, num: Any) -> tuple[list[str], dict[str, int]]:
     """Designed mask and tables of the adaptive law (C lines) and the per-node widths."""
+    from schedgen.export.c import comment_text  # (c imports this module)
+
     vals = _node_tables(tables)
     widths = {k: int(np.prod(vals[k].shape[len(tables.loop.designed.shape):])) for k in AD_FIELDS}
     mask = ", ".join(str(int(v)) for v in tables.loop.designed.ravel())
-    out = [f"/* adaptive law tables (mode {tables.attrs.get('mode')}): 1 where the node has adaptive design data */",
+    out = [f"/* adaptive law tables (mode {comment_text(tables.attrs.get('mode'))}): 1 where the node has adaptive design data */",
            f"static const unsigned char {lp}_ad_designed[{n_nodes}] = {{{mask}}};"]
     for k in AD_FIELDS:
         rows = vals[k].reshape(n_nodes, widths[k])
@@ -92,12 +94,14 @@ def _zoh_helper(lp: str, qmax: int) -> list[str]:
 
 def adaptive_state(lp: str, tables: Any, L: Any) -> list[str]:
     """The adaptive state struct, its init and the ZOH helper."""
+    from schedgen.export.c import comment_text  # (c imports this module)
+
     m, p, n_p = len(L.inputs), len(L.outputs), len(L.states)
     n = p + n_p
     nphi = len(tables.regressor)
-    return [f"/* adaptive state of loop '{L.name}': Theta (row-major, regressor entry x input) and the reference model */",
+    return [f"/* adaptive state of loop '{comment_text(L.name)}': Theta (row-major, regressor entry x input) and the reference model */",
             "typedef struct {",
-            f"    double theta[{nphi * m}];  /* Phi entries {', '.join(tables.regressor)} x inputs {', '.join(L.inputs)} */",
+            f"    double theta[{nphi * m}];  /* Phi entries {comment_text(', '.join(tables.regressor))} x inputs {comment_text(', '.join(L.inputs))} */",
             f"    double x_m[{n}];",
             "    int started;",
             f"}} {lp}_adaptive;", "",

@@ -158,8 +158,19 @@ class Model:
         """
         where = f"model '{self.name}'"
         for label, names in (("states", self.states), ("inputs", self.inputs), ("outputs", self.outputs)):
+            for n in names:  # names label datasets, config keys, C comments and plot axes
+                if not isinstance(n, str) or not n.strip() or n != n.strip() or any(ord(ch) < 32 or ord(ch) == 127 for ch in n):
+                    raise ModelError(f"{where}: {label} name {n!r} is not a name; expected non-empty text without "
+                                     "control characters or leading/trailing spaces")
             if len(set(names)) != len(names):
                 raise ModelError(f"{where}: duplicate names in {label}: {names}")
+        kinds = {}
+        for label, names in (("states", self.states), ("inputs", self.inputs), ("outputs", self.outputs)):
+            for n in names:  # 'outputs = ["alpha"]', [simulate] noise and validity look names up across kinds
+                if n in kinds:
+                    raise ModelError(f"{where}: '{n}' is both one of the {kinds[n]} and one of the {label}; "
+                                     "expected distinct names (config entries name them without saying which)")
+                kinds[n] = label
         for label, fn, n_out in (("dynamics", self.dynamics, self.nx), ("output_function", self.output_function, self.ny)):
             if not isinstance(fn, ca.Function):
                 raise ModelError(f"{where}: {label} is {type(fn).__name__}, expected a casadi.Function (x, u) -> ...")

@@ -48,6 +48,7 @@ __all__ = [
     "write_envelope",
     "read_envelope",
     "write_variable",
+    "check_model_names",
     "refresh_design_ids",
     "write_design",
     "write_adaptive",
@@ -381,6 +382,20 @@ def not_a_file(path: Path) -> str:
         return f"schedule: file '{path}' does not exist"
     kind = "a directory" if path.is_dir() else "not a regular file"
     return f"schedule: '{path}' is {kind}, expected an HDF5 schedule file"
+
+
+def check_model_names(path: str | Path, model: Any, what: str) -> None:
+    """Refuse a schedule whose ``/state``, ``/input``, ``/output`` are not the names of the model
+    its stored configuration loads (a tampered file, or one whose user model file was edited):
+    ``check`` and ``simulate`` re-trim and fly that model with the file's gains by these names."""
+    with h5py.File(path, "r") as f:
+        for label, names in (("state", model.states), ("input", model.inputs), ("output", model.outputs)):
+            if label not in f:
+                continue
+            stored = [str(x) for x in decode_strings(f[label][()])]
+            if stored != list(names):
+                raise ScheduleFileError(f"{what}: '{path}' /{label} is {stored}, but model '{model.name}' of its stored "
+                                        f"configuration has {list(names)}; the file was changed or the model was edited")
 
 
 def reason_pattern(text: str) -> str:

@@ -334,3 +334,64 @@ def test_a_config_loop_differing_from_the_files_only_in_case_is_refused(copy, tm
     assert code == USER_ERROR
     one_line(err, "loop 'Pitch' differs from the file's loop 'pitch' only in case")
     assert digest(copy) == before
+
+
+def _rename_state(f, old, new):
+    """Rename a state in every label dataset that lists it (the validator sees a consistent file)."""
+    def visit(name, obj):
+        if isinstance(obj, h5py.Dataset) and obj.dtype.kind == "O" and obj.ndim == 1 \
+                and name.rsplit("/", 1)[-1] in ("state", "loop_state", "servo_state", "servo_state_wrt"):
+            obj[...] = np.array([new if (x.decode() if isinstance(x, bytes) else x) == old else x for x in obj[()]], dtype=object)
+    f.visititems(visit)
+
+
+def test_names_from_the_file_cannot_end_a_c_comment(copy, tmp_path):
+    """A state or model name holding '*/' ended the header's comment: the rest became C code."""
+    with h5py.File(copy, "r+") as f:
+        _rename_state(f, "q", "q */ int injected; /*")
+        f.attrs["model"] = "f16 */ int injected2; /*"
+    code, _, err = cli("export-c", copy, "-o", tmp_path / "g.h")
+    assert code == 0, err
+    text = (tmp_path / "g.h").read_text()
+    assert "q * / int injected; / *" in text and "*/ int injected" not in text
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc:
+        import subprocess
+
+        r = subprocess.run([cc, "-std=c99", "-Wall", "-Werror", "-fsyntax-only", "-x", "c", str(tmp_path / "g.h")],
+                           capture_output=True, text=True)
+        assert r.returncode == 0 and "injected" not in r.stderr, r.stderr
+
+
+def test_labels_that_are_not_the_models_names_are_refused_by_check_and_simulate(copy, tmp_path):
+    """check re-trims the stored model and applied the file's gains by its names: an internal error
+    (ValueError: 'qq' is not in list)."""
+    with h5py.File(copy, "r+") as f:
+        _rename_state(f, "q", "qq")
+    schedgen.open_schedule(copy)  # consistent in itself: a lookup is fine
+    scenario = tmp_path / "sim.toml"
+    scenario.write_text(CONFIG + '[[simulate]]\nname = "s"\nwhere = "nodes"\nduration = 0.1\nrate = 50.0\n'
+                        '[simulate.commands]\nnz = { type = "step", amplitude = 0.1, start = 0.05 }\n')
+    for args in (("check", copy), ("simulate", copy, "-q", "--config", scenario)):
+        code, _, err = cli(*args)
+        assert code == USER_ERROR, err
+        one_line(err, "/state is [", "'qq'", "but model 'f16' of its stored configuration has")
+
+
+@pytest.mark.parametrize("old, new, shown", [
+    ('"q", "theta"', '"", "theta"', "states name '' is not a name"),
+    ('"q", "theta"', '"q\\n", "theta"', "states name 'q\\n' is not a name"),
+    ('"q", "theta"', '" q", "theta"', "is not a name"),
+    ('outputs=["nz"]', 'outputs=["alpha"]', "'alpha' is both one of the states and one of the outputs"),
+])
+def test_model_names_must_be_distinct_plain_names(tmp_path, old, new, shown):
+    """An empty, multi-line or space-padded state name, or a name both a state and an output, was
+    accepted (the output shadowed the state in every config entry that names it)."""
+    from test_hostile2 import MODEL, MODEL_CFG
+
+    assert old in MODEL
+    (tmp_path / "m.py").write_text(MODEL.replace(old, new, 1))
+    (tmp_path / "c.toml").write_text(MODEL_CFG)
+    code, _, err = cli("trim", tmp_path / "c.toml", "-o", tmp_path / "o.h5", "-q")
+    assert code == USER_ERROR
+    one_line(err, "model 'example_user_model'", shown)
