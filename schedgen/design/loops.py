@@ -268,7 +268,7 @@ def _parse_loop(table: Mapping[str, Any], where: str, model: Any) -> DesignLoop:
     raw_ref = weights.get("reference", [0.0] * n_ref)
     q_ref = as_matrix_or_diagonal(raw_ref, f"{w_where}.reference", n_ref)
     r = as_matrix_or_diagonal(require(weights, "input", w_where), f"{w_where}.input", m, positive_definite=True)
-    tune = parse_tune(table["tune"], f"{where}.tune", outputs, inputs, q_i) if "tune" in table else None
+    tune = parse_tune(table["tune"], f"{where}.tune", outputs, inputs, q_i, q_x) if "tune" in table else None
     if tune is not None and spec.type not in ("first_order", "second_order"):
         raise ConfigError(
             f"{where}.tune: reference_model type '{spec.type}' given, expected 'first_order' or 'second_order': the goals "

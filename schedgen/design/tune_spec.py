@@ -108,14 +108,26 @@ class TuneSpec:
         return "goals: " + ", ".join(goals) + "; weights: " + ", ".join(ranges)
 
 
-def _range(value: Any, where: str) -> tuple[float, float]:
+#: Bounds of a tuned weight, as for ``[design.weights]`` (only ratios matter; beyond them the
+#: Riccati equation loses the digits the design needs).
+WEIGHT_RANGE = (1e-12, 1e12)
+
+
+def _range(value: Any, where: str, scale: float = 1.0, what: str = "weight") -> tuple[float, float]:
+    """A ``[min, max]`` pair whose ``scale`` multiples (the weights it gives) lie in :data:`WEIGHT_RANGE`."""
     lo, hi = as_float_list(value, where, length=2, positive=True)
     if lo > hi:
         raise ConfigError(f"{where}: got [{lo:g}, {hi:g}], expected [min, max] with min <= max")
+    low, high = WEIGHT_RANGE
+    if not (low <= lo * scale and hi * scale <= high):
+        shown = f"[{low / scale:g}, {high / scale:g}]" if scale != 1.0 else f"[{low:g}, {high:g}]"
+        raise ConfigError(f"{where}: got [{lo:g}, {hi:g}], expected values within {shown}: the {what} it gives must lie "
+                          f"between {low:g} and {high:g}, like [design.weights] (only ratios of weights matter)")
     return lo, hi
 
 
-def parse_tune(raw: Any, where: str, outputs: Sequence[str], inputs: Sequence[str], Q_I: np.ndarray) -> TuneSpec:
+def parse_tune(raw: Any, where: str, outputs: Sequence[str], inputs: Sequence[str], Q_I: np.ndarray,
+               Q_x: np.ndarray | None = None) -> TuneSpec:
     """Validate a ``[design.tune]`` table.
 
     Parameters
@@ -128,6 +140,8 @@ def parse_tune(raw: Any, where: str, outputs: Sequence[str], inputs: Sequence[st
         The loop's regulated outputs (``p``) and inputs (``m``).
     Q_I : numpy.ndarray
         The configured integral weight (its diagonal is the default of a fixed output).
+    Q_x : numpy.ndarray, optional
+        The configured state weight: ``state_scale_range`` times its largest entry must stay a weight.
 
     Returns
     -------
@@ -164,10 +178,13 @@ def parse_tune(raw: Any, where: str, outputs: Sequence[str], inputs: Sequence[st
         if not isinstance(value, list) or len(value) != p:
             raise ConfigError(f"{where}.integral_range: got {value!r}, expected {p} [min, max] pairs, one per output {list(outputs)}")
         integral = np.array([_range(v, f"{where}.integral_range[{j}]") for j, v in enumerate(value)])
-    state = np.array(_range(table["state_scale_range"], f"{where}.state_scale_range")) if "state_scale_range" in table else np.ones(2)
+    q_x_max = float(np.abs(np.asarray(Q_x, dtype=float)).max(initial=0.0)) if Q_x is not None else 0.0
+    state = np.array(_range(table["state_scale_range"], f"{where}.state_scale_range", q_x_max or 1.0,
+                            "largest state weight" if q_x_max else "multiplier")) if "state_scale_range" in table else np.ones(2)
     horizon = as_float(table.get("horizon", 8.0), f"{where}.horizon", positive=True)
-    if horizon < 2.0:
-        raise ConfigError(f"{where}.horizon: got {horizon:g}, expected >= 2 (reference-model rise times)")
+    if not 2.0 <= horizon <= 100.0:
+        raise ConfigError(f"{where}.horizon: got {horizon:g}, expected 2 to 100 reference-model rise times (the step is "
+                          "sampled at 300 points while searching: beyond 100 a rise time falls between samples)")
     spec = TuneSpec(rise, track, peak, margins, integral, state, horizon)
     if not spec.tunable:
         raise ConfigError(f"{where}: nothing to tune; give integral_range with min < max for an output, or state_scale_range")

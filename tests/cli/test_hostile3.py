@@ -395,3 +395,20 @@ def test_model_names_must_be_distinct_plain_names(tmp_path, old, new, shown):
     code, _, err = cli("trim", tmp_path / "c.toml", "-o", tmp_path / "o.h5", "-q")
     assert code == USER_ERROR
     one_line(err, "model 'example_user_model'", shown)
+
+
+@pytest.mark.parametrize("old, new, shown", [
+    ("integral_range = [[1.0, 1e4]]", "integral_range = [[1e300, 1e301]]", "design[0].tune.integral_range[0]: got [1e+300, 1e+301]"),
+    ("integral_range = [[1.0, 1e4]]", "integral_range = [[1e-300, 1.0]]", "expected values within [1e-12, 1e+12]"),
+    ("tracking_error = 0.2", "tracking_error = 0.2\nstate_scale_range = [1.0, 1e11]", "expected values within [1e-14, 1e+10]"),
+    ("tracking_error = 0.2", "tracking_error = 0.2\nhorizon = 1e9", "design[0].tune.horizon: got 1e+09, expected 2 to 100"),
+])
+def test_tune_ranges_are_bounded_like_the_weights(old, new, shown):
+    """[design.weights] refuses weights above 1e12, [design.tune] searched up to 1e301 (numpy cast
+    warnings, every point 'not tuned'); a 1e9 rise-time horizon sampled the step 3e6 rise times apart."""
+    text = HEAD + "[[design]]" + DESIGN_LOOPS.split("[[design]]")[1] + \
+        "[design.tune]\nrise_time_ratio = 1.5\ntracking_error = 0.2\nintegral_range = [[1.0, 1e4]]\n"
+    assert old in text
+    with pytest.raises(ConfigError) as exc:
+        parse_config(text.replace(old, new, 1))
+    assert shown in str(exc.value)
