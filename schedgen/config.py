@@ -21,7 +21,7 @@ from schedgen.design.loops import parse_design
 from schedgen.design.tune_spec import attach_margins
 from schedgen.envelope.conditions import Condition, TrimOptions
 from schedgen.errors import ConfigError, SchedgenError
-from schedgen.limits import MAX_AXIS_POINTS
+from schedgen.limits import MAX_AXIS_POINTS, MAX_TABLE_VALUE
 from schedgen.models import Model, load
 
 __all__ = ["Axis", "Condition", "TrimOptions", "Config", "load_config", "parse_config", "parse_analysis", "parse_simulation",
@@ -128,6 +128,10 @@ def _axis(raw: Any, where: str) -> np.ndarray:
         values = np.array(v.as_float_list(raw, where))
     else:
         raise ConfigError(f"{where}: got {raw!r}, expected a list of numbers or {{ start, stop, num }}")
+    big = np.abs(values) > MAX_TABLE_VALUE
+    if big.any():  # the lookups' interpolation (b - a) would overflow; no envelope needs more in any unit
+        raise ConfigError(f"{where}: value {float(values[np.argmax(big)]):g} is beyond {MAX_TABLE_VALUE:g} in magnitude; "
+                          f"expected breakpoints within +-{MAX_TABLE_VALUE:g} (in the model's unit)")
     if values.size > 1 and np.any(np.diff(values) <= 0):
         k = int(np.argmax(np.diff(values) <= 0))
         shown = f"values {values.tolist()}" if values.size <= 8 else f"the {values.size} values"

@@ -201,6 +201,9 @@ class _Checker:
                 self.fail(ds.name, f"has shape {v.shape}, expected a non-empty 1-D axis")
             if not np.isfinite(v).all():
                 self.fail(ds.name, "holds NaN or inf breakpoints")
+            if (np.abs(v) > MAX_TABLE_VALUE).any():
+                self.fail(ds.name, f"holds the breakpoint {float(v[np.argmax(np.abs(v) > MAX_TABLE_VALUE)]):g}, expected "
+                                   f"breakpoints within +-{MAX_TABLE_VALUE:g}")
             d = np.diff(v.astype(float))
             if (d <= 0).any():
                 k = int(np.argmax(d <= 0))

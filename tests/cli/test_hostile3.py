@@ -412,3 +412,16 @@ def test_tune_ranges_are_bounded_like_the_weights(old, new, shown):
     with pytest.raises(ConfigError) as exc:
         parse_config(text.replace(old, new, 1))
     assert shown in str(exc.value)
+
+
+def test_axes_beyond_the_table_bound_are_refused_in_config_and_file(copy, tmp_path):
+    """Breakpoints -1.7e308, 1.7e308: the interpolation's b - a overflowed (a numpy warning, garbage
+    gains from lookup and export-c, 'altitude = inf' from check)."""
+    with pytest.raises(ConfigError, match=r"grid.altitude: value 1e\+300 is beyond 1e\+12"):
+        parse_config(HEAD.replace("[0.0, 20000.0]", "[0.0, 1e300]"))
+    with h5py.File(copy, "r+") as f:
+        f["altitude"][...] = [-1.7e308, 1.7e308]
+    for args in (("lookup", copy, "--altitude", "0", "--airspeed", "500"), ("export-c", copy, "-o", tmp_path / "g.h"), ("check", copy)):
+        code, _, err = cli(*args)
+        assert code == USER_ERROR, err
+        one_line(err, "/altitude", "-1.7e+308", "within +-1e+12")
