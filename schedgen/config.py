@@ -205,6 +205,8 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
         On the first problem found, naming the field.
     """
 
+    if not isinstance(text, str):  # bytes, None, a path: say so instead of an AttributeError
+        raise ConfigError(f"config: got {type(text).__name__}, expected the TOML text as str (load_config reads a file)")
     base_dir = base_dir or Path(".")
     raw = _parse_toml(text)
 
@@ -390,5 +392,7 @@ def load_config(path: str | Path) -> Config:
     ConfigError
         If the file cannot be read or is invalid.
     """
+    if not isinstance(path, (str, Path)):
+        raise ConfigError(f"config: got {type(path).__name__} {path!r:.60}, expected a file path (str or Path)")
     path = Path(path)
     return parse_config(read_text(path), base_dir=path.parent)

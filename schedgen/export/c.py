@@ -49,6 +49,7 @@ import numpy as np
 
 from schedgen import __version__
 from schedgen.errors import LookupError_
+from schedgen.export.c_text import comment_text
 from schedgen.safe_io import atomic_text, check_output
 from schedgen.schedule.lookup import Schedule, ScheduleLoop, open_schedule
 from schedgen.schedule.tables import NODE_SNAP
@@ -120,12 +121,6 @@ def _array(values: np.ndarray, per_line: int = 6) -> str:
     items = [_num(v) for v in np.ravel(values)]
     lines = [", ".join(items[i:i + per_line]) for i in range(0, len(items), per_line)]
     return "{\n    " + ",\n    ".join(lines) + "\n}"
-
-
-def comment_text(text: object) -> str:
-    """Text from the file (a name, unit or attribute: a user model's, or a tampered file's) made
-    safe inside a C comment: a ``*/`` in it would end the comment and turn the rest into code."""
-    return str(text).replace("*/", "* /").replace("/*", "/ *")
 
 
 def _comment(text: str, width: int = 100) -> str:

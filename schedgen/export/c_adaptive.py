@@ -25,6 +25,8 @@ from typing import Any
 
 import numpy as np
 
+from schedgen.export.c_text import comment_text
+
 __all__ = ["AD_FIELDS", "adaptive_tables", "adaptive_hook"]
 
 #: Tables of the adaptive law, in argument order of ``<prefix>_<loop>_lookup_adaptive``.
@@ -44,8 +46,6 @@ def _node_tables(tables: Any) -> dict[str, np.ndarray]:
 
 def adaptive_tables(lp: str, tables: Any, n_nodes: int, num: Any) -> tuple[list[str], dict[str, int]]:
     """Designed mask and tables of the adaptive law (C lines) and the per-node widths."""
-    from schedgen.export.c import comment_text  # (c imports this module)
-
     vals = _node_tables(tables)
     widths = {k: int(np.prod(vals[k].shape[len(tables.loop.designed.shape):])) for k in AD_FIELDS}
     mask = ", ".join(str(int(v)) for v in tables.loop.designed.ravel())
@@ -94,8 +94,6 @@ def _zoh_helper(lp: str, qmax: int) -> list[str]:
 
 def adaptive_state(lp: str, tables: Any, L: Any) -> list[str]:
     """The adaptive state struct, its init and the ZOH helper."""
-    from schedgen.export.c import comment_text  # (c imports this module)
-
     m, p, n_p = len(L.inputs), len(L.outputs), len(L.states)
     n = p + n_p
     nphi = len(tables.regressor)

@@ -132,8 +132,7 @@ def lookup_adaptive(sched: Schedule, loop: str, *, method: str = "linear", extra
     if tables is None:
         raise LookupError_(f"lookup: loop '{loop}' of '{sched.path}' has no adaptive design "
                            "(add a [design.adaptive] table to the loop and run 'schedgen design')")
-    if at.keys() != sched._axis_set:
-        raise LookupError_(f"lookup: the grid axes of '{sched.path.name}' are {list(sched.axes)}; give one keyword per axis")
+    sched._check_query(method, extrapolate, holes, at)  # options and axis keywords, as the gains' lookup
     if not tables.loop.any_designed:
         raise LookupError_(f"lookup: loop '{loop}' has no adaptive design at any node of '{sched.path.name}'")
     stencil = sched._stencil([at[a] for a in sched.axes], method, extrapolate)  # it checks the values

@@ -612,6 +612,8 @@ class Schedule:
         -------
         dict of str to Gains
         """
+        if isinstance(loops, (str, bytes)) or not isinstance(loops, Iterable):  # 'pitch' would be loops 'p', 'i', ...
+            raise LookupError_(f"lookup_loops: got {loops!r}, expected a list of loop names, e.g. ['pitch']")
         Ls = [self.loop(n) for n in loops]
         self._check_query(method, extrapolate, holes, at)
         for L in Ls:

@@ -425,3 +425,21 @@ def test_axes_beyond_the_table_bound_are_refused_in_config_and_file(copy, tmp_pa
         code, _, err = cli(*args)
         assert code == USER_ERROR, err
         one_line(err, "/altitude", "-1.7e+308", "within +-1e+12")
+
+
+def test_python_api_misuse_is_a_schedgen_error(sched):
+    """lookup_adaptive accepted method='spline' (and any holes/extrapolate), lookup_loops('pitch')
+    looked up loops 'p', 'i', ..., parse_config(None) raised AttributeError."""
+    s = schedgen.open_schedule(sched)
+    for bad in ({"method": "spline"}, {"holes": "zero"}, {"extrapolate": None}):
+        with pytest.raises(schedgen.errors.LookupError_, match="unknown; expected one of"):
+            s.lookup_adaptive("lateral", altitude=0.0, airspeed=500.0, **bad)
+    with pytest.raises(schedgen.errors.LookupError_, match="give one keyword per axis"):
+        s.lookup_adaptive("lateral", altitude=0.0, speed=500.0)
+    with pytest.raises(schedgen.errors.LookupError_, match="expected a list of loop names"):
+        s.lookup_loops("pitch", altitude=0.0, airspeed=500.0)
+    for bad in (None, b"[model]"):
+        with pytest.raises(ConfigError, match="expected the TOML text as str"):
+            parse_config(bad)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="expected a file path"):
+        schedgen.pipeline.load_config(None)  # type: ignore[arg-type]
