@@ -174,6 +174,25 @@ class _Checker:
                 self.fail(ds.name, f"holds {value:.6g} at the {what} node {self.node(i)}, expected a magnitude of at "
                                    f"most {bound:g} (no design has such values)")
 
+    def sizes(self) -> None:
+        """No dataset declares more data than the file holds. schedgen writes every dataset whole
+        and uncompressed, so a larger one is compressed or unallocated storage (a 10**10-point
+        axis costs nothing on disk): reading it would exhaust memory."""
+        try:
+            file_bytes = Path(self.f.filename).stat().st_size
+        except (OSError, TypeError, ValueError):
+            return  # an in-memory file: nothing to compare with
+        limit = 2 * file_bytes + 65536
+
+        def visit(name: str, obj: object) -> None:
+            if isinstance(obj, h5py.Dataset):
+                declared = int(np.prod(obj.shape, dtype=np.float64) * obj.dtype.itemsize) if obj.shape else obj.dtype.itemsize
+                if declared > limit:
+                    self.fail(f"/{name}", f"declares {obj.shape} values ({declared / 1e9:.3g} GB), more than the "
+                                          f"{file_bytes / 1e6:.3g} MB file holds (compressed or unallocated storage)")
+
+        self.f.visititems(visit)
+
     # -- the parts ----------------------------------------------------------------------------
 
     def root(self) -> tuple[int, ...]:
@@ -193,6 +212,7 @@ class _Checker:
         names = [a for a in raw.split(",") if a]
         if len(set(names)) != len(names):
             self.fail("root attribute 'axes'", f"repeats a name: {names}")
+        self.sizes()  # before any dataset is read
         self.axes: list[tuple[str, np.ndarray]] = []
         for name in names:
             ds = self.dataset(name)

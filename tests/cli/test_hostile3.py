@@ -443,3 +443,13 @@ def test_python_api_misuse_is_a_schedgen_error(sched):
             parse_config(bad)  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="expected a file path"):
         schedgen.pipeline.load_config(None)  # type: ignore[arg-type]
+
+
+def test_a_dataset_declaring_more_data_than_the_file_holds_is_refused_unread(copy):
+    """An unallocated 10**10-point axis costs nothing on disk; reading it asked for 80 GB."""
+    with h5py.File(copy, "r+") as f:
+        del f["airspeed"]
+        f.create_dataset("airspeed", shape=(10**10,), dtype="f8")
+    code, _, err = cli("lookup", copy, "--altitude", "0", "--airspeed", "500")
+    assert code == USER_ERROR
+    one_line(err, "/airspeed", "declares (10000000000,) values (80 GB)", "more than the")
