@@ -453,3 +453,17 @@ def test_a_dataset_declaring_more_data_than_the_file_holds_is_refused_unread(cop
     code, _, err = cli("lookup", copy, "--altitude", "0", "--airspeed", "500")
     assert code == USER_ERROR
     one_line(err, "/airspeed", "declares (10000000000,) values (80 GB)", "more than the")
+
+
+def test_init_never_overwrites_its_model_file(tmp_path, monkeypatch):
+    """'init -m mine.py:build -o mine.py --force' replaced the user's model with the config (data loss)."""
+    from test_hostile2 import MODEL
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "mine.py").write_text(MODEL)
+    (tmp_path / "link.toml").symlink_to("mine.py")
+    for out in ("mine.py", "link.toml"):
+        code, _, err = cli("init", "-m", "mine.py:build", "-o", out, "--force")
+        assert code == USER_ERROR
+        one_line(err, "is the input file 'mine.py'", "refusing to overwrite an input")
+    assert (tmp_path / "mine.py").read_text() == MODEL
