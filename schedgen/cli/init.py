@@ -32,7 +32,7 @@ import typer
 
 from schedgen.errors import SchedgenError
 
-__all__ = ["starter_config", "model_files", "register"]
+__all__ = ["starter_config", "register"]
 
 _THROTTLE = re.compile(r"throttle|thrust|power|^pow$|^pla$|rpm|^dt$|^delta_t$", re.IGNORECASE)
 
@@ -329,28 +329,6 @@ def starter_config(model: str = "f16", output_dir: str | Path = ".") -> str:
     return text
 
 
-def model_files(model: str) -> list[Path]:
-    """Files ``model`` is read from (an output must be none of them): a ``FILE.py:factory``'s file,
-    a ``jsbsim:FILE.xml`` aircraft, or the source of a ``package.module:factory``'s module."""
-    import importlib.util
-
-    from schedgen.models import BUILTIN
-
-    if model in BUILTIN:
-        return []
-    if model.startswith("jsbsim:"):
-        aircraft = model[len("jsbsim:"):]
-        return [Path(aircraft)] if aircraft.endswith(".xml") or "/" in aircraft or "\\" in aircraft else []
-    module = model.rpartition(":")[0]
-    if module.endswith(".py"):
-        return [Path(module)]
-    try:
-        spec = importlib.util.find_spec(module) if module and "." not in module else None
-    except (ImportError, ValueError):
-        spec = None
-    return [Path(spec.origin)] if spec is not None and spec.origin and spec.origin not in ("built-in", "frozen") else []
-
-
 def register(app: typer.Typer) -> None:
     """Add ``init`` to ``app``."""
 
@@ -373,6 +351,8 @@ def register(app: typer.Typer) -> None:
             directory = output.parent if str(output.parent) else Path(".")
             if not directory.is_dir():
                 raise SchedgenError(f"init: directory '{directory}' does not exist")
+            from schedgen.models import model_files
+
             inputs = model_files(model)  # '-m mine.py:build -o mine.py --force' replaced the model with its config
             check_output(output, inputs, "init")
             text = starter_config(model, directory)

@@ -98,11 +98,9 @@ Strict = Annotated[bool, typer.Option("--strict", help="Exit with code 3 when a 
 
 def _inputs(config: Path, cfg) -> list[Path]:  # type: ignore[no-untyped-def]
     """Files a run reads: the config and a user model file (an output must be neither)."""
-    out = [config]
-    module_ref = cfg.model_name.rpartition(":")[0]
-    if module_ref.endswith(".py"):
-        out.append(cfg.base_dir / module_ref)
-    return out
+    from schedgen.models import model_files
+
+    return [config, *model_files(cfg.model_name, cfg.base_dir)]  # a .py factory, a JSBSim aircraft .xml ...
 
 
 def _notes(notes: list[str]) -> None:

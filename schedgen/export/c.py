@@ -51,6 +51,7 @@ from schedgen import __version__
 from schedgen.errors import LookupError_
 from schedgen.export.c_text import comment_text
 from schedgen.safe_io import atomic_text, check_output
+from schedgen.schedule.file import schedule_inputs
 from schedgen.schedule.lookup import Schedule, ScheduleLoop, open_schedule
 from schedgen.schedule.tables import NODE_SNAP
 
@@ -501,8 +502,9 @@ def export_c(path: str | Path, output: str | Path, loops: Sequence[str] | None =
     """
     output = Path(output)
     check_prefix(prefix)
-    check_output(output, [path], "export-c")  # before any work: not the schedule, not a device, not read-only
+    inputs = schedule_inputs(path)  # the schedule, and its model's file (a .py factory, a JSBSim .xml)
+    check_output(output, inputs, "export-c")  # before any work: not the schedule, not a device, not read-only
     sched = open_schedule(path)
     text = header_text(sched, loops, prefix)
-    atomic_text(output, text, [path], "export-c")
+    atomic_text(output, text, inputs, "export-c")
     return output

@@ -52,7 +52,7 @@ import numpy as np
 from schedgen.errors import DesignError, ScheduleFileError
 from schedgen.models.jsbsim.model import INPUT_PROPERTIES, find_aircraft
 from schedgen.safe_io import atomic_text, check_output
-from schedgen.schedule.file import read_design_groups, read_envelope
+from schedgen.schedule.file import read_design_groups, read_envelope, schedule_inputs
 
 __all__ = ["HOLD", "SIGNALS", "fcs_xml", "write_fcs"]
 
@@ -401,6 +401,6 @@ def write_fcs(schedule: str | Path, loops: Sequence[str], out: str | Path, param
     pathlib.Path
         ``out``.
     """
-    check_output(out, [schedule], "export-jsbsim")  # before any work
-    return atomic_text(out, fcs_xml(schedule, loops, parameters), [schedule], "export-jsbsim")
+    check_output(out, schedule_inputs(schedule), "export-jsbsim")  # before any work: not the schedule nor the aircraft
+    return atomic_text(out, fcs_xml(schedule, loops, parameters), schedule_inputs(schedule), "export-jsbsim")
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from schedgen.errors import SchedgenError, ScheduleFileError
 from schedgen.safe_io import atomic_text, check_output
-from schedgen.schedule.file import check_schedule_file, decode_strings
+from schedgen.schedule.file import check_schedule_file, decode_strings, schedule_inputs
 
 __all__ = ["write_report"]
 
@@ -167,13 +167,13 @@ def write_report(path: str | Path, output: str | Path, loops: Sequence[str] | No
         raise SchedgenError(f"report: directory '{directory}' does not exist")
     if output.is_dir():
         raise SchedgenError(f"report: output '{output}' is a directory; give a file name such as {output / 'report.html'}")
-    check_output(output, [path], "report")  # before the (slow) plots: not the schedule, a device or read-only
+    check_output(output, schedule_inputs(path), "report")  # before the (slow) plots: not the schedule, a device or read-only
     names = list(info["loops"]) if loops is None else list(loops)
     unknown = [n for n in names if n not in info["loops"]]
     if unknown:
         raise SchedgenError(f"report: no loop(s) {unknown} in '{path}'; available loops: {list(info['loops'])}")
     try:
-        return _write_atomic(output, _page(path, info, names, at, directory, failure_limit), inputs=[path])
+        return _write_atomic(output, _page(path, info, names, at, directory, failure_limit), inputs=schedule_inputs(path))
     except OSError as exc:
         raise SchedgenError(f"report: cannot write '{output}': {exc.strerror or exc}") from None
 

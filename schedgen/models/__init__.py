@@ -23,7 +23,7 @@ from typing import Any
 from schedgen.errors import ModelError
 from schedgen.models.base import CONDITION, Model, TrimFormulation
 
-__all__ = ["BUILTIN", "CONDITION", "Model", "TrimFormulation", "available", "load", "resolve_factory"]
+__all__ = ["BUILTIN", "CONDITION", "Model", "TrimFormulation", "available", "load", "model_files", "resolve_factory"]
 
 #: Built-in model names -> factory references.
 BUILTIN: dict[str, str] = {
@@ -63,6 +63,34 @@ def _describe(exc: BaseException) -> str:
         return f"it called sys.exit({exc.code!r})"
     text = " ".join(str(exc).split())
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def model_files(reference: str, base_dir: Path | None = None) -> list[Path]:
+    """The files a model reference is read from, for the rule that no output may replace one:
+    a ``path/file.py:factory``'s file, a ``jsbsim:`` aircraft's XML (a path, or the installed
+    package's file of a name), a ``package.module:factory``'s source; ``[]`` for a built-in
+    model or one that cannot be found (loading it reports that). Nothing is imported."""
+    import importlib.util
+
+    if reference in BUILTIN:
+        return []
+    base = Path(base_dir) if base_dir is not None else Path(".")
+    if reference.startswith("jsbsim:"):
+        from schedgen.models.jsbsim.model import find_aircraft
+
+        try:
+            return [find_aircraft(reference[len("jsbsim:"):], base)]
+        except ModelError:
+            return []
+    module_ref = reference.rpartition(":")[0]
+    if module_ref.endswith(".py"):
+        path = Path(module_ref)
+        return [path if path.is_absolute() else base / path]
+    try:  # a top-level module's spec is found without running it
+        spec = importlib.util.find_spec(module_ref) if module_ref and "." not in module_ref else None
+    except (ImportError, ValueError):
+        spec = None
+    return [Path(spec.origin)] if spec is not None and spec.origin and spec.origin not in ("built-in", "frozen") else []
 
 
 def resolve_factory(reference: str, base_dir: Path | None = None) -> Callable[..., Model]:

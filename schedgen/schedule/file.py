@@ -49,6 +49,7 @@ __all__ = [
     "read_envelope",
     "write_variable",
     "check_model_names",
+    "schedule_inputs",
     "refresh_design_ids",
     "write_design",
     "write_adaptive",
@@ -382,6 +383,23 @@ def not_a_file(path: Path) -> str:
         return f"schedule: file '{path}' does not exist"
     kind = "a directory" if path.is_dir() else "not a regular file"
     return f"schedule: '{path}' is {kind}, expected an HDF5 schedule file"
+
+
+def schedule_inputs(path: str | Path) -> list[Path]:
+    """The files a command reading the schedule ``path`` depends on, which its outputs must not
+    replace: the schedule and the model file(s) of its stored ``model`` reference (relative to
+    the schedule's directory, as ``check`` and ``simulate`` load it). A file that cannot be read
+    gives just ``[path]`` (the command's own reading reports it)."""
+    from schedgen.models import model_files
+
+    path = Path(path)
+    try:
+        with h5py.File(path, "r") as f:
+            model = f.attrs.get("model", "")
+        model = model.decode(errors="replace") if isinstance(model, bytes) else str(model)
+        return [path, *model_files(model, path.parent)] if model else [path]
+    except Exception:  # noqa: BLE001 - not HDF5, missing, a directory ...: reported by the reader
+        return [path]
 
 
 def check_model_names(path: str | Path, model: Any, what: str) -> None:

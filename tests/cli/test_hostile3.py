@@ -467,3 +467,24 @@ def test_init_never_overwrites_its_model_file(tmp_path, monkeypatch):
         assert code == USER_ERROR
         one_line(err, "is the input file 'mine.py'", "refusing to overwrite an input")
     assert (tmp_path / "mine.py").read_text() == MODEL
+
+
+def test_no_output_replaces_the_model_file_of_a_schedule_or_config(tmp_path):
+    """The rule 'never one of the command's inputs' knew a config's .py model only for run/trim:
+    'export-c s.h5 -o m.py', 'report -o m.py' replaced the user's model; a JSBSim aircraft .xml was
+    never protected ('export-jsbsim s.h5 -o aircraft.xml', 'run c.toml -o aircraft.xml')."""
+    from test_hostile2 import MODEL, MODEL_CFG
+
+    from schedgen.models import model_files
+
+    (tmp_path / "m.py").write_text(MODEL)
+    (tmp_path / "c.toml").write_text(MODEL_CFG)
+    assert cli("run", tmp_path / "c.toml", "-o", tmp_path / "s.h5", "-q", "-j", "1")[0] == 0
+    for args in (("export-c", tmp_path / "s.h5", "-o", tmp_path / "m.py"), ("report", tmp_path / "s.h5", "-o", tmp_path / "m.py")):
+        code, _, err = cli(*args)
+        assert code == USER_ERROR, err
+        one_line(err, "is the input file", "m.py")
+    assert (tmp_path / "m.py").read_text() == MODEL
+    (tmp_path / "plane.xml").write_text("<fdm_config/>")
+    assert model_files("jsbsim:plane.xml", tmp_path) == [tmp_path / "plane.xml"]
+    assert model_files("m.py:build", tmp_path) == [tmp_path / "m.py"] and model_files("f16") == []
