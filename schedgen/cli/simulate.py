@@ -144,11 +144,15 @@ def register(app: typer.Typer) -> None:
         """Fly the scheduled law on the nonlinear model ([[simulate]] scenarios) and add /simulation to FILE.h5 (replacing any)."""
         from schedgen.config import parse_config, parse_simulate_sections, read_text
         from schedgen.run import pipeline
-        from schedgen.schedule.file import check_model_names
+        import h5py
+
+        from schedgen.schedule.file import check_model_names, design_ids
         from schedgen.schedule.lookup import open_schedule
 
         try:
-            sched = open_schedule(schedule_file)
+            sched = open_schedule(schedule_file)  # validated: the designs the flights will use
+            with h5py.File(schedule_file, "r") as f:
+                flown_designs = design_ids(f)
             if not sched.config_text.strip():
                 raise ConfigError(f"simulate: '{schedule_file}' has no stored configuration; the model to fly is unknown")
             try:
@@ -175,7 +179,7 @@ def register(app: typer.Typer) -> None:
             env = pipeline.read_envelope(schedule_file)
             results = pipeline.simulate_envelope(cfg, env, sched, chosen, extra, progress=SampleProgress(quiet))
             pipeline.write_simulation(schedule_file, results, config.read_text() if config is not None else sched.config_text,
-                                      keep_others=bool(scenario))
+                                      keep_others=bool(scenario), flown_designs=flown_designs)
         except SchedgenError as exc:
             _fail(exc)
         for line in simulation_summary(results, limit):

@@ -387,13 +387,19 @@ def simulate_envelope(config: Config, env: EnvelopeData, schedule: Any, scenario
     return out
 
 
-def write_simulation(path: str | Path, results: list[Any], config_text: str, keep_others: bool = False) -> None:
+def write_simulation(path: str | Path, results: list[Any], config_text: str, keep_others: bool = False,
+                     flown_designs: dict[str, str] | None = None) -> None:
     """Replace ``/simulation`` of an existing schedule file (atomically); with ``keep_others`` only
-    the scenarios in ``results`` are replaced."""
+    the scenarios in ``results`` are replaced. ``flown_designs`` (:func:`schedgen.schedule.file.design_ids`
+    of the file the flights used): refused when the file's designs are no longer those."""
     from schedgen.analysis.simulate import METRICS
+    from schedgen.errors import ScheduleFileError
     from schedgen.schedule.controller import ANTI_WINDUP
 
     with atomic_update(path) as f:
+        if flown_designs is not None and schedule.design_ids(f) != flown_designs:
+            raise ScheduleFileError(f"simulate: the designs of '{path}' were replaced by another command while the flights "
+                                    "ran; run 'schedgen simulate' again (the file is unchanged)")
         schedule.write_simulation(f, results, METRICS, config_text, ANTI_WINDUP, keep_others)
 
 

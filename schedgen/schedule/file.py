@@ -51,6 +51,7 @@ __all__ = [
     "check_model_names",
     "schedule_inputs",
     "refresh_design_ids",
+    "design_ids",
     "write_design",
     "write_adaptive",
     "read_adaptive",
@@ -518,6 +519,15 @@ def _design_id(g: h5py.Group) -> str:
     for k in ("K_I", "K_Px", "K_Pxref", "designed"):
         h.update(np.ascontiguousarray(g[k][()]).tobytes())
     return h.hexdigest()
+
+
+def design_ids(f: h5py.File) -> dict[str, str]:
+    """``/design/<loop>`` -> its ``design_id`` (a digest of gains, flags and config): what a stage
+    that read the designs compares before writing results computed from them."""
+    top = f.get("design")
+    if not isinstance(top, h5py.Group):
+        return {}
+    return {n: str(g.attrs.get("design_id", "")) for n, g in top.items() if isinstance(g, h5py.Group)}
 
 
 def refresh_design_ids(f: h5py.File) -> None:

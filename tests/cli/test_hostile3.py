@@ -488,3 +488,27 @@ def test_no_output_replaces_the_model_file_of_a_schedule_or_config(tmp_path):
     (tmp_path / "plane.xml").write_text("<fdm_config/>")
     assert model_files("jsbsim:plane.xml", tmp_path) == [tmp_path / "plane.xml"]
     assert model_files("m.py:build", tmp_path) == [tmp_path / "m.py"] and model_files("f16") == []
+
+
+def test_flights_of_a_replaced_design_are_refused(copy, tmp_path, monkeypatch):
+    """simulate flew the designs it read, then wrote /simulation next to designs replaced meanwhile."""
+    from schedgen.run import pipeline
+
+    scenario = tmp_path / "sim.toml"
+    scenario.write_text(CONFIG + '[[simulate]]\nname = "s"\nwhere = [{ altitude = 10000.0, airspeed = 500.0 }]\n'
+                        'duration = 0.1\nrate = 50.0\n[simulate.commands]\nnz = { type = "step", amplitude = 0.1, start = 0.05 }\n')
+    redesign = tmp_path / "redesign.toml"
+    redesign.write_text(CONFIG.replace("integral = [10.0]", "integral = [20.0]"))
+    real = pipeline.simulate_envelope
+
+    def fly_then_redesign(*a, **k):
+        out = real(*a, **k)
+        assert cli("design", copy, "--config", redesign)[0] == 0
+        return out
+
+    monkeypatch.setattr(pipeline, "simulate_envelope", fly_then_redesign)
+    code, _, err = cli("simulate", copy, "-q", "--config", scenario)
+    assert code == USER_ERROR
+    one_line(err, "designs of", "were replaced by another command while the flights ran")
+    with h5py.File(copy) as f:
+        assert "simulation" not in f
