@@ -218,7 +218,8 @@ def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], ax
         "16-term Taylor series). x_p, y_p absolute (model units), r a deviation from trim. Limits default to the "
         "model's position limits and the config's [rate_limits]; change them in the state after _init. "
         "Returns the lookup's flags (1 filled hole, 2 clamped), or _LOOKUP_BAD_QUERY (< 0) for a NaN or infinite "
-        "flight condition: then the state is untouched and u holds the last applied command (NaN before the first step). "
+        "flight condition, x_p, y_p, r or dt (or dt < 0): then the state is untouched (no NaN enters e_yI, x_ref or "
+        "the adaptive state) and u holds the last applied command (NaN before the first good step). "
         f"Inputs {list(L.inputs)}, states {list(L.states)}, outputs {list(L.outputs)}.")
     A = max(nr, 1)
     if hook is not None:
@@ -255,8 +256,12 @@ def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], ax
           f"{'K_Pxref' if widths['K_Pxref'] else 'NULL'}, {'x_trim' if n else 'NULL'}, u_trim, {'y_trim' if p else 'NULL'});",
           f"    {lp}_lookup_ref({', '.join(axes)}, {'A_ref' if widths['A_ref'] else 'NULL'}, {'B_ref' if widths['B_ref'] else 'NULL'}, "
           f"{'C_ref' if widths['C_ref'] else 'NULL'}, {'D_ref' if widths['D_ref'] else 'NULL'});",
-          "    if (flags < 0) {  /* NaN or infinite flight condition: state untouched, last command held */",
-          f"        for (i = 0; i < {m}; ++i) u[i] = s->started ? s->u_applied[i] : u_trim[i] - u_trim[i];",
+          "    /* a NaN or infinite measurement, command or dt (or dt < 0) would enter e_yI and x_ref for good */",
+          f"    for (i = 0; i < {n}; ++i) if (!((x_p[i] - x_p[i]) == 0.0)) flags = -1;",
+          f"    for (i = 0; i < {p}; ++i) if (!((y_p[i] - y_p[i]) == 0.0) || !((r[i] - r[i]) == 0.0)) flags = -1;",
+          f"    if (!(dt >= 0.0) || !((dt - dt) == 0.0)) flags = -1;  /* _LOOKUP_BAD_QUERY */",
+          "    if (flags < 0) {  /* state untouched, last command held (NaN before the first good sample) */",
+          f"        for (i = 0; i < {m}; ++i) u[i] = s->started ? s->u_applied[i] : NAN;",
           "        return flags;",
           "    }",
           f"    for (i = 0; i < {p}; ++i) {{",

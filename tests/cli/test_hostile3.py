@@ -512,3 +512,40 @@ def test_flights_of_a_replaced_design_are_refused(copy, tmp_path, monkeypatch):
     one_line(err, "designs of", "were replaced by another command while the flights ran")
     with h5py.File(copy) as f:
         assert "simulation" not in f
+
+
+C_STEP = r"""
+#include <stdio.h>
+#include "gains.h"
+int main(void) {
+    schedgen_pitch_state s;
+    double x[2] = {0.05, 0.0}, y[1] = {1.0}, r[1] = {0.1}, u[1], bad = 0.0 / 0.0, e0;
+    int f1, f2, f3, f4;
+    schedgen_pitch_init(&s);
+    f1 = schedgen_pitch_step(&s, 10000.0, 500.0, x, y, r, 0.02, u);
+    e0 = s.e_yI[0];
+    y[0] = bad;
+    f2 = schedgen_pitch_step(&s, 10000.0, 500.0, x, y, r, 0.02, u);   /* a NaN measurement */
+    y[0] = 1.0;
+    f3 = schedgen_pitch_step(&s, 10000.0, 500.0, x, y, r, bad, u);    /* a NaN period */
+    f4 = schedgen_pitch_step(&s, 10000.0, 500.0, x, y, r, -0.02, u);  /* a negative period */
+    printf("%d %d %d %d %d %d\n", f1, f2, f3, f4, s.e_yI[0] == e0, u[0] == s.u_applied[0] && u[0] == u[0]);
+    return 0;
+}
+"""
+
+
+def test_c_step_refuses_non_finite_measurements_without_poisoning_its_state(sched, tmp_path):
+    """One NaN sample of y_p (or a NaN dt) entered e_yI and stayed there: the law output NaN for good."""
+    import subprocess
+
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    assert cli("export-c", sched, "-o", tmp_path / "gains.h", "--loop", "pitch")[0] == 0
+    (tmp_path / "main.c").write_text(C_STEP)
+    r = subprocess.run([cc, "-std=c99", "-Wall", "-Werror", "-Wno-div-by-zero", "-o", str(tmp_path / "m"),
+                        str(tmp_path / "main.c"), "-lm"], cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    out = subprocess.run([str(tmp_path / "m")], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["0", "-1", "-1", "-1", "1", "1"]
