@@ -26,10 +26,13 @@ __all__ = [
     "as_str_list",
     "as_matrix_or_diagonal",
     "within",
+    "show",
+    "name_key",
 ]
 
 
-def _show(value: Any) -> str:
+def show(value: Any) -> str:
+    """``repr(value)`` cut to 80 characters: an error line never echoes a 100 kB value."""
     text = repr(value)
     return text if len(text) <= 80 else text[:77] + "..."
 
@@ -54,36 +57,36 @@ def require(table: Mapping[str, Any], key: str, where: str) -> Any:
 def as_table(value: Any, where: str) -> Mapping[str, Any]:
     """A TOML table (dict)."""
     if not isinstance(value, Mapping):
-        raise ConfigError(f"{where}: got {_show(value)}, expected a table")
+        raise ConfigError(f"{where}: got {show(value)}, expected a table")
     return value
 
 
 def as_str(value: Any, where: str, choices: Iterable[str] | None = None) -> str:
     """A string, optionally one of ``choices``."""
     if not isinstance(value, str):
-        raise ConfigError(f"{where}: got {_show(value)}, expected a string")
+        raise ConfigError(f"{where}: got {show(value)}, expected a string")
     if choices is not None:
         choices = list(choices)
         if value not in choices:
-            raise ConfigError(f"{where}: got {_show(value)}, expected one of {choices}")
+            raise ConfigError(f"{where}: got {show(value)}, expected one of {choices}")
     return value
 
 
 def as_float(value: Any, where: str, *, positive: bool = False, nonnegative: bool = False) -> float:
     """A finite number (ints accepted), optionally > 0 or >= 0."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"{where}: got {_show(value)}, expected a finite number")
+        raise ConfigError(f"{where}: got {show(value)}, expected a finite number")
     if positive and value <= 0:
-        raise ConfigError(f"{where}: got {_show(value)}, expected a number > 0")
+        raise ConfigError(f"{where}: got {show(value)}, expected a number > 0")
     if nonnegative and value < 0:
-        raise ConfigError(f"{where}: got {_show(value)}, expected a number >= 0")
+        raise ConfigError(f"{where}: got {show(value)}, expected a number >= 0")
     return float(value)
 
 
 def as_int(value: Any, where: str, *, minimum: int | None = None) -> int:
     """An integer, optionally at least ``minimum``."""
     if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"{where}: got {_show(value)}, expected an integer")
+        raise ConfigError(f"{where}: got {show(value)}, expected an integer")
     if minimum is not None and value < minimum:
         raise ConfigError(f"{where}: got {value}, expected an integer >= {minimum}")
     return value
@@ -94,19 +97,19 @@ def as_float_list(
 ) -> list[float]:
     """A list of finite numbers, optionally of a given length."""
     if not isinstance(value, list):
-        raise ConfigError(f"{where}: got {_show(value)}, expected a list of numbers")
+        raise ConfigError(f"{where}: got {show(value)}, expected a list of numbers")
     if length is not None and len(value) != length:
-        raise ConfigError(f"{where}: got {len(value)} values {_show(value)}, expected {length}")
+        raise ConfigError(f"{where}: got {len(value)} values {show(value)}, expected {length}")
     return [as_float(v, f"{where}[{i}]", positive=positive, nonnegative=nonnegative) for i, v in enumerate(value)]
 
 
 def as_str_list(value: Any, where: str, *, choices: Iterable[str] | None = None, nonempty: bool = True) -> list[str]:
     """A list of distinct strings, each optionally one of ``choices``."""
     if not isinstance(value, list) or (nonempty and not value):
-        raise ConfigError(f"{where}: got {_show(value)}, expected a non-empty list of names")
+        raise ConfigError(f"{where}: got {show(value)}, expected a non-empty list of names")
     names = [as_str(v, f"{where}[{i}]", choices) for i, v in enumerate(value)]
     if len(set(names)) != len(names):
-        raise ConfigError(f"{where}: got {_show(value)}, expected distinct names")
+        raise ConfigError(f"{where}: got {show(value)}, expected distinct names")
     return names
 
 
@@ -121,7 +124,7 @@ def as_matrix_or_diagonal(value: Any, where: str, n: int, *, positive_definite: 
             raise ConfigError(f"{where}: got a {len(rows)}-row matrix, expected {n} x {n}")
         mat = np.array(rows)
         if not np.allclose(mat, mat.T, rtol=1e-12, atol=1e-12):
-            raise ConfigError(f"{where}: matrix {_show(value)} is not symmetric")
+            raise ConfigError(f"{where}: matrix {show(value)} is not symmetric")
     else:
         mat = np.diag(as_float_list(value, where, length=n, nonnegative=True))
     big = float(np.abs(mat).max(initial=0.0))
@@ -131,9 +134,9 @@ def as_matrix_or_diagonal(value: Any, where: str, n: int, *, positive_definite: 
     eig = np.linalg.eigvalsh(mat) if n else np.zeros(0)
     tol = 1e-12 * max(1.0, float(np.abs(mat).max(initial=0.0)))
     if positive_definite and (eig <= tol).any():
-        raise ConfigError(f"{where}: got {_show(value)}, expected a positive definite weight (all entries > 0)")
+        raise ConfigError(f"{where}: got {show(value)}, expected a positive definite weight (all entries > 0)")
     if (eig < -tol).any():
-        raise ConfigError(f"{where}: got {_show(value)}, expected a positive semidefinite weight")
+        raise ConfigError(f"{where}: got {show(value)}, expected a positive semidefinite weight")
     return mat
 
 

@@ -372,7 +372,7 @@ def read_text(path: str | Path) -> str:
         if path.exists() and not path.is_file():  # a FIFO would block forever, a device never end
             kind = "a directory" if path.is_dir() else "not a regular file"
             raise ConfigError(f"config: '{path}' is {kind}; expected a TOML file")
-        return path.read_text()
+        return path.read_text(encoding="utf-8").removeprefix("\ufeff")  # a BOM (Windows editors) is not TOML
     except OSError as exc:
         raise ConfigError(f"config: cannot read '{path}': {exc.strerror or exc}") from exc
     except UnicodeDecodeError as exc:

@@ -23,6 +23,7 @@ from schedgen._validate import (
     check_keys,
     name_key,
     require,
+    show,
     within,
 )
 from schedgen.design.tune_spec import TuneSpec, parse_tune
@@ -36,7 +37,7 @@ REFERENCE_TYPES: tuple[str, ...] = ("first_order", "second_order", "none", "lqr_
 #: Optional sub-tables of a loop besides its weights ("adaptive": chapter 30.5, design/adaptive/).
 _EXTRA_KEYS: tuple[str, ...] = ("adaptive",)
 
-_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
+_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]{0,63}$")  # <= 64: C identifiers, file names of plots
 
 
 @dataclass(frozen=True)
@@ -236,8 +237,8 @@ def _parse_loop(table: Mapping[str, Any], where: str, model: Any) -> DesignLoop:
     name = as_str(require(table, "name", where), f"{where}.name")
     if not _NAME_RE.match(name):
         raise ConfigError(
-            f"{where}.name: got {name!r}, expected a name of letters, digits, '_' or '-' not starting "
-            "with a digit (it names a group in the schedule file)"
+            f"{where}.name: got {show(name)}, expected a name of at most 64 letters, digits, '_' or '-' not "
+            "starting with a digit (it names a group in the schedule file and C identifiers)"
         )
     states = as_str_list(require(table, "states", where), f"{where}.states", choices=list(model.states))
     inputs = as_str_list(require(table, "inputs", where), f"{where}.inputs", choices=list(model.inputs))

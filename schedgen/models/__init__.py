@@ -69,7 +69,19 @@ def model_files(reference: str, base_dir: Path | None = None) -> list[Path]:
     """The files a model reference is read from, for the rule that no output may replace one:
     a ``path/file.py:factory``'s file, a ``jsbsim:`` aircraft's XML (a path, or the installed
     package's file of a name), a ``package.module:factory``'s source; ``[]`` for a built-in
-    model or one that cannot be found (loading it reports that). Nothing is imported."""
+    model or one that cannot be found (loading it reports that). Nothing is imported.
+
+    Parameters
+    ----------
+    reference : str
+        The model reference of a config's ``[model] name``.
+    base_dir : Path, optional
+        Directory relative paths are taken from (the config's, or the schedule's).
+
+    Returns
+    -------
+    list of Path
+    """
     import importlib.util
 
     if reference in BUILTIN:

@@ -549,3 +549,14 @@ def test_c_step_refuses_non_finite_measurements_without_poisoning_its_state(sche
     assert r.returncode == 0, r.stderr
     out = subprocess.run([str(tmp_path / "m")], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["0", "-1", "-1", "-1", "1", "1"]
+
+
+def test_a_config_with_a_bom_reads_and_names_are_at_most_64_characters(tmp_path):
+    """A UTF-8 BOM (Windows editors) was 'not valid TOML: Invalid statement (at line 1, column 1)';
+    a 100,000-character loop name was accepted (a group name, C identifiers, PNG file names)."""
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(HEAD, encoding="utf-8-sig")
+    assert schedgen.pipeline.load_config(cfg).shape == (2, 2)
+    with pytest.raises(ConfigError, match=r"design\[0\].name: got 'pppp.{60,80}\.\.\., expected a name of at most 64"):
+        parse_config(HEAD + DESIGN_LOOPS.replace('name = "pitch"', 'name = "' + "p" * 65 + '"'))
+    parse_config(HEAD + DESIGN_LOOPS.replace('name = "pitch"', 'name = "' + "p" * 64 + '"'))

@@ -25,6 +25,7 @@ from schedgen._validate import (
     as_table,
     check_keys,
     require,
+    show,
 )
 from schedgen.errors import ConfigError
 
@@ -41,7 +42,7 @@ MAX_SAMPLES: int = 200_000
 MAX_SUBSTEPS: int = 1000
 #: Largest number of RK4 steps of one flight (samples x steps per period): beyond it a flight runs for hours.
 MAX_RK4_STEPS: int = 20_000_000
-_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
+_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]{0,63}$")  # <= 64: C identifiers, file names of plots
 _KEYS = ("name", "type", "where", "duration", "rate", "commands", "inputs", "requirements", "histories",
          "max_step", "holes", "method", "scheduling", "uncertainty", "controllers")
 #: Controllers a scenario can fly (``controllers = [...]``); results of ``"adaptive"`` are stored
@@ -272,8 +273,8 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
         check_keys(t, _KEYS, w)
         name = as_str(require(t, "name", w), f"{w}.name")
         if not _NAME_RE.match(name):
-            raise ConfigError(f"{w}.name: got {name!r}, expected letters, digits, '_' or '-' not starting with a digit "
-                              "(it names a group in the schedule file)")
+            raise ConfigError(f"{w}.name: got {show(name)}, expected at most 64 letters, digits, '_' or '-' not starting "
+                              "with a digit (it names a group in the schedule file)")
         if name in seen:
             raise ConfigError(f"{w}.name: got '{name}', already used; expected a unique scenario name")
         seen.add(name)
