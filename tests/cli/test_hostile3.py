@@ -557,6 +557,8 @@ def test_a_config_with_a_bom_reads_and_names_are_at_most_64_characters(tmp_path)
     cfg = tmp_path / "c.toml"
     cfg.write_text(HEAD, encoding="utf-8-sig")
     assert schedgen.pipeline.load_config(cfg).shape == (2, 2)
-    with pytest.raises(ConfigError, match=r"design\[0\].name: got 'pppp.{60,80}\.\.\., expected a name of at most 64"):
+    with pytest.raises(ConfigError, match=r"design\[0\].name: got 'p{65}', expected a name of at most 64"):
         parse_config(HEAD + DESIGN_LOOPS.replace('name = "pitch"', 'name = "' + "p" * 65 + '"'))
+    with pytest.raises(ConfigError, match=r"got 'p{76}\.\.\., expected"):  # the error line shows it cut
+        parse_config(HEAD + DESIGN_LOOPS.replace('name = "pitch"', 'name = "' + "p" * 100_000 + '"'))
     parse_config(HEAD + DESIGN_LOOPS.replace('name = "pitch"', 'name = "' + "p" * 64 + '"'))
