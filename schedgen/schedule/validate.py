@@ -257,7 +257,7 @@ class _Checker:
                 ds = self.dataset(name, f["trim"])
                 data = self.numeric(ds, (*grid, *tail))
                 if name in ("x", "u"):  # the design stage copies them into every loop's trim
-                    self.finite_at(ds, data, feasible, "feasible")
+                    self.finite_at(ds, data, feasible, "feasible", MAX_TABLE_VALUE)
         for name in ("reason", "method"):
             if name in f["trim"]:
                 ds = self.dataset(name, f["trim"])

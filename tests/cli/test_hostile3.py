@@ -107,7 +107,7 @@ def test_hard_conditions_are_still_accepted():
     parse_config('[model]\nname = "aerosonde"\n[grid]\naltitude = [0.0]\nairspeed = [40.0]\n[condition]\nturn_rate = 24.0\n')
 
 
-GAIN = [("design/pitch/K_Px", "/design/pitch/K_Px"), ("design/lateral/u_trim", "/design/lateral/u_trim"),
+GAIN = [("design/pitch/K_Px", "/design/pitch/K_Px"), ("design/lateral/u_trim", "/design/lateral/u_trim"), ("trim/u", "/trim/u"),
         ("design/pitch/A_ref", "/design/pitch/A_ref"), ("design/lateral/adaptive/theta_max", "/adaptive/theta_max")]
 
 
