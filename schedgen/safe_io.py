@@ -212,9 +212,13 @@ def update_lock(path: str | Path, what: str = "output", timeout: float | None = 
     Waits (polling) up to ``timeout`` (default :data:`UPDATE_LOCK_TIMEOUT`) for another process's
     update; then :class:`OutputError`. A file system without ``flock`` gets no lock (as before).
     """
-    import fcntl
     import time
 
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock (as before)
+        yield
+        return
     directory = Path(path).resolve().parent
     try:
         fd = os.open(directory, os.O_RDONLY)
