@@ -175,9 +175,10 @@ def _check_load_factor(condition: Condition, slowest: float, unit: str) -> None:
                 limit = float(np.sqrt((MAX_LOAD_FACTOR / np.cos(gamma)) ** 2 - 1.0) * g / slowest)
             else:
                 n = float(abs(np.cos(gamma) + rate * slowest / g))
-                limit = float((MAX_LOAD_FACTOR - np.cos(gamma)) * g / slowest)
+                limit = float((MAX_LOAD_FACTOR - np.sign(rate) * np.cos(gamma)) * g / slowest)
             if not n <= MAX_LOAD_FACTOR:
-                what = "a steady coordinated turn" if key == "turn_rate" else "a steady pull-up"
+                what = ("a steady coordinated turn" if key == "turn_rate" else
+                        "a steady pull-up" if rate > 0 else "a steady push-over")
                 raise ConfigError(
                     f"condition.{key}: got {rate:g} rad/s; {what} at the slowest grid airspeed {slowest:g} {unit} "
                     f"needs a load factor of {n:.3g} g, expected at most {MAX_LOAD_FACTOR:g} g (|{key}| <= "
