@@ -68,8 +68,9 @@ def _describe(exc: BaseException) -> str:
 def model_files(reference: str, base_dir: Path | None = None) -> list[Path]:
     """The files a model reference is read from, for the rule that no output may replace one:
     a ``path/file.py:factory``'s file, a ``jsbsim:`` aircraft's XML (a path, or the installed
-    package's file of a name), a ``package.module:factory``'s source; ``[]`` for a built-in
-    model or one that cannot be found (loading it reports that). Nothing is imported.
+    package's file of a name) and the engine and thruster files it names, a
+    ``package.module:factory``'s source; ``[]`` for a built-in model or one that cannot be found
+    (loading it reports that). The resume store's work tag digests them too.
 
     Parameters
     ----------
@@ -88,18 +89,15 @@ def model_files(reference: str, base_dir: Path | None = None) -> list[Path]:
         return []
     base = Path(base_dir) if base_dir is not None else Path(".")
     if reference.startswith("jsbsim:"):
-        from schedgen.models.jsbsim.model import find_aircraft
+        from schedgen.models.jsbsim.model import aircraft_files
 
-        try:
-            return [find_aircraft(reference[len("jsbsim:"):], base)]
-        except ModelError:
-            return []
+        return aircraft_files(reference[len("jsbsim:"):], base)
     module_ref = reference.rpartition(":")[0]
     if module_ref.endswith(".py"):
         path = Path(module_ref)
         return [path if path.is_absolute() else base / path]
-    try:  # a top-level module's spec is found without running it
-        spec = importlib.util.find_spec(module_ref) if module_ref and "." not in module_ref else None
+    try:  # (a dotted name runs its parent packages' __init__, as importing it would)
+        spec = importlib.util.find_spec(module_ref) if module_ref else None
     except (ImportError, ValueError):
         spec = None
     return [Path(spec.origin)] if spec is not None and spec.origin and spec.origin not in ("built-in", "frozen") else []

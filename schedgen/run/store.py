@@ -50,27 +50,27 @@ class DamagedChunk(Exception):
 
 
 def model_source_digest(model_name: str, base_dir: Path) -> str:
-    """sha256 of the source file of the module defining the model's factory ('' if not found)."""
-    from schedgen.models import BUILTIN
+    """sha256 of the files the model is read from ('' if none is found): a built-in model's
+    module, a user model's ``.py`` or module source, a JSBSim aircraft and its engine and thruster
+    files (:func:`schedgen.models.model_files`), so an edit between Ctrl-C and ``--resume``
+    never reuses chunks of the old model."""
+    from schedgen.models import BUILTIN, model_files
 
-    target = BUILTIN.get(model_name, model_name)
-    module_ref = target.rpartition(":")[0]
-    path: Path | None = None
-    if module_ref.endswith(".py"):
-        path = Path(module_ref)
-        if not path.is_absolute():
-            path = Path(base_dir) / path
-    elif module_ref:
+    if model_name in BUILTIN:
         try:
-            spec = importlib.util.find_spec(module_ref)
+            spec = importlib.util.find_spec(BUILTIN[model_name].rpartition(":")[0])
         except (ImportError, ValueError):
             spec = None
-        if spec is not None and spec.origin and spec.origin not in ("built-in", "frozen"):
-            path = Path(spec.origin)
+        files = [Path(spec.origin)] if spec is not None and spec.origin else []
+    else:
+        files = model_files(model_name, Path(base_dir))
+    h = hashlib.sha256()
     try:
-        return hashlib.sha256(path.read_bytes()).hexdigest() if path is not None else ""
+        for path in files:
+            h.update(str(path.name).encode() + b"\0" + path.read_bytes())
     except OSError:
         return ""
+    return h.hexdigest() if files else ""
 
 
 def work_tag(config: Any, stages: tuple[str, ...], chunk_points: int) -> str:

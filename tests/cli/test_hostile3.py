@@ -562,3 +562,20 @@ def test_a_config_with_a_bom_reads_and_names_are_at_most_64_characters(tmp_path)
     with pytest.raises(ConfigError, match=r"got 'p{76}\.\.\., expected"):  # the error line shows it cut
         parse_config(HEAD + DESIGN_LOOPS.replace('name = "pitch"', 'name = "' + "p" * 100_000 + '"'))
     parse_config(HEAD + DESIGN_LOOPS.replace('name = "pitch"', 'name = "' + "p" * 64 + '"'))
+
+
+def test_an_edited_jsbsim_aircraft_never_resumes_old_chunks(tmp_path):
+    """The work tag digested the jsbsim package's __init__.py for 'jsbsim:plane.xml', not the
+    aircraft: an aircraft edited between Ctrl-C and --resume reused chunks of the old one."""
+    pytest.importorskip("jsbsim")
+    from schedgen.models import model_files
+    from schedgen.run.store import model_source_digest
+
+    source = model_files("jsbsim:c172x")[0]
+    plane = tmp_path / "plane.xml"
+    plane.write_text(source.read_text())
+    files = model_files("jsbsim:plane.xml", tmp_path)
+    assert files[0] == plane and any(f.name.startswith("eng_") for f in files)  # its engine file too
+    before = model_source_digest("jsbsim:plane.xml", tmp_path)
+    plane.write_text(source.read_text().replace("</fdm_config>", "<!-- edited --></fdm_config>"))
+    assert model_source_digest("jsbsim:plane.xml", tmp_path) not in ("", before)

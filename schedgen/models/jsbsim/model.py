@@ -89,7 +89,7 @@ from schedgen.models.jsbsim.propulsion import (
 from schedgen.models.jsbsim.xmlfile import Element, parse_file
 from schedgen.models.sixdof import attitude_from_condition
 
-__all__ = ["G0", "INPUTS", "INPUT_PROPERTIES", "Aircraft", "build", "build_with_diagnostics", "find_aircraft", "load_aircraft"]
+__all__ = ["G0", "INPUTS", "INPUT_PROPERTIES", "Aircraft", "build", "build_with_diagnostics", "find_aircraft", "aircraft_files", "load_aircraft"]
 
 #: Gravity of the imported model (ft/s^2): JSBSim's standard gravity.
 G0 = 9.80665 / 0.3048
@@ -169,6 +169,30 @@ def find_aircraft(name: str, base_dir: Path | None = None) -> Path:
         have = sorted(p.name for p in (root / "aircraft").iterdir() if (p / f"{p.name}.xml").is_file())
         raise ModelError(f"model.name: jsbsim has no aircraft '{name}'; it has {', '.join(have)}")
     return path
+
+
+def aircraft_files(name: str, base_dir: Path | None = None) -> list[Path]:
+    """The aircraft XML of ``name`` (:func:`find_aircraft`) and the engine and thruster files it
+    names (``file="..."``) found in its engine directories; ``[]`` when the aircraft is not found."""
+    import re
+
+    try:
+        path = find_aircraft(name, base_dir)
+        text = path.read_text(errors="replace")
+    except (ModelError, OSError):
+        return []
+    out = [path]
+    dirs = _engine_dir(path)
+    for ref in dict.fromkeys(re.findall(r'\bfile\s*=\s*"([^"]+)"', text)):
+        found = next((d / n for d in dirs for n in (f"{ref}.xml", ref) if (d / n).is_file()), None)
+        if found is not None:
+            out.append(found)
+            engine = found.read_text(errors="replace")  # its thruster (propeller, nozzle) file
+            for t in re.findall(r'<thruster[^>]*\bfile\s*=\s*"([^"]+)"', engine):
+                hit = next((d / n for d in dirs for n in (f"{t}.xml", t) if (d / n).is_file()), None)
+                if hit is not None and hit not in out:
+                    out.append(hit)
+    return out
 
 
 def _engine_dir(aircraft_file: Path) -> list[Path]:
