@@ -172,8 +172,9 @@ def find_aircraft(name: str, base_dir: Path | None = None) -> Path:
 
 
 def aircraft_files(name: str, base_dir: Path | None = None) -> list[Path]:
-    """The aircraft XML of ``name`` (:func:`find_aircraft`) and the engine and thruster files it
-    names (``file="..."``) found in its engine directories; ``[]`` when the aircraft is not found."""
+    """The aircraft XML of ``name`` (:func:`find_aircraft`) and the files it names (``file="..."``:
+    engines and their thrusters, systems) found in its engine directories, beside it or in its
+    ``Systems/``; ``[]`` when the aircraft is not found."""
     import re
 
     try:
@@ -182,7 +183,7 @@ def aircraft_files(name: str, base_dir: Path | None = None) -> list[Path]:
     except (ModelError, OSError):
         return []
     out = [path]
-    dirs = _engine_dir(path)
+    dirs = [*_engine_dir(path), path.parent, path.parent / "Systems"]  # engines, thrusters; system/FCS files
     for ref in dict.fromkeys(re.findall(r'\bfile\s*=\s*"([^"]+)"', text)):
         found = next((d / n for d in dirs for n in (f"{ref}.xml", ref) if (d / n).is_file()), None)
         if found is not None:
