@@ -2,13 +2,31 @@
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from schedgen.errors import SchedgenError
 from schedgen.safe_io import atomic_path, check_output
 
-__all__ = ["matplotlib_classes", "save_figure", "make_directory"]
+__all__ = ["matplotlib_classes", "save_figure", "make_directory", "plain_text"]
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def plain_text(fn: F) -> F:
+    """Draw with matplotlib's mathtext off: names and units come from the file (a user model's, or
+    a tampered file's), and a '$' in one ('$x^$') made matplotlib raise while rendering."""
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            import matplotlib
+        except ImportError:  # fn reports the missing extra in one line (matplotlib_classes)
+            return fn(*args, **kwargs)
+        with matplotlib.rc_context({"text.parse_math": False}):
+            return fn(*args, **kwargs)
+    return wrapper  # type: ignore[return-value]
 
 
 def matplotlib_classes() -> tuple[Any, Any]:

@@ -31,7 +31,7 @@ import numpy as np
 
 from schedgen.errors import SchedgenError, ScheduleFileError
 from schedgen.export.figures import make_directory as _mkdir
-from schedgen.export.figures import matplotlib_classes, save_figure
+from schedgen.export.figures import matplotlib_classes, plain_text, save_figure
 from schedgen.safe_io import check_output
 from schedgen.schedule.file import check_schedule_file, decode_strings, reason_pattern
 from schedgen.schedule.validate import stale_margins
@@ -471,6 +471,7 @@ def plot_simulations(F: _File, path: Path, Figure: Any, out: Path) -> list[Path]
     return written
 
 
+@plain_text
 def plot_schedule(path: str | Path, outdir: str | Path, loops: Sequence[str] | None = None) -> list[Path]:
     """Write the envelope map, gain heat maps and (if stored) margin maps and simulation plots of a schedule.
 

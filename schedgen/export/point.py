@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from schedgen.errors import SchedgenError
+from schedgen.export.figures import plain_text
 
 __all__ = ["plot_point", "linear_step", "point_margins", "StepSimulator"]
 
@@ -117,6 +118,7 @@ def _phase_crossings(L: np.ndarray, w: np.ndarray) -> list[tuple[float, float]]:
     return out
 
 
+@plain_text
 def plot_point(path: str | Path, outdir: str | Path, point: Mapping[str, float], loops: Sequence[str] | None = None,
                holes: str = "error", simulate: StepSimulator | None = None) -> list[Path]:
     """Write ``bode_<loop>.png``, ``nichols_<loop>.png`` and ``step_<loop>.png`` at ``point``.

@@ -579,3 +579,15 @@ def test_an_edited_jsbsim_aircraft_never_resumes_old_chunks(tmp_path):
     before = model_source_digest("jsbsim:plane.xml", tmp_path)
     plane.write_text(source.read_text().replace("</fdm_config>", "<!-- edited --></fdm_config>"))
     assert model_source_digest("jsbsim:plane.xml", tmp_path) not in ("", before)
+
+
+def test_a_dollar_in_a_unit_or_name_does_not_break_plot_or_report(copy, tmp_path):
+    """matplotlib parsed '$x^$' (a unit from a user model or a tampered file) as mathtext and raised:
+    'internal error: ValueError: ParseSyntaxException' from plot and report."""
+    pytest.importorskip("matplotlib")
+    with h5py.File(copy, "r+") as f:
+        f["altitude"].attrs["units"] = "$x^$"
+        _rename_state(f, "q", "q$^")
+    for args in (("plot", copy, "-o", tmp_path / "png", "--at", "altitude=0,airspeed=500"), ("report", copy, "-o", tmp_path / "r.html")):
+        code, _, err = cli(*args)
+        assert code == 0, err
