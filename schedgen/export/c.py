@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from schedgen import __version__
-from schedgen.errors import LookupError_
+from schedgen.errors import LookupError_, SchedgenError
 from schedgen.export.c_text import comment_text
 from schedgen.safe_io import atomic_text, check_output
 from schedgen.schedule.file import schedule_inputs
@@ -338,14 +338,35 @@ def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], ax
 
 def _limits(sched: Schedule) -> dict[str, tuple[float, float, float]]:
     """Input -> (lower, upper, rate) from the schedule's stored configuration (model limits and
-    ``[rate_limits]``); empty when the model cannot be loaded (external linear models)."""
-    try:
-        from schedgen.config import parse_config
+    ``[rate_limits]``); empty for linear models made elsewhere (no ``[model]``: the law runs
+    unlimited unless the caller sets limits).
 
+    Raises
+    ------
+    LookupError_
+        The stored configuration names a model that cannot be loaded here, or whose names are not
+        the file's: a header without its surface limits would look complete (it once was written).
+    """
+    import tomllib
+
+    from schedgen.config import parse_config
+    from schedgen.schedule.file import check_model_names
+
+    try:
+        raw = tomllib.loads(sched.config_text) if sched.config_text.strip() else {}
+    except tomllib.TOMLDecodeError:
+        raw = {}
+    if sched.model == "external" or "model" not in raw:
+        return {}
+    try:
         cfg = parse_config(sched.config_text, base_dir=sched.path.parent)
         model = cfg.model(**{a.name: float(a.values[0]) for a in cfg.axes[2:]})
-    except Exception:  # noqa: BLE001 - no model: the law runs unlimited unless the caller sets limits
-        return {}
+    except Exception as exc:  # noqa: BLE001 - a user model may fail in any way
+        text = str(exc) if isinstance(exc, SchedgenError) else f"{type(exc).__name__}: {exc}"
+        raise LookupError_(f"export-c: the law's surface limits come from the model of the stored configuration, which "
+                           f"cannot be loaded here ({' '.join(text.split())}); make the model available (the same path "
+                           f"relative to '{sched.path.name}') and export again") from None
+    check_model_names(sched.path, model, "export-c")
     return {u: (*model.input_limits[u], cfg.rate_limits.get(u, np.inf)) for u in model.inputs}
 
 

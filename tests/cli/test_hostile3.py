@@ -346,14 +346,14 @@ def _rename_state(f, old, new):
 
 
 def test_names_from_the_file_cannot_end_a_c_comment(copy, tmp_path):
-    """A state or model name holding '*/' ended the header's comment: the rest became C code."""
+    """A unit or model name holding '*/' ended the header's comment: the rest became C code."""
     with h5py.File(copy, "r+") as f:
-        _rename_state(f, "q", "q */ int injected; /*")
+        f["altitude"].attrs["units"] = "ft */ int injected; /*"
         f.attrs["model"] = "f16 */ int injected2; /*"
     code, _, err = cli("export-c", copy, "-o", tmp_path / "g.h")
     assert code == 0, err
     text = (tmp_path / "g.h").read_text()
-    assert "q * / int injected; / *" in text and "*/ int injected" not in text
+    assert "ft * / int injected; / *" in text and "*/ int injected" not in text
     cc = shutil.which("cc") or shutil.which("gcc")
     if cc:
         import subprocess
@@ -363,16 +363,16 @@ def test_names_from_the_file_cannot_end_a_c_comment(copy, tmp_path):
         assert r.returncode == 0 and "injected" not in r.stderr, r.stderr
 
 
-def test_labels_that_are_not_the_models_names_are_refused_by_check_and_simulate(copy, tmp_path):
+def test_labels_that_are_not_the_models_names_are_refused_by_check_simulate_and_export_c(copy, tmp_path):
     """check re-trims the stored model and applied the file's gains by its names: an internal error
-    (ValueError: 'qq' is not in list)."""
+    (ValueError: 'qq' is not in list); export-c took the surface limits by these names."""
     with h5py.File(copy, "r+") as f:
         _rename_state(f, "q", "qq")
     schedgen.open_schedule(copy)  # consistent in itself: a lookup is fine
     scenario = tmp_path / "sim.toml"
     scenario.write_text(CONFIG + '[[simulate]]\nname = "s"\nwhere = "nodes"\nduration = 0.1\nrate = 50.0\n'
                         '[simulate.commands]\nnz = { type = "step", amplitude = 0.1, start = 0.05 }\n')
-    for args in (("check", copy), ("simulate", copy, "-q", "--config", scenario)):
+    for args in (("check", copy), ("simulate", copy, "-q", "--config", scenario), ("export-c", copy, "-o", tmp_path / "g.h")):
         code, _, err = cli(*args)
         assert code == USER_ERROR, err
         one_line(err, "/state is [", "'qq'", "but model 'f16' of its stored configuration has")
@@ -485,6 +485,12 @@ def test_no_output_replaces_the_model_file_of_a_schedule_or_config(tmp_path):
         assert code == USER_ERROR, err
         one_line(err, "is the input file", "m.py")
     assert (tmp_path / "m.py").read_text() == MODEL
+    # without its model export-c wrote a header whose law had no surface limits, silently
+    (tmp_path / "m.py").rename(tmp_path / "moved.py")
+    code, _, err = cli("export-c", tmp_path / "s.h5", "-o", tmp_path / "g.h")
+    assert code == USER_ERROR and not (tmp_path / "g.h").exists()
+    one_line(err, "surface limits come from the model of the stored configuration, which cannot be loaded here",
+             "m.py", "does not exist")
     (tmp_path / "plane.xml").write_text("<fdm_config/>")
     assert model_files("jsbsim:plane.xml", tmp_path) == [tmp_path / "plane.xml"]
     assert model_files("m.py:build", tmp_path) == [tmp_path / "m.py"] and model_files("f16") == []
