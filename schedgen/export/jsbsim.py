@@ -268,7 +268,8 @@ def _stored_model(model_name: str, config_text: str, schedule: str | Path) -> An
     from schedgen.models.jsbsim.model import build
 
     given = {k: float(v) for k, v in cfg.get("model", {}).get("parameters", {}).items()}
-    return build(model_name[len("jsbsim:") :], None, **given)
+    # a relative aircraft path is the config's, taken from the schedule's directory (as check and simulate do)
+    return build(model_name[len("jsbsim:") :], Path(schedule).parent, **given)
 
 
 def _loop_channel(ch: ET.Element, w: _Writer, loop: str, d: dict[str, Any], ok: np.ndarray,
