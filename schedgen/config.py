@@ -21,7 +21,7 @@ from schedgen.design.loops import parse_design
 from schedgen.design.tune_spec import attach_margins
 from schedgen.envelope.conditions import Condition, TrimOptions
 from schedgen.errors import ConfigError, SchedgenError
-from schedgen.limits import MAX_AXIS_POINTS
+from schedgen.limits import MAX_AXIS_POINTS, MAX_TABLE_VALUE
 from schedgen.models import Model, load
 
 __all__ = ["Axis", "Condition", "TrimOptions", "Config", "load_config", "parse_config", "parse_analysis", "parse_simulation",
@@ -128,9 +128,62 @@ def _axis(raw: Any, where: str) -> np.ndarray:
         values = np.array(v.as_float_list(raw, where))
     else:
         raise ConfigError(f"{where}: got {raw!r}, expected a list of numbers or {{ start, stop, num }}")
+    big = np.abs(values) > MAX_TABLE_VALUE
+    if big.any():  # the lookups' interpolation (b - a) would overflow; no envelope needs more in any unit
+        raise ConfigError(f"{where}: value {float(values[np.argmax(big)]):g} is beyond {MAX_TABLE_VALUE:g} in magnitude; "
+                          f"expected breakpoints within +-{MAX_TABLE_VALUE:g} (in the model's unit)")
     if values.size > 1 and np.any(np.diff(values) <= 0):
-        raise ConfigError(f"{where}: values {values.tolist()} are not strictly increasing")
+        k = int(np.argmax(np.diff(values) <= 0))
+        shown = f"values {values.tolist()}" if values.size <= 8 else f"the {values.size} values"
+        why = " (the breakpoints are closer than the numbers' resolution: fewer points or a wider range)" \
+            if isinstance(raw, dict) else ""
+        raise ConfigError(f"{where}: {shown} are not strictly increasing (value {k} is {float(values[k])!r}, value {k + 1} "
+                          f"{float(values[k + 1])!r}){why}")
     return values
+
+
+#: Largest steady load factor (g) a ``[condition]`` may ask for. No winged vehicle sustains more:
+#: fighters are limited to about 9 g, aerobatic aircraft to about 10-12 g, air-to-air missiles
+#: manoeuvre at up to about 60 g. Beyond it every grid point would be infeasible.
+MAX_LOAD_FACTOR = 100.0
+
+#: Standard gravity in the airspeed unit per second (unknown units are taken as SI).
+_G0_BY_SPEED_UNIT = {"ft/s": 32.174049, "fps": 32.174049, "ft s-1": 32.174049, "m/s": 9.80665, "m s-1": 9.80665,
+                     "km/h": 35.30394, "kt": 19.06260, "kn": 19.06260, "kts": 19.06260, "knot": 19.06260,
+                     "knots": 19.06260, "mph": 21.93685}
+
+
+def _check_load_factor(condition: Condition, slowest: float, unit: str) -> None:
+    """Refuse a turn or pull-up rate no aircraft can fly steadily at any grid airspeed.
+
+    The normal load factor of the steady condition at airspeed V: a coordinated turn at rate
+    omega, climbing at gamma, needs n = cos(gamma) sqrt(1 + (omega V / g)^2) (the centripetal
+    omega V cos(gamma) and the weight's normal component g cos(gamma) are perpendicular); a
+    symmetric pull-up at pitch rate q needs n = cos(gamma) + q V / g. Both grow with V, so the
+    slowest grid airspeed asks the least: when even it needs more than :data:`MAX_LOAD_FACTOR`,
+    no point can be trimmed. A rate that is merely hard (a 9 g turn) is trimmed, and its points
+    are infeasible with their own reasons where the model runs out of lift or thrust.
+    """
+    g = _G0_BY_SPEED_UNIT.get(unit.strip().lower(), 9.80665)
+    gamma = np.radians(condition.flight_path_angle_deg)
+    with np.errstate(over="ignore"):
+        for key, rate in (("turn_rate", condition.turn_rate), ("pitch_rate", condition.pitch_rate)):
+            if rate == 0:
+                continue
+            if key == "turn_rate":
+                n = float(np.cos(gamma) * np.hypot(1.0, rate * slowest / g))
+                limit = float(np.sqrt((MAX_LOAD_FACTOR / np.cos(gamma)) ** 2 - 1.0) * g / slowest)
+            else:
+                n = float(abs(np.cos(gamma) + rate * slowest / g))
+                limit = float((MAX_LOAD_FACTOR - np.sign(rate) * np.cos(gamma)) * g / slowest)
+            if not n <= MAX_LOAD_FACTOR:
+                what = ("a steady coordinated turn" if key == "turn_rate" else
+                        "a steady pull-up" if rate > 0 else "a steady push-over")
+                raise ConfigError(
+                    f"condition.{key}: got {rate:g} rad/s; {what} at the slowest grid airspeed {slowest:g} {unit} "
+                    f"needs a load factor of {n:.3g} g, expected at most {MAX_LOAD_FACTOR:g} g (|{key}| <= "
+                    f"{limit:.3g} rad/s there; no winged vehicle sustains more, so no grid point could be trimmed; "
+                    "the rate is in rad/s, not deg/s)")
 
 
 def parse_config(text: str, base_dir: Path | None = None) -> Config:
@@ -153,6 +206,8 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
         On the first problem found, naming the field.
     """
 
+    if not isinstance(text, str):  # bytes, None, a path: say so instead of an AttributeError
+        raise ConfigError(f"config: got {type(text).__name__}, expected the TOML text as str (load_config reads a file)")
     base_dir = base_dir or Path(".")
     raw = _parse_toml(text)
 
@@ -207,6 +262,7 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
             f"condition.pitch_rate: got {condition.pitch_rate} with turn_rate {condition.turn_rate}; "
             "a steady turn and a steady pull-up cannot be combined, set one of them to 0"
         )
+    _check_load_factor(condition, float(axes[1].values[0]), model.airspeed_unit)
 
     trim_t = v.as_table(raw.get("trim", {}), "trim")
     v.check_keys(trim_t, ("tolerance", "max_iterations", "nlp_fallback"), "trim")
@@ -231,7 +287,7 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
     design = parse_design(design_raw, model)
     margins = parse_margins(raw.get("margins"), model)
     design = attach_margins(design, margins)
-    rate_limits, simulate = parse_simulation(raw, model, design, {a.name: (float(a.values[0]), float(a.values[-1]), a.unit)
+    rate_limits, simulate = parse_simulation(raw, model, design, {a.name: (float(a.values[0]), float(a.values[-1]), a.unit, len(a))
                                                                   for a in axes})
     return Config(
         text=text,
@@ -317,7 +373,7 @@ def read_text(path: str | Path) -> str:
         if path.exists() and not path.is_file():  # a FIFO would block forever, a device never end
             kind = "a directory" if path.is_dir() else "not a regular file"
             raise ConfigError(f"config: '{path}' is {kind}; expected a TOML file")
-        return path.read_text()
+        return path.read_text(encoding="utf-8").removeprefix("\ufeff")  # a BOM (Windows editors) is not TOML
     except OSError as exc:
         raise ConfigError(f"config: cannot read '{path}': {exc.strerror or exc}") from exc
     except UnicodeDecodeError as exc:
@@ -337,5 +393,7 @@ def load_config(path: str | Path) -> Config:
     ConfigError
         If the file cannot be read or is invalid.
     """
+    if not isinstance(path, (str, Path)):
+        raise ConfigError(f"config: got {type(path).__name__} {path!r:.60}, expected a file path (str or Path)")
     path = Path(path)
     return parse_config(read_text(path), base_dir=path.parent)

@@ -341,6 +341,7 @@ def register(app: typer.Typer) -> None:
         """Write a commented starting config built from the model's states, inputs, outputs, limits and units."""
         from schedgen.cli.consumers import _fail
         from schedgen.export.report import _write_atomic
+        from schedgen.safe_io import check_output
 
         try:
             if output.is_dir():
@@ -350,9 +351,13 @@ def register(app: typer.Typer) -> None:
             directory = output.parent if str(output.parent) else Path(".")
             if not directory.is_dir():
                 raise SchedgenError(f"init: directory '{directory}' does not exist")
+            from schedgen.models import model_files
+
+            inputs = model_files(model)  # '-m mine.py:build -o mine.py --force' replaced the model with its config
+            check_output(output, inputs, "init")
             text = starter_config(model, directory)
             try:
-                _write_atomic(output, text, "init")
+                _write_atomic(output, text, "init", inputs)
             except OSError as exc:
                 raise SchedgenError(f"init: cannot write '{output}': {exc.strerror or exc}") from None
         except SchedgenError as exc:

@@ -82,7 +82,7 @@ def parse_history(item: str, axes: dict[str, tuple[float, float, str]]) -> Any:
     if missing:
         raise ConfigError(f"simulate: --histories {item!r}: missing {missing}")
     for a, v in point.items():
-        lo, hi, unit = axes[a]
+        lo, hi, unit = axes[a][:3]
         if not lo <= v <= hi:
             raise ConfigError(f"simulate: --histories {item!r}: {a} {v:g} is outside the grid [{lo:g}, {hi:g}] {unit}".rstrip())
     return point
@@ -144,10 +144,15 @@ def register(app: typer.Typer) -> None:
         """Fly the scheduled law on the nonlinear model ([[simulate]] scenarios) and add /simulation to FILE.h5 (replacing any)."""
         from schedgen.config import parse_config, parse_simulate_sections, read_text
         from schedgen.run import pipeline
+        import h5py
+
+        from schedgen.schedule.file import check_model_names, design_ids
         from schedgen.schedule.lookup import open_schedule
 
         try:
-            sched = open_schedule(schedule_file)
+            sched = open_schedule(schedule_file)  # validated: the designs the flights will use
+            with h5py.File(schedule_file, "r") as f:
+                flown_designs = design_ids(f)
             if not sched.config_text.strip():
                 raise ConfigError(f"simulate: '{schedule_file}' has no stored configuration; the model to fly is unknown")
             try:
@@ -155,9 +160,10 @@ def register(app: typer.Typer) -> None:
             except SchedgenError as exc:
                 raise ConfigError(f"simulate: the model to fly comes from the configuration stored in '{schedule_file}', "
                                   f"which cannot be used: {exc}") from None
-            axes = {a: (float(v[0]), float(v[-1]), sched.axis_units[a]) for a, v in sched.breakpoints.items()}
+            axes = {a: (float(v[0]), float(v[-1]), sched.axis_units[a], len(v)) for a, v in sched.breakpoints.items()}
+            model0 = cfg.model(**{a.name: float(a.values[0]) for a in cfg.axes[2:]})
+            check_model_names(schedule_file, model0, "simulate")  # the law flies the model by the file's names
             if config is not None:
-                model0 = cfg.model(**{a.name: float(a.values[0]) for a in cfg.axes[2:]})
                 loops = [sched.loop(n) for n in sched.loops]
                 margins, rates, scenarios = parse_simulate_sections(read_text(config), model0, loops, axes)
                 cfg = dataclasses.replace(cfg, margins=margins, rate_limits=rates, simulate=scenarios)
@@ -173,7 +179,7 @@ def register(app: typer.Typer) -> None:
             env = pipeline.read_envelope(schedule_file)
             results = pipeline.simulate_envelope(cfg, env, sched, chosen, extra, progress=SampleProgress(quiet))
             pipeline.write_simulation(schedule_file, results, config.read_text() if config is not None else sched.config_text,
-                                      keep_others=bool(scenario))
+                                      keep_others=bool(scenario), flown_designs=flown_designs)
         except SchedgenError as exc:
             _fail(exc)
         for line in simulation_summary(results, limit):

@@ -21,7 +21,9 @@ from schedgen._validate import (
     as_str_list,
     as_table,
     check_keys,
+    name_key,
     require,
+    show,
     within,
 )
 from schedgen.design.tune_spec import TuneSpec, parse_tune
@@ -35,7 +37,7 @@ REFERENCE_TYPES: tuple[str, ...] = ("first_order", "second_order", "none", "lqr_
 #: Optional sub-tables of a loop besides its weights ("adaptive": chapter 30.5, design/adaptive/).
 _EXTRA_KEYS: tuple[str, ...] = ("adaptive",)
 
-_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
+_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]{0,63}$")  # <= 64: C identifiers, file names of plots
 
 
 @dataclass(frozen=True)
@@ -235,8 +237,8 @@ def _parse_loop(table: Mapping[str, Any], where: str, model: Any) -> DesignLoop:
     name = as_str(require(table, "name", where), f"{where}.name")
     if not _NAME_RE.match(name):
         raise ConfigError(
-            f"{where}.name: got {name!r}, expected a name of letters, digits, '_' or '-' not starting "
-            "with a digit (it names a group in the schedule file)"
+            f"{where}.name: got {show(name)}, expected a name of at most 64 letters, digits, '_' or '-' not "
+            "starting with a digit (it names a group in the schedule file and C identifiers)"
         )
     states = as_str_list(require(table, "states", where), f"{where}.states", choices=list(model.states))
     inputs = as_str_list(require(table, "inputs", where), f"{where}.inputs", choices=list(model.inputs))
@@ -267,7 +269,7 @@ def _parse_loop(table: Mapping[str, Any], where: str, model: Any) -> DesignLoop:
     raw_ref = weights.get("reference", [0.0] * n_ref)
     q_ref = as_matrix_or_diagonal(raw_ref, f"{w_where}.reference", n_ref)
     r = as_matrix_or_diagonal(require(weights, "input", w_where), f"{w_where}.input", m, positive_definite=True)
-    tune = parse_tune(table["tune"], f"{where}.tune", outputs, inputs, q_i) if "tune" in table else None
+    tune = parse_tune(table["tune"], f"{where}.tune", outputs, inputs, q_i, q_x) if "tune" in table else None
     if tune is not None and spec.type not in ("first_order", "second_order"):
         raise ConfigError(
             f"{where}.tune: reference_model type '{spec.type}' given, expected 'first_order' or 'second_order': the goals "
@@ -324,10 +326,16 @@ def parse_design(raw: list, model: Any) -> list[DesignLoop]:
     for i, table in enumerate(raw):
         where = f"design[{i}]"
         loop = _parse_loop(as_table(table, where), where, model)
-        if loop.name in seen:
-            raise ConfigError(
-                f"{where}.name: got '{loop.name}', already used by design[{seen[loop.name]}]; expected a unique loop name"
-            )
-        seen[loop.name] = i
+        # 'pitch' and 'Pitch' (or 'pitch-a' and 'pitch_a') are one C identifier in export-c and
+        # one file name on case-insensitive file systems: unique up to case and '-'/'_'
+        key = name_key(loop.name)
+        if key in seen:
+            j = seen[key]
+            other = loops[j].name
+            same = f"already used by design[{j}]" if other == loop.name else \
+                f"which differs from design[{j}].name '{other}' only in case or '-'/'_'"
+            raise ConfigError(f"{where}.name: got '{loop.name}', {same}; expected a unique loop name (names become "
+                              "C identifiers and HDF5 groups, so they must differ in more than case or '-'/'_')")
+        seen[key] = i
         loops.append(loop)
     return loops

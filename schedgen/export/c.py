@@ -48,12 +48,14 @@ from pathlib import Path
 import numpy as np
 
 from schedgen import __version__
-from schedgen.errors import LookupError_
+from schedgen.errors import LookupError_, SchedgenError
+from schedgen.export.c_text import comment_text
 from schedgen.safe_io import atomic_text, check_output
+from schedgen.schedule.file import schedule_inputs
 from schedgen.schedule.lookup import Schedule, ScheduleLoop, open_schedule
 from schedgen.schedule.tables import NODE_SNAP
 
-__all__ = ["C_FIELDS", "REF_FIELDS", "header_text", "export_c"]
+__all__ = ["C_FIELDS", "REF_FIELDS", "C_KEYWORDS", "check_prefix", "header_text", "export_c"]
 
 #: The quantities exported per loop, in argument order of the lookup function.
 C_FIELDS: tuple[str, ...] = ("K_I", "K_Px", "K_Pxref", "x_trim", "u_trim", "y_trim")
@@ -68,6 +70,50 @@ def _ident(name: str) -> str:
     return out if out and not out[0].isdigit() else f"_{out}"
 
 
+#: Keywords of C99, C11 and C23 (a prefix is refused when it is one, even though it is always
+#: followed by '_': a prefix should itself be a plain identifier).
+C_KEYWORDS = frozenset("""auto break case char const continue default do double else enum extern float for goto if inline int
+long register restrict return short signed sizeof static struct switch typedef union unsigned void volatile while alignas
+alignof bool constexpr false nullptr static_assert thread_local true typeof typeof_unqual""".split())
+_PREFIX_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+
+
+def check_prefix(prefix: object) -> str:
+    """The ``--prefix`` of every C identifier, or :class:`LookupError_` naming what is wrong.
+
+    It must be a C identifier that starts with a letter (``_x`` and any ``__`` are reserved for
+    the C implementation), is not a C keyword and has at most 31 characters (the significant
+    length C99 guarantees for external names); nothing is silently rewritten.
+    """
+    text = prefix if isinstance(prefix, str) else repr(prefix)
+    why = ("not a string" if not isinstance(prefix, str) else "empty" if not prefix
+           else "not a C identifier of ASCII letters, digits and '_' starting with a letter" if not _PREFIX_RE.match(prefix)
+           else "a C keyword" if prefix in C_KEYWORDS
+           else "reserved for the C implementation (it contains '__')" if "__" in prefix
+           else "ending in '_' (every identifier would contain the reserved '__')" if prefix.endswith("_")
+           else "longer than 31 characters" if len(prefix) > 31 else "")
+    if why:
+        raise LookupError_(f"export-c: --prefix {text!r} is {why}; expected a C identifier such as 'schedgen' or 'f16_gains'")
+    return prefix
+
+
+_DEFINED = re.compile(r"^(?:#define\s+(\w+)|static\s+(?:const\s+)?[\w ]*?\b(\w+)\s*[\[(]|\}\s*(\w+)\s*;)", re.M)
+
+
+def _check_unique_identifiers(text: str) -> None:
+    """Every name the header defines (macros, tables, functions, state types) is defined once:
+    a loop, axis or prefix whose names run into another's (loop 'n' and the axis macros, an
+    axis named 'axes' and ``<P>_N_AXES``) is refused instead of writing a header that does not compile."""
+    seen: set[str] = set()
+    for m in _DEFINED.finditer(text):
+        name = next(g for g in m.groups() if g)
+        if name in seen:
+            raise LookupError_(f"export-c: the C identifier '{name}' would be defined twice (a loop, axis or --prefix "
+                               "name runs into another's); export the loops separately (--loop), choose another "
+                               "--prefix or rename one")
+        seen.add(name)
+
+
 def _num(x: float) -> str:
     return repr(float(x))  # shortest repr that round-trips; valid C double literal for finite x
 
@@ -79,6 +125,7 @@ def _array(values: np.ndarray, per_line: int = 6) -> str:
 
 
 def _comment(text: str, width: int = 100) -> str:
+    text = comment_text(text)
     body = []
     for para in text.split("\n"):
         body += textwrap.wrap(para, width - 3) or [""]
@@ -171,7 +218,8 @@ def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], ax
         "16-term Taylor series). x_p, y_p absolute (model units), r a deviation from trim. Limits default to the "
         "model's position limits and the config's [rate_limits]; change them in the state after _init. "
         "Returns the lookup's flags (1 filled hole, 2 clamped), or _LOOKUP_BAD_QUERY (< 0) for a NaN or infinite "
-        "flight condition: then the state is untouched and u holds the last applied command (NaN before the first step). "
+        "flight condition, x_p, y_p, r or dt (or dt < 0): then the state is untouched (no NaN enters e_yI, x_ref or "
+        "the adaptive state) and u holds the last applied command (NaN before the first good step). "
         f"Inputs {list(L.inputs)}, states {list(L.states)}, outputs {list(L.outputs)}.")
     A = max(nr, 1)
     if hook is not None:
@@ -208,8 +256,12 @@ def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], ax
           f"{'K_Pxref' if widths['K_Pxref'] else 'NULL'}, {'x_trim' if n else 'NULL'}, u_trim, {'y_trim' if p else 'NULL'});",
           f"    {lp}_lookup_ref({', '.join(axes)}, {'A_ref' if widths['A_ref'] else 'NULL'}, {'B_ref' if widths['B_ref'] else 'NULL'}, "
           f"{'C_ref' if widths['C_ref'] else 'NULL'}, {'D_ref' if widths['D_ref'] else 'NULL'});",
-          "    if (flags < 0) {  /* NaN or infinite flight condition: state untouched, last command held */",
-          f"        for (i = 0; i < {m}; ++i) u[i] = s->started ? s->u_applied[i] : u_trim[i] - u_trim[i];",
+          "    /* a NaN or infinite measurement, command or dt (or dt < 0) would enter e_yI and x_ref for good */",
+          f"    for (i = 0; i < {n}; ++i) if (!((x_p[i] - x_p[i]) == 0.0)) flags = -1;",
+          f"    for (i = 0; i < {p}; ++i) if (!((y_p[i] - y_p[i]) == 0.0) || !((r[i] - r[i]) == 0.0)) flags = -1;",
+          f"    if (!(dt >= 0.0) || !((dt - dt) == 0.0)) flags = -1;  /* _LOOKUP_BAD_QUERY */",
+          "    if (flags < 0) {  /* state untouched, last command held (NaN before the first good sample) */",
+          f"        for (i = 0; i < {m}; ++i) u[i] = s->started ? s->u_applied[i] : NAN;",
           "        return flags;",
           "    }",
           f"    for (i = 0; i < {p}; ++i) {{",
@@ -286,14 +338,35 @@ def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], ax
 
 def _limits(sched: Schedule) -> dict[str, tuple[float, float, float]]:
     """Input -> (lower, upper, rate) from the schedule's stored configuration (model limits and
-    ``[rate_limits]``); empty when the model cannot be loaded (external linear models)."""
-    try:
-        from schedgen.config import parse_config
+    ``[rate_limits]``); empty for linear models made elsewhere (no ``[model]``: the law runs
+    unlimited unless the caller sets limits).
 
+    Raises
+    ------
+    LookupError_
+        The stored configuration names a model that cannot be loaded here, or whose names are not
+        the file's: a header without its surface limits would look complete (it once was written).
+    """
+    import tomllib
+
+    from schedgen.config import parse_config
+    from schedgen.schedule.file import check_model_names
+
+    try:
+        raw = tomllib.loads(sched.config_text) if sched.config_text.strip() else {}
+    except tomllib.TOMLDecodeError:
+        raw = {}
+    if sched.model == "external" or "model" not in raw:
+        return {}
+    try:
         cfg = parse_config(sched.config_text, base_dir=sched.path.parent)
         model = cfg.model(**{a.name: float(a.values[0]) for a in cfg.axes[2:]})
-    except Exception:  # noqa: BLE001 - no model: the law runs unlimited unless the caller sets limits
-        return {}
+    except Exception as exc:  # noqa: BLE001 - a user model may fail in any way
+        text = str(exc) if isinstance(exc, SchedgenError) else f"{type(exc).__name__}: {exc}"
+        raise LookupError_(f"export-c: the law's surface limits come from the model of the stored configuration, which "
+                           f"cannot be loaded here ({' '.join(text.split())}); make the model available (the same path "
+                           f"relative to '{sched.path.name}') and export again") from None
+    check_model_names(sched.path, model, "export-c")
     return {u: (*model.input_limits[u], cfg.rate_limits.get(u, np.inf)) for u in model.inputs}
 
 
@@ -305,7 +378,8 @@ def header_text(sched: Schedule, loops: Sequence[str] | None = None, prefix: str
     sched : Schedule
     loops : sequence of str, optional
     prefix : str
-        Prefix of every C identifier (made a valid identifier).
+        Prefix of every C identifier: a C identifier starting with a letter, not a keyword
+        (:func:`check_prefix`).
 
     Returns
     -------
@@ -316,7 +390,7 @@ def header_text(sched: Schedule, loops: Sequence[str] | None = None, prefix: str
     LookupError_
         Unknown loop, or a loop with no designed node.
     """
-    prefix = _ident(prefix)
+    prefix = check_prefix(prefix)
     names = list(sched.loops) if loops is None else list(dict.fromkeys(loops))
     Ls = [sched.loop(n) for n in names]
     for L in Ls:
@@ -363,7 +437,7 @@ def header_text(sched: Schedule, loops: Sequence[str] | None = None, prefix: str
     out.append("")
     for a, name in zip(axes, sched.axes):
         unit = sched.axis_units[name]
-        out.append(f"/* {name} breakpoints [{unit}] */")
+        out.append(f"/* {comment_text(name)} breakpoints [{comment_text(unit)}] */")
         out.append(f"static const double {prefix}_bp_{a}[{len(sched.breakpoints[name])}] = {_array(sched.breakpoints[name])};")
     out.append("")
     # shared: per-axis interval search with clamping (searchsorted(side='right') - 1, as the Python lookup)
@@ -424,7 +498,9 @@ static inline void {prefix}_find(const double *bp, int n, double x, int *i, doub
             out += cad.adaptive_state(lp, t, L)
             out += _step_function(lp, LP, L, widths, axes, limits, cad.adaptive_hook(lp, t, L, axes, _num))
     out += [f"#endif /* {guard} */", ""]
-    return "\n".join(out)
+    text = "\n".join(out)
+    _check_unique_identifiers(text)
+    return text
 
 
 def export_c(path: str | Path, output: str | Path, loops: Sequence[str] | None = None, prefix: str = "schedgen") -> Path:
@@ -451,8 +527,10 @@ def export_c(path: str | Path, output: str | Path, loops: Sequence[str] | None =
     ScheduleFileError, LookupError_
     """
     output = Path(output)
-    check_output(output, [path], "export-c")  # before any work: not the schedule, not a device, not read-only
+    check_prefix(prefix)
+    inputs = schedule_inputs(path)  # the schedule, and its model's file (a .py factory, a JSBSim .xml)
+    check_output(output, inputs, "export-c")  # before any work: not the schedule, not a device, not read-only
     sched = open_schedule(path)
     text = header_text(sched, loops, prefix)
-    atomic_text(output, text, [path], "export-c")
+    atomic_text(output, text, inputs, "export-c")
     return output

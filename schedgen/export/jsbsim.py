@@ -52,7 +52,7 @@ import numpy as np
 from schedgen.errors import DesignError, ScheduleFileError
 from schedgen.models.jsbsim.model import INPUT_PROPERTIES, find_aircraft
 from schedgen.safe_io import atomic_text, check_output
-from schedgen.schedule.file import read_design_groups, read_envelope
+from schedgen.schedule.file import read_design_groups, read_envelope, schedule_inputs
 
 __all__ = ["HOLD", "SIGNALS", "fcs_xml", "write_fcs"]
 
@@ -268,7 +268,8 @@ def _stored_model(model_name: str, config_text: str, schedule: str | Path) -> An
     from schedgen.models.jsbsim.model import build
 
     given = {k: float(v) for k, v in cfg.get("model", {}).get("parameters", {}).items()}
-    return build(model_name[len("jsbsim:") :], None, **given)
+    # a relative aircraft path is the config's, taken from the schedule's directory (as check and simulate do)
+    return build(model_name[len("jsbsim:") :], Path(schedule).parent, **given)
 
 
 def _loop_channel(ch: ET.Element, w: _Writer, loop: str, d: dict[str, Any], ok: np.ndarray,
@@ -401,6 +402,6 @@ def write_fcs(schedule: str | Path, loops: Sequence[str], out: str | Path, param
     pathlib.Path
         ``out``.
     """
-    check_output(out, [schedule], "export-jsbsim")  # before any work
-    return atomic_text(out, fcs_xml(schedule, loops, parameters), [schedule], "export-jsbsim")
+    check_output(out, schedule_inputs(schedule), "export-jsbsim")  # before any work: not the schedule nor the aircraft
+    return atomic_text(out, fcs_xml(schedule, loops, parameters), schedule_inputs(schedule), "export-jsbsim")
 

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import errno
+import os
 import re
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -33,6 +35,7 @@ import numpy as np
 
 from schedgen import __version__
 from schedgen.errors import ScheduleFileError
+from schedgen.limits import MAX_TABLE_VALUE
 from schedgen.safe_io import atomic_hdf5
 from schedgen.schedule.validate import FORMAT_VERSION
 
@@ -45,7 +48,10 @@ __all__ = [
     "write_envelope",
     "read_envelope",
     "write_variable",
+    "check_model_names",
+    "schedule_inputs",
     "refresh_design_ids",
+    "design_ids",
     "write_design",
     "write_adaptive",
     "read_adaptive",
@@ -366,9 +372,49 @@ def decode_strings(values: Any) -> np.ndarray:
 def not_a_file(path: Path) -> str:
     """Why ``path`` is not a schedule file to read: missing, a directory, or not a regular file."""
     if not path.exists():
+        if path.is_symlink():  # exists() follows the link: say why it leads nowhere
+            try:
+                path.resolve(strict=True)
+            except RuntimeError:
+                return f"schedule: '{path}' is a symbolic link loop, expected an HDF5 schedule file"
+            except OSError as exc:
+                if exc.errno == errno.ELOOP:
+                    return f"schedule: '{path}' is a symbolic link loop, expected an HDF5 schedule file"
+            return f"schedule: '{path}' is a symbolic link to '{os.readlink(path)}', which does not exist"
         return f"schedule: file '{path}' does not exist"
     kind = "a directory" if path.is_dir() else "not a regular file"
     return f"schedule: '{path}' is {kind}, expected an HDF5 schedule file"
+
+
+def schedule_inputs(path: str | Path) -> list[Path]:
+    """The files a command reading the schedule ``path`` depends on, which its outputs must not
+    replace: the schedule and the model file(s) of its stored ``model`` reference (relative to
+    the schedule's directory, as ``check`` and ``simulate`` load it). A file that cannot be read
+    gives just ``[path]`` (the command's own reading reports it)."""
+    from schedgen.models import model_files
+
+    path = Path(path)
+    try:
+        with h5py.File(path, "r") as f:
+            model = f.attrs.get("model", "")
+        model = model.decode(errors="replace") if isinstance(model, bytes) else str(model)
+        return [path, *model_files(model, path.parent)] if model else [path]
+    except Exception:  # noqa: BLE001 - not HDF5, missing, a directory ...: reported by the reader
+        return [path]
+
+
+def check_model_names(path: str | Path, model: Any, what: str) -> None:
+    """Refuse a schedule whose ``/state``, ``/input``, ``/output`` are not the names of the model
+    its stored configuration loads (a tampered file, or one whose user model file was edited):
+    ``check`` and ``simulate`` re-trim and fly that model with the file's gains by these names."""
+    with h5py.File(path, "r") as f:
+        for label, names in (("state", model.states), ("input", model.inputs), ("output", model.outputs)):
+            if label not in f:
+                continue
+            stored = [str(x) for x in decode_strings(f[label][()])]
+            if stored != list(names):
+                raise ScheduleFileError(f"{what}: '{path}' /{label} is {stored}, but model '{model.name}' of its stored "
+                                        f"configuration has {list(names)}; the file was changed or the model was edited")
 
 
 def reason_pattern(text: str) -> str:
@@ -475,6 +521,15 @@ def _design_id(g: h5py.Group) -> str:
     return h.hexdigest()
 
 
+def design_ids(f: h5py.File) -> dict[str, str]:
+    """``/design/<loop>`` -> its ``design_id`` (a digest of gains, flags and config): what a stage
+    that read the designs compares before writing results computed from them."""
+    top = f.get("design")
+    if not isinstance(top, h5py.Group):
+        return {}
+    return {n: str(g.attrs.get("design_id", "")) for n, g in top.items() if isinstance(g, h5py.Group)}
+
+
 def refresh_design_ids(f: h5py.File) -> None:
     """Recompute every ``/design/<loop>`` ``design_id`` and copy it to ``/margins/<loop>``.
 
@@ -487,6 +542,15 @@ def refresh_design_ids(f: h5py.File) -> None:
             m = f.get(f"margins/{name}")
             if isinstance(m, h5py.Group):
                 m.attrs["design_id"] = g.attrs["design_id"]
+
+
+def _same_envelope(f: h5py.File, env: EnvelopeData, stage: str) -> None:
+    """Refuse to add results computed from ``env`` to a file whose envelope is another one (it
+    was replaced, e.g. by a 'schedgen trim -o' of the same file, while the stage ran)."""
+    root = f.attrs.get("config_sha256")
+    if root is not None and env.config_sha256 and str(root) != env.config_sha256:
+        raise ScheduleFileError(f"{stage}: the envelope of the schedule was replaced by another command while this one "
+                                f"ran (its config_sha256 changed); run 'schedgen {stage}' again (the file is unchanged)")
 
 
 def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], control_law: str,
@@ -504,10 +568,18 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
     list of str
         One ``note: removed ...`` line per group removed.
     """
+    _same_envelope(f, env, "design")
     notes: list[str] = []
     new = [d.result.name for d in designs]
     if "design" in f:
         top = f["design"]
+        from schedgen._validate import name_key
+
+        for name in new:  # a --config loop 'Pitch' next to the file's 'pitch': export-c could never export both
+            twin = next((old for old in top if old != name and name_key(old) == name_key(name)), None)
+            if twin is not None:
+                raise ScheduleFileError(f"design: loop '{name}' differs from the file's loop '{twin}' only in case or "
+                                        f"'-'/'_'; use the name '{twin}' to replace it, or another name (the file is unchanged)")
         for name in new:
             if name in top:
                 del top[name]
@@ -696,6 +768,13 @@ def write_margins(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], resul
         "sensors": "; ".join(f"{k}: {v}" for k, v in spec.sensors.items()) or "ideal",
         "sensor_delays_s": "; ".join(f"{k}: {v}" for k, v in spec.sensor_delays.items()) or "none",
     }
+    _same_envelope(f, env, "margins")
+    for d in designs:  # the gains analysed must be the ones stored now (not replaced meanwhile)
+        g = f.get(f"design/{d.result.name}")
+        stored = None if g is None or "K_I" not in g else np.asarray(g["K_I"][()]).reshape(np.shape(d.result.K_I))
+        if stored is None or not np.array_equal(stored, np.asarray(d.result.K_I), equal_nan=True):
+            raise ScheduleFileError(f"margins: /design/{d.result.name} of '{f.filename}' was replaced by another command "
+                                    "while the margins were computed; run 'schedgen margins' again (the file is unchanged)")
     new = [d.result.name for d in designs]
     if "margins" in f:
         top = f["margins"]
@@ -1112,11 +1191,15 @@ def write_adaptive(g: h5py.Group, env: EnvelopeData, grid: Any, servo: Sequence[
     a.attrs["sigma"] = spec.sigma
 
 
-def read_adaptive(g: h5py.Group, shape: tuple[int, ...], where: str) -> dict[str, Any] | None:
+def read_adaptive(g: h5py.Group, shape: tuple[int, ...], where: str,
+                  axes: dict[str, np.ndarray] | None = None) -> dict[str, Any] | None:
     """The ``adaptive`` subgroup of a ``/design/<loop>`` group, or ``None`` if it has none.
 
     Returns ``{"fields": {name: grid-shaped array}, "designed", "reason", "gamma", "regressor"
-    (entry names), "attrs"}``; validated (every field present, grid-shaped, finite where designed).
+    (entry names), "attrs", "labels" (name lists of ``servo_state``, ``loop_input``, ``command``,
+    ``regressor``), "units" (per field)}``; validated (every field present, grid-shaped, finite
+    and of magnitude at most :data:`~schedgen.limits.MAX_TABLE_VALUE` where designed). ``axes``
+    (name -> breakpoints, in grid order) names a bad node by its flight condition.
 
     Raises
     ------
@@ -1158,16 +1241,28 @@ def read_adaptive(g: h5py.Group, shape: tuple[int, ...], where: str) -> dict[str
                                     f"{(*shape, *tails[k])} (grid, then its labels)")
         if not np.isfinite(v[designed]).all():
             raise ScheduleFileError(f"schedule: {where}/adaptive/{k} is not finite at a designed node")
+        big = designed & (np.abs(v.reshape(*shape, -1)) > MAX_TABLE_VALUE).any(axis=-1)
+        if big.any():
+            i = tuple(int(x) for x in np.argwhere(big)[0])
+            value = float(v[i].ravel()[np.argmax(np.abs(v[i].ravel()))])
+            node = ", ".join(f"{n} {b[j]:g}" for (n, b), j in zip(axes.items(), i)) if axes else f"index {i}"
+            raise ScheduleFileError(f"schedule: {where}/adaptive/{k} holds {value:.6g} at the designed node {node}, "
+                                    f"expected a magnitude of at most {MAX_TABLE_VALUE:g} (no design has such values)")
         fields[k] = v
     gamma = a["gamma"]
     if gamma.dtype.kind not in "iuf" or tuple(gamma.shape) != (labels["regressor"],) \
             or not (np.isfinite(gamma[()]).all() and (gamma[()] > 0).all()):
         raise ScheduleFileError(f"schedule: {where}/adaptive/gamma has shape {tuple(gamma.shape)}, expected "
                                 f"{labels['regressor']} positive rates, one per regressor entry")
+    names = {lab: [str(x) for x in decode_strings(a[lab][()])] for lab in labels}
+    units = {}
+    for k in ADAPTIVE_FIELDS:
+        u = a[k].attrs.get("units", a[k].attrs.get("element_units", ""))
+        units[k] = u.decode(errors="replace") if isinstance(u, bytes) else str(u)
     return {
         "fields": fields, "designed": designed, "reason": decode_strings(a["reason"][()]).reshape(shape),
-        "gamma": np.asarray(a["gamma"][()], dtype=float), "regressor": list(decode_strings(a["regressor"][()])),
-        "attrs": attrs,
+        "gamma": np.asarray(a["gamma"][()], dtype=float), "regressor": names["regressor"],
+        "attrs": attrs, "labels": names, "units": units,
     }
 
 

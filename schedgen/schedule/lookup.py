@@ -253,7 +253,7 @@ class Schedule:
 
         self._adaptive = {}  # loop -> AdaptiveTables (schedule/adaptive_lookup.py)
         for n in loop_names:
-            data = read_adaptive(top[n], self.shape, f"'{p}' /design/{n}")
+            data = read_adaptive(top[n], self.shape, f"'{p}' /design/{n}", self.breakpoints)
             if data is not None:
                 self._adaptive[n] = adaptive_loop(self._loops[n], data)
 
@@ -438,6 +438,13 @@ class Schedule:
             raise LookupError_(f"lookup: loop '{loop}' has no designed node in '{self.path.name}' (e.g. "
                                f"{format_point(self._flat_point(0))}: {L.reason.ravel()[0]})")
         values = [at[a] for a in self.axes]
+        for k, (a, v) in enumerate(zip(self.axes, values)):
+            if type(v) is int:  # a Python int beyond the float range would raise OverflowError below
+                try:
+                    values[k] = float(v)
+                except OverflowError:
+                    raise LookupError_(f"lookup: {a} = an integer of {len(str(abs(v)))} digits is not a finite "
+                                       "number (beyond the float range)") from None
         for v in values:
             if type(v) is not float and (not isinstance(v, (int, float)) or isinstance(v, bool)):
                 return self._vector(L, values, method, extrapolate, holes, sel)
@@ -496,6 +503,9 @@ class Schedule:
             a = np.asarray(value)
         except Exception:  # noqa: BLE001 - ragged nested sequences and the like
             a = np.asarray(None, dtype=object)
+        if a.dtype.kind == "O" and isinstance(value, int) and not isinstance(value, bool):
+            raise LookupError_(f"lookup: {axis} = an integer of {len(str(abs(value)))} digits is not a finite number "
+                               "(beyond the float range)")
         if a.dtype.kind not in "iuf":
             kind = {"c": "complex", "b": "boolean", "O": "object", "U": "string", "S": "bytes"}.get(a.dtype.kind, str(a.dtype))
             raise LookupError_(f"lookup: {axis} = {what} ({kind} values): expected a real number or an array of real numbers")
@@ -602,6 +612,8 @@ class Schedule:
         -------
         dict of str to Gains
         """
+        if isinstance(loops, (str, bytes)) or not isinstance(loops, Iterable):  # 'pitch' would be loops 'p', 'i', ...
+            raise LookupError_(f"lookup_loops: got {loops!r}, expected a list of loop names, e.g. ['pitch']")
         Ls = [self.loop(n) for n in loops]
         self._check_query(method, extrapolate, holes, at)
         for L in Ls:

@@ -25,6 +25,7 @@ from schedgen._validate import (
     as_table,
     check_keys,
     require,
+    show,
 )
 from schedgen.errors import ConfigError
 
@@ -41,7 +42,7 @@ MAX_SAMPLES: int = 200_000
 MAX_SUBSTEPS: int = 1000
 #: Largest number of RK4 steps of one flight (samples x steps per period): beyond it a flight runs for hours.
 MAX_RK4_STEPS: int = 20_000_000
-_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
+_NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]{0,63}$")  # <= 64: C identifiers, file names of plots
 _KEYS = ("name", "type", "where", "duration", "rate", "commands", "inputs", "requirements", "histories",
          "max_step", "holes", "method", "scheduling", "uncertainty", "controllers")
 #: Controllers a scenario can fly (``controllers = [...]``); results of ``"adaptive"`` are stored
@@ -213,13 +214,24 @@ def _point(value: Any, where: str, axes: Mapping[str, tuple[float, float, str]])
     t = as_table(value, where)
     check_keys(t, list(axes), where)
     point = {}
-    for name, (lo, hi, unit) in axes.items():
+    for name, (lo, hi, unit, *_) in axes.items():
         v = as_float(require(t, name, where), f"{where}.{name}")
         if not lo - 1e-9 * max(1.0, abs(lo)) <= v <= hi + 1e-9 * max(1.0, abs(hi)):
             raise ConfigError(f"{where}.{name}: got {v:g}, outside the grid [{lo:g}, {hi:g}] {unit}".rstrip()
                               + "; expected a point inside the envelope")
         point[name] = v
     return point
+
+
+def _point_count(where: Any, axes: Mapping[str, tuple]) -> int | None:
+    """How many points a scenario flies, when the config tells (a point list, or the grid's
+    nodes / cell centres when ``axes`` carries each axis's breakpoint count as a 4th entry)."""
+    if isinstance(where, tuple):
+        return len(where)
+    counts = [a[3] for a in axes.values() if len(a) > 3]
+    if not axes or len(counts) != len(axes):
+        return None
+    return int(np.prod(counts if where == "nodes" else [max(n - 1, 1) for n in counts]))  # a 1-point axis: its node
 
 
 def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Mapping[str, tuple[float, float, str]],
@@ -234,8 +246,9 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
         Has ``states``, ``inputs``, ``outputs`` name lists.
     regulated : dict of str to str
         Regulated output -> the loop regulating it.
-    axes : dict of str to (float, float, str)
-        Grid axis -> (lowest, highest breakpoint, unit): listed points must lie inside.
+    axes : dict of str to (float, float, str[, int])
+        Grid axis -> (lowest, highest breakpoint, unit[, breakpoint count]): listed points must
+        lie inside; with the counts, ``histories`` indices are checked against the points flown.
     driven : sequence of str
         Inputs driven by a loop (they cannot be scheduled in ``inputs``).
 
@@ -260,8 +273,8 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
         check_keys(t, _KEYS, w)
         name = as_str(require(t, "name", w), f"{w}.name")
         if not _NAME_RE.match(name):
-            raise ConfigError(f"{w}.name: got {name!r}, expected letters, digits, '_' or '-' not starting with a digit "
-                              "(it names a group in the schedule file)")
+            raise ConfigError(f"{w}.name: got {show(name)}, expected at most 64 letters, digits, '_' or '-' not starting "
+                              "with a digit (it names a group in the schedule file)")
         if name in seen:
             raise ConfigError(f"{w}.name: got '{name}', already used; expected a unique scenario name")
         seen.add(name)
@@ -326,6 +339,10 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
                 histories.append(_point(h, f"{w}.histories[{k}]", axes))
             else:
                 histories.append(as_int(h, f"{w}.histories[{k}]", minimum=0))
+                n_points = _point_count(where, axes)
+                if n_points is not None and histories[-1] >= n_points:  # found here, not after the whole run
+                    raise ConfigError(f"{w}.histories[{k}]: point {histories[-1]} does not exist; the scenario has "
+                                      f"{n_points} points (0..{n_points - 1})")
         holes = as_str(t.get("holes", "nearest"), f"{w}.holes", ("nearest", "stop"))
         method = as_str(t.get("method", "linear"), f"{w}.method", ("linear", "nearest", "cubic"))
         sch_t = as_table(t.get("scheduling", {}), f"{w}.scheduling")
