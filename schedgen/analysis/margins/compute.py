@@ -696,7 +696,8 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         pmv = np.degrees(np.angle(-L_root[g]))
         # keep, per (pt, ch), the crossover with the smallest |PM|
         order = np.lexsort((np.abs(pmv), ch[g], pt[g]))
-        _, first = np.unique((pt[g] * nch + ch[g])[order], return_index=True)
+        keys = (pt[g] * nch + ch[g])[order]  # sorted: the first of each run is the smallest |PM|
+        first = np.flatnonzero(np.r_[True, keys[1:] != keys[:-1]]) if keys.size else keys
         best = order[first]
         pm[pt[g][best], ch[g][best]] = pmv[best]
         wc[pt[g][best], ch[g][best]] = w_root[g][best]
@@ -838,7 +839,9 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         pos[sp, sk] = np.arange(sp.size)
         cand = pos[lp, lk]
         cand = cand[vals[cand] > near[cand]]
-        cand = np.union1d(cand, np.nonzero(vals > bar)[0])
+        pick = vals > bar  # (np.union1d would import numpy.ma: 10 ms at the first call)
+        pick[cand] = True
+        cand = np.flatnonzero(pick)
         if not cand.size:
             continue
         lo_w = logWs[sp[cand], np.maximum(jl[sp[cand], sk[cand]], 0)]
