@@ -245,19 +245,20 @@ def ensure_scale(group: h5py.Group, name: str, values: Sequence[Any] | np.ndarra
     return ds
 
 
-def _find_scale(group: h5py.Group, name: str) -> h5py.Dataset:
-    """The nearest dataset ``name`` in ``group`` or its ancestors (one lookup per level)."""
-    g = group
-    while True:
-        try:  # one lookup (Group.get tests membership first, then opens: two)
-            ds = g[name]
-        except KeyError:
-            ds = None
-        if isinstance(ds, h5py.Dataset):
-            return ds
-        if g.name == "/":
-            raise KeyError(f"no dimension scale '{name}' above {group.name}")
-        g = g.parent
+def _find_scale(group: h5py.Group, name: str) -> Any:
+    """The nearest dataset ``name`` in ``group`` or its ancestors, as a low-level dataset id.
+
+    Absolute paths from the group's name upwards, tested with ``H5Lexists`` (a parent ``Group``
+    object costs ~25 us to make, a failed lookup raises inside h5py)."""
+    parts = group.name.rstrip("/").split("/")  # "/design/pitch" -> ["", "design", "pitch"]
+    for k in range(len(parts), 0, -1):
+        path = ("/".join(parts[:k]) + "/" + name).encode()
+        if group.id.links.exists(path):
+            try:
+                return h5py.h5d.open(group.id, path)
+            except (KeyError, ValueError, RuntimeError):  # not a dataset (a group of that name)
+                continue
+    raise KeyError(f"no dimension scale '{name}' above {group.name}")
 
 
 def write_variable(
@@ -285,7 +286,7 @@ def write_variable(
     else:
         ds = group.create_dataset(name, data=data)
     for i, dim in enumerate(dims):
-        h5py.h5ds.attach_scale(ds.id, _find_scale(group, dim).id, i)  # low-level: the dims API costs ~10x more
+        h5py.h5ds.attach_scale(ds.id, _find_scale(group, dim), i)  # low-level: the dims API costs ~10x more
     set_units(ds, units)
     if data.dtype == np.int8 and name in FLAG_MEANINGS:
         ds.attrs["flag_values"] = np.array([0, 1], dtype=np.int8)
