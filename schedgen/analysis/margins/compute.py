@@ -858,8 +858,12 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         dk, dpt, dch, v_pk = (np.concatenate([base, *(e[i] for e in extra)]) for i, base in enumerate((dk, dpt, dch, v_pk)))
     # the supremum may be approached at w -> 0 (exact DC sensitivities) or w -> inf (S -> I,
     # since the plant is strictly proper), where no grid refinement can reach
+    peak_mu = [np.zeros(Ns), np.zeros(Ns)]
+    for code in (2, 3):
+        np.maximum.at(peak_mu[code - 2], dpt[dk == code], v_pk[dk == code])
+    # at DC the optimized bound matters only where it could top the peak found (branch and bound)
     ends = [np.abs(s0[0] + c_skew), np.abs(s0[1] + c_skew),
-            mu_polish(SI0 + eye_m)[:, None], mu_polish(SO0 + eye_n)[:, None]]  # (Ns, channels)
+            mu_polish(SI0 + eye_m, below=peak_mu[0])[:, None], mu_polish(SO0 + eye_n, below=peak_mu[1])[:, None]]
     for code in range(4):
         mk = dk == code
         v_pk[mk] = np.maximum(np.maximum(v_pk[mk], ends[code][dpt[mk], dch[mk]]), abs(1.0 + c_skew))
