@@ -122,6 +122,11 @@ def print_table(title: str, header: Sequence[str], rows: Sequence[Sequence[Any]]
     caption : str, optional
         A line under the table.
     """
+    if not sys.stdout.isatty():
+        text = _plain_table(title, header, rows, numeric, caption)
+        if text is not None:  # what rich prints for a log or pipe, without importing it (~20 ms)
+            sys.stdout.write(text)
+            return
     from rich import box
     from rich.console import Console
     from rich.table import Table
@@ -136,3 +141,26 @@ def print_table(title: str, header: Sequence[str], rows: Sequence[Sequence[Any]]
     probe = Console(file=sys.stdout)
     # a terminal wraps at its width; a log or pipe gets the table at its natural width (up to 200)
     Console(file=sys.stdout, width=probe.width if probe.is_terminal else 200, soft_wrap=False).print(table)
+
+
+def _plain_table(title: str, header: Sequence[str], rows: Sequence[Sequence[Any]], numeric: Sequence[int],
+                 caption: str | None) -> str | None:
+    """:func:`print_table`'s table as rich renders it off a terminal (``box.SIMPLE_HEAD``, cell
+    padding 1, natural width), or ``None`` where rich would wrap or fold (then rich renders it)."""
+    cells = [[str(h) for h in header], *[[str(v) for v in row] for row in rows]]
+    texts = [c for row in cells for c in row] + [title, caption or ""]
+    if any(not t.isascii() or not t.isprintable() for t in texts):  # wide characters, newlines
+        return None
+    widths = [max(len(row[k]) for row in cells) for k in range(len(header))]
+    width = sum(widths) + 3 * len(widths) + 1
+    if width > 200 or len(title) > width or len(caption or "") > width:
+        return None
+
+    def line(row: Sequence[str]) -> str:
+        return " " + " ".join(f" {c.rjust(w) if k in numeric else c.ljust(w)} " for k, (c, w) in enumerate(zip(row, widths))) + " "
+
+    out = [title.ljust(width), " " * width, line(cells[0]), " " + "\u2500" * (width - 2) + " ", *map(line, cells[1:]),
+           " " * width]
+    if caption:
+        out.append(caption.ljust(width))
+    return "\n".join(out) + "\n"

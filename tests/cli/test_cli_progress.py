@@ -6,6 +6,8 @@ from __future__ import annotations
 import io
 import re
 
+import pytest
+
 from conftest import SMALL_F16
 from typer.testing import CliRunner
 
@@ -84,3 +86,28 @@ def test_hole_errors_name_the_cli_option_and_warnings_are_one_line(tmp_path):
                             "--holes", "nearest"])
     assert r.exit_code == 0 and "note: used filled hole" in r.output
     assert "Warning" not in r.output and ".py:" not in r.output  # no raw Python warning with its source line
+
+
+TABLES = [
+    ("stages", ["stage", "time (s)", "points", "points/s"],
+     [["trim", "0.018", "1", "54"], ["compute (wall)", "0.089", "1", "11"]], (1, 2, 3), "stage times are summed over workers"),
+    ("why points are infeasible", ["points", "reason"], [["3", "no trim: residual 0.02 with throttle 1 at limit"]], (), None),
+    ("empty", ["a", "b"], [], (1,), "nothing"),
+    ("a title far longer than the narrow table under it", ["x"], [["1"]], (), None),  # rich wraps it
+    ("wide", ["reason"], [["x" * 250]], (), None),  # rich folds it at 200
+    ("unicode", ["name"], [["β, φ"]], (), None),
+]
+
+
+@pytest.mark.parametrize("table", TABLES, ids=[t[0][:10] for t in TABLES])
+def test_plain_table_is_what_rich_prints_off_a_terminal(table, monkeypatch, capsys):
+    """Off a terminal a summary table is written without importing rich; it must be rich's own
+    rendering (oracle: rich itself, forced by disabling the plain path), or rich renders it."""
+    from schedgen.cli import progress
+
+    title, header, rows, numeric, caption = table
+    progress.print_table(title, header, rows, numeric=numeric, caption=caption)
+    ours = capsys.readouterr().out
+    monkeypatch.setattr(progress, "_plain_table", lambda *a: None)
+    progress.print_table(title, header, rows, numeric=numeric, caption=caption)
+    assert ours == capsys.readouterr().out
