@@ -10,7 +10,15 @@ import pytest
 # compiles into its own temporary cache on purpose).
 os.environ.setdefault("SCHEDGEN_COMPILE", "0")
 
+from hypothesis import settings
+
 from schedgen.run import pipeline
+
+# Property tests draw the same examples on every run (CI must not pass or fail by chance);
+# HYPOTHESIS_PROFILE=explore draws new ones, for a search by hand.
+settings.register_profile("schedgen", derandomize=True, print_blob=True)
+settings.register_profile("explore", derandomize=False, print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "schedgen"))
 
 ROOT = Path(__file__).resolve().parent.parent
 
