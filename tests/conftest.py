@@ -1,5 +1,6 @@
 """Shared fixtures and builders: small configs and schedules made with the real pipeline."""
 
+import hashlib
 import os
 from pathlib import Path
 
@@ -88,6 +89,16 @@ uncertainty_bound = 30.0
 regressor = ["state", "bias"]
 """
 
+# 2 x 2 F-16, every point designed: the head of the hostile-input tests' configs
+F16_2X2 = """
+[model]
+name = "f16"
+parameters = { xcg = 0.35 }
+[grid]
+altitude = [0.0, 20000.0]
+airspeed = [400.0, 600.0]
+"""
+
 # 3 x 4: the slow high corner is infeasible (3 holes), the rest designed
 SMALL = """
 [model]
@@ -127,3 +138,30 @@ def build_schedule(directory: Path, text: str, name: str = "sched.h5") -> Path:
 def c_array(a) -> str:
     """A C initializer ``{v0, v1, ...}`` of ``a`` flattened, every value exactly (``repr``)."""
     return "{" + ", ".join(repr(float(v)) for v in np.ravel(a)) + "}"
+
+
+def cli(*args):
+    """(exit code, stdout, stderr) of an in-process ``schedgen`` call."""
+    from typer.testing import CliRunner
+
+    from schedgen.cli import app
+
+    r = CliRunner().invoke(app, [str(a) for a in args])
+    return r.exit_code, r.stdout, r.stderr
+
+
+def one_line(err: str, *needles: str) -> str:
+    """Assert ``err`` is one line, no traceback, containing every needle; return it. No internal
+    error either, unless ``"internal error"`` is one of the needles (the test provokes one)."""
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1, err
+    assert "Traceback" not in err, err
+    assert "internal error" not in err or "internal error" in needles, err
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+    return lines[0]
+
+
+def digest(path: Path) -> str:
+    """SHA-256 of a file (to show it was left untouched)."""
+    return hashlib.sha256(path.read_bytes()).hexdigest()

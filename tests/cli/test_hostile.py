@@ -8,7 +8,6 @@ cases hold for root too.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import resource
 import shutil
@@ -22,11 +21,18 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import DESIGN_LOOPS, ROOT, SMALL, build_schedule
-from typer.testing import CliRunner
+from conftest import (
+    DESIGN_LOOPS,
+    F16_2X2,
+    ROOT,
+    SMALL,
+    build_schedule,
+    cli,
+    digest,
+    one_line,
+)
 
 import schedgen
-from schedgen.cli import app
 from schedgen.cli.exit_codes import (
     INTERRUPTED,
     REQUIREMENTS_NOT_MET,
@@ -37,36 +43,7 @@ from schedgen.cli.exit_codes import (
 from schedgen.errors import LookupError_, ScheduleFileError
 from schedgen.run import pipeline
 
-runner = CliRunner()
-
-TINY = """
-[model]
-name = "f16"
-parameters = { xcg = 0.35 }
-[grid]
-altitude = [0.0, 20000.0]
-airspeed = [400.0, 600.0]
-""" + DESIGN_LOOPS
-
-
-def cli(*args):
-    """(exit code, stdout, stderr) of an in-process ``schedgen`` call."""
-    r = runner.invoke(app, [str(a) for a in args])
-    return r.exit_code, r.stdout, r.stderr
-
-
-def one_line(err: str, *needles: str) -> str:
-    """Assert ``err`` is one line, no traceback, containing every needle; return it."""
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert len(lines) == 1, err
-    assert "Traceback" not in err
-    for n in needles:
-        assert n in lines[0], (n, lines[0])
-    return lines[0]
-
-
-def digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+TINY = F16_2X2 + DESIGN_LOOPS
 
 
 def subprocess_cli(args, preexec=None, timeout=120, **kw):

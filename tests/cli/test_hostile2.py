@@ -5,35 +5,29 @@ dataset; file cases also that the file is unchanged.
 
 from __future__ import annotations
 
-import hashlib
 import shutil
 import time
-from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
-from conftest import ADAPTIVE_SECTION, DESIGN_LOOPS, ROOT
-from typer.testing import CliRunner
+from conftest import (
+    ADAPTIVE_SECTION,
+    DESIGN_LOOPS,
+    F16_2X2,
+    ROOT,
+    cli,
+    digest,
+    one_line,
+)
 
 import schedgen
 import schedgen.schedule.file
-from schedgen.cli import app
 from schedgen.cli.exit_codes import USAGE_ERROR, USER_ERROR
 from schedgen.errors import ScheduleFileError
 
-runner = CliRunner()
-
 # 2 x 2 F-16 with an adaptive lateral loop, margins and one 1 s flight with a stored history
-CONFIG = """
-[model]
-name = "f16"
-parameters = { xcg = 0.35 }
-[grid]
-altitude = [0.0, 20000.0]
-airspeed = [400.0, 600.0]
-
-""" + DESIGN_LOOPS + ADAPTIVE_SECTION + """
+CONFIG = F16_2X2 + "\n" + DESIGN_LOOPS + ADAPTIVE_SECTION + """
 [[simulate]]
 name = "roll"
 where = [{ altitude = 10000.0, airspeed = 500.0 }]
@@ -43,24 +37,6 @@ histories = [0]
 [simulate.commands]
 p_stab = { type = "step", amplitude = 0.3, start = 0.2 }
 """
-
-
-def cli(*args):
-    r = runner.invoke(app, [str(a) for a in args])
-    return r.exit_code, r.stdout, r.stderr
-
-
-def one_line(err: str, *needles: str) -> str:
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert len(lines) == 1, err
-    assert "Traceback" not in err and "internal error" not in err, err
-    for n in needles:
-        assert n in lines[0], (n, lines[0])
-    return lines[0]
-
-
-def digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 @pytest.fixture(scope="module")

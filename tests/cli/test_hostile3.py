@@ -5,60 +5,21 @@ cases also that nothing was written or the file is unchanged.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
-from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
-from conftest import DESIGN_LOOPS
-from typer.testing import CliRunner
+from conftest import ADAPTIVE_SECTION, DESIGN_LOOPS, F16_2X2, cli, digest, one_line
 
 import schedgen
-from schedgen.cli import app
 from schedgen.cli.exit_codes import USAGE_ERROR, USER_ERROR
 from schedgen.config import parse_config
 from schedgen.errors import ConfigError, ScheduleFileError
 
-runner = CliRunner()
-
-HEAD = """
-[model]
-name = "f16"
-parameters = { xcg = 0.35 }
-[grid]
-altitude = [0.0, 20000.0]
-airspeed = [400.0, 600.0]
-"""
 # 2 x 2 F-16, the pitch loop and an adaptive (observer) lateral loop
-CONFIG = HEAD + DESIGN_LOOPS + """[design.adaptive]
-mode = "observer"
-nu = 0.1
-gamma = 300.0
-lambda_min = 0.25
-uncertainty_bound = 30.0
-regressor = ["state", "bias"]
-"""
-
-
-def cli(*args):
-    r = runner.invoke(app, [str(a) for a in args])
-    return r.exit_code, r.stdout, r.stderr
-
-
-def one_line(err: str, *needles: str) -> str:
-    lines = [line for line in err.splitlines() if line.strip()]
-    assert len(lines) == 1, err
-    assert "Traceback" not in err and "internal error" not in err, err
-    for n in needles:
-        assert n in lines[0], (n, lines[0])
-    return lines[0]
-
-
-def digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+CONFIG = F16_2X2 + DESIGN_LOOPS + ADAPTIVE_SECTION
 
 
 @pytest.fixture(scope="module")
@@ -88,7 +49,7 @@ def copy(sched, tmp_path):
 def test_untrimmable_condition_rates_are_refused(tmp_path, condition, field, shown):
     """Every point was trimmed, then infeasible (rudder at limit, residual 1e6): refused at parse."""
     cfg = tmp_path / "c.toml"
-    cfg.write_text(HEAD + f"[condition]\n{condition}\n")
+    cfg.write_text(F16_2X2 + f"[condition]\n{condition}\n")
     code, _, err = cli("trim", cfg, "-o", tmp_path / "o.h5", "-q")
     assert code == USER_ERROR
     one_line(err, field, shown, "slowest grid airspeed 400 ft/s")
@@ -99,7 +60,7 @@ def test_hard_conditions_are_still_accepted():
     # a 9 g turn at 400 ft/s (0.72 rad/s), a 5 g pull-up, and a near-vertical climb: an aircraft
     # with thrust over weight trims at 89.9 deg (the example user model at 200 kg does)
     for condition in ("turn_rate = 0.72", "pitch_rate = 0.32", "flight_path_angle = 89.9\nturn_rate = 10.0"):
-        cfg = parse_config(HEAD + f"[condition]\n{condition}\n")
+        cfg = parse_config(F16_2X2 + f"[condition]\n{condition}\n")
         assert cfg.condition.turn_rate or cfg.condition.pitch_rate
     # the bound is in g of the model's own unit: 100 g at 40 m/s is 24.5 rad/s
     with pytest.raises(ConfigError, match="at most 100 g"):
@@ -180,10 +141,10 @@ def test_export_c_refuses_any_identifier_defined_twice(copy, tmp_path):
 def test_loop_names_differing_only_in_case_are_refused_at_parse():
     second = DESIGN_LOOPS.split("[[design]]")[2]
     for name in ("Pitch", "pitch", "PITCH"):
-        text = HEAD + DESIGN_LOOPS + "[[design]]" + second.replace('name = "lateral"', f'name = "{name}"')
+        text = F16_2X2 + DESIGN_LOOPS + "[[design]]" + second.replace('name = "lateral"', f'name = "{name}"')
         with pytest.raises(ConfigError, match=r"design\[2\]\.name: got '" + name + "'"):
             parse_config(text)
-    text = HEAD + DESIGN_LOOPS.replace('name = "lateral"', 'name = "pitch-a"').replace('name = "pitch"', 'name = "pitch_a"')
+    text = F16_2X2 + DESIGN_LOOPS.replace('name = "lateral"', 'name = "pitch-a"').replace('name = "pitch"', 'name = "pitch_a"')
     with pytest.raises(ConfigError, match="only in case or '-'/'_'"):
         parse_config(text)
 
@@ -236,7 +197,7 @@ def test_simulate_values_refused_at_parse(tmp_path, old, new, shown):
     """Both failed only after the whole pipeline had run (the seed as an internal error)."""
     scenario = ('\n[[simulate]]\nname = "roll"\nwhere = [{ altitude = 10000.0, airspeed = 500.0 }]\nduration = 0.2\n'
                 'rate = 50.0\nhistories = [0]\n[simulate.commands]\np_stab = { type = "step", amplitude = 0.3, start = 0.1 }\n')
-    text = HEAD + DESIGN_LOOPS + scenario.replace(old, new, 1)
+    text = F16_2X2 + DESIGN_LOOPS + scenario.replace(old, new, 1)
     if "histories = [3]" not in text and "seed" not in text:
         text = text.replace("histories = [0]", "histories = [4]")
     with pytest.raises(ConfigError) as exc:
@@ -255,7 +216,7 @@ def test_unreadable_schedule_paths_say_why(tmp_path):
 
 def test_an_axis_too_fine_for_float_resolution_is_one_short_line():
     with pytest.raises(ConfigError) as exc:
-        parse_config(HEAD.replace("airspeed = [400.0, 600.0]", "airspeed = { start = 400.0, stop = 400.0000000000001, num = 50 }"))
+        parse_config(F16_2X2.replace("airspeed = [400.0, 600.0]", "airspeed = { start = 400.0, stop = 400.0000000000001, num = 50 }"))
     assert len(str(exc.value)) < 300 and "closer than the numbers' resolution" in str(exc.value)  # listed all 50 values
 
 
@@ -292,7 +253,7 @@ def test_results_of_a_replaced_file_are_refused_not_mixed_in(copy, tmp_path, mon
 
     real_design, real_margins = pipeline.design_envelope, pipeline.margins_envelope
     other = tmp_path / "other.toml"
-    other.write_text(HEAD.replace("[400.0, 600.0]", "[400.0, 650.0]") + DESIGN_LOOPS)
+    other.write_text(F16_2X2.replace("[400.0, 600.0]", "[400.0, 650.0]") + DESIGN_LOOPS)
     redesign = tmp_path / "redesign.toml"
     redesign.write_text(CONFIG.replace("integral = [10.0]", "integral = [20.0]"))
 
@@ -328,7 +289,7 @@ def test_a_config_loop_differing_from_the_files_only_in_case_is_refused(copy, tm
     """'design --config' with loop 'Pitch' added it next to the file's 'pitch' (export-c then refused the file)."""
     pitch = "[[design]]" + DESIGN_LOOPS.split("[[design]]")[1]
     cfg = tmp_path / "P.toml"
-    cfg.write_text(HEAD + pitch.replace('name = "pitch"', 'name = "Pitch"'))
+    cfg.write_text(F16_2X2 + pitch.replace('name = "pitch"', 'name = "Pitch"'))
     before = digest(copy)
     code, _, err = cli("design", copy, "--config", cfg)
     assert code == USER_ERROR
@@ -406,7 +367,7 @@ def test_model_names_must_be_distinct_plain_names(tmp_path, old, new, shown):
 def test_tune_ranges_are_bounded_like_the_weights(old, new, shown):
     """[design.weights] refuses weights above 1e12, [design.tune] searched up to 1e301 (numpy cast
     warnings, every point 'not tuned'); a 1e9 rise-time horizon sampled the step 3e6 rise times apart."""
-    text = HEAD + "[[design]]" + DESIGN_LOOPS.split("[[design]]")[1] + \
+    text = F16_2X2 + "[[design]]" + DESIGN_LOOPS.split("[[design]]")[1] + \
         "[design.tune]\nrise_time_ratio = 1.5\ntracking_error = 0.2\nintegral_range = [[1.0, 1e4]]\n"
     assert old in text
     with pytest.raises(ConfigError) as exc:
@@ -418,7 +379,7 @@ def test_axes_beyond_the_table_bound_are_refused_in_config_and_file(copy, tmp_pa
     """Breakpoints -1.7e308, 1.7e308: the interpolation's b - a overflowed (a numpy warning, garbage
     gains from lookup and export-c, 'altitude = inf' from check)."""
     with pytest.raises(ConfigError, match=r"grid.altitude: value 1e\+300 is beyond 1e\+12"):
-        parse_config(HEAD.replace("[0.0, 20000.0]", "[0.0, 1e300]"))
+        parse_config(F16_2X2.replace("[0.0, 20000.0]", "[0.0, 1e300]"))
     with h5py.File(copy, "r+") as f:
         f["altitude"][...] = [-1.7e308, 1.7e308]
     for args in (("lookup", copy, "--altitude", "0", "--airspeed", "500"), ("export-c", copy, "-o", tmp_path / "g.h"), ("check", copy)):
@@ -561,13 +522,13 @@ def test_a_config_with_a_bom_reads_and_names_are_at_most_64_characters(tmp_path)
     """A UTF-8 BOM (Windows editors) was 'not valid TOML: Invalid statement (at line 1, column 1)';
     a 100,000-character loop name was accepted (a group name, C identifiers, PNG file names)."""
     cfg = tmp_path / "c.toml"
-    cfg.write_text(HEAD, encoding="utf-8-sig")
+    cfg.write_text(F16_2X2, encoding="utf-8-sig")
     assert schedgen.pipeline.load_config(cfg).shape == (2, 2)
     with pytest.raises(ConfigError, match=r"design\[0\].name: got 'p{65}', expected a name of at most 64"):
-        parse_config(HEAD + DESIGN_LOOPS.replace('name = "pitch"', 'name = "' + "p" * 65 + '"'))
+        parse_config(F16_2X2 + DESIGN_LOOPS.replace('name = "pitch"', 'name = "' + "p" * 65 + '"'))
     with pytest.raises(ConfigError, match=r"got 'p{76}\.\.\., expected"):  # the error line shows it cut
-        parse_config(HEAD + DESIGN_LOOPS.replace('name = "pitch"', 'name = "' + "p" * 100_000 + '"'))
-    parse_config(HEAD + DESIGN_LOOPS.replace('name = "pitch"', 'name = "' + "p" * 64 + '"'))
+        parse_config(F16_2X2 + DESIGN_LOOPS.replace('name = "pitch"', 'name = "' + "p" * 100_000 + '"'))
+    parse_config(F16_2X2 + DESIGN_LOOPS.replace('name = "pitch"', 'name = "' + "p" * 64 + '"'))
 
 
 def test_an_edited_jsbsim_aircraft_never_resumes_old_chunks(tmp_path):
