@@ -46,18 +46,8 @@ def write_config(tmp_path: Path):
 
     return _write
 
-DESIGN_LOOPS = """
-[[design]]
-name = "pitch"
-states = ["alpha", "q"]
-inputs = ["elevator"]
-outputs = ["nz"]
-reference_model = { type = "first_order", time_constants = [0.5] }
-[design.weights]
-integral = [10.0]
-state = [0.0, 100.0]
-input = [1.0]
-
+# The F-16's lateral-directional loop of configs/f16.toml, with its untuned weights
+LATERAL_LOOP = """
 [[design]]
 name = "lateral"
 states = ["beta", "p", "r"]
@@ -69,6 +59,19 @@ integral = [2500.0, 2500.0]
 state = [0.0, 100.0, 100.0]
 input = [1.0, 1.0]
 """
+
+DESIGN_LOOPS = """
+[[design]]
+name = "pitch"
+states = ["alpha", "q"]
+inputs = ["elevator"]
+outputs = ["nz"]
+reference_model = { type = "first_order", time_constants = [0.5] }
+[design.weights]
+integral = [10.0]
+state = [0.0, 100.0]
+input = [1.0]
+""" + LATERAL_LOOP
 
 MARGINS_SECTION = """
 [margins]

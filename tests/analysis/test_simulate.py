@@ -22,6 +22,7 @@ import h5py
 import numpy as np
 import pytest
 import scipy.linalg
+from conftest import LATERAL_LOOP
 from scipy.integrate import solve_ivp
 from typer.testing import CliRunner
 
@@ -55,18 +56,7 @@ reference_model = { type = "first_order", time_constants = [0.5] }
 integral = [10.0]
 state = [1000.0, 100.0]
 input = [1.0]
-
-[[design]]
-name = "lateral"
-states = ["beta", "p", "r"]
-inputs = ["aileron", "rudder"]
-outputs = ["p_stab", "beta"]
-reference_model = { type = "first_order", time_constants = [0.5, 1.0] }
-[design.weights]
-integral = [2500.0, 2500.0]
-state = [0.0, 100.0, 100.0]
-input = [1.0, 1.0]
-
+""" + LATERAL_LOOP + """
 [margins.actuators]
 elevator = { type = "first_order", time_constant = 0.0495 }
 """

@@ -1,25 +1,13 @@
 """Bad adaptive configuration and bad scenario uncertainty: one line naming the field, exit 1, no file."""
 
 import pytest
-from conftest import SMALL_F16
+from conftest import LATERAL_LOOP, SMALL_F16
 from typer.testing import CliRunner
 
 from schedgen.cli import app
 
 runner = CliRunner()
 
-LATERAL = """
-[[design]]
-name = "lateral"
-states = ["beta", "p", "r"]
-inputs = ["aileron", "rudder"]
-outputs = ["p_stab", "beta"]
-reference_model = { type = "first_order", time_constants = [0.5, 1.0] }
-[design.weights]
-integral = [2500.0, 2500.0]
-state = [0.0, 100.0, 100.0]
-input = [1.0, 1.0]
-"""
 GOOD = 'mode = "mrac"\nnu = 0.1\ngamma = 1000.0\nlambda_min = 0.25\nregressor = ["state", "bias"]\n'
 SCEN = """
 [[simulate]]
@@ -34,7 +22,7 @@ p_stab = {{ type = "step", amplitude = 0.1, start = 0.1 }}
 
 
 def adaptive(text):
-    return SMALL_F16 + LATERAL + "[design.adaptive]\n" + text
+    return SMALL_F16 + LATERAL_LOOP + "[design.adaptive]\n" + text
 
 
 BAD = [
@@ -52,14 +40,14 @@ BAD = [
      "design[0].adaptive.regressor[1]"),
     ("unknown mode", adaptive(GOOD.replace('"mrac"', '"l1"')), "design[0].adaptive.mode"),
     ("unknown key", adaptive(GOOD + "rate = 3.0\n"), "design[0].adaptive.rate: unknown key"),
-    ("lambda out of range", SMALL_F16 + LATERAL + SCEN.format(extra="uncertainty = { effectiveness = { aileron = 0.0 } }\n"),
+    ("lambda out of range", SMALL_F16 + LATERAL_LOOP + SCEN.format(extra="uncertainty = { effectiveness = { aileron = 0.0 } }\n"),
      "simulate[0].uncertainty.effectiveness.aileron: got 0.0"),
-    ("effectiveness of an undriven input", SMALL_F16 + LATERAL + SCEN.format(extra="uncertainty = { effectiveness = { throttle = 0.5 } }\n"),
+    ("effectiveness of an undriven input", SMALL_F16 + LATERAL_LOOP + SCEN.format(extra="uncertainty = { effectiveness = { throttle = 0.5 } }\n"),
      "simulate[0].uncertainty.effectiveness.throttle"),
-    ("matched term unknown", SMALL_F16 + LATERAL + SCEN.format(extra='uncertainty = { matched = { aileron = { "beta^2" = 1.0 } } }\n'),
+    ("matched term unknown", SMALL_F16 + LATERAL_LOOP + SCEN.format(extra='uncertainty = { matched = { aileron = { "beta^2" = 1.0 } } }\n'),
      "simulate[0].uncertainty.matched.aileron: term 'beta^2'"),
-    ("noise negative", SMALL_F16 + LATERAL + SCEN.format(extra="uncertainty = { noise = { p = -0.1 } }\n"), "simulate[0].uncertainty.noise.p"),
-    ("unknown controller", SMALL_F16 + LATERAL + SCEN.format(extra='controllers = ["baseline", "l1"]\n'), "simulate[0].controllers[1]"),
+    ("noise negative", SMALL_F16 + LATERAL_LOOP + SCEN.format(extra="uncertainty = { noise = { p = -0.1 } }\n"), "simulate[0].uncertainty.noise.p"),
+    ("unknown controller", SMALL_F16 + LATERAL_LOOP + SCEN.format(extra='controllers = ["baseline", "l1"]\n'), "simulate[0].controllers[1]"),
 ]
 
 
@@ -76,7 +64,7 @@ def test_bad_adaptive_config_one_line(write_config, tmp_path, label, text, messa
 
 
 def test_adaptive_controller_without_adaptive_loop_one_line(write_config, tmp_path):
-    cfg = write_config(SMALL_F16 + LATERAL + SCEN.format(extra='controllers = ["baseline", "adaptive"]\n'))
+    cfg = write_config(SMALL_F16 + LATERAL_LOOP + SCEN.format(extra='controllers = ["baseline", "adaptive"]\n'))
     out_file = tmp_path / "out.h5"
     result = runner.invoke(app, ["run", str(cfg), "-o", str(out_file), "--quiet", "-j", "1"])
     assert result.exit_code == 1, result.output
