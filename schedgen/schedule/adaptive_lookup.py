@@ -18,7 +18,7 @@ import numpy as np
 from schedgen.design.adaptive.data import ModeMatrices
 from schedgen.errors import LookupError_
 from schedgen.schedule.file import ADAPTIVE_FIELDS
-from schedgen.schedule.tables import nearest_source
+from schedgen.schedule.tables import node_table
 
 if TYPE_CHECKING:
     from schedgen.schedule.lookup import Schedule, ScheduleLoop
@@ -68,19 +68,8 @@ def adaptive_loop(base: ScheduleLoop, data: Mapping[str, Any]) -> AdaptiveTables
     ScheduleLoop = type(base)  # the lookup's own loop record (no import back into schedule/lookup.py)
     designed = np.asarray(data["designed"], bool)
     shape = designed.shape
-    n_nodes = int(np.prod(shape))
-    raw, shapes, offsets, cols, at = {}, {}, {}, [], 0
-    for k in ADAPTIVE_FIELDS:
-        a = np.asarray(data["fields"][k], float)
-        raw[k], shapes[k] = a, a.shape[len(shape):]
-        w = int(np.prod(shapes[k], dtype=np.int64))
-        offsets[k] = (at, at + w)
-        cols.append(a.reshape(n_nodes, w))
-        at += w
-    table = np.concatenate(cols, axis=1)
-    source = nearest_source(designed)
-    src = source.ravel()
-    table = np.ascontiguousarray(table[src]) if (src >= 0).all() else np.zeros_like(table)
+    raw, shapes, offsets, table, source = node_table({k: np.asarray(data["fields"][k], float) for k in ADAPTIVE_FIELDS},
+                                                     designed)
     reason = np.array(data["reason"], dtype=object).reshape(shape)
     reason[designed] = ""
     reason[~designed & (reason == "")] = "no adaptive design"

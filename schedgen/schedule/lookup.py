@@ -76,7 +76,7 @@ from schedgen.schedule.gains import (
 )
 from schedgen.schedule.tables import (
     Axis,
-    nearest_source,
+    node_table,
     stencil_scalar,
     stencil_vector,
 )
@@ -286,8 +286,7 @@ class Schedule:
                 r = f"trim infeasible: {trim_reason[k]}"
             reason[k] = r
         reason[designed] = ""
-        raw, shapes, offsets, cols, at = {}, {}, {}, [], 0
-        n_nodes = int(np.prod(shape))
+        fields = {}
         for k in FIELDS:
             a = np.asarray(g[k][()], dtype=float)
             if a.shape[:D] != shape:
@@ -298,18 +297,8 @@ class Schedule:
                 i = tuple(int(x) for x in np.argwhere(bad)[0])
                 raise ScheduleFileError(f"schedule: '{self.path}' /design/{name}/{k} is not finite at the designed node "
                                         f"{format_point(self._node_point(i))}")
-            raw[k], shapes[k] = a, a.shape[D:]
-            width = int(np.prod(a.shape[D:], dtype=np.int64))
-            offsets[k] = (at, at + width)
-            cols.append(a.reshape(n_nodes, width))
-            at += width
-        table = np.concatenate(cols, axis=1)
-        source = nearest_source(designed)
-        flat_src = source.ravel()
-        if (flat_src >= 0).all():
-            table = np.ascontiguousarray(table[flat_src])
-        else:
-            table = np.zeros_like(table)  # nothing designed: every lookup raises before reading it
+            fields[k] = a
+        raw, shapes, offsets, table, source = node_table(fields, designed)
         return ScheduleLoop(name=name, states=states, inputs=inputs, outputs=outputs, ref_states=ref_states,
                             commands=commands, units=unit_map, control_law=str(g.attrs.get("control_law", self.control_law)),
                             designed=designed, reason=reason, shapes=shapes, source=source, _raw=raw, _table=table,

@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import bisect
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from schedgen.errors import LookupError_
 
-__all__ = ["NODE_SNAP", "Axis", "hermite_tables", "stencil_scalar", "stencil_vector", "nearest_source"]
+__all__ = ["NODE_SNAP", "Axis", "hermite_tables", "stencil_scalar", "stencil_vector", "nearest_source", "node_table"]
 
 #: A query within this fraction of its cell of a node is at the node (weights exactly 0 and 1):
 #: an aircraft trimmed at a node reads its airspeed back with rounding (the Aerosonde's
@@ -194,3 +194,29 @@ def nearest_source(designed: np.ndarray) -> np.ndarray:
         out[q] = ids[dq == dq.min()].min()
     src[holes] = out
     return src.reshape(shape)
+
+
+def node_table(fields: Mapping[str, np.ndarray], designed: np.ndarray) -> tuple[dict[str, np.ndarray], dict[str, tuple[int, ...]],
+                                                                                 dict[str, tuple[int, int]], np.ndarray, np.ndarray]:
+    """Pack grid-shaped per-node ``fields`` into one ``(nodes, width)`` table for the lookups.
+
+    Each field's values at a node are one column range of the table (its ``offsets``); every
+    node's row is taken from its nearest designed node (:func:`nearest_source`: holes serve their
+    neighbour's values). Returns the fields as given (``raw``), their per-node ``shapes``, the
+    ``offsets``, the ``table`` and the ``source`` index (all zeros and -1 when nothing is designed:
+    every lookup raises before reading it).
+    """
+    grid = designed.shape
+    n_nodes = int(np.prod(grid))
+    raw, shapes, offsets, cols, at = {}, {}, {}, [], 0
+    for k, a in fields.items():
+        raw[k], shapes[k] = a, a.shape[len(grid):]
+        width = int(np.prod(shapes[k], dtype=np.int64))
+        offsets[k] = (at, at + width)
+        cols.append(a.reshape(n_nodes, width))
+        at += width
+    table = np.concatenate(cols, axis=1)
+    source = nearest_source(designed)
+    flat_src = source.ravel()
+    table = np.ascontiguousarray(table[flat_src]) if (flat_src >= 0).all() else np.zeros_like(table)
+    return raw, shapes, offsets, table, source
