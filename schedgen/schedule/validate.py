@@ -27,7 +27,7 @@ wrong answers. What is checked:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import h5py
@@ -92,6 +92,21 @@ class _Checker:
 
     def fail(self, what: str, problem: str) -> None:
         raise ScheduleFileError(f"schedule: '{self.path}' {what}: {problem}; the file is damaged or was not written by schedgen")
+
+    def groups(self, top: str, each: str, say_top: bool = False) -> Iterator[tuple[str, h5py.Group]]:
+        """The subgroups of ``/top`` in turn (none when it is absent), one per ``each`` (loop,
+        scenario), each checked to be a group as it comes; ``say_top`` names what ``/top`` holds in
+        its own message too."""
+        g = self.f.get(top)
+        if g is None:
+            return
+        expected = f"is not a group (one group per {each} expected)"
+        if not isinstance(g, h5py.Group):
+            self.fail(f"/{top}", expected if say_top else "is not a group")
+        for name, sub in g.items():
+            if not isinstance(sub, h5py.Group):
+                self.fail(f"/{top}/{name}", expected)
+            yield name, sub
 
     def dataset(self, name: str, group: h5py.Group | None = None) -> h5py.Dataset:
         g = self.f if group is None else group
@@ -266,14 +281,7 @@ class _Checker:
         return feasible
 
     def design(self, grid: tuple[int, ...], feasible: np.ndarray | None) -> None:
-        top = self.f.get("design")
-        if top is None:
-            return
-        if not isinstance(top, h5py.Group):
-            self.fail("/design", "is not a group")
-        for name, g in top.items():
-            if not isinstance(g, h5py.Group):
-                self.fail(f"/design/{name}", "is not a group (one group per loop expected)")
+        for name, g in self.groups("design", "loop"):
             upstream = g.attrs.get("trim_config_sha256")
             root = self.f.attrs.get("config_sha256")
             if not self.full and upstream is not None and root is not None and str(upstream) != str(root):
@@ -314,14 +322,7 @@ class _Checker:
                     self.finite_at(ds, data, designed, "designed")
 
     def margins(self, grid: tuple[int, ...]) -> None:
-        top = self.f.get("margins")
-        if top is None:
-            return
-        if not isinstance(top, h5py.Group):
-            self.fail("/margins", "is not a group")
-        for name, g in top.items():
-            if not isinstance(g, h5py.Group):
-                self.fail(f"/margins/{name}", "is not a group (one group per loop expected)")
+        for name, g in self.groups("margins", "loop"):
             for k, ds in g.items():
                 if k in ("stable", "meets_requirements") or k.startswith(("input_", "output_", "multiloop_")):
                     if not isinstance(ds, h5py.Dataset) or tuple(ds.shape[: len(grid)]) != grid:
@@ -340,14 +341,7 @@ class _Checker:
                 self.strings(ds, (ds.shape[0],) if ds.ndim == 1 else None)
 
     def simulation(self) -> None:
-        top = self.f.get("simulation")
-        if top is None:
-            return
-        if not isinstance(top, h5py.Group):
-            self.fail("/simulation", "is not a group (one group per scenario expected)")
-        for name, g in top.items():
-            if not isinstance(g, h5py.Group):
-                self.fail(f"/simulation/{name}", "is not a group (one group per scenario expected)")
+        for name, g in self.groups("simulation", "scenario", say_top=True):
             sizes = {lab: self.labels(lab, g) for lab in ("regulated_output", "input", "state")}
             lead = tuple(self.dataset("completed", g).shape)
             if not lead:
