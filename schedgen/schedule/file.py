@@ -700,13 +700,17 @@ def _write_tune(g: h5py.Group, tune: Any, put: Any) -> None:
         "input weight R used at this point")
     put("state_scale", tune.state_scale, [], "1", "multiplier applied to weights.state")
     for name, (unit, long_name) in TUNE_FIELDS.items():
-        data = np.asarray(getattr(tune, name))
+        data = _tune_values(tune, name)
         dims = {1: [], 2: ["loop_output"], 3: ["loop_output", "loop_input"]}[data.ndim]
-        if data.dtype.kind == "O":
-            data = np.array(["" if v is None else str(v) for v in data], dtype=object)
-        elif name in ("tuned", "margins_met"):
-            data = data.astype(np.int8)
         put(name, data, dims, unit, long_name)
+
+
+def _tune_values(tune: Any, name: str) -> np.ndarray:
+    """A TuneResult field as stored: reasons as text ('' for None), the goal flags as int8."""
+    data = np.asarray(getattr(tune, name))
+    if data.dtype.kind == "O":
+        return np.array(["" if v is None else str(v) for v in data], dtype=object)
+    return data.astype(np.int8) if name in ("tuned", "margins_met") else data
 
 
 def read_design_groups(path: str | Path, loops: Sequence[str], command: str = "margins") -> dict[str, dict[str, Any]]:
@@ -859,10 +863,7 @@ def _region_sources(env: Any, designs: Sequence[Any], margins: Sequence[Any]) ->
             from schedgen.design.tune import TUNE_FIELDS
 
             for fld in ("weights_integral", "weights_state", "weights_input", "state_scale", *TUNE_FIELDS):
-                value = getattr(d.tune, fld)
-                if isinstance(value, np.ndarray) and value.dtype.kind == "O":  # as _write_tune writes it
-                    value = ["" if v is None else str(v) for v in value]
-                out[f"design/{loop}/{fld}"] = value
+                out[f"design/{loop}/{fld}"] = _tune_values(d.tune, fld)
         if getattr(d, "adaptive", None) is not None:
             for fld in ADAPTIVE_GRID_FIELDS:
                 out[f"design/{loop}/adaptive/{fld}"] = getattr(d.adaptive.design, fld)
