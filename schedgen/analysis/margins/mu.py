@@ -207,9 +207,7 @@ def mu_upper(M: np.ndarray) -> np.ndarray:
         det = a * b - c * d
         det2 = det.real ** 2 + det.imag ** 2
         return np.sqrt(0.5 * (f2 + np.sqrt(np.maximum(f2 * f2 - 4.0 * det2, 0.0))))
-    if M.shape[-1] == 3:
-        return _sigma3_scaled(M, _osborne3(M))
-    return sigma_max(scaled(M, osborne(M)))
+    return _sigma_scaled(M, _balance(M))
 
 
 def mu_polish(M: np.ndarray, iters: int = 60, x0: np.ndarray | None = None, return_x: bool = False,
@@ -230,14 +228,18 @@ def mu_polish(M: np.ndarray, iters: int = 60, x0: np.ndarray | None = None, retu
     q = M.shape[-1]
     if q <= 2:
         return (mu_upper(M), osborne(M)) if return_x else mu_upper(M)
-    balance = _osborne3 if q == 3 else osborne
-    x = balance(M) if x0 is None else x0.copy()
+    x = _balance(M) if x0 is None else x0.copy()
     if x0 is not None and restart:  # never worse than a fresh Osborne start
-        xo = balance(M)
+        xo = _balance(M)
         better = _sigma_scaled(M, xo) < _sigma_scaled(M, x)
         x = np.where(better[:, None], xo, x)
     best, x = _newton(M, x, iters, rtol, below)
     return (best, x) if return_x else best
+
+
+def _balance(M: np.ndarray) -> np.ndarray:
+    """Osborne's log-scaling (entry-wise for 3 x 3)."""
+    return _osborne3(M) if M.shape[-1] == 3 else osborne(M)
 
 
 def _sigma_scaled(M: np.ndarray, x: np.ndarray) -> np.ndarray:
