@@ -275,8 +275,6 @@ def placeholders(config: Config, first: ChunkResult) -> tuple[EnvelopeData, list
         kwargs: dict[str, Any] = {}
         for f in dataclasses.fields(item):
             v = getattr(item, f.name)
-            if not f.init:  # derived in __post_init__
-                continue
             if f.metadata.get("per_point") is False:  # e.g. an adaptive design's spec and rates
                 kwargs[f.name] = v
             elif dataclasses.is_dataclass(v):
