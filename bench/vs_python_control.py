@@ -219,21 +219,25 @@ class PythonControlWorkflow:
         """Per input channel: (gm, pm, disk margin) broken at the plant input, other loops closed."""
         m, n = B_p.shape[1], A_p.shape[0]
         act = control.append(*[control.tf2ss(control.tf([1.0], [self.tau[i], 1.0])) for i in loop.inputs])
-        plant = control.ss(A_p, B_p, np.eye(n), np.zeros((n, m)))
-        # controller x -> u_c: d/dt e = C_p x + D_p u_c, u_c = -K_I e - K_Px x (reference at zero)
-        ctrl = control.ss(-D_p @ K_I, C_p - D_p @ K_Px, -K_I, -K_Px)
+        p = C_p.shape[0]
+        # the plant measures the states and the surface positions u_a (the regulated output's
+        # feedthrough D_p sees the surface where it is, after the actuator)
+        plant = control.ss(A_p, B_p, np.vstack([np.eye(n), np.zeros((m, n))]), np.vstack([np.zeros((n, m)), np.eye(m)]))
+        # controller (x, u_a) -> u_c: d/dt e = C_p x + D_p u_a, u_c = -K_I e - K_Px x (reference at zero)
+        ctrl = control.ss(np.zeros((p, p)), np.hstack([C_p, D_p]), -K_I, np.hstack([-K_Px, np.zeros((m, m))]))
         L = -control.series(act, plant, ctrl)  # negative-feedback loop at the plant input
         stable = bool(np.all(control.feedback(L, np.eye(m)).poles().real < 0))
         out = self._loop_at_a_time(L)
-        # the same at the measured states (schedgen's output break point): L_O = -H K
-        self._loop_at_a_time(-control.series(ctrl, act, plant))
+        # the same at the measured states (schedgen's output break point, the u_a path closed): L_O = -H K
+        self._loop_at_a_time(-control.series(ctrl, act, plant), channels=n)
         return stable, out
 
-    def _loop_at_a_time(self, L):
-        """(gm, pm, disk margin) of each channel of ``L`` broken alone, the other loops closed."""
+    def _loop_at_a_time(self, L, channels=None):
+        """(gm, pm, disk margin) of each of the first ``channels`` channels of ``L`` (default all)
+        broken alone, the other loops closed."""
         q = L.ninputs
         out = []
-        for i in range(q):
+        for i in range(q if channels is None else channels):
             if q == 1:
                 Li = L
             else:

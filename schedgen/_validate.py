@@ -74,6 +74,11 @@ def as_str(value: Any, where: str, choices: Iterable[str] | None = None) -> str:
 
 def as_float(value: Any, where: str, *, positive: bool = False, nonnegative: bool = False) -> float:
     """A finite number (ints accepted), optionally > 0 or >= 0."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 2**1023:
+        # beyond the float range (math.isfinite would raise OverflowError); shown by its size:
+        # repr of a 5000-digit int raises ValueError in Python >= 3.11
+        raise ConfigError(f"{where}: got an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits, "
+                          "expected a finite number")
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ConfigError(f"{where}: got {show(value)}, expected a finite number")
     if positive and value <= 0:

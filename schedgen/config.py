@@ -186,6 +186,34 @@ def _check_load_factor(condition: Condition, slowest: float, unit: str) -> None:
                     "the rate is in rad/s, not deg/s)")
 
 
+def _check_condition_used(condition: Condition, model: Any, model_name: str) -> None:
+    """Refuse a non-zero condition the model's trim formulation ignores.
+
+    A user's trim ``build(z, c)`` may leave out elements of ``c`` (a longitudinal model has no
+    turn). Trimmed anyway, every point would be the condition without it, stored and designed as
+    the condition asked for: a silent wrong result. The structural Jacobian of ``build`` says
+    which elements it reads.
+    """
+    import casadi as ca
+
+    from schedgen.models.base import CONDITION
+
+    try:
+        b = model.trim.build
+        used = np.zeros(len(CONDITION), bool)
+        for out in range(b.n_out()):
+            used |= np.asarray(ca.DM(b.jac_sparsity(out, 1), 1.0)).any(axis=0)
+    except Exception:  # a formulation CasADi cannot analyse: nothing to say, the trim decides
+        return
+    for key, value, unit in (("flight_path_angle", condition.flight_path_angle_deg, "deg"),
+                             ("turn_rate", condition.turn_rate, "rad/s"), ("pitch_rate", condition.pitch_rate, "rad/s")):
+        if value != 0 and not used[CONDITION.index(key)]:
+            raise ConfigError(f"condition.{key}: got {value:g} {unit}, but the trim formulation of model '{model_name}' "
+                              f"does not use it (its build(z, c) never reads c[{CONDITION.index(key)}], '{key}'), so every "
+                              "point would be trimmed as if it were 0; expected 0 for this model, or a formulation that "
+                              "uses it (schedgen.models.sixdof.six_dof_trim)")
+
+
 def parse_config(text: str, base_dir: Path | None = None) -> Config:
     """Parse and validate configuration text.
 
@@ -220,7 +248,18 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
     grid_t = v.as_table(v.require(raw, "grid", ""), "grid")
     for key in ("altitude", "airspeed"):
         v.require(grid_t, key, "grid")
-    model = load(model_name, base_dir=base_dir, **parameters)
+    first: dict[str, float] = {}  # parameters only the grid gives: their first values, for a factory without defaults
+    try:
+        model = load(model_name, base_dir=base_dir, **parameters)
+    except SchedgenError as exc:
+        first = {key: float(_axis(val, f"grid.{key}")[0]) for key, val in grid_t.items()
+                 if key not in ("altitude", "airspeed") and key not in parameters}
+        if not first:
+            raise
+        try:  # def build(cg, mass) with cg a grid axis: the grid supplies it
+            model = load(model_name, base_dir=base_dir, **parameters, **first)
+        except SchedgenError:
+            raise exc from None
     axes = [
         Axis("altitude", _axis(grid_t["altitude"], "grid.altitude"), model.altitude_unit),
         Axis("airspeed", _axis(grid_t["airspeed"], "grid.airspeed"), model.airspeed_unit),
@@ -239,7 +278,7 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
         probe = None
         for value in probes:
             try:
-                probe = load(model_name, base_dir=base_dir, **{**parameters, key: float(value)})
+                probe = load(model_name, base_dir=base_dir, **{**parameters, **first, key: float(value)})
             except SchedgenError as exc:
                 if "unknown parameter" in str(exc):
                     raise ConfigError(f"grid.{key}: unknown key; extra grid axes must be model parameters ({exc})") from None
@@ -263,6 +302,7 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
             "a steady turn and a steady pull-up cannot be combined, set one of them to 0"
         )
     _check_load_factor(condition, float(axes[1].values[0]), model.airspeed_unit)
+    _check_condition_used(condition, model, model_name)
 
     trim_t = v.as_table(raw.get("trim", {}), "trim")
     v.check_keys(trim_t, ("tolerance", "max_iterations", "nlp_fallback"), "trim")
@@ -289,6 +329,11 @@ def parse_config(text: str, base_dir: Path | None = None) -> Config:
     design = attach_margins(design, margins)
     rate_limits, simulate = parse_simulation(raw, model, design, {a.name: (float(a.values[0]), float(a.values[-1]), a.unit, len(a))
                                                                   for a in axes})
+    if not any(loop.adaptive is not None for loop in design):  # found now, not after the whole run
+        for k, sc in enumerate(simulate):
+            if "adaptive" in sc.controllers:
+                raise ConfigError(f"simulate[{k}].controllers: got {list(sc.controllers)}, but no [[design]] loop has a "
+                                  "[design.adaptive] table; expected [\"baseline\"], or add [design.adaptive] to a loop")
     return Config(
         text=text,
         sha256=hashlib.sha256(text.encode()).hexdigest(),
@@ -325,6 +370,9 @@ def _parse_toml(text: str) -> dict[str, Any]:
         raise ConfigError(f"config: not valid TOML: {exc}") from exc
     except RecursionError:
         raise ConfigError("config: not valid TOML: arrays or tables nested too deeply") from None
+    except ValueError as exc:  # int() of a literal beyond Python's 4300-digit limit, raised by tomllib
+        raise ConfigError(f"config: not valid TOML: an integer literal too long to read ({str(exc).split(';')[0]}); "
+                          "expected a number of at most a few hundred digits") from None
     v.check_keys(raw, TOP_LEVEL_KEYS, "")
     return raw
 
@@ -348,6 +396,41 @@ def parse_analysis(text: str, labels: Any) -> tuple[list[Any], Any]:
         raise ConfigError("design: expected [[design]] tables (an array of tables)")
     margins = parse_margins(raw.get("margins"), labels)
     return attach_margins(parse_design(design_raw, labels), margins), margins
+
+
+#: The sections of a config that define the trimmed envelope (what ``trim`` computes).
+ENVELOPE_SECTIONS: tuple[str, ...] = ("model", "grid", "condition", "trim")
+
+
+def check_same_envelope(text: str, stored: str, where: str) -> None:
+    """Refuse a ``--config`` whose envelope sections (:data:`ENVELOPE_SECTIONS`) differ from those
+    of the configuration stored with the schedule: ``design`` and ``margins`` use the file's
+    trimmed envelope and read only ``[[design]]`` and ``[margins]``, so another ``[grid]`` or
+    ``[model]`` would silently not be used -- while the stage records that config as its own.
+
+    Parameters
+    ----------
+    text : str
+        The ``--config`` text.
+    stored : str
+        The configuration stored in the schedule (root attribute ``config``; may be empty).
+    where : str
+        How the error line names the two (``"design: --config 'c.toml'"``).
+
+    Raises
+    ------
+    ConfigError
+        Naming the first section that differs. A section absent from either side is not compared.
+    """
+    if not stored.strip():
+        return
+    new, old = _parse_toml(text), _parse_toml(stored)
+    for key in ENVELOPE_SECTIONS:
+        if key in new and key in old and new[key] != old[key]:
+            raise ConfigError(f"{where}: [{key}] differs from the one the schedule was trimmed with "
+                              f"({v.show(new[key])} vs {v.show(old[key])}); this command uses the file's envelope and "
+                              f"only the config's [[design]] and [margins]: remove [{key}] from it, or run 'schedgen run' "
+                              "for a new envelope")
 
 
 def parse_simulate_sections(text: str, model: Any, loops: Any, axes: dict[str, tuple[float, float, str]]) -> tuple[Any, dict[str, float], list[Any]]:

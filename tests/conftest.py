@@ -126,6 +126,20 @@ flight_path_angle = 0.0
 """ + DESIGN_LOOPS
 
 
+#: 2 x 2 F-16 with the pitch loop and an adaptive (observer) lateral loop: the hostile sweeps' schedule.
+ADAPTIVE_2X2 = F16_2X2 + DESIGN_LOOPS + ADAPTIVE_SECTION
+
+
+@pytest.fixture(scope="session")
+def adaptive_2x2(tmp_path_factory) -> Path:
+    """:data:`ADAPTIVE_2X2` run once per session (no scenarios); copy it before changing it."""
+    d = tmp_path_factory.mktemp("adaptive_2x2")
+    (d / "c.toml").write_text(ADAPTIVE_2X2)
+    code, _, err = cli("run", d / "c.toml", "-o", d / "s.h5", "-q", "-j", "1", "--no-simulate")
+    assert code == 0, err
+    return d / "s.h5"
+
+
 def build_schedule(directory: Path, text: str, name: str = "sched.h5") -> Path:
     """Trim and design ``text`` into ``directory/name`` with the real pipeline."""
     cfg_path = directory / (name + ".toml")

@@ -41,7 +41,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from schedgen.errors import ScheduleFileError
+from schedgen.errors import ConfigError, SchedgenError, ScheduleFileError
 from schedgen.schedule.lookup import Schedule, open_schedule
 
 __all__ = ["STABILITY_TOL", "CellCheck", "LoopCheck", "CheckResult", "check_schedule", "format_report"]
@@ -223,7 +223,12 @@ def check_schedule(path: str | Path, config: str | Path | None = None, loops: Se
         The stored configuration or ``config`` is invalid, or a loop is unknown.
     """
     from schedgen.analysis.margins import compute_margins
-    from schedgen.config import parse_analysis, parse_config, read_text
+    from schedgen.config import (
+        check_same_envelope,
+        parse_analysis,
+        parse_config,
+        read_text,
+    )
     from schedgen.design import cut_plant
     from schedgen.envelope.linearize import linearize
     from schedgen.envelope.trim import trim_grid
@@ -239,13 +244,21 @@ def check_schedule(path: str | Path, config: str | Path | None = None, loops: Se
 
         _, spec = parse_analysis(read_text(config) if config is not None else sched.config_text, read_envelope(path))
     else:
-        cfg = parse_config(sched.config_text, base_dir=path.parent)
+        try:
+            cfg = parse_config(sched.config_text, base_dir=path.parent)
+        except ScheduleFileError:
+            raise
+        except SchedgenError as exc:  # not the user's config files: say which text it is
+            raise ConfigError(f"check: the configuration stored in '{path}' (root attribute 'config') cannot be used: "
+                              f"{exc}") from None
         if tuple(cfg.axis_names) != sched.axes:
             raise ScheduleFileError(f"check: the stored configuration's axes {list(cfg.axis_names)} differ from the file's {list(sched.axes)}")
         spec = cfg.margins
         if config is not None:
             model0 = cfg.model(**{a.name: float(a.values[0]) for a in cfg.axes[2:]})
-            _, spec = parse_analysis(read_text(config), model0)
+            text = read_text(config)
+            check_same_envelope(text, sched.config_text, f"check: --config '{config}'")  # only its [margins] is used
+            _, spec = parse_analysis(text, model0)
     names = list(sched.loops) if loops is None else list(loops)
     for n in names:
         sched.loop(n)  # raises LookupError_ listing the loops

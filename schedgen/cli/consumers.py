@@ -16,7 +16,13 @@ from typing import Annotated, Any, Optional
 import numpy as np
 import typer
 
-from schedgen.cli.exit_codes import REQUIREMENTS_NOT_MET, USAGE_ERROR
+from schedgen.cli.exit_codes import (
+    REQUIREMENTS_NOT_MET,
+    USAGE_ERROR,
+    USER_ERROR,
+    OptionValueError,
+    option_number,
+)
 from schedgen.cli.exit_codes import fail as _exit_fail
 from schedgen.errors import SchedgenError
 
@@ -30,7 +36,7 @@ def _fail(exc: SchedgenError, cli_hint: bool = False) -> None:
     text = str(exc)
     if cli_hint:  # the Python keyword in the message becomes the CLI option
         text = text.replace("use holes='nearest'", "use --holes nearest")
-    _exit_fail(text)
+    _exit_fail(text, USAGE_ERROR if isinstance(exc, OptionValueError) else USER_ERROR)
 
 
 class HoleMode(str, enum.Enum):
@@ -59,14 +65,11 @@ def _parse_at(items: list[str], command: str = "lookup") -> dict[str, float]:
     out: dict[str, float] = {}
     for item in items:
         name, sep, value = item.partition("=")
-        try:
-            if not sep or not name.strip():
-                raise ValueError
-            if name.strip() in out:
-                raise SchedgenError(f"lookup: --at {name.strip()} given twice ({out[name.strip()]:g} and {value}); give each axis once")
-            out[name.strip()] = float(value)
-        except ValueError:
-            raise SchedgenError(f"{command}: --at {item!r}: expected NAME=VALUE with a number, e.g. --at xcg=0.3") from None
+        if not sep or not name.strip():
+            raise OptionValueError(f"{command}: --at {item!r}: expected NAME=VALUE with a finite number, e.g. --at xcg=0.3")
+        if name.strip() in out:
+            raise SchedgenError(f"lookup: --at {name.strip()} given twice ({out[name.strip()]:g} and {value}); give each axis once")
+        out[name.strip()] = option_number(value, f"{command}: --at {name.strip()}")
     return out
 
 
@@ -164,7 +167,7 @@ def register(app: typer.Typer) -> None:
         loop: Annotated[Optional[list[str]], typer.Option("--loop", "-l", help="Loop name (repeatable; default: all loops).")] = None,
         altitude: Annotated[Optional[float], typer.Option(help="Altitude, in the file's unit.")] = None,
         airspeed: Annotated[Optional[float], typer.Option(help="Airspeed, in the file's unit.")] = None,
-        at: Annotated[Optional[list[str]], typer.Option("--at", help="NAME=VALUE for any grid axis (repeatable), e.g. --at xcg=0.3.")] = None,
+        at: Annotated[Optional[list[str]], typer.Option("--at", help="NAME=VALUE for any grid axis (repeatable, or NAME=VALUE,NAME=VALUE), e.g. --at xcg=0.3.")] = None,
         method: Annotated[Method, typer.Option(help="Interpolation scheme.")] = Method.linear,
         holes: Annotated[HoleMode, typer.Option(help="At a node without a design: error, or fill from the nearest designed node.")] = HoleMode.error,
         extrapolate: Annotated[Extrapolate, typer.Option(help="Outside the grid: clamp onto it, or error.")] = Extrapolate.clamp,
@@ -175,13 +178,15 @@ def register(app: typer.Typer) -> None:
         from schedgen.schedule.lookup import FIELDS, HoleFilledWarning, open_schedule
 
         try:
-            sched = open_schedule(schedule_file)
-            point = _parse_at(at or [])
+            # option values first (a usage error before the file is read); 'a=1,b=2' as plot and report take it
+            point = _parse_at([p for item in at or [] for p in item.split(",") if p.strip()])
             for name, value in (("altitude", altitude), ("airspeed", airspeed)):
                 if value is not None:
+                    value = option_number(str(value), f"lookup: --{name}")  # nan, inf: a usage error like 0x10
                     if name in point and point[name] != value:
                         raise SchedgenError(f"lookup: {name} given twice (--{name} {value:g} and --at {name}={point[name]:g})")
                     point[name] = value
+            sched = open_schedule(schedule_file)
             missing = [a for a in sched.axes if a not in point]
             if missing:
                 raise SchedgenError(f"lookup: give a value for every grid axis {list(sched.axes)}; missing {missing} "
@@ -254,7 +259,8 @@ def register(app: typer.Typer) -> None:
         at: Annotated[Optional[list[str]], typer.Option(
             "--at", help="Also plot Bode, Nichols and step responses at this flight condition: "
                          "NAME=VALUE,NAME=VALUE for every grid axis, e.g. --at altitude=10000,airspeed=500.")] = None,
-        holes: Annotated[HoleMode, typer.Option(help="At a hole with --at: error, or fill from the nearest designed node.")] = HoleMode.error,
+        holes: Annotated[Optional[HoleMode], typer.Option(
+            help="At a hole with --at: error (default), or fill from the nearest designed node.")] = None,
     ) -> None:
         """Plot the envelope map, gains and margins against airspeed, and with --at the loops at one
         flight condition (needs: pip install schedgen[plot])."""
@@ -263,11 +269,21 @@ def register(app: typer.Typer) -> None:
         from schedgen.noise import capture_stderr
 
         try:
+            if holes is not None and not at:  # it would be silently ignored
+                raise OptionValueError(f"plot: --holes {holes.value} applies to the --at point plots only; "
+                                       "give --at NAME=VALUE,... or drop --holes")
+            holes = holes or HoleMode.error
             written = []
             with capture_stderr():  # matplotlib's font-cache and backend chatter is not an error
                 if at:  # first: a bad point fails before anything is drawn
                     point = _parse_at([part for item in at for part in item.split(",") if part.strip()], "plot")
-                    written += plot_point(schedule_file, output, point, loop or None, holes=holes.value)
+                    try:
+                        written += plot_point(schedule_file, output, point, loop or None, holes=holes.value)
+                    except SchedgenError as exc:  # the lookup's message, about this command's --at
+                        text = str(exc)
+                        if not text.startswith("lookup: "):
+                            raise
+                        raise SchedgenError("plot --at: " + text[len("lookup: "):]) from None
                 written = plot_schedule(schedule_file, output, loop or None) + written
         except SchedgenError as exc:
             _fail(exc, cli_hint=True)

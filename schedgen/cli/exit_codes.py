@@ -18,7 +18,10 @@ an unexpected exception is reported in one line (exit 1; ``SCHEDGEN_DEBUG=1`` sh
 
 from __future__ import annotations
 
+import enum
+import math
 import os
+import sys
 from typing import Any
 
 import typer
@@ -29,7 +32,7 @@ from schedgen.errors import SchedgenError
 from schedgen.signals import Terminated, handle_sigterm
 
 __all__ = ["OK", "USER_ERROR", "USAGE_ERROR", "REQUIREMENTS_NOT_MET", "INTERRUPTED", "TERMINATED",
-           "interrupted_code", "fail", "SchedgenGroup"]
+           "interrupted_code", "fail", "OptionValueError", "option_number", "SchedgenGroup"]
 
 OK = 0
 USER_ERROR = 1
@@ -51,10 +54,94 @@ def one_line(text: str, limit: int = 2000) -> str:
     return line if len(line) <= limit else line[: limit - 5] + " ..."
 
 
+class OptionValueError(SchedgenError):
+    """A command-line option value schedgen parses itself (``--at NAME=VALUE``, ``--histories``,
+    a non-finite ``--altitude``) is malformed: a usage error (exit 2), like those typer finds."""
+
+
 def fail(exc: BaseException | str, code: int = USER_ERROR) -> None:
-    """Print ``error: <message>`` as one line on stderr and exit with ``code``."""
+    """Print ``error: <message>`` as one line on stderr and exit with ``code`` (always
+    :data:`USAGE_ERROR` for an :class:`OptionValueError`)."""
+    if isinstance(exc, OptionValueError):
+        code = USAGE_ERROR
     typer.echo(f"error: {one_line(str(exc))}", err=True)
     raise typer.Exit(code)
+
+
+def option_number(text: str, where: str) -> float:
+    """``text`` of the option ``where`` as a finite float, or an :class:`OptionValueError` naming
+    the option, the value and what was expected (``0x10``, ``nan``, ``inf``, ``1e999`` refused).
+
+    Parameters
+    ----------
+    text : str
+        The value as given on the command line.
+    where : str
+        The option, as the error line names it (``"lookup: --at altitude"``).
+    """
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise OptionValueError(f"{where}: got {text!r}, expected a finite number")
+    return value
+
+
+# recent typer vendors click as typer._click; older typer uses click itself
+try:
+    from typer._click import exceptions as _click
+except ImportError:  # pragma: no cover - older typer
+    import click as _click
+
+
+def _given(param: Any, argv: list[str]) -> str | None:
+    """The text given on the command line for ``param`` (its last occurrence), if found."""
+    found = None
+    opts = [*getattr(param, "opts", []), *getattr(param, "secondary_opts", [])]
+    for i, token in enumerate(argv):
+        for opt in opts:
+            if token == opt and i + 1 < len(argv):
+                found = argv[i + 1]
+            elif opt.startswith("--") and token.startswith(opt + "="):
+                found = token[len(opt) + 1:]
+            elif not opt.startswith("--") and token.startswith(opt) and len(token) > len(opt):
+                found = token[len(opt):]
+    return found
+
+
+def _expected(param: Any, message: str) -> str:
+    """What ``param`` accepts, in words (``an integer from 1 to 8``, ``one of [...]``)."""
+    desc = getattr(param, "type_descriptor", None)
+    kind = getattr(desc, "annotation", None) if desc is not None else None
+    if kind is None:  # older typer: a click type
+        kind = {"integer": int, "integer range": int, "float": float, "float range": float}.get(
+            getattr(getattr(param, "type", None), "name", ""))
+    lo, hi = getattr(param, "min", None), getattr(param, "max", None)
+    if kind in (int, float):
+        what = "an integer" if kind is int else "a finite number"
+        if lo is not None and hi is not None:
+            return f"{what} from {lo} to {hi}"
+        return what + (f" >= {lo}" if lo is not None else "") + (f" <= {hi}" if hi is not None else "")
+    if isinstance(kind, type) and issubclass(kind, enum.Enum):
+        return f"one of {[str(m.value) for m in kind]}"
+    return message[0].lower() + message[1:] if message else "a valid value"
+
+
+def usage_line(exc: Any, argv: list[str]) -> str:
+    """One line for a click/typer usage error: for a bad option value the option, the value and
+    what it accepts (``--altitude: got '0x10', expected a finite number``); otherwise click's
+    message; with the command's ``--help`` hint."""
+    ctx = getattr(exc, "ctx", None)
+    hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+    param = getattr(exc, "param", None)
+    if isinstance(exc, _click.BadParameter) and not isinstance(exc, _click.MissingParameter) and param is not None:
+        name = param.name if getattr(param, "param_type_name", "") == "argument" else \
+            " / ".join([*param.opts, *param.secondary_opts])
+        value = _given(param, argv)
+        got = f"got {value!r}, " if value is not None else "got an invalid value, "
+        return f"{name}: {got}expected {_expected(param, exc.message)}{hint}"
+    return exc.format_message() + hint
 
 
 class SchedgenGroup(TyperGroup):
@@ -65,17 +152,35 @@ class SchedgenGroup(TyperGroup):
     raised by user code (not by typer) exit 1, anything else one ``internal error`` line, exit 1.
     """
 
-    def main(self, *args: Any, **kwargs: Any) -> Any:
+    def main(self, args: Any = None, *rest: Any, **kwargs: Any) -> Any:
         from schedgen.cli.fast_params import install
 
         install()  # well-formed option values parsed without importing pydantic (typer >= 0.20)
+        # the raw arguments: a bad option value's error line quotes the value given
+        self._argv = [str(a) for a in (sys.argv[1:] if args is None else args)]
         with handle_sigterm():
-            return super().main(*args, **kwargs)
+            return super().main(args, *rest, **kwargs)
+
+    def _usage_error(self, exc: Any) -> None:
+        """A usage error as one ``error:`` line, exit 2 (click printed usage, hint and message
+        on three lines); ``schedgen`` alone still prints the help."""
+        if type(exc).__name__ == "NoArgsIsHelpError":
+            raise exc
+        fail(usage_line(exc, getattr(self, "_argv", [])), USAGE_ERROR)
+
+    def make_context(self, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return super().make_context(*args, **kwargs)
+        except _click.UsageError as exc:  # an unknown option of schedgen itself
+            self._usage_error(exc)
+            raise  # pragma: no cover - _usage_error exits
 
     def invoke(self, ctx: Any) -> Any:
         try:
             return super().invoke(ctx)
-        except (typer.Exit, typer.Abort, TyperException):  # usage errors (2) and explicit exits
+        except _click.UsageError as exc:  # unknown command or option, missing or bad value
+            self._usage_error(exc)
+        except (typer.Exit, typer.Abort, TyperException):  # explicit exits
             raise
         except SchedgenError as exc:
             fail(exc)

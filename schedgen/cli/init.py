@@ -21,7 +21,6 @@ The text is validated with :func:`schedgen.config.parse_config` before it is ret
 from __future__ import annotations
 
 import json
-
 import math
 import re
 from pathlib import Path
@@ -34,7 +33,11 @@ from schedgen.errors import SchedgenError
 
 __all__ = ["starter_config", "register"]
 
-_THROTTLE = re.compile(r"throttle|thrust|power|^pow$|^pla$|rpm|^dt$|^delta_t$", re.IGNORECASE)
+
+def _is_throttle(name: str) -> bool:
+    from schedgen.models.base import is_throttle  # casadi: not at CLI start
+
+    return is_throttle(name)
 
 # the loops of configs/f16.toml and configs/aerosonde.toml (tuned there)
 _BUILTIN_LOOPS = {
@@ -165,7 +168,7 @@ def _auto_loop(model: Any, alt: tuple[float, float], spd: tuple[float, float]) -
     k = ok[len(ok) // 2]
     lin = linearize(model, res.x[k:k + 1], res.u[k:k + 1])
     A, B = lin.A[0], lin.B[0]
-    controls = [j for j, n in enumerate(model.inputs) if not _THROTTLE.search(n)] or list(range(model.nu))
+    controls = [j for j, n in enumerate(model.inputs) if not _is_throttle(n)] or list(range(model.nu))
     scale = np.abs(B[:, controls]).max() or 1.0
     nx = model.nx
     # rate-like states: integrated with unit coefficient by another state (theta' = q, phi' = p, ...);
@@ -177,7 +180,7 @@ def _auto_loop(model: Any, alt: tuple[float, float], spd: tuple[float, float]) -
     # never the variables the gains are scheduled on (a loop cannot use them: design/loops.py)
     from schedgen.models.base import scheduling_variables
 
-    banned = {model.states.index(v) for v in scheduling_variables(model.states, model.outputs).values() if v in model.states}
+    banned = {model.states.index(v) for v in scheduling_variables(model.states, model.outputs, model.trim, model.output_function).values() if v in model.states}
     primary: list[int] = []
     for j in controls:
         col = np.abs(B[:, j])
@@ -243,7 +246,8 @@ def starter_config(model: str = "f16", output_dir: str | Path = ".") -> str:
     Parameters
     ----------
     model : str
-        Built-in model name (``"f16"``, ``"aerosonde"``) or ``"path/file.py:factory"``.
+        Built-in model name (``"f16"``, ``"aerosonde"``), ``"path/file.py:factory"`` or
+        ``"jsbsim:AIRCRAFT"`` (a JSBSim aircraft name or ``.xml`` path).
     output_dir : str or Path
         Directory the config will be written to: a model file path is written relative to it.
 
@@ -320,10 +324,10 @@ def starter_config(model: str = "f16", output_dir: str | Path = ".") -> str:
               "[margins]", "requirements = { gain_margin_db = 6.0, phase_margin_deg = 45.0 }", "disk_skew = 0.0",
               "[margins.actuators]   # per input; omitted inputs are ideal, e.g."]
     for n in m.inputs:
-        if not _THROTTLE.search(n):
+        if not _is_throttle(n):
             lines.append(f'# {n} = {{ type = "first_order", time_constant = 0.05 }}   # s')
     lines += ["[margins.delays]      # s, pure delay at the plant input, e.g."]
-    lines += [f"# {n} = 0.01" for n in m.inputs if not _THROTTLE.search(n)][:1]
+    lines += [f"# {n} = 0.01" for n in m.inputs if not _is_throttle(n)][:1]
     text = "\n".join(lines) + "\n"
     parse_config(text, base_dir=output_dir)  # validated as written
     return text
@@ -335,7 +339,7 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def init(
         output: Annotated[Path, typer.Option("--output", "-o", help="Config file to write (TOML), e.g. my.toml.")],
-        model: Annotated[str, typer.Option("--model", "-m", help="Built-in model (f16, aerosonde) or FILE.py:factory.")] = "f16",
+        model: Annotated[str, typer.Option("--model", "-m", help="Built-in model (f16, aerosonde), FILE.py:factory, or jsbsim:AIRCRAFT (a JSBSim aircraft name or .xml).")] = "f16",
         force: Annotated[bool, typer.Option("--force", help="Replace an existing file.")] = False,
     ) -> None:
         """Write a commented starting config built from the model's states, inputs, outputs, limits and units."""

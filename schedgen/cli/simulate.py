@@ -14,7 +14,12 @@ from typing import Annotated, Any, Optional
 import numpy as np
 import typer
 
-from schedgen.cli.exit_codes import REQUIREMENTS_NOT_MET, fail
+from schedgen.cli.exit_codes import (
+    REQUIREMENTS_NOT_MET,
+    OptionValueError,
+    fail,
+    option_number,
+)
 from schedgen.cli.progress import StageProgress
 from schedgen.errors import ConfigError, SchedgenError
 
@@ -72,12 +77,9 @@ def parse_history(item: str, axes: dict[str, tuple[float, float, str]]) -> Any:
     for part in text.split(","):
         name, sep, value = part.partition("=")
         name = name.strip()
-        try:
-            if not sep or name not in axes:
-                raise ValueError
-            point[name] = float(value)
-        except ValueError:
-            raise ConfigError(f"simulate: --histories {item!r}: expected a point index or {','.join(f'{a}=VALUE' for a in axes)}") from None
+        if not sep or name not in axes:
+            raise OptionValueError(f"simulate: --histories {item!r}: expected a point index or {','.join(f'{a}=VALUE' for a in axes)}")
+        point[name] = option_number(value, f"simulate: --histories {item!r}: {name}")
     missing = [a for a in axes if a not in point]
     if missing:
         raise ConfigError(f"simulate: --histories {item!r}: missing {missing}")
@@ -142,10 +144,15 @@ def register(app: typer.Typer) -> None:
         strict: Annotated[bool, typer.Option("--strict", help="Exit code 3 when a flown point stops or misses the scenario's requirements (the file is still written).")] = False,
     ) -> None:
         """Fly the scheduled law on the nonlinear model ([[simulate]] scenarios) and add /simulation to FILE.h5 (replacing any)."""
-        from schedgen.config import parse_config, parse_simulate_sections, read_text
-        from schedgen.run import pipeline
         import h5py
 
+        from schedgen.config import (
+            check_same_envelope,
+            parse_config,
+            parse_simulate_sections,
+            read_text,
+        )
+        from schedgen.run import pipeline
         from schedgen.schedule.file import check_model_names, design_ids
         from schedgen.schedule.lookup import open_schedule
 
@@ -161,11 +168,14 @@ def register(app: typer.Typer) -> None:
                 raise ConfigError(f"simulate: the model to fly comes from the configuration stored in '{schedule_file}', "
                                   f"which cannot be used: {exc}") from None
             axes = {a: (float(v[0]), float(v[-1]), sched.axis_units[a], len(v)) for a, v in sched.breakpoints.items()}
+            extra = [parse_history(h, axes) for h in histories or []]  # a bad option value before anything else
             model0 = cfg.model(**{a.name: float(a.values[0]) for a in cfg.axes[2:]})
             check_model_names(schedule_file, model0, "simulate")  # the law flies the model by the file's names
             if config is not None:
                 loops = [sched.loop(n) for n in sched.loops]
-                margins, rates, scenarios = parse_simulate_sections(read_text(config), model0, loops, axes)
+                text = read_text(config)
+                check_same_envelope(text, sched.config_text, f"simulate: --config '{config}'")  # another [grid] would not be flown
+                margins, rates, scenarios = parse_simulate_sections(text, model0, loops, axes)
                 cfg = dataclasses.replace(cfg, margins=margins, rate_limits=rates, simulate=scenarios)
             chosen = list(cfg.simulate)
             if scenario:
@@ -175,7 +185,6 @@ def register(app: typer.Typer) -> None:
                 chosen = [c for c in chosen if c.name in scenario]
             if not chosen:
                 raise ConfigError("simulate: the config has no [[simulate]] tables; nothing to fly")
-            extra = [parse_history(h, axes) for h in histories or []]
             env = pipeline.read_envelope(schedule_file)
             results = pipeline.simulate_envelope(cfg, env, sched, chosen, extra, progress=SampleProgress(quiet))
             pipeline.write_simulation(schedule_file, results, config.read_text() if config is not None else sched.config_text,

@@ -17,6 +17,7 @@ import typer
 from schedgen import __version__
 from schedgen.cli.exit_codes import (
     REQUIREMENTS_NOT_MET,
+    OptionValueError,
     SchedgenGroup,
     interrupted_code,
 )
@@ -71,7 +72,9 @@ def _fail(exc: SchedgenError) -> None:
 
 def _reason_classes(reasons: list[str]) -> list[tuple[str, int]]:
     """Count reasons by kind, most common first, with their numbers as ranges (never masked)."""
-    from schedgen.schedule.reasons import summarize_reasons  # imports h5py: not for --help
+    from schedgen.schedule.reasons import (
+        summarize_reasons,  # imports h5py: not for --help
+    )
 
     return summarize_reasons(reasons)
 
@@ -157,16 +160,25 @@ ConfigOption = Annotated[
 ]
 
 
-def _analysis(path: Path, config: Optional[Path]):  # type: ignore[no-untyped-def]
-    from schedgen.config import read_text
+def _analysis(path: Path, config: Optional[Path], command: str):  # type: ignore[no-untyped-def]
+    from schedgen.config import check_same_envelope, read_text
     from schedgen.run import pipeline
 
     env = pipeline.read_envelope(path)
     text = read_text(config) if config is not None else env.config_text
+    if config is not None:  # another [grid] or [model] would silently not be used
+        check_same_envelope(text, env.config_text, f"{command}: --config '{config}'")
     if not text.strip():
         raise SchedgenError(f"'{path}' has no stored configuration (root attribute 'config'); give one with "
                             "--config CONFIG (the file is unchanged)")
-    loops, margins = pipeline.parse_analysis(text, env)
+    try:
+        loops, margins = pipeline.parse_analysis(text, env)
+    except SchedgenError as exc:
+        if config is not None:
+            raise
+        # the user's config files are not at fault: say which text it is
+        raise SchedgenError(f"{command}: the configuration stored in '{path}' (root attribute 'config') cannot be "
+                            f"used: {exc}; give one with --config CONFIG") from None
     return env, loops, margins, text
 
 
@@ -203,9 +215,10 @@ def design(
     from schedgen.run import pipeline
 
     try:
-        env, loops, _, text = _analysis(schedule_file, config)
+        env, loops, _, text = _analysis(schedule_file, config, "design")
         if not loops:
             raise SchedgenError("design: the config has no [[design]] tables; nothing to design (the file is unchanged)")
+        pipeline.check_design_names(schedule_file, loops)  # a case clash found before the work, not after it
         t0 = time.perf_counter()
         with capture_stderr() as noise:  # solver/numpy warnings: counted, not shown
             designs = pipeline.design_envelope(env, loops)
@@ -254,7 +267,7 @@ def margins(
     from schedgen.run import pipeline
 
     try:
-        env, loops, spec, text = _analysis(schedule_file, config)
+        env, loops, spec, text = _analysis(schedule_file, config, "margins")
         if not loops:
             raise SchedgenError("margins: the config has no [[design]] tables, so no loop to analyse "
                                 "(the file is unchanged)")
@@ -312,6 +325,12 @@ def run(
     n_workers = workers or pipeline.default_workers()
     partial = pipeline.partial_directory(output)
     try:
+        if dask and scheduler:
+            raise OptionValueError(f"--dask and --scheduler {scheduler!r} contradict each other: --dask starts a local "
+                                   "cluster, --scheduler uses an existing one; give one of them")
+        if scheduler and workers is not None:
+            raise OptionValueError(f"--workers / -j {workers} with --scheduler {scheduler!r}: the existing cluster has its "
+                                   "own workers; -j sets local worker processes (and the --dask cluster's size)")
         cfg = pipeline.load_config(config)
         check_output(output, _inputs(config, cfg))
         t0 = time.perf_counter()

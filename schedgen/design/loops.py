@@ -222,7 +222,8 @@ def _refuse_scheduling_variables(states: list[str], outputs: list[str], where: s
     """
     from schedgen.models.base import scheduling_variables
 
-    for axis, var in scheduling_variables(list(model.states), list(model.outputs)).items():
+    for axis, var in scheduling_variables(list(model.states), list(model.outputs), getattr(model, "trim", None),
+                                             getattr(model, "output_function", None)).items():
         for key, names in (("outputs", outputs), ("states", states)):
             if var in names:
                 raise ConfigError(

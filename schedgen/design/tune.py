@@ -64,7 +64,7 @@ import scipy.linalg
 
 from schedgen.analysis import step_metrics as sm
 from schedgen.analysis.margins.compute import compute_margins
-from schedgen.analysis.margins.frequency import channel_response
+from schedgen.analysis.margins.frequency import channel_response, channel_table
 from schedgen.analysis.margins.spec import MarginsSpec
 from schedgen.design.loops import DesignLoop
 from schedgen.design.lqr_pi import DesignResult, design_points
@@ -419,32 +419,36 @@ def plant_response(A_p: np.ndarray, B_p: np.ndarray, inputs: Sequence[str], stat
     """``H(jw)`` from commanded inputs to measured states (actuators, delays, plant, sensors) on
     :data:`SCREEN_W`, ``(N, F, n, m)``: what the margin screen needs of the plant, computed once."""
     n = A_p.shape[1]
-    coef = lambda names, table: np.array([table[k].coefficients() if k in table else (1.0, 0.0, 0.0) for k in names]).reshape(-1, 3)  # noqa: E731
-    delay = lambda names, table: np.array([table.get(k, 0.0) for k in names], dtype=float)  # noqa: E731
-    a = channel_response(coef(inputs, spec.actuators), delay(inputs, spec.delays), SCREEN_W, True)  # (F, m)
-    sn = channel_response(coef(states, spec.sensors), delay(states, spec.sensor_delays), SCREEN_W, True)  # (F, n)
+    a = actuator_response(inputs, spec)
+    sn = channel_response(*channel_table(states, spec.sensors, spec.sensor_delays), SCREEN_W, True)  # (F, n)
     jw = 1j * SCREEN_W[None, :, None, None]
     with np.errstate(all="ignore"):
         G = np.linalg.solve(jw * np.eye(n) - np.nan_to_num(A_p)[:, None], np.nan_to_num(B_p)[:, None].astype(complex))
     return sn[None, :, :, None] * G * a[None, :, None, :]
 
 
-def _margin_ratio(H: np.ndarray, C_p: np.ndarray, D_p: np.ndarray, K_I: np.ndarray, K_Px: np.ndarray, spec: Any) -> np.ndarray:
+def actuator_response(inputs: Sequence[str], spec: Any) -> np.ndarray:
+    """Actuators and delays of the ``[margins]`` spec on :data:`SCREEN_W`, ``(F, m)``."""
+    return channel_response(*channel_table(inputs, spec.actuators, spec.delays), SCREEN_W, True)
+
+
+def _margin_ratio(H: np.ndarray, C_p: np.ndarray, D_p: np.ndarray, K_I: np.ndarray, K_Px: np.ndarray, spec: Any,
+                  act: np.ndarray) -> np.ndarray:
     """Screen of the ``[margins]`` requirement: ``max(required / achieved)`` over the loop-at-a-time
     gain and phase margins at the plant input and output (``<= 1`` met; ``inf`` unstable).
 
     The loops of :mod:`schedgen.analysis.margins.compute` (``L_i = 1 / S_ii - 1``, actuators,
     sensors, delays) on the fixed grid :data:`SCREEN_W`, crossings linearly interpolated — cheap and
-    close; the chosen design is checked with ``compute_margins``. ``H`` is :func:`plant_response`.
+    close; the chosen design is checked with ``compute_margins``. ``H`` is :func:`plant_response`,
+    ``act`` :func:`actuator_response` (the feedthrough ``D_p`` acts on the actuated inputs).
     """
     N, _, n, m = H.shape
-    p = C_p.shape[1]
     req = spec.requirements
     jw = 1j * SCREEN_W[None, :, None, None]
-    # controller x_m -> u_c: e' = -D K_I e + (C - D K_Px) x_m, u_c = -K_I e - K_Px x_m
-    Ak, Bk = -D_p @ K_I, C_p - D_p @ K_Px
-    Kc = -K_I[:, None] @ np.linalg.solve(jw[..., :p, :p] * np.eye(p) - Ak[:, None], Bk[:, None].astype(complex)) - K_Px[:, None]
-    SI = np.linalg.inv(np.eye(m) - Kc @ H)
+    # controller (x_m, u_a) -> u_c: e' = C x_m + D u_a, u_c = -K_I e - K_Px x_m (as compute_margins)
+    Kc = -K_I[:, None] @ (C_p[:, None] / jw) - K_Px[:, None]
+    Ku = -K_I[:, None] @ (D_p[:, None] / jw)
+    SI = np.linalg.inv(np.eye(m) - Kc @ H - Ku * act[None, :, None, :])
     SO = np.eye(n) + H @ SI @ Kc
     worst = np.zeros(N)
     with np.errstate(all="ignore"):
@@ -484,6 +488,7 @@ class _Evaluator:
         self.plant, self.loop, self.ref, self.t_end = plant, loop, ref, t_end
         self.spec: TuneSpec = loop.tune  # type: ignore[assignment]
         self.H = plant_response(plant[0], plant[1], loop.inputs, loop.states, self.spec.margins_spec) if self.spec.margins else None
+        self.act = actuator_response(loop.inputs, self.spec.margins_spec) if self.spec.margins else None
 
     def weights(self, log_w: np.ndarray, log_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``Q_I`` (congruence-scaled to the diagonal ``10^log_w``) and ``Q_x * 10^log_s``."""
@@ -508,7 +513,7 @@ class _Evaluator:
         stable = np.linalg.eigvals(cl.A).real.max(axis=1) < 0
         margin = None
         if self.spec.margins and screen:
-            margin = _margin_ratio(self.H[idx], C_p, D_p, K_I, K_Px, self.spec.margins_spec)
+            margin = _margin_ratio(self.H[idx], C_p, D_p, K_I, K_Px, self.spec.margins_spec, self.act)
         return loop_step_metrics(cl, self.t_end, n_steps), ok & stable, margin
 
     def ratios(self, m: StepMetrics, ok: np.ndarray, margin: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:

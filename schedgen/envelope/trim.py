@@ -25,6 +25,7 @@ import numpy as np
 
 from schedgen.envelope.conditions import Condition, TrimOptions
 from schedgen.models import CONDITION, Model
+from schedgen.models.base import is_throttle
 
 __all__ = ["TrimResult", "trim_grid", "condition_matrix", "residual_function", "feasibility"]
 
@@ -357,7 +358,7 @@ def _limit_reason(model: Model, name: str, value: float, lo: float, hi: float, w
     unit_s = f" {unit}" if unit and unit != "1" else ""
     side = "above" if value > hi else "below"
     text = f"{name} {val}{unit_s} {side} {what} [{lo_s}, {hi_s}]{unit_s}"
-    if name == "throttle":
+    if is_throttle(name):
         text += ": insufficient thrust" if value > hi else ": excess thrust at idle"
     elif what == "limits":
         text += f": insufficient {name} authority"
@@ -396,6 +397,39 @@ def feasibility(model: Model, x: np.ndarray, u: np.ndarray, y: np.ndarray) -> li
     return reasons
 
 
+def _condition_outside(model: Model, F: _Functions, c: np.ndarray) -> dict[int, str]:
+    """Points whose flight condition alone puts a validity-range variable outside the model's data.
+
+    A variable is set by the condition at a point when it takes the same value for very different
+    free variables (the formulation's guess, lower and upper bounds and an interior mix): the
+    F-16's ``h`` and ``mach``, the Aerosonde's ``va``. Beyond their data range no trim can be
+    valid, and what a solver reports there is an artefact of extrapolated data (above 50,000 ft the
+    F-16's extrapolated engine deck gives less thrust at full throttle than at idle: "excess
+    thrust at idle"). Returns point index -> the violations, e.g. ``h 5.5e+04 ft above model data
+    range [0, 5e+04] ft``.
+    """
+    tf = model.trim
+    if not model.validity or not len(c):
+        return {}
+    lo, hi = tf.lower.astype(float), tf.upper.astype(float)
+    samples = (tf.guess.astype(float), lo, hi, 0.3 * lo + 0.7 * hi)
+    values = []
+    for z in samples:
+        x, u = F.build(np.tile(z, (len(c), 1)), c)
+        x, u = x.T.copy(), u.T.copy()
+        y = F.outputs(x, u)[0].T
+        values.append(np.stack([x[:, model.states.index(n)] if n in model.states else y[:, model.outputs.index(n)]
+                                for n in model.validity], axis=1))
+    v = np.stack(values)  # (sample, point, variable)
+    with np.errstate(invalid="ignore"):
+        fixed = np.isfinite(v).all(axis=0) & (np.ptp(v, axis=0) <= 1e-12 * np.maximum(1.0, np.abs(v[0])))
+    out: dict[int, list[str]] = {}
+    for j, (name, (vlo, vhi)) in enumerate(model.validity.items()):
+        for k in np.flatnonzero(fixed[:, j] & ((v[0, :, j] < vlo) | (v[0, :, j] > vhi))):
+            out.setdefault(int(k), []).append(_limit_reason(model, name, float(v[0, k, j]), vlo, vhi, "model data range"))
+    return {k: "; ".join(parts) for k, parts in out.items()}
+
+
 def _neighbours(shape: tuple[int, int], k: int) -> list[int]:
     i, j = divmod(k, shape[1])
     out = []
@@ -408,16 +442,21 @@ def _neighbours(shape: tuple[int, int], k: int) -> list[int]:
 
 def _explain(model: Model, z: np.ndarray, res: float, lo: np.ndarray, hi: np.ndarray) -> str:
     """Why the best bounded least-squares point ``z`` (residual ``res``) is no trim: the inputs it
-    holds at a limit (the real limits, never Newton's widened box)."""
+    holds at a limit (the real limits, never Newton's widened box), and the other free variables
+    (alpha, beta) it holds at the trim formulation's bound."""
     at_limit = []
     for k, name in enumerate(model.trim.free):
         span = hi[k] - lo[k]
-        if name in model.inputs and min(abs(z[k] - lo[k]), abs(z[k] - hi[k])) < 1e-6 * span:
-            val, unit = _fmt(model, name, z[k])
-            note = f"{name} {val}{' ' + unit if unit and unit != '1' else ''} at limit"
-            if name == "throttle":
-                note += ": insufficient thrust" if z[k] >= hi[k] - 1e-6 * span else ": excess thrust at idle"
-            at_limit.append(note)
+        if not min(abs(z[k] - lo[k]), abs(z[k] - hi[k])) < 1e-6 * span:
+            continue
+        # six_dof_trim's alpha and beta are in rad whatever the model calls its states
+        val, unit = _fmt(model, name, z[k]) if name in model.units or name not in ("alpha", "beta") else \
+            (f"{math.degrees(z[k]):.3g}", "deg")
+        where = "limit" if name in model.inputs else "the trim formulation's bound"
+        note = f"{name} {val}{' ' + unit if unit and unit != '1' else ''} at {where}"
+        if name in model.inputs and is_throttle(name):
+            note += ": insufficient thrust" if z[k] >= hi[k] - 1e-6 * span else ": excess thrust at idle"
+        at_limit.append(note)
     if not np.isfinite(res):
         return "no trim found: the model is not finite at any start"
     if at_limit:
@@ -550,9 +589,18 @@ def trim_grid(
             x[k], u[k], y[k] = xb, ub, F.outputs(xb, ub)[0].T
             z[k], res[k], ok[k] = zb[found], rb[found], True
             method[k] = "bounded"
-        for q in np.flatnonzero(~found):
+        miss = np.flatnonzero(~found)
+        if miss.size:  # where the best point leaves the model's data (alpha past the stall data)
+            xm, um = F.build(zb[miss], c[e[miss]])
+            xm, um = xm.T.copy(), um.T.copy()
+            ym = F.outputs(xm, um)[0].T
+            u_ok = np.tile([sum(model.input_limits[n]) / 2 for n in model.inputs], (miss.size, 1))
+            outside = feasibility(model, xm, u_ok, ym)  # validity ranges only: the inputs are in limits
+        for i, q in enumerate(miss):
             k = int(e[q])
             bounded_reason[k] = _explain(model, zb[q], float(rb[q]), blo, bhi)
+            if outside[i] and np.isfinite(rb[q]):
+                bounded_reason[k] += f"; best point outside the data: {outside[i]}"
             ok[k] = False
             if np.isfinite(rb[q]):
                 res[k] = rb[q]
@@ -562,6 +610,9 @@ def trim_grid(
             reason[k] = bounded_reason[k]
         elif not ok[k]:
             reason[k] = f"no trim: Newton did not converge (best residual {res[k]:.2g})"
+    # a flight condition outside the model's data is the reason, whatever the solver found there
+    for k, text in _condition_outside(model, F, c).items():
+        reason[k] = text
     feasible = np.array([ok[k] and not reason[k] for k in range(n)], dtype=np.int8)
     bad = feasible == 0
     x[bad], u[bad], y[bad] = np.nan, np.nan, np.nan

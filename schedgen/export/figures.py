@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
 from schedgen.errors import SchedgenError
 from schedgen.safe_io import atomic_path, check_output
 
-__all__ = ["matplotlib_classes", "save_figure", "make_directory", "plain_text"]
+__all__ = ["matplotlib_classes", "save_figure", "make_directory", "plain_text", "render_all"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -69,3 +69,51 @@ def make_directory(out: Path) -> None:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise SchedgenError(f"plot: cannot create '{out}': {exc.strerror or exc}") from None
+
+
+# Figure jobs of the running render_all (forked workers inherit the list: closures need no pickling).
+_JOBS: list[Callable[[], Any]] = []
+
+
+def _run_job(i: int) -> Any:
+    return _JOBS[i]()
+
+
+def render_all(jobs: Sequence[Callable[[], Any]], workers: int | None = None) -> list[Any]:
+    """Call every figure job and return their results in order, on several cores when there are any.
+
+    Matplotlib draws a figure on one core (a 30-panel map takes about a second), and the figures of
+    a schedule do not depend on each other: with more than one job and more than one core they
+    are drawn by forked worker processes, which inherit the data already read and the matplotlib
+    settings in force. Each job writes its own file atomically, so the files are the same either
+    way. Serial where ``fork`` is unavailable or other threads are running (forking them is unsafe).
+
+    Parameters
+    ----------
+    jobs : sequence of callable
+        Zero-argument callables (each draws and saves its figures).
+    workers : int, optional
+        Largest number of processes (default: the cores this process may use).
+
+    Returns
+    -------
+    list
+        ``job()`` of every job, in order.
+    """
+    import multiprocessing
+    import os
+    import threading
+
+    cores = workers or (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+    n = min(cores, len(jobs))
+    if n < 2 or "fork" not in multiprocessing.get_all_start_methods() or threading.active_count() > 1:
+        return [job() for job in jobs]
+    from concurrent.futures import ProcessPoolExecutor
+
+    global _JOBS
+    _JOBS = list(jobs)
+    try:
+        with ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("fork")) as pool:
+            return list(pool.map(_run_job, range(len(jobs))))
+    finally:
+        _JOBS = []

@@ -21,8 +21,10 @@ renamed): a reader never sees a half-written PNG.
 
 from __future__ import annotations
 
+import functools
 import itertools
-from collections.abc import Sequence
+import textwrap
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,9 +33,14 @@ import numpy as np
 
 from schedgen.errors import SchedgenError, ScheduleFileError
 from schedgen.export.figures import make_directory as _mkdir
-from schedgen.export.figures import matplotlib_classes, plain_text, save_figure
+from schedgen.export.figures import matplotlib_classes, plain_text, render_all, save_figure
 from schedgen.safe_io import check_output
-from schedgen.schedule.file import check_schedule_file, decode_strings, reason_pattern
+from schedgen.schedule.file import (
+    check_schedule_file,
+    decode_strings,
+    locked_message,
+    reason_pattern,
+)
 from schedgen.schedule.validate import stale_margins
 
 __all__ = ["plot_schedule", "reason_class"]
@@ -70,7 +77,8 @@ class _File:
                                             "that loop (or for none); run 'schedgen margins' again")
                 self._read(f)
         except (OSError, KeyError, ValueError) as exc:
-            raise ScheduleFileError(f"plot: '{path}' cannot be read (truncated or corrupt?): {type(exc).__name__}: {exc}") from None
+            raise ScheduleFileError(locked_message(path, exc, "plot") or
+                                f"plot: '{path}' cannot be read (truncated or corrupt?): {type(exc).__name__}: {exc}") from None
 
     def _read(self, f: h5py.File) -> None:
         self.axes = [a for a in str(f.attrs["axes"]).split(",") if a]
@@ -201,8 +209,18 @@ def _grid_figure(Figure: Any, n: int, ncols: int, width: float = 4.4, height: fl
     nr = -(-n // nc)
     H = height * nr + 1.4
     fig = Figure(figsize=(width * nc, H))
-    fig.subplots_adjust(left=0.06, right=0.98, top=1.0 - 0.85 / H, bottom=1.05 / H, hspace=0.5, wspace=0.28)
+    fig.subplots_adjust(left=0.06, right=0.98, top=1.0 - 0.95 / H, bottom=1.05 / H, hspace=0.55, wspace=0.28)
     return fig, nr, nc
+
+
+def _panel_title(text: str) -> str:
+    """A panel title wrapped to its panel's width (fixed layout: nothing else keeps it off its neighbours')."""
+    return textwrap.fill(text, 56)
+
+
+def _suptitle(fig: Any, text: str) -> None:
+    """The figure title in the fixed top margin of :func:`_grid_figure` (above the first row's titles)."""
+    fig.suptitle(text, fontsize=10, y=1.0 - 0.3 / fig.get_figheight(), va="top")
 
 
 def _series_legend(fig: Any, ax: Any, F: _File) -> None:
@@ -237,13 +255,13 @@ def _gains(F: _File, loop: str, Figure: Any, out: Path, name: str) -> Path | Non
     for n, (title, Z) in enumerate(panels):
         ax = fig.add_subplot(nr, nc, n + 1)
         _lines(ax, F, Z, legend=n == 0)
-        ax.set_title(title, fontsize=8)
+        ax.set_title(_panel_title(title), fontsize=8)
         first = first or ax
         if n >= len(panels) - nc:
             ax.set_xlabel(F.xlabel(), fontsize=8)
     _series_legend(fig, first, F)
-    fig.suptitle(f"{name}: loop '{loop}' gains against {F.axes[1]}, one line per {F.axes[0]}"
-                 + (f" and {', '.join(F.axes[2:])}" if len(F.axes) > 2 else "") + " (gaps: no design)", fontsize=10)
+    _suptitle(fig, f"{name}: loop '{loop}' gains against {F.axes[1]}, one line per {F.axes[0]}"
+                 + (f" and {', '.join(F.axes[2:])}" if len(F.axes) > 2 else "") + " (gaps: no design)")
     return save_figure(fig, out / f"gains_{loop}.png")
 
 
@@ -304,7 +322,7 @@ def _margin_panel(ax: Any, F: _File, Z: np.ndarray, title: str, unit: str, rule:
             for k in order:
                 ax.annotate(f"{vs[k]:.3g}", (xs[k], ys[k]), textcoords="offset points", xytext=(3, 4), fontsize=6,
                             color="tab:red")
-    ax.set_title(title + (f"  ({n_bad} node(s) miss the requirement)" if n_bad else ""), fontsize=8,
+    ax.set_title(_panel_title(title + (f"  ({n_bad} node(s) miss the requirement)" if n_bad else "")), fontsize=8,
                  color="tab:red" if n_bad else "black")
     return n_bad
 
@@ -340,9 +358,8 @@ def _margins(F: _File, loop: str, Figure: Any, out: Path, name: str) -> Path | N
             ax.set_xlabel(F.xlabel(), fontsize=8)
     _series_legend(fig, first, F)
     gm, pm = F.requirement
-    fig.suptitle(f"{name}: loop '{loop}' margins against {F.axes[1]}; requirement (red dashed) gain margin "
-                 f"+-{gm:g} dB, |phase margin| >= {pm:g} deg; x: nodes that miss it{F.note if len(F.axes) > 2 else ''}",
-                 fontsize=10)
+    _suptitle(fig, f"{name}: loop '{loop}' margins against {F.axes[1]}; requirement (red dashed) gain margin "
+                 f"+-{gm:g} dB, |phase margin| >= {pm:g} deg; x: nodes that miss it{F.note if len(F.axes) > 2 else ''}")
     return save_figure(fig, out / f"margins_{loop}.png")
 
 
@@ -398,7 +415,11 @@ def _simulation_maps(F: _File, scen: str, d: dict[str, Any], Figure: Any, out: P
     done = np.asarray(d["completed"]).astype(bool)
     cols = max(len(_SIM_MAPS), 1 + len(inputs) + len(other))
     rows = len(cmd) + 1
-    fig = Figure(figsize=(3.6 * cols, 3.0 * rows), layout="constrained")
+    # a fixed layout (constrained layout: 3 s of CPU per figure of ~30 panels and colour bars, 60 %
+    # of it); the spacing leaves room for each panel's colour bar and the next panel's labels
+    W, H = 3.6 * cols, 3.0 * rows + 0.2
+    fig = Figure(figsize=(W, H))
+    fig.subplots_adjust(left=0.75 / W, right=1.0 - 0.5 / W, top=1.0 - 0.3 / H, bottom=0.5 / H, hspace=0.38, wspace=0.45)
     for row, j in enumerate(cmd):
         for col, (key, label) in enumerate(_SIM_MAPS):
             ax = fig.add_subplot(rows, cols, row * cols + col + 1)
@@ -455,20 +476,19 @@ def _step_overlays(F: _File, scen: str, d: dict[str, Any], Figure: Any, out: Pat
     return written
 
 
-def plot_simulations(F: _File, path: Path, Figure: Any, out: Path) -> list[Path]:
-    """Metric maps and step-response overlays of every stored scenario (nothing without ``/simulation``)."""
+def simulation_jobs(F: _File, path: Path, Figure: Any, out: Path) -> list[Callable[[], Any]]:
+    """Figure jobs (:func:`~schedgen.export.figures.render_all`) of every stored scenario: its metric
+    maps and its step-response overlays (none without ``/simulation``)."""
     from schedgen.schedule.file import read_simulation
 
     with h5py.File(path, "r") as f:
         if "simulation" not in f:
             return []
-    written: list[Path] = []
+    jobs: list[Callable[[], Any]] = []
     for scen, d in read_simulation(path).items():
-        p = _simulation_maps(F, scen, d, Figure, out, path.name)
-        if p:
-            written.append(p)
-        written += _step_overlays(F, scen, d, Figure, out)
-    return written
+        jobs.append(functools.partial(_simulation_maps, F, scen, d, Figure, out, path.name))
+        jobs.append(functools.partial(_step_overlays, F, scen, d, Figure, out))
+    return jobs
 
 
 @plain_text
@@ -509,14 +529,13 @@ def plot_schedule(path: str | Path, outdir: str | Path, loops: Sequence[str] | N
     planned = [out / "envelope.png"] + [out / f"{kind}_{n}.png" for n in names for kind in ("gains", "margins")]
     for target in planned:  # every target checked before the first is written
         check_output(target, [path], "plot")
-    written = [_envelope(F, Figure, out, path.name)]
+    jobs: list[Callable[[], Any]] = [functools.partial(_envelope, F, Figure, out, path.name)]
     for loop in names:
-        p = _gains(F, loop, Figure, out, path.name)
-        if p:
-            written.append(p)
+        jobs.append(functools.partial(_gains, F, loop, Figure, out, path.name))
         if loop in F.margins:
-            p = _margins(F, loop, Figure, out, path.name)
-            if p:
-                written.append(p)
-    written += plot_simulations(F, path, Figure, out)
+            jobs.append(functools.partial(_margins, F, loop, Figure, out, path.name))
+    jobs += simulation_jobs(F, path, Figure, out)
+    written: list[Path] = []
+    for r in render_all(jobs):  # a Path, None (nothing to draw) or a list of paths
+        written += r if isinstance(r, list) else [r] if r else []
     return written

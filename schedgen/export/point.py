@@ -18,6 +18,7 @@ command family.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -91,6 +92,15 @@ def linear_step(models: Any, t: np.ndarray, command: int) -> dict[str, np.ndarra
     return {name: y[k] for k, name in enumerate(models.closed_loop.output_labels)}
 
 
+def _plain_log_ticks(ax: Any) -> None:
+    """Decade labels as plain numbers (0.01, 1, 100): the default log formatter writes mathtext
+    ('$\\mathdefault{10^{-2}}$'), which shows as that raw text with mathtext off (plain_text)."""
+    from matplotlib.ticker import FuncFormatter, NullFormatter
+
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.xaxis.set_minor_formatter(NullFormatter())
+
+
 def _frequencies(models: Any, spec: Any, wc: np.ndarray) -> np.ndarray:
     poles = np.abs(np.linalg.eigvals(models.A_p))
     poles = poles[poles > 0]
@@ -145,10 +155,11 @@ def plot_point(path: str | Path, outdir: str | Path, point: Mapping[str, float],
     Raises
     ------
     SchedgenError
-        matplotlib missing, unknown loop or axis, a hole at the point, or the file cannot be read.
+        matplotlib missing, unknown loop or axis, a point outside the grid, a hole at the point, or the
+        file cannot be read.
     """
     from schedgen.export.figures import make_directory as _mkdir
-    from schedgen.export.figures import matplotlib_classes, save_figure
+    from schedgen.export.figures import matplotlib_classes, render_all, save_figure
     from schedgen.schedule.lookup import open_schedule
 
     Figure, _ = matplotlib_classes()
@@ -161,9 +172,13 @@ def plot_point(path: str | Path, outdir: str | Path, point: Mapping[str, float],
     spec = _spec(sched)
     where = ", ".join(f"{a} {point[a]:g} {sched.axis_units.get(a, '')}".rstrip() for a in sched.axes if a in point)
     sim = simulate or linear_step
-    written = []
-    for loop in names:
-        models = sched.to_control(loop, holes=holes, **point)
+    # every loop looked up before any figure is drawn: holes, lookup errors and a point outside the
+    # grid fail first (outside it a clamped lookup would be drawn under the title of the point asked for)
+    looked_up = {loop: sched.to_control(loop, holes=holes, extrapolate="error", **point) for loop in names}
+
+    def draw(loop: str) -> list[Path]:
+        written: list[Path] = []
+        models = looked_up[loop]
         g = models.gains
         res = point_margins(models, spec)
         wc = res.input_crossover_rad_s[0]
@@ -183,6 +198,7 @@ def plot_point(path: str | Path, outdir: str | Path, point: Mapping[str, float],
             axm.semilogx(w, mag, color="tab:blue")
             axm.axhline(0.0, color="k", linewidth=0.8)
             axp.semilogx(w, phase, color="tab:blue")
+            _plain_log_ticks(axp)  # sharex: axm's ticks too
             # the -180 deg lines (mod 360) within the phase range
             for k in range(int(np.floor((phase.min() + 180) / 360)), int(np.ceil((phase.max() + 180) / 360)) + 1):
                 level = -180.0 + 360.0 * k
@@ -262,7 +278,12 @@ def plot_point(path: str | Path, outdir: str | Path, point: Mapping[str, float],
         fig.suptitle(f"{Path(path).name}: loop '{loop}' closed-loop step responses\n(deviations from trim), {where}",
                      fontsize=9)
         written.append(save_figure(fig, out / f"step_{loop}.png"))
-    return written
+        return written
+
+    # one job per loop; a caller's simulator stays in this process (it may hold state or threads)
+    jobs = [functools.partial(draw, loop) for loop in names]
+    results = render_all(jobs) if simulate is None else [job() for job in jobs]
+    return [p for r in results for p in r]
 
 
 def _box(centre: float, pm: float, gm: float) -> Any:

@@ -24,7 +24,12 @@ import numpy as np
 
 from schedgen.errors import SchedgenError, ScheduleFileError
 from schedgen.safe_io import atomic_text, check_output
-from schedgen.schedule.file import check_schedule_file, decode_strings, schedule_inputs
+from schedgen.schedule.file import (
+    check_schedule_file,
+    decode_strings,
+    locked_message,
+    schedule_inputs,
+)
 
 __all__ = ["write_report"]
 
@@ -115,7 +120,8 @@ def _read(path: Path) -> dict[str, Any]:
                     loop["failures"] = list(decode_strings(m["failures"][()]))
                 info["loops"][name] = loop
     except (OSError, KeyError, ValueError) as exc:
-        raise ScheduleFileError(f"report: '{path}' cannot be read (truncated or corrupt?): {type(exc).__name__}: {exc}") from None
+        raise ScheduleFileError(locked_message(path, exc, "report") or
+                                f"report: '{path}' cannot be read (truncated or corrupt?): {type(exc).__name__}: {exc}") from None
     return info
 
 
@@ -172,6 +178,14 @@ def write_report(path: str | Path, output: str | Path, loops: Sequence[str] | No
     unknown = [n for n in names if n not in info["loops"]]
     if unknown:
         raise SchedgenError(f"report: no loop(s) {unknown} in '{path}'; available loops: {list(info['loops'])}")
+    if at and names:  # a point outside the grid (or a wrong axis) is refused before the (slow) plots
+        import warnings
+
+        from schedgen.schedule.lookup import open_schedule
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # a filled hole is noted on the page, not here
+            open_schedule(path).lookup(names[0], extrapolate="error", holes="nearest", **at)
     try:
         return _write_atomic(output, _page(path, info, names, at, directory, failure_limit), inputs=schedule_inputs(path))
     except OSError as exc:

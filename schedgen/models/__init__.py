@@ -135,7 +135,8 @@ def resolve_factory(reference: str, base_dir: Path | None = None) -> Callable[..
             if not path.is_absolute() and base_dir is not None:
                 path = base_dir / path
             if not path.is_file():
-                raise ModelError(f"model.name: file '{path}' of model '{reference}' does not exist")
+                why = "is not a regular file (a directory, FIFO or device)" if path.exists() else "does not exist"
+                raise ModelError(f"model.name: file '{path}' of model '{reference}' {why}")
             module = _import_file(path)
         else:
             module = importlib.import_module(module_ref)

@@ -6,6 +6,7 @@ when the model is built (``schedgen.models.load(name, **parameters)``).
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -13,7 +14,8 @@ import numpy as np
 
 from schedgen.errors import ModelError
 
-__all__ = ["AIRSPEED_NAMES", "ALTITUDE_NAMES", "CONDITION", "Model", "TrimFormulation", "scheduling_variables"]
+__all__ = ["AIRSPEED_NAMES", "ALTITUDE_NAMES", "CONDITION", "Model", "TrimFormulation", "scheduling_variables",
+           "THROTTLE_PATTERN", "is_throttle", "trim_axis_states"]
 
 #: Names and order of the flight-condition vector ``c`` handed to a trim formulation.
 #: Angles are in rad and rates in rad/s here (the config takes the flight path angle in deg).
@@ -25,18 +27,68 @@ AIRSPEED_NAMES: tuple[str, ...] = ("vt", "va", "airspeed", "tas", "V")
 ALTITUDE_NAMES: tuple[str, ...] = ("h", "altitude", "alt")
 
 
-def scheduling_variables(states: list[str] | tuple[str, ...], outputs: list[str] | tuple[str, ...]) -> dict[str, str]:
+#: Input names taken for a throttle (thrust lever, power setting): ``schedgen init`` keeps them out
+#: of its starting loop and a trim reason at their limit says "thrust", not "authority".
+THROTTLE_PATTERN = re.compile(r"throttle|thrust|power|^pow$|^pla$|^tla$|rpm|^dt$|^delta_t$|^thr$|^thl$|^dth$|^delta_th$",
+                              re.IGNORECASE)
+
+
+def is_throttle(name: str) -> bool:
+    """Whether an input name is taken for a throttle (:data:`THROTTLE_PATTERN`)."""
+    return bool(THROTTLE_PATTERN.search(name))
+
+
+def scheduling_variables(states: list[str] | tuple[str, ...], outputs: list[str] | tuple[str, ...],
+                         trim: TrimFormulation | None = None, output_function: ca.Function | None = None) -> dict[str, str]:
     """``axis -> model variable`` the scheduled law reads as ``altitude`` and ``airspeed`` by default.
 
-    The first of :data:`ALTITUDE_NAMES` / :data:`AIRSPEED_NAMES` that is a state or an output
-    (axes without one are left out).
+    The first of :data:`ALTITUDE_NAMES` / :data:`AIRSPEED_NAMES` that is a state or an output;
+    with ``trim`` (and the model's ``output_function``), an axis no such name is found for is the
+    variable the trim sets to that axis' value itself (a user model's ``V_true``, ``height``, an
+    output ``Vinf`` of a body-axis model: see :func:`trim_axis_states`). Axes without one are
+    left out.
     """
     out = {}
+    by_trim = trim_axis_states(trim, list(states), output_function, list(outputs)) if trim is not None else {}
     for axis, names in (("altitude", ALTITUDE_NAMES), ("airspeed", AIRSPEED_NAMES)):
-        found = next((n for n in names if n in states or n in outputs), None)
+        found = next((n for n in names if n in states or n in outputs), by_trim.get(axis))
         if found is not None:
             out[axis] = found
     return out
+
+
+def trim_axis_states(trim: TrimFormulation, states: list[str], output_function: ca.Function | None = None,
+                     outputs: list[str] | None = None) -> dict[str, str]:
+    """``axis -> variable`` for the variable a trim formulation sets to the grid's altitude / airspeed.
+
+    A state equal to ``c[0]`` (altitude) or ``c[1]`` (airspeed) at two unrelated evaluations of
+    ``trim.build`` is that axis whatever it is called (what ``compose_by_names`` does with the
+    roles ``altitude`` and ``airspeed``); failing a state, an output within 1e-12 relative of it
+    there (``sqrt(u^2 + w^2)`` of a body-axis model, ``-zd``). A build that cannot be evaluated
+    gives none.
+    """
+    rng = np.random.default_rng(0)
+    hits: dict[str, list[set[int]]] = {"altitude": [], "airspeed": []}
+    hits_y: dict[str, list[set[int]]] = {"altitude": [], "airspeed": []}
+    try:
+        for _ in range(2):
+            z = np.asarray(trim.guess, float) + 0.01 * rng.standard_normal(len(trim.free))
+            c = np.concatenate([rng.uniform(1000.0, 2000.0, 1), rng.uniform(100.0, 200.0, 1), np.zeros(len(CONDITION) - 2)])
+            x, u = (np.asarray(v, float).ravel() for v in trim.build(z, c))
+            y = np.asarray(output_function(x, u), float).ravel() if output_function is not None and outputs else np.zeros(0)
+            for k, axis in enumerate(("altitude", "airspeed")):
+                hits[axis].append({i for i in range(min(x.size, len(states))) if x[i] == c[k]})
+                hits_y[axis].append({i for i in range(min(y.size, len(outputs or ()))) if abs(y[i] - c[k]) <= 1e-12 * c[k]})
+    except Exception:  # not evaluable numerically: names only
+        return {}
+    found = {}
+    for axis in ("altitude", "airspeed"):
+        ix, iy = set.intersection(*hits[axis]), set.intersection(*hits_y[axis])
+        if ix:
+            found[axis] = states[min(ix)]
+        elif iy and outputs:
+            found[axis] = outputs[min(iy)]
+    return found
 
 
 @dataclass(frozen=True)

@@ -47,7 +47,12 @@ def attitude_from_condition(
     ca_ = ca.cos(alpha) * ca.cos(beta)
     cb_ = ca.sin(phi) * ca.sin(beta) + ca.cos(phi) * ca.sin(alpha) * ca.cos(beta)
     sg = ca.sin(gamma)
-    theta = ca.atan2(ca_ * cb_ + sg * ca.sqrt(ca_**2 - sg**2 + cb_**2), ca_**2 - sg**2)
+    # SLJ's tan(theta) = (a b + sg root) / (a^2 - sg^2) loses the quadrant when |gamma - alpha| > 90
+    # deg (a steep climb at negative alpha: theta came out 180 deg off). Its numerator and
+    # denominator are sin(theta) and cos(theta) times (a root + b sg), which changes sign there;
+    # these two are sin(theta) and cos(theta) times a^2 + b^2 > 0: theta = atan2(b, a) + asin(sg / R).
+    root = ca.sqrt(ca_**2 + cb_**2 - sg**2)
+    theta = ca.atan2(ca_ * sg + cb_ * root, ca_ * root - cb_ * sg)
     p = -turn_rate * ca.sin(theta)
     q = turn_rate * ca.cos(theta) * ca.sin(phi) + pitch_rate
     r = turn_rate * ca.cos(theta) * ca.cos(phi)

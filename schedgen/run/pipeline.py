@@ -10,7 +10,9 @@ Each function here is what one CLI command does, usable from a notebook just the
 
 from __future__ import annotations
 
+import contextlib
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
@@ -28,8 +30,8 @@ from schedgen.design.grid import LoopDesign
 from schedgen.design.grid import design_envelope as design_grid
 from schedgen.design.loops import DesignLoop
 from schedgen.envelope.trim import Progress
-from schedgen.errors import DesignError, SchedgenError
-from schedgen.limits import check_grid
+from schedgen.errors import DesignError, SchedgenError, ScheduleFileError
+from schedgen.limits import check_grid, estimate
 from schedgen.run.chunks import (
     CHUNK_POINTS,
     STAGES,
@@ -63,6 +65,7 @@ __all__ = [
     "trim_envelope",
     "write_trim",
     "design_envelope",
+    "check_design_names",
     "write_design",
     "margins_envelope",
     "write_margins",
@@ -183,6 +186,26 @@ def design_envelope(env: EnvelopeData, loops: list[DesignLoop], timings: list[St
         n = int((np.asarray(env.feasible) != 0).sum())
         timings.append(StageTiming("design", time.perf_counter() - t0, n * len(loops), {"loops": len(loops)}))
     return out
+
+
+def check_design_names(path: str | Path, loops: list[DesignLoop]) -> None:
+    """Refuse, before any work, loops whose names clash with the file's loops up to case or
+    '-'/'_' (:func:`schedgen.schedule.file.check_loop_names`; :func:`write_design` checks again).
+
+    Parameters
+    ----------
+    path : str or Path
+        The schedule file the loops will be designed into.
+    loops : list of DesignLoop
+        The config's ``[[design]]`` loops.
+    """
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            schedule.check_loop_names(f, [loop.name for loop in loops])
+    except OSError as exc:
+        raise ScheduleFileError(f"schedule: '{path}' cannot be read (truncated or damaged?): {exc}") from exc
 
 
 def write_design(path: str | Path, env: EnvelopeData, designs: list[LoopDesign], config_text: str | None = None) -> list[str]:
@@ -426,8 +449,6 @@ def _run_streamed(config: Config, path: Path, chunks: list, stages: tuple[str, .
     # A streamed file is too large to build in memory (as every other writer does): it is written
     # to a temporary file beside the target and renamed on success. The HDF5 library crashes on a
     # full disk, so the free space is checked first against the size estimate, with a margin.
-    from schedgen.limits import estimate
-
     need = 1.5 * estimate(config, int(kwargs.get("workers", 1)))[2]  # type: ignore[call-overload]
     free = shutil.disk_usage(path.parent if str(path.parent) else ".").free
     if free < need:
@@ -499,6 +520,22 @@ def partial_directory(path: str | Path) -> Path:
     return path.with_name(path.name + ".partial")
 
 
+@contextlib.contextmanager
+def _resumed_chunks_guard(store: ChunkStore, active: bool) -> Iterator[None]:
+    """With chunk files to resume (``active``): results that do not fit together or that no reader
+    accepts are one error line, not an internal error or a file every reader refuses. A chunk file
+    with the right tag and digest can still be one another program wrote (the digest is no
+    signature); this run's own chunks always fit."""
+    try:
+        yield
+    except (ValueError, IndexError, KeyError, TypeError, AttributeError, ScheduleFileError) as exc:
+        if not active:
+            raise
+        raise SchedgenError(f"run: the chunk files resumed from '{store.directory}' do not give a valid schedule "
+                            f"({type(exc).__name__}: {' '.join(str(exc).split())[:300]}); they were not written by this "
+                            "schedgen run: run again without --resume (nothing was written)") from None
+
+
 def run(
     config: Config,
     path: str | Path,
@@ -549,48 +586,59 @@ def run(
         ``notes`` holds one-line notes: damaged or stale chunk files recomputed, suppressed
         solver messages.
     """
+    for name, value in (("workers", workers), ("chunk_points", chunk_points)):  # the CLI checks its options; the API here
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise SchedgenError(f"run: {name} = {value!r}, expected an integer >= 1")
     path = Path(path)
     check_output(path)  # before any work: not a directory/device, not read-only, directory writable
     check_grid(config, max_points, workers)
     stages = STAGES if config.design else ("trim",)
-    store = ChunkStore(partial_directory(path), work_tag(config, stages, chunk_points))
+    # a chunk file is bounded by what its points can hold: 64 x the estimate (tuning and adaptive
+    # data, reasons and models larger than the estimate's F-16 sizes stay well inside)
+    points, _, nbytes = estimate(config)
+    store = ChunkStore(partial_directory(path), work_tag(config, stages, chunk_points), 64.0 * nbytes / max(points, 1))
     if not resume:
         store.clear()
     store.check_writable()  # before any work: a read-only or blocked resume store fails now, not after a chunk
-    t_wall = time.perf_counter()
-    chunks = plan_chunks(config, chunk_points)
-    n = int(np.prod(config.shape))
-    if (n > STREAM_POINTS) if stream is None else stream:
-        return _run_streamed(config, path, chunks, stages, store, t_wall, progress=progress, workers=workers,
-                             dask=dask, scheduler=scheduler)
-    results, resumed = execute(config, chunks, stages, workers=workers, progress=progress, store=store,
-                               dask=dask, scheduler=scheduler)
-    t_compute = time.perf_counter() - t_wall
-    env = assemble_envelope(config, results)
-    pts = [r.points for r in results]
-    n = env.feasible.size
-    designs = [assemble_points([r.designs[k] for r in results], pts, n) for k in range(len(config.design))] if config.design else []
-    margins = [assemble_points([r.margins[k] for r in results], pts, n) for k in range(len(config.design))] if config.design else []
-    timings = _chunk_timings(results, ("trim", "linearize", *(("design", "margins") if designs else ())))
-    timings.append(StageTiming("compute (wall)", t_compute, n))
-    simulations: list[Any] = []
-    if designs and config.simulate and simulate:
-        from schedgen.schedule.lookup import schedule_from_design
+    with _resumed_chunks_guard(store, resume and store.count() > 0):
+        t_wall = time.perf_counter()
+        chunks = plan_chunks(config, chunk_points)
+        n = int(np.prod(config.shape))
+        if (n > STREAM_POINTS) if stream is None else stream:
+            return _run_streamed(config, path, chunks, stages, store, t_wall, progress=progress, workers=workers,
+                                 dask=dask, scheduler=scheduler)
+        results, resumed = execute(config, chunks, stages, workers=workers, progress=progress, store=store,
+                                   dask=dask, scheduler=scheduler)
+        t_compute = time.perf_counter() - t_wall
+        env = assemble_envelope(config, results)
+        pts = [r.points for r in results]
+        n = env.feasible.size
+        designs = [assemble_points([r.designs[k] for r in results], pts, n) for k in range(len(config.design))] if config.design else []
+        margins = [assemble_points([r.margins[k] for r in results], pts, n) for k in range(len(config.design))] if config.design else []
+        timings = _chunk_timings(results, ("trim", "linearize", *(("design", "margins") if designs else ())))
+        timings.append(StageTiming("compute (wall)", t_compute, n))
+        simulations: list[Any] = []
+        if designs and config.simulate and simulate:
+            from schedgen.schedule.lookup import schedule_from_design
 
-        simulations = simulate_envelope(config, env, schedule_from_design(env, designs, CONTROL_LAW), timings=timings,
-                                        progress=simulate_progress)
-    t0 = time.perf_counter()
-    with atomic_new_file(path) as f:
-        write_envelope(f, env)
-        if designs:
-            schedule.write_design(f, env, designs, CONTROL_LAW)
-            schedule.write_margins(f, env, designs, margins, config.margins, MARGIN_FIELDS)
-        if simulations:
-            from schedgen.analysis.simulate import METRICS
-            from schedgen.schedule.controller import ANTI_WINDUP
+            simulations = simulate_envelope(config, env, schedule_from_design(env, designs, CONTROL_LAW), timings=timings,
+                                            progress=simulate_progress)
+        t0 = time.perf_counter()
+        with atomic_new_file(path) as f:
+            write_envelope(f, env)
+            if designs:
+                schedule.write_design(f, env, designs, CONTROL_LAW)
+                schedule.write_margins(f, env, designs, margins, config.margins, MARGIN_FIELDS)
+            if simulations:
+                from schedgen.analysis.simulate import METRICS
+                from schedgen.schedule.controller import ANTI_WINDUP
 
-            schedule.write_simulation(f, simulations, METRICS, config.text, ANTI_WINDUP)
-    timings.append(StageTiming("write", time.perf_counter() - t0, n))
-    store.clear()
-    notes = store.notes() + [m for m in [messages_note(results)] if m]
-    return RunResult(env, designs, margins, timings, path, simulations, len(chunks), resumed, workers, notes)
+                schedule.write_simulation(f, simulations, METRICS, config.text, ANTI_WINDUP)
+            if resumed:  # chunk files are data anyone can write (their digest is no signature): check the result
+                from schedgen.schedule.validate import validate_schedule
+
+                validate_schedule(f, path)
+        timings.append(StageTiming("write", time.perf_counter() - t0, n))
+        store.clear()
+        notes = store.notes() + [m for m in [messages_note(results)] if m]
+        return RunResult(env, designs, margins, timings, path, simulations, len(chunks), resumed, workers, notes)

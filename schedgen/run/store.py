@@ -25,7 +25,6 @@ import importlib
 import importlib.util
 import io
 import json
-import shutil
 from pathlib import Path
 from typing import Any
 
@@ -35,10 +34,12 @@ from schedgen import __version__
 from schedgen.errors import SchedgenError
 from schedgen.run.chunks import Chunk, ChunkResult
 
-__all__ = ["ChunkStore", "work_tag", "model_source_digest", "encode", "decode", "STORE_FORMAT", "STORE_VERSION"]
+__all__ = ["ChunkStore", "work_tag", "model_source_digest", "encode", "decode", "STORE_FORMAT", "STORE_VERSION", "BASE_BYTES"]
 
 STORE_FORMAT = "schedgen-chunk"
 STORE_VERSION = 2
+#: Bytes of a chunk file beyond its per-point data (the JSON tree, names, array headers).
+BASE_BYTES = 4_000_000
 _SUFFIX = ".npz"
 
 
@@ -185,8 +186,36 @@ def dumps(result: ChunkResult, tag: str) -> bytes:
     return buf.getvalue()
 
 
+def _check_members(data: bytes) -> None:
+    """Refuse, before anything is decompressed or allocated, an archive that could make a small
+    file cost much memory: :func:`dumps` stores every member uncompressed, so a compressed member
+    (a compression bomb), members declaring more bytes than the file holds, or an ``.npy`` header
+    declaring more array data than its member holds is not a chunk of ours."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(io.BytesIO(data)) as z:
+            infos = z.infolist()
+            if any(i.compress_type != zipfile.ZIP_STORED for i in infos):
+                raise DamagedChunk("holds a compressed member (schedgen stores chunks uncompressed)")
+            if sum(i.file_size for i in infos) > len(data):
+                raise DamagedChunk("its members declare more bytes than the file holds")
+            for info in infos:
+                with z.open(info) as fp:
+                    version = np.lib.format.read_magic(fp)
+                    read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+                    shape, _, dtype = read(fp)
+                if dtype.hasobject or int(np.prod(shape, dtype=object)) * dtype.itemsize > info.file_size:
+                    raise DamagedChunk(f"member {info.filename!r} declares {shape} {dtype} values, more than it holds")
+    except DamagedChunk:
+        raise
+    except Exception as exc:  # noqa: BLE001 - zip and npy-header errors of a damaged file
+        raise DamagedChunk(f"unreadable ({type(exc).__name__})") from None
+
+
 def loads(data: bytes) -> tuple[str, ChunkResult]:
     """``(tag, result)`` from the bytes of a chunk file; :class:`DamagedChunk` if anything is off."""
+    _check_members(data)
     try:
         with np.load(io.BytesIO(data), allow_pickle=False) as z:
             members = {k: z[k] for k in z.files}
@@ -224,17 +253,21 @@ class ChunkStore:
         Where the chunk files live (created on first save).
     tag : str
         Identifies the work (:func:`work_tag`). Files with another tag are not reused.
+    max_bytes_per_point : float, optional
+        Bound on a chunk file's size per grid point (plus :data:`BASE_BYTES`): a larger file is
+        damaged and not read into memory (default: no bound).
 
     Attributes
     ----------
     damaged : list of str
         ``"chunk_000003.npz: checksum mismatch"`` for every damaged file met by :meth:`load`.
     stale : int
-        Files from other work (another config, model source or schedgen version) met by :meth:`load`.
+        Files from other work (another config, model source, schedgen version or chunk size) met by :meth:`load`.
     """
 
-    def __init__(self, directory: Path, tag: str) -> None:
+    def __init__(self, directory: Path, tag: str, max_bytes_per_point: float | None = None) -> None:
         self.directory, self.tag = Path(directory), tag
+        self.max_bytes_per_point = max_bytes_per_point
         self.damaged: list[str] = []
         self.stale = 0
 
@@ -245,11 +278,21 @@ class ChunkStore:
         """The saved result of ``chunk`` (on a grid of ``shape``), or None if absent, damaged or
         from other work."""
         path = self._path(chunk)
-        try:
-            data = path.read_bytes()
-        except OSError:
+        limit = None
+        if self.max_bytes_per_point is not None and shape is not None:
+            limit = int(BASE_BYTES + len(chunk.points(shape)) * self.max_bytes_per_point)
+        if not path.exists() and not path.is_symlink():
             return None
         try:
+            if not path.is_file():  # a FIFO would block the read, /dev/zero never end it
+                raise DamagedChunk("not a regular file")
+            try:
+                with path.open("rb") as fh:
+                    data = fh.read() if limit is None else fh.read(limit + 1)  # never more than a chunk can hold
+            except OSError as exc:
+                raise DamagedChunk(f"unreadable ({exc.strerror or type(exc).__name__})") from None
+            if limit is not None and len(data) > limit:
+                raise DamagedChunk(f"larger than the {limit:,} bytes a chunk of {len(chunk.points(shape))} points can hold")
             tag, result = loads(data)
             if tag == self.tag and result.chunk != chunk:
                 raise DamagedChunk(f"holds chunk {result.chunk.index}, not {chunk.index}")
@@ -308,10 +351,23 @@ class ChunkStore:
                        f"({self.damaged[0]}{more})")
         if self.stale:
             out.append(f"note: {self.stale} chunk file(s) in '{self.directory}' came from other work (another config, "
-                       "model source or schedgen version) and were recomputed")
+                       "model source, schedgen version or --chunk-points) and were recomputed")
         return out
 
     def clear(self) -> None:
-        """Remove the directory and everything in it."""
-        shutil.rmtree(self.directory, ignore_errors=True)
+        """Remove the chunk files (and temporary files of interrupted saves), then the directory
+        if that left it empty: a directory of that name holding anything else is not schedgen's
+        to delete (a user's ``results.h5.partial/`` of notes survives ``run -o results.h5``)."""
+        if self.directory.is_symlink() or not self.directory.is_dir():
+            return
+        for pattern in (f"chunk_*{_SUFFIX}", f".chunk_*.tmp{_SUFFIX}"):
+            for path in self.directory.glob(pattern):
+                try:
+                    path.unlink()
+                except OSError:
+                    pass
+        try:
+            self.directory.rmdir()
+        except OSError:  # not empty: the user's files stay
+            pass
 

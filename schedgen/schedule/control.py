@@ -215,25 +215,18 @@ def loop_at_a_time(models: ControlModels, w: np.ndarray, spec: Any = None) -> np
     w = np.asarray(w, float)
     jw = 1j * w[:, None, None]
 
+    from schedgen.analysis.margins.frequency import channel_response, channel_table
+
     def channels(names: Any, dyn: dict, delays: dict) -> np.ndarray:
-        out = np.ones((w.size, len(names)), complex)
-        for i, nm in enumerate(names):
-            if dyn and nm in dyn:
-                c0, c1, c2 = dyn[nm].coefficients()
-                out[:, i] = c0 / (c0 + c1 * 1j * w - c2 * w * w)
-            if delays and nm in delays:
-                out[:, i] *= np.exp(-1j * w * delays[nm])
-        return out
+        return channel_response(*channel_table(names, dyn or {}, delays or {}), w, True)
 
     act = channels(g.inputs, getattr(spec, "actuators", {}), getattr(spec, "delays", {}))
     sens = channels(g.states, getattr(spec, "sensors", {}), getattr(spec, "sensor_delays", {}))
     P = np.linalg.solve(jw * np.eye(n) - A, np.broadcast_to(B.astype(complex), (w.size, n, m)))
     H = sens[:, :, None] * P * act[:, None, :]
-    # controller from measured states to commanded inputs with r = 0 (as the margins stage):
-    # d/dt e = C_p x_m + D_p u_c, u_c = -K_I e - K_Px x_m
-    p = K_I.shape[1]
-    Ak, Bk, Ck, Dk = -D @ K_I, C - D @ K_Px, -K_I, -K_Px
-    Kc = Ck @ np.linalg.solve(jw * np.eye(p) - Ak, np.broadcast_to(Bk.astype(complex), (w.size, p, n))) + Dk
-    LI = -Kc @ H
+    # controller with r = 0 (as the margins stage): d/dt e = C_p x_m + D_p u_a, u_c = -K_I e - K_Px x_m,
+    # u_a the actuated inputs (the regulated output is measured on the aircraft)
+    Kc = -K_I @ (C / jw) - K_Px
+    LI = -Kc @ H - (-K_I @ (D / jw)) * act[:, None, :]
     S = np.linalg.inv(np.eye(m) + LI)
     return 1.0 / np.diagonal(S, axis1=1, axis2=2) - 1.0

@@ -46,6 +46,8 @@ __all__ = [
     "atomic_new_file",
     "atomic_update",
     "write_envelope",
+    "check_loop_names",
+    "locked_message",
     "read_envelope",
     "write_variable",
     "check_model_names",
@@ -370,6 +372,16 @@ def decode_strings(values: Any) -> np.ndarray:
     return np.vectorize(lambda v: v.decode(errors="replace") if isinstance(v, bytes) else str(v), otypes=[object])(values)
 
 
+def locked_message(path: str | Path, exc: BaseException, what: str = "schedule") -> str | None:
+    """The error line when ``exc`` (raised opening ``path``) is HDF5's file lock held by another
+    program writing the file -- not damage, as "truncated or corrupt?" would say -- else None."""
+    text = str(exc)
+    if "unable to lock file" not in text:
+        return None
+    return (f"{what}: '{path}' is open for writing in another program (its HDF5 file lock is held); close it there "
+            "(e.g. an h5py.File opened with 'a' or 'r+') and run again")
+
+
 def not_a_file(path: Path) -> str:
     """Why ``path`` is not a schedule file to read: missing, a directory, or not a regular file."""
     if not path.exists():
@@ -439,7 +451,8 @@ def check_schedule_file(path: str | Path) -> None:
         with h5py.File(path, "r") as f:
             validate_schedule(f, path)  # the whole contract: shapes, axes, flags, finite gains
     except OSError as exc:
-        raise ScheduleFileError(f"schedule: '{path}' is not a readable HDF5 file (truncated or corrupt?): {exc}") from exc
+        raise ScheduleFileError(locked_message(path, exc) or
+                                f"schedule: '{path}' is not a readable HDF5 file (truncated or corrupt?): {exc}") from exc
 
 
 def read_envelope(path: str | Path) -> EnvelopeData:
@@ -554,6 +567,35 @@ def _same_envelope(f: h5py.File, env: EnvelopeData, stage: str) -> None:
                                 f"ran (its config_sha256 changed); run 'schedgen {stage}' again (the file is unchanged)")
 
 
+def check_loop_names(f: h5py.File, names: Sequence[str]) -> None:
+    """Refuse loop ``names`` to be designed into ``f`` when one differs from a loop already in
+    the file only in case or '-'/'_' (a ``--config`` loop 'Pitch' next to the file's 'pitch':
+    export-c could never export both, see :func:`schedgen._validate.name_key`).
+
+    Parameters
+    ----------
+    f : h5py.File
+        The schedule, open.
+    names : sequence of str
+        The loops about to be designed (a loop of the same name is replaced, not a clash).
+
+    Raises
+    ------
+    ScheduleFileError
+        Naming both loops.
+    """
+    from schedgen._validate import name_key
+
+    top = f.get("design")
+    if not isinstance(top, h5py.Group):
+        return
+    for name in names:
+        twin = next((old for old in top if old != name and name_key(old) == name_key(name)), None)
+        if twin is not None:
+            raise ScheduleFileError(f"design: loop '{name}' differs from the file's loop '{twin}' only in case or "
+                                    f"'-'/'_'; use the name '{twin}' to replace it, or another name (the file is unchanged)")
+
+
 def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], control_law: str,
                  config_text: str | None = None) -> list[str]:
     """Write one ``/design/<loop>`` group per design, replacing exactly those loops.
@@ -574,13 +616,7 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
     new = [d.result.name for d in designs]
     if "design" in f:
         top = f["design"]
-        from schedgen._validate import name_key
-
-        for name in new:  # a --config loop 'Pitch' next to the file's 'pitch': export-c could never export both
-            twin = next((old for old in top if old != name and name_key(old) == name_key(name)), None)
-            if twin is not None:
-                raise ScheduleFileError(f"design: loop '{name}' differs from the file's loop '{twin}' only in case or "
-                                        f"'-'/'_'; use the name '{twin}' to replace it, or another name (the file is unchanged)")
+        check_loop_names(f, new)  # checked again here: another command may have added a loop meanwhile
         for name in new:
             if name in top:
                 del top[name]

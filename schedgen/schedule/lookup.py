@@ -212,7 +212,9 @@ class Schedule:
                 self._load(f)
         except (OSError, KeyError, ValueError, TypeError, IndexError) as exc:
             # h5py signals truncated/corrupt data as OSError (or KeyError on a damaged group)
-            raise ScheduleFileError(
+            from schedgen.schedule.file import locked_message
+
+            raise ScheduleFileError(locked_message(p, exc) or
                 f"schedule: '{p}' cannot be read (not HDF5, truncated or corrupt?): {type(exc).__name__}: {exc}"
             ) from None
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import h5py
 import numpy as np
@@ -189,24 +190,72 @@ class _Checker:
                 self.fail(ds.name, f"holds {value:.6g} at the {what} node {self.node(i)}, expected a magnitude of at "
                                    f"most {bound:g} (no design has such values)")
 
-    def sizes(self) -> None:
+    def sizes(self, names: list[str]) -> None:
         """No dataset declares more data than the file holds. schedgen writes every dataset whole
         and uncompressed, so a larger one is compressed or unallocated storage (a 10**10-point
-        axis costs nothing on disk): reading it would exhaust memory."""
+        axis costs nothing on disk): reading it would exhaust memory.
+
+        The same walk over the file notes the first dataset whose dimension scales disagree with
+        the root ``axes`` ``names`` (:meth:`scales` reports it once the axes themselves are checked):
+        one walk instead of two, and each scale's name looked up once (h5py's ``name`` is slow).
+        """
         try:
             file_bytes = Path(self.f.filename).stat().st_size
         except (OSError, TypeError, ValueError):
-            return  # an in-memory file: nothing to compare with
-        limit = 2 * file_bytes + 65536
+            file_bytes = None  # an in-memory file: nothing to compare with
+        limit = 2 * (file_bytes or 0) + 65536
+        axes = {n: i for i, n in enumerate(names)}
+        scale_names: dict[Any, str] = {}
+        self._scale_mismatch: tuple[str, int, str] | None = None
+
+        def scale_of(ds: h5py.Dataset, i: int) -> str:
+            dim = ds.dims[i]
+            if not len(dim):
+                return ""
+            sc = dim[0]
+            if sc.id not in scale_names:
+                scale_names[sc.id] = sc.name
+            return scale_names[sc.id]
 
         def visit(name: str, obj: object) -> None:
-            if isinstance(obj, h5py.Dataset):
+            if isinstance(obj, h5py.Dataset) and self._scale_mismatch is None and name.rsplit("/", 1)[-1] not in axes:
+                # (an axis: each stage group holds a copy of the axes as its scales)
+                for i in range(min(obj.ndim, len(names))):
+                    try:
+                        scale = scale_of(obj, i)
+                    except (RuntimeError, OSError, KeyError, ValueError):  # a scale replaced by a plain dataset:
+                        continue  # the label checks name it
+                    base = scale.rsplit("/", 1)[-1]
+                    if base in axes and axes[base] != i:
+                        self._scale_mismatch = (name, i, scale)
+                        break
+            if isinstance(obj, h5py.Dataset) and file_bytes is not None:
                 declared = int(np.prod(obj.shape, dtype=np.float64) * obj.dtype.itemsize) if obj.shape else obj.dtype.itemsize
                 if declared > limit:
                     self.fail(f"/{name}", f"declares {obj.shape} values ({declared / 1e9:.3g} GB), more than the "
                                           f"{file_bytes / 1e6:.3g} MB file holds (compressed or unallocated storage)")
+                if obj.size and obj.id.get_storage_size() == 0:  # h5py create_dataset(shape=...) never written
+                    self.fail(f"/{name}", "was never written (no storage allocated: it would read as its fill value, "
+                                          "e.g. zero gains at designed nodes)")
 
         self.f.visititems(visit)
+
+    def links(self) -> None:
+        """No external link: a schedule is one self-contained file. HDF5 would follow one into
+        any other file (serving its data as this file's, or blocking on a FIFO)."""
+        groups, seen = [self.f], {self.f.id}
+        while groups:
+            g = groups.pop()
+            for key in g:
+                link = g.get(key, getlink=True)
+                if isinstance(link, h5py.ExternalLink):
+                    self.fail(f"{g.name.rstrip('/')}/{key}", f"is an external link to '{link.filename}' "
+                                                            f"{link.path}; expected data in this file")
+                if isinstance(link, h5py.HardLink):
+                    child = g[key]
+                    if isinstance(child, h5py.Group) and child.id not in seen:  # a group linked twice: once
+                        seen.add(child.id)
+                        groups.append(child)
 
     # -- the parts ----------------------------------------------------------------------------
 
@@ -227,7 +276,8 @@ class _Checker:
         names = [a for a in raw.split(",") if a]
         if len(set(names)) != len(names):
             self.fail("root attribute 'axes'", f"repeats a name: {names}")
-        self.sizes()  # before any dataset is read
+        self.links()  # before anything is followed
+        self.sizes(names)  # before any dataset is read
         self.axes: list[tuple[str, np.ndarray]] = []
         for name in names:
             ds = self.dataset(name)
@@ -245,7 +295,18 @@ class _Checker:
                 self.fail(ds.name, f"is not strictly increasing ({v[k]:g} then {v[k + 1]:g}); "
                                    "axes must be sorted ascending")
             self.axes.append((name, v))
+        self.scales(names)
         return tuple(len(v) for _, v in self.axes)
+
+    def scales(self, names: list[str]) -> None:
+        """The grid datasets' dimension scales agree with the root ``axes`` order: an edited
+        ``axes`` on a square grid passes every shape check, and every lookup would then read
+        the altitude breakpoints as airspeeds."""
+        hit = getattr(self, "_scale_mismatch", None)  # found by the walk of :meth:`sizes`
+        if hit is not None:
+            name, i, scale = hit
+            self.fail(f"/{name}", f"dimension {i} is scaled by {scale}, but the root attribute 'axes' "
+                                  f"{','.join(names)!r} puts {names[i]!r} there")
 
     def envelope(self, grid: tuple[int, ...], required: bool) -> np.ndarray | None:
         f = self.f

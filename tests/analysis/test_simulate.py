@@ -432,13 +432,13 @@ def _bad(built, tmp_path, text, needle):
     assert p.read_bytes() == before
 
 
-@pytest.mark.parametrize("args,needle", [
-    (["--histories", "altitude=1,airspeed=400"], "outside the grid"),
-    (["--histories", "speed=3"], "expected a point index"),
-    (["--histories", "99"], "point 99 does not exist"),
-    (["--scenario", "nope"], "--scenario 'nope' unknown"),
+@pytest.mark.parametrize("args,needle,code", [
+    (["--histories", "altitude=1,airspeed=400"], "outside the grid", 1),
+    (["--histories", "speed=3"], "expected a point index", 2),  # malformed: a usage error
+    (["--histories", "99"], "point 99 does not exist", 1),
+    (["--scenario", "nope"], "--scenario 'nope' unknown", 1),
 ])
-def test_bad_cli_options(built, tmp_path, args, needle):
+def test_bad_cli_options(built, tmp_path, args, needle, code):
     import shutil
 
     cfg, env, path = built
@@ -447,7 +447,7 @@ def test_bad_cli_options(built, tmp_path, args, needle):
     before = p.read_bytes()
     res = runner.invoke(app, ["simulate", str(p), *args])
     lines = [x for x in res.output.splitlines() if x.strip()]
-    assert res.exit_code == 1 and len(lines) == 1 and needle in lines[0], res.output
+    assert res.exit_code == code and len(lines) == 1 and needle in lines[0], res.output
     assert p.read_bytes() == before
 
 
@@ -477,7 +477,7 @@ tracking_error = 0.1
     pytest.importorskip("matplotlib")
     from schedgen.export.plot import plot_schedule
 
-    names = [p.name for p in plot_schedule(out, tmp_path / "png")]
+    names = [p.name for p in plot_schedule(out, tmp_path / "png", loops=["pitch"])]  # one loop: half the figures
     assert "simulation_pitch_maps.png" in names and "simulation_pitch_point0.png" in names
     assert (tmp_path / "png" / "simulation_pitch_point0.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

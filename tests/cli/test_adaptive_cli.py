@@ -68,5 +68,5 @@ def test_adaptive_controller_without_adaptive_loop_one_line(write_config, tmp_pa
     out_file = tmp_path / "out.h5"
     result = runner.invoke(app, ["run", str(cfg), "-o", str(out_file), "--quiet", "-j", "1"])
     assert result.exit_code == 1, result.output
-    assert "no flown loop has an adaptive design" in result.output
+    assert "no [[design]] loop has a [design.adaptive] table" in result.output  # at parse, before any work
     assert result.output.strip().count("\n") == 0 and not out_file.exists()

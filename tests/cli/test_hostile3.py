@@ -11,7 +11,7 @@ import shutil
 import h5py
 import numpy as np
 import pytest
-from conftest import ADAPTIVE_SECTION, DESIGN_LOOPS, F16_2X2, cli, digest, one_line
+from conftest import ADAPTIVE_2X2, DESIGN_LOOPS, F16_2X2, cli, digest, one_line
 
 import schedgen
 from schedgen.cli.exit_codes import USAGE_ERROR, USER_ERROR
@@ -19,16 +19,12 @@ from schedgen.config import parse_config
 from schedgen.errors import ConfigError, ScheduleFileError
 
 # 2 x 2 F-16, the pitch loop and an adaptive (observer) lateral loop
-CONFIG = F16_2X2 + DESIGN_LOOPS + ADAPTIVE_SECTION
+CONFIG = ADAPTIVE_2X2
 
 
 @pytest.fixture(scope="module")
-def sched(tmp_path_factory):
-    d = tmp_path_factory.mktemp("hostile3")
-    (d / "c.toml").write_text(CONFIG)
-    code, _, err = cli("run", d / "c.toml", "-o", d / "s.h5", "-q", "-j", "1", "--no-simulate")
-    assert code == 0, err
-    return d / "s.h5"
+def sched(adaptive_2x2):
+    return adaptive_2x2  # built once for both sweeps (tests/conftest.py)
 
 
 @pytest.fixture
@@ -254,8 +250,8 @@ def test_results_of_a_replaced_file_are_refused_not_mixed_in(copy, tmp_path, mon
     real_design, real_margins = pipeline.design_envelope, pipeline.margins_envelope
     other = tmp_path / "other.toml"
     other.write_text(F16_2X2.replace("[400.0, 600.0]", "[400.0, 650.0]") + DESIGN_LOOPS)
-    redesign = tmp_path / "redesign.toml"
-    redesign.write_text(CONFIG.replace("integral = [10.0]", "integral = [20.0]"))
+    redesign = tmp_path / "redesign.toml"  # on the envelope the file has by then (design refuses another)
+    redesign.write_text(other.read_text().replace("integral = [10.0]", "integral = [20.0]"))
 
     def design_then_retrim(env, loops, *a, **k):
         out = real_design(env, loops, *a, **k)

@@ -7,6 +7,7 @@ and the closed loops themselves and call scipy directly. Tolerances are stated w
 from __future__ import annotations
 
 import copy
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -421,7 +422,11 @@ def test_unweighted_imaginary_axis_mode_fails_with_hint():
     C, D = np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 2))
     res = design_points(A[None], B[None], C[None], D[None], loop)
     assert res.designed[0] == 0
-    assert "not stabilizing" in res.reason[0] and "weights.state" in res.reason[0] and "'x2'" in res.reason[0]
+    # LAPACK builds differ on this Hamiltonian: scipy returns a non-stabilizing solution (then
+    # checked: "not stabilizing") or fails to reorder it ("no stabilizing solution"); either way
+    # the point is refused and the hint names the unweighted oscillator's states
+    assert re.search(r"not stabilizing|no stabilizing solution", res.reason[0]), res.reason[0]
+    assert "weights.state" in res.reason[0] and "'x2'" in res.reason[0]
     # weighting the oscillator makes the design exist
     (loop2,) = parse_design(
         [{"name": "osc", "states": model.states, "inputs": model.inputs, "outputs": ["x1"],

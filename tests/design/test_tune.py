@@ -8,7 +8,6 @@ import pytest
 import scipy.integrate
 import scipy.linalg
 import scipy.optimize
-import scipy.signal
 from conftest import SMALL
 from typer.testing import CliRunner
 
@@ -42,13 +41,18 @@ def plants(a, b):
 
 def oracle_ratio(a: float, b: float, q: float, tau: float = 1.0) -> float:
     """Rise time over the reference model's, from scipy's CARE on the full extended system (e_I, x,
-    x_ref) (30.19) and scipy.signal's step response: independent of schedgen's design and stepping."""
+    x_ref) (30.19) and its modal step response: independent of schedgen's design and stepping."""
     At = np.array([[0.0, 1.0, -1.0], [0.0, -a, 0.0], [0.0, 0.0, -1.0 / tau]])
     Bt = np.array([[0.0], [b], [0.0]])
     P = scipy.linalg.solve_continuous_are(At, Bt, np.diag([q, 0.0, 0.0]), np.eye(1))
     K = Bt.T @ P
     t = np.linspace(0.0, 12.0 * tau, 24001)
-    _, y = scipy.signal.step((At - Bt @ K, np.array([[0.0], [0.0], [1.0 / tau]]), np.array([[0.0, 1.0, 0.0]]), 0.0), T=t)
+    # unit step of the closed loop in modal form, x(t) = V diag((e^(lam t) - 1) / lam) V^-1 b
+    # (stable, so no lam = 0): exact at every sample, and vectorized (scipy.signal.step steps
+    # the 24,001 samples in a Python loop, ~0.1 s per call)
+    lam, V = np.linalg.eig(At - Bt @ K)
+    coef = np.linalg.solve(V, np.array([0.0, 0.0, 1.0 / tau]))
+    y = ((np.expm1(np.outer(t, lam)) / lam) @ (V[1] * coef)).real
     ratio = float(sm.rise_time(t, y, 1.0) / (tau * np.log(9.0)))
     return 10.0 if np.isnan(ratio) else ratio  # not risen within 12 tau: slow
 
@@ -132,7 +136,7 @@ def test_first_order_plant_integral_weight_is_found():
     assert (tr.tuned == 1).all() and (res.designed == 1).all()
     q = tr.weights_integral[:, 0, 0]
     for i in range(a.size):
-        q_star = np.exp(scipy.optimize.brentq(lambda lq: oracle_ratio(a[i], b[i], np.exp(lq)) - 1.2, np.log(1e-2), np.log(1e4), xtol=1e-8))
+        q_star = np.exp(scipy.optimize.brentq(lambda lq, i=i: oracle_ratio(a[i], b[i], np.exp(lq)) - 1.2, np.log(1e-2), np.log(1e4), xtol=1e-8))
         # rise time ~ q^(-1/4): the search aims 1 % inside the goal (4 % in q), and resolves its
         # crossing on a 40 ms step; the oracle's own rise time is at 0.5 ms. So q in [q*, 1.08 q*].
         assert q_star * 0.995 <= q[i] <= q_star * 1.08, (i, q[i], q_star)

@@ -50,6 +50,27 @@ def test_plots_written(with_margins, tmp_path):
         _png(p)
 
 
+def test_figures_drawn_in_parallel_equal_serial_ones(with_margins, tmp_path, monkeypatch):
+    """Forked workers draw the same bytes as this process, in the same order; a job's error reaches
+    the caller as itself (render_all's contract: the jobs are independent)."""
+    from schedgen.export import plot as plot_mod
+    from schedgen.export.figures import render_all
+
+    par = plot_mod.plot_schedule(with_margins, tmp_path / "par", loops=["pitch"])
+    monkeypatch.setattr(plot_mod, "render_all", lambda jobs: [job() for job in jobs])
+    ser = plot_mod.plot_schedule(with_margins, tmp_path / "ser", loops=["pitch"])
+    assert [p.name for p in par] == [p.name for p in ser] == ["envelope.png", "gains_pitch.png", "margins_pitch.png"]
+    for a, b in zip(par, ser):
+        assert a.read_bytes() == b.read_bytes(), a.name
+
+    def bad():
+        raise SchedgenError("plot: job 2 failed")
+
+    assert render_all([lambda: 1, lambda: [2], lambda: None], workers=2) == [1, [2], None]
+    with pytest.raises(SchedgenError, match="job 2 failed"):
+        render_all([lambda: 1, bad, lambda: 3], workers=2)
+
+
 def test_plots_3d_slice_and_cli(tmp_path):
     path = build_schedule(tmp_path, SMALL_3D)
     r = runner.invoke(app, ["plot", str(path), "-o", str(tmp_path / "p3"), "--loop", "pitch"])
@@ -59,6 +80,15 @@ def test_plots_3d_slice_and_cli(tmp_path):
         _png(p)
     r = runner.invoke(app, ["plot", str(path), "-o", str(tmp_path / "p4"), "--loop", "yaw"])
     assert r.exit_code == 1 and "available loops" in r.output
+
+
+def test_holes_without_at_is_a_usage_error(with_margins, tmp_path):
+    """--holes only changes the --at point plots: alone it was silently ignored."""
+    r = runner.invoke(app, ["plot", str(with_margins), "-o", str(tmp_path / "h"), "--holes", "nearest"])
+    assert r.exit_code == 2 and "--holes nearest applies to the --at point plots only" in r.output
+    assert not (tmp_path / "h").exists()
+    r = runner.invoke(app, ["plot", str(with_margins), "-o", str(tmp_path / "h"), "--at", "altitude=10000"])
+    assert r.exit_code == 1 and "error: plot --at: " in r.output and "missing ['airspeed']" in r.output  # was 'lookup:'
 
 
 def test_missing_matplotlib(with_margins, tmp_path, monkeypatch):

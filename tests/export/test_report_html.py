@@ -109,4 +109,4 @@ def test_report_output_is_a_directory(report, tmp_path):
     r = runner.invoke(app, ["report", str(path), "-o", str(tmp_path)])
     assert r.exit_code == 1 and "is a directory" in r.output and "Traceback" not in r.output
     r = runner.invoke(app, ["report", str(path), "-o", str(tmp_path / "r.html"), "--at", "altitude=abc"])
-    assert r.exit_code == 1 and r.output.startswith("error: report: --at 'altitude=abc'")
+    assert r.exit_code == 2 and r.output.startswith("error: report: --at altitude: got 'abc'")  # a usage error

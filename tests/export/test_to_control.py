@@ -125,7 +125,9 @@ def test_gain_margin_failures_name_their_frequency(sched):
         res = compute_margins(cm.A_p[None], cm.B_p[None], cm.C_p[None], cm.D_p[None], g.K_I[None], g.K_Px[None],
                               list(g.inputs), list(g.states), spec)
         checked |= _check_failure_frequencies(cm, spec, [f for f in res.failures if f.break_point == "input"])
-    assert checked == {"pm_deg", "gm_lower_db", "gm_lower_db at DC"}
+    # no DC gain margin at these square loops: with the measured output's feedthrough on the plant
+    # side, every input channel's loop (others closed) has the integrators' |L_i(0)| = inf
+    assert checked == {"pm_deg", "gm_lower_db"}
 
 
 def _check_failure_frequencies(cm, spec, fails):

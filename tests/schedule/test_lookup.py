@@ -358,13 +358,13 @@ def test_cli_lookup(small, small3d):
     assert got["point"] == {"altitude": 10000.0, "airspeed": 500.0, "xcg": 0.32}
     assert np.array_equal(np.array(got["K_Px"]["values"]), g.K_Px)
     assert got["K_Px"]["columns"] == ["alpha [rad]", "q [rad/s]"]
-    for args, msg in [
-        (("--altitude", 1, "--airspeed", 400), "missing ['xcg']"),
-        (("--altitude", 1, "--airspeed", 400, "--at", "xcg"), "expected NAME=VALUE"),
-        (("--altitude", 1, "--airspeed", 400, "--at", "xcg=0.3", "--loop", "yaw"), "available loops"),
-        (("--altitude", 1, "--airspeed", 9000, "--at", "xcg=0.3", "--extrapolate", "error"), "outside the grid range"),
-        (("--altitude", 30000, "--airspeed", 200, "--at", "xcg=0.3"), "which has no design"),
+    for args, msg, code in [
+        (("--altitude", 1, "--airspeed", 400), "missing ['xcg']", 1),
+        (("--altitude", 1, "--airspeed", 400, "--at", "xcg"), "expected NAME=VALUE", 2),  # malformed: a usage error
+        (("--altitude", 1, "--airspeed", 400, "--at", "xcg=0.3", "--loop", "yaw"), "available loops", 1),
+        (("--altitude", 1, "--airspeed", 9000, "--at", "xcg=0.3", "--extrapolate", "error"), "outside the grid range", 1),
+        (("--altitude", 30000, "--airspeed", 200, "--at", "xcg=0.3"), "which has no design", 1),
     ]:
         r = run("lookup", small3d, *args)
-        assert r.exit_code == 1, (args, r.output)
+        assert r.exit_code == code, (args, r.output)
         assert r.output.startswith("error: ") and msg in r.output and r.output.count("\n") == 1, r.output

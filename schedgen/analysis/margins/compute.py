@@ -5,11 +5,15 @@ commands at zero:
 
 .. math::
 
-    \\dot e = C_p x_m + D_p u_c, \\qquad u_c = -K_I e - K_P^x x_m,
+    \\dot e = C_p x_m + D_p u_a, \\qquad u_c = -K_I e - K_P^x x_m,
 
 where ``x_m`` are the measured plant states (the plant states through optional sensor dynamics
-and delays) and ``u_c`` the commanded inputs, which reach the plant through optional actuator
-dynamics and delays. Actuators, sensors and delays enter here only: the design did not see them.
+and delays), ``u_c`` the commanded inputs, which reach the plant through optional actuator
+dynamics and delays, and ``u_a`` the surface positions they produce. The regulated output is
+measured on the aircraft (an accelerometer's ``nz`` sees the surface where it is, as in
+``schedgen simulate`` and :func:`schedgen.design.tune.closed_loop`), so its feedthrough ``D_p``
+acts on ``u_a``, after the actuators and delays: it is on the plant side of the input break
+point. Actuators, sensors and delays enter here only: the design did not see them.
 
 Everything is batched over the ``N`` grid points and vectorized over frequencies (pure numpy).
 Without delays the sensitivities are evaluated in the modal form of the closed loop,
@@ -91,6 +95,7 @@ from schedgen.analysis.margins.frequency import (
     CHUNK,
     Resolvent,
     channel_response,
+    channel_table,
     illinois,
     peak_refine,
 )
@@ -113,6 +118,7 @@ class _Loop:
 
     plant: Resolvent  # (jwI - A_p)^-1 B_p: commanded-free plant, (n, m)
     ctrl: Resolvent  # controller x_m -> u_c, (m, n)
+    feed: Resolvent  # controller u_a -> u_c through the regulated outputs' feedthrough D_p, (m, m)
     act: tuple[np.ndarray, np.ndarray]  # (coefficients (m, 3), delays (m,))
     sens: tuple[np.ndarray, np.ndarray]  # (coefficients (n, 3), delays (n,))
     skew: float
@@ -124,7 +130,9 @@ class _Loop:
         H = s[:, :, None] * self.plant(idx, w) * a[:, None, :]
         Kc = self.ctrl(idx, w)
         m = H.shape[2]
-        R = np.eye(m) - Kc @ H  # return difference I + L_I
+        # return difference I + L_I (u_c -> actuators -> plant and D_p -> u_c); with this R,
+        # S_O = I + H R^-1 K_c is the output break with the u_a -> D_p path closed (push-through)
+        R = np.eye(m) - Kc @ H - self.feed(idx, w) * a[:, None, :]
         SI = _inv_small(R)
         SO = H @ (SI @ Kc)
         n = SO.shape[1]
@@ -340,12 +348,13 @@ def _block_diag_ss(names: Sequence[str], table: Mapping[str, Dynamics]) -> tuple
     return A, B, C, D
 
 
-def _closed_loop(Ap, Bp, Ak, Bk, Ck, Dk, act_ss, sens_ss):
+def _closed_loop(Ap, Bp, Dp, Ak, Bk, Ck, Dk, act_ss, sens_ss):
     """Delay-free closed loop and the DC sensitivities ``S_I(0)``, ``S_O(0)`` (batched).
 
     States: plant, actuators, sensors, integrators. ``w`` (the plant-input break signal) drives
     the actuators; ``u_c = C_o z``; the input sensitivity is ``I + C_o (sI - A_cl)^-1 B_o`` and
     the output one ``I + C_m (sI - A_cl)^-1 B_m`` (disturbance added to the measured states).
+    The integrators see the actuator outputs through ``Dp`` (module docstring).
     """
     Aa, Ba, Ca, Da = act_ss
     As, Bs, Cs, Ds = sens_ss
@@ -362,9 +371,11 @@ def _closed_loop(Ap, Bp, Ak, Bk, Ck, Dk, act_ss, sens_ss):
     Ao[:, ie, ix] = Bk @ Ds
     Ao[:, ie, is_] = Bk @ Cs
     Ao[:, ie, ie] = Ak
+    Ao[:, ie, ia] = Dp @ Ca
     Bo = np.zeros((N, nz, m))
     Bo[:, ix] = Bp @ Da
     Bo[:, ia] = Ba
+    Bo[:, ie] = Dp @ Da
     Co = np.zeros((N, m, nz))
     Co[:, :, ix] = Dk @ Ds
     Co[:, :, is_] = Dk @ Cs
@@ -448,10 +459,8 @@ def compute_margins(
         valid &= np.isfinite(x.reshape(N, -1)).all(axis=1)
     vidx = np.nonzero(valid)[0]
 
-    act_coef = np.array([spec.actuators[k].coefficients() if k in spec.actuators else (1.0, 0.0, 0.0) for k in input_names]).reshape(m, 3)
-    act_tau = np.array([spec.delays.get(k, 0.0) for k in input_names], dtype=float)
-    sens_coef = np.array([spec.sensors[k].coefficients() if k in spec.sensors else (1.0, 0.0, 0.0) for k in state_names]).reshape(n, 3)
-    sens_tau = np.array([spec.sensor_delays.get(k, 0.0) for k in state_names], dtype=float)
+    act_coef, act_tau = channel_table(input_names, spec.actuators, spec.delays)
+    sens_coef, sens_tau = channel_table(state_names, spec.sensors, spec.sensor_delays)
     tau_max = float(max(act_tau.max(initial=0.0), sens_tau.max(initial=0.0)))
 
     gm_w = {f"{pre}_{q}": np.full((N, c), np.nan) for pre, c in (("input", m), ("output", n))
@@ -507,19 +516,17 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     """Fill ``out[...][vidx]`` for the valid points; returns their stability flags. ``gm_w``
     receives the frequency of each gain margin (0 when set at DC, NaN when infinite)."""
     Nv, n, m, p = Ap.shape[0], Ap.shape[1], Bp.shape[2], Cp.shape[1]
-    # controller x_m -> u_c:  e' = -D K_I e + (C - D K_Px) x_m,  u_c = -K_I e - K_Px x_m
-    Ak, Bk, Ck, Dk = -Dp @ KI, Cp - Dp @ KPx, -KI, -KPx
+    # controller (x_m, u_a) -> u_c:  e' = C x_m + D u_a,  u_c = -K_I e - K_Px x_m
+    Ak, Bk, Ck, Dk = np.zeros((Nv, p, p)), Cp, -KI, -KPx
     act_ss = _block_diag_ss(input_names, spec.actuators)
     sens_ss = _block_diag_ss(state_names, spec.sensors)
-    Acl, Bo, Co, Bm, Cm = _closed_loop(Ap, Bp, Ak, Bk, Ck, Dk, act_ss, sens_ss)
+    Acl, Bo, Co, Bm, Cm = _closed_loop(Ap, Bp, Dp, Ak, Bk, Ck, Dk, act_ss, sens_ss)
     lam_cl, V_cl = np.linalg.eig(Acl)
     lam_o = np.linalg.eigvals(Acl - Bo @ Co) if tau_max > 0 else None
     stable = (lam_cl.real < -1e-10 * (1.0 + np.abs(lam_cl))).all(axis=1)
 
     # ---- frequency grid from the point's own poles ------------------------------------------
-    lam_ol = [np.linalg.eigvals(Ap), lam_cl]
-    if p:
-        lam_ol.append(np.linalg.eigvals(Ak))
+    lam_ol = [np.linalg.eigvals(Ap), lam_cl]  # (the integrators' poles are at 0)
     for A_blk in (act_ss[0], sens_ss[0]):
         if A_blk.size:
             lam_ol.append(np.broadcast_to(np.linalg.eigvals(A_blk), (Nv, A_blk.shape[0])))
@@ -546,7 +553,7 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     # ---- coarse frequency responses ---------------------------------------------------------
     s_idx = np.nonzero(stable)[0]
     loop = _Loop(Resolvent(Ap, Bp, np.broadcast_to(np.eye(n), (Nv, n, n)), np.zeros((Nv, n, m))),
-                 Resolvent(Ak, Bk, Ck, Dk), act, sens, sigma)
+                 Resolvent(Ak, Bk, Ck, Dk), Resolvent(Ak, Dp, Ck, np.zeros((Nv, m, m))), act, sens, sigma)
     if tau_max == 0 and MODAL:
         loop.fast = _ClosedLoop(lam_cl, V_cl, Bo, Co, Bm, Cm)
     Ns = s_idx.size

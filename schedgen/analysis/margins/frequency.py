@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
-__all__ = ["Resolvent", "channel_response", "illinois", "peak_refine"]
+__all__ = ["Resolvent", "channel_table", "channel_response", "illinois", "peak_refine"]
 
 COND_LIMIT = 1e8  # eigenvector condition above which a point's resolvent is solved directly
 CHUNK = 65536  # frequency responses evaluated per batch (bounds the memory of (K, n, n) arrays)
@@ -44,6 +45,13 @@ class Resolvent:
             M = 1j * w[k, None, None] * np.eye(self.q) - self.A[idx[k]]
             out[k] = self.C[idx[k]] @ np.linalg.solve(M, self.B[idx[k]].astype(complex)) + D[k]
         return out
+
+
+def channel_table(names: Sequence[str], dynamics: Mapping[str, Any], delays: Mapping[str, float]) -> tuple[np.ndarray, np.ndarray]:
+    """``(coefficients (k, 3), delays (k,))`` of the named channels for :func:`channel_response`:
+    each name's ``Dynamics.coefficients()`` (ideal ``(1, 0, 0)`` when it has none) and delay (0)."""
+    coef = np.array([dynamics[k].coefficients() if k in dynamics else (1.0, 0.0, 0.0) for k in names], dtype=float)
+    return coef.reshape(len(names), 3), np.array([delays.get(k, 0.0) for k in names], dtype=float)
 
 
 def channel_response(coef: np.ndarray, tau: np.ndarray, w: np.ndarray, delays: bool) -> np.ndarray:

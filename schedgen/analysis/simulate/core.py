@@ -21,6 +21,7 @@ import numpy as np
 
 from schedgen.analysis.simulate.integrate import PlantIntegrator
 from schedgen.analysis.simulate.metrics import compute_metrics
+from schedgen.models.base import scheduling_variables
 from schedgen.schedule.controller import Actuators, ScheduledLaw
 
 __all__ = ["DIVERGENCE_BOUND", "VALIDITY_SLACK", "Flight", "ScenarioResult", "fly", "simulate_scenario"]
@@ -344,7 +345,9 @@ def simulate_scenario(scenario: Any, schedule: Any, model_for: Any, points: Any,
     for key, members in groups.items():
         idx = np.array(members)
         model = model_for(dict(zip(params_axes, key)))
-        base = ScheduledLaw(schedule, model.states, model.inputs, model.outputs, loops=loops, scheduling=scenario.scheduling)
+        # by name, else the states the trim sets to the axes (a user model's 'V_true'); the scenario's own first
+        scheduling = {**scheduling_variables(model.states, model.outputs, model.trim, model.output_function), **scenario.scheduling}
+        base = ScheduledLaw(schedule, model.states, model.inputs, model.outputs, loops=loops, scheduling=scheduling)
         act = Actuators(base.driven, {u: actuators[u] for u in base.driven if u in actuators},
                         {u: model.input_limits[u] for u in base.driven},
                         {u: rate_limits[u] for u in base.driven if u in rate_limits})
@@ -353,7 +356,7 @@ def simulate_scenario(scenario: Any, schedule: Any, model_for: Any, points: Any,
         aug, imap, noise = flight_options(scenario, schedule, model, base, loops, points, idx)
         law = ScheduledLaw(schedule, model.states, model.inputs, model.outputs, loops=loops, method=scenario.method,
                            holes=scenario.holes, input_limits=model.input_limits, rate_limits=rate_limits,
-                           ideal_actuator=act.ideal(), scheduling=scenario.scheduling, augmentation=aug)
+                           ideal_actuator=act.ideal(), scheduling=scheduling, augmentation=aug)
         run = idx[points.ok[idx]]
         _check_scheduling(scenario, law, model, points, run)
         if run.size:

@@ -26,10 +26,11 @@ from schedgen._validate import (
     check_keys,
     require,
     show,
+    within,
 )
 from schedgen.errors import ConfigError
 
-__all__ = ["MAX_SAMPLES", "MAX_SUBSTEPS", "MAX_RK4_STEPS", "SIGNAL_TYPES", "SCENARIO_TYPES", "Signal", "Requirements", "Scenario", "parse_simulate", "parse_rate_limits"]
+__all__ = ["MAX_SAMPLES", "MAX_SUBSTEPS", "MAX_RK4_STEPS", "RATE_LIMIT_RANGE", "SIGNAL_TYPES", "SCENARIO_TYPES", "Signal", "Requirements", "Scenario", "parse_simulate", "parse_rate_limits"]
 
 #: Command / input signal forms.
 SIGNAL_TYPES: tuple[str, ...] = ("step", "pulse", "doublet", "ramp", "table")
@@ -42,6 +43,8 @@ MAX_SAMPLES: int = 200_000
 MAX_SUBSTEPS: int = 1000
 #: Largest number of RK4 steps of one flight (samples x steps per period): beyond it a flight runs for hours.
 MAX_RK4_STEPS: int = 20_000_000
+#: Accepted ``[rate_limits]`` values, input unit per second (see :func:`parse_rate_limits`).
+RATE_LIMIT_RANGE: tuple[float, float] = (1e-6, 1e6)
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]{0,63}$")  # <= 64: C identifiers, file names of plots
 _KEYS = ("name", "type", "where", "duration", "rate", "commands", "inputs", "requirements", "histories",
          "max_step", "holes", "method", "scheduling", "uncertainty", "controllers")
@@ -141,7 +144,8 @@ class Scenario:
     method : {"linear", "nearest", "cubic"}
     scheduling : dict of str to str
         ``altitude`` / ``airspeed`` -> the model state or output the law reads as that grid axis
-        (default: found by name, see :data:`schedgen.schedule.controller.AIRSPEED_NAMES`).
+        (default: found by name, see :data:`schedgen.schedule.controller.AIRSPEED_NAMES`, else
+        the state the trim sets to the axis, :func:`schedgen.models.base.trim_axis_states`).
     uncertainty : Uncertainty or None
         Lost effectiveness, matched terms, sensor noise (:mod:`.uncertainty`).
     controllers : tuple of str
@@ -175,7 +179,7 @@ class Scenario:
         return int(round(self.duration * self.rate))
 
 
-def _signal(value: Any, where: str, duration: float) -> Signal:
+def _signal(value: Any, where: str, duration: float, period: float) -> Signal:
     t = as_table(value, where)
     kind = as_str(require(t, "type", where), f"{where}.type", SIGNAL_TYPES)
     if kind == "table":
@@ -193,21 +197,30 @@ def _signal(value: Any, where: str, duration: float) -> Signal:
         raise ConfigError(f"{where}.start: got {start:g} s, expected a time before the end of the flight "
                           f"(duration {duration:g} s): the {kind} would never be applied")
     width = as_float(require(t, "width", where), f"{where}.width", positive=True) if kind != "step" else 0.0
+    # the law samples its commands once per controller period: a shorter pulse or doublet half may
+    # fall between two samples (never applied), a repeat shorter than two periods aliases
+    tol = 1e-9 * period
+    if kind in ("pulse", "doublet") and width < period - tol:
+        raise ConfigError(f"{where}.width: got {width:g} s, expected at least the controller period {period:g} s "
+                          f"(the law samples the command once per period: a shorter {kind} may never be applied)")
     repeat = None
     if "repeat" in t:
         repeat = as_float(t["repeat"], f"{where}.repeat", positive=True)
         span = 2 * width if kind == "doublet" else width
         if repeat < span:
             raise ConfigError(f"{where}.repeat: got {repeat}, expected a period >= the {kind}'s length {span:g} s")
+        if repeat < 2 * period - tol:
+            raise ConfigError(f"{where}.repeat: got {repeat:g} s, expected at least two controller periods "
+                              f"({2 * period:g} s): sampled once per period, a faster repeat aliases")
     return Signal(kind, amp, start, width, repeat)
 
 
-def _signals(value: Any, where: str, duration: float) -> tuple[Signal, ...]:
+def _signals(value: Any, where: str, duration: float, period: float) -> tuple[Signal, ...]:
     if isinstance(value, list):
         if not value:
             raise ConfigError(f"{where}: got an empty list, expected a signal table or a list of them")
-        return tuple(_signal(v, f"{where}[{i}]", duration) for i, v in enumerate(value))
-    return (_signal(value, where, duration),)
+        return tuple(_signal(v, f"{where}[{i}]", duration, period) for i, v in enumerate(value))
+    return (_signal(value, where, duration, period),)
 
 
 def _point(value: Any, where: str, axes: Mapping[str, tuple[float, float, str]]) -> dict[str, float]:
@@ -314,7 +327,7 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
                     f"{w}.commands.{y}: " + (f"'{y}' is not regulated by any loop; regulated outputs are {list(regulated)}"
                                              if known else f"unknown output '{y}'; expected a regulated output {list(regulated)}")
                 )
-            commands[y] = _signals(val, f"{w}.commands.{y}", duration)
+            commands[y] = _signals(val, f"{w}.commands.{y}", duration, 1.0 / rate)
         inputs_t = as_table(t.get("inputs", {}), f"{w}.inputs")
         inputs = {}
         for u, val in inputs_t.items():
@@ -323,7 +336,7 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
             if u in driven:
                 raise ConfigError(f"{w}.inputs.{u}: '{u}' is driven by a loop; only inputs no loop drives "
                                   f"({[x for x in model.inputs if x not in driven]}) can be scheduled")
-            inputs[u] = _signals(val, f"{w}.inputs.{u}", duration)
+            inputs[u] = _signals(val, f"{w}.inputs.{u}", duration, 1.0 / rate)
         req_t = as_table(t.get("requirements", {}), f"{w}.requirements")
         check_keys(req_t, ["rise_time_ratio", "tracking_error"], f"{w}.requirements")
         req = Requirements(
@@ -374,7 +387,12 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
 
 
 def parse_rate_limits(raw: Any, model: Any) -> dict[str, float]:
-    """The ``[rate_limits]`` table: input name -> largest surface rate, input unit per second."""
+    """The ``[rate_limits]`` table: input name -> largest surface rate, input unit per second.
+
+    Rates lie in :data:`RATE_LIMIT_RANGE`: below 1e-6 unit/s a surface is frozen at its trim for
+    any flight (a 1e-300 rate is not a rate limit but a stuck surface), above 1e6 unit/s it is
+    no limit on any real surface (omit the entry: unlimited).
+    """
     if raw is None:
         return {}
     t = as_table(raw, "rate_limits")
@@ -382,5 +400,8 @@ def parse_rate_limits(raw: Any, model: Any) -> dict[str, float]:
     for name, value in t.items():
         if name not in model.inputs:
             raise ConfigError(f"rate_limits.{name}: unknown input {name!r}; expected one of {list(model.inputs)}")
-        out[name] = as_float(value, f"rate_limits.{name}", positive=True)
+        unit = getattr(model, "units", {}).get(name, "")
+        out[name] = within(as_float(value, f"rate_limits.{name}", positive=True), f"rate_limits.{name}",
+                           *RATE_LIMIT_RANGE, f"{unit}/s" if unit else "unit/s",
+                           "slower freezes the surface at trim; omit the entry for no rate limit")
     return out

@@ -27,11 +27,15 @@ from typing import Any
 
 import numpy as np
 
-from schedgen._validate import as_float, as_int, as_table, check_keys
+from schedgen._validate import as_float, as_int, as_table, check_keys, within
 from schedgen.errors import ConfigError
 
 __all__ = ["Uncertainty", "parse_uncertainty", "input_map", "noise_samples"]
 
+#: Largest ``matched`` coefficient magnitude and ``noise`` amplitude. A matched term of 1e6 input
+#: units per term unit drives any surface to its limit at a 1e-6 excursion of its term, noise of
+#: 1e6 (in the variable's unit) is no sensor (a 1e300 amplitude made every measurement overflow).
+MAX_UNCERTAINTY: float = 1e6
 _ABS = re.compile(r"^\s*abs\(\s*([A-Za-z_][A-Za-z0-9_]*)\s*\)\s*\*\s*([A-Za-z_][A-Za-z0-9_]*)\s*$")
 
 
@@ -68,7 +72,8 @@ def parse_uncertainty(value: Any, where: str, model: Any, driven: Sequence[str])
     ------
     ConfigError
         One line: unknown keys, an input no loop drives, ``lambda`` outside ``(0, 2]``, an unknown
-        term or state, a negative noise amplitude.
+        term or state, a negative noise amplitude, a coefficient or amplitude above
+        :data:`MAX_UNCERTAINTY`.
     """
     t = as_table(value, where)
     check_keys(t, ["effectiveness", "matched", "noise", "seed"], where)
@@ -88,6 +93,9 @@ def parse_uncertainty(value: Any, where: str, model: Any, driven: Sequence[str])
         out = []
         for term, c in as_table(terms, w).items():
             coef = as_float(c, f"{w}.{term}")
+            if abs(coef) > MAX_UNCERTAINTY:
+                raise ConfigError(f"{w}.{term}: got {coef:g}, expected a coefficient of magnitude at most {MAX_UNCERTAINTY:g} "
+                                  "(input unit per term unit; larger saturates the surface at any excursion of the term)")
             m = _ABS.match(term)
             a, b = (m.group(1), m.group(2)) if m else (term, None)
             for s in (a, b):
@@ -100,7 +108,8 @@ def parse_uncertainty(value: Any, where: str, model: Any, driven: Sequence[str])
     for name, v in as_table(t.get("noise", {}), f"{where}.noise").items():
         if name not in model.states and name not in model.outputs:
             raise ConfigError(f"{where}.noise.{name}: expected a model state {list(model.states)} or output {list(model.outputs)}")
-        noise[name] = as_float(v, f"{where}.noise.{name}", nonnegative=True)
+        noise[name] = within(as_float(v, f"{where}.noise.{name}", nonnegative=True), f"{where}.noise.{name}", 0.0,
+                             MAX_UNCERTAINTY, getattr(model, "units", {}).get(name, ""), "no sensor is that noisy")
     seed = as_int(t.get("seed", 0), f"{where}.seed", minimum=0)
     if seed > 2**63 - 1:  # stored as an int64 attribute of the scenario group
         raise ConfigError(f"{where}.seed: got {seed}, expected an integer from 0 to 2**63 - 1")

@@ -159,7 +159,8 @@ def find_aircraft(name: str, base_dir: Path | None = None) -> Path:
         if not path.is_absolute() and base_dir is not None:
             path = base_dir / path
         if not path.is_file():
-            raise ModelError(f"model.name: JSBSim aircraft file '{path}' does not exist")
+            why = "is not a regular file (a directory, FIFO or device)" if path.exists() else "does not exist"
+            raise ModelError(f"model.name: JSBSim aircraft file '{path}' {why}")
         return path
     root = _jsbsim_root()
     if root is None:
@@ -660,7 +661,8 @@ def build_with_diagnostics(
             adv = used[normalize(f"fcs/advance-cmd-norm[{e.index}]")]
             lo_rpm, hi_rpm = e.thruster.child_value("minrpm"), e.thruster.child_value("maxrpm")
             governed[e.index] = lo_rpm + (hi_rpm - lo_rpm) * adv
-    trim = _trim_formulation(states, engine_states, input_limits, validity, governed)
+    pistons_only = bool(ac.engines) and all(e.kind == "piston_engine" for e in ac.engines)
+    trim = _trim_formulation(states, engine_states, input_limits, validity, governed, pistons_only)
     for k in used:
         units.setdefault(k, _property_unit(k))
         long_names.setdefault(k, f"JSBSim property {k}, held fixed (the FCS is bypassed)")
@@ -828,7 +830,7 @@ _RPM_PER_DEG = 50.0  # scale of a saturated governor's trim variable (rev/min pe
 
 def _trim_formulation(
     states: list[str], engine_states: list[tuple[str, EngineDef, str]], input_limits: dict[str, tuple[float, float]],
-    validity: dict[str, tuple[float, float]], governed_rpm: dict[int, float],
+    validity: dict[str, tuple[float, float]], governed_rpm: dict[int, float], fold_throttle: bool = False,
 ) -> TrimFormulation:
     """Steady flight: free ``alpha, beta``, the inputs and the engine states; the attitude
     from the flight condition (SLJ Sec. 3.6, :func:`~schedgen.models.sixdof.attitude_from_condition`).
@@ -840,6 +842,13 @@ def _trim_formulation(
     governed one and the blade at ``minpitch + governor``, above it the blade is on its coarse stop
     and the speed above. The blade-angle rate is then zero by construction and only the speed's
     residual remains (a square system without the complementarity of the saturated governor).
+
+    With ``fold_throttle`` (piston engines only) the free variable ``throttle`` is folded at full
+    throttle, ``throttle = 1 - |1 - z|``: JSBSim's throttle impedance ``(1 - throttle)^2`` is
+    symmetric about 1, so the trim's search, which reaches beyond the input limits, found the
+    mirror image of a trim (pa28, J-3 Cub: "throttle 1.08 above limits: insufficient thrust" for a
+    trim at 0.92). Folded, that root is the trim itself; the residual is always evaluated at the
+    built input, so every root is a true trim.
     """
     free_extra: list[str] = []
     for n, e, kind in engine_states:
@@ -851,6 +860,8 @@ def _trim_formulation(
     altitude, airspeed, gamma, turn_rate, pitch_rate = (c[i] for i in range(len(CONDITION)))
     alpha, beta = z[0], z[1]
     uu = z[2 : 2 + len(INPUTS)]
+    if fold_throttle:
+        uu = ca.vertcat(1.0 - ca.fabs(1.0 - uu[0]), uu[1:])
     phi, theta, p, q, r = attitude_from_condition(alpha, beta, airspeed, gamma, turn_rate, pitch_rate, G0)
     engine_x: list[ca.SX] = []
     k = 2 + len(INPUTS)
