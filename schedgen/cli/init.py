@@ -7,12 +7,17 @@ inputs (with limits), outputs, parameters, units and validity ranges in comments
   units (Newton only, no NLP fallback: a survey, not the design grid) and keeps the altitudes and
   airspeeds where steady level flight exists, so most nodes of the written grid trim;
 * the design loops: for the built-in models the pitch and lateral loops of ``configs/``; for any
-  other model one loop from the linearization at a trimmed point in the middle of the grid: the
-  non-throttle inputs; per input the regulated output: the rate-like state (one that another state
-  integrates with unit coefficient, as ``theta' = q``) it drives most (largest ``|B|``); the loop
-  states: those and the states two-way coupled with them (``|A_ij A_ji|``, unit-free, at least a
-  tenth of the strongest coupling: alpha with q, beta with p and r); unit LQR weights and a 1 s
-  first-order reference model per output;
+  other model loops from the linearization at a trimmed point in the middle of the grid. Each
+  non-throttle input regulates the angular rate it drives most relative to its own strongest
+  effect (rates by their unit, or for a state without one: a state another attitude-like state
+  integrates with about unit coefficient, as ``theta' = q``); the loop states are those rates and
+  the states two-way coupled with them (``|A_ij A_ji|``, unit-free, at least a tenth of the
+  strongest coupling: alpha with q, beta with p and r); regulated rates that share no coupled state
+  are separate loops (longitudinal and lateral-directional at wings-level trim). The rudder's
+  output is the sideslip where the model has one, the roll rate the stability-axis ``p_stab``
+  where it is an output (30.29-30.41). Weights by Bryson's rule with a ``[design.tune]`` table
+  (rise time and tracking goals against a first-order reference model) and one ``[[simulate]]``
+  step per regulated output, flown at every node;
 * ``[margins]`` with the MIL-F-9490D requirement and an example actuator per input (commented).
 
 The text is validated with :func:`schedgen.config.parse_config` before it is returned.
@@ -153,76 +158,205 @@ def _choose_grid(model: Any) -> tuple[tuple[float, float], tuple[float, float], 
     return (alt_lo, alt_hi), (spd_lo, spd_hi), note
 
 
-def _auto_loop(model: Any, alt: tuple[float, float], spd: tuple[float, float]) -> str:
-    """One loop from the linearization at the middle of the grid (module docstring)."""
+#: Units of angles and of angular rates (a loop's regulated states and Bryson weights use them).
+_ANGLE_UNITS = {"rad": 1.0, "radian": 1.0, "radians": 1.0, "deg": math.degrees(1.0), "degree": math.degrees(1.0),
+                "degrees": math.degrees(1.0)}
+_RATE_UNITS = {"rad/s": 1.0, "rad s-1": 1.0, "deg/s": math.degrees(1.0), "deg s-1": math.degrees(1.0)}
+#: Bryson's rule (Q = 1/x_max^2, R = 1/u_max^2): the largest deviations a starting design accepts,
+#: in rad and rad/s (converted to the model's unit); an integrated tracking error's is that
+#: deviation times _MAX_INTEGRAL_S.
+_MAX_ANGLE = math.radians(5.0)
+_MAX_RATE = math.radians(20.0)
+_MAX_INTEGRAL_S = 0.5
+#: Reference-model time constants (s) of the starting loops, by regulated variable (else 1 s).
+_TAU = {"q": 0.5, "p": 0.5, "p_stab": 0.5, "r": 1.0, "beta": 1.0, "sideslip": 1.0}
+#: Names taken for the sideslip angle (the rudder's regulated output where the model has one).
+_SIDESLIP = re.compile(r"^(beta|sideslip|aos|ssa)$", re.IGNORECASE)
+
+
+def _unit_scale(unit: str) -> tuple[str, float]:
+    """``("angle" | "rate" | "", factor from rad or rad/s to the model's unit)``."""
+    u = " ".join(unit.strip().lower().split())
+    if u in _ANGLE_UNITS:
+        return "angle", _ANGLE_UNITS[u]
+    if u in _RATE_UNITS:
+        return "rate", _RATE_UNITS[u]
+    return "", 1.0
+
+
+def _bryson_state(unit: str) -> float:
+    """``1 / x_max^2`` of a state or output of this unit (1 for a unit that is neither angle nor rate)."""
+    kind, f = _unit_scale(unit)
+    return 1.0 / (f * (_MAX_ANGLE if kind == "angle" else _MAX_RATE)) ** 2 if kind else 1.0
+
+
+#: Goals of the starting loops' per-point tuning, and the requirements of their step flights on the
+#: nonlinear model (looser than the linear goal: the flight adds the nonlinearity the tuner omits).
+_TUNE_RISE = 1.5
+_TUNE_ERROR = 0.15
+_FLY_ERROR = 0.2
+#: Step amplitudes of the starting flights, in rad and rad/s (converted to the output's unit).
+_STEP = {"angle": math.radians(2.0), "rate": math.radians(5.0)}
+
+
+def _step_scenario(output: str, unit: str) -> str:
+    """A ``[[simulate]]`` step of ``output`` at every node (empty for an output that is neither an
+    angle nor an angular rate: no amplitude to choose)."""
+    kind, f = _unit_scale(unit)
+    if not kind:
+        return ""
+    amp = _STEP[kind] * f
+    tau = _TAU.get(output.lower(), 1.0)
+    return f'''[[simulate]]     # a step of {output} at every node, flown on the nonlinear model
+name = "{output}_step"
+where = "nodes"
+duration = {_g(max(5.0, 8.0 * tau))}
+rate = 100.0
+[simulate.commands]
+{_toml_key(output)} = {{ type = "step", amplitude = {_g(amp)}, start = 0.5 }}   # {math.degrees(amp / f):g} deg{"/s" if kind == "rate" else ""}
+[simulate.requirements]
+rise_time_ratio = {_TUNE_RISE:g}
+tracking_error = {_FLY_ERROR:g}'''
+
+
+def _loop_name(inputs: list[str], states: list[str], taken: set[str]) -> str:
+    """``pitch`` / ``lateral`` by the inputs' or states' names, else ``loop``; numbered if taken."""
+    text = " ".join(inputs).lower()
+    if re.search(r"elev|pitch|stab|canard", text) or ("q" in states and "p" not in states):
+        name = "pitch"
+    elif re.search(r"ail|rud|roll|yaw", text) or "p" in states:
+        name = "lateral"
+    else:
+        name = "loop"
+    k, base = 2, name
+    while name in taken:
+        name, k = f"{base}{k}", k + 1
+    return name
+
+
+def _auto_loop(model: Any, alt: tuple[float, float], spd: tuple[float, float]) -> tuple[str, str]:
+    """Starting loops from the linearization at the middle of the grid (module docstring): the
+    ``[[design]]`` text and that of their ``[[simulate]]`` steps."""
     from schedgen.config import Condition, TrimOptions
     from schedgen.envelope.linearize import linearize
     from schedgen.envelope.trim import trim_grid
+    from schedgen.models.base import scheduling_variables
 
     a_mid = np.array([alt[0], 0.5 * (alt[0] + alt[1])])
     s_mid = np.linspace(spd[0], spd[1], 5)
     res = trim_grid(model, a_mid, s_mid, Condition(), TrimOptions())
     ok = np.nonzero(np.asarray(res.feasible, bool))[0]
     if ok.size == 0:
-        return "\n# No trim found in the middle of the grid: add [[design]] loops by hand (see the README).\n"
+        return "\n# No trim found in the middle of the grid: add [[design]] loops by hand (see the README).\n", ""
     k = ok[len(ok) // 2]
     lin = linearize(model, res.x[k:k + 1], res.u[k:k + 1])
     A, B = lin.A[0], lin.B[0]
     controls = [j for j, n in enumerate(model.inputs) if not _is_throttle(n)] or list(range(model.nu))
     scale = np.abs(B[:, controls]).max() or 1.0
-    nx = model.nx
-    # rate-like states: integrated with unit coefficient by another state (theta' = q, phi' = p, ...);
-    # their B entries share a unit class (angular acceleration per input unit), so they compare
-    # (an attitude angle, which feeds back through gravity: not a position such as north' = vt)
+    nx, units = model.nx, model.units
+    # rate-like states: angular rates by their unit; for a state without a unit, one that another
+    # state integrates with about unit coefficient (theta' = q, psi' = r / cos theta), that other
+    # state feeding back (an attitude angle, through gravity or the kinematics; not a position)
     feeds_back = [bool(np.abs(np.delete(A[:, j], j)).max() > 0) if nx > 1 else False for j in range(nx)]
-    rates = [i for i in range(nx)
-             if any(j != i and feeds_back[j] and abs(abs(A[j, i]) - 1.0) < 1e-6 for j in range(nx))]
-    # never the variables the gains are scheduled on (a loop cannot use them: design/loops.py)
-    from schedgen.models.base import scheduling_variables
 
-    banned = {model.states.index(v) for v in scheduling_variables(model.states, model.outputs, model.trim, model.output_function).values() if v in model.states}
-    primary: list[int] = []
-    for j in controls:
-        col = np.abs(B[:, j])
-        pool = [i for i in rates if col[i] > 1e-9 * scale and i not in banned] or [i for i in range(nx) if i not in banned]
-        order = [i for i in sorted(pool, key=lambda i: -col[i]) if col[i] > 1e-9 * scale and i not in primary]
-        if order:
-            primary.append(int(order[0]))
+    def rate_like(i: int) -> bool:
+        unit = units.get(model.states[i], "").strip()
+        if unit:
+            return _unit_scale(unit)[0] == "rate"
+        return any(j != i and feeds_back[j] and 0.8 <= abs(A[j, i]) <= 1.25 for j in range(nx))
+
+    # never the variables the gains are scheduled on (a loop cannot use them: design/loops.py)
+    banned = {model.states.index(v) for v in scheduling_variables(model.states, model.outputs, model.trim,
+                                                                  model.output_function).values() if v in model.states}
+    # each control regulates the rate it drives most relative to its own strongest effect, greedily
+    # on that share (so the rudder gets r where it also rolls the aircraft); then, for controls
+    # left, any state that feeds back
+    primary: dict[int, int] = {}
+    pools = ([i for i in range(nx) if rate_like(i) and i not in banned],
+             [i for i in range(nx) if feeds_back[i] and i not in banned])
+    for pool in pools:
+        pairs = []
+        for j in (j for j in controls if j not in primary):
+            col = np.abs(B[:, j])
+            cand = [i for i in pool if col[i] > 1e-9 * scale and i not in primary.values()]
+            top = max((col[i] for i in cand), default=0.0)
+            pairs += [(col[i] / top, j, i) for i in cand]
+        for _, j, i in sorted(pairs, key=lambda t: (-t[0], t[1], t[2])):
+            if j not in primary and i not in primary.values():
+                primary[j] = i
+    if not primary:
+        return "\n# The inputs drive no state at the trimmed point: add [[design]] loops by hand.\n", ""
     # states two-way coupled with a regulated one: |A_ij A_ji| (1/s^2, unit-free) at least a tenth of
     # the strongest such coupling of that state (alpha with q, beta with p and r; not positions)
-    states = list(primary)
-    for i in primary:
+    group = {}
+    for i in primary.values():
         prod = np.array([abs(A[i, j] * A[j, i]) if j != i and j not in banned else 0.0 for j in range(nx)])
-        if prod.max() > 0:
-            states += [j for j in range(nx) if prod[j] >= 0.1 * prod.max() and j not in states]
-    states = sorted(set(states))
-    outputs = primary[: len(controls)]
-    if not outputs:
-        return "\n# The inputs drive no state at the trimmed point: add [[design]] loops by hand.\n"
+        group[i] = {i} | ({j for j in range(nx) if prod[j] >= 0.1 * prod.max()} if prod.max() > 0 else set())
+    # one loop per set of regulated states linked through shared coupled states (longitudinal and
+    # lateral-directional at wings-level trim)
+    comps: list[set[int]] = []
+    for i in primary.values():
+        linked = [c for c in comps if any(group[i] & group[o] for o in c)]
+        comps = [c for c in comps if c not in linked] + [set().union({i}, *linked)]
+    comps.sort(key=lambda c: min(j for j, i in primary.items() if i in c))
     q = lambda names: "[" + ", ".join(f'"{n}"' for n in names) + "]"  # noqa: E731
-    ones = lambda n: "[" + ", ".join(["1.0"] * n) + "]"  # noqa: E731
-    s_names = [model.states[i] for i in states]
-    u_names = [model.inputs[j] for j in controls]
-    y_names = [model.states[i] for i in outputs]
-    return f'''
-# A starting loop chosen from the linearization at a trimmed point (airspeed {s_mid[k % len(s_mid)]:.4g}
-# {model.airspeed_unit}): the non-throttle inputs, the states they drive most directly (regulated
-# outputs) and the states two-way coupled with those. Tune states, outputs and weights to your aircraft.
-[[design]]
-name = "loop"
+    num = lambda vals: "[" + ", ".join(_g(v) for v in vals) + "]"  # noqa: E731
+    at = f"{s_mid[k % len(s_mid)]:.4g} {model.airspeed_unit}"
+    text = [f"""
+# Starting loops from the linearization at a trimmed point (airspeed {at}): each
+# non-throttle input regulates the angular rate it drives most, with the states two-way coupled
+# with it; loops that share no state are designed apart. Weights by Bryson's rule, 1 / (largest
+# deviation)^2: {math.degrees(_MAX_ANGLE):g} deg, {math.degrees(_MAX_RATE):g} deg/s, half an input's range, {_MAX_INTEGRAL_S:g} s times the output's for an
+# integrated error; [design.tune] then raises them per point to meet its goals. A starting point:
+# check the states, outputs and goals against your aircraft."""]
+    taken: set[str] = set()
+    scenarios: list[str] = []
+    for comp in comps:
+        ins = sorted(j for j, i in primary.items() if i in comp)
+        s_names = [model.states[i] for i in sorted(set().union(*(group[i] for i in comp)))]
+        y_names = []
+        sideslip = next((n for n in (*s_names, *model.outputs) if _SIDESLIP.match(n)), None)
+        for j in ins:
+            y = model.states[primary[j]]
+            if y.lower() == "r" and sideslip and sideslip not in y_names:
+                y = sideslip  # sideslip with the rudder (turn coordination), as in 30.29-30.41
+            elif y == "p" and "p_stab" in model.outputs:
+                y = "p_stab"  # roll about the velocity vector
+            y_names.append(y)
+        u_names = [model.inputs[j] for j in ins]
+        spans = [0.5 * (model.input_limits[n][1] - model.input_limits[n][0]) for n in u_names]
+        r_w = [1.0 / h**2 if math.isfinite(h) and h > 0 else 1.0 for h in spans]
+        q_w = [_bryson_state(units.get(n, "")) for n in s_names]
+        qi_w = [_bryson_state(units.get(n, "")) / _MAX_INTEGRAL_S**2 for n in y_names]
+        name = _loop_name(u_names, s_names, taken)
+        taken.add(name)
+        text.append(f'''[[design]]
+name = "{name}"
 states = {q(s_names)}
 inputs = {q(u_names)}
 outputs = {q(y_names)}     # model outputs or states, no more than inputs
-reference_model = {{ type = "first_order", time_constants = {"[" + ", ".join(["1.0"] * len(y_names)) + "]"} }}   # s
+reference_model = {{ type = "first_order", time_constants = {num([_TAU.get(n.lower(), 1.0) for n in y_names])} }}   # s
 [design.weights]
-integral = {ones(len(y_names))}     # Q on the integrated tracking errors
-state = {ones(len(s_names))}        # Q on {", ".join(s_names)}
-input = {ones(len(u_names))}        # R on {", ".join(u_names)}
-'''
+integral = {num(qi_w)}     # Q on the integrated tracking errors
+state = {num(q_w)}        # Q on {", ".join(s_names)}
+input = {num(r_w)}        # R on {", ".join(u_names)}
+[design.tune]     # per point: the smallest weights whose linear closed loop meets these goals
+rise_time_ratio = {_TUNE_RISE:g}     # 10-90 % rise time <= this x the reference model's
+tracking_error = {_TUNE_ERROR:g}      # peak |y - y_ref| <= this x the step (the flights below allow {_FLY_ERROR:g})
+integral_range = [{", ".join(f"[{_g(v)}, {_g(v * 1e4)}]" for v in qi_w)}]
+state_scale_range = [0.01, 100.0]''')
+        scenarios += [_step_scenario(y, units.get(y, "")) for y in y_names]
+    return "\n\n".join(text) + "\n", "\n\n".join(s for s in scenarios if s)
 
 
 def _fmt(v: float) -> str:
     return f"{v:.6g}" if "e" not in f"{v:.6g}" else repr(float(v))
+
+
+def _g(v: float) -> str:
+    """Six significant digits as a TOML float (``131.312``, ``5.25249e+06``, ``5.0``)."""
+    t = f"{v:.6g}"
+    return t if any(c in t for c in ".en") else t + ".0"
 
 
 def _float(v: float) -> str:
@@ -318,7 +452,7 @@ def starter_config(model: str = "f16", output_dir: str | Path = ".") -> str:
               "", "[trim]", "tolerance = 1e-8           # largest residual acceleration of a trim",
               "max_iterations = 40", "nlp_fallback = true        # bounded IPOPT where Newton fails"]
     builtin = next((k for k, v in BUILTIN.items() if model == k), None)
-    loops = _BUILTIN_LOOPS.get(builtin or "", "") or _auto_loop(m, alt, spd)
+    loops, flights = (_BUILTIN_LOOPS[builtin], "") if builtin in _BUILTIN_LOOPS else _auto_loop(m, alt, spd)
     lines.append(loops.rstrip())
     lines += ["", "# Margins: MIL-F-9490D requirement; actuators, delays and sensors enter the analysis only.",
               "[margins]", "requirements = { gain_margin_db = 6.0, phase_margin_deg = 45.0 }", "disk_skew = 0.0",
@@ -328,6 +462,8 @@ def starter_config(model: str = "f16", output_dir: str | Path = ".") -> str:
             lines.append(f'# {n} = {{ type = "first_order", time_constant = 0.05 }}   # s')
     lines += ["[margins.delays]      # s, pure delay at the plant input, e.g."]
     lines += [f"# {n} = 0.01" for n in m.inputs if not _is_throttle(n)][:1]
+    if flights:
+        lines += ["", "# Flights of the scheduled loops on the nonlinear model (README, 'Flying the schedule').", flights]
     text = "\n".join(lines) + "\n"
     parse_config(text, base_dir=output_dir)  # validated as written
     return text

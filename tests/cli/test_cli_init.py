@@ -7,6 +7,7 @@ import importlib.util
 import shutil
 
 import h5py
+import numpy as np
 import pytest
 from conftest import ROOT
 from typer.testing import CliRunner
@@ -59,6 +60,37 @@ def test_init_then_run(tmp_path, model):
         assert loops
         for loop in loops:
             assert f[f"design/{loop}/designed"][()].sum() >= 0.6 * feasible.sum(), loop
+        if model in AUTO_LOOPS:
+            assert sorted(f["simulation"]) == sorted(f"{y}_step" for *_, ys in AUTO_LOOPS[model].values() for y in ys)
+    if model in AUTO_LOOPS:
+        _check_auto_loops(load_config(cfg), m, AUTO_LOOPS[model])
+
+
+#: The loops a flight-control engineer would start from (name: states, inputs, outputs): the
+#: longitudinal short period with the elevator on q, the lateral-directional modes with aileron on
+#: the stability-axis roll rate and rudder on sideslip, designed apart (decoupled at wings level).
+AUTO_LOOPS = {
+    "schedgen.models.aerosonde:build": {"pitch": (("w", "q"), ("elevator",), ("q",)),
+                                        "lateral": (("v", "p", "r"), ("aileron", "rudder"), ("p_stab", "beta"))},
+    "jsbsim:737": {"pitch": (("alpha", "q"), ("elevator",), ("q",)),
+                   "lateral": (("beta", "p", "r"), ("aileron", "rudder"), ("p_stab", "beta"))},
+}
+
+
+def _check_auto_loops(config, model, expected):
+    """Loop structure as expected; Bryson's weights from the model's own limits and units: R = 1 /
+    (half the input range)^2, Q = 1 / (5 deg)^2 on angles, 1 / (20 deg/s)^2 on rates (rad here)."""
+    import math
+
+    got = {d.name: (tuple(d.states), tuple(d.inputs), tuple(d.outputs)) for d in config.design}
+    assert got == expected
+    for d in config.design:
+        half = [0.5 * (model.input_limits[u][1] - model.input_limits[u][0]) for u in d.inputs]
+        assert np.diag(d.R) == pytest.approx([1.0 / h**2 for h in half], rel=1e-5)  # 6 digits written
+        rad = {"rad": math.radians(5.0), "m/s": None, "rad/s": math.radians(20.0)}
+        q = [1.0 / rad[model.units[x]] ** 2 if rad[model.units[x]] else 1.0 for x in d.states]
+        assert np.diag(d.Q_x) == pytest.approx(q, rel=1e-5)
+        assert d.tune is not None and d.tune.tracking_error == 0.15
 
 
 def test_init_refuses_to_overwrite(tmp_path):
