@@ -212,27 +212,6 @@ def _parse_outputs(value: Any, where: str, model: Any, states: list[str]) -> tup
     return names, kinds
 
 
-def _refuse_scheduling_variables(states: list[str], outputs: list[str], where: str, model: Any) -> None:
-    """A loop must not regulate or feed back the variable its gains are scheduled on.
-
-    The scheduled law looks its trim values up at the flight condition it measures
-    (:mod:`schedgen.schedule.controller`, the C header, the JSBSim export): the deviation of the
-    airspeed variable from its trim at the current airspeed is ``vt - vt_trim(vt) = 0`` at every
-    instant, so such a loop would integrate its command for ever and never see the response.
-    """
-    from schedgen.models.base import scheduling_variables
-
-    for axis, var in scheduling_variables(list(model.states), list(model.outputs), getattr(model, "trim", None),
-                                             getattr(model, "output_function", None)).items():
-        for key, names in (("outputs", outputs), ("states", states)):
-            if var in names:
-                raise ConfigError(
-                    f"{where}.{key}: '{var}' is the {axis} the gains are scheduled on; the scheduled law measures it from its "
-                    f"trim at the current {axis} ({var} - {var}_trim({var}) = 0 at every instant), so a loop can neither regulate "
-                    f"it nor feed it back: remove '{var}' from {key}"
-                )
-
-
 def _parse_loop(table: Mapping[str, Any], where: str, model: Any) -> DesignLoop:
     check_keys(table, ["name", "states", "inputs", "outputs", "reference_model", "weights", "tune", *_EXTRA_KEYS], where)
     name = as_str(require(table, "name", where), f"{where}.name")
@@ -244,7 +223,6 @@ def _parse_loop(table: Mapping[str, Any], where: str, model: Any) -> DesignLoop:
     states = as_str_list(require(table, "states", where), f"{where}.states", choices=list(model.states))
     inputs = as_str_list(require(table, "inputs", where), f"{where}.inputs", choices=list(model.inputs))
     outputs, kinds = _parse_outputs(require(table, "outputs", where), f"{where}.outputs", model, states)
-    _refuse_scheduling_variables(states, outputs, where, model)
     n_p, m, p = len(states), len(inputs), len(outputs)
     if p > m:
         raise ConfigError(

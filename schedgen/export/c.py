@@ -193,8 +193,12 @@ def _lookup_function(fname: str, lp: str, fields: Sequence[str], widths: dict[st
 
 
 def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], axes: list[str],
-                   limits: dict[str, tuple[float, float, float]], hook: Sequence[str] | None = None) -> list[str]:
+                   limits: dict[str, tuple[float, float, float]], hook: Sequence[str] | None = None,
+                   scheduling: frozenset[str] = frozenset()) -> list[str]:
     """The discrete law of one loop (schedgen.schedule.controller.ScheduledLaw.step, N = 1).
+
+    Loop states and outputs named in ``scheduling`` (the model's scheduling variables) are
+    measured from their value at engagement, latched at the first good step, as the Python law does.
 
     With ``hook`` (C lines that may change ``ub``, the baseline input before limits): the
     ``<lp>_step_adaptive`` variant with an extra ``<lp>_adaptive *a`` argument (export/c_adaptive.py).
@@ -202,6 +206,17 @@ def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], ax
     m, p, n, nr = len(L.inputs), len(L.outputs), len(L.states), len(L.ref_states)
     q = nr + p
     inf = "HUGE_VAL"
+    eng_x = [j for j, x in enumerate(L.states) if x in scheduling]
+    eng_y = [i for i, y in enumerate(L.outputs) if y in scheduling]
+    n_eng = len(eng_x) + len(eng_y)
+    engage = ([f"    /* {', '.join([L.states[j] for j in eng_x] + [L.outputs[i] for i in eng_y])}: scheduling variables, "
+               "measured from engagement (the first good step), not from their trim at the measured condition */",
+               "    if (!s->started) {"]
+              + [f"        s->engage[{k}] = x_p[{j}];" for k, j in enumerate(eng_x)]
+              + [f"        s->engage[{len(eng_x) + k}] = y_p[{i}];" for k, i in enumerate(eng_y)]
+              + ["    }"]
+              + [f"    x_trim[{j}] = s->engage[{k}];" for k, j in enumerate(eng_x)]
+              + [f"    y_trim[{i}] = s->engage[{len(eng_x) + k}];" for k, i in enumerate(eng_y)]) if n_eng else []
 
     def lit(v: float) -> str:
         return _num(v) if np.isfinite(v) else (inf if v > 0 else f"-{inf}")
@@ -220,7 +235,10 @@ def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], ax
         "Returns the lookup's flags (1 filled hole, 2 clamped), or _LOOKUP_BAD_QUERY (< 0) for a NaN or infinite "
         "flight condition, x_p, y_p, r or dt (or dt < 0): then the state is untouched (no NaN enters e_yI, x_ref or "
         "the adaptive state) and u holds the last applied command (NaN before the first good step). "
-        f"Inputs {list(L.inputs)}, states {list(L.states)}, outputs {list(L.outputs)}.")
+        f"Inputs {list(L.inputs)}, states {list(L.states)}, outputs {list(L.outputs)}."
+        + (f" Scheduling variables {[L.states[j] for j in eng_x] + [L.outputs[i] for i in eng_y]} (the flight condition "
+           "the gains are looked up at) are measured from their value at the first good step (engagement, s->engage), "
+           "not from their trim; their command is a change from that value." if n_eng else ""))
     A = max(nr, 1)
     if hook is not None:
         o = [_comment(f"Loop '{L.name}' with its adaptive augmentation: as {lp}_step, with u = u_bl - Theta^T Phi "
@@ -232,6 +250,7 @@ def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], ax
          f"    double x_ref[{A}];  /* reference-model state */",
          f"    double u_applied[{m}]; /* last command (rate limiter memory) */",
          f"    double u_min[{m}], u_max[{m}], rate_max[{m}];",
+         *([f"    double engage[{n_eng}]; /* scheduling variables at engagement (see {lp}_step) */"] if n_eng else []),
          "    int started;",
          f"}} {lp}_state;", "",
          f"static inline void {lp}_init({lp}_state *s)", "{",
@@ -240,6 +259,7 @@ def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], ax
          f"    for (k = 0; k < {max(p, 1)}; ++k) s->e_yI[k] = 0.0;",
          f"    for (k = 0; k < {A}; ++k) s->x_ref[k] = 0.0;",
          f"    for (k = 0; k < {m}; ++k) {{ s->u_applied[k] = 0.0; s->u_min[k] = lo[k]; s->u_max[k] = hi[k]; s->rate_max[k] = rt[k]; }}",
+         *([f"    for (k = 0; k < {n_eng}; ++k) s->engage[k] = 0.0;"] if n_eng else []),
          "    s->started = 0;", "}", ""]
     args = ", ".join(f"double {a}" for a in axes)
     name, extra = (f"{lp}_step", "") if hook is None else (f"{lp}_step_adaptive", f"{lp}_adaptive *a, ")
@@ -264,6 +284,7 @@ def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], ax
           f"        for (i = 0; i < {m}; ++i) u[i] = s->started ? s->u_applied[i] : NAN;",
           "        return flags;",
           "    }",
+          *engage,
           f"    for (i = 0; i < {p}; ++i) {{",
           "        double v = 0.0;",
           f"        for (j = 0; j < {nr}; ++j) v += C_ref[i * {max(nr, 1)} + j] * s->x_ref[j];",
@@ -336,9 +357,10 @@ def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], ax
     return o
 
 
-def _limits(sched: Schedule) -> dict[str, tuple[float, float, float]]:
+def _limits(sched: Schedule) -> tuple[dict[str, tuple[float, float, float]], frozenset[str]]:
     """Input -> (lower, upper, rate) from the schedule's stored configuration (model limits and
-    ``[rate_limits]``); empty for linear models made elsewhere (no ``[model]``: the law runs
+    ``[rate_limits]``), and the model's scheduling variables (what ``schedgen simulate`` reads as
+    the grid axes); empty for linear models made elsewhere (no ``[model]``: the law runs
     unlimited unless the caller sets limits).
 
     Raises
@@ -357,7 +379,7 @@ def _limits(sched: Schedule) -> dict[str, tuple[float, float, float]]:
     except tomllib.TOMLDecodeError:
         raw = {}
     if sched.model == "external" or "model" not in raw:
-        return {}
+        return {}, frozenset()
     try:
         cfg = parse_config(sched.config_text, base_dir=sched.path.parent)
         model = cfg.model(**{a.name: float(a.values[0]) for a in cfg.axes[2:]})
@@ -367,7 +389,11 @@ def _limits(sched: Schedule) -> dict[str, tuple[float, float, float]]:
                            f"cannot be loaded here ({' '.join(text.split())}); make the model available (the same path "
                            f"relative to '{sched.path.name}') and export again") from None
     check_model_names(sched.path, model, "export-c")
-    return {u: (*model.input_limits[u], cfg.rate_limits.get(u, np.inf)) for u in model.inputs}
+    from schedgen.models.base import scheduling_variables
+
+    names = frozenset(scheduling_variables(model.states, model.outputs, getattr(model, "trim", None),
+                                           getattr(model, "output_function", None)).values())
+    return {u: (*model.input_limits[u], cfg.rate_limits.get(u, np.inf)) for u in model.inputs}, names
 
 
 def header_text(sched: Schedule, loops: Sequence[str] | None = None, prefix: str = "schedgen") -> str:
@@ -425,7 +451,7 @@ def header_text(sched: Schedule, loops: Sequence[str] | None = None, prefix: str
         f"Control law: {sched.control_law}"
     )
     out += [_comment(prov), f"#ifndef {guard}", f"#define {guard}", "", "#include <math.h>", "#include <stddef.h>", ""]
-    limits = _limits(sched)
+    limits, scheduling = _limits(sched)
     out.append(f"/* lookup return values: a bit mask >= 0, or {P}_LOOKUP_BAD_QUERY (< 0) */")
     out.append(f"#define {P}_LOOKUP_FILLED 1      /* a filled hole contributed */")
     out.append(f"#define {P}_LOOKUP_CLAMPED 2     /* the query was clamped onto the grid */")
@@ -487,7 +513,7 @@ static inline void {prefix}_find(const double *bp, int n, double x, int *i, doub
             out.append("};")
         out += _lookup_function(f"{lp}_lookup", lp, C_FIELDS, widths, axes, strides, D, P, prefix)
         out += _lookup_function(f"{lp}_lookup_ref", lp, REF_FIELDS, widths, axes, strides, D, P, prefix)
-        out += _step_function(lp, LP, L, widths, axes, limits)
+        out += _step_function(lp, LP, L, widths, axes, limits, scheduling=scheduling)
         if L.name in sched.adaptive_loops:  # the adaptive augmentation (export/c_adaptive.py)
             from schedgen.export import c_adaptive as cad
 
@@ -496,7 +522,7 @@ static inline void {prefix}_find(const double *bp, int n, double x, int *i, doub
             out += lines
             out += _lookup_function(f"{lp}_lookup_adaptive", f"{lp}_ad", cad.AD_FIELDS, aw, axes, strides, D, P, prefix)
             out += cad.adaptive_state(lp, t, L)
-            out += _step_function(lp, LP, L, widths, axes, limits, cad.adaptive_hook(lp, t, L, axes, _num))
+            out += _step_function(lp, LP, L, widths, axes, limits, cad.adaptive_hook(lp, t, L, axes, _num), scheduling)
     out += [f"#endif /* {guard} */", ""]
     text = "\n".join(out)
     _check_unique_identifiers(text)

@@ -31,12 +31,18 @@ Every gain, trim value and reference-model entry that varies over the envelope i
 grid as breakpoints: JSBSim interpolates bilinearly inside the grid (schedgen's multilinear
 lookup) and holds the edge values outside it. Grid points without a design are filled with the
 nearest designed point (listed in a comment of the file). Inputs no exported loop drives are held
-at their scheduled trim values, and the fixed parameters of the imported model (flaps, mixture
+at their trim at engagement (the scheduled trim while ``schedgen/hold`` is negative, then held, as
+``schedgen simulate`` holds them at its start trim), and the fixed parameters of the imported model (flaps, mixture
 law, ...) are written too, so the system **replaces the aircraft's own FCS** (load it as the
 aircraft's only ``<flight_control>``/``<system>``, as the import bypasses the original FCS).
 
 Measured signals: model states and outputs map to JSBSim properties (:data:`SIGNALS`); ``nz`` is
 ``accelerations/Nz``, which JSBSim computes after the FCS, so the law sees it one frame late.
+
+A loop state or output that is a scheduling variable (``vt``, ``h``: a speed or altitude hold) is
+measured from its value at engagement, as in the Python law and the C header: a ``<switch>``
+``schedgen/<loop>/engage-<name>`` follows it while ``schedgen/hold`` is negative and keeps its
+last value from then on (it reads its own output: the previous frame's), in place of its trim.
 """
 
 from __future__ import annotations
@@ -198,6 +204,10 @@ def fcs_xml(schedule: str | Path, loops: Sequence[str], parameters: dict[str, fl
     inputs, u_trim_all, feasible = list(env.inputs), env.u, env.feasible.astype(bool)
     aero_text, n_engines = _aero_properties(model_name)
     model = _stored_model(model_name, env.config_text, schedule)
+    from schedgen.models.base import scheduling_variables
+
+    scheduling = frozenset(scheduling_variables(model.states, model.outputs, getattr(model, "trim", None),
+                                                getattr(model, "output_function", None)).values())
     if parameters is None:
         parameters = dict(model.parameters)
     designs = read_design_groups(schedule, list(loops), "export-jsbsim")
@@ -221,13 +231,15 @@ def fcs_xml(schedule: str | Path, loops: Sequence[str], parameters: dict[str, fl
         for cmd in range(len(d["loop_output"])):
             ET.SubElement(root, "property", value="0.0").text = f"schedgen/{loop}/command-{cmd}"
         ch = ET.SubElement(root, "channel", name=f"schedgen {loop}")
-        _loop_channel(ch, w, loop, d, ok, model.input_limits)
-    # inputs of no exported loop: their scheduled trim values
+        _loop_channel(ch, w, loop, d, ok, model.input_limits, scheduling)
+    # inputs of no exported loop: their trim at engagement (the scheduled trim while HOLD < 0,
+    # then held, as schedgen simulate holds them at the trim it starts from)
     hold = ET.SubElement(root, "channel", name="schedgen trim inputs and fixed parameters")
     for k, name in enumerate(inputs):
         if name in driven:
             continue
-        _function(hold, f"schedgen/trim/{name}", w.value(_fill_holes(u_trim_all[..., k], feasible)))
+        _function(hold, f"schedgen/trim/{name}-scheduled", w.value(_fill_holes(u_trim_all[..., k], feasible)))
+        _latch(hold, f"schedgen/trim/{name}", f"schedgen/trim/{name}-scheduled")
     scaled: dict[str, dict[str, float]] = {}  # FCS surface signals with a user scale (per deg)
     for key, value in parameters.items():
         if key.endswith("/per-deg"):
@@ -272,12 +284,33 @@ def _stored_model(model_name: str, config_text: str, schedule: str | Path) -> An
     return build(model_name[len("jsbsim:") :], Path(schedule).parent, **given)
 
 
+def _latch(ch: ET.Element, prop: str, source: str) -> str:
+    """A ``<switch>`` ``prop`` that follows the property ``source`` while HOLD < 0 and keeps its
+    last value once the law is engaged (it reads its own output: the previous frame's)."""
+    sw = ET.SubElement(ch, "switch", name=prop)
+    ET.SubElement(sw, "default", value=prop)
+    test = ET.SubElement(sw, "test", logic="AND", value=source)
+    test.text = f"\n{HOLD} lt 0.0\n"
+    return prop
+
+
 def _loop_channel(ch: ET.Element, w: _Writer, loop: str, d: dict[str, Any], ok: np.ndarray,
-                  limits: dict[str, tuple[float, float]]) -> None:
+                  limits: dict[str, tuple[float, float]], scheduling: frozenset[str] = frozenset()) -> None:
     states, outs, inps = d["loop_state"], d["loop_output"], d["loop_input"]
     nref = d["A_ref"].shape[-1]
     g = {k: _fill_holes(d[k], ok) for k in ("K_I", "K_Px", "K_Pxref", "A_ref", "B_ref", "C_ref", "D_ref", "x_trim", "u_trim", "y_trim")}
     base = f"schedgen/{loop}"
+    held: dict[str, ET.Element] = {}
+
+    def operating_point(name: str, table: np.ndarray) -> ET.Element:
+        """The trim of ``name`` at the measured condition, or its engagement value (a scheduling variable)."""
+        if name not in scheduling:
+            return w.value(table)
+        if name not in SIGNALS:
+            raise DesignError(f"export-jsbsim: loop '{loop}' holds the scheduling variable '{name}', which has no JSBSim property")
+        if name not in held:
+            held[name] = _Writer.prop(_latch(ch, f"{base}/engage-{name}", SIGNALS[name]))
+        return held[name]
 
     def cmd(i: int) -> ET.Element:
         return _Writer.prop(f"{base}/command-{i}")
@@ -298,7 +331,7 @@ def _loop_channel(ch: ET.Element, w: _Writer, loop: str, d: dict[str, Any], ok: 
         yref += [(g["D_ref"][..., i, m], cmd(m)) for m in range(len(outs))]
         body = ET.Element("difference")
         body.append(_signal(out))
-        body.append(w.value(g["y_trim"][..., i]))
+        body.append(operating_point(out, g["y_trim"][..., i]))
         body.append(_sum_of_products(w, yref))
         _function(ch, f"{base}/e-dot-{i}", body)
     # the error integrators' trigger: -1 (held at zero) while HOLD < 0, else max(HOLD, windup):
@@ -321,7 +354,7 @@ def _loop_channel(ch: ET.Element, w: _Writer, loop: str, d: dict[str, Any], ok: 
     for k, s in enumerate(states):
         body = ET.Element("difference")
         body.append(_signal(s))
-        body.append(w.value(g["x_trim"][..., k]))
+        body.append(operating_point(s, g["x_trim"][..., k]))
         _function(ch, f"{base}/dx-{k}", body)
     # the law: u = u_trim - K_I e - K_Px dx - K_Pxref x_ref
     for m, name in enumerate(inps):

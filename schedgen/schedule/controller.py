@@ -48,6 +48,7 @@ grid the lookup clamps onto it and flags :attr:`LawState.outside`. Nothing raise
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from collections.abc import Mapping, Sequence
@@ -211,6 +212,9 @@ class LawState:
     filled, outside, hole_stop : numpy.ndarray
         ``(N,)`` bool, sticky: a lookup used a filled hole / was clamped onto the grid / touched a
         hole under ``holes="stop"``.
+    engage : dict of str to numpy.ndarray
+        Loop -> ``(N, k)`` values at engagement of the loop's states, then outputs, that are a
+        scheduling variable (:attr:`LoopLaw.engaged_states`); NaN until latched at the first step.
     """
 
     e_yI: dict[str, np.ndarray]
@@ -221,12 +225,13 @@ class LawState:
     filled: np.ndarray
     outside: np.ndarray
     hole_stop: np.ndarray
+    engage: dict[str, np.ndarray] = field(default_factory=dict)
 
     def copy(self) -> LawState:
         """A deep copy."""
         return LawState({k: v.copy() for k, v in self.e_yI.items()}, {k: v.copy() for k, v in self.x_ref.items()},
                         self.u_applied.copy(), self.limited.copy(), dict(self.parameters), self.filled.copy(),
-                        self.outside.copy(), self.hole_stop.copy())
+                        self.outside.copy(), self.hole_stop.copy(), {k: v.copy() for k, v in self.engage.items()})
 
 
 @dataclass(frozen=True)
@@ -249,6 +254,8 @@ class StepOutput:
         The flight condition used.
     gains : dict of str to Gains
         Loop -> the lookup used.
+    engage : dict of str to numpy.ndarray
+        Loop -> the engagement values used (latched into the state by :meth:`ScheduledLaw.step`).
     """
 
     u: np.ndarray
@@ -261,6 +268,7 @@ class StepOutput:
     d_x_ref: dict[str, np.ndarray]
     point: dict[str, np.ndarray]
     gains: dict[str, Gains]
+    engage: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -278,6 +286,10 @@ class LoopLaw:
     output_index : list of (str, int)
         Regulated output -> ``("output", model output index)`` or ``("state", model state index)``.
     n_ref : int
+    engaged_states, engaged_outputs : numpy.ndarray
+        Positions in the loop's states / regulated outputs of a scheduling variable (the airspeed
+        or altitude the gains are looked up at): measured from its value at engagement, not from
+        its trim at the current condition (which is the measurement itself).
     """
 
     name: str
@@ -288,6 +300,8 @@ class LoopLaw:
     input_slot: np.ndarray
     output_index: list[tuple[str, int]]
     n_ref: int
+    engaged_states: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    engaged_outputs: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
 
 
 # ------------------------------------------------------------------------------------------ the law
@@ -396,6 +410,13 @@ class ScheduledLaw:
             "altitude": _find(ALTITUDE_NAMES, where, "altitude", sch.get("altitude")),
             "airspeed": _find(AIRSPEED_NAMES, where, "airspeed", sch.get("airspeed")),
         }
+        # a loop variable that is a scheduling variable: its trim at the measured condition is the
+        # measurement itself (vt_trim(vt) = vt), so it is measured from engagement (speed and
+        # altitude holds): the C header does the same (export/c.py)
+        sched_names = {(self.states if kind == "state" else self.outputs)[i] for kind, i in self._axis_source.values()}
+        self.loops = tuple(dataclasses.replace(
+            L, engaged_states=np.array([k for k, x in enumerate(L.states) if x in sched_names], int),
+            engaged_outputs=np.array([k for k, y in enumerate(L.outputs) if y in sched_names], int)) for L in self.loops)
         self._zoh_cache: dict[str, tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray]] = {}
 
     # -- helpers -----------------------------------------------------------------------------
@@ -433,6 +454,8 @@ class ScheduledLaw:
         """``e_yI = 0``, ``x_ref = 0``; the rate limiter starts at ``u_trim`` (N, m_driven).
 
         ``parameters`` gives the value (scalar or ``(N,)``) of every parameter axis of the schedule.
+        Scheduling variables a loop regulates or feeds back are latched at the first :meth:`step`
+        (engagement).
         """
         params = {}
         for axis in self.axes:
@@ -450,6 +473,7 @@ class ScheduledLaw:
             x_ref={L.name: np.zeros((n_points, L.n_ref)) for L in self.loops},
             u_applied=u0, limited=np.zeros((n_points, m), bool), parameters=params,
             filled=np.zeros(n_points, bool), outside=np.zeros(n_points, bool), hole_stop=np.zeros(n_points, bool),
+            engage={L.name: np.full((n_points, L.engaged_states.size + L.engaged_outputs.size), np.nan) for L in self.loops},
         )
 
     # -- the law -----------------------------------------------------------------------------
@@ -487,7 +511,7 @@ class ScheduledLaw:
         point = self.flight_condition(x, y, state.parameters)
         m = len(self.driven)
         u = np.empty((N, m))
-        y_ref, err, y_trim, dxr = {}, {}, {}, {}
+        y_ref, err, y_trim, dxr, engage = {}, {}, {}, {}, {}
         if dt is None and self.augmentation is not None:
             raise ConfigError("simulate: the augmentation hook runs in the discrete form only (give dt)")
         lookups = self._lookup_all(point, state)
@@ -497,8 +521,20 @@ class ScheduledLaw:
             r = np.zeros((N, len(L.outputs))) if r is None else np.broadcast_to(r, (N, len(L.outputs)))
             xr, eI = state.x_ref[L.name], state.e_yI[L.name]
             yr = _mv(g.C_ref, xr) + _mv(g.D_ref, r)
-            dx = x[:, L.state_index] - g.x_trim
-            e = (self._measure(L, x, y) - g.y_trim) - yr
+            xl, yl = x[:, L.state_index], self._measure(L, x, y)
+            x_op, y_op = g.x_trim, g.y_trim
+            ks = L.engaged_states.size
+            if ks + L.engaged_outputs.size:
+                # the operating point of a scheduling variable: its value at engagement (latched by
+                # step; before that, the measurement: the deviation a first sample sees is zero)
+                now = np.concatenate([xl[:, L.engaged_states], yl[:, L.engaged_outputs]], axis=1)
+                held = state.engage.get(L.name, np.full_like(now, np.nan))
+                eng = np.where(np.isnan(held), now, held)
+                x_op, y_op = x_op.copy(), y_op.copy()
+                x_op[:, L.engaged_states], y_op[:, L.engaged_outputs] = eng[:, :ks], eng[:, ks:]
+                engage[L.name] = eng
+            dx = xl - x_op
+            e = (yl - y_op) - yr
             ub = g.u_trim - _mv(g.K_I, eI) - _mv(g.K_Px, dx) - _mv(g.K_Pxref, xr)
             if self.augmentation is not None:
                 sig = LoopSignals(L.name, np.concatenate([eI, dx], axis=1), xr, yr, e, np.asarray(r), ub,
@@ -507,7 +543,7 @@ class ScheduledLaw:
                 if extra is not None:
                     ub = ub - np.asarray(extra, float).reshape(N, len(L.inputs))
             u[:, L.input_slot] = ub
-            y_ref[L.name], err[L.name], y_trim[L.name] = yr, e, g.y_trim
+            y_ref[L.name], err[L.name], y_trim[L.name] = yr, e, y_op
             dxr[L.name] = _mv(g.A_ref, xr) + _mv(g.B_ref, r)
         u_lim = np.clip(u, self.u_min, self.u_max)
         if dt is not None:
@@ -527,7 +563,7 @@ class ScheduledLaw:
             windup = ((ex > 0) & (du > 0)) | ((ex < 0) & (du < 0))
             hold = windup.any(axis=1)
             deI[L.name] = np.where(hold[:, None], 0.0, e)
-        return StepOutput(u_lim, u, limited, y_ref, err, y_trim, deI, dxr, point, lookups)
+        return StepOutput(u_lim, u, limited, y_ref, err, y_trim, deI, dxr, point, lookups, engage)
 
     def step(self, state: LawState, x: np.ndarray, y: np.ndarray, commands: Mapping[str, np.ndarray],
              dt: float) -> StepOutput:
@@ -549,6 +585,8 @@ class ScheduledLaw:
                 state.x_ref[L.name] = _mv(Phi, state.x_ref[L.name]) + _mv(Gam, r)
         state.u_applied = out.u.copy()
         state.limited = out.limited.copy()
+        for name, eng in out.engage.items():
+            state.engage[name] = eng.copy()
         return out
 
     def _discrete_ref(self, name: str, A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

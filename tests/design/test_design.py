@@ -516,10 +516,12 @@ def test_second_order_and_none_reference_weight_lengths():
     ('name = "f16"\nparameters = { xcg = 0.35 }', "states", "h", ["h", "q"]),
     ('name = "aerosonde"', "outputs", "va", ["w", "q"]),
 ])
-def test_a_loop_on_a_scheduling_variable_is_refused(text, key, var, states):
-    """The identity behind the refusal: every trim's scheduling variable *is* the grid value it was
+def test_a_loop_on_a_scheduling_variable_is_designed(text, key, var, states):
+    """Accepted (speed and altitude holds), and the identity that makes the law measure such a
+    variable from engagement (schedgen.schedule.controller, tests/schedule/
+    test_scheduling_variable_loops.py): every trim's scheduling variable *is* the grid value it was
     trimmed at (checked on the stored trims), so ``var - var_trim(sigma)`` with sigma read from the
-    aircraft is 0 between nodes too (the trim is multilinear in sigma, exact on a line)."""
+    aircraft would be 0 between nodes too (the trim is multilinear in sigma, exact on a line)."""
     from schedgen.config import parse_config
     from schedgen.run.pipeline import trim_envelope
 
@@ -530,9 +532,8 @@ def test_a_loop_on_a_scheduling_variable_is_refused(text, key, var, states):
     base = f"[model]\n{text}\n[grid]\naltitude = [500.0, 1500.0]\nairspeed = [20.0, 25.0]\n"
     if "f16" in text:
         base = base.replace("[20.0, 25.0]", "[400.0, 500.0]").replace("[500.0, 1500.0]", "[5000.0, 15000.0]")
-    with pytest.raises(ConfigError, match=rf"design\[0\]\.{key}: '{var}' is the (airspeed|altitude) the gains are scheduled on") as exc:
-        parse_config(base + loop)
-    assert "\n" not in str(exc.value)
+    cfg = parse_config(base + loop)
+    assert var in (cfg.design[0].outputs if key == "outputs" else cfg.design[0].states)
     env = trim_envelope(parse_config(base))
     axis = 0 if var == "h" else 1
     k = env.states.index(var) if var in env.states else None

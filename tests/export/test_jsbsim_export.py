@@ -382,3 +382,63 @@ def test_export_jsbsim_cli(schedule, tmp_path):
     assert out.read_bytes() == before
     res = CliRunner().invoke(app, ["export-jsbsim", str(tmp_path / "missing.h5"), "-o", str(out)])
     assert res.exit_code == 1 and res.output.startswith("error:")
+
+
+SPEED_LOOP = """
+[[design]]
+name = "speed"
+states = ["vt", "alpha", "q", "theta"]
+inputs = ["elevator"]
+outputs = ["vt"]
+reference_model = { type = "first_order", time_constants = [3.0] }
+[design.weights]
+integral = [1.0]
+state = [0.1, 100.0, 100.0, 10.0]
+input = [1.0]
+
+[[simulate]]
+name = "speed_step"
+where = [{ altitude = 4000.0, airspeed = 150.0 }]
+duration = 8.0
+rate = 120.0
+histories = [0]
+[simulate.commands]
+vt = { type = "step", amplitude = 5.0, start = 0.0 }
+"""
+
+
+def test_exported_speed_hold_flies_like_schedgen_simulate(model, tmp_path):
+    """A speed hold on the elevator (pitch to speed, the throttle held): the loop's vt is measured
+    from its value at engagement in both (the export's latch ``schedgen/speed/engage-vt``), and the
+    undriven throttle is held at its trim at engagement in both. JSBSim's vt rise after a 5 ft/s
+    step against ``schedgen simulate``'s: 2 % of the step (the one-frame lags of the module
+    docstring; observed 0.3 %)."""
+    text = (ROOT / "configs" / "c172x.toml").read_text()
+    text = text.replace("altitude = { start = 1000.0, stop = 9000.0, num = 5 }", "altitude = [4000.0, 6000.0]")
+    text = text.replace("airspeed = { start = 100.0, stop = 190.0, num = 7 }", "airspeed = [150.0, 170.0]")  # the point is a node
+    text = text[:text.index('[[design]]\nname = "pitch"')] + text[text.index('[[design]]\nname = "lateral"'):] + SPEED_LOOP
+    (tmp_path / "c.toml").write_text(text)
+    out = tmp_path / "s.h5"
+    with pytest.MonkeyPatch.context() as mp:  # one point: CasADi's VM beats a 1.5 s JIT compile
+        mp.setenv("SCHEDGEN_NO_JIT", "1")
+        res = CliRunner().invoke(app, ["run", str(tmp_path / "c.toml"), "-o", str(out), "--quiet", "-j", "1"])
+    assert res.exit_code == 0, res.output
+    xml = fcs_xml(out, ["lateral", "speed"])
+    assert 'name="schedgen/speed/engage-vt"' in xml
+    h = read_simulation(out)["speed_step"]["history"]
+    X, U = h["x"][0], h["u"][0]
+    vt_ours = X[:, model.states.index("vt")]
+    fdm = _jsbsim_in_trim(xml, tmp_path / "jsb", X[0], U[0])
+    fdm["schedgen/hold"] = 0.0
+    fdm["schedgen/speed/command-0"] = 5.0
+    vt_jsb = [fdm["velocities/vt-fps"]]
+    while fdm.get_sim_time() < 8.0 - 1e-9:
+        fdm.run()
+        vt_jsb.append(fdm["velocities/vt-fps"])
+    vt_jsb = np.array(vt_jsb)
+    assert vt_jsb.size == vt_ours.size
+    rise_ours, rise_jsb = vt_ours - vt_ours[0], vt_jsb - vt_jsb[0]
+    assert rise_ours[-1] > 0.6 * 5.0  # the hold acts (without the latch vt - vt_trim(vt) = 0: no response)
+    err = np.abs(rise_jsb - rise_ours).max()
+    print(f"\nspeed hold, export vs schedgen simulate: {err / 5.0:.2%} of the step")
+    assert err < 0.02 * 5.0

@@ -78,7 +78,8 @@ def test_condition_the_trim_formulation_ignores_is_refused(work):
 
 
 def test_airspeed_state_found_from_the_trim_not_its_name(work):
-    """The jet's 'V_true' and 'height' are the grid axes (its trim sets them to c[1], c[0])."""
+    """The jet's 'V_true' and 'height' are the grid axes (its trim sets them to c[1], c[0]): init
+    keeps them out of its starting loops; a loop may regulate them (a speed hold)."""
     code, _, err = cli("init", "-m", f"{work / 'bizjet.py'}:build", "-o", work / "init.toml")
     assert code == 0, err
     init = (work / "init.toml").read_text()
@@ -88,9 +89,8 @@ def test_airspeed_state_found_from_the_trim_not_its_name(work):
     bad = BIZJET.replace('outputs = ["nz"]', 'outputs = ["V_true"]').replace('"aoa", "Q"]', '"V_true", "aoa", "Q"]')
     bad = bad.replace("state = [10.0, 10.0]", "state = [1.0, 10.0, 10.0]")
     (work / "bad.toml").write_text(bad)
-    code, _, err = cli("trim", work / "bad.toml", "-o", work / "bad.h5")
-    assert code == 1
-    one_line(err, "design[0].outputs", "'V_true' is the airspeed the gains are scheduled on")
+    code, _, err = cli("run", work / "bad.toml", "-o", work / "bad.h5", "-q", "--no-simulate")  # a speed hold
+    assert code == 0, err
     # simulate finds the scheduling variables without a 'scheduling =' table
     (work / "jet.toml").write_text(BIZJET + SIM)
     code, out, err = cli("run", work / "jet.toml", "-o", work / "jet.h5", "-q")
@@ -168,7 +168,8 @@ def test_jet_lookup_between_nodes_is_trilinear_and_check_runs(work):
 
 def test_body_axis_model_schedules_on_the_outputs_its_trim_sets(work):
     """longbody has no airspeed/altitude state: its outputs Vinf = |(u, w)| and hgt = -zd read the
-    grid axes at every trim, so simulate needs no 'scheduling' table and a loop on Vinf is refused."""
+    grid axes at every trim, so simulate needs no 'scheduling' table (and a loop on Vinf, a speed
+    hold, is designed)."""
     text = ('[model]\nname = "longbody.py:build"\n[grid]\naltitude = [0.0, 3000.0]\nairspeed = [150.0, 200.0]\n'
             '[[design]]\nname = "pitch"\nstates = ["w", "q"]\ninputs = ["de"]\noutputs = ["nz"]\n'
             'reference_model = { type = "first_order", time_constants = [0.5] }\n'
@@ -179,6 +180,5 @@ def test_body_axis_model_schedules_on_the_outputs_its_trim_sets(work):
     with h5py.File(work / "body.h5") as f:
         assert f["simulation/nz/completed"][()].all()
     (work / "body_bad.toml").write_text(text.replace('outputs = ["nz"]', 'outputs = ["Vinf"]'))
-    code, _, err = cli("trim", work / "body_bad.toml", "-o", work / "body_bad.h5")
-    assert code == 1
-    one_line(err, "design[0].outputs", "'Vinf' is the airspeed the gains are scheduled on")
+    code, _, err = cli("run", work / "body_bad.toml", "-o", work / "body_bad.h5", "-q", "--no-simulate")  # a speed hold on an output
+    assert code == 0, err
