@@ -199,16 +199,23 @@ _FLY_ERROR = 0.2
 _STEP = {"angle": math.radians(2.0), "rate": math.radians(5.0)}
 
 
-def _step_scenario(output: str, unit: str) -> str:
+def _step_scenario(output: str, unit: str, taken: set[str]) -> str:
     """A ``[[simulate]]`` step of ``output`` at every node (empty for an output that is neither an
-    angle nor an angular rate: no amplitude to choose)."""
+    angle nor an angular rate: no amplitude to choose). Its name, ``<output>_step`` made a valid
+    scenario name (letters, digits, ``_``, ``-``; at most 64), is added to ``taken``."""
     kind, f = _unit_scale(unit)
     if not kind:
         return ""
     amp = _STEP[kind] * f
     tau = _TAU.get(output.lower(), 1.0)
+    base = re.sub(r"[^A-Za-z0-9_-]", "_", output)[:50]
+    base = base if re.match(r"[A-Za-z_]", base) else f"y_{base}"
+    name, k = f"{base}_step", 2
+    while name in taken:
+        name, k = f"{base}_step{k}", k + 1
+    taken.add(name)
     return f'''[[simulate]]     # a step of {output} at every node, flown on the nonlinear model
-name = "{output}_step"
+name = "{name}"
 where = "nodes"
 duration = {_g(max(5.0, 8.0 * tau))}
 rate = 100.0
@@ -311,6 +318,7 @@ def _auto_loop(model: Any, alt: tuple[float, float], spd: tuple[float, float]) -
 # check the states, outputs and goals against your aircraft."""]
     taken: set[str] = set()
     scenarios: list[str] = []
+    flight_names: set[str] = set()
     for comp in comps:
         ins = sorted(j for j, i in primary.items() if i in comp)
         s_names = [model.states[i] for i in sorted(set().union(*(group[i] for i in comp)))]
@@ -345,7 +353,7 @@ rise_time_ratio = {_TUNE_RISE:g}     # 10-90 % rise time <= this x the reference
 tracking_error = {_TUNE_ERROR:g}      # peak |y - y_ref| <= this x the step (the flights below allow {_FLY_ERROR:g})
 integral_range = [{", ".join(f"[{_g(v)}, {_g(v * 1e4)}]" for v in qi_w)}]
 state_scale_range = [0.01, 100.0]''')
-        scenarios += [_step_scenario(y, units.get(y, "")) for y in y_names]
+        scenarios += [_step_scenario(y, units.get(y, ""), flight_names) for y in y_names]
     return "\n\n".join(text) + "\n", "\n\n".join(s for s in scenarios if s)
 
 

@@ -123,3 +123,19 @@ def test_init_jsbsim_aircraft_file_is_named_relative_to_the_config(tmp_path, mon
     assert r.exit_code == 0, r.output
     assert 'name = "jsbsim:../ac/c172x.xml"' in (tmp_path / "cfg" / "my.toml").read_text()
     assert load_config(tmp_path / "cfg" / "my.toml").model().name.endswith("c172x.xml")
+
+
+def test_starting_flight_names_are_valid_and_distinct():
+    """Output names a model may have (a dot, a leading digit, non-ASCII) give valid, distinct
+    scenario names; amplitudes in the output's unit (5 deg/s, 2 deg)."""
+    import re
+
+    from schedgen.cli.init import _step_scenario
+
+    taken: set[str] = set()
+    texts = [_step_scenario(y, u, taken) for y, u in (("p.stab", "rad/s"), ("p_stab", "rad/s"), ("1q", "deg/s"), ("β", "deg"))]
+    names = [re.search(r'^name = "(.*)"$', t, re.M).group(1) for t in texts]
+    assert len(set(names)) == 4 and all(re.fullmatch(r"[A-Za-z_][A-Za-z0-9_\-]{0,63}", n) for n in names), names
+    amps = [float(re.search(r"amplitude = ([^,]+),", t).group(1)) for t in texts]
+    assert amps == pytest.approx([np.radians(5.0), np.radians(5.0), 5.0, 2.0], rel=1e-5)
+    assert _step_scenario("thrust", "lbf", taken) == ""  # neither angle nor rate: no step written
