@@ -43,6 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from schedgen.design.linalg import kron_solve, stable_basis
 from schedgen.design.loops import DesignLoop
 from schedgen.design.reference import reference_model
 from schedgen.design.systems import extended_system, servo_system
@@ -207,17 +208,6 @@ def _care_hint(At: np.ndarray, Q: np.ndarray, labels: Sequence[str]) -> str:
     return ""
 
 
-def _kron_solve(A1: np.ndarray, A2: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Solve ``A1 X + X A2 = rhs`` for X, batched, by the Kronecker form (small sizes only)."""
-    N, n1, _ = A1.shape
-    n2 = A2.shape[-1]
-    I1, I2 = np.eye(n1), np.eye(n2)
-    # row-major vec: vec(A1 X) = (A1 kron I) vec X, vec(X A2) = (I kron A2^T) vec X
-    K = np.einsum("nij,kl->nikjl", A1, I2) + np.einsum("ij,nlk->nikjl", I1, A2)
-    K = K.reshape(N, n1 * n2, n1 * n2)
-    return np.linalg.solve(K, rhs.reshape(N, n1 * n2, 1)).reshape(N, n1, n2)
-
-
 def _block_diag(*blocks: np.ndarray) -> np.ndarray:
     """Block-diagonal matrix of square blocks (scipy.linalg.block_diag without importing scipy)."""
     n = sum(b.shape[0] for b in blocks)
@@ -270,24 +260,23 @@ def _care(A: np.ndarray, B: np.ndarray, G: np.ndarray, Q: np.ndarray, R: np.ndar
 def _care_batch(A: np.ndarray, G: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Stabilizing CARE solutions (30.25) of a batch by the Hamiltonian's eigenvectors.
 
-    ``P = X2 X1^-1`` from the eigenvectors ``[X1; X2]`` of the ``n`` stable eigenvalues of
-    ``H = [[A, -G], [-Q, -A']]`` (one batched eigendecomposition), polished by one batched
-    Newton-Kleinman step (a Kronecker-form Lyapunov solve). Returns ``P`` and a mask of the
+    ``P = X2 X1^-1`` from a real basis ``[X1; X2]`` of the invariant subspace of the ``n`` stable
+    eigenvalues of ``H = [[A, -G], [-Q, -A']]`` (one batched eigendecomposition,
+    :func:`~schedgen.design.linalg.stable_basis`), polished by one batched Newton-Kleinman step
+    (a Kronecker-form Lyapunov solve). ``X1`` counts as singular when its 1-norm condition number
+    reaches 1e12 (one LU, against an SVD for the 2-norm one). Returns ``P`` and a mask of the
     points whose relative residual is at round-off (<= 1e-13); the others (a Hamiltonian with
     eigenvalues on or near the imaginary axis, defective or badly scaled) are for :func:`_care`.
     """
     N, n, _ = A.shape
     At = A.transpose(0, 2, 1)
     H = np.concatenate([np.concatenate([A, -G], axis=2), np.concatenate([np.broadcast_to(-Q, A.shape), -At], axis=2)], axis=1)
-    lam, V = np.linalg.eig(H)
-    order = np.argsort(lam.real, axis=1, kind="stable")
-    split = np.take_along_axis(lam.real, order, axis=1)
-    ok = (split[:, n - 1] < 0) & (split[:, n] > 0)
-    X = np.take_along_axis(V, order[:, None, :n], axis=2)
+    X, ok = stable_basis(H, n)  # real basis: P = X2 X1^-1 whatever basis of the subspace
     X1, X2 = X[:, :n], X[:, n:]
-    good = ok & (np.linalg.cond(X1) < 1e12)  # X1 singular: no stabilizing solution this way
+    with np.errstate(all="ignore"):  # cond is inf where X1 is singular
+        good = ok & (np.linalg.cond(X1, 1) < 1e12)  # X1 singular: no stabilizing solution this way
     X1 = np.where(good[:, None, None], X1, np.eye(n))
-    P = np.linalg.solve(X1.transpose(0, 2, 1), X2.transpose(0, 2, 1)).transpose(0, 2, 1).real
+    P = np.linalg.solve(X1.transpose(0, 2, 1), X2.transpose(0, 2, 1)).transpose(0, 2, 1)
     P = 0.5 * (P + P.transpose(0, 2, 1))
 
     def residual(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -302,12 +291,12 @@ def _care_batch(A: np.ndarray, G: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray
         Acl = A - G @ P
         Acl = np.where(good[:, None, None], Acl, -np.eye(n))  # a solvable Lyapunov equation where unused
         try:
-            Xn = _kron_solve(Acl.transpose(0, 2, 1), Acl, -np.where(good[:, None, None], res, 0.0))
+            Xn = kron_solve(Acl.transpose(0, 2, 1), Acl, -np.where(good[:, None, None], res, 0.0))
         except np.linalg.LinAlgError:  # a singular Lyapunov operator somewhere: drop those points
             Xn = np.zeros_like(P)
             for i in np.flatnonzero(good):
                 try:
-                    Xn[i] = _kron_solve(Acl[i : i + 1].transpose(0, 2, 1), Acl[i : i + 1], -res[i : i + 1])[0]
+                    Xn[i] = kron_solve(Acl[i : i + 1].transpose(0, 2, 1), Acl[i : i + 1], -res[i : i + 1])[0]
                 except np.linalg.LinAlgError:
                     good[i] = False
         P = P + 0.5 * (Xn + Xn.transpose(0, 2, 1))
@@ -428,8 +417,10 @@ def design_points(
     K_servo = Rinv @ Bt_s.transpose(0, 2, 1) @ P11
     A_cl = At_s - Bt_s @ K_servo
     cl_max = np.full(N, nan)
+    eig_cl = np.full((N, n_s), nan, dtype=complex)
     if ok.any():
-        cl_max[ok] = np.linalg.eigvals(A_cl[ok]).real.max(axis=1)
+        eig_cl[ok] = np.linalg.eigvals(A_cl[ok])
+        cl_max[ok] = eig_cl[ok].real.max(axis=1)
     # a non-stabilizing CARE "solution" leaves poles on the imaginary axis up to round-off
     margin = EXISTENCE_TOL * np.maximum(1.0, np.linalg.norm(A_cl, axis=(1, 2)))
     for i in np.flatnonzero(ok & ~(cl_max < -margin)):
@@ -457,11 +448,11 @@ def design_points(
         idx = np.flatnonzero(ok)
         if idx.size:
             # Sylvester A_cl^T P12 + P12 A_ref = -P11 A12 (both Hurwitz: unique solution)
-            P12 = _kron_solve(A_cl[idx].transpose(0, 2, 1), A_ref[idx], -P11[idx] @ A12[idx])
+            P12 = kron_solve(A_cl[idx].transpose(0, 2, 1), A_ref[idx], -P11[idx] @ A12[idx])
             S12 = Bt_s[idx] @ Rinv @ Bt_s[idx].transpose(0, 2, 1) @ P12
             A12i = A12[idx]
             rhs = -(A12i.transpose(0, 2, 1) @ P12 + P12.transpose(0, 2, 1) @ A12i + loop.Q_ref - P12.transpose(0, 2, 1) @ S12)
-            P22 = _kron_solve(A_ref[idx].transpose(0, 2, 1), A_ref[idx], rhs)
+            P22 = kron_solve(A_ref[idx].transpose(0, 2, 1), A_ref[idx], rhs)
             P[idx, :n_s, n_s:] = P12
             P[idx, n_s:, :n_s] = P12.transpose(0, 2, 1)
             P[idx, n_s:, n_s:] = 0.5 * (P22 + P22.transpose(0, 2, 1))
@@ -485,7 +476,13 @@ def design_points(
             ok[i] = False
             reason[i] = (f"{name} entry of magnitude {peak[i]:.3g} > {MAX_TABLE_VALUE:g}, the largest a schedule holds "
                          "(check the weights' ratios and the model's units)")
-    poles = np.linalg.eigvals(At - Bt @ K)
+    # A~ - B~ K = [[A_cl, *], [0, A_ref]] (B~ has no reference rows): its eigenvalues are those of
+    # the two diagonal blocks, so no eigensolve of the whole extended closed loop
+    if loop.reference.type == "lqr_servo":
+        eig_ref = eig_cl  # A_ref is A_cl, computed the same way (reference_model)
+    else:
+        eig_ref = np.broadcast_to(np.linalg.eigvals(A_ref[0]) if N and n_ref else np.zeros(n_ref, complex), (N, n_ref))
+    poles = np.concatenate([eig_cl, eig_ref], axis=1)
     order = np.lexsort((poles.imag, poles.real), axis=-1)
     poles = np.take_along_axis(poles, order, axis=-1)
 

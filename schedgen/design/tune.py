@@ -66,6 +66,7 @@ from schedgen.analysis import step_metrics as sm
 from schedgen.analysis.margins.compute import compute_margins
 from schedgen.analysis.margins.frequency import channel_response, channel_table
 from schedgen.analysis.margins.spec import MarginsSpec
+from schedgen.design.linalg import kron_solve
 from schedgen.design.loops import DesignLoop
 from schedgen.design.lqr_pi import DesignResult, design_points
 from schedgen.design.reference import reference_model
@@ -300,14 +301,6 @@ def loop_step_metrics(cl: ClosedLoop, t_end: np.ndarray, n_steps: int) -> StepMe
 # --------------------------------------------------------------------------------------------
 
 
-def _kron_solve(A1: np.ndarray, A2: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """``A1 X + X A2 = rhs``, batched (Kronecker form; small sizes)."""
-    N, n1, _ = A1.shape
-    n2 = A2.shape[-1]
-    K = np.einsum("nij,kl->nikjl", A1, np.eye(n2)) + np.einsum("ij,nlk->nikjl", np.eye(n1), A2)
-    return np.linalg.solve(K.reshape(N, n1 * n2, n1 * n2), rhs.reshape(N, n1 * n2, 1)).reshape(N, n1, n2)
-
-
 def _search_gains(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarray, Q_s: np.ndarray, R: np.ndarray,
                   A_ref: np.ndarray, C_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``(K_I, K_Px, K_Pxref, ok)`` of the LQR PI design with per-point weights ``Q_s`` (30.25–30.28).
@@ -338,7 +331,7 @@ def _search_gains(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.nda
             A12 = np.zeros((N, ns, nr))
             A12[:, :p, :] = -np.broadcast_to(C_ref, (N, p, nr))
             Ar = np.broadcast_to(A_ref, (N, nr, nr))
-            P12 = _kron_solve(np.where(ok[:, None, None], A_cl, -np.eye(ns)).transpose(0, 2, 1), Ar, -P @ A12)
+            P12 = kron_solve(np.where(ok[:, None, None], A_cl, -np.eye(ns)).transpose(0, 2, 1), Ar, -P @ A12)
             K_ref = Rinv @ Bt.transpose(0, 2, 1) @ P12
     return Ks[:, :, :p], Ks[:, :, p:], K_ref, ok & np.isfinite(K_ref).all(axis=(1, 2))
 

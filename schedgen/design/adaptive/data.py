@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from schedgen.design import systems
+from schedgen.design.linalg import kron_solve, stable_basis
 from schedgen.design.adaptive.regressor import HURWITZ_TOL, RESIDUAL_TOL, Regressor
 from schedgen.design.adaptive.spec import AdaptiveSpec
 from schedgen.errors import DesignError
@@ -50,15 +51,6 @@ def _sym(a: np.ndarray) -> np.ndarray:
     return 0.5 * (a + np.swapaxes(a, -1, -2))
 
 
-def _lyap(A1: np.ndarray, A2: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Solve ``A1 X + X A2 = rhs`` for ``X``, batched, by the Kronecker form."""
-    N, n1, _ = A1.shape
-    n2 = A2.shape[-1]
-    # row-major vec: vec(A1 X) = (A1 kron I) vec X, vec(X A2) = (I kron A2^T) vec X
-    K = np.einsum("nij,kl->nikjl", A1, np.eye(n2)) + np.einsum("ij,nlk->nikjl", np.eye(n1), A2)
-    return np.linalg.solve(K.reshape(N, n1 * n2, n1 * n2), rhs.reshape(N, n1 * n2, 1)).reshape(N, n1, n2)
-
-
 def _rel(res: np.ndarray, *terms: np.ndarray) -> np.ndarray:
     """``||res||_F / max(1, sum ||term||_F)`` per point."""
     scale = sum(np.linalg.norm(t, axis=(-2, -1)) for t in terms)
@@ -86,15 +78,13 @@ def _dual_are(A: np.ndarray, Q: np.ndarray, r: float) -> tuple[np.ndarray, np.nd
     H[:, n:, n:] = -A
     X = np.zeros((N, n, n))
     try:
-        w, V = np.linalg.eig(H)
-        order = np.argsort(w.real, axis=-1)[:, :n]
-        Vs = np.take_along_axis(V, order[:, None, :], axis=-1)
-        X = _sym(np.linalg.solve(np.swapaxes(Vs[:, :n], -1, -2), np.swapaxes(Vs[:, n:], -1, -2)).real)
+        Vs, _ = stable_basis(H, n)  # real basis of the stable subspace
+        X = _sym(np.linalg.solve(np.swapaxes(Vs[:, :n], -1, -2), np.swapaxes(Vs[:, n:], -1, -2)))
         X = np.swapaxes(X, -1, -2)
         for _ in range(2):
             res = _are_terms(X, A, Q, rinv)[0]
             Ac = A - rinv * X
-            X = _sym(X + _lyap(Ac, np.swapaxes(Ac, -1, -2), -res))
+            X = _sym(X + kron_solve(Ac, np.swapaxes(Ac, -1, -2), -res))
     except np.linalg.LinAlgError:
         X = np.full((N, n, n), np.nan)
     X = np.where(np.isfinite(X), X, np.nan)
@@ -395,7 +385,7 @@ def adaptive_design(
 
     # --- (30.63): A_cl^T P + P A_cl = -Q ---
     At = np.swapaxes(A_cl, -1, -2)
-    P = _sym(_lyap(At, A_cl, -np.broadcast_to(Q, (N, n, n))))
+    P = _sym(kron_solve(At, A_cl, -np.broadcast_to(Q, (N, n, n))))
     AtP, PA = At @ P, P @ A_cl
     # backward-error scale ||A'P|| + ||PA|| + ||Q||: the sum A'P + PA cancels to -Q, so scaling by it
     # would flag well-solved points whose P is large (ill-conditioned closed-loop eigenvectors)
