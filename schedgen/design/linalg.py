@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["kron_solve", "stable_basis"]
+__all__ = ["kron_solve", "lyap_sym", "stable_basis"]
 
 
 def kron_solve(A1: np.ndarray, A2: np.ndarray, rhs: np.ndarray) -> np.ndarray:
@@ -43,13 +43,7 @@ def kron_solve(A1: np.ndarray, A2: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """
     N, n1, _ = A1.shape
     n2 = A2.shape[-1]
-    K = np.zeros((N, n1, n2, n1, n2))
-    for k in range(n2):
-        K[:, :, k, :, k] = A1
-    A2t = A2.transpose(0, 2, 1)
-    for i in range(n1):
-        K[:, i, :, i, :] += A2t
-    return np.linalg.solve(K.reshape(N, n1 * n2, n1 * n2), rhs.reshape(N, n1 * n2, 1)).reshape(N, n1, n2)
+    return np.linalg.solve(_operator(A1, A2), rhs.reshape(N, n1 * n2, 1)).reshape(N, n1, n2)
 
 
 def stable_basis(H: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -89,3 +83,66 @@ def stable_basis(H: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     Vs = np.take_along_axis(V, sel[:, None, :], axis=2)
     second = np.take_along_axis(np.imag(lam), sel, axis=1) < 0
     return np.where(second[:, None, :], np.imag(Vs), np.real(Vs)), split
+
+
+def _operator(A1: np.ndarray, A2: np.ndarray) -> np.ndarray:
+    """``(N, n1 n2, n1 n2)`` matrix of ``X -> A1 X + X A2`` on row-major ``vec X``."""
+    N, n1, _ = A1.shape
+    n2 = A2.shape[-1]
+    K = np.zeros((N, n1, n2, n1, n2))
+    for k in range(n2):
+        K[:, :, k, :, k] = A1
+    A2t = A2.transpose(0, 2, 1)
+    for i in range(n1):
+        K[:, i, :, i, :] += A2t
+    return K.reshape(N, n1 * n2, n1 * n2)
+
+
+_SYM_INDEX: dict[int, tuple[np.ndarray, ...]] = {}
+
+
+def _sym_index(n: int) -> tuple[np.ndarray, ...]:
+    hit = _SYM_INDEX.get(n)
+    if hit is None:
+        i, j = np.triu_indices(n)
+        hit = _SYM_INDEX[n] = (i, j, i * n + j, j * n + i, i != j)
+    return hit
+
+
+def lyap_sym(A: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """Solve the Lyapunov equations ``A^T X + X A = C`` for symmetric ``X``, batched.
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        ``(N, n, n)``, with no two eigenvalues summing to zero (e.g. Hurwitz).
+    C : numpy.ndarray
+        ``(N, n, n)`` symmetric (its upper triangle is used).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(N, n, n)`` symmetric.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        Where the operator is singular at some point.
+
+    Notes
+    -----
+    The operator restricted to symmetric matrices: the ``n (n + 1) / 2`` equations of the upper
+    triangle in the ``n (n + 1) / 2`` unknowns of the upper triangle (column ``(i, j)`` of the full
+    Kronecker matrix plus column ``(j, i)``). An LU of 15 unknowns instead of 25 for ``n = 5``,
+    and the solution is symmetric by construction. Same solution as :func:`kron_solve` up to
+    round-off.
+    """
+    N, n, _ = A.shape
+    i, j, up, low, off = _sym_index(n)
+    K = _operator(A.transpose(0, 2, 1), A)[:, up]
+    Kr = K[:, :, up] + np.where(off, K[:, :, low], 0.0)
+    y = np.linalg.solve(Kr, C[:, i, j, None])[..., 0]
+    X = np.empty((N, n, n))
+    X[:, i, j] = y
+    X[:, j, i] = y
+    return X

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from schedgen.design.linalg import kron_solve, stable_basis
+from schedgen.design.linalg import kron_solve, lyap_sym, stable_basis
 from schedgen.design.loops import DesignLoop
 from schedgen.design.reference import reference_model
 from schedgen.design.systems import extended_system, servo_system
@@ -263,7 +263,7 @@ def _care_batch(A: np.ndarray, G: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray
     ``P = X2 X1^-1`` from a real basis ``[X1; X2]`` of the invariant subspace of the ``n`` stable
     eigenvalues of ``H = [[A, -G], [-Q, -A']]`` (one batched eigendecomposition,
     :func:`~schedgen.design.linalg.stable_basis`), polished by one batched Newton-Kleinman step
-    (a Kronecker-form Lyapunov solve). ``X1`` counts as singular when its 1-norm condition number
+    (a Lyapunov solve on the symmetric matrices, :func:`~schedgen.design.linalg.lyap_sym`). ``X1`` counts as singular when its 1-norm condition number
     reaches 1e12 (one LU, against an SVD for the 2-norm one). Returns ``P`` and a mask of the
     points whose relative residual is at round-off (<= 1e-13); the others (a Hamiltonian with
     eigenvalues on or near the imaginary axis, defective or badly scaled) are for :func:`_care`.
@@ -291,12 +291,12 @@ def _care_batch(A: np.ndarray, G: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray
         Acl = A - G @ P
         Acl = np.where(good[:, None, None], Acl, -np.eye(n))  # a solvable Lyapunov equation where unused
         try:
-            Xn = kron_solve(Acl.transpose(0, 2, 1), Acl, -np.where(good[:, None, None], res, 0.0))
+            Xn = lyap_sym(Acl, -np.where(good[:, None, None], res, 0.0))  # symmetric: n(n+1)/2 unknowns
         except np.linalg.LinAlgError:  # a singular Lyapunov operator somewhere: drop those points
             Xn = np.zeros_like(P)
             for i in np.flatnonzero(good):
                 try:
-                    Xn[i] = kron_solve(Acl[i : i + 1].transpose(0, 2, 1), Acl[i : i + 1], -res[i : i + 1])[0]
+                    Xn[i] = lyap_sym(Acl[i : i + 1], -res[i : i + 1])[0]
                 except np.linalg.LinAlgError:
                     good[i] = False
         P = P + 0.5 * (Xn + Xn.transpose(0, 2, 1))

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from schedgen.design import systems
-from schedgen.design.linalg import kron_solve, stable_basis
+from schedgen.design.linalg import lyap_sym, stable_basis
 from schedgen.design.adaptive.regressor import HURWITZ_TOL, RESIDUAL_TOL, Regressor
 from schedgen.design.adaptive.spec import AdaptiveSpec
 from schedgen.errors import DesignError
@@ -84,7 +84,7 @@ def _dual_are(A: np.ndarray, Q: np.ndarray, r: float) -> tuple[np.ndarray, np.nd
         for _ in range(2):
             res = _are_terms(X, A, Q, rinv)[0]
             Ac = A - rinv * X
-            X = _sym(X + kron_solve(Ac, np.swapaxes(Ac, -1, -2), -res))
+            X = _sym(X + lyap_sym(np.swapaxes(Ac, -1, -2), -res))  # Ac Y + Y Ac^T = -res
     except np.linalg.LinAlgError:
         X = np.full((N, n, n), np.nan)
     X = np.where(np.isfinite(X), X, np.nan)
@@ -385,7 +385,7 @@ def adaptive_design(
 
     # --- (30.63): A_cl^T P + P A_cl = -Q ---
     At = np.swapaxes(A_cl, -1, -2)
-    P = _sym(kron_solve(At, A_cl, -np.broadcast_to(Q, (N, n, n))))
+    P = _sym(lyap_sym(A_cl, -np.broadcast_to(Q, (N, n, n))))
     AtP, PA = At @ P, P @ A_cl
     # backward-error scale ||A'P|| + ||PA|| + ||Q||: the sum A'P + PA cancels to -Q, so scaling by it
     # would flag well-solved points whose P is large (ill-conditioned closed-loop eigenvectors)
