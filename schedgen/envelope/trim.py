@@ -141,7 +141,7 @@ def functions(model: Model) -> _Functions:
 
 
 class _Batched:
-    """A CasADi function evaluated over a batch of columns, with the map cached per size.
+    """A CasADi function evaluated over a batch of columns, by maps of power-of-two sizes.
 
     Evaluated through a CasADi ``FunctionBuffer`` writing straight into numpy arrays: calling the
     map with numpy arguments converts every input and output element by element through DM
@@ -152,7 +152,8 @@ class _Batched:
 
     def __init__(self, fn: ca.Function) -> None:
         self.fn = fn
-        self._maps: dict[int, Any] = {}
+        self._maps: dict[int, Any] = {}  # power-of-two size -> (map, buffer, evaluate)
+        self._dm_maps: dict[int, ca.Function] = {}
         # each output's nonzeros in column-major order within its dense (rows, cols) block
         self._out = []
         for i in range(fn.n_out()):
@@ -166,19 +167,30 @@ class _Batched:
         n = args[0].shape[0]
         if not self._buffered or n == 0:
             return self._call_dm(n, args)
-        hit = self._maps.get(n)
-        if hit is None:
-            mapped = self.fn.map(n)
-            hit = self._maps[n] = (mapped, *mapped.buffer())
-        _, buf, evaluate = hit
-        # an (n, k) C-ordered array is the mapped (k, n) input in CasADi's column-major layout
+        # an (n, k) C-ordered array is the mapped (k, n) input in CasADi's column-major layout, and
+        # rows a:b of it the mapped input of points a:b
         ins = [np.ascontiguousarray(a, dtype=float) for a in args]
-        for i, a in enumerate(ins):
-            buf.set_arg(i, memoryview(a))
         nz = [np.empty((n, r * c if lin is None else lin.size)) for r, c, lin in self._out]
-        for i, a in enumerate(nz):
-            buf.set_res(i, memoryview(a))
-        evaluate()
+        start = 0
+        # maps of power-of-two sizes only, over the binary digits of n: building a map costs about
+        # as much as evaluating it once (it grows with its size), and the trim's batches take
+        # hundreds of different sizes; each column is evaluated by itself either way
+        for bit in range(n.bit_length() - 1, -1, -1):
+            size = 1 << bit
+            if not n & size:
+                continue
+            hit = self._maps.get(size)
+            if hit is None:
+                mapped = self.fn.map(size)
+                hit = self._maps[size] = (mapped, *mapped.buffer())
+            _, buf, evaluate = hit
+            stop = start + size
+            for i, a in enumerate(ins):
+                buf.set_arg(i, memoryview(a[start:stop]))
+            for i, a in enumerate(nz):
+                buf.set_res(i, memoryview(a[start:stop]))
+            evaluate()
+            start = stop
         out = []
         for a, (r, c, lin) in zip(nz, self._out):
             if lin is not None:
@@ -189,9 +201,9 @@ class _Batched:
         return out
 
     def _call_dm(self, n: int, args: tuple[np.ndarray, ...]) -> list[np.ndarray]:
-        if n not in self._maps:
-            self._maps[n] = (self.fn.map(n), None, None)
-        out = self._maps[n][0](*[a.T for a in args])
+        if n not in self._dm_maps:
+            self._dm_maps[n] = self.fn.map(n)
+        out = self._dm_maps[n](*[a.T for a in args])
         if not isinstance(out, (list, tuple)):
             out = [out]
         return [np.asarray(o) for o in out]
@@ -382,18 +394,16 @@ def feasibility(model: Model, x: np.ndarray, u: np.ndarray, y: np.ndarray) -> li
     list of str
         Per point, ``''`` or the reasons joined by ``'; '``.
     """
-    reasons = []
-    for k in range(len(x)):
-        problems = []
-        for j, name in enumerate(model.inputs):
-            lo, hi = model.input_limits[name]
-            if not lo <= u[k, j] <= hi:
-                problems.append(_limit_reason(model, name, u[k, j], lo, hi, "limits"))
-        for name, (lo, hi) in model.validity.items():
-            value = x[k, model.states.index(name)] if name in model.states else y[k, model.outputs.index(name)]
-            if not lo <= value <= hi:
-                problems.append(_limit_reason(model, name, value, lo, hi, "model data range"))
-        reasons.append("; ".join(problems))
+    # (name, values, lo, hi, what) per check, in message order; NaN fails every check
+    checks = [(name, u[:, j], *model.input_limits[name], "limits") for j, name in enumerate(model.inputs)]
+    checks += [(name, x[:, model.states.index(name)] if name in model.states else y[:, model.outputs.index(name)], lo, hi,
+                "model data range") for name, (lo, hi) in model.validity.items()]
+    fails = [~((v >= lo) & (v <= hi)) for _, v, lo, hi, _ in checks]
+    reasons = [""] * len(x)
+    # the messages only where a check fails (most points pass all of them)
+    for k in np.flatnonzero(np.logical_or.reduce(fails)) if fails else ():
+        reasons[k] = "; ".join(_limit_reason(model, name, v[k], lo, hi, what)
+                               for (name, v, lo, hi, what), bad in zip(checks, fails) if bad[k])
     return reasons
 
 

@@ -39,3 +39,16 @@ def test_sparse_output_and_non_contiguous_input():
     new, old = b(X, Y), b._call_dm(4, (X, Y))
     assert all(_same(p, q) for p, q in zip(new, old))
     assert new[1].shape == (3, 12)
+
+
+def test_pieces_match_one_map_and_either_call_order():
+    """Sizes that are not powers of two are evaluated in power-of-two pieces: each column as one
+    map of the whole batch evaluates it, bit for bit, whichever call comes first."""
+    b = functions(models.load("f16")).evaluate
+    rng = np.random.default_rng(2)
+    for n in (3, 100, 127):
+        args = [rng.normal(size=(n, b.fn.size1_in(i))) for i in range(b.fn.n_in())]
+        old = b._call_dm(n, tuple(args))  # a map of size n first, then the pieces
+        new = b(*args)
+        assert all(_same(x, y) for x, y in zip(new, old))
+    assert all(k & (k - 1) == 0 for k in b._maps)  # only power-of-two maps are built
