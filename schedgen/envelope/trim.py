@@ -141,7 +141,7 @@ def functions(model: Model) -> _Functions:
 
 
 class _Batched:
-    """A CasADi function evaluated over a batch of columns, by maps of power-of-two sizes.
+    """A CasADi function evaluated over a batch of columns, by maps of a few cached sizes.
 
     Evaluated through a CasADi ``FunctionBuffer`` writing straight into numpy arrays: calling the
     map with numpy arguments converts every input and output element by element through DM
@@ -152,7 +152,7 @@ class _Batched:
 
     def __init__(self, fn: ca.Function) -> None:
         self.fn = fn
-        self._maps: dict[int, Any] = {}  # power-of-two size -> (map, buffer, evaluate)
+        self._maps: dict[int, Any] = {}  # size (_bucket) -> (map, buffer, evaluate)
         self._dm_maps: dict[int, ca.Function] = {}
         # each output's nonzeros in column-major order within its dense (rows, cols) block
         self._out = []
@@ -167,30 +167,27 @@ class _Batched:
         n = args[0].shape[0]
         if not self._buffered or n == 0:
             return self._call_dm(n, args)
-        # an (n, k) C-ordered array is the mapped (k, n) input in CasADi's column-major layout, and
-        # rows a:b of it the mapped input of points a:b
+        # maps of a few sizes only: building a map costs about as much as evaluating it once (it
+        # grows with its size) and the trim's batches take hundreds of sizes, so a batch is padded
+        # (with copies of its last row) up to the next size with three significant bits (at most
+        # 1/8 more rows); each column is evaluated by itself either way
+        size = _bucket(n)
+        hit = self._maps.get(size)
+        if hit is None:
+            mapped = self.fn.map(size)
+            hit = self._maps[size] = (mapped, *mapped.buffer())
+        _, buf, evaluate = hit
+        # an (n, k) C-ordered array is the mapped (k, n) input in CasADi's column-major layout
         ins = [np.ascontiguousarray(a, dtype=float) for a in args]
-        nz = [np.empty((n, r * c if lin is None else lin.size)) for r, c, lin in self._out]
-        start = 0
-        # maps of power-of-two sizes only, over the binary digits of n: building a map costs about
-        # as much as evaluating it once (it grows with its size), and the trim's batches take
-        # hundreds of different sizes; each column is evaluated by itself either way
-        for bit in range(n.bit_length() - 1, -1, -1):
-            size = 1 << bit
-            if not n & size:
-                continue
-            hit = self._maps.get(size)
-            if hit is None:
-                mapped = self.fn.map(size)
-                hit = self._maps[size] = (mapped, *mapped.buffer())
-            _, buf, evaluate = hit
-            stop = start + size
-            for i, a in enumerate(ins):
-                buf.set_arg(i, memoryview(a[start:stop]))
-            for i, a in enumerate(nz):
-                buf.set_res(i, memoryview(a[start:stop]))
-            evaluate()
-            start = stop
+        if size > n:
+            ins = [np.concatenate([a, np.repeat(a[-1:], size - n, axis=0)]) for a in ins]
+        for i, a in enumerate(ins):  # the buffer keeps only the pointers: `ins` keeps the arrays alive
+            buf.set_arg(i, memoryview(a))
+        nz = [np.empty((size, r * c if lin is None else lin.size)) for r, c, lin in self._out]
+        for i, a in enumerate(nz):
+            buf.set_res(i, memoryview(a))
+        evaluate()
+        nz = [a[:n] for a in nz]
         out = []
         for a, (r, c, lin) in zip(nz, self._out):
             if lin is not None:
@@ -207,6 +204,14 @@ class _Batched:
         if not isinstance(out, (list, tuple)):
             out = [out]
         return [np.asarray(o) for o in out]
+
+
+def _bucket(n: int) -> int:
+    """``n`` rounded up to three significant bits (``n`` itself up to 16): 16, 18, 20, ..., 30, 32, 36, ..."""
+    if n <= 16:
+        return n
+    e = n.bit_length() - 4
+    return -(-n >> e) << e
 
 
 def _newton(

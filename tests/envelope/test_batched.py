@@ -42,7 +42,7 @@ def test_sparse_output_and_non_contiguous_input():
 
 
 def test_pieces_match_one_map_and_either_call_order():
-    """Sizes that are not powers of two are evaluated in power-of-two pieces: each column as one
+    """A batch padded up to a cached map size evaluates each column as one
     map of the whole batch evaluates it, bit for bit, whichever call comes first."""
     b = functions(models.load("f16")).evaluate
     rng = np.random.default_rng(2)
@@ -51,4 +51,4 @@ def test_pieces_match_one_map_and_either_call_order():
         old = b._call_dm(n, tuple(args))  # a map of size n first, then the pieces
         new = b(*args)
         assert all(_same(x, y) for x, y in zip(new, old))
-    assert all(k & (k - 1) == 0 for k in b._maps)  # only power-of-two maps are built
+    assert 104 in b._maps and 100 not in b._maps  # 100 rows: a map of 104 (three significant bits)
