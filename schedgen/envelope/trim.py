@@ -206,6 +206,12 @@ class _Batched:
         return [np.asarray(o) for o in out]
 
 
+#: Newton's backtracking steps t = 1/2, 1/4, 1/8, then 1/16 ... 1/2^11 (two batched evaluations at most).
+_HALVINGS = (0.5 ** np.arange(1, 4), 0.5 ** np.arange(4, 12))
+#: The bounded solve's damping ladder mu x (1, 10), then x (100 ... 10^9).
+_DAMPINGS = (10.0 ** np.arange(2), 10.0 ** np.arange(2, 10))
+
+
 def _bucket(n: int) -> int:
     """``n`` rounded up to three significant bits (``n`` itself up to 16): 16, 18, 20, ..., 30, 32, 36, ..."""
     if n <= 16:
@@ -249,7 +255,7 @@ def _newton(
         ok = np.isfinite(mt) & (mt <= (1 - 1e-4) * merit)
         z[idx[ok]] = trial[ok]
         p = np.flatnonzero(~ok)
-        for ts in (0.5 ** np.arange(1, 4), 0.5 ** np.arange(4, 12)):  # two batched calls at most
+        for ts in _HALVINGS:  # two batched calls at most
             if not p.size:
                 break
             trial = np.clip(z[idx[p]][:, None, :] + ts[None, :, None] * step[p][:, None, :], lo, hi).reshape(-1, nz)
@@ -282,6 +288,8 @@ def _bounded_lsq(
     res = np.full(n, np.inf)
     active = np.ones(n, bool)
     span = hi - lo
+    lo_in, hi_in = lo + 1e-12 * span, hi - 1e-12 * span  # at a bound within 1e-12 of the span
+    eye = np.eye(nz)
     for _ in range(max_iter):
         idx = np.flatnonzero(active)
         if idx.size == 0:
@@ -299,7 +307,7 @@ def _bounded_lsq(
             break
         g = np.einsum("kij,ki->kj", jac, r)
         zi = z[idx]
-        held = ((zi <= lo + 1e-12 * span) & (g > 0)) | ((zi >= hi - 1e-12 * span) & (g < 0))
+        held = ((zi <= lo_in) & (g > 0)) | ((zi >= hi_in) & (g < 0))
         Jf = np.where(held[:, None, :], 0.0, jac)
         JtJ = Jf.transpose(0, 2, 1) @ Jf
         scale = np.maximum(np.einsum("kii->ki", JtJ), 1e-12 * np.abs(JtJ).max(axis=(1, 2), initial=0.0)[:, None] + 1e-300)
@@ -310,12 +318,12 @@ def _bounded_lsq(
         moved = np.zeros(idx.size, bool)
         gain = np.zeros(idx.size)
         p = np.arange(idx.size)
-        for ladder in (10.0 ** np.arange(2), 10.0 ** np.arange(2, 10)):  # two batched calls at most
+        for ladder in _DAMPINGS:  # two batched calls at most
             if not p.size:
                 break
             L = ladder.size
             mus = mu[idx[p]][:, None] * ladder[None, :]
-            M = JtJ[p][:, None] + (mus[:, :, None] * scale[p][:, None, :])[..., None] * np.eye(nz)
+            M = JtJ[p][:, None] + (mus[:, :, None] * scale[p][:, None, :])[..., None] * eye
             step = _solve(M.reshape(-1, nz, nz), np.repeat(rhs[p], L, axis=0))
             trial = np.clip(np.repeat(zi[p], L, axis=0) + step, lo, hi)
             rt = residual(trial, np.repeat(c[idx[p]], L, axis=0))[0].T
