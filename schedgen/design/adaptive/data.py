@@ -63,11 +63,17 @@ def _are_terms(X: np.ndarray, A: np.ndarray, Q: np.ndarray, rinv: float) -> tupl
     return lin - quad + Q, lin, quad
 
 
+#: Relative residual of (30.97) after one Newton-Kleinman step above which a second step is taken
+#: (a few units of round-off: below it a step would change ``X`` by less than its own rounding).
+_NEWTON_AGAIN: float = 1e-15
+
+
 def _dual_are(A: np.ndarray, Q: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
     """Solve ``X A^T + A X - X X / r + Q = 0`` (30.97 with ``R = r I``), batched.
 
-    Stable eigenvectors of the Hamiltonian, two Newton-Kleinman steps, scipy's Schur solver where
-    the residual is still not at round-off. Returns ``X`` and the relative residual.
+    Stable eigenvectors of the Hamiltonian, a Newton-Kleinman step, a second one where the relative
+    residual is still above :data:`_NEWTON_AGAIN`, scipy's Schur solver where it is still above
+    :data:`RESIDUAL_TOL`. Returns ``X`` and the relative residual.
     """
     N, n, _ = A.shape
     rinv = 1.0 / r
@@ -77,19 +83,39 @@ def _dual_are(A: np.ndarray, Q: np.ndarray, r: float) -> tuple[np.ndarray, np.nd
     H[:, n:, :n] = -Q
     H[:, n:, n:] = -A
     X = np.zeros((N, n, n))
+
+    def newton(X: np.ndarray, res: np.ndarray) -> np.ndarray:
+        """One Newton-Kleinman step ``Ac Y + Y Ac^T = -res``, ``Ac = A - X / r``; NaN where singular."""
+        Ac = np.swapaxes(A - rinv * X, -1, -2)
+        try:
+            return _sym(X + lyap_sym(Ac, -res))
+        except np.linalg.LinAlgError:  # point by point, so that one singular point spoils only itself
+            out = np.full_like(X, np.nan)
+            for i in range(len(X)):
+                try:
+                    out[i] = _sym(X[i] + lyap_sym(Ac[i : i + 1], -res[i : i + 1])[0])
+                except np.linalg.LinAlgError:
+                    pass
+            return out
+
     try:
         Vs, _ = stable_basis(H, n)  # real basis of the stable subspace
         X = _sym(np.linalg.solve(np.swapaxes(Vs[:, :n], -1, -2), np.swapaxes(Vs[:, n:], -1, -2)))
         X = np.swapaxes(X, -1, -2)
-        for _ in range(2):
-            res = _are_terms(X, A, Q, rinv)[0]
-            Ac = A - rinv * X
-            X = _sym(X + lyap_sym(np.swapaxes(Ac, -1, -2), -res))  # Ac Y + Y Ac^T = -res
+        X = newton(X, _are_terms(X, A, Q, rinv)[0])
     except np.linalg.LinAlgError:
         X = np.full((N, n, n), np.nan)
     X = np.where(np.isfinite(X), X, np.nan)
-    rel = _rel(*_are_terms(np.nan_to_num(X), A, Q, rinv))
-    rel = np.where(np.isfinite(X).all((1, 2)), rel, np.inf)
+    with np.errstate(invalid="ignore"):
+        terms = _are_terms(np.nan_to_num(X), A, Q, rinv)
+        rel = np.where(np.isfinite(X).all((1, 2)), _rel(*terms), np.inf)
+        # a second step only where the first did not reach round-off (it would move X by less)
+        again = np.flatnonzero(np.isfinite(rel) & (rel > _NEWTON_AGAIN))
+        if again.size:
+            X[again] = newton(X[again], terms[0][again])
+            X[again] = np.where(np.isfinite(X[again]), X[again], np.nan)
+            ok = np.isfinite(X[again]).all((1, 2))
+            rel[again] = np.where(ok, _rel(*_are_terms(np.nan_to_num(X[again]), A[again], Q, rinv)), np.inf)
     for i in np.flatnonzero(~(rel <= RESIDUAL_TOL)):
         import scipy.linalg  # only here: a design whose batched solve settles every point never loads scipy
 
