@@ -436,21 +436,31 @@ def _condition_outside(model: Model, F: _Functions, c: np.ndarray) -> dict[int, 
         return {}
     lo, hi = tf.lower.astype(float), tf.upper.astype(float)
     samples = (tf.guess.astype(float), lo, hi, 0.3 * lo + 0.7 * hi)
-    values = []
-    for z in samples:
-        x, u = F.build(np.tile(z, (len(c), 1)), c)
+    bounds = np.array(list(model.validity.values()), dtype=float).reshape(-1, 2)
+
+    def values(z: np.ndarray, cc: np.ndarray) -> np.ndarray:
+        x, u = F.build(np.tile(z, (len(cc), 1)), cc)
         x, u = x.T.copy(), u.T.copy()
         y = F.outputs(x, u)[0].T
-        values.append(np.stack([x[:, model.states.index(n)] if n in model.states else y[:, model.outputs.index(n)]
-                                for n in model.validity], axis=1))
-    v = np.stack(values)  # (sample, point, variable)
+        return np.stack([x[:, model.states.index(n)] if n in model.states else y[:, model.outputs.index(n)]
+                         for n in model.validity], axis=1)
+
+    v0 = values(samples[0], c)
+    # only a point whose first sample is outside a range can be reported: the other samples (is
+    # the variable fixed by the condition?) are evaluated there only, row by row the same numbers
+    with np.errstate(invalid="ignore"):
+        outside = (v0 < bounds[:, 0]) | (v0 > bounds[:, 1])
+    rows = np.flatnonzero(outside.any(axis=1))
+    if not rows.size:
+        return {}
+    v = np.stack([v0[rows]] + [values(z, c[rows]) for z in samples[1:]])  # (sample, point, variable)
     with np.errstate(invalid="ignore"):
         fixed = np.isfinite(v).all(axis=0) & (np.ptp(v, axis=0) <= 1e-12 * np.maximum(1.0, np.abs(v[0])))
     out: dict[int, list[str]] = {}
     for j, (name, (vlo, vhi)) in enumerate(model.validity.items()):
-        for k in np.flatnonzero(fixed[:, j] & ((v[0, :, j] < vlo) | (v[0, :, j] > vhi))):
-            out.setdefault(int(k), []).append(_limit_reason(model, name, float(v[0, k, j]), vlo, vhi, "model data range"))
-    return {k: "; ".join(parts) for k, parts in out.items()}
+        for q in np.flatnonzero(fixed[:, j] & outside[rows, j]):
+            out.setdefault(int(rows[q]), []).append(_limit_reason(model, name, float(v[0, q, j]), vlo, vhi, "model data range"))
+    return {k: "; ".join(parts) for k, parts in sorted(out.items())}
 
 
 def _neighbours(shape: tuple[int, int], k: int) -> list[int]:
