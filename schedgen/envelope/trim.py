@@ -317,26 +317,31 @@ def _bounded_lsq(
         # lowers the merit wins
         moved = np.zeros(idx.size, bool)
         gain = np.zeros(idx.size)
-        p = np.arange(idx.size)
+        p = None  # the first ladder takes every row (no gathers), the second the rows left
         for ladder in _DAMPINGS:  # two batched calls at most
-            if not p.size:
+            if p is not None and not p.size:
                 break
             L = ladder.size
-            mus = mu[idx[p]][:, None] * ladder[None, :]
-            M = JtJ[p][:, None] + (mus[:, :, None] * scale[p][:, None, :])[..., None] * eye
-            step = _solve(M.reshape(-1, nz, nz), np.repeat(rhs[p], L, axis=0))
-            trial = np.clip(np.repeat(zi[p], L, axis=0) + step, lo, hi)
-            rt = residual(trial, np.repeat(c[idx[p]], L, axis=0))[0].T
-            mt = (0.5 * (rt * rt).sum(axis=1)).reshape(p.size, L)
-            good = np.isfinite(mt) & (mt < merit[p][:, None] * (1 - 1e-10))
-            first = np.argmax(good, axis=1)
+            if p is None:
+                ip, JtJ_p, scale_p, rhs_p, zi_p, merit_p = idx, JtJ, scale, rhs, zi, merit
+            else:
+                ip, JtJ_p, scale_p, rhs_p, zi_p, merit_p = idx[p], JtJ[p], scale[p], rhs[p], zi[p], merit[p]
+            mus = mu[ip][:, None] * ladder[None, :]
+            M = JtJ_p[:, None] + (mus[:, :, None] * scale_p[:, None, :])[..., None] * eye
+            step = _solve(M.reshape(-1, nz, nz), np.repeat(rhs_p, L, axis=0))
+            trial = np.clip(np.repeat(zi_p, L, axis=0) + step, lo, hi)
+            rt = residual(trial, np.repeat(c[ip], L, axis=0))[0].T
+            mt = (0.5 * (rt * rt).sum(axis=1)).reshape(len(ip), L)
+            good = np.isfinite(mt) & (mt < merit_p[:, None] * (1 - 1e-10))
             found = good.any(axis=1)
-            q = p[found]
-            z[idx[q]] = trial.reshape(p.size, L, nz)[found, first[found]]
-            mu[idx[q]] = np.maximum(mus[found, first[found]] * 0.2, 1e-12)
-            gain[q] = merit[q] - mt[found, first[found]]
+            fi = np.flatnonzero(found)
+            first = np.argmax(good[fi], axis=1)
+            q = fi if p is None else p[fi]
+            z[ip[fi]] = trial.reshape(len(ip), L, nz)[fi, first]
+            mu[ip[fi]] = np.maximum(mus[fi, first] * 0.2, 1e-12)
+            gain[q] = merit[q] - mt[fi, first]
             moved[q] = True
-            p = p[~found]
+            p = np.flatnonzero(~found) if p is None else p[~found]
         # no decrease at any damping, or a negligible one: a (local) minimum in the box
         active[idx[~moved | (gain <= 1e-9 * merit)]] = False
     r = residual(z, c)[0].T
