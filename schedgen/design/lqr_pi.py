@@ -263,8 +263,9 @@ def _care_batch(A: np.ndarray, G: np.ndarray, Q: np.ndarray) -> tuple[np.ndarray
     ``P = X2 X1^-1`` from a real basis ``[X1; X2]`` of the invariant subspace of the ``n`` stable
     eigenvalues of ``H = [[A, -G], [-Q, -A']]`` (one batched eigendecomposition,
     :func:`~schedgen.design.linalg.stable_basis`), polished by one batched Newton-Kleinman step
-    (a Lyapunov solve on the symmetric matrices, :func:`~schedgen.design.linalg.lyap_sym`). ``X1`` counts as singular when its 1-norm condition number
-    reaches 1e12 (one LU, against an SVD for the 2-norm one). Returns ``P`` and a mask of the
+    (a Lyapunov solve on the symmetric matrices, :func:`~schedgen.design.linalg.lyap_sym`).
+    ``X1`` counts as singular when its 1-norm condition number reaches 1e12 (one LU, against an
+    SVD for the 2-norm one). Returns ``P`` and a mask of the
     points whose relative residual is at round-off (<= 1e-13); the others (a Hamiltonian with
     eigenvalues on or near the imaginary axis, defective or badly scaled) are for :func:`_care`.
     """
