@@ -409,49 +409,32 @@ def adaptive_design(
         )
     A_cl = np.where(ok[:, None, None], A_cl, -np.eye(n))
 
-    # the equations only at the points still in the running (the rest get NaN): each point's
-    # numbers are its own either way, and a chunk's infeasible trims are a tenth of its points
-    sel = np.flatnonzero(ok)
-
-    def full(part: np.ndarray) -> np.ndarray:
-        out = np.full((N,) + part.shape[1:], np.nan)
-        out[sel] = part
-        return out
-
-    Ac, Bs = A_cl[sel], B[sel]
-    M = len(sel)
     # --- (30.63): A_cl^T P + P A_cl = -Q ---
-    At = np.swapaxes(Ac, -1, -2)
-    P = _sym(lyap_sym(Ac, -np.broadcast_to(Q, (M, n, n))))
-    AtP, PA = At @ P, P @ Ac
+    At = np.swapaxes(A_cl, -1, -2)
+    P = _sym(lyap_sym(A_cl, -np.broadcast_to(Q, (N, n, n))))
+    AtP, PA = At @ P, P @ A_cl
     # backward-error scale ||A'P|| + ||PA|| + ||Q||: the sum A'P + PA cancels to -Q, so scaling by it
     # would flag well-solved points whose P is large (ill-conditioned closed-loop eigenvectors)
-    lyap_res = _rel(AtP + PA + Q, AtP, PA, np.broadcast_to(Q, (M, n, n)))
+    lyap_res = _rel(AtP + PA + Q, AtP, PA, np.broadcast_to(Q, (N, n, n)))
 
     # --- (30.97)-(30.98) ---
     r = nu / (nu + 1.0)
     Q_nu = Q0 + (nu + 1.0) / nu * np.eye(n)
-    P_nu, ric_res = _dual_are(Ac, Q_nu, r)
+    P_nu, ric_res = _dual_are(A_cl, Q_nu, r)
     P_nu = np.nan_to_num(P_nu)
     L_nu = (1.0 + 1.0 / nu) * P_nu
-    A_nu = Ac - L_nu
-    a_nu_max = np.linalg.eigvals(A_nu).real.max(axis=1) if M else np.zeros(0)
-    p_min = np.linalg.eigvalsh(P)[:, 0] if M else np.zeros(0)
-    p_nu_min = np.linalg.eigvalsh(P_nu)[:, 0] if M else np.zeros(0)
-    PB = P @ Bs
+    A_nu = A_cl - L_nu
+    a_nu_max = np.linalg.eigvals(A_nu).real.max(axis=1)
+    p_min = np.linalg.eigvalsh(P)[:, 0]
+    p_nu_min = np.linalg.eigvalsh(P_nu)[:, 0]
+    PB = P @ B
     safe = np.where((p_nu_min > 0)[:, None, None], P_nu, np.eye(n))
-    Pnu_inv_B = np.linalg.solve(safe, Bs)
-    inv_res = np.linalg.norm(safe @ Pnu_inv_B - Bs, axis=(1, 2)) / np.maximum(1.0, np.linalg.norm(Bs, axis=(1, 2)))
+    Pnu_inv_B = np.linalg.solve(safe, B)
+    inv_res = np.linalg.norm(safe @ Pnu_inv_B - B, axis=(1, 2)) / np.maximum(1.0, np.linalg.norm(B, axis=(1, 2)))
     Pt = np.linalg.inv(safe)
     obs_terms = np.swapaxes(A_nu, -1, -2) @ Pt + Pt @ A_nu
     obs_q = np.eye(n) / r + Pt @ Q_nu @ Pt
     obs_res = _rel(obs_terms + obs_q, obs_terms, obs_q)
-    W, A_m = (P, Ac) if spec.mode == "mrac" else (Pt, A_nu)
-    e0 = full(dead_zone_radius(W, A_m, spec.noise_bound, spec.deadzone_delta) if M else np.zeros(0)) \
-        if spec.deadzone_e0 is None else np.full(N, float(spec.deadzone_e0))
-    P, P_nu, L_nu, PB, Pnu_inv_B = (full(a) for a in (P, P_nu, L_nu, PB, Pnu_inv_B))
-    lyap_res, ric_res, obs_res, inv_res = (full(a) for a in (lyap_res, ric_res, obs_res, inv_res))
-    a_nu_max, p_min, p_nu_min = (full(a) for a in (a_nu_max, p_min, p_nu_min))
 
     checks = (
         (lyap_res <= RESIDUAL_TOL, lambda i: f"Lyapunov equation (30.63) residual {lyap_res[i]:.2g} > {RESIDUAL_TOL:g}"),
@@ -460,11 +443,16 @@ def adaptive_design(
         (p_nu_min > 0, lambda i: f"P_nu of (30.97) not positive definite (min eig {p_nu_min[i]:.3g})"),
         (a_nu_max < 0, lambda i: f"A_cl - L_nu not Hurwitz (max Re eig {a_nu_max[i]:.3g}), contradicting (30.102)"),
     )
-    for passed, why in checks:  # NaN (points no longer in the running) passes nothing
+    for passed, why in checks:
         for i in np.flatnonzero(ok & ~passed):
             ok[i] = False
             reason[i] = why(i)
 
+    W, A_m = (P, A_cl) if spec.mode == "mrac" else (Pt, A_nu)
+    if spec.deadzone_e0 is not None:
+        e0 = np.full(N, float(spec.deadzone_e0))
+    else:
+        e0 = dead_zone_radius(W, A_m, spec.noise_bound, spec.deadzone_delta)
     th_max = theta_max_bound(K, reg, spec.lambda_min, spec.uncertainty_bound, spec.projection_epsilon)
     # a value no file may serve (schedgen.limits.MAX_TABLE_VALUE): every reader would refuse the file
     for name, arr in (("P", P), ("P_nu", P_nu), ("L_nu", L_nu), ("PB", PB), ("Pnu_inv_B", Pnu_inv_B), ("theta_max", th_max),
