@@ -102,10 +102,23 @@ _SYM_INDEX: dict[int, tuple[np.ndarray, ...]] = {}
 
 
 def _sym_index(n: int) -> tuple[np.ndarray, ...]:
+    """Upper-triangle indices ``(i, j)`` of an ``n x n`` matrix and the ``(n^2, m^2)`` matrix ``T``
+    (``m = n (n + 1) / 2``) with ``vec(A) T = vec(L_A)``, ``L_A`` the Lyapunov operator
+    ``X -> A^T X + X A`` on the upper triangles of symmetric ``X``."""
     hit = _SYM_INDEX.get(n)
     if hit is None:
         i, j = np.triu_indices(n)
-        hit = _SYM_INDEX[n] = (i, j, i * n + j, j * n + i, i != j)
+        m = len(i)
+        T = np.zeros((n * n, m, m))
+        # (A^T X + X A)_ij = sum_k A_ki X_kj + X_ik A_kj; X_kj = x_(a,b) for {k, j} = {a, b}
+        for e, (ie, je) in enumerate(zip(i, j)):
+            for u, (a, b) in enumerate(zip(i, j)):
+                for k, col in ((a, b), (b, a)) if a != b else ((a, b),):
+                    if col == je:  # A_(k, ie) X_(k, je)
+                        T[k * n + ie, e, u] += 1.0
+                    if k == ie:  # X_(ie, k) A_(k, je) with X_(ie, k) = x_(a, b): k is the other index
+                        T[col * n + je, e, u] += 1.0
+        hit = _SYM_INDEX[n] = (i, j, T.reshape(n * n, m * m))
     return hit
 
 
@@ -133,15 +146,17 @@ def lyap_sym(A: np.ndarray, C: np.ndarray) -> np.ndarray:
     -----
     The operator restricted to symmetric matrices: the ``n (n + 1) / 2`` equations of the upper
     triangle in the ``n (n + 1) / 2`` unknowns of the upper triangle (column ``(i, j)`` of the full
-    Kronecker matrix plus column ``(j, i)``). An LU of 15 unknowns instead of 25 for ``n = 5``,
-    and the solution is symmetric by construction. Same solution as :func:`kron_solve` up to
-    round-off.
+    Kronecker matrix plus column ``(j, i)``), assembled as one product of ``vec A`` with a constant
+    0/1 matrix. An LU of 15 unknowns instead of 25 for ``n = 5``, and the solution is symmetric by
+    construction. Same solution as :func:`kron_solve` up to round-off.
     """
     N, n, _ = A.shape
-    i, j, up, low, off = _sym_index(n)
-    K = _operator(A.transpose(0, 2, 1), A)[:, up]
-    Kr = K[:, :, up] + np.where(off, K[:, :, low], 0.0)
-    y = np.linalg.solve(Kr, C[:, i, j, None])[..., 0]
+    i, j, T = _sym_index(n)
+    m = len(i)
+    # every entry of the operator is a sum of at most two entries of A (times 1 or 2), so the
+    # product's rounding does not depend on the order BLAS adds in, nor on the batch
+    K = (A.reshape(N, n * n) @ T).reshape(N, m, m)
+    y = np.linalg.solve(K, C[:, i, j, None])[..., 0]
     X = np.empty((N, n, n))
     X[:, i, j] = y
     X[:, j, i] = y

@@ -67,6 +67,9 @@ def test_lyap_sym_and_kron_solve_match_scipy():
         X = lyap_sym(A, C)
         Y = kron_solve(A.transpose(0, 2, 1), A, C)
         assert np.array_equal(X, X.transpose(0, 2, 1))
+        # one BLAS product assembles the batch's operators: each point's solution is its own
+        assert all(np.array_equal(lyap_sym(A[k : k + 1], C[k : k + 1])[0], X[k]) for k in range(20))
+        assert np.array_equal(lyap_sym(A[::-1], C[::-1]), X[::-1])
         for k in range(20):
             ref = scipy.linalg.solve_continuous_lyapunov(A[k].T, C[k])
             assert np.linalg.norm(X[k] - ref) <= 1e-11 * np.linalg.norm(ref)
