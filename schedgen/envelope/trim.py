@@ -175,26 +175,30 @@ class _Batched:
         hit = self._maps.get(size)
         if hit is None:
             mapped = self.fn.map(size)
-            hit = self._maps[size] = (mapped, *mapped.buffer())
-        _, buf, evaluate = hit
-        # an (n, k) C-ordered array is the mapped (k, n) input in CasADi's column-major layout
-        ins = [np.ascontiguousarray(a, dtype=float) for a in args]
-        if size > n:
-            ins = [np.concatenate([a, np.repeat(a[-1:], size - n, axis=0)]) for a in ins]
-        for i, a in enumerate(ins):  # the buffer keeps only the pointers: `ins` keeps the arrays alive
-            buf.set_arg(i, memoryview(a))
-        nz = [np.empty((size, r * c if lin is None else lin.size)) for r, c, lin in self._out]
-        for i, a in enumerate(nz):
-            buf.set_res(i, memoryview(a))
+            buf, evaluate = mapped.buffer()
+            # the buffer keeps only pointers: arrays of its own, bound once, that every call of
+            # this size copies into and out of (no binding or allocation per call). An (n, k)
+            # C-ordered array is the mapped (k, n) input in CasADi's column-major layout.
+            ins = [np.empty((size, self.fn.size1_in(i))) for i in range(self.fn.n_in())]
+            res = [np.empty((size, r * c if lin is None else lin.size)) for r, c, lin in self._out]
+            for i, a in enumerate(ins):
+                buf.set_arg(i, memoryview(a))
+            for i, a in enumerate(res):
+                buf.set_res(i, memoryview(a))
+            hit = self._maps[size] = (mapped, buf, evaluate, ins, res)
+        _, _, evaluate, ins, res = hit
+        for a, x in zip(ins, args):
+            a[:n] = x
+            a[n:] = x[-1]  # padding rows: copies of the last one (evaluated, never returned)
         evaluate()
-        nz = [a[:n] for a in nz]
         out = []
-        for a, (r, c, lin) in zip(nz, self._out):
+        for a, (r, c, lin) in zip(res, self._out):
+            a = a[:n]
             if lin is not None:
                 dense = np.zeros((n, r * c))
                 dense[:, lin] = a
                 a = dense
-            out.append(np.ascontiguousarray(a.reshape(n * c, r).T))
+            out.append(np.array(a.reshape(n * c, r).T, order="C"))  # a copy: the buffer is reused
         return out
 
     def _call_dm(self, n: int, args: tuple[np.ndarray, ...]) -> list[np.ndarray]:

@@ -52,3 +52,16 @@ def test_pieces_match_one_map_and_either_call_order():
         new = b(*args)
         assert all(_same(x, y) for x, y in zip(new, old))
     assert 104 in b._maps and 100 not in b._maps  # 100 rows: a map of 104 (three significant bits)
+
+
+def test_results_are_fresh_arrays_though_the_buffers_are_reused():
+    """Each size's input and output buffers are reused: a result must not change when the same
+    function is called again (n = 1 included, where a transposed (1, k) block is contiguous)."""
+    b = functions(models.load("f16")).residual
+    rng = np.random.default_rng(4)
+    for n in (1, 7):
+        args = [rng.normal(size=(n, b.fn.size1_in(i))) for i in range(b.fn.n_in())]
+        first = b(*args)
+        kept = [a.copy() for a in first]
+        b(*[a + 1.0 for a in args])
+        assert all(_same(a, k) for a, k in zip(first, kept))
