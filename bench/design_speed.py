@@ -1,8 +1,10 @@
 """Time schedgen.design.lqr_pi.design_points on N = 1600 random stable-ish 3-state lateral plants.
 
 Usage: python bench/design_speed.py [N]
-Prints microseconds per grid point (best of 3) for each reference-model type; nearly all of it
-is scipy.linalg.solve_continuous_are (one servomechanism CARE per point).
+Prints microseconds per grid point (best of 3) for each reference-model type; about half of it is
+the batched eigendecomposition of the servomechanism Hamiltonians (one 10 x 10 per point), the
+rest the existence checks, the closed-loop eigenvalues, the Newton-Kleinman and reference-block
+solves and the residuals.
 """
 
 from __future__ import annotations
