@@ -141,7 +141,7 @@ def functions(model: Model) -> _Functions:
 
 
 class _Batched:
-    """A CasADi function evaluated over a batch of columns, with the map cached per size.
+    """A CasADi function evaluated over a batch of columns, by maps of a few cached sizes.
 
     Evaluated through a CasADi ``FunctionBuffer`` writing straight into numpy arrays: calling the
     map with numpy arguments converts every input and output element by element through DM
@@ -152,7 +152,8 @@ class _Batched:
 
     def __init__(self, fn: ca.Function) -> None:
         self.fn = fn
-        self._maps: dict[int, Any] = {}
+        self._maps: dict[int, Any] = {}  # size (_bucket) -> (map, buffer, evaluate)
+        self._dm_maps: dict[int, ca.Function] = {}
         # each output's nonzeros in column-major order within its dense (rows, cols) block
         self._out = []
         for i in range(fn.n_out()):
@@ -166,35 +167,61 @@ class _Batched:
         n = args[0].shape[0]
         if not self._buffered or n == 0:
             return self._call_dm(n, args)
-        hit = self._maps.get(n)
+        # maps of a few sizes only: building a map costs about as much as evaluating it once (it
+        # grows with its size) and the trim's batches take hundreds of sizes, so a batch is padded
+        # (with copies of its last row) up to the next size with three significant bits (at most
+        # 1/8 more rows); each column is evaluated by itself either way
+        size = _bucket(n)
+        hit = self._maps.get(size)
         if hit is None:
-            mapped = self.fn.map(n)
-            hit = self._maps[n] = (mapped, *mapped.buffer())
-        _, buf, evaluate = hit
-        # an (n, k) C-ordered array is the mapped (k, n) input in CasADi's column-major layout
-        ins = [np.ascontiguousarray(a, dtype=float) for a in args]
-        for i, a in enumerate(ins):
-            buf.set_arg(i, memoryview(a))
-        nz = [np.empty((n, r * c if lin is None else lin.size)) for r, c, lin in self._out]
-        for i, a in enumerate(nz):
-            buf.set_res(i, memoryview(a))
+            mapped = self.fn.map(size)
+            buf, evaluate = mapped.buffer()
+            # the buffer keeps only pointers: arrays of its own, bound once, that every call of
+            # this size copies into and out of (no binding or allocation per call). An (n, k)
+            # C-ordered array is the mapped (k, n) input in CasADi's column-major layout.
+            ins = [np.empty((size, self.fn.size1_in(i))) for i in range(self.fn.n_in())]
+            res = [np.empty((size, r * c if lin is None else lin.size)) for r, c, lin in self._out]
+            for i, a in enumerate(ins):
+                buf.set_arg(i, memoryview(a))
+            for i, a in enumerate(res):
+                buf.set_res(i, memoryview(a))
+            hit = self._maps[size] = (mapped, buf, evaluate, ins, res)
+        _, _, evaluate, ins, res = hit
+        for a, x in zip(ins, args):
+            a[:n] = x
+            a[n:] = x[-1]  # padding rows: copies of the last one (evaluated, never returned)
         evaluate()
         out = []
-        for a, (r, c, lin) in zip(nz, self._out):
+        for a, (r, c, lin) in zip(res, self._out):
+            a = a[:n]
             if lin is not None:
                 dense = np.zeros((n, r * c))
                 dense[:, lin] = a
                 a = dense
-            out.append(np.ascontiguousarray(a.reshape(n * c, r).T))
+            out.append(np.array(a.reshape(n * c, r).T, order="C"))  # a copy: the buffer is reused
         return out
 
     def _call_dm(self, n: int, args: tuple[np.ndarray, ...]) -> list[np.ndarray]:
-        if n not in self._maps:
-            self._maps[n] = (self.fn.map(n), None, None)
-        out = self._maps[n][0](*[a.T for a in args])
+        if n not in self._dm_maps:
+            self._dm_maps[n] = self.fn.map(n)
+        out = self._dm_maps[n](*[a.T for a in args])
         if not isinstance(out, (list, tuple)):
             out = [out]
         return [np.asarray(o) for o in out]
+
+
+#: Newton's backtracking steps t = 1/2, 1/4, 1/8, then 1/16 ... 1/2^11 (two batched evaluations at most).
+_HALVINGS = (0.5 ** np.arange(1, 4), 0.5 ** np.arange(4, 12))
+#: The bounded solve's damping ladder mu x (1, 10), then x (100 ... 10^9).
+_DAMPINGS = (10.0 ** np.arange(2), 10.0 ** np.arange(2, 10))
+
+
+def _bucket(n: int) -> int:
+    """``n`` rounded up to three significant bits (``n`` itself up to 16): 16, 18, 20, ..., 30, 32, 36, ..."""
+    if n <= 16:
+        return n
+    e = n.bit_length() - 4
+    return -(-n >> e) << e
 
 
 def _newton(
@@ -232,7 +259,7 @@ def _newton(
         ok = np.isfinite(mt) & (mt <= (1 - 1e-4) * merit)
         z[idx[ok]] = trial[ok]
         p = np.flatnonzero(~ok)
-        for ts in (0.5 ** np.arange(1, 4), 0.5 ** np.arange(4, 12)):  # two batched calls at most
+        for ts in _HALVINGS:  # two batched calls at most
             if not p.size:
                 break
             trial = np.clip(z[idx[p]][:, None, :] + ts[None, :, None] * step[p][:, None, :], lo, hi).reshape(-1, nz)
@@ -265,6 +292,8 @@ def _bounded_lsq(
     res = np.full(n, np.inf)
     active = np.ones(n, bool)
     span = hi - lo
+    lo_in, hi_in = lo + 1e-12 * span, hi - 1e-12 * span  # at a bound within 1e-12 of the span
+    eye = np.eye(nz)
     for _ in range(max_iter):
         idx = np.flatnonzero(active)
         if idx.size == 0:
@@ -282,7 +311,7 @@ def _bounded_lsq(
             break
         g = np.einsum("kij,ki->kj", jac, r)
         zi = z[idx]
-        held = ((zi <= lo + 1e-12 * span) & (g > 0)) | ((zi >= hi - 1e-12 * span) & (g < 0))
+        held = ((zi <= lo_in) & (g > 0)) | ((zi >= hi_in) & (g < 0))
         Jf = np.where(held[:, None, :], 0.0, jac)
         JtJ = Jf.transpose(0, 2, 1) @ Jf
         scale = np.maximum(np.einsum("kii->ki", JtJ), 1e-12 * np.abs(JtJ).max(axis=(1, 2), initial=0.0)[:, None] + 1e-300)
@@ -292,26 +321,31 @@ def _bounded_lsq(
         # lowers the merit wins
         moved = np.zeros(idx.size, bool)
         gain = np.zeros(idx.size)
-        p = np.arange(idx.size)
-        for ladder in (10.0 ** np.arange(2), 10.0 ** np.arange(2, 10)):  # two batched calls at most
-            if not p.size:
+        p = None  # the first ladder takes every row (no gathers), the second the rows left
+        for ladder in _DAMPINGS:  # two batched calls at most
+            if p is not None and not p.size:
                 break
             L = ladder.size
-            mus = mu[idx[p]][:, None] * ladder[None, :]
-            M = JtJ[p][:, None] + (mus[:, :, None] * scale[p][:, None, :])[..., None] * np.eye(nz)
-            step = _solve(M.reshape(-1, nz, nz), np.repeat(rhs[p], L, axis=0))
-            trial = np.clip(np.repeat(zi[p], L, axis=0) + step, lo, hi)
-            rt = residual(trial, np.repeat(c[idx[p]], L, axis=0))[0].T
-            mt = (0.5 * (rt * rt).sum(axis=1)).reshape(p.size, L)
-            good = np.isfinite(mt) & (mt < merit[p][:, None] * (1 - 1e-10))
-            first = np.argmax(good, axis=1)
+            if p is None:
+                ip, JtJ_p, scale_p, rhs_p, zi_p, merit_p = idx, JtJ, scale, rhs, zi, merit
+            else:
+                ip, JtJ_p, scale_p, rhs_p, zi_p, merit_p = idx[p], JtJ[p], scale[p], rhs[p], zi[p], merit[p]
+            mus = mu[ip][:, None] * ladder[None, :]
+            M = JtJ_p[:, None] + (mus[:, :, None] * scale_p[:, None, :])[..., None] * eye
+            step = _solve(M.reshape(-1, nz, nz), np.repeat(rhs_p, L, axis=0))
+            trial = np.clip(np.repeat(zi_p, L, axis=0) + step, lo, hi)
+            rt = residual(trial, np.repeat(c[ip], L, axis=0))[0].T
+            mt = (0.5 * (rt * rt).sum(axis=1)).reshape(len(ip), L)
+            good = np.isfinite(mt) & (mt < merit_p[:, None] * (1 - 1e-10))
             found = good.any(axis=1)
-            q = p[found]
-            z[idx[q]] = trial.reshape(p.size, L, nz)[found, first[found]]
-            mu[idx[q]] = np.maximum(mus[found, first[found]] * 0.2, 1e-12)
-            gain[q] = merit[q] - mt[found, first[found]]
+            fi = np.flatnonzero(found)
+            first = np.argmax(good[fi], axis=1)
+            q = fi if p is None else p[fi]
+            z[ip[fi]] = trial.reshape(len(ip), L, nz)[fi, first]
+            mu[ip[fi]] = np.maximum(mus[fi, first] * 0.2, 1e-12)
+            gain[q] = merit[q] - mt[fi, first]
             moved[q] = True
-            p = p[~found]
+            p = np.flatnonzero(~found) if p is None else p[~found]
         # no decrease at any damping, or a negligible one: a (local) minimum in the box
         active[idx[~moved | (gain <= 1e-9 * merit)]] = False
     r = residual(z, c)[0].T
@@ -382,18 +416,16 @@ def feasibility(model: Model, x: np.ndarray, u: np.ndarray, y: np.ndarray) -> li
     list of str
         Per point, ``''`` or the reasons joined by ``'; '``.
     """
-    reasons = []
-    for k in range(len(x)):
-        problems = []
-        for j, name in enumerate(model.inputs):
-            lo, hi = model.input_limits[name]
-            if not lo <= u[k, j] <= hi:
-                problems.append(_limit_reason(model, name, u[k, j], lo, hi, "limits"))
-        for name, (lo, hi) in model.validity.items():
-            value = x[k, model.states.index(name)] if name in model.states else y[k, model.outputs.index(name)]
-            if not lo <= value <= hi:
-                problems.append(_limit_reason(model, name, value, lo, hi, "model data range"))
-        reasons.append("; ".join(problems))
+    # (name, values, lo, hi, what) per check, in message order; NaN fails every check
+    checks = [(name, u[:, j], *model.input_limits[name], "limits") for j, name in enumerate(model.inputs)]
+    checks += [(name, x[:, model.states.index(name)] if name in model.states else y[:, model.outputs.index(name)], lo, hi,
+                "model data range") for name, (lo, hi) in model.validity.items()]
+    fails = [~((v >= lo) & (v <= hi)) for _, v, lo, hi, _ in checks]
+    reasons = [""] * len(x)
+    # the messages only where a check fails (most points pass all of them)
+    for k in np.flatnonzero(np.logical_or.reduce(fails)) if fails else ():
+        reasons[k] = "; ".join(_limit_reason(model, name, v[k], lo, hi, what)
+                               for (name, v, lo, hi, what), bad in zip(checks, fails) if bad[k])
     return reasons
 
 
@@ -413,21 +445,31 @@ def _condition_outside(model: Model, F: _Functions, c: np.ndarray) -> dict[int, 
         return {}
     lo, hi = tf.lower.astype(float), tf.upper.astype(float)
     samples = (tf.guess.astype(float), lo, hi, 0.3 * lo + 0.7 * hi)
-    values = []
-    for z in samples:
-        x, u = F.build(np.tile(z, (len(c), 1)), c)
+    bounds = np.array(list(model.validity.values()), dtype=float).reshape(-1, 2)
+
+    def values(z: np.ndarray, cc: np.ndarray) -> np.ndarray:
+        x, u = F.build(np.tile(z, (len(cc), 1)), cc)
         x, u = x.T.copy(), u.T.copy()
         y = F.outputs(x, u)[0].T
-        values.append(np.stack([x[:, model.states.index(n)] if n in model.states else y[:, model.outputs.index(n)]
-                                for n in model.validity], axis=1))
-    v = np.stack(values)  # (sample, point, variable)
+        return np.stack([x[:, model.states.index(n)] if n in model.states else y[:, model.outputs.index(n)]
+                         for n in model.validity], axis=1)
+
+    v0 = values(samples[0], c)
+    # only a point whose first sample is outside a range can be reported: the other samples (is
+    # the variable fixed by the condition?) are evaluated there only, row by row the same numbers
+    with np.errstate(invalid="ignore"):
+        outside = (v0 < bounds[:, 0]) | (v0 > bounds[:, 1])
+    rows = np.flatnonzero(outside.any(axis=1))
+    if not rows.size:
+        return {}
+    v = np.stack([v0[rows]] + [values(z, c[rows]) for z in samples[1:]])  # (sample, point, variable)
     with np.errstate(invalid="ignore"):
         fixed = np.isfinite(v).all(axis=0) & (np.ptp(v, axis=0) <= 1e-12 * np.maximum(1.0, np.abs(v[0])))
     out: dict[int, list[str]] = {}
     for j, (name, (vlo, vhi)) in enumerate(model.validity.items()):
-        for k in np.flatnonzero(fixed[:, j] & ((v[0, :, j] < vlo) | (v[0, :, j] > vhi))):
-            out.setdefault(int(k), []).append(_limit_reason(model, name, float(v[0, k, j]), vlo, vhi, "model data range"))
-    return {k: "; ".join(parts) for k, parts in out.items()}
+        for q in np.flatnonzero(fixed[:, j] & outside[rows, j]):
+            out.setdefault(int(rows[q]), []).append(_limit_reason(model, name, float(v[0, q, j]), vlo, vhi, "model data range"))
+    return {k: "; ".join(parts) for k, parts in sorted(out.items())}
 
 
 def _neighbours(shape: tuple[int, int], k: int) -> list[int]:
