@@ -26,7 +26,6 @@ from __future__ import annotations
 import hashlib
 import os
 import platform
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -35,30 +34,15 @@ from pathlib import Path
 
 import casadi as ca
 
+from schedgen.native import FLAGS, cache_dir, enabled
+from schedgen.native import STALE_LOCK_S as _STALE_LOCK_S
+from schedgen.native import compiler as _compiler
+from schedgen.native import prune as _prune
+
 __all__ = ["CACHE_KEEP", "cache_dir", "compiled", "compile_now", "enabled", "prune"]
 
-FLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
-_STALE_LOCK_S = 600.0
 #: Compiled libraries kept in the cache (the most recently used).
 CACHE_KEEP = 64
-
-
-def cache_dir() -> Path:
-    """Directory of the compiled libraries."""
-    env = os.environ.get("SCHEDGEN_CACHE_DIR")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "schedgen"
-
-
-def _compiler() -> str | None:
-    return shutil.which(os.environ.get("CC", "cc"))
-
-
-def enabled() -> bool:
-    """Whether compiled code is used and built (``SCHEDGEN_COMPILE`` not 0, a compiler present)."""
-    return os.environ.get("SCHEDGEN_COMPILE", "1") != "0" and _compiler() is not None
 
 
 def _key(fn: ca.Function) -> str:
@@ -168,22 +152,8 @@ def _build(src: Path, lib: Path) -> int:
 def prune(directory: Path, count: int | None = None, keep: Path | None = None) -> list[Path]:
     """Remove the least recently used libraries of ``directory`` beyond the newest ``count``
     (default :data:`CACHE_KEEP`; never ``keep``), and source or lock files left by compiles that
-    died; returns what went."""
-    count = CACHE_KEEP if count is None else count
-    gone: list[Path] = []
-    try:
-        libs = sorted(directory.glob("*.so"), key=lambda p: p.stat().st_mtime, reverse=True)
-        stale = [p for p in (*directory.glob("*.casadi"), *directory.glob("*.lock"))
-                 if time.time() - p.stat().st_mtime > _STALE_LOCK_S]
-    except OSError:
-        return gone
-    for path in [p for p in libs[count:] if p != keep] + stale:
-        try:
-            path.unlink()
-            gone.append(path)
-        except OSError:
-            pass
-    return gone
+    died; returns what went (:func:`schedgen.native.prune`)."""
+    return _prune(directory, CACHE_KEEP if count is None else count, keep)
 
 
 if __name__ == "__main__":  # the background compile: python -m schedgen.envelope.compiled SRC LIB LOCK

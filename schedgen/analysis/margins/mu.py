@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from schedgen.analysis.margins import kernel as _kernel
+
 __all__ = ["sigma_max", "top_pair", "osborne", "scaled", "mu_upper", "mu_polish"]
 
 
@@ -207,6 +209,8 @@ def mu_upper(M: np.ndarray) -> np.ndarray:
         det = a * b - c * d
         det2 = det.real ** 2 + det.imag ** 2
         return np.sqrt(0.5 * (f2 + np.sqrt(np.maximum(f2 * f2 - 4.0 * det2, 0.0))))
+    if M.shape[-1] == 3 and _kernel.LIB is not None:
+        return _kernel.mu3_upper(_kernel.LIB, M)
     return _sigma_scaled(M, _balance(M))
 
 
@@ -228,13 +232,26 @@ def mu_polish(M: np.ndarray, iters: int = 60, x0: np.ndarray | None = None, retu
     q = M.shape[-1]
     if q <= 2:
         return (mu_upper(M), osborne(M)) if return_x else mu_upper(M)
+    if q == 3 and _kernel.LIB is not None:
+        best, x, redo = _kernel.mu3_polish(_kernel.LIB, M, iters, x0, rtol, below, restart)
+        if redo.any():  # an ill-defined top singular pair on the way: LAPACK's SVD decides (numpy)
+            k = np.nonzero(redo)[0]
+            best[k], x[k] = _polish(M[k], iters, None if x0 is None else x0[k], rtol,
+                                    None if below is None else np.broadcast_to(below, best.shape)[k], restart)
+        return (best, x) if return_x else best
+    best, x = _polish(M, iters, x0, rtol, below, restart)
+    return (best, x) if return_x else best
+
+
+def _polish(M: np.ndarray, iters: int, x0: np.ndarray | None, rtol: float, below: np.ndarray | None,
+            restart: bool) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`mu_polish` in numpy (q >= 3): bounds and scalings."""
     x = _balance(M) if x0 is None else x0.copy()
     if x0 is not None and restart:  # never worse than a fresh Osborne start
         xo = _balance(M)
         better = _sigma_scaled(M, xo) < _sigma_scaled(M, x)
         x = np.where(better[:, None], xo, x)
-    best, x = _newton(M, x, iters, rtol, below)
-    return (best, x) if return_x else best
+    return _newton(M, x, iters, rtol, below)
 
 
 def _balance(M: np.ndarray) -> np.ndarray:

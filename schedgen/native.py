@@ -1,0 +1,66 @@
+"""Compiled native code on disk: the cache directory, the compiler and its flags, and pruning.
+
+Shared by :mod:`schedgen.envelope.compiled` (CasADi-generated C of the models) and
+:mod:`schedgen.analysis.margins.kernel` (the margins' hand-written C); casadi-free, so the
+margins can use it without importing casadi.
+
+Environment: ``SCHEDGEN_COMPILE`` (``0`` disables), ``SCHEDGEN_CACHE_DIR`` (default
+``$XDG_CACHE_HOME/schedgen`` or ``~/.cache/schedgen``), ``CC`` (default ``cc``).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from pathlib import Path
+
+__all__ = ["CACHE_KEEP", "FLAGS", "STALE_LOCK_S", "cache_dir", "compiler", "enabled", "prune"]
+
+#: Without fast-math and without floating-point contraction (no fused multiply-add): compiled
+#: code performs the source's operations in the source's order.
+FLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
+#: A compile's lock (or left-over source) older than this is taken for one that died.
+STALE_LOCK_S = 600.0
+#: Compiled libraries kept in the cache (the most recently used).
+CACHE_KEEP = 64
+
+
+def cache_dir() -> Path:
+    """Directory of the compiled libraries."""
+    env = os.environ.get("SCHEDGEN_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "schedgen"
+
+
+def compiler() -> str | None:
+    """The C compiler (``CC``, default ``cc``) if it is on the path."""
+    return shutil.which(os.environ.get("CC", "cc"))
+
+
+def enabled() -> bool:
+    """Whether compiled code is used and built (``SCHEDGEN_COMPILE`` not 0, a compiler present)."""
+    return os.environ.get("SCHEDGEN_COMPILE", "1") != "0" and compiler() is not None
+
+
+def prune(directory: Path, count: int | None = None, keep: Path | None = None) -> list[Path]:
+    """Remove the least recently used libraries of ``directory`` beyond the newest ``count``
+    (default :data:`CACHE_KEEP`; never ``keep``), and source or lock files left by compiles that
+    died; returns what went."""
+    count = CACHE_KEEP if count is None else count
+    gone: list[Path] = []
+    try:
+        libs = sorted(directory.glob("*.so"), key=lambda p: p.stat().st_mtime, reverse=True)
+        stale = [p for p in (*directory.glob("*.casadi"), *directory.glob("*.lock"))
+                 if time.time() - p.stat().st_mtime > STALE_LOCK_S]
+    except OSError:
+        return gone
+    for path in [p for p in libs[count:] if p != keep] + stale:
+        try:
+            path.unlink()
+            gone.append(path)
+        except OSError:
+            pass
+    return gone
