@@ -90,6 +90,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from schedgen.analysis.margins import kernel as _kernel
 from schedgen.analysis.margins.disk import disk_to_gain_phase
 from schedgen.analysis.margins.frequency import (
     CHUNK,
@@ -265,6 +266,8 @@ def _local_maxima(g: np.ndarray, keep: np.ndarray, jl: np.ndarray, jr: np.ndarra
     Not below either distinct neighbour (:func:`_distinct_neighbours` ``jl``, ``jr``) and above at
     least one of them; only the first of duplicate frequencies.
     """
+    if _kernel.LIB is not None:  # the same scan, compiled (no (P, F, C) temporaries)
+        return _kernel.local_max(_kernel.LIB, g, jl, jr, keep=keep)
     F = g.shape[1]
     mid = g[:, 1:-1]
     # raw neighbours first: a superset of the test on distinct ones (a duplicate equals its twin)
@@ -287,6 +290,10 @@ def _near_misses(f: np.ndarray, jl: np.ndarray, jr: np.ndarray, limit: float,
     """
     found = []
     for sign in (1.0, -1.0):
+        if _kernel.LIB is not None:  # the same scan, compiled
+            pt, k, ch = _kernel.local_max(_kernel.LIB, f, jl, jr, sign, limit, extra)
+            found.append((pt, k, ch, np.full(pt.size, sign)))
+            continue
         g = sign * f
         keep = (g < 0) & (g > -limit)
         if extra is not None:
@@ -315,6 +322,20 @@ def _within(pts: np.ndarray, t: np.ndarray, qpts: np.ndarray, lo: np.ndarray, hi
         tk = ts[np.minimum(k, ps.size - 1)]
         hit |= ok & (tk >= lo) & (tk <= hi)
     return hit
+
+
+def _split(in_c: np.ndarray, kernel, numpy) -> tuple[np.ndarray, ...]:  # type: ignore[no-untyped-def]
+    """``kernel(c)`` for the entries ``c`` where ``in_c`` holds, ``numpy(r)`` for the others,
+    each returning a tuple of per-entry arrays; merged in entry order."""
+    c, r = np.nonzero(in_c)[0], np.nonzero(~in_c)[0]
+    parts = [(c, kernel(c)) if c.size else None, (r, numpy(r)) if r.size or not c.size else None]
+    first = next(p for p in parts if p is not None)[1]
+    out = tuple(np.empty(in_c.size, dtype=np.asarray(a).dtype) for a in first)
+    for p in parts:
+        if p is not None:
+            for o, a in zip(out, p[1]):
+                o[p[0]] = a
+    return out
 
 
 def _inv_small(R: np.ndarray) -> np.ndarray:
@@ -556,6 +577,10 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
                  Resolvent(Ak, Bk, Ck, Dk), Resolvent(Ak, Dp, Ck, np.zeros((Nv, m, m))), act, sens, sigma)
     if tau_max == 0 and MODAL:
         loop.fast = _ClosedLoop(lam_cl, V_cl, Bo, Co, Bm, Cm)
+    # the compiled kernel (kernel.py) takes the searches at the points of a good modal form
+    kern = None
+    if loop.fast is not None and _kernel.LIB is not None and _kernel.Modal.supports(lam_cl.shape[1], m, n):
+        kern = _kernel.Modal(_kernel.LIB, loop.fast.lam, loop.fast.CV, loop.fast.VB, c_skew)
     Ns = s_idx.size
     diag_I = np.empty((Ns, F, m), complex)
     diag_O = np.empty((Ns, F, n), complex)
@@ -565,18 +590,22 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     flat_idx = np.repeat(s_idx, F)
     flat_w = W[s_idx].ravel()
     dI, dO, muI, muO, rat = (x.reshape(Ns * F, *x.shape[2:]) for x in (diag_I, diag_O, mu_I, mu_O, ratio))
+    in_c = np.zeros(Ns, bool) if kern is None else loop.fast.good[s_idx]  # (s_idx space)
+    if in_c.any():
+        pos = np.nonzero(in_c)[0]
+        diag_I[pos], diag_O[pos], mu_I[pos], mu_O[pos] = kern.coarse(s_idx[pos], W[s_idx[pos]])
     if loop.fast is not None:
+        rest = np.nonzero(~in_c)[0]
         step = max(1, CHUNK // F)
-        for start in range(0, Ns, step):
-            sl = slice(start, start + step)
-            ids = s_idx[sl]
+        for start in range(0, rest.size, step):
+            pos = rest[start : start + step]
+            ids = s_idx[pos]
             SI = loop.fast.grid(0, ids, W[ids], lambda i, w: loop.responses(i, w)[0]).reshape(-1, m, m)
             SO = loop.fast.grid(1, ids, W[ids], lambda i, w: loop.responses(i, w)[1]).reshape(-1, n, n)
-            fl = slice(start * F, (start + ids.size) * F)
-            dI[fl] = np.diagonal(SI, axis1=1, axis2=2)
-            dO[fl] = np.diagonal(SO, axis1=1, axis2=2)
-            muI[fl] = mu_upper(SI + c_skew * np.eye(m))
-            muO[fl] = mu_upper(SO + c_skew * np.eye(n))
+            diag_I[pos] = np.diagonal(SI, axis1=1, axis2=2).reshape(pos.size, F, m)
+            diag_O[pos] = np.diagonal(SO, axis1=1, axis2=2).reshape(pos.size, F, n)
+            mu_I[pos] = mu_upper(SI + c_skew * np.eye(m)).reshape(pos.size, F)
+            mu_O[pos] = mu_upper(SO + c_skew * np.eye(n)).reshape(pos.size, F)
     for start in range(0, flat_idx.size if loop.fast is None else 0, CHUNK):
         sl = slice(start, start + CHUNK)
         SI, SO, R = loop.responses(flat_idx[sl], flat_w[sl])
@@ -615,13 +644,14 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
 
     # ---- loop at a time: crossings ----------------------------------------------------------
     L_coarse = [1.0 / diag_I - 1.0, 1.0 / diag_O - 1.0]
+    f_coarse = []  # per kind: the gain and phase crossing functions, log |L| and Im L / |L|
+    for L in L_coarse:
+        mag = np.abs(L)
+        f_coarse.append((np.log(mag), L.imag / mag))
     brackets = []  # (kind, is_phase, pt (in s_idx space), k, ch)
     fvals = []
     for kind, L in enumerate(L_coarse):
-        mag = np.abs(L)
-        fg = np.log(mag)
-        fp = L.imag / mag
-        for is_phase, f in ((0, fg), (1, fp)):
+        for is_phase, f in enumerate(f_coarse[kind]):
             fin = np.isfinite(f)
             sc = fin[:, :-1] & fin[:, 1:] & ((f[:, :-1] > 0) != (f[:, 1:] > 0))
             if is_phase:
@@ -664,8 +694,7 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     jl, jr = _distinct_neighbours(Ws)
     hidden = []
     for kind_, L in enumerate(L_coarse):
-        mag = np.abs(L)
-        for phase_, f, limit in ((0, np.log(mag), _NEAR_GAIN), (1, L.imag / mag, _NEAR_PHASE)):
+        for phase_, f, limit in ((0, f_coarse[kind_][0], _NEAR_GAIN), (1, f_coarse[kind_][1], _NEAR_PHASE)):
             pt_, k_, ch_, sgn = _near_misses(f, jl, jr, limit, L.real < 0 if phase_ else None)
             if pt_.size:
                 trip = np.stack([jl[pt_, k_], k_, jr[pt_, k_]], axis=1)
@@ -673,8 +702,10 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
                                logWs[pt_[:, None], trip], sgn[:, None] * f[pt_[:, None], trip, ch_[:, None]]))
     if hidden:
         hk, hp, hpt, hch, hs, hx, hf = (np.concatenate(x) for x in zip(*hidden))
-        t_ext, v_ext = peak_refine(lambda sel, tt: hs[sel] * crossing_function(hk[sel], hp[sel], hpt[sel], hch[sel], tt),
-                                   np.arange(hk.size), hx, hf)
+        t_ext, v_ext = _split(in_c[hpt], lambda c: kern.peak(hp[c], hk[c], s_idx[hpt[c]], hch[c], hs[c], hx[c], hf[c]),
+                              lambda r: peak_refine(lambda sel, tt: hs[r[sel]] * crossing_function(hk[r[sel]], hp[r[sel]], hpt[r[sel]],
+                                                                                                   hch[r[sel]], tt),
+                                                    np.arange(r.size), hx[r], hf[r]))
         c = np.nonzero(v_ext > 0)[0]
         if c.size:
             both = np.concatenate([c, c])
@@ -689,7 +720,8 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     def fcross(sel: np.ndarray, tt: np.ndarray) -> np.ndarray:
         return crossing_function(kind[sel], is_phase[sel], pt[sel], ch[sel], tt)
 
-    troot = illinois(fcross, np.arange(kind.size), ta, tb, fa, fb)
+    troot = _split(in_c[pt], lambda c: (kern.roots(is_phase[c], kind[c], s_idx[pt[c]], ch[c], ta[c], tb[c], fa[c], fb[c]),),
+                   lambda r: (illinois(lambda sel, tt: fcross(r[sel], tt), np.arange(r.size), ta[r], tb[r], fa[r], fb[r]),))[0]
     w_root = np.exp(troot)
     L_root = 1.0 / select(kind, ch, s_idx[pt], w_root) - 1.0
 
@@ -781,11 +813,25 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
                 res[mk] = mu_upper(loop.sensitivity(code - 2, idx_[mk], w_[mk]) + eye)
         return res
 
-    t_pk, v_pk = peak_refine(fpeak, np.arange(dk.size), xs, fs)
+    t_pk, v_pk = _split(in_c[dpt], lambda c: kern.peak(np.where(dk[c] <= 1, 2, 3), dk[c] % 2, s_idx[dpt[c]], dch[c], None, xs[c], fs[c]),
+                        lambda r: peak_refine(lambda sel, tt: fpeak(r[sel], tt), np.arange(r.size), xs[r], fs[r]))
     # Osborne is the optimal D only for 2 x 2: for more loops search the peak again on the
     # optimized bound itself, warm-starting the D-scaling from the previous evaluation
     def polish_peak(code: int, pts: np.ndarray, t0: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Peak (log w, value) of the optimized bound near ``t0`` (log w) at points ``pts`` (``s_idx`` space)."""
+        """Peak (log w, value) of the optimized bound near ``t0`` (log w) at points ``pts`` (``s_idx`` space):
+        in the kernel where it can, else (or where it meets an ill-defined singular pair) in numpy."""
+        q = m if code == 2 else n
+        if q != 3 or not in_c[pts].any():
+            return polish_numpy(code, pts, t0, h)
+        t2, v2 = np.empty(pts.size), np.empty(pts.size)
+        c = np.nonzero(in_c[pts])[0]
+        t2[c], v2[c], redo = kern.polish_peak(code - 2, s_idx[pts[c]], t0[c], h[c], WARM_STEPS)
+        r = np.concatenate([np.nonzero(~in_c[pts])[0], c[redo]])
+        if r.size:
+            t2[r], v2[r] = polish_numpy(code, pts[r], t0[r], h[r])
+        return t2, v2
+
+    def polish_numpy(code: int, pts: np.ndarray, t0: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         eye = eye_m if code == 2 else eye_n
 
         def mat(sel: np.ndarray, tt: np.ndarray) -> np.ndarray:

@@ -1,8 +1,8 @@
-"""The margins' compiled kernel: mu bounds of 3 x 3 matrices in C (``mu3.c``), loaded with ctypes.
+"""The margins' compiled kernel: mu bounds of 3 x 3 matrices in C (``kernel.c``), loaded with ctypes.
 
 The D-scaling Newton search of :func:`~schedgen.analysis.margins.mu.mu_polish` is sequential per
 matrix (a few dozen steps, each a handful of arithmetic on nine complex entries): batched numpy
-spends nearly all of it in per-call overhead. ``mu3.c`` is the numpy code of ``mu.py`` for
+spends nearly all of it in per-call overhead. ``kernel.c`` holds the numpy code of ``mu.py`` for
 ``q = 3`` transcribed operation for operation, one matrix at a time; the numpy code stays the
 reference, the fallback, and the tests' oracle (tests/analysis/test_margin_kernel.py).
 
@@ -29,10 +29,10 @@ import numpy as np
 
 from schedgen.native import FLAGS, STALE_LOCK_S, cache_dir, compiler, enabled, prune
 
-__all__ = ["LIB", "SOURCE", "build", "library_path", "load", "mu3_polish", "mu3_upper"]
+__all__ = ["LIB", "NZ_MAX", "SOURCE", "Modal", "build", "library_path", "load", "local_max", "mu3_polish", "mu3_upper"]
 
 #: The C source of the kernel.
-SOURCE = Path(__file__).with_name("mu3.c")
+SOURCE = Path(__file__).with_name("kernel.c")
 
 _dbl = np.ctypeslib.ndpointer(np.float64, flags="C_CONTIGUOUS")
 _u8 = np.ctypeslib.ndpointer(np.uint8, flags="C_CONTIGUOUS")
@@ -43,10 +43,29 @@ def library_path() -> Path:
     """Where the compiled kernel is cached (named by the digest of source, flags and platform)."""
     h = hashlib.sha256(SOURCE.read_bytes())
     h.update(f"|{' '.join(FLAGS)}|{platform.machine()}|{sys.platform}".encode())
-    return cache_dir() / f"margins_mu3-{h.hexdigest()[:32]}.so"
+    return cache_dir() / f"margins_kernel-{h.hexdigest()[:32]}.so"
+
+
+class _ModalStruct(ctypes.Structure):
+    _fields_ = [("nz", ctypes.c_long), ("m", ctypes.c_long), ("n", ctypes.c_long), ("lam", ctypes.c_void_p),
+                ("CV0", ctypes.c_void_p), ("CV1", ctypes.c_void_p), ("VB0", ctypes.c_void_p), ("VB1", ctypes.c_void_p),
+                ("cs", ctypes.c_double)]
+
+
+_i64 = np.ctypeslib.ndpointer(np.int64, flags="C_CONTIGUOUS")
+_md = ctypes.POINTER(_ModalStruct)
 
 
 def _bind(lib: ctypes.CDLL) -> ctypes.CDLL:
+    L, I, D = ctypes.c_long, ctypes.c_int, ctypes.c_double
+    lib.m_coarse.argtypes = [_md, L, _i64, L, _dbl, _dbl, _dbl, _dbl, _dbl]
+    lib.m_peak.argtypes = [_md, L, _i64, _i64, _i64, _i64, _dbl_or_null, _dbl, _dbl, I, D]
+    lib.m_illinois.argtypes = [_md, L, _i64, _i64, _i64, _i64, _dbl, _dbl, _dbl, _dbl, I]
+    lib.m_polish_peak.argtypes = [_md, L, I, _i64, _dbl, _dbl, I, _dbl, _dbl, _u8]
+    for f in (lib.m_coarse, lib.m_peak, lib.m_illinois, lib.m_polish_peak):
+        f.restype = None
+    lib.m_local_max.argtypes = [L, L, L, _dbl, D, D, _dbl_or_null, _dbl_or_null, _i64, _i64, _i64, _i64, _i64]
+    lib.m_local_max.restype = L
     lib.mu3_upper.argtypes = [ctypes.c_long, _dbl, _dbl]
     lib.mu3_upper.restype = None
     lib.mu3_polish.argtypes = [ctypes.c_long, _dbl, _dbl_or_null, ctypes.c_int, ctypes.c_double, _dbl_or_null,
@@ -97,7 +116,7 @@ def build(lib: Path | None = None) -> int:
         return 1
     lib.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
-        out = Path(tmp) / "mu3.so"
+        out = Path(tmp) / "kernel.so"
         done = subprocess.run([cc, *FLAGS, str(SOURCE), "-o", str(out), "-lm"], check=False,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         if done.returncode != 0 or not out.is_file():
@@ -150,6 +169,100 @@ def mu3_polish(lib: ctypes.CDLL, M: np.ndarray, iters: int, x0: np.ndarray | Non
     lib.mu3_polish(K, M.view(np.float64).reshape(-1), _ptr(x0c), int(iters), float(rtol), _ptr(bc), int(bool(restart)),
                    out, x.reshape(-1), ok)
     return out, x, ok == 0
+
+
+#: Closed loops of larger order than this (or with more than 3 inputs or states) stay in numpy.
+NZ_MAX = 64
+
+
+def _i(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.int64)
+
+
+def _f(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+class Modal:
+    """The closed loop's modal form (compute.py's ``_ClosedLoop``) handed to the kernel, and the
+    coarse grid and the searches of the margins on it (one point, or one bracket, at a time).
+
+    Parameters
+    ----------
+    lib : ctypes.CDLL
+        The kernel (:data:`LIB`).
+    lam : ndarray
+        Closed-loop poles, (P, nz).
+    CV, VB : tuple of ndarray
+        ``(C V, V^-1 B)`` per break point: input (P, m, nz), (P, nz, m); output (P, n, nz), (P, nz, n).
+    c_skew : float
+        ``(sigma - 1) / 2``.
+    """
+
+    def __init__(self, lib: ctypes.CDLL, lam: np.ndarray, CV: tuple[np.ndarray, np.ndarray],
+                 VB: tuple[np.ndarray, np.ndarray], c_skew: float) -> None:
+        self.lib = lib
+        self._keep = [np.ascontiguousarray(a, dtype=complex) for a in (lam, *CV, *VB)]
+        lam_, cv0, cv1, vb0, vb1 = self._keep
+        self.m, self.n = cv0.shape[1], cv1.shape[1]
+        self.s = _ModalStruct(lam_.shape[1], self.m, self.n, lam_.ctypes.data, cv0.ctypes.data, cv1.ctypes.data,
+                              vb0.ctypes.data, vb1.ctypes.data, float(c_skew))
+        self.ref = ctypes.byref(self.s)
+
+    @staticmethod
+    def supports(nz: int, m: int, n: int) -> bool:
+        """Whether the kernel handles a closed loop of order ``nz`` with ``m`` inputs, ``n`` states."""
+        return nz <= NZ_MAX and m <= 3 and n <= 3
+
+    def coarse(self, pts: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Diagonals of ``S_I``, ``S_O`` (P, F, m), (P, F, n) and Osborne bounds of ``S + c I``
+        (P, F) each, at the points ``pts`` and their frequencies ``W`` (P, F)."""
+        P, F = W.shape
+        dI, dO = np.empty((P, F, self.m), complex), np.empty((P, F, self.n), complex)
+        muI, muO = np.empty((P, F)), np.empty((P, F))
+        self.lib.m_coarse(self.ref, P, _i(pts), F, _f(W), dI.view(np.float64), dO.view(np.float64), muI, muO)
+        return dI, dO, muI, muO
+
+    def peak(self, code: np.ndarray, kind: np.ndarray, pts: np.ndarray, ch: np.ndarray, sign: np.ndarray | None,
+             x: np.ndarray, f: np.ndarray, iters: int = 14, ftol: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`~schedgen.analysis.margins.frequency.peak_refine` of ``sign * g(log w)`` per
+        bracket, ``g`` by ``code``: 0 ``log |L_i|``, 1 ``Im L_i / |L_i|``, 2 ``|S_ii + c|``, 3 the
+        Osborne bound of ``S + c I``; ``kind`` 0 input, 1 output."""
+        x, f = _f(x).copy(), _f(f).copy()
+        self.lib.m_peak(self.ref, x.shape[0], _i(code), _i(kind), _i(pts), _i(ch), _ptr(None if sign is None else _f(sign)),
+                        x, f, int(iters), float(ftol))
+        return x[:, 1].copy(), f[:, 1].copy()
+
+    def roots(self, code: np.ndarray, kind: np.ndarray, pts: np.ndarray, ch: np.ndarray, a: np.ndarray, b: np.ndarray,
+              fa: np.ndarray, fb: np.ndarray, iters: int = 80) -> np.ndarray:
+        """:func:`~schedgen.analysis.margins.frequency.illinois` per bracket (``code`` 0 or 1, as
+        in :meth:`peak`)."""
+        a, b, fa, fb = (_f(v).copy() for v in (a, b, fa, fb))
+        self.lib.m_illinois(self.ref, a.size, _i(code), _i(kind), _i(pts), _i(ch), a, b, fa, fb, int(iters))
+        return b
+
+    def polish_peak(self, which: int, pts: np.ndarray, t0: np.ndarray, h: np.ndarray,
+                    warm: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """compute.py's ``polish_peak`` (3 x 3 ``S + c I``): peak log w and value per point, and
+        a mask of the points left to numpy (an ill-defined top singular pair on the way)."""
+        K = pts.size
+        t, v, ok = np.full(K, np.nan), np.full(K, np.nan), np.empty(K, np.uint8)
+        self.lib.m_polish_peak(self.ref, K, int(which), _i(pts), _f(t0), _f(h), int(warm), t, v, ok)
+        return t, v, ok == 0
+
+
+def local_max(lib: ctypes.CDLL, f: np.ndarray, jl: np.ndarray, jr: np.ndarray, sign: float = 1.0,
+              limit: float = 0.0, extra: np.ndarray | None = None,
+              keep: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """compute.py's ``_local_maxima`` of ``sign * f`` (P, F, C) by the kernel: where ``keep``
+    holds, or (``keep`` None) where ``_near_misses`` keeps a sample (``-limit < sign f < 0`` and
+    ``extra``). Returns ``(pt, k, ch)`` in ``np.nonzero``'s order."""
+    f = _f(f)
+    P, F, C = f.shape
+    u8 = [None if a is None else np.ascontiguousarray(a, dtype=np.uint8) for a in (extra, keep)]
+    out = [np.empty(max(P * max(F - 2, 0) * C, 1), np.int64) for _ in range(3)]
+    cnt = lib.m_local_max(P, F, C, f, float(sign), float(limit), _ptr(u8[0]), _ptr(u8[1]), _i(jl), _i(jr), *out)
+    return out[0][:cnt], out[1][:cnt], out[2][:cnt]
 
 
 #: The kernel for this process (None: numpy). Settled at import (module docstring).
