@@ -324,6 +324,14 @@ def _within(pts: np.ndarray, t: np.ndarray, qpts: np.ndarray, lo: np.ndarray, hi
     return hit
 
 
+def _crossing_parts(d: np.ndarray, c_skew: float) -> tuple[np.ndarray, ...]:
+    """Coarse functions of the diagonal entries ``d = S_ii``: ``log |L|`` and ``Im L / |L|`` (the
+    gain and phase crossing functions, ``L = 1 / d - 1``), ``Re L < 0``, and ``|d + c|``."""
+    L = 1.0 / d - 1.0
+    mag = np.abs(L)
+    return np.log(mag), L.imag / mag, L.real < 0, np.sqrt((d.real + c_skew) ** 2 + d.imag ** 2)
+
+
 def _split(in_c: np.ndarray, kernel, numpy) -> tuple[np.ndarray, ...]:  # type: ignore[no-untyped-def]
     """``kernel(c)`` for the entries ``c`` where ``in_c`` holds, ``numpy(r)`` for the others,
     each returning a tuple of per-entry arrays; merged in entry order."""
@@ -591,9 +599,10 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     flat_w = W[s_idx].ravel()
     dI, dO, muI, muO, rat = (x.reshape(Ns * F, *x.shape[2:]) for x in (diag_I, diag_O, mu_I, mu_O, ratio))
     in_c = np.zeros(Ns, bool) if kern is None else loop.fast.good[s_idx]  # (s_idx space)
+    c_parts = None
     if in_c.any():
         pos = np.nonzero(in_c)[0]
-        diag_I[pos], diag_O[pos], mu_I[pos], mu_O[pos] = kern.coarse(s_idx[pos], W[s_idx[pos]])
+        diag_I[pos], diag_O[pos], mu_I[pos], mu_O[pos], c_parts = kern.coarse(s_idx[pos], W[s_idx[pos]])
     if loop.fast is not None:
         rest = np.nonzero(~in_c)[0]
         step = max(1, CHUNK // F)
@@ -626,6 +635,7 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         stable[s_idx[~ok]] = False
         keep = ok
         s_idx, diag_I, diag_O, mu_I, mu_O = s_idx[keep], diag_I[keep], diag_O[keep], mu_I[keep], mu_O[keep]
+        in_c = in_c[keep]
         Ns = s_idx.size
     if Ns == 0:
         return stable.astype(np.int8)
@@ -643,20 +653,29 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         return loop.diagonal(kind, ch, idx, w)
 
     # ---- loop at a time: crossings ----------------------------------------------------------
-    L_coarse = [1.0 / diag_I - 1.0, 1.0 / diag_O - 1.0]
-    f_coarse = []  # per kind: the gain and phase crossing functions, log |L| and Im L / |L|
-    for L in L_coarse:
-        mag = np.abs(L)
-        f_coarse.append((np.log(mag), L.imag / mag))
+    # per kind: log |L|, Im L / |L| (the gain and phase crossing functions), Re L < 0, |S_ii + c|
+    parts = []
+    for kd, d in enumerate((diag_I, diag_O)):
+        if c_parts is not None and in_c.all():
+            parts.append(c_parts[kd])
+            continue
+        parts.append(_crossing_parts(d, c_skew))
+        if c_parts is not None:
+            for a, b in zip(parts[kd], c_parts[kd]):
+                a[in_c] = b
     brackets = []  # (kind, is_phase, pt (in s_idx space), k, ch)
     fvals = []
-    for kind, L in enumerate(L_coarse):
-        for is_phase, f in enumerate(f_coarse[kind]):
-            fin = np.isfinite(f)
-            sc = fin[:, :-1] & fin[:, 1:] & ((f[:, :-1] > 0) != (f[:, 1:] > 0))
-            if is_phase:
-                sc &= (L.real[:, :-1] < 0) | (L.real[:, 1:] < 0)
-            pt, k, ch = np.nonzero(sc)
+    for kind in (0, 1):
+        for is_phase in (0, 1):
+            f, neg = parts[kind][is_phase], parts[kind][2]
+            if _kernel.LIB is not None:  # the same scan, compiled
+                pt, k, ch = _kernel.sign_changes(_kernel.LIB, f, neg if is_phase else None)
+            else:
+                fin = np.isfinite(f)
+                sc = fin[:, :-1] & fin[:, 1:] & ((f[:, :-1] > 0) != (f[:, 1:] > 0))
+                if is_phase:
+                    sc &= neg[:, :-1] | neg[:, 1:]
+                pt, k, ch = np.nonzero(sc)
             brackets.append(np.stack([np.full(pt.size, kind), np.full(pt.size, is_phase), pt, k, ch], axis=1))
             fvals.append(np.stack([f[pt, k, ch], f[pt, k + 1, ch]], axis=1))
     br = np.concatenate(brackets)
@@ -666,8 +685,8 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     # others (a delay adds one every pi/tau rad/s, all at tiny |L|). The coarse |L| is within a
     # factor 2 of the crossing's, so keeping everything within a factor 2 of the best is safe.
     if br.shape[0]:
-        La = np.where(kind == 0, L_coarse[0][pt, k, np.minimum(ch, m - 1)], L_coarse[1][pt, k, ch])
-        Lb = np.where(kind == 0, L_coarse[0][pt, k + 1, np.minimum(ch, m - 1)], L_coarse[1][pt, k + 1, ch])
+        La = 1.0 / np.where(kind == 0, diag_I[pt, k, np.minimum(ch, m - 1)], diag_O[pt, k, np.minimum(ch, n - 1)]) - 1.0
+        Lb = 1.0 / np.where(kind == 0, diag_I[pt, k + 1, np.minimum(ch, m - 1)], diag_O[pt, k + 1, np.minimum(ch, n - 1)]) - 1.0
         amag = np.sqrt(np.abs(La) * np.abs(Lb))
         clean = (is_phase == 1) & (La.real < 0) & (Lb.real < 0)
         key = (kind * Ns + pt) * max(m, n) + ch
@@ -693,9 +712,10 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     # extremum crosses zero it splits into two brackets.
     jl, jr = _distinct_neighbours(Ws)
     hidden = []
-    for kind_, L in enumerate(L_coarse):
-        for phase_, f, limit in ((0, f_coarse[kind_][0], _NEAR_GAIN), (1, f_coarse[kind_][1], _NEAR_PHASE)):
-            pt_, k_, ch_, sgn = _near_misses(f, jl, jr, limit, L.real < 0 if phase_ else None)
+    for kind_ in (0, 1):
+        for phase_, limit in ((0, _NEAR_GAIN), (1, _NEAR_PHASE)):
+            f = parts[kind_][phase_]
+            pt_, k_, ch_, sgn = _near_misses(f, jl, jr, limit, parts[kind_][2] if phase_ else None)
             if pt_.size:
                 trip = np.stack([jl[pt_, k_], k_, jr[pt_, k_]], axis=1)
                 hidden.append((np.full(pt_.size, kind_), np.full(pt_.size, phase_), pt_, ch_, sgn,
@@ -771,23 +791,27 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
             out[f"{pre}_{name}"][rows] = val
 
     # ---- disk margins: refine each coarse peak (parabolic search) -----------------------------
-    peaks = [np.sqrt((diag_I.real + c_skew) ** 2 + diag_I.imag ** 2), np.sqrt((diag_O.real + c_skew) ** 2 + diag_O.imag ** 2),
-             mu_I[:, :, None], mu_O[:, :, None]]
+    peaks = [parts[0][3], parts[1][3], mu_I[:, :, None], mu_O[:, :, None]]
     # The highest sample and the next sampled local maxima (at least _PEAK_SHARE of it) are
     # refined (the highest may sit on the flank of a lower peak); the largest refined one counts.
     sel_kind, sel_pt, sel_ch, xs, fs = [], [], [], [], []
     for kd, P in enumerate(peaks):
-        P = np.where(np.isfinite(P), P, -np.inf)
         C = P.shape[2]
-        top = np.argmax(P, axis=1)  # (Ns, C)
-        pt_, j, ch_ = _local_maxima(P, np.isfinite(P) & (P >= _PEAK_SHARE * P.max(axis=1, keepdims=True)), jl, jr)
-        other = np.nonzero(j != top[pt_, ch_])[0]
-        # at most _PEAK_OTHERS besides the highest per (point, channel), the highest first (a delay
-        # ripples the response into many similar maxima at high frequency)
-        other = other[_highest_per_group(pt_[other] * C + ch_[other], P[pt_[other], j[other], ch_[other]], _PEAK_OTHERS)]
-        pt_ = np.concatenate([np.repeat(np.arange(Ns), C), pt_[other]])
-        j = np.concatenate([top.ravel(), j[other]])
-        ch_ = np.concatenate([np.tile(np.arange(C), Ns), ch_[other]])
+        if _kernel.LIB is not None:  # the same choice, compiled
+            top, opt, oj, och = _kernel.peak_select(_kernel.LIB, P, jl, jr, _PEAK_SHARE, _PEAK_OTHERS)
+        else:
+            P = np.where(np.isfinite(P), P, -np.inf)
+            top = np.argmax(P, axis=1)  # (Ns, C)
+            pt_, j, ch_ = _local_maxima(P, np.isfinite(P) & (P >= _PEAK_SHARE * P.max(axis=1, keepdims=True)), jl, jr)
+            other = np.nonzero(j != top[pt_, ch_])[0]
+            # at most _PEAK_OTHERS besides the highest per (point, channel), the highest first (a
+            # delay ripples the response into many similar maxima at high frequency)
+            other = other[_highest_per_group(pt_[other] * C + ch_[other], P[pt_[other], j[other], ch_[other]], _PEAK_OTHERS)]
+            opt, oj, och = pt_[other], j[other], ch_[other]
+        P = np.where(np.isfinite(P), P, -np.inf)
+        pt_ = np.concatenate([np.repeat(np.arange(Ns), C), opt])
+        j = np.concatenate([top.ravel(), oj])
+        ch_ = np.concatenate([np.tile(np.arange(C), Ns), och])
         jl_, jr_ = jl[pt_, j], jr[pt_, j]
         jj = np.stack([np.maximum(jl_, 0), j, np.minimum(jr_, F - 1)], axis=1)
         sel_kind.append(np.full(pt_.size, kd))

@@ -336,13 +336,64 @@ static double mu_osb(const cpx *M, long q) {
     return sigma3_e(M, e);
 }
 
-/* The coarse grid: S_I and S_O diagonals and Osborne bounds at P points' F frequencies each. */
+/* compute.py's coarse functions of a diagonal entry d = S_ii: the crossing functions log |L| and
+ * Im L / |L| (L = 1 / d - 1), whether Re L < 0, and the disk peak function |d + cs| */
+static void crossing_parts(cpx d, double cs, double *fg, double *fp, unsigned char *neg, double *disk) {
+    /* 1 / d = conj(d) / |d|^2 and log |L| = log(|L|^2) / 2: equal to numpy's Smith division, hypot
+       and log to rounding, with fewer divisions and no hypot (S_ii is of order one) */
+    double inv = 1.0 / (d.re * d.re + d.im * d.im);
+    cpx L = {d.re * inv - 1.0, -d.im * inv};
+    double mag2 = L.re * L.re + L.im * L.im;
+    *fg = 0.5 * log(mag2);
+    *fp = L.im / sqrt(mag2);
+    *neg = L.re < 0;
+    double re = d.re + cs;
+    *disk = sqrt(re * re + d.im * d.im);
+}
+
+/* mu_osb for 3 x 3 on LANES matrices at once: the same operations, interleaved, so that the
+ * long dependency chains of Osborne's sweeps (a division and a square root per step) of
+ * independent matrices overlap in the pipeline. */
+#define LANES 4
+static void mu3_lanes(const cpx (*M)[9], double *out) {
+    double a[LANES][3][3], e[LANES][3], tiny[LANES];
+    for (int l = 0; l < LANES; l++) {
+        double amax = -INFINITY;
+        for (int i = 0; i < 3; i++)
+            for (int j = 0; j < 3; j++)
+                if (i != j) {
+                    a[l][i][j] = cabs2(M[l][3 * i + j]);
+                    if (!isnan(amax) && !(a[l][i][j] <= amax)) amax = a[l][i][j];
+                }
+        tiny[l] = 1e-300 + 1e-24 * amax;
+        e[l][0] = e[l][1] = e[l][2] = 1.0;
+    }
+    const double lo = 8.75651076269652e-27, hi = 1.1420073898156842e26;
+    for (int s = 0; s < 2; s++)
+        for (int i = 0; i < 3; i++) {
+            int j = i == 0 ? 1 : 0, k = i == 2 ? 1 : 2;
+            for (int l = 0; l < LANES; l++) {
+                double row = a[l][i][j] / e[l][j] + a[l][i][k] / e[l][k];
+                double col = a[l][j][i] * e[l][j] + a[l][k][i] * e[l][k];
+                double v = sqrt((col + tiny[l]) / (row + tiny[l]));
+                e[l][i] = isnan(v) ? v : clip(v, lo, hi);
+            }
+        }
+    for (int l = 0; l < LANES; l++) out[l] = sigma3_e(M[l], e[l]);
+}
+
+/* The coarse grid: S_I and S_O diagonals and Osborne bounds at P points' F frequencies each, and
+ * each diagonal entry's crossing_parts (fg, fp, neg, disk: [0] input (P, F, m), [1] output). */
 void m_coarse(const modal_t *md, long P, const long *pts, long F, const double *W, double *dIraw, double *dOraw,
-              double *muI, double *muO) {
+              double *muI, double *muO, double *fgI, double *fpI, unsigned char *negI, double *dkI,
+              double *fgO, double *fpO, unsigned char *negO, double *dkO) {
     cpx *dI = (cpx *)dIraw, *dO = (cpx *)dOraw;
     long m = md->m, n = md->n;
     long nz = md->nz;
     cpx r[NZ_MAX], S[9], R[2][NZ_MAX * 9];
+    cpx lane[2][LANES][9];
+    double *lane_out[2][LANES], lane_val[LANES];
+    int nl[2] = {0, 0};
     for (long a = 0; a < P; a++) {
         /* residue matrices W_k = (C V)_:k (V^-1 B)_k: once per point (compute.py's grid) */
         for (int which = 0; which < 2; which++) {
@@ -363,15 +414,30 @@ void m_coarse(const modal_t *md, long P, const long *pts, long F, const double *
                     S[ij] = s;
                 }
                 cpx *d = which ? dO + pf * n : dI + pf * m;
+                long o = pf * q;
                 for (long i = 0; i < q; i++) {
                     S[i * q + i].re += 1.0;
                     d[i] = S[i * q + i];
+                    if (which) crossing_parts(d[i], md->cs, fgO + o + i, fpO + o + i, negO + o + i, dkO + o + i);
+                    else crossing_parts(d[i], md->cs, fgI + o + i, fpI + o + i, negI + o + i, dkI + o + i);
                     S[i * q + i].re += md->cs;
                 }
-                (which ? muO : muI)[pf] = mu_osb(S, q);
+                if (q != 3) {
+                    (which ? muO : muI)[pf] = mu_osb(S, q);
+                    continue;
+                }
+                for (int t = 0; t < 9; t++) lane[which][nl[which]][t] = S[t];
+                lane_out[which][nl[which]] = (which ? muO : muI) + pf;
+                if (++nl[which] == LANES) {
+                    mu3_lanes((const cpx (*)[9])lane[which], lane_val);
+                    for (int l = 0; l < LANES; l++) *lane_out[which][l] = lane_val[l];
+                    nl[which] = 0;
+                }
             }
         }
     }
+    for (int which = 0; which < 2; which++)
+        for (int l = 0; l < nl[which]; l++) *lane_out[which][l] = mu_osb(lane[which][l], 3);
 }
 
 /* The functions searched: code 0 log|L_i|, 1 Im L_i / |L_i| (L_i = 1 / S_ii - 1, compute.py's
@@ -547,6 +613,66 @@ long m_local_max(long P, long F, long C, const double *f, double sign, double li
                 double vr = sign * f[(p * F + (right < F - 1 ? right : F - 1)) * C + c];
                 if (v >= vl && v >= vr && (v > vl || v > vr)) { opt[cnt] = p; ok_[cnt] = k; och[cnt] = c; cnt++; }
             }
+        }
+    return cnt;
+}
+
+/* compute.py's bracket scan: (pt, k, ch) where f changes sign between samples k and k + 1, both
+ * finite (and, with neg, Re L < 0 at one of them), in np.nonzero's order; returns the count */
+long m_sign_changes(long P, long F, long C, const double *f, const unsigned char *neg, long *opt, long *ok_, long *och) {
+    long cnt = 0;
+    for (long p = 0; p < P; p++)
+        for (long k = 0; k < F - 1; k++)
+            for (long c = 0; c < C; c++) {
+                long i = (p * F + k) * C + c, j = i + C;
+                if (!(isfinite(f[i]) && isfinite(f[j]) && ((f[i] > 0) != (f[j] > 0)))) continue;
+                if (neg && !(neg[i] || neg[j])) continue;
+                opt[cnt] = p; ok_[cnt] = k; och[cnt] = c; cnt++;
+            }
+    return cnt;
+}
+
+/* compute.py's choice of disk-margin peaks to refine, per (point, channel) of g (P, F, C; NaN and
+ * infinities count as -inf): the highest sample (top, P x C, the first of equals) and at most
+ * `others` further sampled local maxima of at least share times it, the highest first (equal
+ * values: the lower frequency first). The others go to (opt, ok_, och) grouped by point, then
+ * channel; returns their count. */
+long m_peak_select(long P, long F, long C, const double *g, const long *jl, const long *jr, double share, long others,
+                   long *top, long *opt, long *ok_, long *och) {
+    long cnt = 0;
+    for (long p = 0; p < P; p++)
+        for (long c = 0; c < C; c++) {
+            double best = -INFINITY;
+            long bk = 0;
+            for (long k = 0; k < F; k++) {
+                double v = g[(p * F + k) * C + c];
+                if (isfinite(v) && v > best) { best = v; bk = k; }
+            }
+            top[p * C + c] = bk;
+            double thr = share * best;
+            long start = cnt;
+            for (long k = 1; k < F - 1; k++) {
+                long i = (p * F + k) * C + c;
+                double v = g[i];
+                if (!(isfinite(v) && v >= thr)) continue;
+                double gl = isfinite(g[i - C]) ? g[i - C] : -INFINITY, gr = isfinite(g[i + C]) ? g[i + C] : -INFINITY;
+                if (!(v >= gl && v >= gr)) continue;
+                long left = jl[p * F + k], right = jr[p * F + k];
+                if (!(left == k - 1 && left >= 0 && right < F)) continue;
+                double vl = g[(p * F + (left > 0 ? left : 0)) * C + c], vr = g[(p * F + (right < F - 1 ? right : F - 1)) * C + c];
+                vl = isfinite(vl) ? vl : -INFINITY;
+                vr = isfinite(vr) ? vr : -INFINITY;
+                if (!(v >= vl && v >= vr && (v > vl || v > vr)) || k == bk) continue;
+                /* insert by value, descending, after equals; keep the `others` highest */
+                long n_in = cnt - start, pos = n_in;
+                while (pos > 0 && g[(p * F + ok_[start + pos - 1]) * C + c] < v) pos--;
+                if (pos >= others) continue;
+                long last = n_in < others ? n_in : others - 1;
+                for (long t = last; t > pos; t--) { ok_[start + t] = ok_[start + t - 1]; }
+                ok_[start + pos] = k;
+                if (n_in < others) cnt++;
+            }
+            for (long t = start; t < cnt; t++) { opt[t] = p; och[t] = c; }
         }
     return cnt;
 }

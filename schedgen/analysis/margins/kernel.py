@@ -24,12 +24,13 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from schedgen.native import FLAGS, STALE_LOCK_S, cache_dir, compiler, enabled, prune
 
-__all__ = ["LIB", "NZ_MAX", "SOURCE", "Modal", "build", "library_path", "load", "local_max", "mu3_polish", "mu3_upper"]
+__all__ = ["LIB", "NZ_MAX", "SOURCE", "Modal", "build", "library_path", "load", "local_max", "peak_select", "sign_changes", "mu3_polish", "mu3_upper"]
 
 #: The C source of the kernel.
 SOURCE = Path(__file__).with_name("kernel.c")
@@ -58,7 +59,7 @@ _md = ctypes.POINTER(_ModalStruct)
 
 def _bind(lib: ctypes.CDLL) -> ctypes.CDLL:
     L, I, D = ctypes.c_long, ctypes.c_int, ctypes.c_double
-    lib.m_coarse.argtypes = [_md, L, _i64, L, _dbl, _dbl, _dbl, _dbl, _dbl]
+    lib.m_coarse.argtypes = [_md, L, _i64, L, _dbl, _dbl, _dbl, _dbl, _dbl, *([_dbl, _dbl, _u8, _dbl] * 2)]
     lib.m_peak.argtypes = [_md, L, _i64, _i64, _i64, _i64, _dbl_or_null, _dbl, _dbl, I, D]
     lib.m_illinois.argtypes = [_md, L, _i64, _i64, _i64, _i64, _dbl, _dbl, _dbl, _dbl, I]
     lib.m_polish_peak.argtypes = [_md, L, I, _i64, _dbl, _dbl, I, _dbl, _dbl, _u8]
@@ -66,6 +67,10 @@ def _bind(lib: ctypes.CDLL) -> ctypes.CDLL:
         f.restype = None
     lib.m_local_max.argtypes = [L, L, L, _dbl, D, D, _dbl_or_null, _dbl_or_null, _i64, _i64, _i64, _i64, _i64]
     lib.m_local_max.restype = L
+    lib.m_sign_changes.argtypes = [L, L, L, _dbl, _dbl_or_null, _i64, _i64, _i64]
+    lib.m_sign_changes.restype = L
+    lib.m_peak_select.argtypes = [L, L, L, _dbl, _i64, _i64, D, L, _i64, _i64, _i64, _i64]
+    lib.m_peak_select.restype = L
     lib.mu3_upper.argtypes = [ctypes.c_long, _dbl, _dbl]
     lib.mu3_upper.restype = None
     lib.mu3_polish.argtypes = [ctypes.c_long, _dbl, _dbl_or_null, ctypes.c_int, ctypes.c_double, _dbl_or_null,
@@ -214,14 +219,20 @@ class Modal:
         """Whether the kernel handles a closed loop of order ``nz`` with ``m`` inputs, ``n`` states."""
         return nz <= NZ_MAX and m <= 3 and n <= 3
 
-    def coarse(self, pts: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, ...]:
+    def coarse(self, pts: np.ndarray, W: np.ndarray) -> tuple[Any, ...]:
         """Diagonals of ``S_I``, ``S_O`` (P, F, m), (P, F, n) and Osborne bounds of ``S + c I``
-        (P, F) each, at the points ``pts`` and their frequencies ``W`` (P, F)."""
+        (P, F) each, at the points ``pts`` and their frequencies ``W`` (P, F); and per break point
+        the diagonal entries' ``(log |L|, Im L / |L|, Re L < 0, |S_ii + c|)`` (``L = 1 / S_ii - 1``;
+        compute.py's ``_crossing_parts``)."""
         P, F = W.shape
         dI, dO = np.empty((P, F, self.m), complex), np.empty((P, F, self.n), complex)
         muI, muO = np.empty((P, F)), np.empty((P, F))
-        self.lib.m_coarse(self.ref, P, _i(pts), F, _f(W), dI.view(np.float64), dO.view(np.float64), muI, muO)
-        return dI, dO, muI, muO
+        parts = [(np.empty((P, F, q)), np.empty((P, F, q)), np.empty((P, F, q), np.uint8), np.empty((P, F, q)))
+                 for q in (self.m, self.n)]
+        self.lib.m_coarse(self.ref, P, _i(pts), F, _f(W), dI.view(np.float64), dO.view(np.float64), muI, muO,
+                          *parts[0], *parts[1])
+        parts = [(fg, fp, neg.view(bool), dk) for fg, fp, neg, dk in parts]
+        return dI, dO, muI, muO, parts
 
     def peak(self, code: np.ndarray, kind: np.ndarray, pts: np.ndarray, ch: np.ndarray, sign: np.ndarray | None,
              x: np.ndarray, f: np.ndarray, iters: int = 14, ftol: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
@@ -263,6 +274,29 @@ def local_max(lib: ctypes.CDLL, f: np.ndarray, jl: np.ndarray, jr: np.ndarray, s
     out = [np.empty(max(P * max(F - 2, 0) * C, 1), np.int64) for _ in range(3)]
     cnt = lib.m_local_max(P, F, C, f, float(sign), float(limit), _ptr(u8[0]), _ptr(u8[1]), _i(jl), _i(jr), *out)
     return out[0][:cnt], out[1][:cnt], out[2][:cnt]
+
+
+def sign_changes(lib: ctypes.CDLL, f: np.ndarray, neg: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """compute.py's bracket scan by the kernel: ``(pt, k, ch)`` where ``f`` (P, F, C) changes sign
+    from sample ``k`` to ``k + 1``, both finite (and, with ``neg``, ``neg`` at one of them)."""
+    f = _f(f)
+    P, F, C = f.shape
+    negc = None if neg is None else np.ascontiguousarray(neg, dtype=np.uint8)
+    out = [np.empty(max(P * max(F - 1, 0) * C, 1), np.int64) for _ in range(3)]
+    cnt = lib.m_sign_changes(P, F, C, f, _ptr(negc), *out)
+    return out[0][:cnt], out[1][:cnt], out[2][:cnt]
+
+
+def peak_select(lib: ctypes.CDLL, g: np.ndarray, jl: np.ndarray, jr: np.ndarray, share: float,
+                others: int) -> tuple[np.ndarray, ...]:
+    """compute.py's choice of disk-margin peaks by the kernel: the highest sample per (point,
+    channel), (P, C), and ``(pt, k, ch)`` of up to ``others`` further local maxima each."""
+    g = _f(g)
+    P, F, C = g.shape
+    top = np.empty((P, C), np.int64)
+    out = [np.empty(max(P * C * others, 1), np.int64) for _ in range(3)]
+    cnt = lib.m_peak_select(P, F, C, g, _i(jl), _i(jr), float(share), int(others), top, *out)
+    return top, out[0][:cnt], out[1][:cnt], out[2][:cnt]
 
 
 #: The kernel for this process (None: numpy). Settled at import (module docstring).
