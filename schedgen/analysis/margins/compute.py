@@ -113,13 +113,26 @@ __all__ = ["compute_margins"]
 MODAL = True
 
 
+class _Lazy:
+    """A :class:`Resolvent` built at its first call (its eigendecompositions are wasted where the
+    modal form and the kernel answer everything)."""
+
+    def __init__(self, make) -> None:  # type: ignore[no-untyped-def]
+        self._make, self._r = make, None
+
+    def __call__(self, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
+        if self._r is None:
+            self._r = self._make()
+        return self._r(idx, w)
+
+
 @dataclass
 class _Loop:
     """The loop pieces of the stable, valid points, and exact frequency responses of them."""
 
-    plant: Resolvent  # (jwI - A_p)^-1 B_p: commanded-free plant, (n, m)
-    ctrl: Resolvent  # controller x_m -> u_c, (m, n)
-    feed: Resolvent  # controller u_a -> u_c through the regulated outputs' feedthrough D_p, (m, m)
+    plant: _Lazy  # (Resolvent) (jwI - A_p)^-1 B_p: commanded-free plant, (n, m)
+    ctrl: _Lazy  # controller x_m -> u_c, (m, n)
+    feed: _Lazy  # controller u_a -> u_c through the regulated outputs' feedthrough D_p, (m, m)
     act: tuple[np.ndarray, np.ndarray]  # (coefficients (m, 3), delays (m,))
     sens: tuple[np.ndarray, np.ndarray]  # (coefficients (n, 3), delays (n,))
     skew: float
@@ -581,8 +594,9 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
 
     # ---- coarse frequency responses ---------------------------------------------------------
     s_idx = np.nonzero(stable)[0]
-    loop = _Loop(Resolvent(Ap, Bp, np.broadcast_to(np.eye(n), (Nv, n, n)), np.zeros((Nv, n, m))),
-                 Resolvent(Ak, Bk, Ck, Dk), Resolvent(Ak, Dp, Ck, np.zeros((Nv, m, m))), act, sens, sigma)
+    loop = _Loop(_Lazy(lambda: Resolvent(Ap, Bp, np.broadcast_to(np.eye(n), (Nv, n, n)), np.zeros((Nv, n, m)))),
+                 _Lazy(lambda: Resolvent(Ak, Bk, Ck, Dk)), _Lazy(lambda: Resolvent(Ak, Dp, Ck, np.zeros((Nv, m, m)))),
+                 act, sens, sigma)
     if tau_max == 0 and MODAL:
         loop.fast = _ClosedLoop(lam_cl, V_cl, Bo, Co, Bm, Cm)
     # the compiled kernel (kernel.py) takes the searches at the points of a good modal form
