@@ -526,29 +526,36 @@ def compute_margins(
                 out[k][unstable] = 0.0
 
     req = spec.requirements
+    g, pmr = req.gain_margin_db, req.phase_margin_deg
+    # Each requirement tested on whole arrays (``not x >= r``: NaN fails); then the failures are
+    # listed in the order point, closed-loop stability, break point (input, output), channel,
+    # test (lower and upper gain margin, phase margin).
+    tests = []  # (break point, channel names, quantity, value, required, frequency, failed)
+    for pre, names in (("input", input_names), ("output", state_names)):
+        lo, hi, pm = out[f"{pre}_gm_lower_db"], out[f"{pre}_gm_upper_db"], out[f"{pre}_pm_deg"]
+        tests += [(pre, names, "gm_lower_db", lo, -g, gm_w[f"{pre}_gm_lower_db"], ~(lo <= -g)),
+                  (pre, names, "gm_upper_db", hi, g, gm_w[f"{pre}_gm_upper_db"], ~(hi >= g)),
+                  (pre, names, "pm_deg", pm, pmr, out[f"{pre}_crossover_rad_s"], ~(np.abs(pm) >= pmr))]
+    tested = np.zeros(N, bool)
+    tested[vidx] = stable_out[vidx] != 0
+    unstable_pts = vidx[stable_out[vidx] == 0]
+    ri, ci, ki = [unstable_pts], [np.zeros(unstable_pts.size, np.int64)], [np.full(unstable_pts.size, -1)]
+    for t, test in enumerate(tests):
+        r, c = np.nonzero(test[-1] & tested[:, None])
+        ri.append(r)
+        ci.append(c)
+        ki.append(np.full(r.size, t))
+    ri, ci, ki = (np.concatenate(x) for x in (ri, ci, ki))
+    order = np.lexsort((np.where(ki < 0, -1, ki % 3), ci, np.where(ki < 0, -1, ki // 3), ri))
     failures: list[MarginFailure] = []
-    meets = np.zeros(N, dtype=np.int8)
-    for i in vidx:
-        if not stable_out[i]:
-            failures.append(MarginFailure(int(i), "closed_loop", "", "stability", 0.0, 0.0))
-            continue
-        ok = True
-        for pre, names in (("input", input_names), ("output", state_names)):
-            for j, name in enumerate(names):
-                lo, hi, pm = out[f"{pre}_gm_lower_db"][i, j], out[f"{pre}_gm_upper_db"][i, j], out[f"{pre}_pm_deg"][i, j]
-                if not lo <= -req.gain_margin_db:
-                    failures.append(MarginFailure(int(i), pre, name, "gm_lower_db", float(lo), -req.gain_margin_db,
-                                                  float(gm_w[f"{pre}_gm_lower_db"][i, j])))
-                    ok = False
-                if not hi >= req.gain_margin_db:
-                    failures.append(MarginFailure(int(i), pre, name, "gm_upper_db", float(hi), req.gain_margin_db,
-                                                  float(gm_w[f"{pre}_gm_upper_db"][i, j])))
-                    ok = False
-                if not abs(pm) >= req.phase_margin_deg:
-                    failures.append(MarginFailure(int(i), pre, name, "pm_deg", float(pm), req.phase_margin_deg,
-                                                  float(out[f"{pre}_crossover_rad_s"][i, j])))
-                    ok = False
-        meets[i] = 1 if ok else 0
+    for r, c, t in zip(ri[order].tolist(), ci[order].tolist(), ki[order].tolist()):
+        if t < 0:
+            failures.append(MarginFailure(r, "closed_loop", "", "stability", 0.0, 0.0))
+        else:
+            pre, names, quantity, value, required, at, _ = tests[t]
+            failures.append(MarginFailure(r, pre, names[c], quantity, float(value[r, c]), required, float(at[r, c])))
+    meets = tested.astype(np.int8)
+    meets[ri] = 0
 
     return MarginResult(**out, stable=stable_out, meets_requirements=meets, failures=failures)
 
