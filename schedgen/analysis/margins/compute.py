@@ -15,11 +15,16 @@ measured on the aircraft (an accelerometer's ``nz`` sees the surface where it is
 acts on ``u_a``, after the actuators and delays: it is on the plant side of the input break
 point. Actuators, sensors and delays enter here only: the design did not see them.
 
-Everything is batched over the ``N`` grid points and vectorized over frequencies (pure numpy).
+Everything is batched over the ``N`` grid points and vectorized over frequencies (numpy).
 Without delays the sensitivities are evaluated in the modal form of the closed loop,
 ``S(jw) = I + sum_k W_k / (jw - lambda_k)`` with residue matrices ``W_k`` formed once per point
 (:class:`_ClosedLoop`; points with an ill-conditioned eigenvector matrix, and every point when
-delays are configured, use the return difference ``(I - K H(jw))^-1``).
+delays are configured, use the return difference ``(I - K H(jw))^-1``). Where the modal form is
+used and the loop has at most three inputs and three states, the compiled kernel
+(:mod:`~schedgen.analysis.margins.kernel`, when built) takes the coarse sweep and every search
+below, one point or bracket at a time, with the same steps as the numpy code (the numpy code is
+the fallback and the tests' oracle; the two agree within 1e-9 relative, rounding). Either way
+each point's computation is independent of the other points in its batch.
 
 Conventions
 -----------

@@ -1,4 +1,9 @@
-"""Batched frequency responses and the root and peak searches that refine margins on them."""
+"""Batched frequency responses and the root and peak searches that refine margins on them.
+
+The searches step every bracket the same way whatever the others do (a bracket's steps depend
+only on its own values), so :mod:`~schedgen.analysis.margins.kernel` runs them one bracket at a
+time in C with the same results to rounding.
+"""
 
 from __future__ import annotations
 

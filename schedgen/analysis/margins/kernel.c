@@ -1,17 +1,20 @@
-/* D-scaled upper bounds of mu for batches of 3 x 3 complex matrices (schedgen.analysis.margins).
+/* The margins' per-point kernel (schedgen.analysis.margins; loaded by kernel.py with ctypes).
  *
- * A transcription of the numpy code in mu.py (_osborne3, _scaled_gram3, _herm3_top_parts,
- * _top_pair3_scaled, mu_polish / _newton for q = 3), operation for operation in the same order,
- * one matrix at a time instead of batched: the numpy code is the reference and the test oracle
- * (kernel.py loads this file; tests/analysis/test_margin_kernel.py compares the two).
+ * The numpy code of mu.py (_osborne3, _scaled_gram3, _herm3_top_parts, _top_pair3_scaled,
+ * mu_polish / _newton for q = 3), frequency.py (peak_refine, illinois) and compute.py (the modal
+ * sensitivities, the coarse scans, polish_peak), one matrix, point or bracket at a time instead
+ * of batched, with the same steps and tests. The arithmetic is rearranged only where the result
+ * is the same to rounding (noted where it is); the numpy code is the reference and the test
+ * oracle (tests/analysis/test_margin_kernel.py).
  *
  * Matrices are row-major interleaved complex128 (9 complex = 18 doubles per matrix). Complex
  * arithmetic is written out on (re, im) pairs as numpy does it (no C99 complex: its multiply
- * checks for infinities and would round differently from numpy's on nothing, but costs a call).
- * Compiled without fast-math and without contraction (kernel.py's flags), like compiled.py.
+ * checks for infinities at the cost of a call). Compiled without fast-math and without
+ * contraction (schedgen.native's flags).
  */
 #include <math.h>
 #include <stddef.h>
+#include <stdint.h>
 
 typedef struct { double re, im; } cpx;
 
@@ -214,9 +217,9 @@ static int newton3(const cpx *M, double *x, int iters, double rtol, const double
 }
 
 /* mu_upper for 3 x 3: sigma_max of the Osborne-balanced matrix */
-void mu3_upper(long K, const double *Mraw, double *out) {
+void mu3_upper(int64_t K, const double *Mraw, double *out) {
     const cpx *M = (const cpx *)Mraw;
-    for (long k = 0; k < K; k++) {
+    for (int64_t k = 0; k < K; k++) {
         double e[3];
         osborne3e(M + 9 * k, e);
         out[k] = sigma3_e(M + 9 * k, e);
@@ -226,10 +229,10 @@ void mu3_upper(long K, const double *Mraw, double *out) {
 /* mu_polish for 3 x 3. x0 (K x 3) may be NULL (Osborne start); below may be NULL. xout (K x 3)
  * receives the scalings. ok[k] = 0 where a top singular pair was ill-defined: the caller redoes
  * those matrices with numpy (LAPACK's SVD decides there). */
-void mu3_polish(long K, const double *Mraw, const double *x0, int iters, double rtol, const double *below,
+void mu3_polish(int64_t K, const double *Mraw, const double *x0, int iters, double rtol, const double *below,
                 int restart, double *out, double *xout, unsigned char *ok) {
     const cpx *M = (const cpx *)Mraw;
-    for (long k = 0; k < K; k++) {
+    for (int64_t k = 0; k < K; k++) {
         const cpx *Mk = M + 9 * k;
         double *x = xout + 3 * k;
         if (x0 == NULL) {
@@ -255,7 +258,7 @@ void mu3_polish(long K, const double *Mraw, const double *x0, int iters, double 
  */
 
 typedef struct {
-    long nz, m, n;      /* closed-loop order, inputs, states */
+    int64_t nz, m, n;      /* closed-loop order, inputs, states */
     const cpx *lam;     /* (P, nz) closed-loop poles */
     const cpx *CV[2];   /* (P, q, nz) */
     const cpx *VB[2];   /* (P, nz, q) */
@@ -282,35 +285,38 @@ static inline cpx cdiv(cpx a, cpx b) {
 #define NZ_MAX 64
 
 /* r_k = 1 / (jw - lambda_k) */
-static void resolvent(const modal_t *md, long p, double w, cpx *r) {
+static void resolvent(const modal_t *md, int64_t p, double w, cpx *r) {
     const cpx *lam = md->lam + p * md->nz;
-    cpx one = {1.0, 0.0};
-    for (long k = 0; k < md->nz; k++) {
-        cpx d = {0.0 - lam[k].re, w - lam[k].im};
-        r[k] = cdiv(one, d);
+    for (int64_t k = 0; k < md->nz; k++) {
+        /* 1 / d = conj(d) / |d|^2: numpy's Smith division to rounding (|d| >= |Re lambda| > 0
+           for a stable pole), with one division */
+        double dr = 0.0 - lam[k].re, di = w - lam[k].im;
+        double inv = 1.0 / (dr * dr + di * di);
+        r[k].re = dr * inv;
+        r[k].im = -di * inv;
     }
 }
 
-static inline long qof(const modal_t *md, int which) { return which ? md->n : md->m; }
+static inline int64_t qof(const modal_t *md, int which) { return which ? md->n : md->m; }
 
 /* S_ii */
-static cpx s_entry(const modal_t *md, int which, long p, long i, const cpx *r) {
-    long q = qof(md, which), nz = md->nz;
+static cpx s_entry(const modal_t *md, int which, int64_t p, int64_t i, const cpx *r) {
+    int64_t q = qof(md, which), nz = md->nz;
     const cpx *CV = md->CV[which] + p * q * nz, *VB = md->VB[which] + p * nz * q;
     cpx s = {0.0, 0.0};
-    for (long k = 0; k < nz; k++) s = cadd(s, cmul(cmul(CV[i * nz + k], r[k]), VB[k * q + i]));
+    for (int64_t k = 0; k < nz; k++) s = cadd(s, cmul(cmul(CV[i * nz + k], r[k]), VB[k * q + i]));
     s.re += 1.0;
     return s;
 }
 
 /* S (q x q, row-major); plus cs I with shift (numpy's S + c_skew * eye: (1 + sum) + cs) */
-static void s_full(const modal_t *md, int which, long p, const cpx *r, cpx *S, int shift) {
-    long q = qof(md, which), nz = md->nz;
+static void s_full(const modal_t *md, int which, int64_t p, const cpx *r, cpx *S, int shift) {
+    int64_t q = qof(md, which), nz = md->nz;
     const cpx *CV = md->CV[which] + p * q * nz, *VB = md->VB[which] + p * nz * q;
-    for (long i = 0; i < q; i++)
-        for (long j = 0; j < q; j++) {
+    for (int64_t i = 0; i < q; i++)
+        for (int64_t j = 0; j < q; j++) {
             cpx s = {0.0, 0.0};
-            for (long k = 0; k < nz; k++) s = cadd(s, cmul(cmul(CV[i * nz + k], r[k]), VB[k * q + j]));
+            for (int64_t k = 0; k < nz; k++) s = cadd(s, cmul(cmul(CV[i * nz + k], r[k]), VB[k * q + j]));
             if (i == j) {
                 s.re += 1.0;
                 if (shift) s.re += md->cs;
@@ -320,7 +326,7 @@ static void s_full(const modal_t *md, int which, long p, const cpx *r, cpx *S, i
 }
 
 /* mu.py's mu_upper (Osborne) for q <= 3 */
-static double mu_osb(const cpx *M, long q) {
+static double mu_osb(const cpx *M, int64_t q) {
     if (q == 1) return hypot(M[0].re, M[0].im);
     if (q == 2) {
         cpx a = M[0], b = M[3], c = M[1], d = M[2];
@@ -384,38 +390,43 @@ static void mu3_lanes(const cpx (*M)[9], double *out) {
 
 /* The coarse grid: S_I and S_O diagonals and Osborne bounds at P points' F frequencies each, and
  * each diagonal entry's crossing_parts (fg, fp, neg, disk: [0] input (P, F, m), [1] output). */
-void m_coarse(const modal_t *md, long P, const long *pts, long F, const double *W, double *dIraw, double *dOraw,
+void m_coarse(const modal_t *md, int64_t P, const int64_t *pts, int64_t F, const double *W, double *dIraw, double *dOraw,
               double *muI, double *muO, double *fgI, double *fpI, unsigned char *negI, double *dkI,
               double *fgO, double *fpO, unsigned char *negO, double *dkO) {
     cpx *dI = (cpx *)dIraw, *dO = (cpx *)dOraw;
-    long m = md->m, n = md->n;
-    long nz = md->nz;
+    int64_t m = md->m, n = md->n;
+    int64_t nz = md->nz;
     cpx r[NZ_MAX], S[9], R[2][NZ_MAX * 9];
     cpx lane[2][LANES][9];
     double *lane_out[2][LANES], lane_val[LANES];
     int nl[2] = {0, 0};
-    for (long a = 0; a < P; a++) {
+    for (int64_t a = 0; a < P; a++) {
         /* residue matrices W_k = (C V)_:k (V^-1 B)_k: once per point (compute.py's grid) */
         for (int which = 0; which < 2; which++) {
-            long q = qof(md, which);
+            int64_t q = qof(md, which);
             const cpx *CV = md->CV[which] + pts[a] * q * nz, *VB = md->VB[which] + pts[a] * nz * q;
-            for (long k = 0; k < nz; k++)
-                for (long i = 0; i < q; i++)
-                    for (long j = 0; j < q; j++) R[which][(k * q + i) * q + j] = cmul(CV[i * nz + k], VB[k * q + j]);
+            for (int64_t k = 0; k < nz; k++)
+                for (int64_t i = 0; i < q; i++)
+                    for (int64_t j = 0; j < q; j++) R[which][(k * q + i) * q + j] = cmul(CV[i * nz + k], VB[k * q + j]);
         }
-        for (long f = 0; f < F; f++) {
-            long pf = a * F + f;
+        for (int64_t f = 0; f < F; f++) {
+            int64_t pf = a * F + f;
             resolvent(md, pts[a], W[pf], r);
             for (int which = 0; which < 2; which++) {
-                long q = qof(md, which);
-                for (long ij = 0; ij < q * q; ij++) {
-                    cpx s = {0.0, 0.0};
-                    for (long k = 0; k < nz; k++) s = cadd(s, cmul(r[k], R[which][k * q * q + ij]));
-                    S[ij] = s;
+                int64_t q = qof(md, which), qq = q * q;
+                double Sr[9] = {0.0}, Si[9] = {0.0};
+                for (int64_t k = 0; k < nz; k++) {
+                    const cpx *Rk = R[which] + k * qq;
+                    double rr = r[k].re, ri = r[k].im;
+                    for (int64_t ij = 0; ij < qq; ij++) {
+                        Sr[ij] += rr * Rk[ij].re - ri * Rk[ij].im;
+                        Si[ij] += rr * Rk[ij].im + ri * Rk[ij].re;
+                    }
                 }
+                for (int64_t ij = 0; ij < qq; ij++) { S[ij].re = Sr[ij]; S[ij].im = Si[ij]; }
                 cpx *d = which ? dO + pf * n : dI + pf * m;
-                long o = pf * q;
-                for (long i = 0; i < q; i++) {
+                int64_t o = pf * q;
+                for (int64_t i = 0; i < q; i++) {
                     S[i * q + i].re += 1.0;
                     d[i] = S[i * q + i];
                     if (which) crossing_parts(d[i], md->cs, fgO + o + i, fpO + o + i, negO + o + i, dkO + o + i);
@@ -443,7 +454,7 @@ void m_coarse(const modal_t *md, long P, const long *pts, long F, const double *
 /* The functions searched: code 0 log|L_i|, 1 Im L_i / |L_i| (L_i = 1 / S_ii - 1, compute.py's
  * crossing_function), 2 |S_ii + cs| (fpeak, loop at a time), 3 mu_upper(S + cs I) (fpeak, all
  * loops); kind 0 input, 1 output; at w = exp(t). */
-static double feval(const modal_t *md, int code, int kind, long p, long ch, double t) {
+static double feval(const modal_t *md, int code, int kind, int64_t p, int64_t ch, double t) {
     cpx r[NZ_MAX];
     double w = exp(t);
     resolvent(md, p, w, r);
@@ -491,7 +502,7 @@ static int refine(fun_t fun, void *ctx, double *x, double *f, int iters, double 
     return 1;
 }
 
-typedef struct { const modal_t *md; int code, kind; long p, ch; double sign; } fctx_t;
+typedef struct { const modal_t *md; int code, kind; int64_t p, ch; double sign; } fctx_t;
 
 static double f_modal(void *ctx, double t, int *fail) {
     (void)fail;
@@ -500,18 +511,18 @@ static double f_modal(void *ctx, double t, int *fail) {
 }
 
 /* peak_refine of K brackets of sign * feval(code, kind, pt, ch, .) (x, f: (K, 3), in place) */
-void m_peak(const modal_t *md, long K, const long *code, const long *kind, const long *pt, const long *ch,
+void m_peak(const modal_t *md, int64_t K, const int64_t *code, const int64_t *kind, const int64_t *pt, const int64_t *ch,
             const double *sign, double *x, double *f, int iters, double ftol) {
-    for (long k = 0; k < K; k++) {
+    for (int64_t k = 0; k < K; k++) {
         fctx_t c = {md, (int)code[k], (int)kind[k], pt[k], ch[k], sign ? sign[k] : 1.0};
         refine(f_modal, &c, x + 3 * k, f + 3 * k, iters, ftol);
     }
 }
 
 /* frequency.py's illinois: roots of feval(code, kind, pt, ch, .) in [a, b]; the root goes to b */
-void m_illinois(const modal_t *md, long K, const long *code, const long *kind, const long *pt, const long *ch,
+void m_illinois(const modal_t *md, int64_t K, const int64_t *code, const int64_t *kind, const int64_t *pt, const int64_t *ch,
                 double *a, double *b, double *fa, double *fb, int iters) {
-    for (long k = 0; k < K; k++) {
+    for (int64_t k = 0; k < K; k++) {
         double A = a[k], B = b[k], FA = fa[k], FB = fb[k];
         for (int it = 0; it < iters; it++) {
             double c = B - FB * (B - A) / (FB - FA);
@@ -528,7 +539,7 @@ void m_illinois(const modal_t *md, long K, const long *code, const long *kind, c
 }
 
 /* compute.py's polish_peak at one point (q = 3): the optimized bound's peak near t0 */
-typedef struct { const modal_t *md; int which; long p; double X[3]; int warm; } pctx_t;
+typedef struct { const modal_t *md; int which; int64_t p; double X[3]; int warm; } pctx_t;
 
 static int polish_at(pctx_t *c, double t, int iters, const double *x0, int restart, double *val) {
     cpx r[NZ_MAX], S[9];
@@ -558,9 +569,9 @@ static double f_opt(void *ctx, double t, int *fail) {
 }
 
 /* ok[k] = 0 where an ill-defined top singular pair was met: the caller redoes that point in numpy */
-void m_polish_peak(const modal_t *md, long K, int which, const long *pt, const double *t0, const double *h, int warm,
+void m_polish_peak(const modal_t *md, int64_t K, int which, const int64_t *pt, const double *t0, const double *h, int warm,
                    double *tout, double *vout, unsigned char *ok) {
-    for (long k = 0; k < K; k++) {
+    for (int64_t k = 0; k < K; k++) {
         pctx_t c = {md, which, pt[k], {0.0, 0.0, 0.0}, warm};
         int fail = 0;
         double v0, x3[3], f3[3];
@@ -594,14 +605,14 @@ void m_polish_peak(const modal_t *md, long K, int which, const long *pt, const d
 /* compute.py's _local_maxima on g = sign * f (P, F, C), with keep either given (uint8, P x F x C)
  * or, when keep is NULL, _near_misses' (g < 0) & (g > -limit) [& extra]. Writes (pt, k, ch) in
  * np.nonzero's order; returns the count. */
-long m_local_max(long P, long F, long C, const double *f, double sign, double limit, const unsigned char *extra,
-                 const unsigned char *keep, const long *jl, const long *jr, long *opt, long *ok_, long *och) {
-    long cnt = 0;
-    for (long p = 0; p < P; p++)
-        for (long k = 1; k < F - 1; k++) {
-            long left = jl[p * F + k], right = jr[p * F + k];
-            for (long c = 0; c < C; c++) {
-                long i = (p * F + k) * C + c;
+int64_t m_local_max(int64_t P, int64_t F, int64_t C, const double *f, double sign, double limit, const unsigned char *extra,
+                 const unsigned char *keep, const int64_t *jl, const int64_t *jr, int64_t *opt, int64_t *ok_, int64_t *och) {
+    int64_t cnt = 0;
+    for (int64_t p = 0; p < P; p++)
+        for (int64_t k = 1; k < F - 1; k++) {
+            int64_t left = jl[p * F + k], right = jr[p * F + k];
+            for (int64_t c = 0; c < C; c++) {
+                int64_t i = (p * F + k) * C + c;
                 double v = sign * f[i];
                 int kp;
                 if (keep) kp = keep[i];
@@ -619,12 +630,12 @@ long m_local_max(long P, long F, long C, const double *f, double sign, double li
 
 /* compute.py's bracket scan: (pt, k, ch) where f changes sign between samples k and k + 1, both
  * finite (and, with neg, Re L < 0 at one of them), in np.nonzero's order; returns the count */
-long m_sign_changes(long P, long F, long C, const double *f, const unsigned char *neg, long *opt, long *ok_, long *och) {
-    long cnt = 0;
-    for (long p = 0; p < P; p++)
-        for (long k = 0; k < F - 1; k++)
-            for (long c = 0; c < C; c++) {
-                long i = (p * F + k) * C + c, j = i + C;
+int64_t m_sign_changes(int64_t P, int64_t F, int64_t C, const double *f, const unsigned char *neg, int64_t *opt, int64_t *ok_, int64_t *och) {
+    int64_t cnt = 0;
+    for (int64_t p = 0; p < P; p++)
+        for (int64_t k = 0; k < F - 1; k++)
+            for (int64_t c = 0; c < C; c++) {
+                int64_t i = (p * F + k) * C + c, j = i + C;
                 if (!(isfinite(f[i]) && isfinite(f[j]) && ((f[i] > 0) != (f[j] > 0)))) continue;
                 if (neg && !(neg[i] || neg[j])) continue;
                 opt[cnt] = p; ok_[cnt] = k; och[cnt] = c; cnt++;
@@ -637,42 +648,42 @@ long m_sign_changes(long P, long F, long C, const double *f, const unsigned char
  * `others` further sampled local maxima of at least share times it, the highest first (equal
  * values: the lower frequency first). The others go to (opt, ok_, och) grouped by point, then
  * channel; returns their count. */
-long m_peak_select(long P, long F, long C, const double *g, const long *jl, const long *jr, double share, long others,
-                   long *top, long *opt, long *ok_, long *och) {
-    long cnt = 0;
-    for (long p = 0; p < P; p++)
-        for (long c = 0; c < C; c++) {
+int64_t m_peak_select(int64_t P, int64_t F, int64_t C, const double *g, const int64_t *jl, const int64_t *jr, double share, int64_t others,
+                   int64_t *top, int64_t *opt, int64_t *ok_, int64_t *och) {
+    int64_t cnt = 0;
+    for (int64_t p = 0; p < P; p++)
+        for (int64_t c = 0; c < C; c++) {
             double best = -INFINITY;
-            long bk = 0;
-            for (long k = 0; k < F; k++) {
+            int64_t bk = 0;
+            for (int64_t k = 0; k < F; k++) {
                 double v = g[(p * F + k) * C + c];
                 if (isfinite(v) && v > best) { best = v; bk = k; }
             }
             top[p * C + c] = bk;
             double thr = share * best;
-            long start = cnt;
-            for (long k = 1; k < F - 1; k++) {
-                long i = (p * F + k) * C + c;
+            int64_t start = cnt;
+            for (int64_t k = 1; k < F - 1; k++) {
+                int64_t i = (p * F + k) * C + c;
                 double v = g[i];
                 if (!(isfinite(v) && v >= thr)) continue;
                 double gl = isfinite(g[i - C]) ? g[i - C] : -INFINITY, gr = isfinite(g[i + C]) ? g[i + C] : -INFINITY;
                 if (!(v >= gl && v >= gr)) continue;
-                long left = jl[p * F + k], right = jr[p * F + k];
+                int64_t left = jl[p * F + k], right = jr[p * F + k];
                 if (!(left == k - 1 && left >= 0 && right < F)) continue;
                 double vl = g[(p * F + (left > 0 ? left : 0)) * C + c], vr = g[(p * F + (right < F - 1 ? right : F - 1)) * C + c];
                 vl = isfinite(vl) ? vl : -INFINITY;
                 vr = isfinite(vr) ? vr : -INFINITY;
                 if (!(v >= vl && v >= vr && (v > vl || v > vr)) || k == bk) continue;
                 /* insert by value, descending, after equals; keep the `others` highest */
-                long n_in = cnt - start, pos = n_in;
+                int64_t n_in = cnt - start, pos = n_in;
                 while (pos > 0 && g[(p * F + ok_[start + pos - 1]) * C + c] < v) pos--;
                 if (pos >= others) continue;
-                long last = n_in < others ? n_in : others - 1;
-                for (long t = last; t > pos; t--) { ok_[start + t] = ok_[start + t - 1]; }
+                int64_t last = n_in < others ? n_in : others - 1;
+                for (int64_t t = last; t > pos; t--) { ok_[start + t] = ok_[start + t - 1]; }
                 ok_[start + pos] = k;
                 if (n_in < others) cnt++;
             }
-            for (long t = start; t < cnt; t++) { opt[t] = p; och[t] = c; }
+            for (int64_t t = start; t < cnt; t++) { opt[t] = p; och[t] = c; }
         }
     return cnt;
 }

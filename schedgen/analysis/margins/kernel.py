@@ -1,16 +1,24 @@
-"""The margins' compiled kernel: mu bounds of 3 x 3 matrices in C (``kernel.c``), loaded with ctypes.
+"""The margins' compiled kernel (``kernel.c``, loaded with ctypes): the per-point work of
+:mod:`~schedgen.analysis.margins.compute` in C.
 
-The D-scaling Newton search of :func:`~schedgen.analysis.margins.mu.mu_polish` is sequential per
-matrix (a few dozen steps, each a handful of arithmetic on nine complex entries): batched numpy
-spends nearly all of it in per-call overhead. ``kernel.c`` holds the numpy code of ``mu.py`` for
-``q = 3`` transcribed operation for operation, one matrix at a time; the numpy code stays the
-reference, the fallback, and the tests' oracle (tests/analysis/test_margin_kernel.py).
+Batched numpy spends most of the margins' searches in per-call overhead: each step of a root,
+peak or D-scaling search is dozens of small array operations on the few brackets still active.
+``kernel.c`` runs the same steps one point or bracket at a time: the coarse sweep on the modal
+form (sensitivity diagonals, crossing functions, Osborne bounds), the scans of the coarse samples
+for brackets, near misses and peaks, :func:`~schedgen.analysis.margins.frequency.peak_refine` and
+:func:`~schedgen.analysis.margins.frequency.illinois` on the exact response, compute.py's
+``polish_peak``, and :func:`~schedgen.analysis.margins.mu.mu_upper` /
+:func:`~schedgen.analysis.margins.mu.mu_polish` for 3 x 3 matrices. The arithmetic is the numpy
+code's, rearranged only where the result is the same to rounding (a square root for
+``exp(log(r) / 2)``, ``conj(d) / |d|^2`` for ``1 / d``); the numpy code stays the reference, the
+fallback, and the tests' oracle (tests/analysis/test_margin_kernel.py: margins within 1e-9).
 
-The library is built and cached like :mod:`schedgen.envelope.compiled`'s (:mod:`schedgen.native`): in its cache directory,
-named by the SHA-256 of the C source, the compiler flags and the platform, and compiled by a
-detached background process the first time it is missing (that run, and any run without a C
-compiler or with ``SCHEDGEN_COMPILE=0``, uses numpy). Whether the kernel is used is settled once,
-when this module is imported, so forked pipeline workers all take the same path as their parent.
+The library is built and cached like :mod:`schedgen.envelope.compiled`'s (:mod:`schedgen.native`):
+in its cache directory, named by the SHA-256 of the C source, the compiler flags and the
+platform, and compiled by a detached background process the first time it is missing (that run,
+and any run without a C compiler or with ``SCHEDGEN_COMPILE=0``, uses numpy). Whether the kernel
+is used is settled once, when this module is imported, so forked pipeline workers all take the
+same path as their parent.
 """
 
 from __future__ import annotations
@@ -48,7 +56,7 @@ def library_path() -> Path:
 
 
 class _ModalStruct(ctypes.Structure):
-    _fields_ = [("nz", ctypes.c_long), ("m", ctypes.c_long), ("n", ctypes.c_long), ("lam", ctypes.c_void_p),
+    _fields_ = [("nz", ctypes.c_int64), ("m", ctypes.c_int64), ("n", ctypes.c_int64), ("lam", ctypes.c_void_p),
                 ("CV0", ctypes.c_void_p), ("CV1", ctypes.c_void_p), ("VB0", ctypes.c_void_p), ("VB1", ctypes.c_void_p),
                 ("cs", ctypes.c_double)]
 
@@ -58,7 +66,7 @@ _md = ctypes.POINTER(_ModalStruct)
 
 
 def _bind(lib: ctypes.CDLL) -> ctypes.CDLL:
-    L, I, D = ctypes.c_long, ctypes.c_int, ctypes.c_double
+    L, I, D = ctypes.c_int64, ctypes.c_int, ctypes.c_double
     lib.m_coarse.argtypes = [_md, L, _i64, L, _dbl, _dbl, _dbl, _dbl, _dbl, *([_dbl, _dbl, _u8, _dbl] * 2)]
     lib.m_peak.argtypes = [_md, L, _i64, _i64, _i64, _i64, _dbl_or_null, _dbl, _dbl, I, D]
     lib.m_illinois.argtypes = [_md, L, _i64, _i64, _i64, _i64, _dbl, _dbl, _dbl, _dbl, I]
@@ -71,9 +79,9 @@ def _bind(lib: ctypes.CDLL) -> ctypes.CDLL:
     lib.m_sign_changes.restype = L
     lib.m_peak_select.argtypes = [L, L, L, _dbl, _i64, _i64, D, L, _i64, _i64, _i64, _i64]
     lib.m_peak_select.restype = L
-    lib.mu3_upper.argtypes = [ctypes.c_long, _dbl, _dbl]
+    lib.mu3_upper.argtypes = [ctypes.c_int64, _dbl, _dbl]
     lib.mu3_upper.restype = None
-    lib.mu3_polish.argtypes = [ctypes.c_long, _dbl, _dbl_or_null, ctypes.c_int, ctypes.c_double, _dbl_or_null,
+    lib.mu3_polish.argtypes = [ctypes.c_int64, _dbl, _dbl_or_null, ctypes.c_int, ctypes.c_double, _dbl_or_null,
                                ctypes.c_int, _dbl, _dbl, _u8]
     lib.mu3_polish.restype = None
     return lib

@@ -3,7 +3,10 @@
 Used by the all-loops-at-once disk margins: ``mu(M) <= inf_D sigma_max(D M D^-1)``. Osborne
 (Frobenius) balancing gives the exact optimum for 2 x 2 matrices; damped Newton steps on ``log D``
 polish it for larger ones (closed-form top singular pair for 3 x 3). Everything is batched over a
-leading axis of small matrices.
+leading axis of small matrices. For 3 x 3 matrices :func:`mu_upper` and :func:`mu_polish` run in
+the compiled kernel (:mod:`~schedgen.analysis.margins.kernel`: the same steps, one matrix at a
+time) when it is built; a matrix whose top singular value turns out (nearly) repeated on the way
+is redone here, where LAPACK's SVD decides.
 """
 
 from __future__ import annotations
