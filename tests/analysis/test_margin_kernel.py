@@ -66,9 +66,9 @@ def _loops(N, seed):
     return [np.stack(x) for x in zip(*lat)], [np.stack(x) for x in zip(*lon)]
 
 
-_SPEC = dict(actuators={"aileron": Dynamics("second_order", natural_frequency=40.0, damping=0.5),
-                        "rudder": Dynamics("first_order", time_constant=0.05),
-                        "elevator": Dynamics("first_order", time_constant=0.0495)})
+_SPEC = {"actuators": {"aileron": Dynamics("second_order", natural_frequency=40.0, damping=0.5),
+                       "rudder": Dynamics("first_order", time_constant=0.05),
+                       "elevator": Dynamics("first_order", time_constant=0.0495)}}
 _CASES = [("lat", ["aileron", "rudder"], ["beta", "p", "r"]), ("lon", ["elevator"], ["alpha", "q"])]
 
 
@@ -105,7 +105,7 @@ def test_kernel_margins_match_numpy_and_return_difference(lib, skew, monkeypatch
 def test_kernel_results_do_not_depend_on_batching(lib, monkeypatch):
     monkeypatch.setattr(kernel, "LIB", lib)
     spec = MarginsSpec(**_SPEC)
-    (label, inputs, states), arrs = _CASES[0], _loops(12, seed=9)[0]
+    (_, inputs, states), arrs = _CASES[0], _loops(12, seed=9)[0]
     whole = _run(arrs, (inputs, states), spec)
     parts = [_run([a[sl] for a in arrs], (inputs, states), spec) for sl in (slice(0, 5), slice(5, 12))]
     for field in (*FIELDS, "stable"):

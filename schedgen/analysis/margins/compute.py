@@ -90,8 +90,9 @@ An unstable closed loop gets margins of 0 (crossover frequencies NaN) and ``stab
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -122,8 +123,9 @@ class _Lazy:
     """A :class:`Resolvent` built at its first call (its eigendecompositions are wasted where the
     modal form and the kernel answer everything)."""
 
-    def __init__(self, make) -> None:  # type: ignore[no-untyped-def]
-        self._make, self._r = make, None
+    def __init__(self, make: Callable[[], Resolvent]) -> None:
+        self._make: Callable[[], Resolvent] = make
+        self._r: Resolvent | None = None
 
     def __call__(self, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
         if self._r is None:
@@ -544,13 +546,11 @@ def compute_margins(
     tested = np.zeros(N, bool)
     tested[vidx] = stable_out[vidx] != 0
     unstable_pts = vidx[stable_out[vidx] == 0]
-    ri, ci, ki = [unstable_pts], [np.zeros(unstable_pts.size, np.int64)], [np.full(unstable_pts.size, -1)]
+    hits = [(unstable_pts, np.zeros(unstable_pts.size, np.int64), np.full(unstable_pts.size, -1))]
     for t, test in enumerate(tests):
         r, c = np.nonzero(test[-1] & tested[:, None])
-        ri.append(r)
-        ci.append(c)
-        ki.append(np.full(r.size, t))
-    ri, ci, ki = (np.concatenate(x) for x in (ri, ci, ki))
+        hits.append((r, c, np.full(r.size, t)))
+    ri, ci, ki = (np.concatenate(x) for x in zip(*hits))
     order = np.lexsort((np.where(ki < 0, -1, ki % 3), ci, np.where(ki < 0, -1, ki // 3), ri))
     failures: list[MarginFailure] = []
     for r, c, t in zip(ri[order].tolist(), ci[order].tolist(), ki[order].tolist()):
@@ -612,7 +612,7 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     if tau_max == 0 and MODAL:
         loop.fast = _ClosedLoop(lam_cl, V_cl, Bo, Co, Bm, Cm)
     # the compiled kernel (kernel.py) takes the searches at the points of a good modal form
-    kern = None
+    kern: Any = None  # (a kernel.Modal where set; the lambdas below run only where it is)
     if loop.fast is not None and _kernel.LIB is not None and _kernel.Modal.supports(lam_cl.shape[1], m, n):
         kern = _kernel.Modal(_kernel.LIB, loop.fast.lam, loop.fast.CV, loop.fast.VB, c_skew)
     Ns = s_idx.size
@@ -625,7 +625,7 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     flat_w = W[s_idx].ravel()
     dI, dO, muI, muO, rat = (x.reshape(Ns * F, *x.shape[2:]) for x in (diag_I, diag_O, mu_I, mu_O, ratio))
     in_c = np.zeros(Ns, bool) if kern is None else loop.fast.good[s_idx]  # (s_idx space)
-    c_parts = None
+    c_parts: Any = None
     if in_c.any():
         pos = np.nonzero(in_c)[0]
         diag_I[pos], diag_O[pos], mu_I[pos], mu_O[pos], c_parts = kern.coarse(s_idx[pos], W[s_idx[pos]])

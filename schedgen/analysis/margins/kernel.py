@@ -38,7 +38,7 @@ import numpy as np
 
 from schedgen.native import FLAGS, STALE_LOCK_S, cache_dir, compiler, enabled, prune
 
-__all__ = ["LIB", "NZ_MAX", "SOURCE", "Modal", "build", "library_path", "load", "local_max", "peak_select", "sign_changes", "mu3_polish", "mu3_upper"]
+__all__ = ["LIB", "NZ_MAX", "SOURCE", "Modal", "build", "library_path", "load", "local_max", "mu3_polish", "mu3_upper", "peak_select", "sign_changes"]
 
 #: The C source of the kernel.
 SOURCE = Path(__file__).with_name("kernel.c")
@@ -67,7 +67,8 @@ _md = ctypes.POINTER(_ModalStruct)
 
 def _bind(lib: ctypes.CDLL) -> ctypes.CDLL:
     L, I, D = ctypes.c_int64, ctypes.c_int, ctypes.c_double
-    lib.m_coarse.argtypes = [_md, L, _i64, L, _dbl, _dbl, _dbl, _dbl, _dbl, *([_dbl, _dbl, _u8, _dbl] * 2)]
+    parts: list[Any] = [_dbl, _dbl, _u8, _dbl] * 2  # per break point: fg, fp, neg, disk
+    lib.m_coarse.argtypes = [_md, L, _i64, L, _dbl, _dbl, _dbl, _dbl, _dbl, *parts]
     lib.m_peak.argtypes = [_md, L, _i64, _i64, _i64, _i64, _dbl_or_null, _dbl, _dbl, I, D]
     lib.m_illinois.argtypes = [_md, L, _i64, _i64, _i64, _i64, _dbl, _dbl, _dbl, _dbl, I]
     lib.m_polish_peak.argtypes = [_md, L, I, _i64, _dbl, _dbl, I, _dbl, _dbl, _u8]
