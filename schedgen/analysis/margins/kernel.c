@@ -385,7 +385,35 @@ static void mu3_lanes(const cpx (*M)[9], double *out) {
                 e[l][i] = isnan(v) ? v : clip(v, lo, hi);
             }
         }
-    for (int l = 0; l < LANES; l++) out[l] = sigma3_e(M[l], e[l]);
+    /* sigma3_e and herm3_top, step by step over the lanes */
+    double gd[LANES][3], av[LANES], pp[LANES], h[LANES];
+    cpx go[LANES][3];
+    int safe[LANES];
+    for (int l = 0; l < LANES; l++) {
+        double gi[3];
+        for (int i = 0; i < 3; i++) gi[i] = 1.0 / sqrt(e[l][i]);
+        gram3f(M[l], e[l], gi, gd[l], go[l]);
+    }
+    for (int l = 0; l < LANES; l++) {
+        double g0 = gd[l][0], g4 = gd[l][1], g8 = gd[l][2];
+        cpx g1 = go[l][0], g2 = go[l][1], g5 = go[l][2];
+        double a = (g0 + g4 + g8) / 3.0;
+        double b0 = g0 - a, b4 = g4 - a, b8 = g8 - a;
+        double a1 = g1.re * g1.re + g1.im * g1.im, a2 = g2.re * g2.re + g2.im * g2.im, a5 = g5.re * g5.re + g5.im * g5.im;
+        double p_ = sqrt((b0 * b0 + b4 * b4 + b8 * b8 + 2.0 * (a1 + a2 + a5)) / 6.0);
+        safe[l] = p_ > 1e-150 * npmax(a, 1e-300);
+        double sc = safe[l] ? p_ : 1.0;
+        cpx t = cmul(cmul(g1, g5), cconj(g2));
+        double det = (b0 * b4 * b8 - b0 * a5 - b4 * a2 - b8 * a1 + 2.0 * t.re) / (sc * sc * sc);
+        double hh = 0.5 * det;
+        h[l] = isnan(hh) ? hh : clip(hh, -1.0, 1.0);
+        av[l] = a;
+        pp[l] = p_;
+    }
+    for (int l = 0; l < LANES; l++) {
+        double v = av[l] + (safe[l] ? 2.0 * pp[l] * cos(acos(h[l]) / 3.0) : 0.0);
+        out[l] = sqrt(isnan(v) ? v : (v > 0.0 ? v : 0.0));
+    }
 }
 
 /* The coarse grid: S_I and S_O diagonals and Osborne bounds at P points' F frequencies each, and
