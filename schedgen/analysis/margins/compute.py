@@ -689,6 +689,15 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         if c_parts is not None:
             for a, b in zip(parts[kd], c_parts[kd]):
                 a[in_c] = b
+    def f_at(kd: int, phase: int, pt_: np.ndarray, k_: np.ndarray, ch_: np.ndarray) -> np.ndarray:
+        """Coarse crossing-function values at samples; the kernel's log |L| is exact only near
+        0 dB (kernel.c's crossing_parts): recomputed from the diagonal at its rows."""
+        v = parts[kd][phase][pt_, k_, ch_]
+        if c_parts is not None and phase == 0:
+            sub = np.nonzero(in_c[pt_])[0]
+            v[sub] = _crossing_parts((diag_I, diag_O)[kd][pt_[sub], k_[sub], ch_[sub]], c_skew)[0]
+        return v
+
     brackets = []  # (kind, is_phase, pt (in s_idx space), k, ch)
     fvals = []
     for kind in (0, 1):
@@ -703,7 +712,7 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
                     sc &= neg[:, :-1] | neg[:, 1:]
                 pt, k, ch = np.nonzero(sc)
             brackets.append(np.stack([np.full(pt.size, kind), np.full(pt.size, is_phase), pt, k, ch], axis=1))
-            fvals.append(np.stack([f[pt, k, ch], f[pt, k + 1, ch]], axis=1))
+            fvals.append(np.stack([f_at(kind, is_phase, pt, k, ch), f_at(kind, is_phase, pt, k + 1, ch)], axis=1))
     br = np.concatenate(brackets)
     fv = np.concatenate(fvals)
     kind, is_phase, pt, k, ch = br.T
@@ -745,7 +754,8 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
             if pt_.size:
                 trip = np.stack([jl[pt_, k_], k_, jr[pt_, k_]], axis=1)
                 hidden.append((np.full(pt_.size, kind_), np.full(pt_.size, phase_), pt_, ch_, sgn,
-                               logWs[pt_[:, None], trip], sgn[:, None] * f[pt_[:, None], trip, ch_[:, None]]))
+                               logWs[pt_[:, None], trip],
+                               sgn[:, None] * f_at(kind_, phase_, np.repeat(pt_, 3), trip.ravel(), np.repeat(ch_, 3)).reshape(-1, 3)))
     if hidden:
         hk, hp, hpt, hch, hs, hx, hf = (np.concatenate(x) for x in zip(*hidden))
         t_ext, v_ext = _split(in_c[hpt], lambda c: kern.peak(hp[c], hk[c], s_idx[hpt[c]], hch[c], hs[c], hx[c], hf[c]),

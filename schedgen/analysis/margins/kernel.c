@@ -327,11 +327,11 @@ static void s_full(const modal_t *md, int which, int64_t p, const cpx *r, cpx *S
 
 /* mu.py's mu_upper (Osborne) for q <= 3 */
 static double mu_osb(const cpx *M, int64_t q) {
-    if (q == 1) return hypot(M[0].re, M[0].im);
+    if (q == 1) return sqrt(cabs2(M[0])); /* numpy's hypot, to rounding (entries of order one) */
     if (q == 2) {
         cpx a = M[0], b = M[3], c = M[1], d = M[2];
         cpx cd = cmul(c, d);
-        double f2 = a.re * a.re + a.im * a.im + b.re * b.re + b.im * b.im + 2.0 * hypot(cd.re, cd.im);
+        double f2 = a.re * a.re + a.im * a.im + b.re * b.re + b.im * b.im + 2.0 * sqrt(cabs2(cd));
         cpx det = csub(cmul(a, b), cd);
         double det2 = det.re * det.re + det.im * det.im;
         double disc = f2 * f2 - 4.0 * det2;
@@ -346,11 +346,16 @@ static double mu_osb(const cpx *M, int64_t q) {
  * Im L / |L| (L = 1 / d - 1), whether Re L < 0, and the disk peak function |d + cs| */
 static void crossing_parts(cpx d, double cs, double *fg, double *fp, unsigned char *neg, double *disk) {
     /* 1 / d = conj(d) / |d|^2 and log |L| = log(|L|^2) / 2: equal to numpy's Smith division, hypot
-       and log to rounding, with fewer divisions and no hypot (S_ii is of order one) */
+       and log to rounding, with fewer divisions and no hypot (S_ii is of order one). The scans
+       use log |L| only for its sign and within ln 10 of 0 (compute.py's near misses): outside
+       1e-2 < |L| < 1e2 (ln 100 from 0) it is written as +-1000 (its sign kept, finite), and
+       compute.py recomputes the values it reads there. */
     double inv = 1.0 / (d.re * d.re + d.im * d.im);
     cpx L = {d.re * inv - 1.0, -d.im * inv};
     double mag2 = L.re * L.re + L.im * L.im;
-    *fg = 0.5 * log(mag2);
+    if (mag2 > 1e-4 && mag2 < 1e4) *fg = 0.5 * log(mag2);
+    else if (isfinite(mag2) && mag2 > 0.0) *fg = mag2 > 1.0 ? 1000.0 : -1000.0;
+    else *fg = 0.5 * log(mag2); /* 0, inf, NaN: as numpy */
     *fp = L.im / sqrt(mag2);
     *neg = L.re < 0;
     double re = d.re + cs;
@@ -492,7 +497,7 @@ static double feval(const modal_t *md, int code, int kind, int64_t p, int64_t ch
         return mu_osb(S, qof(md, kind));
     }
     cpx s = s_entry(md, kind, p, ch, r);
-    if (code == 2) return hypot(s.re + md->cs, s.im);
+    if (code == 2) return sqrt((s.re + md->cs) * (s.re + md->cs) + s.im * s.im);
     cpx one = {1.0, 0.0};
     cpx L = cdiv(one, s);
     L.re -= 1.0;
