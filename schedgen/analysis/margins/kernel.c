@@ -116,10 +116,11 @@ static double sigma3_e(const cpx *M, const double *e) {
 }
 
 /* _top_pair3_scaled: returns 0 where the pair is ill-defined (numpy falls back to LAPACK's SVD) */
-static int top_pair3(const cpx *M, const double *x, double *sig, double *g) {
-    double gd[3], f2[3], gi[3], d[3];
+static int top_pair3_d(const cpx *M, const double *d, double *sig, double *g) {
+    double gd[3], f2[3], gi[3];
     cpx go[3];
-    gram3(M, x, gd, go, f2, gi, d);
+    for (int i = 0; i < 3; i++) { f2[i] = d[i] * d[i]; gi[i] = 1.0 / d[i]; }
+    gram3f(M, f2, gi, gd, go);
     double lam = herm3_top(gd[0], gd[1], gd[2], go[0], go[1], go[2]);
     cpx r[3][3] = {
         {{gd[0] - lam, 0.0}, go[0], go[1]},
@@ -158,9 +159,11 @@ static int top_pair3(const cpx *M, const double *x, double *sig, double *g) {
 static int probe(const cpx *M, const double *x, double *sig, double *g, double *H) {
     const double h = 1e-4;
     double s0, s1, s2, g0[3], g1[3], g2[3];
-    double x1[3] = {x[0] + h, x[1] + 0.0, x[2] + 0.0}, x2[3] = {x[0] + 0.0, x[1] + h, x[2] + 0.0};
-    double x0[3] = {x[0] + 0.0, x[1] + 0.0, x[2] + 0.0};
-    if (!top_pair3(M, x0, &s0, g0) || !top_pair3(M, x1, &s1, g1) || !top_pair3(M, x2, &s2, g2)) return 0;
+    /* D = exp(x) and the shifted exp(x + h e_i) = exp(x) exp(h): equal to rounding */
+    double eh = exp(h);
+    double d0[3] = {exp(x[0]), exp(x[1]), exp(x[2])};
+    double d1[3] = {d0[0] * eh, d0[1], d0[2]}, d2[3] = {d0[0], d0[1] * eh, d0[2]};
+    if (!top_pair3_d(M, d0, &s0, g0) || !top_pair3_d(M, d1, &s1, g1) || !top_pair3_d(M, d2, &s2, g2)) return 0;
     double Hr[2][2];
     for (int i = 0; i < 2; i++) { Hr[i][0] = (g1[i] - g0[i]) / h; Hr[i][1] = (g2[i] - g0[i]) / h; }
     H[0] = 0.5 * (Hr[0][0] + Hr[0][0]);
