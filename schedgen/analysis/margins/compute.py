@@ -628,7 +628,12 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     c_parts: Any = None
     if in_c.any():
         pos = np.nonzero(in_c)[0]
-        diag_I[pos], diag_O[pos], mu_I[pos], mu_O[pos], c_parts = kern.coarse(s_idx[pos], W[s_idx[pos]])
+        res = kern.coarse(s_idx[pos], W[s_idx[pos]])
+        c_parts = res[4]
+        if pos.size == Ns:  # every point: the kernel's arrays as they are (no copies)
+            diag_I, diag_O, mu_I, mu_O = res[:4]
+        else:
+            diag_I[pos], diag_O[pos], mu_I[pos], mu_O[pos] = res[:4]
     if loop.fast is not None:
         rest = np.nonzero(~in_c)[0]
         step = max(1, CHUNK // F)
