@@ -27,9 +27,7 @@ import ctypes
 import hashlib
 import os
 import platform
-import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -127,6 +125,9 @@ def load(background: bool = True) -> ctypes.CDLL | None:
 def build(lib: Path | None = None) -> int:
     """Compile the kernel into ``lib`` (default :func:`library_path`) in this process, atomically;
     returns 0 on success."""
+    import subprocess  # (imported here: only a build needs them)
+    import tempfile
+
     cc = compiler()
     lib = library_path() if lib is None else lib
     if cc is None:
@@ -152,6 +153,8 @@ def _start_background(lib: Path) -> None:
         fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)  # one compile at a time
     except OSError:
         return
+    import subprocess
+
     try:
         subprocess.Popen([sys.executable, "-m", "schedgen.analysis.margins.kernel", str(lib), str(lock)],
                          stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
