@@ -118,6 +118,10 @@ def test_kernel_mu_bounds_match_numpy(lib, monkeypatch):
     M = rng.normal(size=(2000, 3, 3)) + 1j * rng.normal(size=(2000, 3, 3))
     M[:200] *= np.logspace(-6, 6, 200)[:, None, None]  # widely scaled
     M[200:400, 0, :] *= 30.0  # badly balanced rows
+    Q = np.linalg.qr(M[400:420])[0]
+    M[400:420] = Q * rng.uniform(0.5, 2.0, (20, 1, 1))  # all singular values equal: the kernel
+    M[420] = np.eye(3)  # leaves these to numpy (an ill-defined top pair), where LAPACK decides
+    assert kernel.mu3_polish(lib, M[400:421], 60, None, 1e-12, None, True)[2].all()
     monkeypatch.setattr(kernel, "LIB", None)
     up_np = mu_mod.mu_upper(M)
     pol_np, x_np = mu_mod.mu_polish(M, return_x=True)
