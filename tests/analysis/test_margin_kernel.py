@@ -4,7 +4,7 @@ The kernel transcribes the numpy searches point by point; the numpy path (``kern
 is the oracle, and the return-difference path (``MODAL = False``, no modal form, no kernel) an
 independent one. On random stable LQR PI loops (lateral 3-state / 2-input with first- and
 second-order actuators, pitch 2-state / 1-input, disk skews 1 and 0.5) every margin agrees with
-the numpy path within 1e-9 relative (measured 7e-13 here and 2.3e-10 on the F-16 40 x 40 grid:
+the numpy path within 1e-9 relative (measured 7e-13 here and 3e-11 on the F-16 40 x 40 grid:
 the two differ by rounding, amplified through the crossing and peak refinements) and with the
 return-difference path within 1e-8 (the bound tests/analysis/test_margin_paths.py sets between
 the two numpy paths). The mu bounds agree with numpy's within 1e-12 (Osborne; measured 4e-16)
