@@ -10,7 +10,7 @@
  * Matrices are row-major interleaved complex128 (9 complex = 18 doubles per matrix). Complex
  * arithmetic is written out on (re, im) pairs as numpy does it (no C99 complex: its multiply
  * checks for infinities at the cost of a call). Compiled without fast-math and without
- * contraction (schedgen.native's flags).
+ * contraction (kernel.py's FLAGS), so the compiler never reorders the arithmetic.
  */
 #include <math.h>
 #include <stddef.h>
