@@ -15,11 +15,16 @@ measured on the aircraft (an accelerometer's ``nz`` sees the surface where it is
 acts on ``u_a``, after the actuators and delays: it is on the plant side of the input break
 point. Actuators, sensors and delays enter here only: the design did not see them.
 
-Everything is batched over the ``N`` grid points and vectorized over frequencies (pure numpy).
+Everything is batched over the ``N`` grid points and vectorized over frequencies (numpy).
 Without delays the sensitivities are evaluated in the modal form of the closed loop,
 ``S(jw) = I + sum_k W_k / (jw - lambda_k)`` with residue matrices ``W_k`` formed once per point
 (:class:`_ClosedLoop`; points with an ill-conditioned eigenvector matrix, and every point when
-delays are configured, use the return difference ``(I - K H(jw))^-1``).
+delays are configured, use the return difference ``(I - K H(jw))^-1``). Where the modal form is
+used and the loop has at most three inputs and three states, the compiled kernel
+(:mod:`~schedgen.analysis.margins.kernel`, when built) takes the coarse sweep and every search
+below, one point or bracket at a time, with the same steps as the numpy code (the numpy code is
+the fallback and the tests' oracle; the two agree within 1e-9 relative, rounding). Either way
+each point's computation is independent of the other points in its batch.
 
 Conventions
 -----------
@@ -85,11 +90,13 @@ An unstable closed loop gets margins of 0 (crossover frequencies NaN) and ``stab
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from schedgen.analysis.margins import kernel as _kernel
 from schedgen.analysis.margins.disk import disk_to_gain_phase
 from schedgen.analysis.margins.frequency import (
     CHUNK,
@@ -112,13 +119,27 @@ __all__ = ["compute_margins"]
 MODAL = True
 
 
+class _Lazy:
+    """A :class:`Resolvent` built at its first call (its eigendecompositions are wasted where the
+    modal form and the kernel answer everything)."""
+
+    def __init__(self, make: Callable[[], Resolvent]) -> None:
+        self._make: Callable[[], Resolvent] = make
+        self._r: Resolvent | None = None
+
+    def __call__(self, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
+        if self._r is None:
+            self._r = self._make()
+        return self._r(idx, w)
+
+
 @dataclass
 class _Loop:
     """The loop pieces of the stable, valid points, and exact frequency responses of them."""
 
-    plant: Resolvent  # (jwI - A_p)^-1 B_p: commanded-free plant, (n, m)
-    ctrl: Resolvent  # controller x_m -> u_c, (m, n)
-    feed: Resolvent  # controller u_a -> u_c through the regulated outputs' feedthrough D_p, (m, m)
+    plant: _Lazy  # (Resolvent) (jwI - A_p)^-1 B_p: commanded-free plant, (n, m)
+    ctrl: _Lazy  # controller x_m -> u_c, (m, n)
+    feed: _Lazy  # controller u_a -> u_c through the regulated outputs' feedthrough D_p, (m, m)
     act: tuple[np.ndarray, np.ndarray]  # (coefficients (m, 3), delays (m,))
     sens: tuple[np.ndarray, np.ndarray]  # (coefficients (n, 3), delays (n,))
     skew: float
@@ -265,6 +286,8 @@ def _local_maxima(g: np.ndarray, keep: np.ndarray, jl: np.ndarray, jr: np.ndarra
     Not below either distinct neighbour (:func:`_distinct_neighbours` ``jl``, ``jr``) and above at
     least one of them; only the first of duplicate frequencies.
     """
+    if _kernel.LIB is not None:  # the same scan, compiled (no (P, F, C) temporaries)
+        return _kernel.local_max(_kernel.LIB, g, jl, jr, keep=keep)
     F = g.shape[1]
     mid = g[:, 1:-1]
     # raw neighbours first: a superset of the test on distinct ones (a duplicate equals its twin)
@@ -287,6 +310,10 @@ def _near_misses(f: np.ndarray, jl: np.ndarray, jr: np.ndarray, limit: float,
     """
     found = []
     for sign in (1.0, -1.0):
+        if _kernel.LIB is not None:  # the same scan, compiled
+            pt, k, ch = _kernel.local_max(_kernel.LIB, f, jl, jr, sign, limit, extra)
+            found.append((pt, k, ch, np.full(pt.size, sign)))
+            continue
         g = sign * f
         keep = (g < 0) & (g > -limit)
         if extra is not None:
@@ -315,6 +342,28 @@ def _within(pts: np.ndarray, t: np.ndarray, qpts: np.ndarray, lo: np.ndarray, hi
         tk = ts[np.minimum(k, ps.size - 1)]
         hit |= ok & (tk >= lo) & (tk <= hi)
     return hit
+
+
+def _crossing_parts(d: np.ndarray, c_skew: float) -> tuple[np.ndarray, ...]:
+    """Coarse functions of the diagonal entries ``d = S_ii``: ``log |L|`` and ``Im L / |L|`` (the
+    gain and phase crossing functions, ``L = 1 / d - 1``), ``Re L < 0``, and ``|d + c|``."""
+    L = 1.0 / d - 1.0
+    mag = np.abs(L)
+    return np.log(mag), L.imag / mag, L.real < 0, np.sqrt((d.real + c_skew) ** 2 + d.imag ** 2)
+
+
+def _split(in_c: np.ndarray, kernel, numpy) -> tuple[np.ndarray, ...]:  # type: ignore[no-untyped-def]
+    """``kernel(c)`` for the entries ``c`` where ``in_c`` holds, ``numpy(r)`` for the others,
+    each returning a tuple of per-entry arrays; merged in entry order."""
+    c, r = np.nonzero(in_c)[0], np.nonzero(~in_c)[0]
+    parts = [(c, kernel(c)) if c.size else None, (r, numpy(r)) if r.size or not c.size else None]
+    first = next(p for p in parts if p is not None)[1]
+    out = tuple(np.empty(in_c.size, dtype=np.asarray(a).dtype) for a in first)
+    for p in parts:
+        if p is not None:
+            for o, a in zip(out, p[1]):
+                o[p[0]] = a
+    return out
 
 
 def _inv_small(R: np.ndarray) -> np.ndarray:
@@ -484,29 +533,34 @@ def compute_margins(
                 out[k][unstable] = 0.0
 
     req = spec.requirements
+    g, pmr = req.gain_margin_db, req.phase_margin_deg
+    # Each requirement tested on whole arrays (``not x >= r``: NaN fails); then the failures are
+    # listed in the order point, closed-loop stability, break point (input, output), channel,
+    # test (lower and upper gain margin, phase margin).
+    tests = []  # (break point, channel names, quantity, value, required, frequency, failed)
+    for pre, names in (("input", input_names), ("output", state_names)):
+        lo, hi, pm = out[f"{pre}_gm_lower_db"], out[f"{pre}_gm_upper_db"], out[f"{pre}_pm_deg"]
+        tests += [(pre, names, "gm_lower_db", lo, -g, gm_w[f"{pre}_gm_lower_db"], ~(lo <= -g)),
+                  (pre, names, "gm_upper_db", hi, g, gm_w[f"{pre}_gm_upper_db"], ~(hi >= g)),
+                  (pre, names, "pm_deg", pm, pmr, out[f"{pre}_crossover_rad_s"], ~(np.abs(pm) >= pmr))]
+    tested = np.zeros(N, bool)
+    tested[vidx] = stable_out[vidx] != 0
+    unstable_pts = vidx[stable_out[vidx] == 0]
+    hits = [(unstable_pts, np.zeros(unstable_pts.size, np.int64), np.full(unstable_pts.size, -1))]
+    for t, test in enumerate(tests):
+        r, c = np.nonzero(test[-1] & tested[:, None])
+        hits.append((r, c, np.full(r.size, t)))
+    ri, ci, ki = (np.concatenate(x) for x in zip(*hits))
+    order = np.lexsort((np.where(ki < 0, -1, ki % 3), ci, np.where(ki < 0, -1, ki // 3), ri))
     failures: list[MarginFailure] = []
-    meets = np.zeros(N, dtype=np.int8)
-    for i in vidx:
-        if not stable_out[i]:
-            failures.append(MarginFailure(int(i), "closed_loop", "", "stability", 0.0, 0.0))
-            continue
-        ok = True
-        for pre, names in (("input", input_names), ("output", state_names)):
-            for j, name in enumerate(names):
-                lo, hi, pm = out[f"{pre}_gm_lower_db"][i, j], out[f"{pre}_gm_upper_db"][i, j], out[f"{pre}_pm_deg"][i, j]
-                if not lo <= -req.gain_margin_db:
-                    failures.append(MarginFailure(int(i), pre, name, "gm_lower_db", float(lo), -req.gain_margin_db,
-                                                  float(gm_w[f"{pre}_gm_lower_db"][i, j])))
-                    ok = False
-                if not hi >= req.gain_margin_db:
-                    failures.append(MarginFailure(int(i), pre, name, "gm_upper_db", float(hi), req.gain_margin_db,
-                                                  float(gm_w[f"{pre}_gm_upper_db"][i, j])))
-                    ok = False
-                if not abs(pm) >= req.phase_margin_deg:
-                    failures.append(MarginFailure(int(i), pre, name, "pm_deg", float(pm), req.phase_margin_deg,
-                                                  float(out[f"{pre}_crossover_rad_s"][i, j])))
-                    ok = False
-        meets[i] = 1 if ok else 0
+    for r, c, t in zip(ri[order].tolist(), ci[order].tolist(), ki[order].tolist()):
+        if t < 0:
+            failures.append(MarginFailure(r, "closed_loop", "", "stability", 0.0, 0.0))
+        else:
+            pre, names, quantity, value, required, at, _ = tests[t]
+            failures.append(MarginFailure(r, pre, names[c], quantity, float(value[r, c]), required, float(at[r, c])))
+    meets = tested.astype(np.int8)
+    meets[ri] = 0
 
     return MarginResult(**out, stable=stable_out, meets_requirements=meets, failures=failures)
 
@@ -552,10 +606,15 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
 
     # ---- coarse frequency responses ---------------------------------------------------------
     s_idx = np.nonzero(stable)[0]
-    loop = _Loop(Resolvent(Ap, Bp, np.broadcast_to(np.eye(n), (Nv, n, n)), np.zeros((Nv, n, m))),
-                 Resolvent(Ak, Bk, Ck, Dk), Resolvent(Ak, Dp, Ck, np.zeros((Nv, m, m))), act, sens, sigma)
+    loop = _Loop(_Lazy(lambda: Resolvent(Ap, Bp, np.broadcast_to(np.eye(n), (Nv, n, n)), np.zeros((Nv, n, m)))),
+                 _Lazy(lambda: Resolvent(Ak, Bk, Ck, Dk)), _Lazy(lambda: Resolvent(Ak, Dp, Ck, np.zeros((Nv, m, m)))),
+                 act, sens, sigma)
     if tau_max == 0 and MODAL:
         loop.fast = _ClosedLoop(lam_cl, V_cl, Bo, Co, Bm, Cm)
+    # the compiled kernel (kernel.py) takes the searches at the points of a good modal form
+    kern: Any = None  # (a kernel.Modal where set; the lambdas below run only where it is)
+    if loop.fast is not None and _kernel.LIB is not None and _kernel.Modal.supports(lam_cl.shape[1], m, n):
+        kern = _kernel.Modal(_kernel.LIB, loop.fast.lam, loop.fast.CV, loop.fast.VB, c_skew)
     Ns = s_idx.size
     diag_I = np.empty((Ns, F, m), complex)
     diag_O = np.empty((Ns, F, n), complex)
@@ -565,18 +624,28 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     flat_idx = np.repeat(s_idx, F)
     flat_w = W[s_idx].ravel()
     dI, dO, muI, muO, rat = (x.reshape(Ns * F, *x.shape[2:]) for x in (diag_I, diag_O, mu_I, mu_O, ratio))
+    in_c = np.zeros(Ns, bool) if kern is None else loop.fast.good[s_idx]  # (s_idx space)
+    c_parts: Any = None
+    if in_c.any():
+        pos = np.nonzero(in_c)[0]
+        res = kern.coarse(s_idx[pos], W[s_idx[pos]])
+        c_parts = res[4]
+        if pos.size == Ns:  # every point: the kernel's arrays as they are (no copies)
+            diag_I, diag_O, mu_I, mu_O = res[:4]
+        else:
+            diag_I[pos], diag_O[pos], mu_I[pos], mu_O[pos] = res[:4]
     if loop.fast is not None:
+        rest = np.nonzero(~in_c)[0]
         step = max(1, CHUNK // F)
-        for start in range(0, Ns, step):
-            sl = slice(start, start + step)
-            ids = s_idx[sl]
+        for start in range(0, rest.size, step):
+            pos = rest[start : start + step]
+            ids = s_idx[pos]
             SI = loop.fast.grid(0, ids, W[ids], lambda i, w: loop.responses(i, w)[0]).reshape(-1, m, m)
             SO = loop.fast.grid(1, ids, W[ids], lambda i, w: loop.responses(i, w)[1]).reshape(-1, n, n)
-            fl = slice(start * F, (start + ids.size) * F)
-            dI[fl] = np.diagonal(SI, axis1=1, axis2=2)
-            dO[fl] = np.diagonal(SO, axis1=1, axis2=2)
-            muI[fl] = mu_upper(SI + c_skew * np.eye(m))
-            muO[fl] = mu_upper(SO + c_skew * np.eye(n))
+            diag_I[pos] = np.diagonal(SI, axis1=1, axis2=2).reshape(pos.size, F, m)
+            diag_O[pos] = np.diagonal(SO, axis1=1, axis2=2).reshape(pos.size, F, n)
+            mu_I[pos] = mu_upper(SI + c_skew * np.eye(m)).reshape(pos.size, F)
+            mu_O[pos] = mu_upper(SO + c_skew * np.eye(n)).reshape(pos.size, F)
     for start in range(0, flat_idx.size if loop.fast is None else 0, CHUNK):
         sl = slice(start, start + CHUNK)
         SI, SO, R = loop.responses(flat_idx[sl], flat_w[sl])
@@ -597,6 +666,7 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         stable[s_idx[~ok]] = False
         keep = ok
         s_idx, diag_I, diag_O, mu_I, mu_O = s_idx[keep], diag_I[keep], diag_O[keep], mu_I[keep], mu_O[keep]
+        in_c = in_c[keep]
         Ns = s_idx.size
     if Ns == 0:
         return stable.astype(np.int8)
@@ -614,21 +684,40 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         return loop.diagonal(kind, ch, idx, w)
 
     # ---- loop at a time: crossings ----------------------------------------------------------
-    L_coarse = [1.0 / diag_I - 1.0, 1.0 / diag_O - 1.0]
+    # per kind: log |L|, Im L / |L| (the gain and phase crossing functions), Re L < 0, |S_ii + c|
+    parts = []
+    for kd, d in enumerate((diag_I, diag_O)):
+        if c_parts is not None and in_c.all():
+            parts.append(c_parts[kd])
+            continue
+        parts.append(_crossing_parts(d, c_skew))
+        if c_parts is not None:
+            for a, b in zip(parts[kd], c_parts[kd]):
+                a[in_c] = b
+    def f_at(kd: int, phase: int, pt_: np.ndarray, k_: np.ndarray, ch_: np.ndarray) -> np.ndarray:
+        """Coarse crossing-function values at samples; the kernel's log |L| is exact only near
+        0 dB (kernel.c's crossing_parts): recomputed from the diagonal at its rows."""
+        v = parts[kd][phase][pt_, k_, ch_]
+        if c_parts is not None and phase == 0:
+            sub = np.nonzero(in_c[pt_])[0]
+            v[sub] = _crossing_parts((diag_I, diag_O)[kd][pt_[sub], k_[sub], ch_[sub]], c_skew)[0]
+        return v
+
     brackets = []  # (kind, is_phase, pt (in s_idx space), k, ch)
     fvals = []
-    for kind, L in enumerate(L_coarse):
-        mag = np.abs(L)
-        fg = np.log(mag)
-        fp = L.imag / mag
-        for is_phase, f in ((0, fg), (1, fp)):
-            fin = np.isfinite(f)
-            sc = fin[:, :-1] & fin[:, 1:] & ((f[:, :-1] > 0) != (f[:, 1:] > 0))
-            if is_phase:
-                sc &= (L.real[:, :-1] < 0) | (L.real[:, 1:] < 0)
-            pt, k, ch = np.nonzero(sc)
+    for kind in (0, 1):
+        for is_phase in (0, 1):
+            f, neg = parts[kind][is_phase], parts[kind][2]
+            if _kernel.LIB is not None:  # the same scan, compiled
+                pt, k, ch = _kernel.sign_changes(_kernel.LIB, f, neg if is_phase else None)
+            else:
+                fin = np.isfinite(f)
+                sc = fin[:, :-1] & fin[:, 1:] & ((f[:, :-1] > 0) != (f[:, 1:] > 0))
+                if is_phase:
+                    sc &= neg[:, :-1] | neg[:, 1:]
+                pt, k, ch = np.nonzero(sc)
             brackets.append(np.stack([np.full(pt.size, kind), np.full(pt.size, is_phase), pt, k, ch], axis=1))
-            fvals.append(np.stack([f[pt, k, ch], f[pt, k + 1, ch]], axis=1))
+            fvals.append(np.stack([f_at(kind, is_phase, pt, k, ch), f_at(kind, is_phase, pt, k + 1, ch)], axis=1))
     br = np.concatenate(brackets)
     fv = np.concatenate(fvals)
     kind, is_phase, pt, k, ch = br.T
@@ -636,8 +725,8 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     # others (a delay adds one every pi/tau rad/s, all at tiny |L|). The coarse |L| is within a
     # factor 2 of the crossing's, so keeping everything within a factor 2 of the best is safe.
     if br.shape[0]:
-        La = np.where(kind == 0, L_coarse[0][pt, k, np.minimum(ch, m - 1)], L_coarse[1][pt, k, ch])
-        Lb = np.where(kind == 0, L_coarse[0][pt, k + 1, np.minimum(ch, m - 1)], L_coarse[1][pt, k + 1, ch])
+        La = 1.0 / np.where(kind == 0, diag_I[pt, k, np.minimum(ch, m - 1)], diag_O[pt, k, np.minimum(ch, n - 1)]) - 1.0
+        Lb = 1.0 / np.where(kind == 0, diag_I[pt, k + 1, np.minimum(ch, m - 1)], diag_O[pt, k + 1, np.minimum(ch, n - 1)]) - 1.0
         amag = np.sqrt(np.abs(La) * np.abs(Lb))
         clean = (is_phase == 1) & (La.real < 0) & (Lb.real < 0)
         key = (kind * Ns + pt) * max(m, n) + ch
@@ -663,18 +752,21 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     # extremum crosses zero it splits into two brackets.
     jl, jr = _distinct_neighbours(Ws)
     hidden = []
-    for kind_, L in enumerate(L_coarse):
-        mag = np.abs(L)
-        for phase_, f, limit in ((0, np.log(mag), _NEAR_GAIN), (1, L.imag / mag, _NEAR_PHASE)):
-            pt_, k_, ch_, sgn = _near_misses(f, jl, jr, limit, L.real < 0 if phase_ else None)
+    for kind_ in (0, 1):
+        for phase_, limit in ((0, _NEAR_GAIN), (1, _NEAR_PHASE)):
+            f = parts[kind_][phase_]
+            pt_, k_, ch_, sgn = _near_misses(f, jl, jr, limit, parts[kind_][2] if phase_ else None)
             if pt_.size:
                 trip = np.stack([jl[pt_, k_], k_, jr[pt_, k_]], axis=1)
                 hidden.append((np.full(pt_.size, kind_), np.full(pt_.size, phase_), pt_, ch_, sgn,
-                               logWs[pt_[:, None], trip], sgn[:, None] * f[pt_[:, None], trip, ch_[:, None]]))
+                               logWs[pt_[:, None], trip],
+                               sgn[:, None] * f_at(kind_, phase_, np.repeat(pt_, 3), trip.ravel(), np.repeat(ch_, 3)).reshape(-1, 3)))
     if hidden:
         hk, hp, hpt, hch, hs, hx, hf = (np.concatenate(x) for x in zip(*hidden))
-        t_ext, v_ext = peak_refine(lambda sel, tt: hs[sel] * crossing_function(hk[sel], hp[sel], hpt[sel], hch[sel], tt),
-                                   np.arange(hk.size), hx, hf)
+        t_ext, v_ext = _split(in_c[hpt], lambda c: kern.peak(hp[c], hk[c], s_idx[hpt[c]], hch[c], hs[c], hx[c], hf[c]),
+                              lambda r: peak_refine(lambda sel, tt: hs[r[sel]] * crossing_function(hk[r[sel]], hp[r[sel]], hpt[r[sel]],
+                                                                                                   hch[r[sel]], tt),
+                                                    np.arange(r.size), hx[r], hf[r]))
         c = np.nonzero(v_ext > 0)[0]
         if c.size:
             both = np.concatenate([c, c])
@@ -689,7 +781,8 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
     def fcross(sel: np.ndarray, tt: np.ndarray) -> np.ndarray:
         return crossing_function(kind[sel], is_phase[sel], pt[sel], ch[sel], tt)
 
-    troot = illinois(fcross, np.arange(kind.size), ta, tb, fa, fb)
+    troot = _split(in_c[pt], lambda c: (kern.roots(is_phase[c], kind[c], s_idx[pt[c]], ch[c], ta[c], tb[c], fa[c], fb[c]),),
+                   lambda r: (illinois(lambda sel, tt: fcross(r[sel], tt), np.arange(r.size), ta[r], tb[r], fa[r], fb[r]),))[0]
     w_root = np.exp(troot)
     L_root = 1.0 / select(kind, ch, s_idx[pt], w_root) - 1.0
 
@@ -739,23 +832,27 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
             out[f"{pre}_{name}"][rows] = val
 
     # ---- disk margins: refine each coarse peak (parabolic search) -----------------------------
-    peaks = [np.sqrt((diag_I.real + c_skew) ** 2 + diag_I.imag ** 2), np.sqrt((diag_O.real + c_skew) ** 2 + diag_O.imag ** 2),
-             mu_I[:, :, None], mu_O[:, :, None]]
+    peaks = [parts[0][3], parts[1][3], mu_I[:, :, None], mu_O[:, :, None]]
     # The highest sample and the next sampled local maxima (at least _PEAK_SHARE of it) are
     # refined (the highest may sit on the flank of a lower peak); the largest refined one counts.
     sel_kind, sel_pt, sel_ch, xs, fs = [], [], [], [], []
     for kd, P in enumerate(peaks):
-        P = np.where(np.isfinite(P), P, -np.inf)
         C = P.shape[2]
-        top = np.argmax(P, axis=1)  # (Ns, C)
-        pt_, j, ch_ = _local_maxima(P, np.isfinite(P) & (P >= _PEAK_SHARE * P.max(axis=1, keepdims=True)), jl, jr)
-        other = np.nonzero(j != top[pt_, ch_])[0]
-        # at most _PEAK_OTHERS besides the highest per (point, channel), the highest first (a delay
-        # ripples the response into many similar maxima at high frequency)
-        other = other[_highest_per_group(pt_[other] * C + ch_[other], P[pt_[other], j[other], ch_[other]], _PEAK_OTHERS)]
-        pt_ = np.concatenate([np.repeat(np.arange(Ns), C), pt_[other]])
-        j = np.concatenate([top.ravel(), j[other]])
-        ch_ = np.concatenate([np.tile(np.arange(C), Ns), ch_[other]])
+        if _kernel.LIB is not None:  # the same choice, compiled
+            top, opt, oj, och = _kernel.peak_select(_kernel.LIB, P, jl, jr, _PEAK_SHARE, _PEAK_OTHERS)
+        else:
+            P = np.where(np.isfinite(P), P, -np.inf)
+            top = np.argmax(P, axis=1)  # (Ns, C)
+            pt_, j, ch_ = _local_maxima(P, np.isfinite(P) & (P >= _PEAK_SHARE * P.max(axis=1, keepdims=True)), jl, jr)
+            other = np.nonzero(j != top[pt_, ch_])[0]
+            # at most _PEAK_OTHERS besides the highest per (point, channel), the highest first (a
+            # delay ripples the response into many similar maxima at high frequency)
+            other = other[_highest_per_group(pt_[other] * C + ch_[other], P[pt_[other], j[other], ch_[other]], _PEAK_OTHERS)]
+            opt, oj, och = pt_[other], j[other], ch_[other]
+        P = np.where(np.isfinite(P), P, -np.inf)
+        pt_ = np.concatenate([np.repeat(np.arange(Ns), C), opt])
+        j = np.concatenate([top.ravel(), oj])
+        ch_ = np.concatenate([np.tile(np.arange(C), Ns), och])
         jl_, jr_ = jl[pt_, j], jr[pt_, j]
         jj = np.stack([np.maximum(jl_, 0), j, np.minimum(jr_, F - 1)], axis=1)
         sel_kind.append(np.full(pt_.size, kd))
@@ -781,11 +878,25 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
                 res[mk] = mu_upper(loop.sensitivity(code - 2, idx_[mk], w_[mk]) + eye)
         return res
 
-    t_pk, v_pk = peak_refine(fpeak, np.arange(dk.size), xs, fs)
+    t_pk, v_pk = _split(in_c[dpt], lambda c: kern.peak(np.where(dk[c] <= 1, 2, 3), dk[c] % 2, s_idx[dpt[c]], dch[c], None, xs[c], fs[c]),
+                        lambda r: peak_refine(lambda sel, tt: fpeak(r[sel], tt), np.arange(r.size), xs[r], fs[r]))
     # Osborne is the optimal D only for 2 x 2: for more loops search the peak again on the
     # optimized bound itself, warm-starting the D-scaling from the previous evaluation
     def polish_peak(code: int, pts: np.ndarray, t0: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Peak (log w, value) of the optimized bound near ``t0`` (log w) at points ``pts`` (``s_idx`` space)."""
+        """Peak (log w, value) of the optimized bound near ``t0`` (log w) at points ``pts`` (``s_idx`` space):
+        in the kernel where it can, else (or where it meets an ill-defined singular pair) in numpy."""
+        q = m if code == 2 else n
+        if q != 3 or not in_c[pts].any():
+            return polish_numpy(code, pts, t0, h)
+        t2, v2 = np.empty(pts.size), np.empty(pts.size)
+        c = np.nonzero(in_c[pts])[0]
+        t2[c], v2[c], redo = kern.polish_peak(code - 2, s_idx[pts[c]], t0[c], h[c], WARM_STEPS)
+        r = np.concatenate([np.nonzero(~in_c[pts])[0], c[redo]])
+        if r.size:
+            t2[r], v2[r] = polish_numpy(code, pts[r], t0[r], h[r])
+        return t2, v2
+
+    def polish_numpy(code: int, pts: np.ndarray, t0: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         eye = eye_m if code == 2 else eye_n
 
         def mat(sel: np.ndarray, tt: np.ndarray) -> np.ndarray:
