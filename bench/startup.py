@@ -1,0 +1,128 @@
+"""Fixed cost of ``schedgen run``: wall time of a 1-point F-16 run, and where it goes.
+
+Usage: python bench/startup.py [RUNS]
+
+Runs ``schedgen run CONFIG -o OUT --no-simulate`` RUNS times (default 7) as a fresh process
+(``OMP_NUM_THREADS=1``, bytecode caches allowed) on ``configs/f16.toml`` cut to one grid point,
+and prints the minimum and median wall time. Then one more run, in a child process that wraps
+the pipeline's phases with timers, prints the breakdown: interpreter start, imports, config
+parsing (of which the model build), compute, HDF5 write, and the rest (CLI, output, exit).
+The issue-14 target for the minimum is 0.45 s on the 2-core reference machine; other processes
+on the machine inflate every figure, so the load average is printed too.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _configs import ROOT, f16_grid  # noqa: E402
+
+# the child: the real CLI (typer app, same arguments), with timers around its phases
+CHILD = r"""
+import contextlib, json, sys, time
+t_start = time.perf_counter()
+import schedgen.cli
+import schedgen.run.pipeline as P
+t_import = time.perf_counter()
+import schedgen.config as C
+import schedgen.run.parallel as R
+from schedgen.schedule import file as F
+spent = {}
+
+def timed(module, name, key):
+    inner = getattr(module, name)
+    def wrapper(*args, **kwargs):
+        t = time.perf_counter()
+        try:
+            return inner(*args, **kwargs)
+        finally:
+            spent[key] = spent.get(key, 0.0) + time.perf_counter() - t
+    setattr(module, name, wrapper)
+
+timed(P, "load_config", "config")
+timed(C, "load", "model build")
+timed(P, "execute", "compute")
+def timed_block(module, name, key):
+    inner = getattr(module, name)
+    @contextlib.contextmanager
+    def wrapper(*args, **kwargs):
+        t = time.perf_counter()
+        try:
+            with inner(*args, **kwargs) as f:
+                yield f
+        finally:
+            spent[key] = spent.get(key, 0.0) + time.perf_counter() - t
+    setattr(module, name, wrapper)
+
+timed_block(P, "atomic_new_file", "write")
+for name in ("write_envelope", "write_design", "write_margins"):
+    timed(P if name == "write_envelope" else F, name, "write: " + name)
+code = 0
+try:
+    schedgen.cli.app(sys.argv[1:])
+except SystemExit as exc:
+    code = exc.code or 0
+spent["imports (cli + pipeline)"] = t_import - t_start
+spent["main"] = time.perf_counter() - t_start
+print("SPENT " + json.dumps(spent), file=sys.stderr)
+sys.exit(code)
+"""
+
+
+def main(runs: int = 7) -> None:
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    exe = Path(sys.executable).with_name("schedgen")
+    # the config names the model by reference relative to configs/: it must sit there
+    fd, cfg = tempfile.mkstemp(prefix=".startup-", suffix=".toml", dir=ROOT / "configs")
+    os.close(fd)
+    out = Path(tempfile.mkdtemp(prefix="schedgen-startup-")) / "one.h5"
+    try:
+        Path(cfg).write_text(f16_grid(1))
+        args = ["run", cfg, "-o", str(out), "--no-simulate", "--quiet"]
+        cmd = [str(exe)] if exe.is_file() else [sys.executable, "-m", "schedgen.cli"]
+        walls = []
+        for _ in range(runs + 1):  # the first run warms the page cache and the compiled-code cache
+            t = time.perf_counter()
+            subprocess.run([*cmd, *args], env=env, check=True, stdout=subprocess.DEVNULL)
+            walls.append(time.perf_counter() - t)
+        walls = walls[1:]
+        t = time.perf_counter()
+        subprocess.run([sys.executable, "-c", "pass"], env=env, check=True)
+        t_python = time.perf_counter() - t
+        t = time.perf_counter()
+        child = subprocess.run([sys.executable, "-c", CHILD, *args], env=env, check=True, capture_output=True, text=True)
+        t_child = time.perf_counter() - t
+    finally:
+        Path(cfg).unlink(missing_ok=True)
+        out.unlink(missing_ok=True)
+        out.parent.rmdir()
+    spent = json.loads(next(line[6:] for line in child.stderr.splitlines() if line.startswith("SPENT ")))
+    load = os.getloadavg()
+    print(f"schedgen run, 1 F-16 point, --no-simulate: min {min(walls):.3f} s, median {statistics.median(walls):.3f} s "
+          f"over {runs} runs (load average {load[0]:.2f} {load[1]:.2f} on {os.cpu_count()} cores)")
+    print(f"breakdown of one instrumented run ({t_child:.3f} s wall):")
+    rows = [("interpreter start (python -c pass)", t_python), ("imports (cli + pipeline)", spent["imports (cli + pipeline)"]),
+            ("config (parse + model build)", spent.get("config", 0.0)), ("  of which model build", spent.get("model build", 0.0)),
+            ("compute (trim, linearize, design, margins)", spent.get("compute", 0.0))]
+    writes = {k: v for k, v in spent.items() if k.startswith("write: ")}
+    rows.append(("write (the atomic_new_file block)", spent.get("write", 0.0)))
+    rows += [(f"  {k[7:]}", v) for k, v in writes.items()]
+    rows.append(("  file image, fsync, rename", spent.get("write", 0.0) - sum(writes.values())))
+    accounted = spent["imports (cli + pipeline)"] + spent.get("config", 0.0) + spent.get("compute", 0.0) + spent.get("write", 0.0)
+    rows.append(("rest of main (CLI, lazy imports, summary)", spent["main"] - accounted))
+    rows.append(("exit and process overhead", t_child - t_python - spent["main"]))
+    for label, seconds in rows:
+        print(f"  {label:<44} {seconds:7.3f}")
+
+
+if __name__ == "__main__":
+    main(int(sys.argv[1]) if len(sys.argv) > 1 else 7)
