@@ -23,8 +23,10 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import errno
+import functools
 import os
 import re
+import threading
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -120,19 +122,16 @@ def is_unit(text: str) -> bool:
     return all(len(w) <= 6 or w.lower() in _UNIT_WORDS for w in words)
 
 
-def set_units(obj: h5py.Dataset, units: str) -> None:
+def set_units(obj: h5py.Dataset | h5py.h5d.DatasetID, units: str) -> None:
     """Set ``units`` when it is a unit; otherwise record it as ``element_units`` (mixed-unit array).
 
     Parameters
     ----------
-    obj : h5py.Dataset
+    obj : h5py.Dataset or h5py.h5d.DatasetID
     units : str
         A unit, or how each element's unit follows from the label units.
     """
-    if is_unit(units):
-        obj.attrs["units"] = units
-    else:
-        obj.attrs["element_units"] = units
+    _set_attr(obj, "units" if is_unit(units) else "element_units", units)
 
 
 @dataclass(frozen=True)
@@ -220,49 +219,217 @@ def atomic_update(path: str | Path) -> Iterator[h5py.File]:
         yield f
 
 
-# --------------------------------------------------------------------------- variables and scales
+# --------------------------------------------------------------------------- low-level writing
+#
+# A schedule holds ~200 datasets and ~600 attributes. h5py's high-level calls
+# (``Group.create_dataset``, ``attrs[...] = ...``, ``Dataset.dims``) spend 50-200 us each in
+# Python around a few HDF5 calls, ~0.1 s for a one-point file. The helpers below make the same
+# HDF5 calls with the same arguments h5py makes (the same datatypes, dataspaces and creation
+# properties, so the file's content is the same), and reuse the datatype objects.
+
+_TYPES: dict[tuple[Any, str, bool], Any] = {}
+_SPACES: dict[tuple[int, ...], Any] = {}
 
 
-def ensure_scale(group: h5py.Group, name: str, values: Sequence[Any] | np.ndarray, units: str, long_name: str) -> h5py.Dataset:
-    """Create (or return) a 1-D dimension scale ``name`` in ``group``."""
-    if name in group:
-        return group[name]
+def _htype(dtype: np.dtype, logical: bool) -> Any:
+    """``h5t.py_create(dtype, logical)``, made once per dtype (a variable-length string dtype
+    differs from the plain object dtype only in its metadata, hence the key)."""
+    key = (dtype, str(dtype.metadata), logical)
+    tid = _TYPES.get(key)
+    if tid is None:
+        tid = _TYPES[key] = h5py.h5t.py_create(dtype, logical=logical)
+    return tid
+
+
+def _space(shape: tuple[int, ...]) -> Any:
+    """A simple dataspace of ``shape`` (HDF5 copies it into each object made with it)."""
+    sid = _SPACES.get(shape)
+    if sid is None:
+        sid = _SPACES[shape] = h5py.h5s.create_simple(shape)
+    return sid
+
+
+def _oid(obj: Any) -> Any:
+    """The low-level id attributes of ``obj`` are made on (a file's: its root group's, as h5py)."""
+    if isinstance(obj, h5py.File):
+        return obj["/"].id
+    return obj.id if isinstance(obj, h5py.HLObject) else obj
+
+
+def _as_array(value: Any, dtype: Any = None) -> np.ndarray:
+    """``value`` as h5py's ``array_for_new_object`` makes it: text as a variable-length string
+    (UTF-8 for ``str``, ASCII for ``bytes``), a non-array in the ``dtype`` asked for, an array as
+    it is (C-contiguous)."""
+    if isinstance(value, str):
+        as_dtype = STR
+    elif isinstance(value, bytes):
+        as_dtype = h5py.string_dtype("ascii")
+    else:
+        as_dtype = dtype if dtype is not None and not isinstance(value, np.ndarray) else None
+    data = np.asarray(value, order="C", dtype=as_dtype)
+    return data if as_dtype is None else data.view(dtype=as_dtype)
+
+
+def _set_attr(obj: Any, name: str, value: Any) -> None:
+    """``obj.attrs[name] = value`` as h5py does it (``AttributeManager.create``): the value as
+    h5py's ``array_for_new_object`` makes it, stored with ``py_create``'s logical type over a
+    simple dataspace of its shape, an existing attribute of that name deleted first. Values
+    other than text and plain numbers go through h5py itself."""
+    data = _as_array(value)
+    dtype = data.dtype
+    if dtype.subdtype is not None or dtype.names is not None or dtype == np.float16 or not (
+            dtype.kind in "biuf" or (dtype.kind == "O" and h5py.check_string_dtype(dtype) is not None)):
+        if not isinstance(obj, h5py.HLObject):
+            obj = h5py.Dataset(obj) if isinstance(obj, h5py.h5d.DatasetID) else h5py.Group(obj)
+        obj.attrs[name] = value
+        return
+    oid, key = _oid(obj), name.encode()
+    if h5py.h5a.exists(oid, key):
+        h5py.h5a.delete(oid, key)
+    attr = h5py.h5a.create(oid, key, _htype(dtype, True), _space(data.shape))
+    try:
+        attr.write(data, mtype=_htype(dtype, False))
+    except BaseException:
+        attr.close()
+        h5py.h5a.delete(oid, key)
+        raise
+    attr.close()
+
+
+class _Attrs:
+    """``_Attrs(obj)[name] = value``: :func:`_set_attr` with the ``attrs[...] =`` spelling."""
+
+    __slots__ = ("obj",)
+
+    def __init__(self, obj: Any) -> None:
+        self.obj = obj
+
+    def __setitem__(self, name: str, value: Any) -> None:
+        _set_attr(self.obj, name, value)
+
+
+def _new_dataset(group: h5py.Group, name: str, data: np.ndarray, dtype: Any = None, fill: bool = False) -> Any:
+    """``group.create_dataset(name, data=data, dtype=dtype[, fillvalue=NaN])`` as h5py makes it
+    (``make_new_dset`` without chunks or filters: a fresh creation property list with no time
+    tracking and no attribute creation order, the fill value as ``numpy.array(nan)``, the data
+    written whole), returning the low-level dataset id."""
+    data = _as_array(data, dtype)
+    dtype = data.dtype if dtype is None else np.dtype(dtype)
+    dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+    if fill:
+        dcpl.set_fill_value(np.array(np.nan))
+    dcpl.set_obj_track_times(False)
+    dcpl.set_attr_creation_order(0)
+    dsid = h5py.h5d.create(group.id, name.encode(), _htype(dtype, True), _space(data.shape), dcpl=dcpl)
+    dsid.write(h5py.h5s.ALL, h5py.h5s.ALL, data)
+    return dsid
+
+
+_SCOPE = threading.local()
+
+
+def _scale_cache() -> dict[tuple[int, str, str], Any] | None:
+    """The dimension scales the running writer has found or made, ``(file number, group path,
+    name) -> low-level dataset id``; ``None`` outside a writer (:func:`_writer`)."""
+    return getattr(_SCOPE, "scales", None)
+
+
+def _writer(fn: Any) -> Any:
+    """Run ``fn`` with a scale cache (:func:`_scale_cache`) for its duration: the cache lives
+    for one public write call (a nested call shares its caller's), so it never outlives a change
+    to the file made by anyone else; every deletion inside clears it (:func:`_delete`)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        if _scale_cache() is not None:
+            return fn(*args, **kwargs)
+        _SCOPE.scales = {}
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            _SCOPE.scales = None
+
+    return wrapper
+
+
+def _delete(parent: h5py.Group, name: str) -> None:
+    """``del parent[name]``, forgetting the scales found so far (the object may have held one)."""
+    del parent[name]
+    cache = _scale_cache()
+    if cache:
+        cache.clear()
+
+
+def _make_scale(group: h5py.Group, name: str, values: Sequence[Any] | np.ndarray, units: str, long_name: str) -> Any:
+    """The body of :func:`ensure_scale` for a scale not in ``group`` yet; its low-level id."""
     values = np.asarray(values)
     if values.dtype.kind in "OUS":
         text = [s.decode() if isinstance(s, bytes) else str(s) for s in values]
-        ds = group.create_dataset(name, data=np.array(text, dtype=object), dtype=STR)
+        dsid = _new_dataset(group, name, np.array(text, dtype=object), STR)
     else:
-        ds = group.create_dataset(name, data=values)
-    ds.make_scale(name)
+        dsid = _new_dataset(group, name, values)
+    h5py.h5ds.set_scale(dsid, name.encode())
+    cache = _scale_cache()
+    if cache is not None:  # the nearest scale of this name is now this one, for this group and below
+        for key in [k for k in cache if k[2] == name]:
+            del cache[key]
+        cache[(group.id.fileno, group.name, name)] = dsid
     if values.dtype.kind in "OUS":
-        ds.attrs["units"] = units
+        _set_attr(dsid, "units", units)
     elif is_unit(units):
-        ds.attrs["units"] = units
+        _set_attr(dsid, "units", units)
         if name in STANDARD_NAMES:
-            ds.attrs["standard_name"] = STANDARD_NAMES[name]
+            _set_attr(dsid, "standard_name", STANDARD_NAMES[name])
     else:  # an axis whose unit is a description (e.g. "fraction of mean aerodynamic chord")
-        ds.attrs["units"] = "1"
-        ds.attrs["units_description"] = units
-    ds.attrs["long_name"] = long_name
-    return ds
+        _set_attr(dsid, "units", "1")
+        _set_attr(dsid, "units_description", units)
+    _set_attr(dsid, "long_name", long_name)
+    return dsid
+
+
+# --------------------------------------------------------------------------- variables and scales
+
+
+@_writer
+def ensure_scale(group: h5py.Group, name: str, values: Sequence[Any] | np.ndarray, units: str, long_name: str) -> h5py.Dataset:
+    """Create (or return) a 1-D dimension scale ``name`` in ``group``."""
+    if name.encode() in group.id:
+        return group[name]
+    return h5py.Dataset(_make_scale(group, name, values, units, long_name))
+
+
+def _ensure_scale(group: h5py.Group, name: str, values: Sequence[Any] | np.ndarray, units: str, long_name: str) -> None:
+    """:func:`ensure_scale` without making a ``Dataset`` object of the result."""
+    if name.encode() not in group.id:
+        _make_scale(group, name, values, units, long_name)
 
 
 def _find_scale(group: h5py.Group, name: str) -> Any:
     """The nearest dataset ``name`` in ``group`` or its ancestors, as a low-level dataset id.
 
     Absolute paths from the group's name upwards, tested with ``H5Lexists`` (a parent ``Group``
-    object costs ~25 us to make, a failed lookup raises inside h5py)."""
-    parts = group.name.rstrip("/").split("/")  # "/design/pitch" -> ["", "design", "pitch"]
+    object costs ~25 us to make, a failed lookup raises inside h5py); remembered for ``group``
+    by the running writer (:func:`_scale_cache`)."""
+    cache, where = _scale_cache(), group.name
+    key = (group.id.fileno, where, name)
+    hit = cache.get(key) if cache is not None else None
+    if hit is not None:
+        return hit
+    parts = where.rstrip("/").split("/")  # "/design/pitch" -> ["", "design", "pitch"]
     for k in range(len(parts), 0, -1):
         path = ("/".join(parts[:k]) + "/" + name).encode()
         if group.id.links.exists(path):
             try:
-                return h5py.h5d.open(group.id, path)
+                hit = h5py.h5d.open(group.id, path)
             except (KeyError, ValueError, RuntimeError):  # not a dataset (a group of that name)
                 continue
+            if cache is not None:
+                cache[key] = hit
+            return hit
     raise KeyError(f"no dimension scale '{name}' above {group.name}")
 
 
+@_writer
 def write_variable(
     group: h5py.Group, name: str, data: np.ndarray, dims: Sequence[str], units: str, long_name: str, **attrs: Any
 ) -> h5py.Dataset:
@@ -273,30 +440,36 @@ def write_variable(
     :data:`FLAG_MEANINGS` their ``flag_values``/``flag_meanings``, and ``units`` is written only
     when it is a unit (:func:`set_units`).
     """
+    return h5py.Dataset(_write_variable(group, name, data, dims, units, long_name, **attrs))
+
+
+def _write_variable(group: h5py.Group, name: str, data: np.ndarray, dims: Sequence[str], units: str, long_name: str,
+                    **attrs: Any) -> Any:
+    """:func:`write_variable`, returning the low-level dataset id."""
     data = np.asarray(data)
     if data.ndim != len(dims):
         raise ValueError(f"{group.name}/{name}: {data.ndim}-D data for dims {list(dims)}")
-    if name in group:
-        del group[name]
+    if name.encode() in group.id:
+        _delete(group, name)
     if data.dtype == bool:
         data = data.astype(np.int8)
     if data.dtype.kind in "OUS":
-        ds = group.create_dataset(name, data=data.astype(object), dtype=STR)
+        dsid = _new_dataset(group, name, data.astype(object), STR)
     elif data.dtype.kind == "f":
-        ds = group.create_dataset(name, data=data, fillvalue=np.nan)
-        ds.attrs["_FillValue"] = np.array(np.nan, dtype=data.dtype)
+        dsid = _new_dataset(group, name, data, fill=True)
+        _set_attr(dsid, "_FillValue", np.array(np.nan, dtype=data.dtype))
     else:
-        ds = group.create_dataset(name, data=data)
+        dsid = _new_dataset(group, name, data)
     for i, dim in enumerate(dims):
-        h5py.h5ds.attach_scale(ds.id, _find_scale(group, dim), i)  # low-level: the dims API costs ~10x more
-    set_units(ds, units)
+        h5py.h5ds.attach_scale(dsid, _find_scale(group, dim), i)  # low-level: the dims API costs ~10x more
+    set_units(dsid, units)
     if data.dtype == np.int8 and name in FLAG_MEANINGS:
-        ds.attrs["flag_values"] = np.array([0, 1], dtype=np.int8)
-        ds.attrs["flag_meanings"] = FLAG_MEANINGS[name]
-    ds.attrs["long_name"] = long_name
+        _set_attr(dsid, "flag_values", np.array([0, 1], dtype=np.int8))
+        _set_attr(dsid, "flag_meanings", FLAG_MEANINGS[name])
+    _set_attr(dsid, "long_name", long_name)
     for key, value in attrs.items():
-        ds.attrs[key] = value
-    return ds
+        _set_attr(dsid, key, value)
+    return dsid
 
 
 # --------------------------------------------------------------------------- the envelope (trim + linear)
@@ -308,60 +481,62 @@ def grid_location(env: EnvelopeData, point: int) -> str:
     return ", ".join(f"{name} {values[i]:g}" for (name, values, _), i in zip(env.axes, idx))
 
 
+@_writer
 def grid_scales(group: h5py.Group, env: EnvelopeData, labels: Sequence[str] = ()) -> None:
     """Give ``group`` its own copies of the grid axes (and of the root ``labels`` scales), so that
     it opens on its own (xarray ``group=...``) with coordinates, not bare dimensions."""
     for name, values, unit in env.axes:
-        ensure_scale(group, name, values, unit, f"grid axis: {name}")
+        _ensure_scale(group, name, values, unit, f"grid axis: {name}")
     root = group.file
     for name in labels:
-        ensure_scale(group, name, root[name][()].astype(object), "1", str(root[name].attrs["long_name"]))
+        _ensure_scale(group, name, root[name][()].astype(object), "1", str(root[name].attrs["long_name"]))
 
 
+@_writer
 def write_envelope(f: h5py.File, env: EnvelopeData) -> None:
     """Write root metadata, ``/trim`` and ``/linear`` into an open (new) file."""
-    f.attrs["Conventions"] = CONVENTIONS
-    f.attrs["format"] = FORMAT
-    f.attrs["format_version"] = FORMAT_VERSION
-    f.attrs["schedgen_version"] = __version__
-    f.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-    f.attrs["model"] = env.model
-    f.attrs["config"] = env.config_text
-    f.attrs["config_sha256"] = env.config_sha256
-    f.attrs["axes"] = ",".join(env.axis_names)  # grid axis order, for readers that skip dimension scales
+    _Attrs(f)["Conventions"] = CONVENTIONS
+    _Attrs(f)["format"] = FORMAT
+    _Attrs(f)["format_version"] = FORMAT_VERSION
+    _Attrs(f)["schedgen_version"] = __version__
+    _Attrs(f)["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    _Attrs(f)["model"] = env.model
+    _Attrs(f)["config"] = env.config_text
+    _Attrs(f)["config_sha256"] = env.config_sha256
+    _Attrs(f)["axes"] = ",".join(env.axis_names)  # grid axis order, for readers that skip dimension scales
     for name, values, unit in env.axes:
-        ensure_scale(f, name, values, unit, f"grid axis: {name}")
+        _ensure_scale(f, name, values, unit, f"grid axis: {name}")
     label_sets = (("state", env.states), ("state_wrt", env.states), ("input", env.inputs), ("output", env.outputs))
     for dim, names in label_sets:
         what = "state (derivative of)" if dim == "state" else ("state (with respect to)" if dim == "state_wrt" else dim)
-        ensure_scale(f, dim, names, "1", f"{what} names")
+        _ensure_scale(f, dim, names, "1", f"{what} names")
     for dim, names in (("state", env.states), ("input", env.inputs), ("output", env.outputs)):
-        ds = f.create_dataset(f"{dim}_units", data=np.array([env.units[n] for n in names], dtype=object), dtype=STR)
-        ds.dims[0].attach_scale(f[dim])
-        ds.attrs["units"] = "1"
-        ds.attrs["long_name"] = f"units of each {dim}"
+        ds = _new_dataset(f, f"{dim}_units", np.array([env.units[n] for n in names], dtype=object), STR)
+        h5py.h5ds.attach_scale(ds, _find_scale(f, dim), 0)
+        _Attrs(ds)["units"] = "1"
+        _Attrs(ds)["long_name"] = f"units of each {dim}"
     grid = env.axis_names
     trim = f.create_group("trim")
-    trim.attrs["long_name"] = "trim points over the envelope grid"
+    _Attrs(trim)["long_name"] = "trim points over the envelope grid"
     grid_scales(trim, env, ["state", "input", "output"])
-    write_variable(trim, "x", env.x, [*grid, "state"], "/state_units[state]", "trimmed state vector (NaN where infeasible)")
-    write_variable(trim, "u", env.u, [*grid, "input"], "/input_units[input]", "trimmed input vector (NaN where infeasible)")
-    write_variable(trim, "y", env.y, [*grid, "output"], "/output_units[output]", "model outputs at trim (NaN where infeasible)")
-    write_variable(trim, "feasible", env.feasible.astype(np.int8), grid, "1", "1 where the point is a valid trim, else 0")
-    write_variable(trim, "reason", env.reason, grid, "1", "why the point is not a valid trim ('' where feasible)")
-    write_variable(trim, "residual", env.residual, grid, "unit of the state / s, state by state",
+    _write_variable(trim, "x", env.x, [*grid, "state"], "/state_units[state]", "trimmed state vector (NaN where infeasible)")
+    _write_variable(trim, "u", env.u, [*grid, "input"], "/input_units[input]", "trimmed input vector (NaN where infeasible)")
+    _write_variable(trim, "y", env.y, [*grid, "output"], "/output_units[output]", "model outputs at trim (NaN where infeasible)")
+    _write_variable(trim, "feasible", env.feasible.astype(np.int8), grid, "1", "1 where the point is a valid trim, else 0")
+    _write_variable(trim, "reason", env.reason, grid, "1", "why the point is not a valid trim ('' where feasible)")
+    _write_variable(trim, "residual", env.residual, grid, "unit of the state / s, state by state",
                    "largest absolute trim residual (accelerations) at the solution")
-    write_variable(trim, "method", env.method, grid, "1", "solver that found the trim (newton, continuation, bounded)")
+    _write_variable(trim, "method", env.method, grid, "1", "solver that found the trim (newton, continuation, bounded)")
     lin = f.create_group("linear")
-    lin.attrs["long_name"] = "linear models at the trim points: xdot = A dx + B du, y = C dx + D du (deviations from trim)"
+    _Attrs(lin)["long_name"] = "linear models at the trim points: xdot = A dx + B du, y = C dx + D du (deviations from trim)"
     grid_scales(lin, env, ["state", "state_wrt", "input", "output"])
-    write_variable(lin, "A", env.A, [*grid, "state", "state_wrt"], "/state_units[state] / (/state_units[state_wrt] s)",
+    _write_variable(lin, "A", env.A, [*grid, "state", "state_wrt"], "/state_units[state] / (/state_units[state_wrt] s)",
                    "df/dx at trim")
-    write_variable(lin, "B", env.B, [*grid, "state", "input"], "/state_units[state] / (/input_units[input] s)",
+    _write_variable(lin, "B", env.B, [*grid, "state", "input"], "/state_units[state] / (/input_units[input] s)",
                    "df/du at trim")
-    write_variable(lin, "C", env.C, [*grid, "output", "state"], "/output_units[output] / /state_units[state]",
+    _write_variable(lin, "C", env.C, [*grid, "output", "state"], "/output_units[output] / /state_units[state]",
                    "dh/dx at trim")
-    write_variable(lin, "D", env.D, [*grid, "output", "input"], "/output_units[output] / /input_units[input]",
+    _write_variable(lin, "D", env.D, [*grid, "output", "input"], "/output_units[output] / /input_units[input]",
                    "dh/du at trim")
 
 
@@ -511,18 +686,18 @@ def _provenance(group: h5py.Group, env: EnvelopeData, config_text: str | None) -
     import hashlib
 
     text = env.config_text if config_text is None else config_text
-    group.attrs["config"] = text
-    group.attrs["config_sha256"] = hashlib.sha256(text.encode()).hexdigest()
-    group.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-    group.attrs["schedgen_version"] = __version__
+    _Attrs(group)["config"] = text
+    _Attrs(group)["config_sha256"] = hashlib.sha256(text.encode()).hexdigest()
+    _Attrs(group)["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    _Attrs(group)["schedgen_version"] = __version__
 
 
 def _unit_labels(group: h5py.Group, dim: str, names: Sequence[str], units: dict[str, str], what: str) -> None:
-    ensure_scale(group, dim, list(names), "1", f"{what} names")
-    ds = group.create_dataset(f"{dim}_units", data=np.array([units.get(n, "") for n in names], dtype=object), dtype=STR)
-    ds.dims[0].attach_scale(group[dim])
-    ds.attrs["units"] = "1"
-    ds.attrs["long_name"] = f"units of each {what}"
+    _ensure_scale(group, dim, list(names), "1", f"{what} names")
+    ds = _new_dataset(group, f"{dim}_units", np.array([units.get(n, "") for n in names], dtype=object), STR)
+    h5py.h5ds.attach_scale(ds, _find_scale(group, dim), 0)
+    _Attrs(ds)["units"] = "1"
+    _Attrs(ds)["long_name"] = f"units of each {what}"
 
 
 def _design_id(g: h5py.Group) -> str:
@@ -544,6 +719,7 @@ def design_ids(f: h5py.File) -> dict[str, str]:
     return {n: str(g.attrs.get("design_id", "")) for n, g in top.items() if isinstance(g, h5py.Group)}
 
 
+@_writer
 def refresh_design_ids(f: h5py.File) -> None:
     """Recompute every ``/design/<loop>`` ``design_id`` and copy it to ``/margins/<loop>``.
 
@@ -552,10 +728,10 @@ def refresh_design_ids(f: h5py.File) -> None:
     """
     for name, g in (f["design"].items() if "design" in f else ()):
         if isinstance(g, h5py.Group) and "K_I" in g:
-            g.attrs["design_id"] = _design_id(g)
+            _Attrs(g)["design_id"] = _design_id(g)
             m = f.get(f"margins/{name}")
             if isinstance(m, h5py.Group):
-                m.attrs["design_id"] = g.attrs["design_id"]
+                _Attrs(m)["design_id"] = g.attrs["design_id"]
 
 
 def _same_envelope(f: h5py.File, env: EnvelopeData, stage: str) -> None:
@@ -596,6 +772,7 @@ def check_loop_names(f: h5py.File, names: Sequence[str]) -> None:
                                     f"'-'/'_'; use the name '{twin}' to replace it, or another name (the file is unchanged)")
 
 
+@_writer
 def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], control_law: str,
                  config_text: str | None = None) -> list[str]:
     """Write one ``/design/<loop>`` group per design, replacing exactly those loops.
@@ -619,15 +796,15 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
         check_loop_names(f, new)  # checked again here: another command may have added a loop meanwhile
         for name in new:
             if name in top:
-                del top[name]
+                _delete(top, name)
         for name in list(top):  # a loop designed on another envelope no longer matches /trim and /linear
             upstream = top[name].attrs.get("trim_config_sha256") if isinstance(top[name], h5py.Group) else None
             if upstream is not None and str(upstream) != env.config_sha256:
-                del top[name]
+                _delete(top, name)
                 notes.append(f"note: removed /design/{name}: it was designed on another envelope "
                              "(trim config digest differs); run 'schedgen design' with a config that has it")
                 if "margins" in f and name in f["margins"]:
-                    del f["margins"][name]
+                    _delete(f["margins"], name)
         listed = [n for n in str(top.attrs.get("loops", "")).split(",") if n and n in top]
         kept = listed + [n for n in top if n not in listed]
     else:
@@ -637,18 +814,18 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
     # (same gains and config digest: re-running 'design' unchanged must not discard them)
     old_ids = {name: str(f["margins"][name].attrs.get("design_id", "")) for name in new
                if "margins" in f and isinstance(f["margins"].get(name), h5py.Group)}
-    top.attrs["control_law"] = control_law
-    top.attrs["long_name"] = "model-following LQR PI designs, one group per loop"
-    top.attrs["loops"] = ",".join(kept + new)
+    _Attrs(top)["control_law"] = control_law
+    _Attrs(top)["long_name"] = "model-following LQR PI designs, one group per loop"
+    _Attrs(top)["loops"] = ",".join(kept + new)
     _provenance(top, env, config_text)
     grid, shape = env.axis_names, env.shape
     units = dict(env.units)
     for d in designs:
         res = d.result
         g = top.create_group(res.name)
-        g.attrs["control_law"] = control_law
+        _Attrs(g)["control_law"] = control_law
         _provenance(g, env, config_text)  # per loop: loops of different configs may share the file
-        g.attrs["trim_config_sha256"] = env.config_sha256  # the upstream the design was computed from
+        _Attrs(g)["trim_config_sha256"] = env.config_sha256  # the upstream the design was computed from
         grid_scales(g, env)
         ref_units = {}
         for name in res.ref_states:
@@ -661,24 +838,24 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
                 unit = units.get(base, "")
             ref_units[name] = f"{unit}/s" if per_s else unit
         _unit_labels(g, "loop_state", res.loop_states, units, "loop plant state")
-        ensure_scale(g, "loop_state_wrt", list(res.loop_states), "1", "loop plant state (with respect to) names")
+        _ensure_scale(g, "loop_state_wrt", list(res.loop_states), "1", "loop plant state (with respect to) names")
         _unit_labels(g, "loop_input", res.loop_inputs, units, "loop input")
         _unit_labels(g, "loop_output", res.loop_outputs, units, "regulated output")
         _unit_labels(g, "command", [f"{y}_cmd" for y in res.loop_outputs],
                      {f"{y}_cmd": units.get(y, "") for y in res.loop_outputs}, "command (one per regulated output)")
         _unit_labels(g, "ref_state", res.ref_states, ref_units, "reference-model state")
-        ensure_scale(g, "ref_state_wrt", list(res.ref_states), "1", "reference-model state (with respect to) names")
+        _ensure_scale(g, "ref_state_wrt", list(res.ref_states), "1", "reference-model state (with respect to) names")
         servo = [f"e_{y}" for y in res.loop_outputs] + list(res.loop_states)
-        ensure_scale(g, "servo_state", servo, "1", "servomechanism extended state (e_yI, x_p) names")
-        ensure_scale(g, "servo_state_wrt", servo, "1", "servomechanism extended state (with respect to) names")
+        _ensure_scale(g, "servo_state", servo, "1", "servomechanism extended state (e_yI, x_p) names")
+        _ensure_scale(g, "servo_state_wrt", servo, "1", "servomechanism extended state (with respect to) names")
         n_poles = res.poles.shape[-1]
-        ensure_scale(g, "pole", np.arange(n_poles), "1", "closed-loop pole index (sorted by real part)")
+        _ensure_scale(g, "pole", np.arange(n_poles), "1", "closed-loop pole index (sorted by real part)")
 
         def grid_shaped(a: np.ndarray) -> np.ndarray:
             return np.asarray(a).reshape(*shape, *np.asarray(a).shape[1:])
 
         def put(name: str, data: np.ndarray, dims: list[str], unit: str, long_name: str) -> None:
-            write_variable(g, name, grid_shaped(data), [*grid, *dims], unit, long_name)
+            _write_variable(g, name, grid_shaped(data), [*grid, *dims], unit, long_name)
 
         put("K_I", res.K_I, ["loop_input", "loop_output"], "loop_input_units[loop_input] / (loop_output_units[loop_output] s)",
             "integral gain on the integrated tracking error e_yI")
@@ -709,14 +886,14 @@ def write_design(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], contro
             _write_tune(g, d.tune, put)
         if getattr(d, "adaptive", None) is not None:
             write_adaptive(g, env, d.adaptive, servo, units)
-        g.attrs["design_id"] = _design_id(g)
+        _Attrs(g)["design_id"] = _design_id(g)
     for name, old_id in old_ids.items():
         if old_id != str(top[name].attrs["design_id"]):
-            del f["margins"][name]
+            _delete(f["margins"], name)
             notes.append(f"note: removed /margins/{name}: it was computed for the design this command replaced; "
                          "run 'schedgen margins' to recompute it")
     if "margins" in f and not len(f["margins"]):
-        del f["margins"]
+        _delete(f, "margins")
     return notes
 
 
@@ -724,9 +901,9 @@ def _write_tune(g: h5py.Group, tune: Any, put: Any) -> None:
     """The ``[design.tune]`` outcome of one loop (:class:`schedgen.design.tune.TuneResult`) into its group."""
     from schedgen.design.tune import TUNE_FIELDS
 
-    g.attrs["tune_goals"] = tune.goals
+    _Attrs(g)["tune_goals"] = tune.goals
     for dim in ("loop_output", "loop_input"):
-        ensure_scale(g, f"{dim}_wrt", [str(v.decode() if isinstance(v, bytes) else v) for v in g[dim][()]], "1",
+        _ensure_scale(g, f"{dim}_wrt", [str(v.decode() if isinstance(v, bytes) else v) for v in g[dim][()]], "1",
                      f"{dim.replace('_', ' ')} (with respect to) names")
     put("weights_integral", tune.weights_integral, ["loop_output", "loop_output_wrt"], "1 / (loop_output unit * s)^2",
         "integral weight Q_I used at this point (CARE 30.25; tuned)")
@@ -785,6 +962,7 @@ def read_design_groups(path: str | Path, loops: Sequence[str], command: str = "m
 # --------------------------------------------------------------------------- margins
 
 
+@_writer
 def write_margins(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], results: Sequence[Any], spec: Any,
                   fields: dict[str, tuple[str, str]], config_text: str | None = None) -> list[str]:
     """Write one ``/margins/<loop>`` group per result, replacing exactly those loops.
@@ -822,55 +1000,56 @@ def write_margins(f: h5py.File, env: EnvelopeData, designs: Sequence[Any], resul
         same_spec = all(str(top.attrs.get(k, "")) == str(v) for k, v in spec_attrs.items())
         for name in list(top):
             if name in new:
-                del top[name]
+                _delete(top, name)
             elif not same_spec:
-                del top[name]
+                _delete(top, name)
                 notes.append(f"note: removed /margins/{name}: it was computed with another [margins] section "
                              "(requirement, actuators, sensors or delays); run 'schedgen margins' with a config "
                              "that designs it to recompute it")
             elif str(top[name].attrs.get("design_id", "")) != str(f.get(f"design/{name}", top).attrs.get("design_id", "")) \
                     or f"design/{name}" not in f:
-                del top[name]
+                _delete(top, name)
                 notes.append(f"note: removed /margins/{name}: it was computed for another design of that loop; "
                              "run 'schedgen margins' to recompute it")
     else:
         top = f.create_group("margins")
-    top.attrs["long_name"] = "stability margins at the plant input and output break points, one group per loop"
+    _Attrs(top)["long_name"] = "stability margins at the plant input and output break points, one group per loop"
     _provenance(top, env, config_text)
     for k, v in spec_attrs.items():
-        top.attrs[k] = v
+        _Attrs(top)[k] = v
     grid, shape = env.axis_names, env.shape
     for d, res in zip(designs, results):
         g = top.create_group(d.result.name)
         _provenance(g, env, config_text)
         design_group = f.get(f"design/{d.result.name}")
         if design_group is not None and "design_id" in design_group.attrs:
-            g.attrs["design_id"] = design_group.attrs["design_id"]  # the upstream these margins belong to
+            _Attrs(g)["design_id"] = design_group.attrs["design_id"]  # the upstream these margins belong to
         grid_scales(g, env)
-        ensure_scale(g, "loop_input", list(d.result.loop_inputs), "1", "loop input names (break points at the plant input)")
-        ensure_scale(g, "loop_state", list(d.result.loop_states), "1", "measured plant state names (break points at the plant output)")
+        _ensure_scale(g, "loop_input", list(d.result.loop_inputs), "1", "loop input names (break points at the plant input)")
+        _ensure_scale(g, "loop_state", list(d.result.loop_states), "1", "measured plant state names (break points at the plant output)")
         for name, (unit, long_name) in fields.items():
             data = np.asarray(getattr(res, name))
             dims = [*grid] + (["loop_input"] if name.startswith("input_") else ["loop_state"] if name.startswith("output_") else [])
             data = data.reshape(*shape, *data.shape[1:])
             if name in ("stable", "meets_requirements"):
                 data = data.astype(np.int8)
-            write_variable(g, name, data, dims, unit, long_name)
+            _write_variable(g, name, data, dims, unit, long_name)
         write_failures(g, env, res.failures)
     return notes
 
 
+@_writer
 def write_failures(g: h5py.Group, env: EnvelopeData, failures: Sequence[Any]) -> None:
     """(Re)write ``failures`` of one ``/margins/<loop>`` group: one located line per failure."""
     for name in ("failures", "failure"):
         if name in g:
-            del g[name]
+            _delete(g, name)
     lines = [f"{grid_location(env, x.point)}: {str(x).split(': ', 1)[1]}" for x in failures]
-    ds = g.create_dataset("failures", data=np.array(lines, dtype=object), dtype=STR)
-    ensure_scale(g, "failure", np.arange(len(lines)), "1", "failure index")
-    ds.dims[0].attach_scale(g["failure"])
-    ds.attrs["units"] = "1"
-    ds.attrs["long_name"] = "requirement failures, one line each, located by grid axis values"
+    ds = _new_dataset(g, "failures", np.array(lines, dtype=object), STR)
+    _ensure_scale(g, "failure", np.arange(len(lines)), "1", "failure index")
+    h5py.h5ds.attach_scale(ds, _find_scale(g, "failure"), 0)
+    _Attrs(ds)["units"] = "1"
+    _Attrs(ds)["long_name"] = "requirement failures, one line each, located by grid axis values"
 
 
 # --------------------------------------------------------------------------- streamed writing
@@ -1000,6 +1179,7 @@ def _unit_of(kind: str, dim: str | None) -> str:
     return {"": "1"}.get(kind, kind)
 
 
+@_writer
 def write_simulation(f: h5py.File, results: Sequence[Any], metrics: dict[str, tuple[str | None, str, str]],
                      config_text: str, anti_windup: str = "", keep_others: bool = False) -> None:
     """Replace ``/simulation`` with one group per scenario (``results``: :class:`schedgen.analysis.simulate.ScenarioResult`).
@@ -1014,35 +1194,35 @@ def write_simulation(f: h5py.File, results: Sequence[Any], metrics: dict[str, tu
     import hashlib
 
     if "simulation" in f and not keep_others:
-        del f["simulation"]
+        _delete(f, "simulation")
     top = f.require_group("simulation")
     for res in results:
         if res.scenario.name in top:
-            del top[res.scenario.name]
-    top.attrs["long_name"] = "closed-loop simulations of the scheduled law on the nonlinear model, one group per scenario"
-    top.attrs["config"] = config_text
-    top.attrs["config_sha256"] = hashlib.sha256(config_text.encode()).hexdigest()
-    top.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-    top.attrs["schedgen_version"] = __version__
-    top.attrs["anti_windup"] = anti_windup
-    top.attrs["scenarios"] = ",".join(dict.fromkeys([*[n for n in top if n not in {r.scenario.name for r in results}],
+            _delete(top, res.scenario.name)
+    _Attrs(top)["long_name"] = "closed-loop simulations of the scheduled law on the nonlinear model, one group per scenario"
+    _Attrs(top)["config"] = config_text
+    _Attrs(top)["config_sha256"] = hashlib.sha256(config_text.encode()).hexdigest()
+    _Attrs(top)["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+    _Attrs(top)["schedgen_version"] = __version__
+    _Attrs(top)["anti_windup"] = anti_windup
+    _Attrs(top)["scenarios"] = ",".join(dict.fromkeys([*[n for n in top if n not in {r.scenario.name for r in results}],
                                                      *[r.scenario.name for r in results]]))
     for res in results:
         sc, pts = res.scenario, res.points
         g = top.create_group(sc.name)
         for key, value in _scenario_text(sc).items():
-            g.attrs[key] = value
-        g.attrs["seconds"] = res.seconds
+            _Attrs(g)[key] = value
+        _Attrs(g)["seconds"] = res.seconds
         names = [a for a, _, _ in pts.axes]
         for name, values, unit in pts.axes:
             if pts.kind == "nodes":
-                ensure_scale(g, name, values, unit, f"grid axis: {name}")
+                _ensure_scale(g, name, values, unit, f"grid axis: {name}")
         if pts.kind == "nodes":
             lead, extra_attrs = names, {}
         else:
-            ensure_scale(g, "point", np.arange(pts.n), "1", "simulated point index")
+            _ensure_scale(g, "point", np.arange(pts.n), "1", "simulated point index")
             for name, _, unit in pts.axes:
-                write_variable(g, name, pts.coords[name], ["point"], unit, f"{name} of the point")
+                _write_variable(g, name, pts.coords[name], ["point"], unit, f"{name} of the point")
             lead, extra_attrs = ["point"], {"coordinates": " ".join(names)}
         _unit_labels(g, "regulated_output", res.regulated, res.units, "regulated output")
         _unit_labels(g, "input", res.inputs, res.units, "model input")
@@ -1055,41 +1235,41 @@ def write_simulation(f: h5py.File, results: Sequence[Any], metrics: dict[str, tu
             if data.dtype == object:
                 data = np.array([str(x) for x in data.ravel()], dtype=object)
             data = data.reshape(*shape, *data.shape[1:])
-            write_variable(g, name, data, [*lead, *([dim] if dim else [])], _unit_of(kind, dim), long_name, **extra_attrs)
+            _write_variable(g, name, data, [*lead, *([dim] if dim else [])], _unit_of(kind, dim), long_name, **extra_attrs)
         failures = [f"{res.location(i)}: {text}" for i, text in res.failures]
-        ds = g.create_dataset("failures", data=np.array(failures, dtype=object), dtype=STR)
-        ensure_scale(g, "failure", np.arange(len(failures)), "1", "failure index")
-        ds.dims[0].attach_scale(g["failure"])
-        ds.attrs["units"] = "1"
-        ds.attrs["long_name"] = "points that did not complete or miss the requirements, one line each"
+        ds = _new_dataset(g, "failures", np.array(failures, dtype=object), STR)
+        _ensure_scale(g, "failure", np.arange(len(failures)), "1", "failure index")
+        h5py.h5ds.attach_scale(ds, _find_scale(g, "failure"), 0)
+        _Attrs(ds)["units"] = "1"
+        _Attrs(ds)["long_name"] = "points that did not complete or miss the requirements, one line each"
         fl = res.history
         if fl is None or not res.history_index:
             continue
         h = g.create_group("history")
-        h.attrs["long_name"] = "time histories of the chosen points"
-        ensure_scale(h, "time", fl.time, "s", "time since the start of the scenario")
+        _Attrs(h)["long_name"] = "time histories of the chosen points"
+        _ensure_scale(h, "time", fl.time, "s", "time since the start of the scenario")
         idx = np.array(res.history_index)
-        ensure_scale(h, "history_point", idx, "1", "index of the point in the scenario (C order over the grid for nodes)")
+        _ensure_scale(h, "history_point", idx, "1", "index of the point in the scenario (C order over the grid for nodes)")
         for name, _, unit in pts.axes:
-            write_variable(h, name, pts.coords[name][idx], ["history_point"], unit, f"{name} of the point")
+            _write_variable(h, name, pts.coords[name][idx], ["history_point"], unit, f"{name} of the point")
         _unit_labels(h, "regulated_output", res.regulated, res.units, "regulated output")
         _unit_labels(h, "input", res.inputs, res.units, "model input")
         _unit_labels(h, "driven_input", res.driven, res.units, "input driven by a loop")
         _unit_labels(h, "state", res.states, res.units, "model state")
         co = {"coordinates": " ".join(names)}
         hp = ["history_point", "time"]
-        write_variable(h, "x", fl.x, [*hp, "state"], "see state_units", "aircraft state", **co)
-        write_variable(h, "u", fl.u, [*hp, "input"], "see input_units", "inputs the aircraft sees (surfaces after actuators)", **co)
-        write_variable(h, "u_command", fl.u_command, [*hp, "driven_input"], "see driven_input_units",
+        _write_variable(h, "x", fl.x, [*hp, "state"], "see state_units", "aircraft state", **co)
+        _write_variable(h, "u", fl.u, [*hp, "input"], "see input_units", "inputs the aircraft sees (surfaces after actuators)", **co)
+        _write_variable(h, "u_command", fl.u_command, [*hp, "driven_input"], "see driven_input_units",
                        "the law's command to the actuators (after position and rate limits)", **co)
-        write_variable(h, "limited", fl.limited.astype(np.int8), [*hp, "driven_input"], "1",
+        _write_variable(h, "limited", fl.limited.astype(np.int8), [*hp, "driven_input"], "1",
                        "1 where the law's command was limited", **co)
         for name, long_name in (("y", "regulated output, deviation from trim at the current flight condition"),
                                 ("y_ref", "reference-model output"), ("command", "command r (deviation from trim)"),
                                 ("error", "tracking error y - y_ref")):
-            write_variable(h, name, getattr(fl, name), [*hp, "regulated_output"], "see regulated_output_units", long_name, **co)
-        write_variable(h, "completed", fl.completed.astype(np.int8), ["history_point"], "1", "1 where the flight completed", **co)
-        write_variable(h, "reason", np.array(fl.reason, dtype=object), ["history_point"], "1", "why the flight stopped", **co)
+            _write_variable(h, name, getattr(fl, name), [*hp, "regulated_output"], "see regulated_output_units", long_name, **co)
+        _write_variable(h, "completed", fl.completed.astype(np.int8), ["history_point"], "1", "1 where the flight completed", **co)
+        _write_variable(h, "reason", np.array(fl.reason, dtype=object), ["history_point"], "1", "why the flight stopped", **co)
 
 
 def read_simulation(path: str | Path) -> dict[str, dict[str, Any]]:
@@ -1151,6 +1331,7 @@ ADAPTIVE_GRID_FIELDS = ("A", "B", "A_cl", "B_cl", "K_servo", "P", "P_nu", "L_nu"
                         "p_nu_min_eig", "a_cl_max_real", "a_nu_max_real", "designed", "reason")
 
 
+@_writer
 def write_adaptive(g: h5py.Group, env: EnvelopeData, grid: Any, servo: Sequence[str], units: dict[str, str]) -> None:
     """Write ``/design/<loop>/adaptive`` (chapter 30.5) into the loop's design group ``g``.
 
@@ -1163,9 +1344,9 @@ def write_adaptive(g: h5py.Group, env: EnvelopeData, grid: Any, servo: Sequence[
     """
     des, spec = grid.design, grid.spec
     if "adaptive" in g:
-        del g["adaptive"]
+        _delete(g, "adaptive")
     a = g.create_group("adaptive")
-    a.attrs["long_name"] = "adaptive augmentation design data (MRAC Table 30.1, observer-based MRAC Table 30.4)"
+    _Attrs(a)["long_name"] = "adaptive augmentation design data (MRAC Table 30.1, observer-based MRAC Table 30.4)"
     grid_scales(a, env)
     p = len(des.regressor.outputs)
     servo_units = {}
@@ -1173,7 +1354,7 @@ def write_adaptive(g: h5py.Group, env: EnvelopeData, grid: Any, servo: Sequence[
         y = des.regressor.outputs[k] if k < p else None
         servo_units[name] = (f"{units.get(y, '')} s".strip() if y is not None else units.get(name, ""))
     _unit_labels(a, "servo_state", list(servo), servo_units, "servo state (e_yI, x_p)")
-    ensure_scale(a, "servo_state_wrt", list(servo), "1", "servo state (with respect to) names")
+    _ensure_scale(a, "servo_state_wrt", list(servo), "1", "servo state (with respect to) names")
     _unit_labels(a, "loop_input", list(des.regressor.inputs), units, "loop input")
     _unit_labels(a, "command", [f"{y}_cmd" for y in des.regressor.outputs],
                  {f"{y}_cmd": units.get(y, "") for y in des.regressor.outputs}, "command (one per regulated output)")
@@ -1184,7 +1365,7 @@ def write_adaptive(g: h5py.Group, env: EnvelopeData, grid: Any, servo: Sequence[
 
     def put(name: str, data: np.ndarray, dims: list[str], unit: str, long_name: str, **attrs: Any) -> None:
         data = np.asarray(data)
-        write_variable(a, name, data.reshape(*shape, *data.shape[1:]), [*grid_dims, *dims], unit, long_name, **attrs)
+        _write_variable(a, name, data.reshape(*shape, *data.shape[1:]), [*grid_dims, *dims], unit, long_name, **attrs)
 
     ss = ["servo_state", "servo_state_wrt"]
     sq = "1 / (servo_state_units[servo_state] * servo_state_units[servo_state_wrt])"
@@ -1209,24 +1390,24 @@ def write_adaptive(g: h5py.Group, env: EnvelopeData, grid: Any, servo: Sequence[
     put("a_nu_max_real", des.a_nu_max_real, [], "1/s", "max real part of eig (A_cl - L_nu) (30.100, < 0)")
     put("designed", des.designed.astype(np.int8), [], "1", "1 where every adaptive design equation was solved")
     put("reason", np.array(des.reason, dtype=object), [], "1", "why no adaptive design ('' where designed)")
-    gds = write_variable(a, "gamma", np.asarray(des.gamma), ["regressor"], "(loop_input unit / regressor_units[regressor])^2",
+    gds = _write_variable(a, "gamma", np.asarray(des.gamma), ["regressor"], "(loop_input unit / regressor_units[regressor])^2",
                          "adaptation rate Gamma (diagonal) per regressor entry")
-    gds.attrs["block"] = ",".join(des.regressor.blocks)
-    a.attrs["mode"] = spec.mode
-    a.attrs["nu"] = spec.nu
-    a.attrs["lyapunov_q"] = np.asarray(spec.lyapunov_q)
-    a.attrs["q0"] = np.asarray(spec.q0)
-    a.attrs["regressor"] = ",".join(t.label for t in spec.regressor.terms)
+    _Attrs(gds)["block"] = ",".join(des.regressor.blocks)
+    _Attrs(a)["mode"] = spec.mode
+    _Attrs(a)["nu"] = spec.nu
+    _Attrs(a)["lyapunov_q"] = np.asarray(spec.lyapunov_q)
+    _Attrs(a)["q0"] = np.asarray(spec.q0)
+    _Attrs(a)["regressor"] = ",".join(t.label for t in spec.regressor.terms)
     for block, value in spec.gamma.items():
-        a.attrs[f"gamma_{block}"] = float(value)
-    a.attrs["lambda_min"] = spec.lambda_min
-    a.attrs["uncertainty_bound"] = np.asarray(spec.uncertainty_bound, dtype=float)
-    a.attrs["projection_epsilon"] = spec.projection_epsilon
-    a.attrs["noise_bound"] = spec.noise_bound
-    a.attrs["deadzone_delta"] = spec.deadzone_delta
-    a.attrs["deadzone_e0"] = np.nan if spec.deadzone_e0 is None else float(spec.deadzone_e0)
-    a.attrs["modification"] = spec.modification
-    a.attrs["sigma"] = spec.sigma
+        _Attrs(a)[f"gamma_{block}"] = float(value)
+    _Attrs(a)["lambda_min"] = spec.lambda_min
+    _Attrs(a)["uncertainty_bound"] = np.asarray(spec.uncertainty_bound, dtype=float)
+    _Attrs(a)["projection_epsilon"] = spec.projection_epsilon
+    _Attrs(a)["noise_bound"] = spec.noise_bound
+    _Attrs(a)["deadzone_delta"] = spec.deadzone_delta
+    _Attrs(a)["deadzone_e0"] = np.nan if spec.deadzone_e0 is None else float(spec.deadzone_e0)
+    _Attrs(a)["modification"] = spec.modification
+    _Attrs(a)["sigma"] = spec.sigma
 
 
 def read_adaptive(g: h5py.Group, shape: tuple[int, ...], where: str,
