@@ -105,7 +105,30 @@ class Axis:
     def basis(self, x: Any) -> list[Any]:
         """The ramp basis ``[1, x - x_0, max(0, x - x_1), ..., max(0, x - x_{n-2})]`` at ``x``."""
         bp = self.breakpoints
-        return [1.0, x - bp[0], *(_relu(x - xi) for xi in bp[1:-1])]
+        return _Basis([1.0, x - bp[0], *(_relu(x - xi) for xi in bp[1:-1])])
+
+
+class _Basis(list):
+    """A ramp basis (a list), with its terms stacked into one column when they are SX symbols,
+    so that a table contracts it in one CasADi call (:func:`_contract`)."""
+
+    __slots__ = ("vector",)
+
+    def __init__(self, terms: list[Any]) -> None:
+        super().__init__(terms)
+        self.vector = ca.vertcat(*terms) if any(isinstance(t, ca.SX) for t in terms) else None
+
+
+def _sparse(c: np.ndarray) -> ca.DM:
+    """``c`` (1-D: as one row) as a DM holding only its nonzero entries (column-major, as CasADi
+    stores them), so that ``mtimes`` makes exactly the products :func:`_dot` makes."""
+    c = np.atleast_2d(c)
+    cols, rows = np.nonzero(c.T)
+    return ca.DM(ca.Sparsity.triplet(c.shape[0], c.shape[1], rows.tolist(), cols.tolist()), c[rows, cols].tolist())
+
+
+def _symbolic(*bases: Sequence[Any]) -> bool:
+    return all(isinstance(b, _Basis) and b.vector is not None for b in bases)
 
 
 def _dot(coefficients: Sequence[Any], basis: Sequence[Any]) -> Any:
@@ -157,10 +180,18 @@ class Table1D:
             raise ValueError(f"Table1D on axis '{self.axis.name}': {v.shape} values for {len(self.axis)} breakpoints")
         self.values = v
         self.coefficients = _drop_roundoff(self.axis.coefficients @ v, self.axis.magnitudes, v)
+        self._row: ca.DM | None = None  # the coefficients as a sparse row, made on first symbolic use
 
     def __call__(self, x: Any, basis: Sequence[Any] | None = None) -> Any:
         """Value at ``x`` (or at the point whose :meth:`Axis.basis` is ``basis``)."""
-        return _dot(self.coefficients, self.axis.basis(x) if basis is None else basis)
+        basis = self.axis.basis(x) if basis is None else basis
+        if _symbolic(basis) and self.coefficients[1:].any():
+            # one sparse product: the same SX graph as _dot (same products, summed in the same
+            # order; tests/models compare the serialized functions) at ~1/20 of its Python calls
+            if self._row is None:
+                self._row = _sparse(self.coefficients)
+            return ca.mtimes(self._row, basis.vector)
+        return _dot(self.coefficients, basis)
 
 
 class Table2D:
@@ -188,6 +219,7 @@ class Table2D:
         self.coefficients = _drop_roundoff(
             self.rows.coefficients @ v @ self.cols.coefficients.T, np.outer(self.rows.magnitudes, self.cols.magnitudes), v
         )
+        self._rows: tuple[list[int], ca.DM] | None = None  # nonzero rows, and those rows sparse (symbolic use)
 
     def __call__(
         self,
@@ -199,6 +231,14 @@ class Table2D:
         """Value at ``(row, col)``; precomputed bases may be passed to share them between tables."""
         br = self.rows.basis(row) if row_basis is None else row_basis
         bc = self.cols.basis(col) if col_basis is None else col_basis
+        if _symbolic(br, bc) and (self.coefficients[1:].any() or self.coefficients[0, 1:].any()):
+            # the two contractions below as one sparse product and one dot over the nonzero rows:
+            # the same SX graph (see Table1D.__call__)
+            if self._rows is None:
+                rows = np.flatnonzero(self.coefficients.any(axis=1))
+                self._rows = (rows.tolist(), _sparse(self.coefficients[rows]))
+            rows, inner = self._rows
+            return ca.dot(ca.mtimes(inner, bc.vector), br.vector if len(rows) == len(br) else br.vector[rows])
         # contract the column basis per row, then the row basis
         inner = [_dot(c_row, bc) for c_row in self.coefficients]
         return _dot(inner, br)

@@ -501,3 +501,25 @@ def test_mapped_evaluation_matches_single(m35: models.Model) -> None:
     mapped = np.asarray(m35.dynamics.map(50)(X, U))
     for k in (0, 17, 49):
         np.testing.assert_allclose(mapped[:, k], m35.evaluate(X[:, k], U[:, k]), rtol=1e-14, atol=1e-12)
+
+
+def test_symbolic_tables_build_the_term_by_term_graph() -> None:
+    """On SX symbols a table contracts its basis in one sparse product (fast to build); the
+    graph is the one the plain term-by-term sum makes (a plain list basis takes that path), so
+    evaluation, derivatives and the compiled-code cache key are unchanged. Tables with zero rows,
+    zero columns, a constant-only row and a constant-only table are included."""
+    rng = np.random.default_rng(3)
+    r, c = ca.SX.sym("r"), ca.SX.sym("c")
+    rb, cb = [0.0, 1.0, 2.5, 4.0], [-3.0, -1.0, 0.0, 2.0, 5.0]
+    cases = [rng.normal(size=(4, 5)), np.outer([1.0, 2.0, 3.0, 4.0], [0.0, 1.0, 1.0, 0.0, 2.0]),
+             np.tile([1.0, 2.0, 3.0, 4.0, 5.0], (4, 1)), np.tile([[1.0], [2.0], [2.0], [5.0]], (1, 5)),
+             np.full((4, 5), 2.0), np.zeros((4, 5))]
+    for v in cases:
+        t2 = Table2D(rb, cb, v)
+        fast = t2(r, c)
+        slow = t2(r, c, list(t2.rows.basis(r)), list(t2.cols.basis(c)))
+        f_fast, f_slow = (ca.Function("t", [r, c], [ca.SX(e)]) for e in (fast, slow))
+        assert f_fast.serialize() == f_slow.serialize()
+        t1 = Table1D(rb, v[:, 1])
+        f_fast, f_slow = (ca.Function("t", [r], [ca.SX(e)]) for e in (t1(r), t1(r, list(t1.axis.basis(r)))))
+        assert f_fast.serialize() == f_slow.serialize()
