@@ -316,10 +316,9 @@ def run(
     strict: Strict = False,
 ) -> None:
     """The whole pipeline: trim -> linearize -> design -> margins (-> simulate when [[simulate]] is given), into one FILE.h5."""
-    from concurrent.futures.process import BrokenProcessPool
-
     from schedgen.cli.simulate import SampleProgress
     from schedgen.run import pipeline
+    from schedgen.run.parallel import broken_pool
     from schedgen.safe_io import check_output
 
     n_workers = workers or pipeline.default_workers()
@@ -344,7 +343,9 @@ def run(
     except KeyboardInterrupt as exc:
         typer.echo(f"\ninterrupted: finished chunks are kept in {partial}; run again with --resume to finish", err=True)
         raise typer.Exit(interrupted_code(exc)) from None
-    except BrokenProcessPool:
+    except Exception as exc:
+        if not broken_pool(exc):
+            raise
         typer.echo(f"error: a worker process died; finished chunks are kept in {partial}; run again with --resume", err=True)
         raise typer.Exit(1) from None
     wall = time.perf_counter() - t0

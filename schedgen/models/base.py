@@ -67,13 +67,15 @@ def trim_axis_states(trim: TrimFormulation, states: list[str], output_function: 
     there (``sqrt(u^2 + w^2)`` of a body-axis model, ``-zd``). A build that cannot be evaluated
     gives none.
     """
-    rng = np.random.default_rng(0)
     hits: dict[str, list[set[int]]] = {"altitude": [], "airspeed": []}
     hits_y: dict[str, list[set[int]]] = {"altitude": [], "airspeed": []}
     try:
-        for _ in range(2):
-            z = np.asarray(trim.guess, float) + 0.01 * rng.standard_normal(len(trim.free))
-            c = np.concatenate([rng.uniform(1000.0, 2000.0, 1), rng.uniform(100.0, 200.0, 1), np.zeros(len(CONDITION) - 2)])
+        # two unrelated probes, fixed (the answer is the same every run, and numpy.random, ~5 ms
+        # to import, is not needed): altitude and airspeed off any round number, the free
+        # variables moved from the guess by different small amounts
+        for altitude, airspeed, phase in ((1371.913, 163.727, 1.0), (1826.351, 121.119, 2.5)):
+            z = np.asarray(trim.guess, float) + 0.01 * np.cos(phase + 1.7 * np.arange(len(trim.free)))
+            c = np.concatenate([[altitude, airspeed], np.zeros(len(CONDITION) - 2)])
             x, u = (np.asarray(v, float).ravel() for v in trim.build(z, c))
             y = np.asarray(output_function(x, u), float).ravel() if output_function is not None and outputs else np.zeros(0)
             for k, axis in enumerate(("altitude", "airspeed")):

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import contextlib
 import itertools
-import multiprocessing
 import os
+import sys
 from collections.abc import Callable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from threadpoolctl import threadpool_limits
 
@@ -26,7 +25,20 @@ from schedgen.run.chunks import STAGES, Chunk, ChunkResult, compute_chunk
 from schedgen.run.store import ChunkStore, work_tag
 from schedgen.signals import deferred, worker_init
 
-__all__ = ["ChunkStore", "work_tag", "execute", "default_workers"]
+if TYPE_CHECKING:
+    from concurrent.futures import ProcessPoolExecutor
+
+__all__ = ["ChunkStore", "work_tag", "execute", "default_workers", "broken_pool"]
+
+
+def broken_pool(exc: BaseException) -> bool:
+    """Whether ``exc`` is ``concurrent.futures``' ``BrokenProcessPool`` (a worker process died).
+
+    Only a process pool raises it, so the module is looked up, not imported: a run in one
+    process never imports ``concurrent.futures.process`` and ``multiprocessing`` (~10 ms).
+    """
+    module = sys.modules.get("concurrent.futures.process")
+    return module is not None and isinstance(exc, module.BrokenProcessPool)
 
 def default_workers() -> int:
     """All cores this process may use."""
@@ -52,13 +64,13 @@ def _task(config_text: str, base_dir: str, chunk: Chunk, stages: tuple[str, ...]
 def _result(get: Any) -> ChunkResult:
     """``get()``; an unexpected exception of a chunk (a user model failing while it is evaluated,
     say) becomes one :class:`SchedgenError` line; the chunks finished so far stay saved."""
-    from concurrent.futures.process import BrokenProcessPool
-
     try:
         return get()
-    except (SchedgenError, BrokenProcessPool, MemoryError):
+    except (SchedgenError, MemoryError):
         raise
     except Exception as exc:  # noqa: BLE001
+        if broken_pool(exc):
+            raise
         text = " ".join(str(exc).split())[:500]
         raise SchedgenError(f"run: computing a chunk failed: {type(exc).__name__}: {text}; the chunks finished "
                             "so far are kept (--resume)") from exc
@@ -194,6 +206,9 @@ def execute(
                 if on_result is not None:
                     fut.release()  # streaming: the cluster need not keep the chunk either
     elif workers > 1 and len(todo) > 1:
+        import multiprocessing
+        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
         # fork: workers inherit the imported modules (casadi, scipy) instead of importing anew
         ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
         # workers die with the parent (SIGKILL included) and take SIGTERM's default action
