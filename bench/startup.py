@@ -4,7 +4,8 @@ Usage: python bench/startup.py [RUNS]
 
 Runs ``schedgen run CONFIG -o OUT --no-simulate`` RUNS times (default 7) as a fresh process
 (``OMP_NUM_THREADS=1``, bytecode caches allowed) on ``configs/f16.toml`` cut to one grid point,
-and prints the minimum and median wall time. Then one more run, in a child process that wraps
+and prints the minimum and median wall time and the minimum CPU time (user + system, less
+sensitive to other processes on the machine than the wall time). Then one more run, in a child process that wraps
 the pipeline's phases with timers, prints the breakdown: interpreter start, imports, config
 parsing (of which the model build), compute, HDF5 write, and the rest (CLI, output, exit).
 The issue-14 target for the minimum is 0.45 s on the 2-core reference machine; other processes
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -89,12 +91,15 @@ def main(runs: int = 7) -> None:
         Path(cfg).write_text(f16_grid(1))
         args = ["run", cfg, "-o", str(out), "--no-simulate", "--quiet"]
         cmd = [str(exe)] if exe.is_file() else [sys.executable, "-m", "schedgen.cli"]
-        walls = []
+        walls, cpus = [], []
         for _ in range(runs + 1):  # the first run warms the page cache and the compiled-code cache
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
             t = time.perf_counter()
             subprocess.run([*cmd, *args], env=env, check=True, stdout=subprocess.DEVNULL)
             walls.append(time.perf_counter() - t)
-        walls = walls[1:]
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpus.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
+        walls, cpus = walls[1:], cpus[1:]
         t = time.perf_counter()
         subprocess.run([sys.executable, "-c", "pass"], env=env, check=True)
         t_python = time.perf_counter() - t
@@ -108,7 +113,8 @@ def main(runs: int = 7) -> None:
     spent = json.loads(next(line[6:] for line in child.stderr.splitlines() if line.startswith("SPENT ")))
     load = os.getloadavg()
     print(f"schedgen run, 1 F-16 point, --no-simulate: min {min(walls):.3f} s, median {statistics.median(walls):.3f} s "
-          f"over {runs} runs (load average {load[0]:.2f} {load[1]:.2f} on {os.cpu_count()} cores)")
+          f"over {runs} runs; CPU (user + sys) min {min(cpus):.3f} s (load average {load[0]:.2f} {load[1]:.2f} "
+          f"on {os.cpu_count()} cores)")
     print(f"breakdown of one instrumented run ({t_child:.3f} s wall):")
     rows = [("interpreter start (python -c pass)", t_python), ("imports (cli + pipeline)", spent["imports (cli + pipeline)"]),
             ("config (parse + model build)", spent.get("config", 0.0)), ("  of which model build", spent.get("model build", 0.0)),

@@ -17,6 +17,11 @@ The cache keeps the :data:`CACHE_KEEP` most recently used libraries (a library's
 time is refreshed when it is loaded); each new compile removes the least recently used beyond
 that, so editing a user model again and again does not fill the disk (a library is ~80 KB).
 
+The pipeline's own functions (the trim residual and the linearization) are looked up by
+:func:`cached` instead: keyed by how they are made (the source of the function that builds them)
+and from what (the serialized model functions, :func:`model_digest`), so that a run that finds
+its libraries neither builds those functions nor serializes them (~0.05 s of a short run).
+
 Environment: ``SCHEDGEN_COMPILE`` (``0`` disables), ``SCHEDGEN_CACHE_DIR`` (default
 ``$XDG_CACHE_HOME/schedgen`` or ``~/.cache/schedgen``), ``CC`` (default ``cc``).
 """
@@ -24,6 +29,7 @@ Environment: ``SCHEDGEN_COMPILE`` (``0`` disables), ``SCHEDGEN_CACHE_DIR`` (defa
 from __future__ import annotations
 
 import hashlib
+import inspect
 import os
 import platform
 import shutil
@@ -31,11 +37,13 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 
-__all__ = ["CACHE_KEEP", "cache_dir", "compiled", "compile_now", "enabled", "prune"]
+__all__ = ["CACHE_KEEP", "cache_dir", "cached", "compiled", "compile_now", "enabled", "model_digest", "prune", "source_of"]
 
 FLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
 _STALE_LOCK_S = 600.0
@@ -61,14 +69,34 @@ def enabled() -> bool:
     return os.environ.get("SCHEDGEN_COMPILE", "1") != "0" and _compiler() is not None
 
 
+def _platform() -> bytes:
+    return f"|{ca.__version__}|{' '.join(FLAGS)}|{platform.machine()}|{sys.platform}".encode()
+
+
 def _key(fn: ca.Function) -> str:
     h = hashlib.sha256(fn.serialize().encode())
-    h.update(f"|{ca.__version__}|{' '.join(FLAGS)}|{platform.machine()}|{sys.platform}".encode())
+    h.update(_platform())
     return h.hexdigest()[:32]
 
 
 def _library(fn: ca.Function) -> Path:
     return cache_dir() / f"{fn.name()}-{_key(fn)}.so"
+
+
+def _load(lib: Path, name: str) -> ca.Function | None:
+    """The function ``name`` of the cached library ``lib``, or None (missing, or damaged: removed)."""
+    if not lib.is_file():
+        return None
+    try:
+        ext = ca.external(name, str(lib))
+    except RuntimeError:  # a damaged or foreign library: rebuild it
+        lib.unlink(missing_ok=True)
+        return None
+    try:
+        os.utime(lib)  # recently used: kept by prune()
+    except OSError:  # a read-only cache
+        pass
+    return ext
 
 
 def compiled(fn: ca.Function, background: bool = True) -> ca.Function:
@@ -88,17 +116,75 @@ def compiled(fn: ca.Function, background: bool = True) -> ca.Function:
     if not enabled():
         return fn
     lib = _library(fn)
-    if lib.is_file():
-        try:
-            ext = ca.external(fn.name(), str(lib))
-        except RuntimeError:  # a damaged or foreign library: rebuild it
-            lib.unlink(missing_ok=True)
-        else:
-            try:
-                os.utime(lib)  # recently used: kept by prune()
-            except OSError:  # a read-only cache
-                pass
-            return ext
+    ext = _load(lib, fn.name())
+    if ext is not None:
+        return ext
+    if background:
+        _start_background(fn, lib)
+    return fn
+
+
+_DIGESTS: dict[int, tuple[Any, str]] = {}
+
+
+def model_digest(model: Any) -> str:
+    """SHA-256 of everything of ``model`` the pipeline's functions are made from: its serialized
+    dynamics, output and trim-build functions and its state, input, output and trim names
+    (computed once per model object)."""
+    hit = _DIGESTS.get(id(model))
+    if hit is None or hit[0] is not model:
+        h = hashlib.sha256()
+        trim = getattr(model, "trim", None)
+        for fn in (model.dynamics, model.output_function, getattr(trim, "build", None)):
+            h.update(b"-" if fn is None else fn.serialize().encode())
+            h.update(b"\0")
+        names = (model.states, model.inputs, model.outputs, getattr(trim, "free", ()), getattr(trim, "residuals", ()))
+        h.update(repr([list(n) for n in names]).encode())
+        if len(_DIGESTS) > 64:
+            _DIGESTS.clear()
+        hit = _DIGESTS[id(model)] = (model, h.hexdigest())
+    return hit[1]
+
+
+def source_of(*objects: Any) -> str:
+    """The source code of functions (or classes), for a :func:`cached` key: editing how a
+    function is made changes its key."""
+    return "\n".join(inspect.getsource(o) for o in objects)
+
+
+def cached(name: str, parts: Sequence[str], build: Callable[[], ca.Function], background: bool = True) -> ca.Function:
+    """The function ``build()`` would return, as compiled code if cached, keyed by ``parts``.
+
+    Like ``compiled(build())``, but the library is found by ``parts`` -- strings that together
+    determine the function exactly: the source of the code that builds it (:func:`source_of`)
+    and what it is built from (:func:`model_digest`, sizes) -- with the CasADi version and the
+    compiler flags. When the library is cached, ``build`` is not called: no function is built
+    nor serialized. Otherwise ``build()`` is returned (and compiled in the background).
+
+    Parameters
+    ----------
+    name : str
+        The function's name (``build()`` must return a function of that name: the library's
+        entry point).
+    parts : sequence of str
+    build : callable
+    background : bool
+        Start a detached compile when the library is missing (default) or not.
+    """
+    if not enabled():
+        return build()
+    h = hashlib.sha256()
+    for part in parts:
+        h.update(part.encode())
+        h.update(b"\0")
+    h.update(_platform())
+    lib = cache_dir() / f"{name}-r{h.hexdigest()[:31]}.so"  # "-r": keyed by recipe, not by the function
+    ext = _load(lib, name)
+    if ext is not None:
+        return ext
+    fn = build()
+    if fn.name() != name:
+        raise ValueError(f"cached: build() made function '{fn.name()}', expected '{name}'")
     if background:
         _start_background(fn, lib)
     return fn

@@ -110,19 +110,31 @@ def residual_function(model: Model) -> ca.Function:
     return ca.Function("trim_residual", [z, c], [r, ca.jacobian(r, z)], ["z", "c"], ["r", "J"])
 
 
+def residual_only_function(fn: ca.Function) -> ca.Function:
+    """The residuals of :func:`residual_function`'s ``fn`` without the Jacobian (the line search)."""
+    zs, cs = ca.SX.sym("z", fn.size1_in(0)), ca.SX.sym("c", fn.size1_in(1))
+    return ca.Function("trim_r", [zs, cs], [fn(zs, cs)[0]])
+
+
 class _Functions:
     """The CasADi functions one model's trims need, built once per model (not per chunk)."""
 
     def __init__(self, model: Model) -> None:
-        from schedgen.envelope.compiled import compiled
+        from schedgen.envelope.compiled import cached, model_digest, source_of
 
-        nz = len(model.trim.free)
-        self.fn = residual_function(model)
-        zs, cs = ca.SX.sym("z", nz), ca.SX.sym("c", len(CONDITION))
-        r_only = ca.Function("trim_r", [zs, cs], [self.fn(zs, cs)[0]])  # no Jacobian: line search
-        # generated C code when cached (bit-identical results, ~10x faster per evaluation)
-        self.evaluate = _Batched(compiled(self.fn))
-        self.residual = _Batched(compiled(r_only))
+        made: list[ca.Function] = []
+
+        def residual() -> ca.Function:  # built only if a library is missing, then once
+            if not made:
+                made.append(residual_function(model))
+            return made[0]
+
+        # generated C code when cached (bit-identical results, ~10x faster per evaluation),
+        # found by how the functions are made and from which model: not built when found
+        recipe = [source_of(residual_function), model_digest(model), str(len(CONDITION))]
+        self.evaluate = _Batched(cached("trim_residual", recipe, residual))
+        self.residual = _Batched(cached("trim_r", [*recipe, source_of(residual_only_function)],
+                                        lambda: residual_only_function(residual())))
         self.build = _Batched(model.trim.build)
         self.outputs = _Batched(model.output_function)
 

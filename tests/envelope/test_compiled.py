@@ -88,3 +88,34 @@ def test_cache_keeps_the_most_recently_used_libraries(cache, monkeypatch):
     os.utime(lib, (now - 3000, now - 3000))  # the oldest now
     cc.compiled(fn)  # a use refreshes the library's time: it outlives fn-5 and fn-4
     assert cc.prune(cache, count=1) == [cache / "fn-5.so", cache / "fn-4.so"]
+
+
+def test_cached_is_found_by_recipe_without_building(cache):
+    """The pipeline's functions are looked up by how and from what they are made: once the
+    library is there, the builder is not called; the library computes what the built function
+    computes (bit for bit); another model or another recipe is another library."""
+    from schedgen.envelope.compiled import cached, model_digest, source_of
+
+    model = load("aerosonde")
+    calls = []
+
+    def build():
+        calls.append(1)
+        return residual_function(model)
+
+    recipe = [source_of(residual_function), model_digest(model)]
+    vm = cached("trim_residual", recipe, build, background=False)
+    assert len(calls) == 1 and not list(cache.glob("*.so"))  # missing: the function itself
+    cached("trim_residual", recipe, build)  # missing: built, and compiled in the background
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not list(cache.glob("*.so")):
+        time.sleep(0.2)
+    fast = cached("trim_residual", recipe, build, background=False)
+    assert len(calls) == 2 and fast is not vm  # found: nothing built
+    rng = np.random.default_rng(1)
+    z = model.trim.guess + 0.01 * rng.normal(size=(16, len(model.trim.free)))
+    c = np.column_stack([rng.uniform(0, 3000, 16), rng.uniform(20, 40, 16), np.zeros((16, 3))])
+    for a, b in zip(vm.map(16)(z.T, c.T), fast.map(16)(z.T, c.T)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert model_digest(load("f16", xcg=0.3)) != model_digest(load("f16", xcg=0.35)) != model_digest(model)
+    assert cached("trim_residual", [*recipe, "edited"], build, background=False) is not fast  # another key
