@@ -6,10 +6,11 @@ Every :class:`~schedgen.errors.SchedgenError` becomes one line on stderr and exi
 from __future__ import annotations
 
 import os
+import sys
 import time
 import warnings
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Any, Optional
 
 import numpy as np
 import typer
@@ -29,7 +30,39 @@ from schedgen.noise import note as noise_note
 
 __all__ = ["app"]
 
-app = typer.Typer(
+class _App(typer.Typer):
+    """The ``schedgen`` typer app: a command line that names a command builds only that command.
+
+    Typer turns every registered command into a click command (inspecting its signature and
+    type hints) on each call, ~20 ms for the twelve commands; only the one invoked is needed.
+    Anything else (``--help``, ``--version``, an unknown or misspelt command) builds them all,
+    so help, suggestions and errors are unchanged.
+    """
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        argv = kwargs.get("args", args[0] if args else None)
+        argv = sys.argv[1:] if argv is None else list(argv)
+        wanted = [c for c in self.registered_commands if argv and _command_name(c) == argv[0]]
+        if len(wanted) != 1:
+            return super().__call__(*args, **kwargs)
+        every = self.registered_commands
+        self.registered_commands = wanted
+        try:
+            return super().__call__(*args, **kwargs)
+        finally:
+            self.registered_commands = every
+
+
+def _command_name(info: Any) -> str | None:
+    """The name typer gives a registered command (its own, or the function's with dashes)."""
+    from typer.main import get_command_name
+
+    if info.name:
+        return str(info.name)
+    return get_command_name(info.callback.__name__) if info.callback is not None else None
+
+
+app = _App(
     name="schedgen",
     help="Gain-scheduled model-following LQR PI design over a flight envelope.",
     no_args_is_help=True,
