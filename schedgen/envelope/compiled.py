@@ -18,7 +18,7 @@ time is refreshed when it is loaded); each new compile removes the least recentl
 that, so editing a user model again and again does not fill the disk (a library is ~80 KB).
 
 The pipeline's own functions (the trim residual and the linearization) are looked up by
-:func:`cached` instead: keyed by how they are made (the source of the function that builds them)
+:func:`cached` instead: keyed by how they are made (the code of the function that builds them, :func:`code_of`)
 and from what (the serialized model functions, :func:`model_digest`), so that a run that finds
 its libraries neither builds those functions nor serializes them (~0.05 s of a short run).
 
@@ -29,7 +29,6 @@ Environment: ``SCHEDGEN_COMPILE`` (``0`` disables), ``SCHEDGEN_CACHE_DIR`` (defa
 from __future__ import annotations
 
 import hashlib
-import inspect
 import os
 import platform
 import shutil
@@ -37,13 +36,14 @@ import subprocess
 import sys
 import tempfile
 import time
+import types
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import casadi as ca
 
-__all__ = ["CACHE_KEEP", "cache_dir", "cached", "compiled", "compile_now", "enabled", "model_digest", "prune", "source_of"]
+__all__ = ["CACHE_KEEP", "cache_dir", "cached", "compiled", "compile_now", "enabled", "model_digest", "prune", "code_of"]
 
 FLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
 _STALE_LOCK_S = 600.0
@@ -146,17 +146,29 @@ def model_digest(model: Any) -> str:
     return hit[1]
 
 
-def source_of(*objects: Any) -> str:
-    """The source code of functions (or classes), for a :func:`cached` key: editing how a
-    function is made changes its key."""
-    return "\n".join(inspect.getsource(o) for o in objects)
+def code_of(*functions: Any) -> str:
+    """A digest of the code of ``functions``, for a :func:`cached` key: editing how a function
+    is made changes its key. Built from the bytecode, names, constants (nested code included)
+    and default arguments, with the interpreter's bytecode tag: what the source says, without
+    reading and tokenizing the source file (``inspect.getsource``: ~8 ms the first time)."""
+
+    def text(code: types.CodeType) -> str:
+        parts = [code.co_code.hex(), repr(code.co_names), repr(code.co_varnames)]
+        parts += [text(c) if isinstance(c, types.CodeType) else repr(c) for c in code.co_consts]
+        return "|".join(parts)
+
+    h = hashlib.sha256(str(sys.implementation.cache_tag).encode())
+    for fn in functions:
+        defaults = (getattr(fn, "__defaults__", None), getattr(fn, "__kwdefaults__", None))
+        h.update(f"|{fn.__module__}.{fn.__qualname__}|{defaults!r}|{text(fn.__code__)}".encode())
+    return h.hexdigest()
 
 
 def cached(name: str, parts: Sequence[str], build: Callable[[], ca.Function], background: bool = True) -> ca.Function:
     """The function ``build()`` would return, as compiled code if cached, keyed by ``parts``.
 
     Like ``compiled(build())``, but the library is found by ``parts`` -- strings that together
-    determine the function exactly: the source of the code that builds it (:func:`source_of`)
+    determine the function exactly: the code that builds it (:func:`code_of`)
     and what it is built from (:func:`model_digest`, sizes) -- with the CasADi version and the
     compiler flags. When the library is cached, ``build`` is not called: no function is built
     nor serialized. Otherwise ``build()`` is returned (and compiled in the background).

@@ -71,14 +71,14 @@ _CACHE: dict[int, tuple[Model, object]] = {}
 
 def _jacobians(model: Model):  # type: ignore[no-untyped-def]
     """The model's batched :func:`jacobian_function`, built once per model (not per chunk)."""
-    from schedgen.envelope.compiled import cached, model_digest, source_of
+    from schedgen.envelope.compiled import cached, model_digest, code_of
     from schedgen.envelope.trim import _Batched
 
     hit = _CACHE.get(id(model))
     if hit is None or hit[0] is not model:
         if len(_CACHE) > 64:
             _CACHE.clear()
-        fn = cached("linearization", [source_of(jacobian_function), model_digest(model)], lambda: jacobian_function(model))
+        fn = cached("linearization", [code_of(jacobian_function), model_digest(model)], lambda: jacobian_function(model))
         hit = _CACHE[id(model)] = (model, _Batched(fn))
     return hit[1]
 

@@ -120,7 +120,7 @@ class _Functions:
     """The CasADi functions one model's trims need, built once per model (not per chunk)."""
 
     def __init__(self, model: Model) -> None:
-        from schedgen.envelope.compiled import cached, model_digest, source_of
+        from schedgen.envelope.compiled import cached, model_digest, code_of
 
         made: list[ca.Function] = []
 
@@ -131,9 +131,9 @@ class _Functions:
 
         # generated C code when cached (bit-identical results, ~10x faster per evaluation),
         # found by how the functions are made and from which model: not built when found
-        recipe = [source_of(residual_function), model_digest(model), str(len(CONDITION))]
+        recipe = [code_of(residual_function), model_digest(model), str(len(CONDITION))]
         self.evaluate = _Batched(cached("trim_residual", recipe, residual))
-        self.residual = _Batched(cached("trim_r", [*recipe, source_of(residual_only_function)],
+        self.residual = _Batched(cached("trim_r", [*recipe, code_of(residual_only_function)],
                                         lambda: residual_only_function(residual())))
         self.build = _Batched(model.trim.build)
         self.outputs = _Batched(model.output_function)

@@ -94,7 +94,7 @@ def test_cached_is_found_by_recipe_without_building(cache):
     """The pipeline's functions are looked up by how and from what they are made: once the
     library is there, the builder is not called; the library computes what the built function
     computes (bit for bit); another model or another recipe is another library."""
-    from schedgen.envelope.compiled import cached, model_digest, source_of
+    from schedgen.envelope.compiled import cached, model_digest, code_of
 
     model = load("aerosonde")
     calls = []
@@ -103,7 +103,7 @@ def test_cached_is_found_by_recipe_without_building(cache):
         calls.append(1)
         return residual_function(model)
 
-    recipe = [source_of(residual_function), model_digest(model)]
+    recipe = [code_of(residual_function), model_digest(model)]
     vm = cached("trim_residual", recipe, build, background=False)
     assert len(calls) == 1 and not list(cache.glob("*.so"))  # missing: the function itself
     cached("trim_residual", recipe, build)  # missing: built, and compiled in the background
