@@ -6,9 +6,10 @@ Rules (README, "Files"):
   (never replaced), not an input of the command (same inode: real paths, hard links and symlinks
   are all caught), not read-only (refused by its mode bits, so the rule holds for root too), and
   its directory must exist and be writable;
-- writes are atomic: a temporary file beside the target, flushed to disk, then renamed over it;
-  on any failure (full disk, quota, I/O error, interruption) the temporary file is removed and
-  the previous file is left byte for byte as it was;
+- writes are atomic: a temporary file beside the target, flushed to disk, then renamed over it
+  (the resume store's chunk files are not flushed: a checksum catches one a power cut left
+  partial, and it is recomputed); on any failure (full disk, quota, I/O error, interruption)
+  the temporary file is removed and the previous file is left byte for byte as it was;
 - a new file gets the permissions the umask allows (``0666 & ~umask``), a replaced file keeps its
   mode;
 - HDF5 files are built in memory (HDF5 "core" driver) and written out in one piece, so the HDF5
@@ -136,7 +137,7 @@ def _fsync_path(path: str) -> None:
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path, inputs: Iterable[str | Path] = (), what: str = "output",
-                mode: int | None = None) -> Iterator[Path]:
+                mode: int | None = None, durable: bool = True) -> Iterator[Path]:
     """Yield a temporary path beside ``path`` to write; rename it over ``path`` on success.
 
     The temporary name ends with the target's suffix (so tools that look at it, e.g.
@@ -153,6 +154,11 @@ def atomic_path(path: str | Path, inputs: Iterable[str | Path] = (), what: str =
     mode : int, optional
         Permissions of the result (default: a replaced file keeps its mode, a new one follows
         the umask).
+    durable : bool
+        Flush the file to disk before the rename (default). Without, the rename is still atomic
+        for every process (an interrupted write never shows), but after a power cut the file may
+        be empty or partial: only for files whose readers check them (the resume store's
+        checksummed chunks), where the flush is ~10 ms of a short run for nothing.
     """
     shown = Path(path)
     real = check_output(shown, inputs, what)
@@ -170,7 +176,8 @@ def atomic_path(path: str | Path, inputs: Iterable[str | Path] = (), what: str =
         if old is not None and os.geteuid() == 0 and (old.st_uid, old.st_gid) != (0, 0):
             with contextlib.suppress(OSError):  # root replacing a user's file: it stays theirs
                 os.chown(tmp, old.st_uid, old.st_gid)
-        _fsync_path(tmp)
+        if durable:
+            _fsync_path(tmp)
         os.replace(tmp, real)
     except BaseException as exc:
         with contextlib.suppress(OSError):
@@ -182,9 +189,9 @@ def atomic_path(path: str | Path, inputs: Iterable[str | Path] = (), what: str =
 
 
 def atomic_bytes(path: str | Path, data: bytes, inputs: Iterable[str | Path] = (), what: str = "output",
-                 mode: int | None = None) -> Path:
+                 mode: int | None = None, durable: bool = True) -> Path:
     """Write ``data`` to ``path`` atomically (see :func:`atomic_path`); returns ``path``."""
-    with atomic_path(path, inputs, what, mode) as tmp:
+    with atomic_path(path, inputs, what, mode, durable) as tmp:
         fd = os.open(tmp, os.O_WRONLY | os.O_TRUNC)
         try:
             view = memoryview(data)

@@ -317,7 +317,9 @@ class ChunkStore:
         data = dumps(result, self.tag)
         try:
             self.directory.mkdir(parents=True, exist_ok=True)
-            atomic_bytes(self._path(result.chunk), data, what="resume store")
+            # not flushed to disk: a chunk left empty or cut by a power cut fails its checksum and
+            # is recomputed (load), and the rename keeps a half-written file from any process
+            atomic_bytes(self._path(result.chunk), data, what="resume store", durable=False)
         except (OSError, OutputError) as exc:
             cause = str(exc).split(": ", 1)[-1] if isinstance(exc, OutputError) else (exc.strerror or str(exc))
             raise SchedgenError(

@@ -125,3 +125,16 @@ def test_chunks_are_whole_rows_shared_out_evenly(n_alt, n_spd, points):
 
     # the CLI's default is the API's
     assert inspect.signature(run_command).parameters["chunk_points"].default == CHUNK_POINTS
+
+
+def test_chunk_files_are_not_flushed_but_the_schedule_is(serial, tmp_path, monkeypatch):
+    """fsync is for the result: a chunk file a power cut leaves partial fails its checksum and
+    is recomputed, so the resume store saves without one (~10 ms each); the schedule is flushed."""
+    import schedgen.safe_io as safe_io
+
+    synced = []
+    monkeypatch.setattr(safe_io, "_fsync_path", lambda path: synced.append(os.path.basename(path)))
+    cfg, _ = serial
+    out = tmp_path / "one.h5"
+    pipeline.run(cfg, out, workers=1, chunk_points=12)
+    assert len(plan_chunks(cfg, 12)) > 1 and len(synced) == 1 and synced[0].startswith(".one.h5.")
