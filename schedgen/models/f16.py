@@ -25,7 +25,7 @@ from __future__ import annotations
 import functools
 import json
 import math
-from importlib import resources
+from pathlib import Path
 from typing import Any
 
 import casadi as ca
@@ -80,8 +80,12 @@ def load_data() -> dict[str, Any]:
     dict
         Parsed ``schedgen/models/data/f16_stevens_lewis.json``. Do not modify it (it is cached).
     """
-    text = resources.files("schedgen.models").joinpath("data/f16_stevens_lewis.json").read_text(encoding="utf-8")
-    return json.loads(text)
+    path = Path(__file__).with_name("data") / "f16_stevens_lewis.json"
+    if path.is_file():  # installed as files (as pip does): no importlib.resources machinery to import
+        return json.loads(path.read_text(encoding="utf-8"))
+    from importlib import resources  # e.g. a zipped install
+
+    return json.loads(resources.files("schedgen.models").joinpath("data/f16_stevens_lewis.json").read_text(encoding="utf-8"))
 
 
 def tgear(throttle: Any) -> Any:

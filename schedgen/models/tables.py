@@ -120,11 +120,9 @@ class _Basis(list):
 
 
 def _sparse(c: np.ndarray) -> ca.DM:
-    """``c`` (1-D: as one row) as a DM holding only its nonzero entries (column-major, as CasADi
-    stores them), so that ``mtimes`` makes exactly the products :func:`_dot` makes."""
-    c = np.atleast_2d(c)
-    cols, rows = np.nonzero(c.T)
-    return ca.DM(ca.Sparsity.triplet(c.shape[0], c.shape[1], rows.tolist(), cols.tolist()), c[rows, cols].tolist())
+    """``c`` (1-D: as one row) as a DM holding only its nonzero entries, so that ``mtimes`` makes
+    exactly the products :func:`_dot` makes (which skips the exact zeros, -0.0 too)."""
+    return ca.sparsify(ca.DM(np.atleast_2d(c)))
 
 
 def _symbolic(*bases: Sequence[Any]) -> bool:

@@ -270,11 +270,12 @@ def _as_array(value: Any, dtype: Any = None) -> np.ndarray:
     return data if as_dtype is None else data.view(dtype=as_dtype)
 
 
-def _set_attr(obj: Any, name: str, value: Any) -> None:
+def _set_attr(obj: Any, name: str, value: Any, fresh: bool = False) -> None:
     """``obj.attrs[name] = value`` as h5py does it (``AttributeManager.create``): the value as
     h5py's ``array_for_new_object`` makes it, stored with ``py_create``'s logical type over a
-    simple dataspace of its shape, an existing attribute of that name deleted first. Values
-    other than text and plain numbers go through h5py itself."""
+    simple dataspace of its shape, an existing attribute of that name deleted first (``fresh``:
+    ``obj`` was just made here and has none). Values other than text and plain numbers go
+    through h5py itself."""
     data = _as_array(value)
     dtype = data.dtype
     if dtype.subdtype is not None or dtype.names is not None or dtype == np.float16 or not (
@@ -284,7 +285,7 @@ def _set_attr(obj: Any, name: str, value: Any) -> None:
         obj.attrs[name] = value
         return
     oid, key = _oid(obj), name.encode()
-    if h5py.h5a.exists(oid, key):
+    if not fresh and h5py.h5a.exists(oid, key):
         h5py.h5a.delete(oid, key)
     attr = h5py.h5a.create(oid, key, _htype(dtype, True), _space(data.shape))
     try:
@@ -308,6 +309,23 @@ class _Attrs:
         _set_attr(self.obj, name, value)
 
 
+_DCPLS: dict[bool, Any] = {}
+
+
+def _dcpl(fill: bool) -> Any:
+    """The dataset creation property list h5py makes for ``create_dataset`` without chunks or
+    filters (with ``fillvalue=NaN`` if ``fill``): once each (HDF5 copies it into the dataset)."""
+    dcpl = _DCPLS.get(fill)
+    if dcpl is None:
+        dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+        if fill:
+            dcpl.set_fill_value(np.array(np.nan))
+        dcpl.set_obj_track_times(False)
+        dcpl.set_attr_creation_order(0)
+        _DCPLS[fill] = dcpl
+    return dcpl
+
+
 def _new_dataset(group: h5py.Group, name: str, data: np.ndarray, dtype: Any = None, fill: bool = False) -> Any:
     """``group.create_dataset(name, data=data, dtype=dtype[, fillvalue=NaN])`` as h5py makes it
     (``make_new_dset`` without chunks or filters: a fresh creation property list with no time
@@ -315,12 +333,7 @@ def _new_dataset(group: h5py.Group, name: str, data: np.ndarray, dtype: Any = No
     written whole), returning the low-level dataset id."""
     data = _as_array(data, dtype)
     dtype = data.dtype if dtype is None else np.dtype(dtype)
-    dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
-    if fill:
-        dcpl.set_fill_value(np.array(np.nan))
-    dcpl.set_obj_track_times(False)
-    dcpl.set_attr_creation_order(0)
-    dsid = h5py.h5d.create(group.id, name.encode(), _htype(dtype, True), _space(data.shape), dcpl=dcpl)
+    dsid = h5py.h5d.create(group.id, name.encode(), _htype(dtype, True), _space(data.shape), dcpl=_dcpl(fill))
     dsid.write(h5py.h5s.ALL, h5py.h5s.ALL, data)
     return dsid
 
@@ -375,15 +388,15 @@ def _make_scale(group: h5py.Group, name: str, values: Sequence[Any] | np.ndarray
             del cache[key]
         cache[(group.id.fileno, group.name, name)] = dsid
     if values.dtype.kind in "OUS":
-        _set_attr(dsid, "units", units)
+        _set_attr(dsid, "units", units, fresh=True)
     elif is_unit(units):
-        _set_attr(dsid, "units", units)
+        _set_attr(dsid, "units", units, fresh=True)
         if name in STANDARD_NAMES:
-            _set_attr(dsid, "standard_name", STANDARD_NAMES[name])
+            _set_attr(dsid, "standard_name", STANDARD_NAMES[name], fresh=True)
     else:  # an axis whose unit is a description (e.g. "fraction of mean aerodynamic chord")
-        _set_attr(dsid, "units", "1")
-        _set_attr(dsid, "units_description", units)
-    _set_attr(dsid, "long_name", long_name)
+        _set_attr(dsid, "units", "1", fresh=True)
+        _set_attr(dsid, "units_description", units, fresh=True)
+    _set_attr(dsid, "long_name", long_name, fresh=True)
     return dsid
 
 
@@ -457,16 +470,16 @@ def _write_variable(group: h5py.Group, name: str, data: np.ndarray, dims: Sequen
         dsid = _new_dataset(group, name, data.astype(object), STR)
     elif data.dtype.kind == "f":
         dsid = _new_dataset(group, name, data, fill=True)
-        _set_attr(dsid, "_FillValue", np.array(np.nan, dtype=data.dtype))
+        _set_attr(dsid, "_FillValue", np.array(np.nan, dtype=data.dtype), fresh=True)
     else:
         dsid = _new_dataset(group, name, data)
     for i, dim in enumerate(dims):
         h5py.h5ds.attach_scale(dsid, _find_scale(group, dim), i)  # low-level: the dims API costs ~10x more
-    set_units(dsid, units)
+    _set_attr(dsid, "units" if is_unit(units) else "element_units", units, fresh=True)  # set_units
     if data.dtype == np.int8 and name in FLAG_MEANINGS:
-        _set_attr(dsid, "flag_values", np.array([0, 1], dtype=np.int8))
-        _set_attr(dsid, "flag_meanings", FLAG_MEANINGS[name])
-    _set_attr(dsid, "long_name", long_name)
+        _set_attr(dsid, "flag_values", np.array([0, 1], dtype=np.int8), fresh=True)
+        _set_attr(dsid, "flag_meanings", FLAG_MEANINGS[name], fresh=True)
+    _set_attr(dsid, "long_name", long_name, fresh=True)
     for key, value in attrs.items():
         _set_attr(dsid, key, value)
     return dsid

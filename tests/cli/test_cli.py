@@ -23,6 +23,26 @@ def test_version_and_help():
     assert result.exit_code == 0 and "trim" in out
 
 
+def test_calling_the_app_with_one_command_builds_only_it(capsys, monkeypatch):
+    """``schedgen run ...`` builds only the run command (the rest costs ~20 ms per call); its
+    help and a misspelt command read as with the whole group built (CliRunner builds it all)."""
+    import typer.main
+
+    built = []
+    real = typer.main.get_command_from_info
+    monkeypatch.setattr(typer.main, "get_command_from_info", lambda *a, **k: built.append(1) or real(*a, **k))
+    for args in (["run", "--help"], ["rnu"]):
+        built.clear()
+        with pytest.raises(SystemExit) as exc:
+            app(args, prog_name="schedgen")
+        direct, n_built = capsys.readouterr(), len(built)
+        result, out = run(*args)
+        # (the same words: the line width of help text follows the terminal, not CliRunner's)
+        assert exc.value.code == result.exit_code and (direct.out + direct.err).split() == out.split()
+        assert n_built == (1 if args[0] == "run" else len(app.registered_commands))
+    assert len(app.registered_commands) == 12  # restored after each call
+
+
 def test_trim_good_config(write_config, tmp_path):
     cfg = write_config(SMALL_F16)
     out_file = tmp_path / "f16.h5"
