@@ -23,6 +23,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _configs import ROOT, f16_grid  # noqa: E402
@@ -30,10 +31,12 @@ from _configs import ROOT, f16_grid  # noqa: E402
 # the child: the real CLI (typer app, same arguments), with timers around its phases
 CHILD = r"""
 import contextlib, json, sys, time
-t_start = time.perf_counter()
+clock = time.process_time if "--cpu" in sys.argv else time.perf_counter
+sys.argv = [a for a in sys.argv if a != "--cpu"]
+t_start = clock()
 import schedgen.cli
 import schedgen.run.pipeline as P
-t_import = time.perf_counter()
+t_import = clock()
 import schedgen.config as C
 import schedgen.run.parallel as R
 from schedgen.schedule import file as F
@@ -42,11 +45,11 @@ spent = {}
 def timed(module, name, key):
     inner = getattr(module, name)
     def wrapper(*args, **kwargs):
-        t = time.perf_counter()
+        t = clock()
         try:
             return inner(*args, **kwargs)
         finally:
-            spent[key] = spent.get(key, 0.0) + time.perf_counter() - t
+            spent[key] = spent.get(key, 0.0) + clock() - t
     setattr(module, name, wrapper)
 
 timed(P, "load_config", "config")
@@ -56,12 +59,12 @@ def timed_block(module, name, key):
     inner = getattr(module, name)
     @contextlib.contextmanager
     def wrapper(*args, **kwargs):
-        t = time.perf_counter()
+        t = clock()
         try:
             with inner(*args, **kwargs) as f:
                 yield f
         finally:
-            spent[key] = spent.get(key, 0.0) + time.perf_counter() - t
+            spent[key] = spent.get(key, 0.0) + clock() - t
     setattr(module, name, wrapper)
 
 timed_block(P, "atomic_new_file", "write")
@@ -73,7 +76,7 @@ try:
 except SystemExit as exc:
     code = exc.code or 0
 spent["imports (cli + pipeline)"] = t_import - t_start
-spent["main"] = time.perf_counter() - t_start
+spent["main"] = clock() - t_start
 print("SPENT " + json.dumps(spent), file=sys.stderr)
 sys.exit(code)
 """
@@ -100,35 +103,54 @@ def main(runs: int = 7) -> None:
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
             cpus.append(after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime)
         walls, cpus = walls[1:], cpus[1:]
-        t = time.perf_counter()
-        subprocess.run([sys.executable, "-c", "pass"], env=env, check=True)
-        t_python = time.perf_counter() - t
-        t = time.perf_counter()
-        child = subprocess.run([sys.executable, "-c", CHILD, *args], env=env, check=True, capture_output=True, text=True)
-        t_child = time.perf_counter() - t
+        t_python = _child_time([sys.executable, "-c", "pass"], env)
+        spent = {}
+        for mode in ("wall", "cpu"):  # the phases by the wall clock, then by CPU time
+            extra = ["--cpu"] if mode == "cpu" else []
+            t_child, err = _child_time([sys.executable, "-c", CHILD, *args, *extra], env, capture=True, cpu=mode == "cpu")
+            found = json.loads(next(line[6:] for line in err.splitlines() if line.startswith("SPENT ")))
+            spent[mode] = (t_child, found, t_python[mode == "cpu"])
     finally:
         Path(cfg).unlink(missing_ok=True)
         out.unlink(missing_ok=True)
         out.parent.rmdir()
-    spent = json.loads(next(line[6:] for line in child.stderr.splitlines() if line.startswith("SPENT ")))
     load = os.getloadavg()
     print(f"schedgen run, 1 F-16 point, --no-simulate: min {min(walls):.3f} s, median {statistics.median(walls):.3f} s "
           f"over {runs} runs; CPU (user + sys) min {min(cpus):.3f} s (load average {load[0]:.2f} {load[1]:.2f} "
           f"on {os.cpu_count()} cores)")
-    print(f"breakdown of one instrumented run ({t_child:.3f} s wall):")
-    rows = [("interpreter start (python -c pass)", t_python), ("imports (cli + pipeline)", spent["imports (cli + pipeline)"]),
-            ("config (parse + model build)", spent.get("config", 0.0)), ("  of which model build", spent.get("model build", 0.0)),
-            ("compute (trim, linearize, design, margins)", spent.get("compute", 0.0))]
-    writes = {k: v for k, v in spent.items() if k.startswith("write: ")}
-    rows.append(("write (the atomic_new_file block)", spent.get("write", 0.0)))
-    rows += [(f"  {k[7:]}", v) for k, v in writes.items()]
-    rows.append(("  file image, fsync, rename", spent.get("write", 0.0) - sum(writes.values())))
-    accounted = spent["imports (cli + pipeline)"] + spent.get("config", 0.0) + spent.get("compute", 0.0) + spent.get("write", 0.0)
-    rows.append(("rest of main (CLI, lazy imports, summary)", spent["main"] - accounted))
-    rows.append(("exit and process overhead", t_child - t_python - spent["main"]))
-    for label, seconds in rows:
-        print(f"  {label:<44} {seconds:7.3f}")
+    print(f"breakdown of one instrumented run (wall {spent['wall'][0]:.3f} s, CPU {spent['cpu'][0]:.3f} s):")
+    print(f"  {'':<44} {'wall':>7} {'CPU':>7}")
+    rows: dict[str, list[float]] = {}
+    for mode, (t_child, found, t_python) in spent.items():
+        writes = {k: v for k, v in found.items() if k.startswith("write: ")}
+        parts = [("interpreter start (python -c pass)", t_python),
+                 ("imports (cli + pipeline)", found["imports (cli + pipeline)"]),
+                 ("config (parse + model build)", found.get("config", 0.0)),
+                 ("  of which model build", found.get("model build", 0.0)),
+                 ("compute (trim, linearize, design, margins)", found.get("compute", 0.0)),
+                 ("write (the atomic_new_file block)", found.get("write", 0.0)),
+                 *((f"  {k[7:]}", v) for k, v in writes.items()),
+                 ("  file image, fsync, rename", found.get("write", 0.0) - sum(writes.values()))]
+        accounted = found["imports (cli + pipeline)"] + found.get("config", 0.0) + found.get("compute", 0.0) + found.get("write", 0.0)
+        parts += [("rest of main (CLI, lazy imports, summary)", found["main"] - accounted),
+                  ("exit and process overhead", t_child - t_python - found["main"])]
+        for label, seconds in parts:
+            rows.setdefault(label, []).append(seconds)
+    for label, (wall, cpu) in rows.items():
+        print(f"  {label:<44} {wall:7.3f} {cpu:7.3f}")
 
+
+def _child_time(cmd: list[str], env: dict[str, str], capture: bool = False, cpu: bool = False) -> Any:
+    """Wall and CPU seconds of running ``cmd`` (and its stderr, with ``capture``)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t = time.perf_counter()
+    done = subprocess.run(cmd, env=env, check=True, capture_output=capture, text=True)
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu_s = after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime
+    if capture:
+        return (cpu_s if cpu else wall), done.stderr
+    return wall, cpu_s
 
 if __name__ == "__main__":
     main(int(sys.argv[1]) if len(sys.argv) > 1 else 7)
