@@ -144,6 +144,35 @@ def usage_line(exc: Any, argv: list[str]) -> str:
     return exc.format_message() + hint
 
 
+def exit_now(code: Any) -> None:
+    """End the process with exit status ``code`` as the interpreter would after ``SystemExit``
+    -- exit handlers run, standard streams flushed -- but without its final teardown, which
+    frees every module and object one by one (~20-30 ms after a run: casadi, numpy, h5py) for an
+    address space the system reclaims anyway.
+
+    Returns (and the caller lets the interpreter exit as usual) whenever that would not be the
+    same: another thread still running or a thread exit hook registered (``concurrent.futures``
+    joins its workers there), a status that is not an integer, a stream that cannot be flushed.
+    """
+    import threading
+
+    if code is None:
+        code = 0
+    if isinstance(code, bool) or not isinstance(code, int) or threading.active_count() > 1 \
+            or getattr(threading, "_threading_atexits", None):
+        return
+    import atexit
+
+    atexit._run_exitfuncs()  # noqa: SLF001 - what Py_Finalize runs first (and then clears)
+    try:
+        for stream in (sys.stdout, sys.stderr):
+            if stream is not None:
+                stream.flush()
+    except (OSError, ValueError):  # a closed pipe (| head): the interpreter reports it as usual
+        return
+    os._exit(code & 0xFF if code >= 0 else code % 256)
+
+
 class SchedgenGroup(TyperGroup):
     """The ``schedgen`` group: the last line of defence for the exit-code policy.
 
@@ -158,8 +187,13 @@ class SchedgenGroup(TyperGroup):
         install()  # well-formed option values parsed without importing pydantic (typer >= 0.20)
         # the raw arguments: a bad option value's error line quotes the value given
         self._argv = [str(a) for a in (sys.argv[1:] if args is None else args)]
-        with handle_sigterm():
-            return super().main(args, *rest, **kwargs)
+        try:
+            with handle_sigterm():
+                return super().main(args, *rest, **kwargs)
+        except SystemExit as exc:
+            if args is None:  # the process's own command line (the console script, python -m)
+                exit_now(exc.code)
+            raise
 
     def _usage_error(self, exc: Any) -> None:
         """A usage error as one ``error:`` line, exit 2 (click printed usage, hint and message

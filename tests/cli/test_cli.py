@@ -127,3 +127,26 @@ def test_user_model_from_config_directory(tmp_path, write_config):
     result, out = run("trim", cfg, "-o", tmp_path / "o.h5", "--quiet")
     assert result.exit_code == 0, out
     assert "4/4 points feasible" in out
+
+
+def test_process_exit_runs_exit_handlers_and_keeps_the_status(tmp_path):
+    """The CLI process ends without the interpreter's teardown (exit_codes.exit_now): exit
+    handlers still run, output is all there, the status is the command's; with another thread
+    still running it exits as usual (the thread finishes)."""
+    import subprocess
+    import sys
+
+    marker = tmp_path / "thread.txt"
+    code = ("import atexit, sys, threading, time\n"
+            "atexit.register(lambda: print('exit handler ran', file=sys.stderr))\n"
+
+            "if sys.argv[1] == 'thread':\n"
+            f"    threading.Thread(target=lambda: (time.sleep(0.3), open({str(marker)!r}, 'w').write('done'))).start()\n"
+            "sys.argv = ['schedgen', *sys.argv[2:]]\n"
+            "from schedgen.cli import app\n"
+            "app()\n")
+    for mode, args, status, out in (("plain", ["--version"], 0, f"schedgen {__version__}"),
+                                    ("plain", ["run"], 2, ""), ("thread", ["--version"], 0, "schedgen")):
+        done = subprocess.run([sys.executable, "-c", code, mode, *args], capture_output=True, text=True)
+        assert done.returncode == status and out in done.stdout and "exit handler ran" in done.stderr, done
+    assert marker.read_text() == "done"
