@@ -328,9 +328,8 @@ def _dcpl(fill: bool) -> Any:
 
 def _new_dataset(group: h5py.Group, name: str, data: np.ndarray, dtype: Any = None, fill: bool = False) -> Any:
     """``group.create_dataset(name, data=data, dtype=dtype[, fillvalue=NaN])`` as h5py makes it
-    (``make_new_dset`` without chunks or filters: a fresh creation property list with no time
-    tracking and no attribute creation order, the fill value as ``numpy.array(nan)``, the data
-    written whole), returning the low-level dataset id."""
+    (``make_new_dset`` without chunks or filters: its creation property list, :func:`_dcpl`, and
+    the data written whole), returning the low-level dataset id."""
     data = _as_array(data, dtype)
     dtype = data.dtype if dtype is None else np.dtype(dtype)
     dsid = h5py.h5d.create(group.id, name.encode(), _htype(dtype, True), _space(data.shape), dcpl=_dcpl(fill))
