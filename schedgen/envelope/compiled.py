@@ -17,6 +17,11 @@ The cache keeps the :data:`CACHE_KEEP` most recently used libraries (a library's
 time is refreshed when it is loaded); each new compile removes the least recently used beyond
 that, so editing a user model again and again does not fill the disk (a library is ~80 KB).
 
+The pipeline's own functions (the trim residual and the linearization) are looked up by
+:func:`cached` instead: keyed by how they are made (the code of the function that builds them, :func:`code_of`)
+and from what (the serialized model functions, :func:`model_digest`), so that a run that finds
+its libraries neither builds those functions nor serializes them (~0.05 s of a short run).
+
 Environment: ``SCHEDGEN_COMPILE`` (``0`` disables), ``SCHEDGEN_CACHE_DIR`` (default
 ``$XDG_CACHE_HOME/schedgen`` or ``~/.cache/schedgen``), ``CC`` (default ``cc``).
 """
@@ -30,7 +35,10 @@ import subprocess
 import sys
 import tempfile
 import time
+import types
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 
@@ -39,20 +47,40 @@ from schedgen.native import STALE_LOCK_S as _STALE_LOCK_S
 from schedgen.native import compiler as _compiler
 from schedgen.native import prune as _prune
 
-__all__ = ["CACHE_KEEP", "cache_dir", "compiled", "compile_now", "enabled", "prune"]
+__all__ = ["CACHE_KEEP", "cache_dir", "cached", "compiled", "compile_now", "enabled", "model_digest", "prune", "code_of"]
 
 #: Compiled libraries kept in the cache (the most recently used).
 CACHE_KEEP = 64
 
 
+def _platform() -> bytes:
+    return f"|{ca.__version__}|{' '.join(FLAGS)}|{platform.machine()}|{sys.platform}".encode()
+
+
 def _key(fn: ca.Function) -> str:
     h = hashlib.sha256(fn.serialize().encode())
-    h.update(f"|{ca.__version__}|{' '.join(FLAGS)}|{platform.machine()}|{sys.platform}".encode())
+    h.update(_platform())
     return h.hexdigest()[:32]
 
 
 def _library(fn: ca.Function) -> Path:
     return cache_dir() / f"{fn.name()}-{_key(fn)}.so"
+
+
+def _load(lib: Path, name: str) -> ca.Function | None:
+    """The function ``name`` of the cached library ``lib``, or None (missing, or damaged: removed)."""
+    if not lib.is_file():
+        return None
+    try:
+        ext = ca.external(name, str(lib))
+    except RuntimeError:  # a damaged or foreign library: rebuild it
+        lib.unlink(missing_ok=True)
+        return None
+    try:
+        os.utime(lib)  # recently used: kept by prune()
+    except OSError:  # a read-only cache
+        pass
+    return ext
 
 
 def compiled(fn: ca.Function, background: bool = True) -> ca.Function:
@@ -72,17 +100,87 @@ def compiled(fn: ca.Function, background: bool = True) -> ca.Function:
     if not enabled():
         return fn
     lib = _library(fn)
-    if lib.is_file():
-        try:
-            ext = ca.external(fn.name(), str(lib))
-        except RuntimeError:  # a damaged or foreign library: rebuild it
-            lib.unlink(missing_ok=True)
-        else:
-            try:
-                os.utime(lib)  # recently used: kept by prune()
-            except OSError:  # a read-only cache
-                pass
-            return ext
+    ext = _load(lib, fn.name())
+    if ext is not None:
+        return ext
+    if background:
+        _start_background(fn, lib)
+    return fn
+
+
+_DIGESTS: dict[int, tuple[Any, str]] = {}
+
+
+def model_digest(model: Any) -> str:
+    """SHA-256 of everything of ``model`` the pipeline's functions are made from: its serialized
+    dynamics, output and trim-build functions and its state, input, output and trim names
+    (computed once per model object)."""
+    hit = _DIGESTS.get(id(model))
+    if hit is None or hit[0] is not model:
+        h = hashlib.sha256()
+        trim = getattr(model, "trim", None)
+        for fn in (model.dynamics, model.output_function, getattr(trim, "build", None)):
+            h.update(b"-" if fn is None else fn.serialize().encode())
+            h.update(b"\0")
+        names = (model.states, model.inputs, model.outputs, getattr(trim, "free", ()), getattr(trim, "residuals", ()))
+        h.update(repr([list(n) for n in names]).encode())
+        if len(_DIGESTS) > 64:
+            _DIGESTS.clear()
+        hit = _DIGESTS[id(model)] = (model, h.hexdigest())
+    return hit[1]
+
+
+def code_of(*functions: Any) -> str:
+    """A digest of the code of ``functions``, for a :func:`cached` key: editing how a function
+    is made changes its key. Built from the bytecode, names, constants (nested code included)
+    and default arguments, with the interpreter's bytecode tag: what the source says, without
+    reading and tokenizing the source file (``inspect.getsource``: ~8 ms the first time)."""
+
+    def text(code: types.CodeType) -> str:
+        parts = [code.co_code.hex(), repr(code.co_names), repr(code.co_varnames)]
+        parts += [text(c) if isinstance(c, types.CodeType) else repr(c) for c in code.co_consts]
+        return "|".join(parts)
+
+    h = hashlib.sha256(str(sys.implementation.cache_tag).encode())
+    for fn in functions:
+        defaults = (getattr(fn, "__defaults__", None), getattr(fn, "__kwdefaults__", None))
+        h.update(f"|{fn.__module__}.{fn.__qualname__}|{defaults!r}|{text(fn.__code__)}".encode())
+    return h.hexdigest()
+
+
+def cached(name: str, parts: Sequence[str], build: Callable[[], ca.Function], background: bool = True) -> ca.Function:
+    """The function ``build()`` would return, as compiled code if cached, keyed by ``parts``.
+
+    Like ``compiled(build())``, but the library is found by ``parts`` -- strings that together
+    determine the function exactly: the code that builds it (:func:`code_of`)
+    and what it is built from (:func:`model_digest`, sizes) -- with the CasADi version and the
+    compiler flags. When the library is cached, ``build`` is not called: no function is built
+    nor serialized. Otherwise ``build()`` is returned (and compiled in the background).
+
+    Parameters
+    ----------
+    name : str
+        The function's name (``build()`` must return a function of that name: the library's
+        entry point).
+    parts : sequence of str
+    build : callable
+    background : bool
+        Start a detached compile when the library is missing (default) or not.
+    """
+    if not enabled():
+        return build()
+    h = hashlib.sha256()
+    for part in parts:
+        h.update(part.encode())
+        h.update(b"\0")
+    h.update(_platform())
+    lib = cache_dir() / f"{name}-r{h.hexdigest()[:31]}.so"  # "-r": keyed by recipe, not by the function
+    ext = _load(lib, name)
+    if ext is not None:
+        return ext
+    fn = build()
+    if fn.name() != name:
+        raise ValueError(f"cached: build() made function '{fn.name()}', expected '{name}'")
     if background:
         _start_background(fn, lib)
     return fn

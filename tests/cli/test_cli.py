@@ -23,6 +23,26 @@ def test_version_and_help():
     assert result.exit_code == 0 and "trim" in out
 
 
+def test_calling_the_app_with_one_command_builds_only_it(capsys, monkeypatch):
+    """``schedgen run ...`` builds only the run command (the rest costs ~20 ms per call); its
+    help and a misspelt command read as with the whole group built (CliRunner builds it all)."""
+    import typer.main
+
+    built = []
+    real = typer.main.get_command_from_info
+    monkeypatch.setattr(typer.main, "get_command_from_info", lambda *a, **k: built.append(1) or real(*a, **k))
+    for args in (["run", "--help"], ["rnu"]):
+        built.clear()
+        with pytest.raises(SystemExit) as exc:
+            app(args, prog_name="schedgen")
+        direct, n_built = capsys.readouterr(), len(built)
+        result, out = run(*args)
+        # (the same words: the line width of help text follows the terminal, not CliRunner's)
+        assert exc.value.code == result.exit_code and (direct.out + direct.err).split() == out.split()
+        assert n_built == (1 if args[0] == "run" else len(app.registered_commands))
+    assert len(app.registered_commands) == 12  # restored after each call
+
+
 def test_trim_good_config(write_config, tmp_path):
     cfg = write_config(SMALL_F16)
     out_file = tmp_path / "f16.h5"
@@ -107,3 +127,26 @@ def test_user_model_from_config_directory(tmp_path, write_config):
     result, out = run("trim", cfg, "-o", tmp_path / "o.h5", "--quiet")
     assert result.exit_code == 0, out
     assert "4/4 points feasible" in out
+
+
+def test_process_exit_runs_exit_handlers_and_keeps_the_status(tmp_path):
+    """The CLI process ends without the interpreter's teardown (exit_codes.exit_now): exit
+    handlers still run, output is all there, the status is the command's; with another thread
+    still running it exits as usual (the thread finishes)."""
+    import subprocess
+    import sys
+
+    marker = tmp_path / "thread.txt"
+    code = ("import atexit, sys, threading, time\n"
+            "atexit.register(lambda: print('exit handler ran', file=sys.stderr))\n"
+
+            "if sys.argv[1] == 'thread':\n"
+            f"    threading.Thread(target=lambda: (time.sleep(0.3), open({str(marker)!r}, 'w').write('done'))).start()\n"
+            "sys.argv = ['schedgen', *sys.argv[2:]]\n"
+            "from schedgen.cli import app\n"
+            "app()\n")
+    for mode, args, status, out in (("plain", ["--version"], 0, f"schedgen {__version__}"),
+                                    ("plain", ["run"], 2, ""), ("thread", ["--version"], 0, "schedgen")):
+        done = subprocess.run([sys.executable, "-c", code, mode, *args], capture_output=True, text=True)
+        assert done.returncode == status and out in done.stdout and "exit handler ran" in done.stderr, done
+    assert marker.read_text() == "done"
