@@ -35,7 +35,7 @@ from typing import Any
 
 from schedgen.errors import OutputError
 
-__all__ = ["check_output", "atomic_path", "atomic_bytes", "atomic_text", "atomic_hdf5", "update_lock", "describe_os_error",
+__all__ = ["check_output", "file_name", "atomic_path", "atomic_bytes", "atomic_text", "atomic_hdf5", "update_lock", "describe_os_error",
            "new_file_mode", "UPDATE_LOCK_TIMEOUT"]
 
 _KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
@@ -97,6 +97,7 @@ def check_output(path: str | Path, inputs: Iterable[str | Path] = (), what: str 
     OutputError
         Naming the path and the reason.
     """
+    file_name(path, what)
     shown = Path(path)
     real = Path(os.path.realpath(shown))
     directory = real.parent
@@ -124,6 +125,21 @@ def check_output(path: str | Path, inputs: Iterable[str | Path] = (), what: str 
         raise OutputError(f"{what}: cannot write in directory '{directory}': read-only "
                           f"(mode {stat.S_IMODE(dst.st_mode):04o}) or read-only file system")
     return real
+
+
+def file_name(path: str | Path, what: str = "output") -> None:
+    """Refuse a file output written as a directory, ``results/`` (pathlib drops the slash: it
+    would write a file named ``results``). The CLI passes the text as typed
+    (:func:`schedgen.cli.exit_codes.as_typed`)."""
+    if isinstance(path, str) and path.endswith(("/", os.sep)):
+        raise OutputError(f"{what}: '{path}' ends with '/', so it names a directory; expected a file name "
+                          f"(e.g. '{path}{_example(what)}')")
+
+
+def _example(what: str) -> str:
+    """A file name for ``what``'s output, for the messages."""
+    return {"export-c": "gains.h", "export-jsbsim": "fcs.xml", "report": "report.html", "init": "my.toml"}.get(
+        what, "schedule.h5")
 
 
 def _fsync_path(path: str) -> None:

@@ -179,6 +179,14 @@ def one_line(err: str, *needles: str) -> str:
     return lines[0]
 
 
+def messages(err: str) -> str:
+    """The error, warning and note lines of ``err`` (a command run without ``-q``: its progress
+    lines dropped); asserts there is no traceback."""
+    assert "Traceback" not in err, err
+    keep = ("error:", "warning:", "note:", "strict:", "internal error")
+    return "\n".join(line for line in err.splitlines() if line.startswith(keep))
+
+
 def digest(path: Path) -> str:
     """SHA-256 of a file (to show it was left untouched)."""
     return hashlib.sha256(path.read_bytes()).hexdigest()

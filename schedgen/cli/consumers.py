@@ -21,6 +21,8 @@ from schedgen.cli.exit_codes import (
     USAGE_ERROR,
     USER_ERROR,
     OptionValueError,
+    Quiet,
+    as_typed,
     option_number,
 )
 from schedgen.cli.exit_codes import fail as _exit_fail
@@ -231,6 +233,7 @@ def register(app: typer.Typer) -> None:
         config: Annotated[Optional[Path], typer.Option("--config", "-c", help="Config whose [margins] replaces the stored one.")] = None,
         loop: Annotated[Optional[list[str]], typer.Option("--loop", "-l", help="Loop name (repeatable; default: all).")] = None,
         limit: Annotated[int, typer.Option(min=0, help="Cells listed per loop at most.")] = 30,
+        quiet: Quiet = False,
     ) -> None:
         """Check the schedule between grid points: re-trim at cell centres, apply the interpolated gains, report stability and input margins.
 
@@ -244,6 +247,8 @@ def register(app: typer.Typer) -> None:
                 result = check_schedule(schedule_file, config, loop or None)
         except SchedgenError as exc:
             _fail(exc)
+        if quiet:  # the exit code says whether every cell passed
+            raise typer.Exit(0 if result.ok else CHECK_FAILED_EXIT)
         for line in format_report(result, limit=limit):
             typer.echo(line)
         if note(noise.count, noise.first):
@@ -261,6 +266,7 @@ def register(app: typer.Typer) -> None:
                          "NAME=VALUE,NAME=VALUE for every grid axis, e.g. --at altitude=10000,airspeed=500.")] = None,
         holes: Annotated[Optional[HoleMode], typer.Option(
             help="At a hole with --at: error (default), or fill from the nearest designed node.")] = None,
+        quiet: Quiet = False,
     ) -> None:
         """Plot the envelope map, gains and margins against airspeed, and with --at the loops at one
         flight condition (needs: pip install schedgen[plot])."""
@@ -287,7 +293,7 @@ def register(app: typer.Typer) -> None:
                 written = plot_schedule(schedule_file, output, loop or None) + written
         except SchedgenError as exc:
             _fail(exc, cli_hint=True)
-        for p in written:
+        for p in [] if quiet else written:
             typer.echo(f"wrote {p}")
 
     @app.command("export-c")
@@ -296,6 +302,7 @@ def register(app: typer.Typer) -> None:
         output: Annotated[Path, typer.Option("--output", "-o", help="C header to write, e.g. gains.h.")],
         loop: Annotated[Optional[list[str]], typer.Option("--loop", "-l", help="Loop name (repeatable; default: all).")] = None,
         prefix: Annotated[str, typer.Option(help="Prefix of every C identifier.")] = "schedgen",
+        quiet: Quiet = False,
     ) -> None:
         """Write a self-contained C99 header: tables and a static inline multilinear lookup per loop."""
         from schedgen.export.c import check_prefix, export_c
@@ -305,7 +312,8 @@ def register(app: typer.Typer) -> None:
         except SchedgenError as exc:  # a bad option value: a usage error, before the file is opened
             _exit_fail(str(exc), USAGE_ERROR)
         try:
-            path = export_c(schedule_file, output, loop or None, prefix)
+            path = export_c(schedule_file, as_typed(output), loop or None, prefix)
         except SchedgenError as exc:
             _fail(exc)
-        typer.echo(f"wrote {path}")
+        if not quiet:
+            typer.echo(f"wrote {path}")

@@ -22,6 +22,8 @@ import enum
 import math
 import os
 import sys
+import typing
+from pathlib import Path
 from typing import Any
 
 import typer
@@ -31,8 +33,14 @@ from typer.exceptions import TyperException
 from schedgen.errors import SchedgenError
 from schedgen.signals import Terminated, handle_sigterm
 
-__all__ = ["OK", "USER_ERROR", "USAGE_ERROR", "REQUIREMENTS_NOT_MET", "INTERRUPTED", "TERMINATED",
+__all__ = ["Quiet", "OK", "USER_ERROR", "USAGE_ERROR", "REQUIREMENTS_NOT_MET", "INTERRUPTED", "TERMINATED",
            "interrupted_code", "fail", "OptionValueError", "option_number", "SchedgenGroup"]
+
+#: The ``--quiet`` / ``-q`` option of every command that writes a file: nothing but errors on the
+#: terminal (no progress, summaries, tables, notes or ``wrote`` lines); the exit code tells the
+#: outcome (3 with ``--strict`` or from ``check`` still says why on one line).
+Quiet = typing.Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors (no progress, summaries, "
+                                            "tables or notes); the exit code tells the outcome.")]
 
 OK = 0
 USER_ERROR = 1
@@ -128,6 +136,25 @@ def _expected(param: Any, message: str) -> str:
     return message[0].lower() + message[1:] if message else "a valid value"
 
 
+#: The raw arguments of the running ``schedgen`` command (set by :class:`SchedgenGroup`).
+ARGV: list[str] = []
+
+
+class _Opts:
+    def __init__(self, opts: tuple[str, ...]) -> None:
+        self.opts, self.secondary_opts = list(opts), []
+
+
+def as_typed(value: Any, opts: tuple[str, ...] = ("-o", "--output")) -> Any:
+    """An output option ``value`` (a Path) as it was typed when the text ends with '/': pathlib
+    drops the slash, so '-o results/' would write a file named 'results' (checked by
+    :func:`schedgen.safe_io.check_output`, which refuses such a name for a file)."""
+    text = _given(_Opts(opts), ARGV)
+    if text is not None and text.endswith(("/", os.sep)) and Path(text) == Path(value):
+        return text
+    return value
+
+
 def usage_line(exc: Any, argv: list[str]) -> str:
     """One line for a click/typer usage error: for a bad option value the option, the value and
     what it accepts (``--altitude: got '0x10', expected a finite number``); otherwise click's
@@ -158,6 +185,7 @@ class SchedgenGroup(TyperGroup):
         install()  # well-formed option values parsed without importing pydantic (typer >= 0.20)
         # the raw arguments: a bad option value's error line quotes the value given
         self._argv = [str(a) for a in (sys.argv[1:] if args is None else args)]
+        ARGV[:] = self._argv
         with handle_sigterm():
             return super().main(args, *rest, **kwargs)
 

@@ -29,6 +29,7 @@ from typing import Annotated, Any
 import numpy as np
 import typer
 
+from schedgen.cli.exit_codes import Quiet, as_typed
 from schedgen.errors import SchedgenError
 
 __all__ = ["starter_config", "register"]
@@ -341,13 +342,15 @@ def register(app: typer.Typer) -> None:
         output: Annotated[Path, typer.Option("--output", "-o", help="Config file to write (TOML), e.g. my.toml.")],
         model: Annotated[str, typer.Option("--model", "-m", help="Built-in model (f16, aerosonde), FILE.py:factory, or jsbsim:AIRCRAFT (a JSBSim aircraft name or .xml).")] = "f16",
         force: Annotated[bool, typer.Option("--force", help="Replace an existing file.")] = False,
+        quiet: Quiet = False,
     ) -> None:
         """Write a commented starting config built from the model's states, inputs, outputs, limits and units."""
         from schedgen.cli.consumers import _fail
         from schedgen.export.report import _write_atomic
-        from schedgen.safe_io import check_output
+        from schedgen.safe_io import check_output, file_name
 
         try:
+            file_name(as_typed(output), "init")
             if output.is_dir():
                 raise SchedgenError(f"init: output '{output}' is a directory; give a file name such as {output / 'my.toml'}")
             if output.exists() and not force:
@@ -366,4 +369,5 @@ def register(app: typer.Typer) -> None:
                 raise SchedgenError(f"init: cannot write '{output}': {exc.strerror or exc}") from None
         except SchedgenError as exc:
             _fail(exc)
-        typer.echo(f"wrote {output}; run it with: schedgen run {output} -o {output.with_suffix('.h5').name}")
+        if not quiet:
+            typer.echo(f"wrote {output}; run it with: schedgen run {output} -o {output.with_suffix('.h5').name}")

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from schedgen.cli.exit_codes import fail
+from schedgen.cli.exit_codes import Quiet, as_typed, fail
 from schedgen.errors import SchedgenError
 
 __all__ = ["register"]
@@ -21,6 +21,7 @@ def register(app: typer.Typer) -> None:
         schedule_file: Annotated[Path, typer.Argument(help="Schedule of a JSBSim aircraft (model jsbsim:...).")],
         output: Annotated[Path, typer.Option("--output", "-o", help="JSBSim system XML to write, e.g. fcs.xml.")],
         loop: Annotated[Optional[list[str]], typer.Option("--loop", "-l", help="Loop name (repeatable; default: all).")] = None,
+        quiet: Quiet = False,
     ) -> None:
         """Write the scheduled law as a JSBSim <system>: gain, trim and reference-model tables of altitude and
         airspeed, integrators and reference-model filters, surfaces written to the aircraft's properties."""
@@ -29,7 +30,8 @@ def register(app: typer.Typer) -> None:
 
         try:
             loops = list(loop or open_schedule(schedule_file).loops)
-            path = write_fcs(schedule_file, loops, output)
+            path = write_fcs(schedule_file, loops, as_typed(output))
         except SchedgenError as exc:
             fail(exc)
-        typer.echo(f"wrote {path}")
+        if not quiet:
+            typer.echo(f"wrote {path}")

@@ -7,6 +7,8 @@ from typing import Annotated, Optional
 
 import typer
 
+from schedgen.cli.exit_codes import Quiet, as_typed
+
 from schedgen.errors import SchedgenError
 
 __all__ = ["register"]
@@ -22,6 +24,7 @@ def register(app: typer.Typer) -> None:
         loop: Annotated[Optional[list[str]], typer.Option("--loop", "-l", help="Loop name (repeatable; default: all).")] = None,
         at: Annotated[Optional[str], typer.Option(
             "--at", help="Also show the loops at this flight condition, e.g. --at altitude=10000,airspeed=500.")] = None,
+        quiet: Quiet = False,
     ) -> None:
         """Write one self-contained HTML report: envelope, gains, margins, failures, provenance (needs: pip install schedgen[plot])."""
         from schedgen.cli.consumers import _fail, _parse_at
@@ -29,7 +32,8 @@ def register(app: typer.Typer) -> None:
 
         try:
             point = _parse_at([p for p in at.split(",") if p.strip()], "report") if at else None
-            path = write_report(schedule_file, output, loop or None, point)
+            path = write_report(schedule_file, as_typed(output), loop or None, point)
         except SchedgenError as exc:
             _fail(exc, cli_hint=True)
-        typer.echo(f"wrote {path}")
+        if not quiet:
+            typer.echo(f"wrote {path}")

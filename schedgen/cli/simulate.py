@@ -17,6 +17,7 @@ import typer
 from schedgen.cli.exit_codes import (
     REQUIREMENTS_NOT_MET,
     OptionValueError,
+    Quiet,
     fail,
     option_number,
 )
@@ -140,7 +141,7 @@ def register(app: typer.Typer) -> None:
         histories: Annotated[Optional[list[str]], typer.Option("--histories", help="Store the time history of this point in every scenario: an index or altitude=A,airspeed=V (repeatable).")] = None,
         scenario: Annotated[Optional[list[str]], typer.Option("--scenario", "-s", help="Only this scenario (repeatable; default: all, replacing /simulation); the file's other scenarios are kept.")] = None,
         limit: Annotated[int, typer.Option(min=0, help="Failing points listed per scenario at most.")] = 20,
-        quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")] = False,
+        quiet: Quiet = False,
         strict: Annotated[bool, typer.Option("--strict", help="Exit code 3 when a flown point stops or misses the scenario's requirements (the file is still written).")] = False,
     ) -> None:
         """Fly the scheduled law on the nonlinear model ([[simulate]] scenarios) and add /simulation to FILE.h5 (replacing any)."""
@@ -154,6 +155,7 @@ def register(app: typer.Typer) -> None:
         )
         from schedgen.run import pipeline
         from schedgen.schedule.file import check_model_names, design_ids
+        from schedgen.safe_io import check_output
         from schedgen.schedule.lookup import open_schedule
 
         try:
@@ -186,13 +188,15 @@ def register(app: typer.Typer) -> None:
             if not chosen:
                 raise ConfigError("simulate: the config has no [[simulate]] tables; nothing to fly")
             env = pipeline.read_envelope(schedule_file)
+            check_output(schedule_file)  # replaced in place: not read-only, its directory writable (before the flights)
             results = pipeline.simulate_envelope(cfg, env, sched, chosen, extra, progress=SampleProgress(quiet))
             pipeline.write_simulation(schedule_file, results, config.read_text() if config is not None else sched.config_text,
                                       keep_others=bool(scenario), flown_designs=flown_designs)
         except SchedgenError as exc:
             _fail(exc)
-        for line in simulation_summary(results, limit):
-            typer.echo(line)
-        typer.echo(f"wrote {schedule_file}")
+        if not quiet:
+            for line in simulation_summary(results, limit):
+                typer.echo(line)
+            typer.echo(f"wrote {schedule_file}")
         if strict:
             strict_exit(results)

@@ -18,7 +18,9 @@ from schedgen import __version__
 from schedgen.cli.exit_codes import (
     REQUIREMENTS_NOT_MET,
     OptionValueError,
+    Quiet,
     SchedgenGroup,
+    as_typed,
     interrupted_code,
 )
 from schedgen.cli.exit_codes import fail as _exit_fail
@@ -91,7 +93,6 @@ def _trim_summary(env, seconds: float) -> None:  # type: ignore[no-untyped-def]
                     [[count, text] for text, count in kinds[:8]], numeric=(0,), caption=more)
 
 
-Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")]
 MaxPoints = Annotated[
     Optional[int], typer.Option("--max-points", min=1, help="Accept grids up to this many points (default 1,000,000; "
                                 "larger grids are refused with a time and size estimate).")
@@ -134,10 +135,11 @@ def trim(
 ) -> None:
     """Trim and linearize the model over the envelope grid and write FILE.h5."""
     from schedgen.run import pipeline
-    from schedgen.safe_io import check_output
+    from schedgen.safe_io import check_output, file_name
 
     notes: list[str] = []
     try:
+        file_name(as_typed(output))
         cfg = pipeline.load_config(config)
         check_output(output, _inputs(config, cfg))
         t0 = time.perf_counter()
@@ -150,6 +152,8 @@ def trim(
     except KeyboardInterrupt as exc:
         typer.echo("\ninterrupted: nothing was written", err=True)
         raise typer.Exit(interrupted_code(exc)) from None
+    if quiet:
+        return
     _notes(notes)
     _trim_summary(env, time.perf_counter() - t0)
     typer.echo(f"wrote {output}")
@@ -210,24 +214,28 @@ def _design_summary(designs, seconds: float) -> None:  # type: ignore[no-untyped
 def design(
     schedule_file: Annotated[Path, typer.Argument(help="Schedule file written by 'schedgen trim'.")],
     config: ConfigOption = None,
+    quiet: Quiet = False,
 ) -> None:
     """Design the LQR PI loops at every feasible point and add them to FILE.h5 (replacing any)."""
     from schedgen.run import pipeline
+    from schedgen.safe_io import check_output
 
     try:
         env, loops, _, text = _analysis(schedule_file, config, "design")
         if not loops:
             raise SchedgenError("design: the config has no [[design]] tables; nothing to design (the file is unchanged)")
         pipeline.check_design_names(schedule_file, loops)  # a case clash found before the work, not after it
+        check_output(schedule_file)  # replaced in place: not read-only, its directory writable (before the work)
         t0 = time.perf_counter()
         with capture_stderr() as noise:  # solver/numpy warnings: counted, not shown
             designs = pipeline.design_envelope(env, loops)
         notes = pipeline.write_design(schedule_file, env, designs, text) + [m for m in [noise_note(noise.count, noise.first)] if m]
     except SchedgenError as exc:
         _fail(exc)
-    _design_summary(designs, time.perf_counter() - t0)
-    typer.echo(f"wrote {schedule_file}")
-    _notes(notes)
+    if not quiet:
+        _design_summary(designs, time.perf_counter() - t0)
+        typer.echo(f"wrote {schedule_file}")
+        _notes(notes)
 
 
 def _margins_summary(env, designs, results, spec, seconds: float, limit: int = 20) -> None:  # type: ignore[no-untyped-def]
@@ -262,9 +270,11 @@ def margins(
     schedule_file: Annotated[Path, typer.Argument(help="Schedule file with a design ('schedgen design').")],
     config: ConfigOption = None,
     strict: Strict = False,
+    quiet: Quiet = False,
 ) -> None:
     """Compute stability margins of the config's loops and add them to FILE.h5 (replacing those loops' margins)."""
     from schedgen.run import pipeline
+    from schedgen.safe_io import check_output
 
     try:
         env, loops, spec, text = _analysis(schedule_file, config, "margins")
@@ -272,15 +282,17 @@ def margins(
             raise SchedgenError("margins: the config has no [[design]] tables, so no loop to analyse "
                                 "(the file is unchanged)")
         designs = pipeline.read_designs(schedule_file, env, loops)
+        check_output(schedule_file)  # replaced in place: not read-only, its directory writable (before the work)
         t0 = time.perf_counter()
         with capture_stderr() as noise:
             results = pipeline.margins_envelope(designs, spec)
         notes = pipeline.write_margins(schedule_file, env, designs, results, spec, text) + [m for m in [noise_note(noise.count, noise.first)] if m]
     except SchedgenError as exc:
         _fail(exc)
-    _margins_summary(env, designs, results, spec, time.perf_counter() - t0)
-    typer.echo(f"wrote {schedule_file}")
-    _notes(notes)
+    if not quiet:
+        _margins_summary(env, designs, results, spec, time.perf_counter() - t0)
+        typer.echo(f"wrote {schedule_file}")
+        _notes(notes)
     if strict:
         _strict_exit(designs, results)
 
@@ -320,7 +332,7 @@ def run(
 
     from schedgen.cli.simulate import SampleProgress
     from schedgen.run import pipeline
-    from schedgen.safe_io import check_output
+    from schedgen.safe_io import check_output, file_name
 
     n_workers = workers or pipeline.default_workers()
     partial = pipeline.partial_directory(output)
@@ -331,6 +343,7 @@ def run(
         if scheduler and workers is not None:
             raise OptionValueError(f"--workers / -j {workers} with --scheduler {scheduler!r}: the existing cluster has its "
                                    "own workers; -j sets local worker processes (and the --dask cluster's size)")
+        file_name(as_typed(output))
         cfg = pipeline.load_config(config)
         check_output(output, _inputs(config, cfg))
         t0 = time.perf_counter()
@@ -348,6 +361,17 @@ def run(
         typer.echo(f"error: a worker process died; finished chunks are kept in {partial}; run again with --resume", err=True)
         raise typer.Exit(1) from None
     wall = time.perf_counter() - t0
+    if not quiet:
+        _run_summary(result, cfg, wall, "Dask" if (dask or scheduler) else f"{result.workers} worker(s)", partial, output)
+    if strict:
+        from schedgen.cli.simulate import strict_exit as simulation_strict_exit
+
+        _strict_exit(result.designs, result.margins)
+        simulation_strict_exit(result.simulations)
+
+
+def _run_summary(result, cfg, wall: float, where: str, partial: Path, output: Path) -> None:  # type: ignore[no-untyped-def]
+    """What ``run`` prints without ``-q``: the stage summaries, the timing table and the notes."""
     timing = {t.stage: t for t in result.timings}
     _trim_summary(result.env, timing["trim"].seconds)
     if result.designs:
@@ -358,7 +382,6 @@ def run(
 
         for line in simulation_summary(result.simulations):
             typer.echo(line)
-    where = "Dask" if (dask or scheduler) else f"{result.workers} worker(s)"
     typer.echo(f"chunks: {result.chunks} on {where}" + (f", {result.resumed} resumed from {partial}" if result.resumed else ""))
     rows = [[t.stage, f"{t.seconds:.3f}", t.points, f"{t.rate:.0f}"] for t in result.timings]
     rows.append(["total (wall)", f"{wall:.3f}", "", ""])
@@ -366,8 +389,3 @@ def run(
                 caption="stage times are summed over workers")
     typer.echo(f"wrote {output}")
     _notes(result.notes)
-    if strict:
-        from schedgen.cli.simulate import strict_exit as simulation_strict_exit
-
-        _strict_exit(result.designs, result.margins)
-        simulation_strict_exit(result.simulations)

@@ -50,7 +50,7 @@ import numpy as np
 from schedgen import __version__
 from schedgen.errors import LookupError_, SchedgenError
 from schedgen.export.c_text import comment_text
-from schedgen.safe_io import atomic_text, check_output
+from schedgen.safe_io import atomic_text, check_output, file_name
 from schedgen.schedule.file import schedule_inputs
 from schedgen.schedule.lookup import Schedule, ScheduleLoop, open_schedule
 from schedgen.schedule.tables import NODE_SNAP
@@ -526,6 +526,7 @@ def export_c(path: str | Path, output: str | Path, loops: Sequence[str] | None =
     ------
     ScheduleFileError, LookupError_
     """
+    file_name(output, "export-c")
     output = Path(output)
     check_prefix(prefix)
     inputs = schedule_inputs(path)  # the schedule, and its model's file (a .py factory, a JSBSim .xml)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar
@@ -64,9 +65,16 @@ def save_figure(fig: Any, path: Path, dpi: int = 110) -> Path:
 
 
 def make_directory(out: Path) -> None:
-    """Create the output directory ``out`` (and parents), or a one-line error."""
+    """Create the output directory ``out`` (its parent must exist, as for every output: a typo
+    in a path must not create a tree of directories), or a one-line error."""
+    parent = out.parent if str(out.parent) else Path(".")
+    if os.path.lexists(out) and not out.is_dir():
+        raise SchedgenError(f"plot: output '{out}' exists and is not a directory; expected a directory for the PNG files")
+    if not out.is_dir() and not parent.is_dir():
+        raise SchedgenError(f"plot: directory '{parent}' does not exist (the output directory '{out}' is created "
+                            "in an existing one)")
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        out.mkdir(exist_ok=True)
     except OSError as exc:
         raise SchedgenError(f"plot: cannot create '{out}': {exc.strerror or exc}") from None
 

@@ -23,7 +23,7 @@ import h5py
 import numpy as np
 
 from schedgen.errors import SchedgenError, ScheduleFileError
-from schedgen.safe_io import atomic_text, check_output
+from schedgen.safe_io import atomic_text, check_output, file_name
 from schedgen.schedule.file import (
     check_schedule_file,
     decode_strings,
@@ -166,14 +166,15 @@ def write_report(path: str | Path, output: str | Path, loops: Sequence[str] | No
     ScheduleFileError
         The file cannot be read.
     """
+    file_name(output, "report")
     path, output = Path(path), Path(output)
-    info = _read(path)
     directory = output.parent if str(output.parent) else Path(".")
     if not directory.is_dir():
         raise SchedgenError(f"report: directory '{directory}' does not exist")
     if output.is_dir():
         raise SchedgenError(f"report: output '{output}' is a directory; give a file name such as {output / 'report.html'}")
     check_output(output, schedule_inputs(path), "report")  # before the (slow) plots: not the schedule, a device or read-only
+    info = _read(path)
     names = list(info["loops"]) if loops is None else list(loops)
     unknown = [n for n in names if n not in info["loops"]]
     if unknown:

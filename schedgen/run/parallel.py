@@ -157,7 +157,7 @@ def execute(
     done = 0
     if store is not None:
         for c in chunks:
-            r = store.load(c, config.shape)
+            r = store.load(c, config.shape, config, stages)
             if r is not None:
                 have.add(c.index)
                 done += len(r.points)

@@ -589,8 +589,8 @@ def run(
     for name, value in (("workers", workers), ("chunk_points", chunk_points)):  # the CLI checks its options; the API here
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
             raise SchedgenError(f"run: {name} = {value!r}, expected an integer >= 1")
-    path = Path(path)
     check_output(path)  # before any work: not a directory/device, not read-only, directory writable
+    path = Path(path)
     check_grid(config, max_points, workers)
     stages = STAGES if config.design else ("trim",)
     # a chunk file is bounded by what its points can hold: 64 x the estimate (tuning and adaptive

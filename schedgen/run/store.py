@@ -34,7 +34,7 @@ from schedgen import __version__
 from schedgen.errors import SchedgenError
 from schedgen.run.chunks import Chunk, ChunkResult
 
-__all__ = ["ChunkStore", "work_tag", "model_source_digest", "encode", "decode", "STORE_FORMAT", "STORE_VERSION", "BASE_BYTES"]
+__all__ = ["ChunkStore", "check_fits", "work_tag", "model_source_digest", "encode", "decode", "STORE_FORMAT", "STORE_VERSION", "BASE_BYTES"]
 
 STORE_FORMAT = "schedgen-chunk"
 STORE_VERSION = 2
@@ -241,6 +241,74 @@ def loads(data: bytes) -> tuple[str, ChunkResult]:
     return str(head.get("tag")), result
 
 
+# --------------------------------------------------------------------------- fit to the run
+
+
+def check_fits(result: ChunkResult, config: Any, chunk: Chunk, stages: tuple[str, ...]) -> None:
+    """Raise :class:`DamagedChunk` unless a loaded chunk is one this run could have computed.
+
+    The digest detects damage, not forgery: a file with the right name, tag and digest can still
+    hold another grid's breakpoints, the states of another model, loops the config does not have,
+    arrays of other shapes or dtypes, NaN where a value is required. Each of those is refused here,
+    before the chunk is merged into anything (the whole-file and the streamed writers alike): the
+    labels against the run's config and model, then the values as every reader checks a schedule,
+    on the chunk written alone as a one-chunk schedule (in memory).
+    """
+    from schedgen.run.chunks import _model
+
+    if result.config_sha256 != config.sha256:
+        raise DamagedChunk("computed for another config (its config_sha256 differs)")
+    env = result.env
+    want = [(config.axes[0].name, config.axes[0].values[slice(*chunk.rows)]), (config.axes[1].name, config.axes[1].values)]
+    got = list(env.axes) if isinstance(env.axes, (list, tuple)) else []
+    if len(got) != 2 or any(
+            len(g) != 3 or g[0] != name or np.shape(g[1]) != np.shape(v)
+            or not np.array_equal(np.asarray(g[1], dtype=float), v) for g, (name, v) in zip(got, want)):
+        raise DamagedChunk("its breakpoints are not this grid's rows")
+    model = _model(config, chunk.combo)
+    for what in ("states", "inputs", "outputs"):
+        if list(getattr(env, what)) != list(getattr(model, what)):
+            raise DamagedChunk(f"its {what} {list(getattr(env, what))[:6]} are not the model's")
+    loops = list(config.design) if "design" in stages else []
+    if [getattr(getattr(d, "result", None), "name", None) for d in result.designs] != [lp.name for lp in loops]:
+        raise DamagedChunk(f"its loops are not the config's {[lp.name for lp in loops]}")
+    for d, lp in zip(result.designs, loops):
+        r = d.result
+        if (list(r.loop_states), list(r.loop_inputs), list(r.loop_outputs)) != (list(lp.states), list(lp.inputs), list(lp.outputs)):
+            raise DamagedChunk(f"its loop '{lp.name}' has other states, inputs or outputs than the config's")
+    margin_loops = [lp.name for lp in loops] if "margins" in stages else []
+    if len(result.margins) != len(margin_loops):  # one per loop, in the loops' order
+        raise DamagedChunk(f"it holds {len(result.margins)} margin results, expected one per loop {margin_loops}")
+    _check_values(result, config.margins)
+
+
+def _check_values(result: ChunkResult, spec: Any) -> None:
+    """The chunk written alone into an in-memory schedule and validated as every reader does
+    (shapes by labels, float dtypes, flags 0/1, finite and bounded values where required)."""
+    import h5py
+
+    from schedgen.analysis.margins.results import FIELDS as MARGIN_FIELDS
+    from schedgen.design import CONTROL_LAW
+    from schedgen.schedule import file as schedule
+    from schedgen.schedule.validate import validate_schedule
+
+    try:
+        with h5py.File(io.BytesIO(), "w") as f:
+            schedule.write_envelope(f, result.env)
+            if result.designs:
+                schedule.write_design(f, result.env, result.designs, CONTROL_LAW)
+            if result.margins:
+                schedule.write_margins(f, result.env, result.designs, result.margins, spec, MARGIN_FIELDS)
+            grid = validate_schedule(f, "chunk")
+            for name in f.get("design", {}):  # the adaptive tables, as the lookup reads them
+                schedule.read_adaptive(f["design"][name], grid, f"/design/{name}")
+    except SchedgenError as exc:
+        text = str(exc).replace("schedule: 'chunk' ", "").split("; the file is damaged")[0]
+        raise DamagedChunk(f"its results are not a valid schedule: {text}") from None
+    except Exception as exc:  # noqa: BLE001 - a forged value the writers cannot even store
+        raise DamagedChunk(f"its results cannot be written ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})") from None
+
+
 # --------------------------------------------------------------------------- the store
 
 
@@ -274,9 +342,11 @@ class ChunkStore:
     def _path(self, chunk: Chunk) -> Path:
         return self.directory / f"chunk_{chunk.index:06d}{_SUFFIX}"
 
-    def load(self, chunk: Chunk, shape: tuple[int, ...] | None = None) -> ChunkResult | None:
+    def load(self, chunk: Chunk, shape: tuple[int, ...] | None = None, config: Any = None,
+             stages: tuple[str, ...] = ("trim", "design", "margins")) -> ChunkResult | None:
         """The saved result of ``chunk`` (on a grid of ``shape``), or None if absent, damaged or
-        from other work."""
+        from other work. With the run's ``config`` (and ``stages``), a chunk that does not fit the
+        run (:func:`check_fits`) is damaged too."""
         path = self._path(chunk)
         limit = None
         if self.max_bytes_per_point is not None and shape is not None:
@@ -301,6 +371,8 @@ class ChunkStore:
                 if not np.array_equal(result.points, chunk.points(shape)) or \
                         np.shape(result.env.feasible) != (rows, shape[1]):
                     raise DamagedChunk("its points or array shapes do not match the chunk")
+            if tag == self.tag and config is not None:
+                check_fits(result, config, chunk, stages)
         except DamagedChunk as exc:
             self.damaged.append(f"{path.name}: {exc}")
             return None

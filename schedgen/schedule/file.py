@@ -1271,8 +1271,9 @@ def read_adaptive(g: h5py.Group, shape: tuple[int, ...], where: str,
     designed = designed.astype(bool)
     fields = {}
     for k in ADAPTIVE_FIELDS:
-        if a[k].dtype.kind not in "iuf":
-            raise ScheduleFileError(f"schedule: {where}/adaptive/{k} has dtype {a[k].dtype}, expected numbers")
+        if a[k].dtype.kind != "f":  # as schedgen writes them (an integer table has no NaN for a hole)
+            raise ScheduleFileError(f"schedule: {where}/adaptive/{k} has dtype {a[k].dtype}, expected "
+                                    "floating-point numbers (float64, as schedgen writes)")
         v = np.asarray(a[k][()], dtype=float)
         if v.shape != (*shape, *tails[k]):
             raise ScheduleFileError(f"schedule: {where}/adaptive/{k} has shape {v.shape}, expected "
@@ -1288,7 +1289,10 @@ def read_adaptive(g: h5py.Group, shape: tuple[int, ...], where: str,
                                     f"expected a magnitude of at most {MAX_TABLE_VALUE:g} (no design has such values)")
         fields[k] = v
     gamma = a["gamma"]
-    if gamma.dtype.kind not in "iuf" or tuple(gamma.shape) != (labels["regressor"],) \
+    if gamma.dtype.kind != "f":
+        raise ScheduleFileError(f"schedule: {where}/adaptive/gamma has dtype {gamma.dtype}, expected "
+                                "floating-point numbers (float64, as schedgen writes)")
+    if tuple(gamma.shape) != (labels["regressor"],) \
             or not (np.isfinite(gamma[()]).all() and (gamma[()] > 0).all()):
         raise ScheduleFileError(f"schedule: {where}/adaptive/gamma has shape {tuple(gamma.shape)}, expected "
                                 f"{labels['regressor']} positive rates, one per regressor entry")

@@ -59,6 +59,12 @@ STAGE_DESIGN_FIELDS: dict[str, tuple[str, ...]] = {
     "K_servo": ("loop_input", "servo_state"),
 }
 
+#: Optional ``[design.tune]`` outcome of a ``/design/<loop>`` group (float, grid first); its flags
+#: are ``tuned`` and ``margins_met``.
+TUNE_FLOAT_FIELDS: tuple[str, ...] = (
+    "weights_integral", "weights_state", "weights_input", "state_scale", "rise_time", "reference_rise_time",
+    "rise_time_ratio", "tracking_error_peak", "tracking_error_bound", "peak_input_per_command", "overshoot",
+)
 
 #: Datasets of every ``/margins/<loop>`` group (``input_*`` per loop input, ``output_*`` per
 #: measured state, the others grid-shaped).
@@ -128,6 +134,14 @@ class _Checker:
             self.fail(ds.name, f"has shape {tuple(ds.shape)}, expected the grid {tuple(lead)} first")
         return ds[()]
 
+    def floats(self, ds: h5py.Dataset, shape: Sequence[int] | None = None, lead: Sequence[int] | None = None) -> np.ndarray:
+        """:meth:`numeric`, and of a floating-point dtype: schedgen writes every value (gains,
+        models, trims, margins, metrics, axes) as float64, NaN marking a point without one. An
+        integer or boolean table has no NaN for a hole and is another tool's file, not a schedule."""
+        if ds.dtype.kind != "f":
+            self.fail(ds.name, f"has dtype {ds.dtype}, expected floating-point numbers (float64, as schedgen writes)")
+        return self.numeric(ds, shape, lead)
+
     def labels(self, name: str, group: h5py.Group | None = None) -> int:
         return len(self.names(name, group))
 
@@ -166,7 +180,7 @@ class _Checker:
         a = self.numeric(ds, shape)
         bad = ~np.isin(a, (0, 1))
         if bad.any():
-            self.fail(ds.name, f"holds {a[bad].ravel()[0]!r}, expected 0 or 1")
+            self.fail(ds.name, f"holds {a[bad].ravel()[0].item()!r}, expected 0 or 1")
         return a.astype(bool)
 
     def node(self, index: Sequence[int]) -> str:
@@ -281,7 +295,7 @@ class _Checker:
         self.axes: list[tuple[str, np.ndarray]] = []
         for name in names:
             ds = self.dataset(name)
-            v = self.numeric(ds)
+            v = self.floats(ds)
             if v.ndim != 1 or v.size == 0:
                 self.fail(ds.name, f"has shape {v.shape}, expected a non-empty 1-D axis")
             if not np.isfinite(v).all():
@@ -327,11 +341,11 @@ class _Checker:
             if name in ("C", "D") and name not in f["linear"]:
                 continue
             ds = self.dataset(name, f["linear"])
-            self.finite_at(ds, self.numeric(ds, (*grid, *tail)), feasible, "feasible")
+            self.finite_at(ds, self.floats(ds, (*grid, *tail)), feasible, "feasible")
         for name, tail in (("x", (nx,)), ("u", (nu,)), ("y", (ny,)), ("residual", ())):
             if name in f["trim"]:
                 ds = self.dataset(name, f["trim"])
-                data = self.numeric(ds, (*grid, *tail))
+                data = self.floats(ds, (*grid, *tail))
                 if name in ("x", "u"):  # the design stage copies them into every loop's trim
                     self.finite_at(ds, data, feasible, "feasible", MAX_TABLE_VALUE)
         for name in ("reason", "method"):
@@ -374,13 +388,27 @@ class _Checker:
                         self.fail(ds.name, f"has shape {tuple(ds.shape)}, expected the grid {grid}")
                     continue
                 tail = None if any(sizes.get(d) is None for d in dims) else tuple(sizes[d] for d in dims)  # type: ignore[misc]
-                data = self.numeric(ds, (*grid, *tail) if tail is not None else None, lead=grid)
+                data = self.floats(ds, (*grid, *tail) if tail is not None else None, lead=grid)
                 if ds.ndim != len(grid) + len(dims):
                     self.fail(ds.name, f"has shape {tuple(ds.shape)}, expected {len(grid) + len(dims)} dimensions")
                 if k in DESIGN_FIELDS:  # what lookups, the law and export-c serve
                     self.finite_at(ds, data, designed, "designed", MAX_TABLE_VALUE)
                 elif k in ("A_p", "B_p", "C_p", "D_p"):
                     self.finite_at(ds, data, designed, "designed")
+            for k in TUNE_FLOAT_FIELDS:
+                if k in g:
+                    self.floats(self.dataset(k, g), lead=grid)
+            for k in ("tuned", "margins_met"):
+                if k in g:
+                    self.flags(self.dataset(k, g), grid)
+            a = g.get("adaptive")
+            if isinstance(a, h5py.Group):  # its shapes and values: schedule.file.read_adaptive, for its readers
+                from schedgen.schedule.file import ADAPTIVE_FIELDS
+
+                for k in (*ADAPTIVE_FIELDS, "gamma"):
+                    ds = a.get(k)
+                    if isinstance(ds, h5py.Dataset) and ds.dtype.kind != "f":
+                        self.fail(ds.name, f"has dtype {ds.dtype}, expected floating-point numbers (float64, as schedgen writes)")
 
     def margins(self, grid: tuple[int, ...]) -> None:
         for name, g in self.groups("margins", "loop"):
@@ -396,7 +424,7 @@ class _Checker:
                 if k in ("stable", "meets_requirements"):
                     self.flags(ds, grid)
                 else:
-                    self.numeric(ds, (*grid, *tail))
+                    self.floats(ds, (*grid, *tail))
             if "failures" in g:
                 ds = self.dataset("failures", g)
                 self.strings(ds, (ds.shape[0],) if ds.ndim == 1 else None)
@@ -415,7 +443,7 @@ class _Checker:
                 elif k == "reason":
                     self.strings(ds, shape)
                 else:
-                    self.numeric(ds, shape)
+                    self.floats(ds, shape)
             if "failures" in g:
                 ds = self.dataset("failures", g)
                 self.strings(ds, (ds.shape[0],) if ds.ndim == 1 else None)
@@ -430,19 +458,19 @@ class _Checker:
             if idx.ndim != 1 or idx.dtype.kind not in "iu" or (idx < 0).any() or (idx >= flown.size).any():
                 self.fail(f"{h.name}/history_point", f"holds {idx!r:.60}, expected indices of the scenario's "
                                                      f"{flown.size} points")
-            t = self.numeric(self.dataset("time", h))
+            t = self.floats(self.dataset("time", h))
             if t.ndim != 1 or not np.isfinite(t).all() or (np.diff(t) <= 0).any():
                 self.fail(f"{h.name}/time", "is not a finite, strictly increasing 1-D time axis")
             k, T = idx.size, t.size
             for key, dim in HISTORY_FIELDS.items():
                 ds = self.dataset(key, h)
                 shape = (k, T, hs[dim]) if dim else (k,)
-                if key == "completed":
+                if key in ("completed", "limited"):
                     self.flags(ds, shape)
                 elif key == "reason":
                     self.strings(ds, shape)
                 else:
-                    self.numeric(ds, shape)
+                    self.floats(ds, shape)
 
 
 def validate_schedule(f: h5py.File, path: str | Path, envelope: bool = True) -> tuple[int, ...]:

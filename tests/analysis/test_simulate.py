@@ -468,7 +468,7 @@ tracking_error = 0.1
     c = tmp_path / "c.toml"
     c.write_text(text)
     out = tmp_path / "r.h5"
-    res = runner.invoke(app, ["run", str(c), "-o", str(out), "-q", "-j", "1"])
+    res = runner.invoke(app, ["run", str(c), "-o", str(out), "-j", "1"])
     assert res.exit_code == 0, res.output
     assert "simulate 'pitch' (cell_centres" in res.output and "FAIL [altitude 15000, airspeed 350]" in res.output
     with h5py.File(out) as f:

@@ -26,7 +26,7 @@ def test_version_and_help():
 def test_trim_good_config(write_config, tmp_path):
     cfg = write_config(SMALL_F16)
     out_file = tmp_path / "f16.h5"
-    result, out = run("trim", cfg, "-o", out_file, "--quiet")
+    result, out = run("trim", cfg, "-o", out_file)
     assert result.exit_code == 0, out
     assert "points feasible" in out
     with h5py.File(out_file) as f:
@@ -52,7 +52,7 @@ BAD = [
 def test_bad_config_one_line_error(write_config, tmp_path, label, text, message):
     cfg = write_config(text)
     out_file = tmp_path / "out.h5"
-    result, out = run("trim", cfg, "-o", out_file, "--quiet")
+    result, out = run("trim", cfg, "-o", out_file)
     assert result.exit_code == 1, out
     assert message in out
     assert "Traceback" not in out and out.strip().count("\n") == 0
@@ -94,7 +94,7 @@ def test_bad_user_model(write_config, tmp_path, source, message):
     if source is not None:
         (tmp_path / "mymodel.py").write_text(source)
     cfg = write_config(SMALL_F16.replace('name = "f16"', 'name = "mymodel.py:build"').replace("parameters = { xcg = 0.35 }", ""))
-    result, out = run("trim", cfg, "-o", tmp_path / "o.h5", "--quiet")
+    result, out = run("trim", cfg, "-o", tmp_path / "o.h5")
     assert result.exit_code == 1, out
     assert message in out and "Traceback" not in out
 
@@ -104,6 +104,6 @@ def test_user_model_from_config_directory(tmp_path, write_config):
     (tmp_path / "light.py").write_text(example)
     cfg = write_config('[model]\nname = "light.py:build"\nparameters = { mass = 1100.0 }\n'
                        '[grid]\naltitude = [0.0, 1000.0]\nairspeed = [35.0, 50.0]\n')
-    result, out = run("trim", cfg, "-o", tmp_path / "o.h5", "--quiet")
+    result, out = run("trim", cfg, "-o", tmp_path / "o.h5")
     assert result.exit_code == 0, out
     assert "4/4 points feasible" in out

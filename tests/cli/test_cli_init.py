@@ -72,7 +72,7 @@ def test_init_refuses_to_overwrite(tmp_path):
 
 
 def test_shipped_user_model_config_runs(tmp_path):
-    r = runner.invoke(app, ["run", str(ROOT / "configs" / "example_user_model.toml"), "-o", str(tmp_path / "u.h5"), "-q"])
+    r = runner.invoke(app, ["run", str(ROOT / "configs" / "example_user_model.toml"), "-o", str(tmp_path / "u.h5")])
     assert r.exit_code == 0, r.output
     assert "designed" in r.output
 

@@ -29,6 +29,7 @@ from conftest import (
     build_schedule,
     cli,
     digest,
+    messages,
     one_line,
 )
 
@@ -409,9 +410,9 @@ def test_no_pickle_anywhere_schedgen_reads_back(tiny, tmp_path):
 
     for name in ("chunk_000000.npz", "chunk_000000.pkl"):
         (partial / name).write_bytes(pickle.dumps({"version": 1, "tag": "x", "result": Evil()}))
-    code, out_text, err = cli("run", tiny, "-o", out, "-q", "--resume", "-j", "1", "--chunk-points", "2")
+    code, out_text, err = cli("run", tiny, "-o", out, "--resume", "-j", "1", "--chunk-points", "2")
     assert code == 0, err
-    one_line(err, "damaged chunk file", "recomputed")
+    one_line(messages(err), "damaged chunk file", "recomputed")
     assert not marker.exists() and out.exists()
 
 
@@ -430,9 +431,9 @@ def test_corrupt_chunk_is_detected_and_recomputed(tiny, tmp_path, damage):
     else:
         data = data[: len(data) // 3]
     files[0].write_bytes(bytes(data))
-    code, out_text, err = cli("run", tiny, "-o", out, "-q", "--resume", "-j", "1", "--chunk-points", "2")
+    code, out_text, err = cli("run", tiny, "-o", out, "--resume", "-j", "1", "--chunk-points", "2")
     assert code == 0, err
-    one_line(err, "1 damaged chunk file", files[0].name)
+    one_line(messages(err), "1 damaged chunk file", files[0].name)
     assert f"{len(files) - 1} resumed" in out_text
     with h5py.File(ref) as a, h5py.File(out) as b:
         for k in ("trim/x", "design/pitch/K_I", "design/lateral/K_Px", "margins/lateral/input_pm_deg"):
@@ -454,9 +455,9 @@ def test_edited_user_model_or_version_never_resumes_old_chunks(tmp_path, monkeyp
     files = _partial_with_chunks(cfg, out)
     model.write_text(model.read_text() + "\n# edited after the interruption\n")
     assert store.work_tag(cfg, STAGES, 2) != tag
-    code, out_text, err = cli("run", cfg_path, "-o", out, "-q", "--resume", "-j", "1", "--chunk-points", "2")
+    code, out_text, err = cli("run", cfg_path, "-o", out, "--resume", "-j", "1", "--chunk-points", "2")
     assert code == 0, err
-    one_line(err, f"{len(files)} chunk file(s)", "other work")
+    one_line(messages(err), f"{len(files)} chunk file(s)", "other work")
     assert "resumed" not in out_text
     monkeypatch.setattr(store, "__version__", "999.0")
     assert store.work_tag(cfg, STAGES, 2) != tag
@@ -601,9 +602,9 @@ def test_solver_warnings_never_flood_stderr(tmp_path):
     cfg.write_text('[model]\nname = "f16"\n[grid]\naltitude = [0.0, 30000.0]\nairspeed = [200.0]\n'
                    '[condition]\nflight_path_angle = 89.9\n')
     for command in ("run", "trim"):
-        code, out, err = cli(command, cfg, "-o", tmp_path / "o.h5", "-q", "-j", "1")
+        code, out, err = cli(command, cfg, "-o", tmp_path / "o.h5", "-j", "1")
         assert code == 0, err
-        assert len(err.splitlines()) <= 1, err[:2000]
+        assert len(messages(err).splitlines()) <= 1, err[:2000]
         assert "points feasible" in out
 
 
@@ -702,7 +703,7 @@ def test_exit_code_policy(tiny, copy, tmp_path, monkeypatch):
     assert cli("lookup")[0] == USAGE_ERROR
     slow = tmp_path / "slow_act.toml"
     slow.write_text(TINY + '\n[margins.actuators]\nelevator = { type = "first_order", time_constant = 0.8 }\n')
-    code, out, err = cli("run", slow, "-o", tmp_path / "a.h5", "-q")
+    code, out, err = cli("run", slow, "-o", tmp_path / "a.h5")
     assert code == 0 and "failed requirements" in out  # without --strict a requirement miss is reported, not an error
     code, out, err = cli("run", slow, "-o", tmp_path / "b.h5", "-q", "--strict")
     assert code == REQUIREMENTS_NOT_MET

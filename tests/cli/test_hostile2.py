@@ -129,7 +129,12 @@ def test_absurd_values_are_refused_before_any_work(tmp_path, old, new, field):
     assert not (tmp_path / "o.h5").exists()
 
 
-def test_a_diverging_flight_stops_with_its_reason_without_flooding_stderr(sched, tmp_path):
+def test_a_diverging_flight_stops_with_its_reason_without_flooding_stderr(sched, tmp_path, monkeypatch):
+    from schedgen.analysis.simulate import spec
+
+    # a 1e300 command is refused by the config now (spec.MAX_SIGNAL); the flight's own defence
+    # against a diverging state is tested with that bound lifted
+    monkeypatch.setattr(spec, "_amplitude", lambda value, where: value)
     s = tmp_path / "s.h5"
     shutil.copyfile(sched, s)
     cfg = tmp_path / "c.toml"

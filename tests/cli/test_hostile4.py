@@ -12,7 +12,7 @@ import zipfile
 import h5py
 import numpy as np
 import pytest
-from conftest import ADAPTIVE_2X2, DESIGN_LOOPS, F16_2X2, cli, digest, one_line
+from conftest import ADAPTIVE_2X2, DESIGN_LOOPS, F16_2X2, cli, digest, messages, one_line
 
 from schedgen.cli.exit_codes import USAGE_ERROR, USER_ERROR
 from schedgen.config import parse_config
@@ -420,7 +420,7 @@ def test_bode_ticks_are_numbers_and_plots_outside_the_grid_are_refused(sched, tm
         assert not out.exists() or not any(out.iterdir())
 
 
-def test_resumed_chunks_that_do_not_fit_are_one_line_and_write_nothing(tmp_path):
+def test_resumed_chunks_that_do_not_fit_are_recomputed_with_a_note(tmp_path):
     """A chunk file with the right tag and a valid digest is still data anyone can write: one
     missing a loop gave 'internal error: IndexError', one with NaN gains at designed points a
     file every reader refuses."""
@@ -444,17 +444,23 @@ def test_resumed_chunks_that_do_not_fit_are_one_line_and_write_nothing(tmp_path)
         r.designs[0] = dataclasses.replace(d, result=dataclasses.replace(d.result, K_I=np.full_like(d.result.K_I, np.nan)))
         return r
 
-    for edit, shown in ((drop_loop, "IndexError"), (nan_gains, "/design/pitch/K_I: is not finite")):
+    # (fifth sweep) such chunks are now found when loaded (store.check_fits) and recomputed with a
+    # note, before anything is merged; the run's own result is then the file
+    for edit, shown in ((drop_loop, "its loops are not the config's ['pitch', 'lateral']"),
+                        (nan_gains, "/design/pitch/K_I: is not finite")):
         out = tmp_path / f"{edit.__name__}.h5"
         partial = pipeline.partial_directory(out)
         shutil.copytree(made, partial)
         chunk = sorted(partial.glob("chunk_*"))[0]
         tag, result = loads(chunk.read_bytes())
         chunk.write_bytes(dumps(edit(result), tag))
-        code, _, err = cli("run", tmp_path / "c.toml", "-o", out, "-q", "--resume", "-j", "1", "--chunk-points", "2")
-        assert code == USER_ERROR
-        one_line(err, "the chunk files resumed from", "do not give a valid schedule", shown, "run again without --resume")
-        assert not out.exists()
+        code, _, err = cli("run", tmp_path / "c.toml", "-o", out, "--resume", "-j", "1", "--chunk-points", "2")
+        assert code == 0, err
+        notes = [ln for ln in err.splitlines() if ln.startswith("note:")]
+        assert len(notes) == 1 and "Traceback" not in err, err
+        one_line(notes[0], "1 damaged chunk file(s)", "were recomputed", shown)
+        with h5py.File(out) as f:
+            assert np.isfinite(f["design/pitch/K_I"][()]).all() and "lateral" in f["design"]
 
 
 def test_resume_with_another_chunk_size_says_so(tmp_path):
@@ -467,9 +473,9 @@ def test_resume_with_another_chunk_size_says_so(tmp_path):
     cfg = pipeline.load_config(tmp_path / "c.toml")
     out = tmp_path / "o.h5"
     execute(cfg, plan_chunks(cfg, 2)[:1], STAGES, store=ChunkStore(pipeline.partial_directory(out), work_tag(cfg, STAGES, 2)))
-    code, _, err = cli("run", tmp_path / "c.toml", "-o", out, "-q", "--resume", "-j", "1", "--chunk-points", "4")
+    code, _, err = cli("run", tmp_path / "c.toml", "-o", out, "--resume", "-j", "1", "--chunk-points", "4")
     assert code == 0
-    one_line(err, "came from other work", "--chunk-points", "recomputed")
+    one_line(messages(err), "came from other work", "--chunk-points", "recomputed")
 
 
 def test_python_run_refuses_bad_workers_and_chunk_sizes(tmp_path):

@@ -208,7 +208,7 @@ def test_run_stores_tuning_and_summarizes(tmp_path):
     cfg = tmp_path / "c.toml"
     cfg.write_text(TUNED_SMALL)
     out = tmp_path / "s.h5"
-    result = CliRunner().invoke(app, ["run", str(cfg), "-o", str(out), "-q", "-j", "1"])
+    result = CliRunner().invoke(app, ["run", str(cfg), "-o", str(out), "-j", "1"])
     assert result.exit_code == 0, result.output
     assert "tune 'pitch': " in result.output and "designed points meet all goals" in result.output
     check = CliRunner().invoke(app, ["check", str(out)])  # tuned gains, interpolated between nodes

@@ -86,7 +86,7 @@ def test_killed_run_resumes_from_finished_chunks(serial, tmp_path):
     if out.exists():
         pytest.skip("the run finished before it could be interrupted")
     assert 2 <= kept <= 5  # finished chunks survive the kill; no final file exists yet
-    done = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
+    done = subprocess.run([c for c in cmd if c != "-q"] + ["--resume"], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert f"{kept} resumed" in done.stdout
     assert_same_files(ref, out)

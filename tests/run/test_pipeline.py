@@ -26,7 +26,7 @@ def run_file(tmp_path_factory):
     cfg = d / "f16.toml"
     cfg.write_text(SMALL_F16 + DESIGN_SECTIONS)
     out = d / "f16.h5"
-    code, text = invoke("run", cfg, "-o", out, "--quiet")
+    code, text = invoke("run", cfg, "-o", out)
     assert code == 0, text
     return cfg, out, text
 

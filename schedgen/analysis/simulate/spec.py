@@ -30,7 +30,7 @@ from schedgen._validate import (
 )
 from schedgen.errors import ConfigError
 
-__all__ = ["MAX_SAMPLES", "MAX_SUBSTEPS", "MAX_RK4_STEPS", "RATE_LIMIT_RANGE", "SIGNAL_TYPES", "SCENARIO_TYPES", "Signal", "Requirements", "Scenario", "parse_simulate", "parse_rate_limits"]
+__all__ = ["MAX_SAMPLES", "MAX_SUBSTEPS", "MAX_RK4_STEPS", "MAX_SIGNAL", "MAX_TIME", "RATE_RANGE", "RATE_LIMIT_RANGE", "SIGNAL_TYPES", "SCENARIO_TYPES", "Signal", "Requirements", "Scenario", "parse_simulate", "parse_rate_limits"]
 
 #: Command / input signal forms.
 SIGNAL_TYPES: tuple[str, ...] = ("step", "pulse", "doublet", "ramp", "table")
@@ -43,6 +43,18 @@ MAX_SAMPLES: int = 200_000
 MAX_SUBSTEPS: int = 1000
 #: Largest number of RK4 steps of one flight (samples x steps per period): beyond it a flight runs for hours.
 MAX_RK4_STEPS: int = 20_000_000
+#: Largest magnitude of a command or input signal (``amplitude``, table ``values``): a deviation
+#: from trim, in the variable's unit. 1e6 is beyond any flight command in any unit system (1e6 deg/s,
+#: 1e6 g, 1e6 ft); a 1e300 step overflowed the law's errors and integrators (the flight stopped 'not finite').
+MAX_SIGNAL: float = 1e6
+#: Largest magnitude of a signal's times (``start``, ``width``, ``repeat``, table ``times``), s:
+#: 1e6 s (11.6 days) is beyond any flight; with ``duration <= MAX_SAMPLES / rate`` it bounds
+#: every time the law compares with the flight's clock.
+MAX_TIME: float = 1e6
+#: Accepted controller ``rate``, Hz: below 1 Hz no law holds an aircraft's short-period mode (its
+#: periods are seconds at most), above 1e5 Hz (a 10 us period) no flight computer samples, and the
+#: discretized law (period T) loses digits like eps / T.
+RATE_RANGE: tuple[float, float] = (1.0, 1e5)
 #: Accepted ``[rate_limits]`` values, input unit per second (see :func:`parse_rate_limits`).
 RATE_LIMIT_RANGE: tuple[float, float] = (1e-6, 1e6)
 _NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]{0,63}$")  # <= 64: C identifiers, file names of plots
@@ -179,6 +191,15 @@ class Scenario:
         return int(round(self.duration * self.rate))
 
 
+def _amplitude(value: float, where: str) -> float:
+    return within(value, where, -MAX_SIGNAL, MAX_SIGNAL, hint="a deviation from trim in the variable's unit; "
+                  f"beyond {MAX_SIGNAL:g} it is no flight command (and overflows the law's error integrators)")
+
+
+def _time(value: float, where: str, low: float = -MAX_TIME) -> float:
+    return within(value, where, low, MAX_TIME, "s", f"beyond {MAX_TIME:g} s (11.6 days) it is no flight's time")
+
+
 def _signal(value: Any, where: str, duration: float, period: float) -> Signal:
     t = as_table(value, where)
     kind = as_str(require(t, "type", where), f"{where}.type", SIGNAL_TYPES)
@@ -188,15 +209,20 @@ def _signal(value: Any, where: str, duration: float, period: float) -> Signal:
         values = as_float_list(require(t, "values", where), f"{where}.values", length=len(times))
         if not times or np.any(np.diff(times) <= 0):
             raise ConfigError(f"{where}.times: got {times}, expected a non-empty strictly increasing list of s")
+        for k, v in enumerate(times):
+            _time(v, f"{where}.times[{k}]")
+        for k, v in enumerate(values):
+            _amplitude(v, f"{where}.values[{k}]")
         return Signal(kind, times=tuple(times), values=tuple(values))
     keys = ["type", "amplitude", "start"] + (["width"] if kind != "step" else []) + (["repeat"] if kind in ("pulse", "doublet") else [])
     check_keys(t, keys, where)
-    amp = as_float(require(t, "amplitude", where), f"{where}.amplitude")
+    amp = _amplitude(as_float(require(t, "amplitude", where), f"{where}.amplitude"), f"{where}.amplitude")
     start = as_float(t.get("start", 0.0), f"{where}.start", nonnegative=True)
     if start >= duration:
         raise ConfigError(f"{where}.start: got {start:g} s, expected a time before the end of the flight "
                           f"(duration {duration:g} s): the {kind} would never be applied")
-    width = as_float(require(t, "width", where), f"{where}.width", positive=True) if kind != "step" else 0.0
+    width = _time(as_float(require(t, "width", where), f"{where}.width", positive=True), f"{where}.width", 0.0) \
+        if kind != "step" else 0.0
     # the law samples its commands once per controller period: a shorter pulse or doublet half may
     # fall between two samples (never applied), a repeat shorter than two periods aliases
     tol = 1e-9 * period
@@ -205,7 +231,7 @@ def _signal(value: Any, where: str, duration: float, period: float) -> Signal:
                           f"(the law samples the command once per period: a shorter {kind} may never be applied)")
     repeat = None
     if "repeat" in t:
-        repeat = as_float(t["repeat"], f"{where}.repeat", positive=True)
+        repeat = _time(as_float(t["repeat"], f"{where}.repeat", positive=True), f"{where}.repeat", 0.0)
         span = 2 * width if kind == "doublet" else width
         if repeat < span:
             raise ConfigError(f"{where}.repeat: got {repeat}, expected a period >= the {kind}'s length {span:g} s")
@@ -304,7 +330,9 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
             raise ConfigError(f"{w}.where: a manoeuvre starts from one point; got {where_raw!r}, expected "
                               "[{altitude = ..., airspeed = ...}]")
         duration = as_float(require(t, "duration", w), f"{w}.duration", positive=True)
-        rate = as_float(require(t, "rate", w), f"{w}.rate", positive=True)
+        rate = within(as_float(require(t, "rate", w), f"{w}.rate", positive=True), f"{w}.rate", *RATE_RANGE, "Hz",
+                      "the controller rate: no law sampled slower holds an aircraft's short period, no flight computer "
+                      "samples faster")
         if duration * rate < 1:
             raise ConfigError(f"{w}.duration: {duration:g} s at {rate:g} Hz is less than one controller period")
         if duration * rate > MAX_SAMPLES:

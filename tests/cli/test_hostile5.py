@@ -1,0 +1,330 @@
+"""Fifth hostile-input sweep: the known leftovers of the fourth (float contract of the stored
+tables, absurd [[simulate]] numbers, outputs that cannot be files, a quiet -q, forged resume
+chunks), then one lean test per failure class found. Every case asserts the exit code and a
+one-line stderr naming the field or dataset, the value and what was expected; file cases also
+that nothing was written or the file is unchanged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+from conftest import ADAPTIVE_2X2, F16_2X2, cli, digest, one_line
+
+from schedgen.cli.exit_codes import USER_ERROR
+from schedgen.config import parse_config
+from schedgen.errors import ConfigError
+
+CONFIG = ADAPTIVE_2X2  # 2 x 2 F-16, the pitch loop and an adaptive (observer) lateral loop
+
+SCENARIO = """
+[[simulate]]
+name = "s"
+where = [{ altitude = 10000.0, airspeed = 500.0 }]
+duration = 0.1
+rate = 50.0
+histories = [0]
+[simulate.commands]
+p_stab = { type = "step", amplitude = 0.3, start = 0.02 }
+"""
+
+
+@pytest.fixture(scope="module")
+def simulated(adaptive_2x2, tmp_path_factory):
+    """The session's 2 x 2 schedule with one 0.1 s flight (its /simulation group) added."""
+    d = tmp_path_factory.mktemp("hostile5")
+    path = d / "sim.h5"
+    shutil.copyfile(adaptive_2x2, path)
+    (d / "sim.toml").write_text(CONFIG + SCENARIO)
+    code, _, err = cli("simulate", path, "--config", d / "sim.toml", "-q")
+    assert code == 0, err
+    return path
+
+
+def _refused(text: str, *shown: str) -> str:
+    with pytest.raises(ConfigError) as exc:
+        parse_config(text)
+    line = str(exc.value)
+    for s in shown:
+        assert s in line, (s, line)
+    return line
+
+
+# ================================================================================ 1. the float contract
+
+
+@pytest.mark.parametrize("name, dtype", [
+    ("design/pitch/K_I", "i8"), ("design/lateral/K_Px", "?"), ("design/pitch/A_ref", "i4"), ("design/pitch/x_trim", "u1"),
+    ("design/pitch/A_p", "i8"), ("design/pitch/poles_real", "i2"), ("design/lateral/adaptive/P", "i4"),
+    ("design/lateral/adaptive/gamma", "i8"), ("trim/x", "i8"), ("linear/B", "?"), ("margins/pitch/input_pm_deg", "i8"),
+    ("altitude", "i8"), ("simulation/s/rise_time", "?"), ("simulation/s/history/x", "i2"), ("simulation/s/history/time", "i8"),
+])
+def test_integer_and_boolean_tables_are_refused(simulated, tmp_path, name, dtype):
+    """Integer or boolean gains, models, trims, margins, metrics and axes were accepted by every
+    reader (an integer table has no NaN for a hole; a bool K_Px served gains of 0 and 1)."""
+    path = tmp_path / "s.h5"
+    shutil.copyfile(simulated, path)
+    with h5py.File(path, "r+") as f:
+        data = f[name][()]
+        group, key = f[name].parent, name.rsplit("/", 1)[-1]
+        del f[name]
+        group.create_dataset(key, data=np.nan_to_num(data).astype(dtype))
+    before = digest(path)
+    shown = f"/{name}: has dtype {np.dtype(dtype)}, expected floating-point numbers (float64, as schedgen writes)"
+    for args in (("lookup", path, "--altitude", "0", "--airspeed", "400"), ("margins", path, "-q")):
+        code, out, err = cli(*args)
+        assert code == USER_ERROR, (args, err)
+        one_line(err, shown)
+    assert digest(path) == before
+
+
+# ================================================================================ 2. absurd [[simulate]] numbers
+
+
+STEP = '{ type = "step", amplitude = 0.3, start = 0.02 }'
+
+
+@pytest.mark.parametrize("old, new, shown", [
+    ("amplitude = 0.3", "amplitude = 1e300",
+     "simulate[0].commands.p_stab.amplitude: got 1e+300, expected a value between -1e+06 and 1e+06; a deviation from trim"),
+    ("amplitude = 0.3", "amplitude = -1e7", "amplitude: got -1e+07"),
+    (STEP, '{ type = "table", times = [0.0, 1e300], values = [0.0, 0.1] }',
+     "simulate[0].commands.p_stab.times[1]: got 1e+300 s, expected a value between -1e+06 and 1e+06 s"),
+    (STEP, '{ type = "table", times = [0.0, 0.05], values = [0.0, 1e300] }', "p_stab.values[1]: got 1e+300"),
+    (STEP, '{ type = "ramp", amplitude = 0.3, start = 0.02, width = 1e300 }',
+     "p_stab.width: got 1e+300 s, expected a value between 0 and 1e+06 s"),
+    (STEP, '{ type = "pulse", amplitude = 0.3, start = 0.02, width = 0.02, repeat = 1e300 }', "p_stab.repeat: got 1e+300 s"),
+    ("rate = 50.0", "rate = 1e9", "simulate[0].rate: got 1e+09 Hz, expected a value between 1 and 100000 Hz"),
+    # 1e300 s at 1e-300 Hz is one controller sample: it passed every bound on samples and RK4 steps
+    ("duration = 0.1\nrate = 50.0", "duration = 1e300\nrate = 1e-300\nmax_step = 1e300", "simulate[0].rate: got 1e-300 Hz"),
+    ("duration = 0.1", "duration = 1e300", "simulate[0].duration: 1e+300 s at 50 Hz is 5e+301 controller samples"),
+    ("[simulate.commands]", '[simulate.inputs]\nthrottle = { type = "step", amplitude = 1e300, start = 0.02 }\n'
+                            "[simulate.commands]", "simulate[0].inputs.throttle.amplitude: got 1e+300"),
+])
+def test_absurd_scenario_numbers_are_refused_when_parsed(old, new, shown):
+    """A 1e300 command overflowed the law's integrators (the flight stopped 'not finite'); times
+    of 1e300 s and a 1e-300 Hz law sampled once over 1e300 s were accepted."""
+    assert old in SCENARIO
+    _refused(CONFIG + SCENARIO.replace(old, new), shown)
+    edge = SCENARIO.replace("amplitude = 0.3", "amplitude = -1e6").replace("rate = 50.0", "rate = 1.0").replace(
+        "duration = 0.1", "duration = 2.0")
+    parse_config(CONFIG + edge)  # on the bounds: accepted
+
+
+# ================================================================================ 3. outputs that cannot be files
+
+
+def _outputs(d):
+    (d / "exists").mkdir()
+    (d / "ro").mkdir()
+    (d / "file.txt").write_text("x")
+    os.chmod(d / "ro", 0o555)
+    return {
+        "an existing directory": (d / "exists", "is a directory"),
+        "a name ending in '/'": (f"{d}/new/", "ends with '/', so it names a directory; expected a file name"),
+        "a missing parent": (d / "missing" / "x.out", "directory '"),
+        "a read-only directory": (d / "ro" / "x.out", "cannot write in directory"),
+        "a file as parent": (d / "file.txt" / "x.out", "file.txt"),
+    }
+
+
+FILE_COMMANDS = {
+    "run": lambda s, c: ("run", c, "-j", "1", "--no-simulate"),
+    "trim": lambda s, c: ("trim", c),
+    "export-c": lambda s, c: ("export-c", s),
+    "report": lambda s, c: ("report", s),
+    "init": lambda s, c: ("init",),
+}
+
+
+@pytest.mark.parametrize("command", list(FILE_COMMANDS))
+def test_outputs_that_cannot_be_written_are_refused_before_any_work(adaptive_2x2, tmp_path, monkeypatch, command):
+    """'-o results/' wrote a file named 'results' (pathlib drops the slash); plot made the whole
+    missing path with mkdir -p. Each case: one line, exit 1, nothing computed, nothing left."""
+    from schedgen.export import report
+    from schedgen.run import pipeline
+
+    def no_work(*a, **k):
+        raise AssertionError("computed before the output was checked")
+
+    for target in (pipeline, "execute"), (pipeline, "trim_envelope"), (report, "_read"):
+        monkeypatch.setattr(*target, no_work)
+    (tmp_path / "c.toml").write_text(CONFIG)
+    work = tmp_path / "w"
+    work.mkdir()
+    try:
+        for case, (out, shown) in _outputs(work).items():
+            before = sorted(p.relative_to(work) for p in work.rglob("*"))
+            code, _, err = cli(*FILE_COMMANDS[command](adaptive_2x2, tmp_path / "c.toml"), "-o", out, "-q")
+            assert code != 0, (command, case)
+            one_line(err, "error: ", shown)
+            assert sorted(p.relative_to(work) for p in work.rglob("*")) == before, (command, case)
+    finally:
+        os.chmod(work / "ro", 0o755)
+
+
+def test_plot_needs_an_existing_parent_and_a_directory(adaptive_2x2, tmp_path):
+    (tmp_path / "f.txt").write_text("x")
+    for out, shown in ((tmp_path / "a" / "b", f"plot: directory '{tmp_path / 'a'}' does not exist"),
+                       (tmp_path / "f.txt", "exists and is not a directory; expected a directory for the PNG files")):
+        code, _, err = cli("plot", adaptive_2x2, "-o", out)
+        assert code == USER_ERROR
+        one_line(err, shown)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.txt"]
+
+
+@pytest.mark.parametrize("command", ["design", "margins", "simulate"])
+def test_in_place_updates_of_a_read_only_schedule_are_refused_before_the_work(adaptive_2x2, tmp_path, monkeypatch, command):
+    """design, margins and simulate computed everything, then found they could not replace the file."""
+    from schedgen.run import pipeline
+
+    def no_work(*a, **k):
+        raise AssertionError("computed before the output was checked")
+
+    for name in ("design_envelope", "margins_envelope", "simulate_envelope"):
+        monkeypatch.setattr(pipeline, name, no_work)
+    path = tmp_path / "s.h5"
+    shutil.copyfile(adaptive_2x2, path)
+    (tmp_path / "sim.toml").write_text(CONFIG + SCENARIO)
+    os.chmod(path, 0o444)
+    extra = ("--config", tmp_path / "sim.toml") if command == "simulate" else ()
+    code, _, err = cli(command, path, *extra)
+    assert code == USER_ERROR
+    one_line(err, f"'{path}' is read-only (mode 0444); refusing to replace it")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.h5", "sim.toml"]
+
+
+# ================================================================================ 4. -q is quiet
+
+
+def test_quiet_prints_nothing_but_errors(simulated, tmp_path, monkeypatch):
+    """'run -q' printed the stage summaries and the timing table; design, margins, check, the
+    exporters and init had no -q at all."""
+    from schedgen.export import plot, report
+
+    monkeypatch.setattr(report, "write_report", lambda path, out, *a: out)  # the drawing is not what is tested
+    monkeypatch.setattr(plot, "plot_schedule", lambda path, out, *a: [out / "envelope.png"])
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(F16_2X2 + "[[design]]" + CONFIG.split("[[design]]")[1])  # the pitch loop
+    s = tmp_path / "s.h5"
+    shutil.copyfile(simulated, s)
+    (tmp_path / "sim.toml").write_text(CONFIG + SCENARIO)
+    for args in (("run", cfg, "-o", tmp_path / "r.h5", "-j", "1"), ("trim", cfg, "-o", tmp_path / "t.h5"),
+                 ("design", s), ("margins", s), ("check", s), ("export-c", s, "-o", tmp_path / "g.h"),
+                 ("report", s, "-o", tmp_path / "r.html"), ("plot", s, "-o", tmp_path / "png"),
+                 ("init", "-o", tmp_path / "i.toml"), ("simulate", s, "--config", tmp_path / "sim.toml")):
+        code, out, err = cli(*args, "-q")
+        assert (code, out, err) == (0, "", ""), args
+        code, out, err = cli(*args, "-q", "--bogus-option")
+        assert code != 0 and "--bogus-option" in err  # errors still say why
+    assert (tmp_path / "r.h5").is_file() and (tmp_path / "g.h").is_file()
+    code, out, _ = cli("run", cfg, "-o", tmp_path / "r.h5", "-j", "1")
+    assert code == 0 and "stage" in out and "wrote" in out  # without -q: the summary
+
+
+# ================================================================================ 5. forged resume chunks
+
+
+@pytest.fixture(scope="module")
+def made_chunks(tmp_path_factory):
+    """A resume store of CONFIG in 2-point chunks (two chunks), as an interrupted run leaves it."""
+    from schedgen.run import pipeline
+    from schedgen.run.chunks import STAGES, plan_chunks
+    from schedgen.run.parallel import ChunkStore, execute, work_tag
+
+    d = tmp_path_factory.mktemp("chunks")
+    (d / "c.toml").write_text(CONFIG)
+    cfg = pipeline.load_config(d / "c.toml")
+    execute(cfg, plan_chunks(cfg, 2), STAGES, store=ChunkStore(d / "made.partial", work_tag(cfg, STAGES, 2)))
+    pipeline.run(cfg, d / "clean.h5", workers=1, chunk_points=2)
+    return d
+
+
+def _replace(r, where, **fields):
+    d = r.designs[where]
+    r.designs[where] = dataclasses.replace(d, result=dataclasses.replace(d.result, **fields))
+    return r
+
+
+def _int_gains(r):
+    return _replace(r, 0, K_I=np.round(r.designs[0].result.K_I).astype(np.int64))
+
+
+def _bool_gains(r):
+    return _replace(r, 0, K_Px=r.designs[0].result.K_Px != 0)
+
+
+def _wrong_shape(r):
+    return _replace(r, 0, K_I=np.repeat(r.designs[0].result.K_I, 2, axis=2))
+
+
+def _nan_model(r):
+    r.env.A[...] = np.nan
+    return r
+
+
+def _other_grid(r):
+    (n, v, u), spd = r.env.axes
+    r.env = dataclasses.replace(r.env, axes=[(n, v + 1000.0, u), spd])
+    return r
+
+
+def _swapped_states(r):
+    s = list(r.env.states)
+    r.env = dataclasses.replace(r.env, states=[s[1], s[0], *s[2:]])
+    return r
+
+
+def _bad_flag(r):
+    r.margins[0] = dataclasses.replace(r.margins[0], stable=np.full_like(r.margins[0].stable, 7))
+    return r
+
+
+def _nan_adaptive(r):
+    a = r.designs[1].adaptive
+    nan_p = dataclasses.replace(a.design, P=np.full_like(a.design.P, np.nan))
+    r.designs[1] = dataclasses.replace(r.designs[1], adaptive=dataclasses.replace(a, design=nan_p))
+    return r
+
+
+@pytest.mark.parametrize("edit, shown", [
+    (_int_gains, "/design/pitch/K_I: has dtype int64, expected floating-point numbers"),
+    (_bool_gains, "/design/pitch/K_Px: has dtype int8, expected floating-point numbers"),
+    (_wrong_shape, "/design/pitch/K_I: has shape (1, 2, 1, 2), expected (1, 2, 1, 1)"),
+    (_nan_model, "/linear/A: is not finite (NaN or inf) at the feasible node altitude 0, airspeed 400"),
+    (_other_grid, "its breakpoints are not this grid's rows"),
+    (_swapped_states, "its states ['alpha', 'vt', 'beta'"),
+    (_bad_flag, "/margins/pitch/stable: holds 7, expected 0 or 1"),
+    (_nan_adaptive, "/design/lateral/adaptive/P is not finite at a designed node"),
+])
+@pytest.mark.parametrize("stream", [False, True])
+def test_forged_resume_chunks_are_recomputed_never_merged(made_chunks, tmp_path, edit, shown, stream):
+    """A chunk file with the right name, tag and digest but another grid's points, permuted states,
+    integer or boolean gains, other shapes or NaN where a value is required was merged: silently
+    (the streamed path wrote it straight into the file), or as an error only after all the work."""
+    from schedgen.run import pipeline
+    from schedgen.run.store import dumps, loads
+
+    if stream and edit not in (_int_gains, _other_grid, _swapped_states):
+        pytest.skip("the streamed path loads through the same check: three cases suffice")
+    out = tmp_path / "o.h5"
+    partial = pipeline.partial_directory(out)
+    shutil.copytree(made_chunks / "made.partial", partial)
+    chunk = sorted(partial.glob("chunk_*"))[0]
+    tag, result = loads(chunk.read_bytes())
+    chunk.write_bytes(dumps(edit(result), tag))
+    cfg = pipeline.load_config(made_chunks / "c.toml")
+    r = pipeline.run(cfg, out, workers=1, chunk_points=2, resume=True, stream=stream)
+    assert r.resumed == 1  # the other chunk, intact, is reused
+    assert len(r.notes) == 1 and "1 damaged chunk file(s)" in r.notes[0] and "were recomputed" in r.notes[0], r.notes
+    assert "chunk_000000.npz" in r.notes[0] and shown in r.notes[0], r.notes[0]
+    with h5py.File(out) as f, h5py.File(made_chunks / "clean.h5") as g:  # the forged values are nowhere
+        for name in ("design/pitch/K_I", "design/pitch/K_Px", "linear/A", "trim/x", "margins/pitch/stable"):
+            assert f[name].dtype == g[name].dtype and np.array_equal(f[name][()], g[name][()], equal_nan=True), name
+        assert [s.decode() for s in f["state"][()]] == [s.decode() for s in g["state"][()]]
+    assert not partial.exists()
