@@ -121,6 +121,9 @@ def _axis(raw: Any, where: str) -> np.ndarray:
             raise ConfigError(f"{where}.num: got {num}, expected at most {MAX_AXIS_POINTS:,} breakpoints on one axis")
         if num > 1 and stop <= start:
             raise ConfigError(f"{where}: stop {stop} <= start {start}; expected an increasing range")
+        if num == 1 and stop != start:  # linspace would keep start alone and drop stop silently
+            raise ConfigError(f"{where}: num = 1 with start {start:g} and stop {stop:g} would keep only the start; "
+                              f"expected num >= 2, or a one-point axis as a list [{start!r}]")
         values = np.linspace(start, stop, num)
     elif isinstance(raw, list):
         if not raw:

@@ -85,19 +85,30 @@ def _memory() -> float:
         return math.inf
 
 
-def check_grid(config: Any, max_points: int | None = None, workers: int = 1, model: Any = None) -> None:
+#: Memory per point of a streamed run (the per-point summary fields it keeps, with their reasons),
+#: plus this much per loop.
+STREAMED_BYTES_PER_POINT = 96
+STREAMED_BYTES_PER_LOOP_POINT = 48
+
+
+def check_grid(config: Any, max_points: int | None = None, workers: int = 1, model: Any = None,
+               streamed: bool = False) -> None:
     """Refuse a grid larger than ``max_points`` (or than memory allows) before any work.
 
     Parameters
     ----------
     config : Config
     max_points : int, optional
-        Largest accepted point count; None means :data:`DEFAULT_MAX_POINTS` and also refuses a
-        grid whose results would not fit in memory. An explicit value is the user's override.
+        Largest accepted point count; None means :data:`DEFAULT_MAX_POINTS`. An explicit value is
+        the user's override of the count; a grid whose results cannot fit in this machine's memory
+        is refused either way (no override makes memory: it would only swap, or die).
     workers : int
         For the time estimate.
     model : Model, optional
         For the size estimate (state, input and output counts).
+    streamed : bool
+        The run writes each chunk into the file as it finishes (``run`` above its streaming
+        threshold): it keeps only the per-point summary fields in memory.
 
     Raises
     ------
@@ -107,14 +118,18 @@ def check_grid(config: Any, max_points: int | None = None, workers: int = 1, mod
     points, seconds, nbytes = estimate(config, workers, model)
     shape = " x ".join(f"{len(a)} {a.name}" for a in config.axes)
     limit = DEFAULT_MAX_POINTS if max_points is None else int(max_points)
-    need_memory = 3.0 * nbytes  # chunk results, the assembled grid and the in-memory HDF5 image
+    if streamed:
+        need_memory = float(points) * (STREAMED_BYTES_PER_POINT + STREAMED_BYTES_PER_LOOP_POINT * len(config.design or []))
+    else:
+        need_memory = 3.0 * nbytes  # chunk results, the assembled grid and the in-memory HDF5 image
     too_many = points > limit
-    too_big = max_points is None and need_memory > _memory()
+    too_big = need_memory > _memory()
     if too_many or too_big:
         why = (f"more than the limit of {limit:,} points" if too_many
                else f"more than this machine's memory ({_size(_memory())}) can hold")
+        advice = f"use a coarser grid, or pass --max-points {points} to run it anyway" if not too_big \
+            else "use a coarser grid (or a machine with more memory)"
         raise ConfigError(
             f"grid: {points:,} points ({shape}) is {why}: it would take about {_duration(seconds)} on "
-            f"{workers} worker(s), {_size(nbytes)} on disk and {_size(need_memory)} of memory; "
-            f"use a coarser grid, or pass --max-points {points} to run it anyway"
+            f"{workers} worker(s), {_size(nbytes)} on disk and {_size(need_memory)} of memory; {advice}"
         )

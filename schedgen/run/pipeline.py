@@ -430,6 +430,20 @@ def write_simulation(path: str | Path, results: list[Any], config_text: str, kee
 STREAM_POINTS = 20_000
 
 
+def _check_disk(config: Config, path: Path, workers: int) -> None:
+    """A streamed file is too large to build in memory (as every other writer does): it is written
+    to a temporary file beside the target and renamed on success. The HDF5 library crashes on a
+    full disk, so the free space is checked against the size estimate, with a margin, before any
+    work (before the chunks are even planned: a 1e14-point plan alone fills memory)."""
+    import shutil
+
+    need = 1.5 * estimate(config, workers)[2]
+    free = shutil.disk_usage(path.parent if str(path.parent) else ".").free
+    if free < need:
+        raise SchedgenError(f"run: '{path.parent}' has {free / 1e9:.2f} GB free; the streamed file needs about "
+                            f"{need / 1.5e9:.2f} GB (checked with a 1.5x margin before any work)")
+
+
 def _run_streamed(config: Config, path: Path, chunks: list, stages: tuple[str, ...], store: ChunkStore,
                   t_wall: float, **kwargs: object) -> RunResult:
     """:func:`run` with each chunk written into the (temporary) file as soon as it is finished.
@@ -438,22 +452,13 @@ def _run_streamed(config: Config, path: Path, chunks: list, stages: tuple[str, .
     the first chunk; every chunk then fills its hyperslab (:func:`schedgen.schedule.file.write_region`)
     and only the light per-point fields stay in memory. Margin failures are written at the end.
     """
-    import shutil
-
     import h5py
 
     state: dict[str, object] = {}
     seconds: dict[str, float] = {}
     results: list[ChunkResult] = []  # light copies for the solver-message note only
     counts = {"trim": 0, "linearize": 0, "design": 0, "margins": 0}
-    # A streamed file is too large to build in memory (as every other writer does): it is written
-    # to a temporary file beside the target and renamed on success. The HDF5 library crashes on a
-    # full disk, so the free space is checked first against the size estimate, with a margin.
-    need = 1.5 * estimate(config, int(kwargs.get("workers", 1)))[2]  # type: ignore[call-overload]
-    free = shutil.disk_usage(path.parent if str(path.parent) else ".").free
-    if free < need:
-        raise SchedgenError(f"run: '{path.parent}' has {free / 1e9:.2f} GB free; the streamed file needs about "
-                            f"{need / 1.5e9:.2f} GB (checked with a 1.5x margin before any work)")
+    _check_disk(config, path, int(kwargs.get("workers", 1)))  # type: ignore[call-overload]  (again: time has passed)
     with atomic_path(path, (), "run") as tmp, h5py.File(tmp, "w") as f:
 
         def on_result(r: ChunkResult) -> None:
@@ -591,7 +596,10 @@ def run(
             raise SchedgenError(f"run: {name} = {value!r}, expected an integer >= 1")
     check_output(path)  # before any work: not a directory/device, not read-only, directory writable
     path = Path(path)
-    check_grid(config, max_points, workers)
+    streamed = (int(np.prod(config.shape)) > STREAM_POINTS) if stream is None else bool(stream)
+    check_grid(config, max_points, workers, streamed=streamed)
+    if streamed:
+        _check_disk(config, path, workers)
     stages = STAGES if config.design else ("trim",)
     # a chunk file is bounded by what its points can hold: 64 x the estimate (tuning and adaptive
     # data, reasons and models larger than the estimate's F-16 sizes stay well inside)
@@ -603,8 +611,7 @@ def run(
     with _resumed_chunks_guard(store, resume and store.count() > 0):
         t_wall = time.perf_counter()
         chunks = plan_chunks(config, chunk_points)
-        n = int(np.prod(config.shape))
-        if (n > STREAM_POINTS) if stream is None else stream:
+        if streamed:
             return _run_streamed(config, path, chunks, stages, store, t_wall, progress=progress, workers=workers,
                                  dask=dask, scheduler=scheduler)
         results, resumed = execute(config, chunks, stages, workers=workers, progress=progress, store=store,

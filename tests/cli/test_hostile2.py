@@ -134,7 +134,7 @@ def test_a_diverging_flight_stops_with_its_reason_without_flooding_stderr(sched,
 
     # a 1e300 command is refused by the config now (spec.MAX_SIGNAL); the flight's own defence
     # against a diverging state is tested with that bound lifted
-    monkeypatch.setattr(spec, "_amplitude", lambda value, where: value)
+    monkeypatch.setattr(spec, "_amplitude", lambda value, where, *least: value)
     s = tmp_path / "s.h5"
     shutil.copyfile(sched, s)
     cfg = tmp_path / "c.toml"

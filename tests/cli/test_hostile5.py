@@ -328,3 +328,42 @@ def test_forged_resume_chunks_are_recomputed_never_merged(made_chunks, tmp_path,
             assert f[name].dtype == g[name].dtype and np.array_equal(f[name][()], g[name][()], equal_nan=True), name
         assert [s.decode() for s in f["state"][()]] == [s.decode() for s in g["state"][()]]
     assert not partial.exists()
+
+
+# ================================================================================ found by this sweep
+
+
+def test_a_one_point_range_that_drops_its_stop_is_refused():
+    """{ start = 0, stop = 20000, num = 1 } silently gave the one-point axis [0]."""
+    _refused(F16_2X2.replace("altitude = [0.0, 20000.0]", "altitude = { start = 0.0, stop = 20000.0, num = 1 }"),
+             "grid.altitude: num = 1 with start 0 and stop 20000 would keep only the start; expected num >= 2")
+    assert parse_config(F16_2X2.replace("altitude = [0.0, 20000.0]", "altitude = { start = 5.0, stop = 5.0, num = 1 }")).shape == (1, 2)
+
+
+def test_a_command_below_the_trims_resolution_is_refused():
+    """A 1e-300 step flew and reported a peak tracking error of 5e292 x amplitude."""
+    _refused(CONFIG + SCENARIO.replace("amplitude = 0.3", "amplitude = 1e-300"),
+             "simulate[0].commands.p_stab.amplitude: got 1e-300, expected 0 or a magnitude of at least 1e-09")
+    parse_config(CONFIG + SCENARIO.replace("amplitude = 0.3", "amplitude = 0.0"))  # no command: a trim hold
+
+
+@pytest.mark.parametrize("args, shape", [
+    (("trim",), (100, 100)), (("run", "--no-simulate"), (100, 100)), (("run", "--no-simulate"), (200, 200)),  # the last streamed
+])
+def test_max_points_does_not_override_memory(tmp_path, monkeypatch, args, shape):
+    """'--max-points N' skipped the memory check: 'trim' of a 1e7 x 1e7 grid ran (3 GB and
+    growing) until killed, 'run' planned 1e7 chunks (36 s, 2.9 GB) before its disk check."""
+    import time
+
+    from schedgen import limits
+
+    monkeypatch.setattr(limits, "_memory", lambda: 1e6)  # a 1 MB machine: no grid of this size fits
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(F16_2X2.replace("[0.0, 20000.0]", f"{{ start = 0.0, stop = 20000.0, num = {shape[0]} }}")
+                   .replace("[400.0, 600.0]", f"{{ start = 400.0, stop = 600.0, num = {shape[1]} }}"))
+    t0 = time.perf_counter()
+    code, _, err = cli(args[0], cfg, "-o", tmp_path / "o.h5", *args[1:], "--max-points", "10000000", "-j", "1")
+    assert code == USER_ERROR and time.perf_counter() - t0 < 5
+    one_line(err, f"grid: {shape[0] * shape[1]:,} points", "is more than this machine's memory (1 MB) can hold",
+             "use a coarser grid (or a machine with more memory)")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]

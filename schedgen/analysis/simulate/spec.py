@@ -30,7 +30,7 @@ from schedgen._validate import (
 )
 from schedgen.errors import ConfigError
 
-__all__ = ["MAX_SAMPLES", "MAX_SUBSTEPS", "MAX_RK4_STEPS", "MAX_SIGNAL", "MAX_TIME", "RATE_RANGE", "RATE_LIMIT_RANGE", "SIGNAL_TYPES", "SCENARIO_TYPES", "Signal", "Requirements", "Scenario", "parse_simulate", "parse_rate_limits"]
+__all__ = ["MAX_SAMPLES", "MAX_SUBSTEPS", "MAX_RK4_STEPS", "MAX_SIGNAL", "MIN_AMPLITUDE", "MAX_TIME", "RATE_RANGE", "RATE_LIMIT_RANGE", "SIGNAL_TYPES", "SCENARIO_TYPES", "Signal", "Requirements", "Scenario", "parse_simulate", "parse_rate_limits"]
 
 #: Command / input signal forms.
 SIGNAL_TYPES: tuple[str, ...] = ("step", "pulse", "doublet", "ramp", "table")
@@ -47,6 +47,10 @@ MAX_RK4_STEPS: int = 20_000_000
 #: from trim, in the variable's unit. 1e6 is beyond any flight command in any unit system (1e6 deg/s,
 #: 1e6 g, 1e6 ft); a 1e300 step overflowed the law's errors and integrators (the flight stopped 'not finite').
 MAX_SIGNAL: float = 1e6
+#: Smallest magnitude of a non-zero command ``amplitude``: below it a step is under the rounding of a
+#: trimmed state (about 1e-16 of its value) and the trim's own residual, so every metric measured
+#: relative to it is noise (a 1e-300 step reported a tracking error of 5e292 x amplitude).
+MIN_AMPLITUDE: float = 1e-9
 #: Largest magnitude of a signal's times (``start``, ``width``, ``repeat``, table ``times``), s:
 #: 1e6 s (11.6 days) is beyond any flight; with ``duration <= MAX_SAMPLES / rate`` it bounds
 #: every time the law compares with the flight's clock.
@@ -191,7 +195,10 @@ class Scenario:
         return int(round(self.duration * self.rate))
 
 
-def _amplitude(value: float, where: str) -> float:
+def _amplitude(value: float, where: str, nonzero_at_least: float = 0.0) -> float:
+    if value != 0 and abs(value) < nonzero_at_least:
+        raise ConfigError(f"{where}: got {value:g}, expected 0 or a magnitude of at least {nonzero_at_least:g} (a deviation "
+                          "from trim in the variable's unit: a smaller step is below the trim's rounding and residual)")
     return within(value, where, -MAX_SIGNAL, MAX_SIGNAL, hint="a deviation from trim in the variable's unit; "
                   f"beyond {MAX_SIGNAL:g} it is no flight command (and overflows the law's error integrators)")
 
@@ -216,7 +223,7 @@ def _signal(value: Any, where: str, duration: float, period: float) -> Signal:
         return Signal(kind, times=tuple(times), values=tuple(values))
     keys = ["type", "amplitude", "start"] + (["width"] if kind != "step" else []) + (["repeat"] if kind in ("pulse", "doublet") else [])
     check_keys(t, keys, where)
-    amp = _amplitude(as_float(require(t, "amplitude", where), f"{where}.amplitude"), f"{where}.amplitude")
+    amp = _amplitude(as_float(require(t, "amplitude", where), f"{where}.amplitude"), f"{where}.amplitude", MIN_AMPLITUDE)
     start = as_float(t.get("start", 0.0), f"{where}.start", nonnegative=True)
     if start >= duration:
         raise ConfigError(f"{where}.start: got {start:g} s, expected a time before the end of the flight "
