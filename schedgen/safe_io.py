@@ -102,6 +102,9 @@ def check_output(path: str | Path, inputs: Iterable[str | Path] = (), what: str 
     real = Path(os.path.realpath(shown))
     directory = real.parent
     if not directory.exists():
+        if os.path.islink(shown):  # the link's own directory exists; its target's does not
+            raise OutputError(f"{what}: '{shown}' is a symbolic link to '{os.readlink(shown)}', whose directory "
+                              f"'{directory}' does not exist")
         raise OutputError(f"{what}: directory '{shown.parent}' does not exist")
     if not directory.is_dir():
         raise OutputError(f"{what}: '{shown.parent}' is not a directory")

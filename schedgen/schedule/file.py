@@ -213,11 +213,23 @@ def atomic_new_file(path: str | Path, inputs: Sequence[str | Path] = ()) -> Iter
 
 @contextlib.contextmanager
 def atomic_update(path: str | Path) -> Iterator[h5py.File]:
-    """Modify an in-memory copy of an existing schedule and write it over the original on success."""
+    """Modify an in-memory copy of an existing schedule and write it over the original on success.
+
+    A file that passes validation can still be damaged where only a change meets it (an object
+    header of a group to replace): the HDF5 library's error is then one line naming the file, not
+    an internal error; the file is left as it was."""
+    from schedgen.errors import SchedgenError
+
     path = Path(path)
     check_schedule_file(path)
     with atomic_hdf5(path, base=path) as f:
-        yield f
+        try:
+            yield f
+        except SchedgenError:
+            raise
+        except (KeyError, OSError, RuntimeError, ValueError, TypeError) as exc:
+            raise ScheduleFileError(f"schedule: '{path}' cannot be updated (truncated or corrupt?): {type(exc).__name__}: "
+                                    f"{' '.join(str(exc).split())[:300]}; the file is unchanged") from None
 
 
 # --------------------------------------------------------------------------- variables and scales
@@ -408,6 +420,7 @@ def schedule_inputs(path: str | Path) -> list[Path]:
 
     path = Path(path)
     try:
+        probe_schedule(path)
         with h5py.File(path, "r") as f:
             model = f.attrs.get("model", "")
         model = model.decode(errors="replace") if isinstance(model, bytes) else str(model)
@@ -439,12 +452,84 @@ def _labels(f: h5py.File, name: str) -> list[str]:
     return list(decode_strings(f[name][()]))
 
 
+#: Files :func:`probe_schedule` read: (real path, inode, size, mtime) -> whether HDF5 read them without crashing.
+_PROBED: dict[tuple[str, int, int, int], bool] = {}
+#: Larger files are not probed (their double read would cost more than it guards).
+PROBE_MAX_BYTES = 512_000_000
+
+
+def probe_schedule(path: str | Path) -> None:
+    """Read every dataset and attribute of ``path`` once in a forked child process, before this
+    process touches the file with HDF5.
+
+    A damaged file normally gives an HDF5 error (one line, from the readers), but some damage --
+    a flipped byte in the global heap that holds the variable-length strings (labels, reasons) --
+    makes the HDF5 library crash (SIGSEGV) instead: that crash ends the child, and here it is one
+    error line. Exceptions in the child are ignored (the readers report them). Not done where
+    ``fork`` is unavailable, in a process running other threads (forking those is unsafe), for a
+    file larger than :data:`PROBE_MAX_BYTES`, or twice for the same unchanged file.
+
+    Raises
+    ------
+    ScheduleFileError
+        The HDF5 library crashed reading the file.
+    """
+    import stat
+    import threading
+
+    if not hasattr(os, "fork") or threading.active_count() > 1:
+        return
+    try:
+        st = os.stat(path)
+    except OSError:
+        return  # the reader says why
+    key = (os.path.realpath(path), st.st_ino, st.st_size, st.st_mtime_ns)
+    if not stat.S_ISREG(st.st_mode) or st.st_size > PROBE_MAX_BYTES or _PROBED.get(key):
+        return
+    if key in _PROBED:  # probed before, and it crashed
+        raise ScheduleFileError(f"schedule: '{path}' is corrupt: the HDF5 library crashed reading it; write it again "
+                                "with schedgen")
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child (its coverage is not collected)
+        try:
+            import faulthandler
+
+            faulthandler.disable()  # a crash here is reported by the parent, not as a Python dump
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 2)
+            _read_everything(path)
+        except BaseException:  # noqa: BLE001 - the readers report exceptions; only a crash matters here
+            pass
+        os._exit(0)  # no atexit handlers: the parent's open files are the parent's
+    _, status = os.waitpid(pid, 0)
+    _PROBED[key] = not os.WIFSIGNALED(status)
+    if os.WIFSIGNALED(status):
+        raise ScheduleFileError(f"schedule: '{path}' is corrupt: the HDF5 library crashed reading it (signal "
+                                f"{os.WTERMSIG(status)}); write it again with schedgen")
+
+
+def _read_everything(path: str | Path) -> None:
+    """Every attribute and dataset of the file (datasets no larger than the file: the readers
+    refuse the others before reading them)."""
+    limit = 2 * os.stat(path).st_size + 65536
+    with h5py.File(path, "r") as f:
+        list(f.attrs.items())
+
+        def visit(name: str, obj: Any) -> None:
+            list(obj.attrs.items())
+            if isinstance(obj, h5py.Dataset) and obj.size * obj.dtype.itemsize <= limit:
+                obj[()]
+
+        f.visititems(visit)
+
+
 def check_schedule_file(path: str | Path) -> None:
     """Raise :class:`ScheduleFileError` unless ``path`` is a readable schedgen schedule that holds
     to the contract (:func:`schedgen.schedule.validate.validate_schedule`)."""
     path = Path(path)
     if not path.is_file():
         raise ScheduleFileError(not_a_file(path))
+    probe_schedule(path)
     from schedgen.schedule.validate import validate_schedule
 
     try:

@@ -207,6 +207,9 @@ class Schedule:
             from schedgen.schedule.file import not_a_file
 
             raise ScheduleFileError(not_a_file(p))
+        from schedgen.schedule.file import probe_schedule
+
+        probe_schedule(p)  # a file that would crash the HDF5 library: one line, not a crash
         try:
             with h5py.File(p, "r") as f:
                 self._load(f)

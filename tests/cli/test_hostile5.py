@@ -367,3 +367,54 @@ def test_max_points_does_not_override_memory(tmp_path, monkeypatch, args, shape)
     one_line(err, f"grid: {shape[0] * shape[1]:,} points", "is more than this machine's memory (1 MB) can hold",
              "use a coarser grid (or a machine with more memory)")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]
+
+
+def test_a_file_that_crashes_the_hdf5_library_is_one_line(adaptive_2x2, tmp_path, monkeypatch):
+    """A flipped byte in an object header (1 of 25 random flips of a 360 kB schedule) made h5py
+    segfault while the validator read a label dataset: no message at all, exit -11. Every reader
+    now reads the file once in a forked child first; the child's crash is one line here. (The
+    crash is simulated: the damage that causes one depends on the HDF5 build and file layout.)"""
+    import signal
+
+    from schedgen.schedule import file as schedule_file
+
+    path = tmp_path / "s.h5"
+    shutil.copyfile(adaptive_2x2, path)
+    monkeypatch.setattr(schedule_file, "_read_everything", lambda p: os.kill(os.getpid(), signal.SIGSEGV))
+    before = digest(path)
+    for args in (("lookup", path, "--altitude", "0", "--airspeed", "400"), ("export-c", path, "-o", tmp_path / "g.h"),
+                 ("margins", path), ("design", path)):
+        code, _, err = cli(*args)
+        assert code == USER_ERROR, args
+        one_line(err, f"schedule: '{path}' is corrupt: the HDF5 library crashed reading it")
+    assert digest(path) == before and not (tmp_path / "g.h").exists()
+    monkeypatch.undo()
+    path.touch()  # another mtime: probed again, and fine
+    assert cli("lookup", path, "--altitude", "0", "--airspeed", "400")[0] == 0
+
+
+def test_damage_met_only_by_an_update_is_one_line(adaptive_2x2, tmp_path, monkeypatch):
+    """A damaged object header that validation never reads failed 'margins' when it replaced the
+    group: 'internal error: KeyError: Couldn't delete link (... possibly corrupted file ...)'."""
+    from schedgen.schedule import file as schedule_file
+
+    path = tmp_path / "s.h5"
+    shutil.copyfile(adaptive_2x2, path)
+
+    def damaged(*a, **k):
+        raise KeyError("Couldn't delete link (datatype has unusually large # of unused bits, possibly corrupted file)")
+
+    monkeypatch.setattr(schedule_file, "write_margins", damaged)
+    before = digest(path)
+    code, _, err = cli("margins", path)
+    assert code == USER_ERROR
+    one_line(err, f"schedule: '{path}' cannot be updated (truncated or corrupt?): KeyError", "the file is unchanged")
+    assert digest(path) == before
+
+
+def test_a_dangling_symlink_output_names_its_targets_directory(adaptive_2x2, tmp_path):
+    """'-o link.h' with link.h -> nowhere/x.h said "directory '.' does not exist"."""
+    (tmp_path / "link.h").symlink_to("nowhere/x.h")
+    code, _, err = cli("export-c", adaptive_2x2, "-o", tmp_path / "link.h")
+    assert code == USER_ERROR
+    one_line(err, "is a symbolic link to 'nowhere/x.h', whose directory", f"{tmp_path / 'nowhere'}' does not exist")
