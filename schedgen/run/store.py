@@ -372,7 +372,13 @@ class ChunkStore:
                         np.shape(result.env.feasible) != (rows, shape[1]):
                     raise DamagedChunk("its points or array shapes do not match the chunk")
             if tag == self.tag and config is not None:
-                check_fits(result, config, chunk, stages)
+                try:
+                    check_fits(result, config, chunk, stages)
+                except DamagedChunk:
+                    raise
+                except Exception as exc:  # noqa: BLE001 - a forged tree of other types (an int for env ...)
+                    raise DamagedChunk(f"does not hold a chunk result of this run ({type(exc).__name__}: "
+                                       f"{' '.join(str(exc).split())[:200]})") from None
         except DamagedChunk as exc:
             self.damaged.append(f"{path.name}: {exc}")
             return None

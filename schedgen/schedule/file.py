@@ -452,8 +452,8 @@ def _labels(f: h5py.File, name: str) -> list[str]:
     return list(decode_strings(f[name][()]))
 
 
-#: Files :func:`probe_schedule` read: (real path, inode, size, mtime) -> whether HDF5 read them without crashing.
-_PROBED: dict[tuple[str, int, int, int], bool] = {}
+#: Files :func:`probe_schedule` read: (real path, inode, size, mtime) -> the error line ('' if none).
+_PROBED: dict[tuple[str, int, int, int], str] = {}
 #: Larger files are not probed (their double read would cost more than it guards).
 PROBE_MAX_BYTES = 512_000_000
 
@@ -462,20 +462,23 @@ def probe_schedule(path: str | Path) -> None:
     """Read every dataset and attribute of ``path`` once in a forked child process, before this
     process touches the file with HDF5.
 
-    A damaged file normally gives an HDF5 error (one line, from the readers), but some damage --
-    a flipped byte in the global heap that holds the variable-length strings (labels, reasons) --
-    makes the HDF5 library crash (SIGSEGV) instead: that crash ends the child, and here it is one
-    error line. Exceptions in the child are ignored (the readers report them). Not done where
-    ``fork`` is unavailable, in a process running other threads (forking those is unsafe), for a
-    file larger than :data:`PROBE_MAX_BYTES`, or twice for the same unchanged file.
+    Some damage -- a flipped byte in an object header or in the heap that holds the
+    variable-length strings -- makes the HDF5 library crash (SIGSEGV) instead of raising: that
+    crash ends the child, and here it is one error line. Damage in a dataset the validation does
+    not read (a unit list, a reason) is an HDF5 error in the child, also one line here, before any
+    command has computed anything. Not done where ``fork`` is unavailable, in a process running
+    other threads (forking those is unsafe), for a file larger than :data:`PROBE_MAX_BYTES`, or
+    twice for the same unchanged file; a file that cannot be opened is left to the readers (they
+    say why: locked, not HDF5 ...). External and soft links are not followed.
 
     Raises
     ------
     ScheduleFileError
-        The HDF5 library crashed reading the file.
+        The HDF5 library crashed reading the file, or could not read part of it.
     """
     import stat
     import threading
+    import time
 
     if not hasattr(os, "fork") or threading.active_count() > 1:
         return
@@ -484,43 +487,94 @@ def probe_schedule(path: str | Path) -> None:
     except OSError:
         return  # the reader says why
     key = (os.path.realpath(path), st.st_ino, st.st_size, st.st_mtime_ns)
-    if not stat.S_ISREG(st.st_mode) or st.st_size > PROBE_MAX_BYTES or _PROBED.get(key):
+    if not stat.S_ISREG(st.st_mode) or st.st_size > PROBE_MAX_BYTES or _PROBED.get(key) == "":
         return
-    if key in _PROBED:  # probed before, and it crashed
-        raise ScheduleFileError(f"schedule: '{path}' is corrupt: the HDF5 library crashed reading it; write it again "
-                                "with schedgen")
+    if key in _PROBED:
+        raise ScheduleFileError(_PROBED[key])
+    r, w = os.pipe()
     pid = os.fork()
     if pid == 0:  # pragma: no cover - the child (its coverage is not collected)
+        code = 0
         try:
+            os.close(r)
             import faulthandler
 
             faulthandler.disable()  # a crash here is reported by the parent, not as a Python dump
             devnull = os.open(os.devnull, os.O_WRONLY)
             os.dup2(devnull, 2)
-            _read_everything(path)
-        except BaseException:  # noqa: BLE001 - the readers report exceptions; only a crash matters here
+            problem = _read_everything(path)
+            if problem:
+                os.write(w, problem.encode("utf-8", "replace")[:2000])
+                code = 3
+        except BaseException:  # noqa: BLE001 - anything else is the readers' to report
             pass
-        os._exit(0)  # no atexit handlers: the parent's open files are the parent's
-    _, status = os.waitpid(pid, 0)
-    _PROBED[key] = not os.WIFSIGNALED(status)
+        os._exit(code)  # no atexit handlers: the parent's open files are the parent's
+    os.close(w)
+    deadline = time.monotonic() + 120.0
+    status = None
+    while status is None:
+        done, st_ = os.waitpid(pid, os.WNOHANG)
+        if done:
+            status = st_
+        elif time.monotonic() > deadline:  # a very slow file system: leave the file to the readers
+            os.kill(pid, 9)
+            os.waitpid(pid, 0)
+            os.close(r)
+            return
+        else:
+            time.sleep(0.002)
+    with os.fdopen(r, "rb") as fh:
+        problem = fh.read().decode("utf-8", "replace")
+    message = ""
     if os.WIFSIGNALED(status):
-        raise ScheduleFileError(f"schedule: '{path}' is corrupt: the HDF5 library crashed reading it (signal "
-                                f"{os.WTERMSIG(status)}); write it again with schedgen")
+        message = (f"schedule: '{path}' is corrupt: the HDF5 library crashed reading it (signal {os.WTERMSIG(status)}); "
+                   "write it again with schedgen")
+    elif os.WIFEXITED(status) and os.WEXITSTATUS(status) == 3 and problem:
+        message = f"schedule: '{path}' cannot be read (truncated or corrupt?): {problem}"
+    _PROBED[key] = message
+    if message:
+        raise ScheduleFileError(message)
 
 
-def _read_everything(path: str | Path) -> None:
+def _read_everything(path: str | Path) -> str:
     """Every attribute and dataset of the file (datasets no larger than the file: the readers
-    refuse the others before reading them)."""
+    refuse the others before reading them); ``"/name: error"`` of the first that cannot be read,
+    ``""`` if all can. A file HDF5 cannot open raises (the readers report that)."""
     limit = 2 * os.stat(path).st_size + 65536
     with h5py.File(path, "r") as f:
-        list(f.attrs.items())
+        found: list[str] = []
 
-        def visit(name: str, obj: Any) -> None:
-            list(obj.attrs.items())
-            if isinstance(obj, h5py.Dataset) and obj.size * obj.dtype.itemsize <= limit:
-                obj[()]
+        def visit(name: str, obj: Any) -> Any:
+            try:
+                list(obj.attrs.items())
+                if isinstance(obj, h5py.Dataset) and obj.size * obj.dtype.itemsize <= limit:
+                    obj[()]
+            except Exception as exc:  # noqa: BLE001 - HDF5's errors of a damaged object
+                found.append(f"/{name}: {type(exc).__name__}: {' '.join(str(exc).split())[:300]}")
+                return True  # stop the walk
+            return None
 
-        f.visititems(visit)
+        try:
+            list(f.attrs.items())
+            f.visititems(visit)
+        except Exception as exc:  # noqa: BLE001 - a damaged group met by the walk itself
+            found.append(f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}")
+        return found[0] if found else ""
+
+
+@contextlib.contextmanager
+def damaged_as_error(path: str | Path) -> Iterator[None]:
+    """HDF5's errors while reading a validated file (damage in a dataset validation does not read:
+    a unit list, a reason) as one :class:`ScheduleFileError` line naming the file."""
+    from schedgen.errors import SchedgenError
+
+    try:
+        yield
+    except SchedgenError:
+        raise
+    except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:
+        raise ScheduleFileError(f"schedule: '{path}' cannot be read (truncated or corrupt?): {type(exc).__name__}: "
+                                f"{' '.join(str(exc).split())[:300]}") from None
 
 
 def check_schedule_file(path: str | Path) -> None:
@@ -848,7 +902,7 @@ def read_design_groups(path: str | Path, loops: Sequence[str], command: str = "m
 
     check_schedule_file(path)
     out: dict[str, dict[str, Any]] = {}
-    with h5py.File(path, "r") as f:
+    with damaged_as_error(path), h5py.File(path, "r") as f:
         if "design" not in f:
             raise DesignError(f"{command}: '{path}' has no /design group; run 'schedgen design' first")
         for name in loops:
@@ -1187,7 +1241,7 @@ def read_simulation(path: str | Path) -> dict[str, dict[str, Any]]:
     """
     check_schedule_file(path)
     out: dict[str, dict[str, Any]] = {}
-    with h5py.File(path, "r") as f:
+    with damaged_as_error(path), h5py.File(path, "r") as f:
         if "simulation" not in f:
             raise ScheduleFileError(f"schedule: '{path}' has no /simulation group; run 'schedgen simulate' first")
         for name, g in f["simulation"].items():

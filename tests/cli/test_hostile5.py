@@ -393,6 +393,23 @@ def test_a_file_that_crashes_the_hdf5_library_is_one_line(adaptive_2x2, tmp_path
     assert cli("lookup", path, "--altitude", "0", "--airspeed", "400")[0] == 0
 
 
+def test_damage_in_a_dataset_validation_never_reads_is_found_first(adaptive_2x2, tmp_path, monkeypatch):
+    """A flipped byte in /design/lateral/loop_state_wrt passed validation; 'margins' then failed with
+    'internal error: OSError: Can't synchronously read data'. The forked read of the whole file
+    finds it before any command reads or computes (simulated, as the damage is layout-specific)."""
+    from schedgen.schedule import file as schedule_file
+
+    path = tmp_path / "s.h5"
+    shutil.copyfile(adaptive_2x2, path)
+    problem = "/design/lateral/loop_state_wrt: OSError: Can't synchronously read data (address of object past end)"
+    monkeypatch.setattr(schedule_file, "_read_everything", lambda p: problem)
+    for args in (("margins", path), ("lookup", path, "--altitude", "0", "--airspeed", "400"), ("plot", path, "-o", tmp_path / "p")):
+        code, _, err = cli(*args)
+        assert code == USER_ERROR, args
+        one_line(err, f"schedule: '{path}' cannot be read (truncated or corrupt?): {problem}")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.h5"]
+
+
 def test_damage_met_only_by_an_update_is_one_line(adaptive_2x2, tmp_path, monkeypatch):
     """A damaged object header that validation never reads failed 'margins' when it replaced the
     group: 'internal error: KeyError: Couldn't delete link (... possibly corrupted file ...)'."""
