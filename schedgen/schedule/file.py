@@ -37,7 +37,7 @@ from schedgen import __version__
 from schedgen.errors import ScheduleFileError
 from schedgen.limits import MAX_TABLE_VALUE
 from schedgen.safe_io import atomic_hdf5
-from schedgen.schedule.validate import FORMAT_VERSION
+from schedgen.schedule.validate import ADAPTIVE_FIELDS, FORMAT_VERSION
 
 __all__ = [
     "FORMAT",
@@ -537,18 +537,22 @@ def probe_schedule(path: str | Path) -> None:
 
 
 def _read_everything(path: str | Path) -> str:
-    """Every attribute and dataset of the file (datasets no larger than the file: the readers
-    refuse the others before reading them); ``"/name: error"`` of the first that cannot be read,
-    ``""`` if all can. A file HDF5 cannot open raises (the readers report that)."""
+    """Every dataset of the file (those no larger than the file: the readers refuse the others
+    before reading them), every attribute name and the groups' attribute values; ``"/name:
+    error"`` of the first that cannot be read, ``""`` if all can. A file HDF5 cannot open raises
+    (the readers report that)."""
     limit = 2 * os.stat(path).st_size + 65536
     with h5py.File(path, "r") as f:
         found: list[str] = []
 
         def visit(name: str, obj: Any) -> Any:
             try:
-                list(obj.attrs.items())
-                if isinstance(obj, h5py.Dataset) and obj.size * obj.dtype.itemsize <= limit:
-                    obj[()]
+                if isinstance(obj, h5py.Dataset):
+                    list(obj.attrs)  # the names walk every attribute header; the values are units and
+                    if obj.size * obj.dtype.itemsize <= limit:  # scale references, 80 % of the cost
+                        obj[()]
+                else:
+                    list(obj.attrs.items())  # a group's attributes: the provenance, the config text
             except Exception as exc:  # noqa: BLE001 - HDF5's errors of a damaged object
                 found.append(f"/{name}: {type(exc).__name__}: {' '.join(str(exc).split())[:300]}")
                 return True  # stop the walk
@@ -1264,9 +1268,8 @@ def read_simulation(path: str | Path) -> dict[str, dict[str, Any]]:
 
 # --------------------------------------------------------------------------- adaptive augmentation
 
-#: Interpolated fields of ``/design/<loop>/adaptive`` (per node) read by :func:`read_adaptive`.
-ADAPTIVE_FIELDS: tuple[str, ...] = ("A", "B", "A_cl", "B_cl", "K_servo", "P", "P_nu", "L_nu", "PB", "Pnu_inv_B",
-                                    "theta_max", "e0")
+# (ADAPTIVE_FIELDS, the interpolated per-node fields read by :func:`read_adaptive`, live in
+# schedgen.schedule.validate, which checks their dtypes without importing this module.)
 
 
 def _regressor_units(reg: Any, servo_units: dict[str, str], units: dict[str, str]) -> list[str]:

@@ -59,6 +59,10 @@ STAGE_DESIGN_FIELDS: dict[str, tuple[str, ...]] = {
     "K_servo": ("loop_input", "servo_state"),
 }
 
+#: Grid-shaped arrays of a ``/design/<loop>/adaptive`` group (read by :func:`schedgen.schedule.file.read_adaptive`).
+ADAPTIVE_FIELDS: tuple[str, ...] = ("A", "B", "A_cl", "B_cl", "K_servo", "P", "P_nu", "L_nu", "PB", "Pnu_inv_B",
+                                    "theta_max", "e0")
+
 #: Optional ``[design.tune]`` outcome of a ``/design/<loop>`` group (float, grid first); its flags
 #: are ``tuned`` and ``margins_met``.
 TUNE_FLOAT_FIELDS: tuple[str, ...] = (
@@ -403,8 +407,6 @@ class _Checker:
                     self.flags(self.dataset(k, g), grid)
             a = g.get("adaptive")
             if isinstance(a, h5py.Group):  # its shapes and values: schedule.file.read_adaptive, for its readers
-                from schedgen.schedule.file import ADAPTIVE_FIELDS
-
                 for k in (*ADAPTIVE_FIELDS, "gamma"):
                     ds = a.get(k)
                     if isinstance(ds, h5py.Dataset) and ds.dtype.kind != "f":
