@@ -58,28 +58,54 @@ def _refused(text: str, *shown: str) -> str:
 # ================================================================================ 1. the float contract
 
 
-@pytest.mark.parametrize("name, dtype", [
+TABLES = [
     ("design/pitch/K_I", "i8"), ("design/lateral/K_Px", "?"), ("design/pitch/A_ref", "i4"), ("design/pitch/x_trim", "u1"),
     ("design/pitch/A_p", "i8"), ("design/pitch/poles_real", "i2"), ("design/lateral/adaptive/P", "i4"),
     ("design/lateral/adaptive/gamma", "i8"), ("trim/x", "i8"), ("linear/B", "?"), ("margins/pitch/input_pm_deg", "i8"),
     ("altitude", "i8"), ("simulation/s/rise_time", "?"), ("simulation/s/history/x", "i2"), ("simulation/s/history/time", "i8"),
-])
-def test_integer_and_boolean_tables_are_refused(simulated, tmp_path, name, dtype):
+]
+
+
+def _retyped(f, name, dtype):
+    data = f[name][()]
+    group, key = f[name].parent, name.rsplit("/", 1)[-1]
+    del f[name]
+    group.create_dataset(key, data=np.nan_to_num(data).astype(dtype))
+
+
+def _shown(name, dtype):
+    return f"/{name}: has dtype {np.dtype(dtype)}, expected floating-point numbers (float64, as schedgen writes)"
+
+
+def test_integer_and_boolean_tables_are_refused(simulated):
     """Integer or boolean gains, models, trims, margins, metrics and axes were accepted by every
-    reader (an integer table has no NaN for a hole; a bool K_Px served gains of 0 and 1)."""
+    reader (an integer table has no NaN for a hole; a bool K_Px served gains of 0 and 1). Each
+    table retyped in an in-memory copy, validated as every reader does."""
+    import io
+
+    from schedgen.errors import ScheduleFileError
+    from schedgen.schedule.validate import validate_schedule
+
+    image = simulated.read_bytes()
+    for name, dtype in TABLES:
+        with h5py.File(io.BytesIO(image), "r+") as f:
+            _retyped(f, name, dtype)
+            with pytest.raises(ScheduleFileError) as exc:
+                validate_schedule(f, "s.h5")
+            assert _shown(name, dtype) in str(exc.value), (name, str(exc.value))
+
+
+@pytest.mark.parametrize("name, dtype", [TABLES[0], TABLES[6]])
+def test_retyped_tables_are_one_line_for_every_reader(simulated, tmp_path, name, dtype):
     path = tmp_path / "s.h5"
     shutil.copyfile(simulated, path)
     with h5py.File(path, "r+") as f:
-        data = f[name][()]
-        group, key = f[name].parent, name.rsplit("/", 1)[-1]
-        del f[name]
-        group.create_dataset(key, data=np.nan_to_num(data).astype(dtype))
+        _retyped(f, name, dtype)
     before = digest(path)
-    shown = f"/{name}: has dtype {np.dtype(dtype)}, expected floating-point numbers (float64, as schedgen writes)"
     for args in (("lookup", path, "--altitude", "0", "--airspeed", "400"), ("margins", path, "-q")):
         code, out, err = cli(*args)
         assert code == USER_ERROR, (args, err)
-        one_line(err, shown)
+        one_line(err, _shown(name, dtype))
     assert digest(path) == before
 
 
@@ -292,7 +318,7 @@ def _nan_adaptive(r):
     return r
 
 
-@pytest.mark.parametrize("edit, shown", [
+FORGERIES = [
     (_int_gains, "/design/pitch/K_I: has dtype int64, expected floating-point numbers"),
     (_bool_gains, "/design/pitch/K_Px: has dtype int8, expected floating-point numbers"),
     (_wrong_shape, "/design/pitch/K_I: has shape (1, 2, 1, 2), expected (1, 2, 1, 1)"),
@@ -301,28 +327,53 @@ def _nan_adaptive(r):
     (_swapped_states, "its states ['alpha', 'vt', 'beta'"),
     (_bad_flag, "/margins/pitch/stable: holds 7, expected 0 or 1"),
     (_nan_adaptive, "/design/lateral/adaptive/P is not finite at a designed node"),
-])
-@pytest.mark.parametrize("stream", [False, True])
-def test_forged_resume_chunks_are_recomputed_never_merged(made_chunks, tmp_path, edit, shown, stream):
-    """A chunk file with the right name, tag and digest but another grid's points, permuted states,
-    integer or boolean gains, other shapes or NaN where a value is required was merged: silently
-    (the streamed path wrote it straight into the file), or as an error only after all the work."""
-    from schedgen.run import pipeline
+]
+
+
+def _forge(made_chunks, partial, edit):
     from schedgen.run.store import dumps, loads
 
-    if stream and edit not in (_int_gains, _other_grid, _swapped_states):
-        pytest.skip("the streamed path loads through the same check: three cases suffice")
-    out = tmp_path / "o.h5"
-    partial = pipeline.partial_directory(out)
     shutil.copytree(made_chunks / "made.partial", partial)
     chunk = sorted(partial.glob("chunk_*"))[0]
     tag, result = loads(chunk.read_bytes())
     chunk.write_bytes(dumps(edit(result), tag))
+
+
+def test_forged_resume_chunks_are_damaged_when_loaded(made_chunks, tmp_path):
+    """A chunk file with the right name, tag and digest but another grid's breakpoints, permuted
+    states, integer or boolean gains, other shapes, a flag of 7 or NaN where a value is required
+    was merged: silently in the streamed path (written straight into the file), as an error after
+    all the work otherwise. Each is now damaged when loaded, with the reason."""
+    from schedgen.run import pipeline
+    from schedgen.run.chunks import STAGES, plan_chunks
+    from schedgen.run.store import ChunkStore, work_tag
+
+    cfg = pipeline.load_config(made_chunks / "c.toml")
+    chunks = plan_chunks(cfg, 2)
+    for k, (edit, shown) in enumerate(FORGERIES):
+        partial = tmp_path / f"{k}.partial"
+        _forge(made_chunks, partial, edit)
+        store = ChunkStore(partial, work_tag(cfg, STAGES, 2))
+        assert store.load(chunks[0], cfg.shape, cfg, STAGES) is None, edit.__name__
+        if k == 0:  # the intact chunk beside it is reused
+            assert store.load(chunks[1], cfg.shape, cfg, STAGES) is not None
+        assert len(store.damaged) == 1 and store.damaged[0].startswith("chunk_000000.npz: "), store.damaged
+        assert shown in store.damaged[0], (edit.__name__, store.damaged[0])
+
+
+@pytest.mark.parametrize("stream", [False, True])
+def test_forged_resume_chunks_are_recomputed_never_merged(made_chunks, tmp_path, stream):
+    """End to end, the whole-file and the streamed writer: the forged chunk recomputed with a note,
+    the file holding the clean run's values."""
+    from schedgen.run import pipeline
+
+    out = tmp_path / "o.h5"
+    partial = pipeline.partial_directory(out)
+    _forge(made_chunks, partial, _int_gains if stream else _swapped_states)
     cfg = pipeline.load_config(made_chunks / "c.toml")
     r = pipeline.run(cfg, out, workers=1, chunk_points=2, resume=True, stream=stream)
     assert r.resumed == 1  # the other chunk, intact, is reused
     assert len(r.notes) == 1 and "1 damaged chunk file(s)" in r.notes[0] and "were recomputed" in r.notes[0], r.notes
-    assert "chunk_000000.npz" in r.notes[0] and shown in r.notes[0], r.notes[0]
     with h5py.File(out) as f, h5py.File(made_chunks / "clean.h5") as g:  # the forged values are nowhere
         for name in ("design/pitch/K_I", "design/pitch/K_Px", "linear/A", "trim/x", "margins/pitch/stable"):
             assert f[name].dtype == g[name].dtype and np.array_equal(f[name][()], g[name][()], equal_nan=True), name
