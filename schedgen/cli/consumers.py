@@ -160,6 +160,12 @@ def _adaptive_text(a: Any) -> list[str]:
     return lines
 
 
+def _once(loops: Optional[list[str]]) -> Optional[list[str]]:
+    """``--loop`` values without repeats, in order (``-l pitch -l pitch`` exported two definitions
+    of every pitch table and function into one C header); None for all loops."""
+    return list(dict.fromkeys(loops)) if loops else None
+
+
 def register(app: typer.Typer) -> None:
     """Add ``lookup``, ``check``, ``plot`` and ``export-c`` to ``app``."""
 
@@ -193,7 +199,7 @@ def register(app: typer.Typer) -> None:
             if missing:
                 raise SchedgenError(f"lookup: give a value for every grid axis {list(sched.axes)}; missing {missing} "
                                     "(--altitude, --airspeed, or --at NAME=VALUE)")
-            names = list(loop) if loop else list(sched.loops)
+            names = list(dict.fromkeys(loop)) if loop else list(sched.loops)  # a loop given twice: once
             with warnings.catch_warnings(record=True) as caught:  # shown as notes below, not as raw Python warnings
                 warnings.simplefilter("always")
                 options = dict(method=method.value, holes=holes.value, extrapolate=extrapolate.value)
@@ -244,7 +250,7 @@ def register(app: typer.Typer) -> None:
 
         try:
             with capture_stderr() as noise:  # solver warnings of the re-trims: counted, not shown
-                result = check_schedule(schedule_file, config, loop or None)
+                result = check_schedule(schedule_file, config, _once(loop))
         except SchedgenError as exc:
             _fail(exc)
         if quiet:  # the exit code says whether every cell passed
@@ -284,13 +290,13 @@ def register(app: typer.Typer) -> None:
                 if at:  # first: a bad point fails before anything is drawn
                     point = _parse_at([part for item in at for part in item.split(",") if part.strip()], "plot")
                     try:
-                        written += plot_point(schedule_file, output, point, loop or None, holes=holes.value)
+                        written += plot_point(schedule_file, output, point, _once(loop), holes=holes.value)
                     except SchedgenError as exc:  # the lookup's message, about this command's --at
                         text = str(exc)
                         if not text.startswith("lookup: "):
                             raise
                         raise SchedgenError("plot --at: " + text[len("lookup: "):]) from None
-                written = plot_schedule(schedule_file, output, loop or None) + written
+                written = plot_schedule(schedule_file, output, _once(loop)) + written
         except SchedgenError as exc:
             _fail(exc, cli_hint=True)
         for p in [] if quiet else written:
@@ -312,7 +318,7 @@ def register(app: typer.Typer) -> None:
         except SchedgenError as exc:  # a bad option value: a usage error, before the file is opened
             _exit_fail(str(exc), USAGE_ERROR)
         try:
-            path = export_c(schedule_file, as_typed(output), loop or None, prefix)
+            path = export_c(schedule_file, as_typed(output), _once(loop), prefix)
         except SchedgenError as exc:
             _fail(exc)
         if not quiet:

@@ -29,7 +29,7 @@ def register(app: typer.Typer) -> None:
         from schedgen.schedule import open_schedule
 
         try:
-            loops = list(loop or open_schedule(schedule_file).loops)
+            loops = list(dict.fromkeys(loop or open_schedule(schedule_file).loops))  # a loop given twice: once
             path = write_fcs(schedule_file, loops, as_typed(output))
         except SchedgenError as exc:
             fail(exc)

@@ -27,12 +27,12 @@ def register(app: typer.Typer) -> None:
         quiet: Quiet = False,
     ) -> None:
         """Write one self-contained HTML report: envelope, gains, margins, failures, provenance (needs: pip install schedgen[plot])."""
-        from schedgen.cli.consumers import _fail, _parse_at
+        from schedgen.cli.consumers import _fail, _once, _parse_at
         from schedgen.export.report import write_report
 
         try:
             point = _parse_at([p for p in at.split(",") if p.strip()], "report") if at else None
-            path = write_report(schedule_file, as_typed(output), loop or None, point)
+            path = write_report(schedule_file, as_typed(output), _once(loop), point)
         except SchedgenError as exc:
             _fail(exc, cli_hint=True)
         if not quiet:

@@ -180,6 +180,8 @@ def register(app: typer.Typer) -> None:
                 margins, rates, scenarios = parse_simulate_sections(text, model0, loops, axes)
                 cfg = dataclasses.replace(cfg, margins=margins, rate_limits=rates, simulate=scenarios)
             chosen = list(cfg.simulate)
+            if not chosen:
+                raise ConfigError("simulate: the config has no [[simulate]] tables; nothing to fly")
             if scenario:
                 unknown = [s for s in scenario if s not in [c.name for c in chosen]]
                 if unknown:

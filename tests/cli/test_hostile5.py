@@ -501,3 +501,14 @@ def test_jsbsim_comments_stay_valid_xml():
     back = ET.fromstring(text, parser=ET.XMLParser(target=ET.TreeBuilder(insert_comments=True)))
     comment = back[0].text
     assert "--" not in comment and "f16- -v2.h5" in comment and not comment.endswith("-")
+
+
+def test_a_loop_given_twice_is_used_once(adaptive_2x2, tmp_path):
+    """'-l pitch -l pitch' printed the pitch gains twice (lookup) and checked the loop twice (check)."""
+    import json
+
+    code, out, _ = cli("lookup", adaptive_2x2, "--altitude", "0", "--airspeed", "400", "-l", "pitch", "-l", "pitch", "--json")
+    assert code == 0 and [g["loop"] for g in json.loads(out)["loops"]] == ["pitch"]
+    code, _, err = cli("simulate", adaptive_2x2, "--scenario", "s")  # no scenarios stored: said "expected one of []"
+    assert code == USER_ERROR
+    one_line(err, "simulate: the config has no [[simulate]] tables; nothing to fly")
