@@ -21,6 +21,8 @@ from schedgen.cli.exit_codes import (
     USAGE_ERROR,
     USER_ERROR,
     OptionValueError,
+    Quiet,
+    as_typed,
     option_number,
 )
 from schedgen.cli.exit_codes import fail as _exit_fail
@@ -158,6 +160,12 @@ def _adaptive_text(a: Any) -> list[str]:
     return lines
 
 
+def _once(loops: Optional[list[str]]) -> Optional[list[str]]:
+    """``--loop`` values without repeats, in order (``-l pitch -l pitch`` exported two definitions
+    of every pitch table and function into one C header); None for all loops."""
+    return list(dict.fromkeys(loops)) if loops else None
+
+
 def register(app: typer.Typer) -> None:
     """Add ``lookup``, ``check``, ``plot`` and ``export-c`` to ``app``."""
 
@@ -191,7 +199,7 @@ def register(app: typer.Typer) -> None:
             if missing:
                 raise SchedgenError(f"lookup: give a value for every grid axis {list(sched.axes)}; missing {missing} "
                                     "(--altitude, --airspeed, or --at NAME=VALUE)")
-            names = list(loop) if loop else list(sched.loops)
+            names = list(dict.fromkeys(loop)) if loop else list(sched.loops)  # a loop given twice: once
             with warnings.catch_warnings(record=True) as caught:  # shown as notes below, not as raw Python warnings
                 warnings.simplefilter("always")
                 options = dict(method=method.value, holes=holes.value, extrapolate=extrapolate.value)
@@ -231,6 +239,7 @@ def register(app: typer.Typer) -> None:
         config: Annotated[Optional[Path], typer.Option("--config", "-c", help="Config whose [margins] replaces the stored one.")] = None,
         loop: Annotated[Optional[list[str]], typer.Option("--loop", "-l", help="Loop name (repeatable; default: all).")] = None,
         limit: Annotated[int, typer.Option(min=0, help="Cells listed per loop at most.")] = 30,
+        quiet: Quiet = False,
     ) -> None:
         """Check the schedule between grid points: re-trim at cell centres, apply the interpolated gains, report stability and input margins.
 
@@ -241,9 +250,11 @@ def register(app: typer.Typer) -> None:
 
         try:
             with capture_stderr() as noise:  # solver warnings of the re-trims: counted, not shown
-                result = check_schedule(schedule_file, config, loop or None)
+                result = check_schedule(schedule_file, config, _once(loop))
         except SchedgenError as exc:
             _fail(exc)
+        if quiet:  # the exit code says whether every cell passed
+            raise typer.Exit(0 if result.ok else CHECK_FAILED_EXIT)
         for line in format_report(result, limit=limit):
             typer.echo(line)
         if note(noise.count, noise.first):
@@ -261,6 +272,7 @@ def register(app: typer.Typer) -> None:
                          "NAME=VALUE,NAME=VALUE for every grid axis, e.g. --at altitude=10000,airspeed=500.")] = None,
         holes: Annotated[Optional[HoleMode], typer.Option(
             help="At a hole with --at: error (default), or fill from the nearest designed node.")] = None,
+        quiet: Quiet = False,
     ) -> None:
         """Plot the envelope map, gains and margins against airspeed, and with --at the loops at one
         flight condition (needs: pip install schedgen[plot])."""
@@ -278,16 +290,16 @@ def register(app: typer.Typer) -> None:
                 if at:  # first: a bad point fails before anything is drawn
                     point = _parse_at([part for item in at for part in item.split(",") if part.strip()], "plot")
                     try:
-                        written += plot_point(schedule_file, output, point, loop or None, holes=holes.value)
+                        written += plot_point(schedule_file, output, point, _once(loop), holes=holes.value)
                     except SchedgenError as exc:  # the lookup's message, about this command's --at
                         text = str(exc)
                         if not text.startswith("lookup: "):
                             raise
                         raise SchedgenError("plot --at: " + text[len("lookup: "):]) from None
-                written = plot_schedule(schedule_file, output, loop or None) + written
+                written = plot_schedule(schedule_file, output, _once(loop)) + written
         except SchedgenError as exc:
             _fail(exc, cli_hint=True)
-        for p in written:
+        for p in [] if quiet else written:
             typer.echo(f"wrote {p}")
 
     @app.command("export-c")
@@ -296,6 +308,7 @@ def register(app: typer.Typer) -> None:
         output: Annotated[Path, typer.Option("--output", "-o", help="C header to write, e.g. gains.h.")],
         loop: Annotated[Optional[list[str]], typer.Option("--loop", "-l", help="Loop name (repeatable; default: all).")] = None,
         prefix: Annotated[str, typer.Option(help="Prefix of every C identifier.")] = "schedgen",
+        quiet: Quiet = False,
     ) -> None:
         """Write a self-contained C99 header: tables and a static inline multilinear lookup per loop."""
         from schedgen.export.c import check_prefix, export_c
@@ -305,7 +318,8 @@ def register(app: typer.Typer) -> None:
         except SchedgenError as exc:  # a bad option value: a usage error, before the file is opened
             _exit_fail(str(exc), USAGE_ERROR)
         try:
-            path = export_c(schedule_file, output, loop or None, prefix)
+            path = export_c(schedule_file, as_typed(output), _once(loop), prefix)
         except SchedgenError as exc:
             _fail(exc)
-        typer.echo(f"wrote {path}")
+        if not quiet:
+            typer.echo(f"wrote {path}")

@@ -39,7 +39,7 @@ from schedgen import __version__
 from schedgen.errors import ScheduleFileError
 from schedgen.limits import MAX_TABLE_VALUE
 from schedgen.safe_io import atomic_hdf5
-from schedgen.schedule.validate import FORMAT_VERSION
+from schedgen.schedule.validate import ADAPTIVE_FIELDS, FORMAT_VERSION
 
 __all__ = [
     "FORMAT",
@@ -212,11 +212,23 @@ def atomic_new_file(path: str | Path, inputs: Sequence[str | Path] = ()) -> Iter
 
 @contextlib.contextmanager
 def atomic_update(path: str | Path) -> Iterator[h5py.File]:
-    """Modify an in-memory copy of an existing schedule and write it over the original on success."""
+    """Modify an in-memory copy of an existing schedule and write it over the original on success.
+
+    A file that passes validation can still be damaged where only a change meets it (an object
+    header of a group to replace): the HDF5 library's error is then one line naming the file, not
+    an internal error; the file is left as it was."""
+    from schedgen.errors import SchedgenError
+
     path = Path(path)
     check_schedule_file(path)
     with atomic_hdf5(path, base=path) as f:
-        yield f
+        try:
+            yield f
+        except SchedgenError:
+            raise
+        except (KeyError, OSError, RuntimeError, ValueError, TypeError) as exc:
+            raise ScheduleFileError(f"schedule: '{path}' cannot be updated (truncated or corrupt?): {type(exc).__name__}: "
+                                    f"{' '.join(str(exc).split())[:300]}; the file is unchanged") from None
 
 
 # --------------------------------------------------------------------------- low-level writing
@@ -595,6 +607,7 @@ def schedule_inputs(path: str | Path) -> list[Path]:
 
     path = Path(path)
     try:
+        probe_schedule(path)
         with h5py.File(path, "r") as f:
             model = f.attrs.get("model", "")
         model = model.decode(errors="replace") if isinstance(model, bytes) else str(model)
@@ -626,12 +639,142 @@ def _labels(f: h5py.File, name: str) -> list[str]:
     return list(decode_strings(f[name][()]))
 
 
+#: Files :func:`probe_schedule` read: (real path, inode, size, mtime) -> the error line ('' if none).
+_PROBED: dict[tuple[str, int, int, int], str] = {}
+#: Larger files are not probed (their double read would cost more than it guards).
+PROBE_MAX_BYTES = 512_000_000
+
+
+def probe_schedule(path: str | Path) -> None:
+    """Read every dataset and attribute of ``path`` once in a forked child process, before this
+    process touches the file with HDF5.
+
+    Some damage -- a flipped byte in an object header or in the heap that holds the
+    variable-length strings -- makes the HDF5 library crash (SIGSEGV) instead of raising: that
+    crash ends the child, and here it is one error line. Damage in a dataset the validation does
+    not read (a unit list, a reason) is an HDF5 error in the child, also one line here, before any
+    command has computed anything. Not done where ``fork`` is unavailable, in a process running
+    other threads (forking those is unsafe), for a file larger than :data:`PROBE_MAX_BYTES`, or
+    twice for the same unchanged file; a file that cannot be opened is left to the readers (they
+    say why: locked, not HDF5 ...). External and soft links are not followed.
+
+    Raises
+    ------
+    ScheduleFileError
+        The HDF5 library crashed reading the file, or could not read part of it.
+    """
+    import stat
+    import threading
+    import time
+
+    if not hasattr(os, "fork") or threading.active_count() > 1:
+        return
+    try:
+        st = os.stat(path)
+    except OSError:
+        return  # the reader says why
+    key = (os.path.realpath(path), st.st_ino, st.st_size, st.st_mtime_ns)
+    if not stat.S_ISREG(st.st_mode) or st.st_size > PROBE_MAX_BYTES or _PROBED.get(key) == "":
+        return
+    if key in _PROBED:
+        raise ScheduleFileError(_PROBED[key])
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child (its coverage is not collected)
+        code = 0
+        try:
+            os.close(r)
+            import faulthandler
+
+            faulthandler.disable()  # a crash here is reported by the parent, not as a Python dump
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, 2)
+            problem = _read_everything(path)
+            if problem:
+                os.write(w, problem.encode("utf-8", "replace")[:2000])
+                code = 3
+        except BaseException:  # noqa: BLE001 - anything else is the readers' to report
+            pass
+        os._exit(code)  # no atexit handlers: the parent's open files are the parent's
+    os.close(w)
+    deadline = time.monotonic() + 120.0
+    status = None
+    while status is None:
+        done, st_ = os.waitpid(pid, os.WNOHANG)
+        if done:
+            status = st_
+        elif time.monotonic() > deadline:  # a very slow file system: leave the file to the readers
+            os.kill(pid, 9)
+            os.waitpid(pid, 0)
+            os.close(r)
+            return
+        else:
+            time.sleep(0.002)
+    with os.fdopen(r, "rb") as fh:
+        problem = fh.read().decode("utf-8", "replace")
+    message = ""
+    if os.WIFSIGNALED(status):
+        message = (f"schedule: '{path}' is corrupt: the HDF5 library crashed reading it (signal {os.WTERMSIG(status)}); "
+                   "write it again with schedgen")
+    elif os.WIFEXITED(status) and os.WEXITSTATUS(status) == 3 and problem:
+        message = f"schedule: '{path}' cannot be read (truncated or corrupt?): {problem}"
+    _PROBED[key] = message
+    if message:
+        raise ScheduleFileError(message)
+
+
+def _read_everything(path: str | Path) -> str:
+    """Every dataset of the file (those no larger than the file: the readers refuse the others
+    before reading them), every attribute name and the groups' attribute values; ``"/name:
+    error"`` of the first that cannot be read, ``""`` if all can. A file HDF5 cannot open raises
+    (the readers report that)."""
+    limit = 2 * os.stat(path).st_size + 65536
+    with h5py.File(path, "r") as f:
+        found: list[str] = []
+
+        def visit(name: str, obj: Any) -> Any:
+            try:
+                if isinstance(obj, h5py.Dataset):
+                    list(obj.attrs)  # the names walk every attribute header; the values are units and
+                    if obj.size * obj.dtype.itemsize <= limit:  # scale references, 80 % of the cost
+                        obj[()]
+                else:
+                    list(obj.attrs.items())  # a group's attributes: the provenance, the config text
+            except Exception as exc:  # noqa: BLE001 - HDF5's errors of a damaged object
+                found.append(f"/{name}: {type(exc).__name__}: {' '.join(str(exc).split())[:300]}")
+                return True  # stop the walk
+            return None
+
+        try:
+            list(f.attrs.items())
+            f.visititems(visit)
+        except Exception as exc:  # noqa: BLE001 - a damaged group met by the walk itself
+            found.append(f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}")
+        return found[0] if found else ""
+
+
+@contextlib.contextmanager
+def damaged_as_error(path: str | Path) -> Iterator[None]:
+    """HDF5's errors while reading a validated file (damage in a dataset validation does not read:
+    a unit list, a reason) as one :class:`ScheduleFileError` line naming the file."""
+    from schedgen.errors import SchedgenError
+
+    try:
+        yield
+    except SchedgenError:
+        raise
+    except (OSError, KeyError, ValueError, RuntimeError, TypeError) as exc:
+        raise ScheduleFileError(f"schedule: '{path}' cannot be read (truncated or corrupt?): {type(exc).__name__}: "
+                                f"{' '.join(str(exc).split())[:300]}") from None
+
+
 def check_schedule_file(path: str | Path) -> None:
     """Raise :class:`ScheduleFileError` unless ``path`` is a readable schedgen schedule that holds
     to the contract (:func:`schedgen.schedule.validate.validate_schedule`)."""
     path = Path(path)
     if not path.is_file():
         raise ScheduleFileError(not_a_file(path))
+    probe_schedule(path)
     from schedgen.schedule.validate import validate_schedule
 
     try:
@@ -952,7 +1095,7 @@ def read_design_groups(path: str | Path, loops: Sequence[str], command: str = "m
 
     check_schedule_file(path)
     out: dict[str, dict[str, Any]] = {}
-    with h5py.File(path, "r") as f:
+    with damaged_as_error(path), h5py.File(path, "r") as f:
         if "design" not in f:
             raise DesignError(f"{command}: '{path}' has no /design group; run 'schedgen design' first")
         for name in loops:
@@ -1294,7 +1437,7 @@ def read_simulation(path: str | Path) -> dict[str, dict[str, Any]]:
     """
     check_schedule_file(path)
     out: dict[str, dict[str, Any]] = {}
-    with h5py.File(path, "r") as f:
+    with damaged_as_error(path), h5py.File(path, "r") as f:
         if "simulation" not in f:
             raise ScheduleFileError(f"schedule: '{path}' has no /simulation group; run 'schedgen simulate' first")
         for name, g in f["simulation"].items():
@@ -1317,9 +1460,8 @@ def read_simulation(path: str | Path) -> dict[str, dict[str, Any]]:
 
 # --------------------------------------------------------------------------- adaptive augmentation
 
-#: Interpolated fields of ``/design/<loop>/adaptive`` (per node) read by :func:`read_adaptive`.
-ADAPTIVE_FIELDS: tuple[str, ...] = ("A", "B", "A_cl", "B_cl", "K_servo", "P", "P_nu", "L_nu", "PB", "Pnu_inv_B",
-                                    "theta_max", "e0")
+# (ADAPTIVE_FIELDS, the interpolated per-node fields read by :func:`read_adaptive`, live in
+# schedgen.schedule.validate, which checks their dtypes without importing this module.)
 
 
 def _regressor_units(reg: Any, servo_units: dict[str, str], units: dict[str, str]) -> list[str]:
@@ -1464,8 +1606,9 @@ def read_adaptive(g: h5py.Group, shape: tuple[int, ...], where: str,
     designed = designed.astype(bool)
     fields = {}
     for k in ADAPTIVE_FIELDS:
-        if a[k].dtype.kind not in "iuf":
-            raise ScheduleFileError(f"schedule: {where}/adaptive/{k} has dtype {a[k].dtype}, expected numbers")
+        if a[k].dtype.kind != "f":  # as schedgen writes them (an integer table has no NaN for a hole)
+            raise ScheduleFileError(f"schedule: {where}/adaptive/{k} has dtype {a[k].dtype}, expected "
+                                    "floating-point numbers (float64, as schedgen writes)")
         v = np.asarray(a[k][()], dtype=float)
         if v.shape != (*shape, *tails[k]):
             raise ScheduleFileError(f"schedule: {where}/adaptive/{k} has shape {v.shape}, expected "
@@ -1481,7 +1624,10 @@ def read_adaptive(g: h5py.Group, shape: tuple[int, ...], where: str,
                                     f"expected a magnitude of at most {MAX_TABLE_VALUE:g} (no design has such values)")
         fields[k] = v
     gamma = a["gamma"]
-    if gamma.dtype.kind not in "iuf" or tuple(gamma.shape) != (labels["regressor"],) \
+    if gamma.dtype.kind != "f":
+        raise ScheduleFileError(f"schedule: {where}/adaptive/gamma has dtype {gamma.dtype}, expected "
+                                "floating-point numbers (float64, as schedgen writes)")
+    if tuple(gamma.shape) != (labels["regressor"],) \
             or not (np.isfinite(gamma[()]).all() and (gamma[()] > 0).all()):
         raise ScheduleFileError(f"schedule: {where}/adaptive/gamma has shape {tuple(gamma.shape)}, expected "
                                 f"{labels['regressor']} positive rates, one per regressor entry")
