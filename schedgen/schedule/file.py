@@ -654,9 +654,10 @@ def probe_schedule(path: str | Path) -> None:
     crash ends the child, and here it is one error line. Damage in a dataset the validation does
     not read (a unit list, a reason) is an HDF5 error in the child, also one line here, before any
     command has computed anything. Not done where ``fork`` is unavailable, in a process running
-    other threads (forking those is unsafe), for a file larger than :data:`PROBE_MAX_BYTES`, or
-    twice for the same unchanged file; a file that cannot be opened is left to the readers (they
-    say why: locked, not HDF5 ...). External and soft links are not followed.
+    other threads (forking those is unsafe), for a file larger than :data:`PROBE_MAX_BYTES`, with
+    ``SCHEDGEN_PROBE=0`` in the environment (it costs about 0.1 s per file), or twice for the same
+    unchanged file; a file that cannot be opened is left to the readers (they say why: locked, not
+    HDF5 ...). External and soft links are not followed.
 
     Raises
     ------
@@ -667,7 +668,7 @@ def probe_schedule(path: str | Path) -> None:
     import threading
     import time
 
-    if not hasattr(os, "fork") or threading.active_count() > 1:
+    if not hasattr(os, "fork") or threading.active_count() > 1 or os.environ.get("SCHEDGEN_PROBE", "1") == "0":
         return
     try:
         st = os.stat(path)

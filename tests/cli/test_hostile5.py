@@ -429,6 +429,7 @@ def test_a_file_that_crashes_the_hdf5_library_is_one_line(adaptive_2x2, tmp_path
 
     from schedgen.schedule import file as schedule_file
 
+    monkeypatch.setenv("SCHEDGEN_PROBE", "1")  # off in the suite (conftest)
     path = tmp_path / "s.h5"
     shutil.copyfile(adaptive_2x2, path)
     monkeypatch.setattr(schedule_file, "_read_everything", lambda p: os.kill(os.getpid(), signal.SIGSEGV))
@@ -450,6 +451,7 @@ def test_damage_in_a_dataset_validation_never_reads_is_found_first(adaptive_2x2,
     finds it before any command reads or computes (simulated, as the damage is layout-specific)."""
     from schedgen.schedule import file as schedule_file
 
+    monkeypatch.setenv("SCHEDGEN_PROBE", "1")  # off in the suite (conftest)
     path = tmp_path / "s.h5"
     shutil.copyfile(adaptive_2x2, path)
     problem = "/design/lateral/loop_state_wrt: OSError: Can't synchronously read data (address of object past end)"
