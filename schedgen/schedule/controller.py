@@ -34,6 +34,12 @@ envelope, so the forms differ while sigma moves with a non-zero integrator.
 Initial states: ``e_yI = 0`` and ``x_ref = 0``; started at trim the law then commands
 ``u = u_trim`` (a bumpless start), and ``y_ref(0) = D_ref r(0)``.
 
+Speed and altitude holds: a loop state or regulated output that is a scheduling variable (the
+model variable read as the airspeed or altitude axis) would have ``x_trim(sigma) = x`` itself
+(``vt - vt_trim(vt) = 0``). It is measured from its value at engagement instead, latched at the
+first :meth:`ScheduledLaw.step` (:attr:`LawState.engage`); its command is a change from that
+value. The C header and the JSBSim export latch it the same way.
+
 Discrete form (what flight code runs, rate ``1/T``): the command is held over the period (ZOH);
 ``e_yI[k+1] = e_yI[k] + T e[k]`` (exact ZOH of the integrator for the held error) and
 ``x_ref[k+1] = Phi x_ref[k] + Gamma r[k]`` with ``[Phi, Gamma] = expm([[A_ref, B_ref], [0, 0]] T)``
