@@ -10,8 +10,8 @@ import pytest
 # The suite never starts background compiles of model code (tests/envelope/test_compiled.py
 # compiles into its own temporary cache on purpose).
 os.environ.setdefault("SCHEDGEN_COMPILE", "0")
-# Nor does it read every schedule once in a forked child before opening it (~0.1 s a file, a
-# third of the suite's time): the tests of that probe (test_hostile5) switch it on.
+# Nor does it read every schedule once in a forked child before opening it (~0.1 s a file, about
+# 20 s of the suite): the tests of that probe (test_hostile5) switch it on.
 os.environ.setdefault("SCHEDGEN_PROBE", "0")
 
 from hypothesis import settings
