@@ -13,9 +13,10 @@ from __future__ import annotations
 import os
 import shutil
 import time
+from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["CACHE_KEEP", "FLAGS", "STALE_LOCK_S", "cache_dir", "compiler", "enabled", "prune"]
+__all__ = ["CACHE_KEEP", "FLAGS", "STALE_LOCK_S", "cache_dir", "compile_into", "compiler", "enabled", "prune", "start_detached"]
 
 #: Without fast-math and without floating-point contraction (no fused multiply-add): compiled
 #: code performs the source's operations in the source's order.
@@ -43,6 +44,54 @@ def compiler() -> str | None:
 def enabled() -> bool:
     """Whether compiled code is used and built (``SCHEDGEN_COMPILE`` not 0, a compiler present)."""
     return os.environ.get("SCHEDGEN_COMPILE", "1") != "0" and compiler() is not None
+
+
+def compile_into(source: Path, lib: Path, flags: tuple[str, ...], keep_count: int | None = None) -> int:
+    """Compile the C file ``source`` into the shared library ``lib``, atomically (built beside it,
+    then renamed), and prune the cache around it; 0 on success, 1 without a compiler or when the
+    compile fails."""
+    import subprocess  # (imported here: only a build needs them)
+    import tempfile
+
+    cc = compiler()
+    if cc is None:
+        return 1
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
+        out = Path(tmp) / "lib.so"
+        done = subprocess.run([cc, *flags, str(source), "-o", str(out), "-lm"], check=False,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        if done.returncode != 0 or not out.is_file():
+            return 1
+        os.replace(out, lib)
+    prune(lib.parent, keep_count, keep=lib)
+    return 0
+
+
+def start_detached(lib: Path, args: Callable[[Path], list[str]], env: dict[str, str] | None = None,
+                   prepare: Callable[[], None] | None = None) -> None:
+    """Start the background compile of ``lib`` unless one holds its lock (a lock older than
+    :data:`STALE_LOCK_S` is taken for one that died): ``prepare()``, then the detached process
+    ``args(lock)``, which removes the lock when it ends. Silent when the cache cannot be written."""
+    try:
+        lib.parent.mkdir(parents=True, exist_ok=True)
+        lock = lib.with_suffix(".lock")
+        if lock.exists() and time.time() - lock.stat().st_mtime > STALE_LOCK_S:
+            lock.unlink(missing_ok=True)
+        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)  # one compile per library at a time
+    except OSError:
+        return
+    import subprocess
+
+    try:
+        if prepare is not None:
+            prepare()
+        subprocess.Popen(args(lock), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                         start_new_session=True, env=env)
+    except OSError:
+        lock.unlink(missing_ok=True)
+    finally:
+        os.close(fd)
 
 
 def prune(directory: Path, count: int | None = None, keep: Path | None = None) -> list[Path]:

@@ -31,10 +31,8 @@ from __future__ import annotations
 import hashlib
 import os
 import platform
-import subprocess
 import sys
 import tempfile
-import time
 import types
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -42,8 +40,7 @@ from typing import Any
 
 import casadi as ca
 
-from schedgen.native import FLAGS, cache_dir, enabled
-from schedgen.native import STALE_LOCK_S as _STALE_LOCK_S
+from schedgen.native import FLAGS, cache_dir, compile_into, enabled, start_detached
 from schedgen.native import compiler as _compiler
 from schedgen.native import prune as _prune
 
@@ -202,34 +199,20 @@ def compile_now(fn: ca.Function) -> ca.Function:
 
 
 def _start_background(fn: ca.Function, lib: Path) -> None:
-    try:
-        lib.parent.mkdir(parents=True, exist_ok=True)
-        lock = lib.with_suffix(".lock")
-        if lock.exists() and time.time() - lock.stat().st_mtime > _STALE_LOCK_S:
-            lock.unlink(missing_ok=True)
-        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)  # one compile per library at a time
-    except OSError:
-        return
-    try:
-        src = lib.with_suffix(".casadi")
+    src = lib.with_suffix(".casadi")
+
+    def write_source() -> None:  # the function, serialized for the compiling process (atomically)
         tmp = src.with_name(f".{src.name}.{os.getpid()}")
         tmp.write_text(fn.serialize())
         os.replace(tmp, src)
-        subprocess.Popen(
-            [sys.executable, "-m", "schedgen.envelope.compiled", str(src), str(lib), str(lock)],
-            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-            start_new_session=True, env={**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"},
-        )
-    except OSError:
-        lock.unlink(missing_ok=True)
-    finally:
-        os.close(fd)
+
+    start_detached(lib, lambda lock: [sys.executable, "-m", "schedgen.envelope.compiled", str(src), str(lib), str(lock)],
+                   env={**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}, prepare=write_source)
 
 
 def _build(src: Path, lib: Path) -> int:
     """Generate C from a serialized function and compile it into ``lib`` (atomically)."""
-    cc = _compiler()
-    if cc is None:
+    if _compiler() is None:
         return 1
     fn = ca.Function.deserialize(src.read_text())
     lib.parent.mkdir(parents=True, exist_ok=True)
@@ -237,14 +220,7 @@ def _build(src: Path, lib: Path) -> int:
         gen = ca.CodeGenerator("fn.c", {"with_header": False})
         gen.add(fn)
         gen.generate(tmp + os.sep)
-        out = Path(tmp) / "fn.so"
-        done = subprocess.run([cc, *FLAGS, str(Path(tmp) / "fn.c"), "-o", str(out), "-lm"],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        if done.returncode != 0 or not out.is_file():
-            return 1
-        os.replace(out, lib)
-    prune(lib.parent, keep=lib)
-    return 0
+        return compile_into(Path(tmp) / "fn.c", lib, FLAGS, CACHE_KEEP)
 
 
 def prune(directory: Path, count: int | None = None, keep: Path | None = None) -> list[Path]:

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
+from schedgen import native
 from schedgen.analysis.margins import Dynamics, MarginsSpec, compute_margins, kernel
 from schedgen.analysis.margins import compute as margins_compute
 from schedgen.analysis.margins import mu as mu_mod
@@ -29,7 +30,7 @@ from schedgen.analysis.margins.results import FIELDS
 
 @pytest.fixture(scope="module")
 def lib(tmp_path_factory):
-    if kernel.compiler() is None:
+    if native.compiler() is None:
         pytest.skip("no C compiler")
     path = tmp_path_factory.mktemp("kernel") / "kernel.so"
     assert kernel.build(path) == 0
@@ -150,7 +151,7 @@ def test_kernel_library_is_not_used_when_disabled_or_missing(tmp_path, monkeypat
     monkeypatch.setenv("CC", "no-such-compiler-xyz")
     assert kernel.load() is None and kernel.build() == 1
     monkeypatch.delenv("CC")
-    if kernel.compiler() is None:
+    if native.compiler() is None:
         pytest.skip("no C compiler")
     assert kernel.load(background=False) is None  # not built yet, no compile started
     assert not kernel.library_path().with_suffix(".lock").exists()

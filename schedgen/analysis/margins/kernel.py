@@ -28,13 +28,12 @@ import hashlib
 import os
 import platform
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from schedgen.native import STALE_LOCK_S, cache_dir, compiler, enabled, prune
+from schedgen.native import cache_dir, compile_into, enabled, start_detached
 
 __all__ = ["FLAGS", "LIB", "NZ_MAX", "SOURCE", "Modal", "build", "library_path", "load", "local_max", "mu3_polish", "mu3_upper", "peak_select", "sign_changes"]
 
@@ -125,44 +124,11 @@ def load(background: bool = True) -> ctypes.CDLL | None:
 def build(lib: Path | None = None) -> int:
     """Compile the kernel into ``lib`` (default :func:`library_path`) in this process, atomically;
     returns 0 on success."""
-    import subprocess  # (imported here: only a build needs them)
-    import tempfile
-
-    cc = compiler()
-    lib = library_path() if lib is None else lib
-    if cc is None:
-        return 1
-    lib.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
-        out = Path(tmp) / "kernel.so"
-        done = subprocess.run([cc, *FLAGS, str(SOURCE), "-o", str(out), "-lm"], check=False,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        if done.returncode != 0 or not out.is_file():
-            return 1
-        os.replace(out, lib)
-    prune(lib.parent, keep=lib)
-    return 0
+    return compile_into(SOURCE, library_path() if lib is None else lib, FLAGS)
 
 
 def _start_background(lib: Path) -> None:
-    try:
-        lib.parent.mkdir(parents=True, exist_ok=True)
-        lock = lib.with_suffix(".lock")
-        if lock.exists() and time.time() - lock.stat().st_mtime > STALE_LOCK_S:
-            lock.unlink(missing_ok=True)
-        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)  # one compile at a time
-    except OSError:
-        return
-    import subprocess
-
-    try:
-        subprocess.Popen([sys.executable, "-m", "schedgen.analysis.margins.kernel", str(lib), str(lock)],
-                         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                         start_new_session=True)
-    except OSError:
-        lock.unlink(missing_ok=True)
-    finally:
-        os.close(fd)
+    start_detached(lib, lambda lock: [sys.executable, "-m", "schedgen.analysis.margins.kernel", str(lib), str(lock)])
 
 
 def _ptr(a: np.ndarray | None) -> int | None:
