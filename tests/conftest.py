@@ -49,6 +49,20 @@ def write_config(tmp_path: Path):
 
     return _write
 
+# The F-16's pitch (nz) loop of configs/f16.toml, with its untuned weights
+PITCH_LOOP = """
+[[design]]
+name = "pitch"
+states = ["alpha", "q"]
+inputs = ["elevator"]
+outputs = ["nz"]
+reference_model = { type = "first_order", time_constants = [0.5] }
+[design.weights]
+integral = [10.0]
+state = [1000.0, 100.0]
+input = [1.0]
+"""
+
 # The F-16's lateral-directional loop of configs/f16.toml, with its untuned weights
 LATERAL_LOOP = """
 [[design]]

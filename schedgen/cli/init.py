@@ -210,11 +210,7 @@ def _step_scenario(output: str, unit: str, taken: set[str]) -> str:
     amp = _STEP[kind] * f
     tau = _TAU.get(output.lower(), 1.0)
     base = re.sub(r"[^A-Za-z0-9_-]", "_", output)[:50]
-    base = base if re.match(r"[A-Za-z_]", base) else f"y_{base}"
-    name, k = f"{base}_step", 2
-    while name in taken:
-        name, k = f"{base}_step{k}", k + 1
-    taken.add(name)
+    name = _unique(f"{base if re.match(r'[A-Za-z_]', base) else f'y_{base}'}_step", taken)
     return f'''[[simulate]]     # a step of {output} at every node, flown on the nonlinear model
 name = "{name}"
 where = "nodes"
@@ -227,8 +223,18 @@ rise_time_ratio = {_TUNE_RISE:g}
 tracking_error = {_FLY_ERROR:g}'''
 
 
+def _unique(base: str, taken: set[str]) -> str:
+    """``base``, or ``base2``, ``base3``, ... the first not in ``taken``; added to ``taken``."""
+    name, k = base, 2
+    while name in taken:
+        name, k = f"{base}{k}", k + 1
+    taken.add(name)
+    return name
+
+
 def _loop_name(inputs: list[str], states: list[str], taken: set[str]) -> str:
-    """``pitch`` / ``lateral`` by the inputs' or states' names, else ``loop``; numbered if taken."""
+    """``pitch`` / ``lateral`` by the inputs' or states' names, else ``loop``; numbered if taken
+    (and added to ``taken``)."""
     text = " ".join(inputs).lower()
     if re.search(r"elev|pitch|stab|canard", text) or ("q" in states and "p" not in states):
         name = "pitch"
@@ -236,10 +242,7 @@ def _loop_name(inputs: list[str], states: list[str], taken: set[str]) -> str:
         name = "lateral"
     else:
         name = "loop"
-    k, base = 2, name
-    while name in taken:
-        name, k = f"{base}{k}", k + 1
-    return name
+    return _unique(name, taken)
 
 
 def _auto_loop(model: Any, alt: tuple[float, float], spd: tuple[float, float]) -> tuple[str, str]:
@@ -248,7 +251,7 @@ def _auto_loop(model: Any, alt: tuple[float, float], spd: tuple[float, float]) -
     from schedgen.config import Condition, TrimOptions
     from schedgen.envelope.linearize import linearize
     from schedgen.envelope.trim import trim_grid
-    from schedgen.models.base import scheduling_variables
+    from schedgen.models.base import model_scheduling_variables
 
     a_mid = np.array([alt[0], 0.5 * (alt[0] + alt[1])])
     s_mid = np.linspace(spd[0], spd[1], 5)
@@ -274,8 +277,7 @@ def _auto_loop(model: Any, alt: tuple[float, float], spd: tuple[float, float]) -
         return any(j != i and feeds_back[j] and 0.8 <= abs(A[j, i]) <= 1.25 for j in range(nx))
 
     # never the variables the gains are scheduled on (a loop cannot use them: design/loops.py)
-    banned = {model.states.index(v) for v in scheduling_variables(model.states, model.outputs, model.trim,
-                                                                  model.output_function).values() if v in model.states}
+    banned = {model.states.index(v) for v in model_scheduling_variables(model).values() if v in model.states}
     # each control regulates the rate it drives most relative to its own strongest effect, greedily
     # on that share (so the rudder gets r where it also rolls the aircraft); then, for controls
     # left, any state that feeds back
@@ -338,7 +340,6 @@ def _auto_loop(model: Any, alt: tuple[float, float], spd: tuple[float, float]) -
         q_w = [_bryson_state(units.get(n, "")) for n in s_names]
         qi_w = [_bryson_state(units.get(n, "")) / _MAX_INTEGRAL_S**2 for n in y_names]
         name = _loop_name(u_names, s_names, taken)
-        taken.add(name)
         text.append(f'''[[design]]
 name = "{name}"
 states = {q(s_names)}

@@ -357,7 +357,7 @@ def _step_function(lp: str, LP: str, L: ScheduleLoop, widths: dict[str, int], ax
     return o
 
 
-def _limits(sched: Schedule) -> tuple[dict[str, tuple[float, float, float]], frozenset[str]]:
+def _stored_law_settings(sched: Schedule) -> tuple[dict[str, tuple[float, float, float]], frozenset[str]]:
     """Input -> (lower, upper, rate) from the schedule's stored configuration (model limits and
     ``[rate_limits]``), and the model's scheduling variables (what ``schedgen simulate`` reads as
     the grid axes); empty for linear models made elsewhere (no ``[model]``: the law runs
@@ -389,10 +389,9 @@ def _limits(sched: Schedule) -> tuple[dict[str, tuple[float, float, float]], fro
                            f"cannot be loaded here ({' '.join(text.split())}); make the model available (the same path "
                            f"relative to '{sched.path.name}') and export again") from None
     check_model_names(sched.path, model, "export-c")
-    from schedgen.models.base import scheduling_variables
+    from schedgen.models.base import model_scheduling_variables
 
-    names = frozenset(scheduling_variables(model.states, model.outputs, getattr(model, "trim", None),
-                                           getattr(model, "output_function", None)).values())
+    names = frozenset(model_scheduling_variables(model).values())
     return {u: (*model.input_limits[u], cfg.rate_limits.get(u, np.inf)) for u in model.inputs}, names
 
 
@@ -451,7 +450,7 @@ def header_text(sched: Schedule, loops: Sequence[str] | None = None, prefix: str
         f"Control law: {sched.control_law}"
     )
     out += [_comment(prov), f"#ifndef {guard}", f"#define {guard}", "", "#include <math.h>", "#include <stddef.h>", ""]
-    limits, scheduling = _limits(sched)
+    limits, scheduling = _stored_law_settings(sched)
     out.append(f"/* lookup return values: a bit mask >= 0, or {P}_LOOKUP_BAD_QUERY (< 0) */")
     out.append(f"#define {P}_LOOKUP_FILLED 1      /* a filled hole contributed */")
     out.append(f"#define {P}_LOOKUP_CLAMPED 2     /* the query was clamped onto the grid */")

@@ -213,10 +213,9 @@ def fcs_xml(schedule: str | Path, loops: Sequence[str], parameters: dict[str, fl
     inputs, u_trim_all, feasible = list(env.inputs), env.u, env.feasible.astype(bool)
     aero_text, n_engines = _aero_properties(model_name)
     model = _stored_model(model_name, env.config_text, schedule)
-    from schedgen.models.base import scheduling_variables
+    from schedgen.models.base import model_scheduling_variables
 
-    scheduling = frozenset(scheduling_variables(model.states, model.outputs, getattr(model, "trim", None),
-                                                getattr(model, "output_function", None)).values())
+    scheduling = frozenset(model_scheduling_variables(model).values())
     if parameters is None:
         parameters = dict(model.parameters)
     designs = read_design_groups(schedule, list(loops), "export-jsbsim")

@@ -8,14 +8,15 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from schedgen.errors import ModelError
 
-__all__ = ["AIRSPEED_NAMES", "ALTITUDE_NAMES", "CONDITION", "Model", "TrimFormulation", "scheduling_variables",
-           "THROTTLE_PATTERN", "is_throttle", "trim_axis_states"]
+__all__ = ["AIRSPEED_NAMES", "ALTITUDE_NAMES", "CONDITION", "Model", "TrimFormulation", "model_scheduling_variables",
+           "scheduling_variables", "THROTTLE_PATTERN", "is_throttle", "trim_axis_states"]
 
 #: Names and order of the flight-condition vector ``c`` handed to a trim formulation.
 #: Angles are in rad and rates in rad/s here (the config takes the flight path angle in deg).
@@ -55,6 +56,14 @@ def scheduling_variables(states: list[str] | tuple[str, ...], outputs: list[str]
         if found is not None:
             out[axis] = found
     return out
+
+
+def model_scheduling_variables(model: Any) -> dict[str, str]:
+    """:func:`scheduling_variables` of a model: its states and outputs, and its trim formulation
+    and output function where it has them (what the scheduled law, the C header and the JSBSim
+    export read as the grid axes)."""
+    return scheduling_variables(model.states, model.outputs, getattr(model, "trim", None),
+                                getattr(model, "output_function", None))
 
 
 def trim_axis_states(trim: TrimFormulation, states: list[str], output_function: ca.Function | None = None,

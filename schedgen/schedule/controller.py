@@ -54,7 +54,6 @@ grid the lookup clamps onto it and flags :attr:`LawState.outside`. Nothing raise
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import warnings
 from collections.abc import Mapping, Sequence
@@ -306,8 +305,8 @@ class LoopLaw:
     input_slot: np.ndarray
     output_index: list[tuple[str, int]]
     n_ref: int
-    engaged_states: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
-    engaged_outputs: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    engaged_states: np.ndarray
+    engaged_outputs: np.ndarray
 
 
 # ------------------------------------------------------------------------------------------ the law
@@ -377,7 +376,7 @@ class ScheduledLaw:
         self.states, self.inputs, self.outputs = tuple(states), tuple(inputs), tuple(outputs)
         names = list(schedule.loops) if loops is None else list(loops)
         driven: list[str] = []
-        out: list[LoopLaw] = []
+        checked: list[tuple[Any, np.ndarray, list[tuple[str, int]]]] = []  # (loop, input slots, output index)
         for name in names:
             L = schedule.loop(name)
             for u in L.inputs:
@@ -396,11 +395,8 @@ class ScheduledLaw:
                     oi.append(("state", self.states.index(y)))
                 else:
                     raise ConfigError(f"simulate: loop '{name}' regulates '{y}', which is not a model output or state")
-            slots = np.arange(len(driven), len(driven) + len(L.inputs))
+            checked.append((L, np.arange(len(driven), len(driven) + len(L.inputs)), oi))
             driven += list(L.inputs)
-            out.append(LoopLaw(name, L.states, L.inputs, L.outputs, np.array([self.states.index(x) for x in L.states]),
-                               slots, oi, len(L.ref_states)))
-        self.loops = tuple(out)
         self.driven = tuple(driven)
         self.driven_index = np.array([self.inputs.index(u) for u in driven], dtype=int)
         lim = input_limits or {}
@@ -420,9 +416,11 @@ class ScheduledLaw:
         # measurement itself (vt_trim(vt) = vt), so it is measured from engagement (speed and
         # altitude holds): the C header does the same (export/c.py)
         sched_names = {(self.states if kind == "state" else self.outputs)[i] for kind, i in self._axis_source.values()}
-        self.loops = tuple(dataclasses.replace(
-            L, engaged_states=np.array([k for k, x in enumerate(L.states) if x in sched_names], int),
-            engaged_outputs=np.array([k for k, y in enumerate(L.outputs) if y in sched_names], int)) for L in self.loops)
+        self.loops = tuple(
+            LoopLaw(L.name, L.states, L.inputs, L.outputs, np.array([self.states.index(x) for x in L.states]), slots, oi,
+                    len(L.ref_states), np.array([k for k, x in enumerate(L.states) if x in sched_names], int),
+                    np.array([k for k, y in enumerate(L.outputs) if y in sched_names], int))
+            for L, slots, oi in checked)
         self._zoh_cache: dict[str, tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray]] = {}
 
     # -- helpers -----------------------------------------------------------------------------

@@ -22,7 +22,7 @@ import h5py
 import numpy as np
 import pytest
 import scipy.linalg
-from conftest import LATERAL_LOOP
+from conftest import LATERAL_LOOP, PITCH_LOOP
 from scipy.integrate import solve_ivp
 from typer.testing import CliRunner
 
@@ -45,18 +45,7 @@ airspeed = [300.0, 400.0, 500.0]
 flight_path_angle = 0.0
 """
 
-LOOPS = """
-[[design]]
-name = "pitch"
-states = ["alpha", "q"]
-inputs = ["elevator"]
-outputs = ["nz"]
-reference_model = { type = "first_order", time_constants = [0.5] }
-[design.weights]
-integral = [10.0]
-state = [1000.0, 100.0]
-input = [1.0]
-""" + LATERAL_LOOP + """
+LOOPS = PITCH_LOOP + LATERAL_LOOP + """
 [margins.actuators]
 elevator = { type = "first_order", time_constant = 0.0495 }
 """

@@ -190,7 +190,7 @@ def _jsbsim_in_trim(system_xml: str, workdir: Path, x0: np.ndarray, u0: np.ndarr
 
 def _fly_jsbsim(fdm, command: str, amplitude: float, t_end: float) -> dict[str, np.ndarray]:
     """Engage the law, step ``command`` and fly; per frame (after the frame's FCS and forces):
-    nz, p_stab, beta (JSBSim's) and the surfaces in deg."""
+    nz, p_stab, beta, vt (JSBSim's) and the surfaces in deg."""
     fdm["schedgen/hold"] = 0.0
     fdm[command] = amplitude
     rec = []
@@ -199,14 +199,14 @@ def _fly_jsbsim(fdm, command: str, amplitude: float, t_end: float) -> dict[str, 
         a, p, r = fdm["aero/alpha-rad"], fdm["velocities/p-rad_sec"], fdm["velocities/r-rad_sec"]
         rec.append((fdm.get_sim_time(), fdm["accelerations/Nz"], p * math.cos(a) + r * math.sin(a), fdm["aero/beta-rad"],
                     math.degrees(fdm["fcs/elevator-pos-rad"]), math.degrees(fdm["fcs/effective-aileron-pos"]),
-                    math.degrees(fdm["fcs/rudder-pos-rad"])))
+                    math.degrees(fdm["fcs/rudder-pos-rad"]), fdm["velocities/vt-fps"]))
 
     sample()
     while fdm.get_sim_time() < t_end - 1e-9:
         fdm.run()
         sample()
     a = np.array(rec)
-    return dict(zip(("time", "nz", "p_stab", "beta", "elevator", "aileron", "rudder"), a.T))
+    return dict(zip(("time", "nz", "p_stab", "beta", "elevator", "aileron", "rudder", "vt"), a.T))
 
 
 @pytest.mark.parametrize("scenario", list(STEPS))
@@ -429,13 +429,7 @@ def test_exported_speed_hold_flies_like_schedgen_simulate(model, tmp_path):
     X, U = h["x"][0], h["u"][0]
     vt_ours = X[:, model.states.index("vt")]
     fdm = _jsbsim_in_trim(xml, tmp_path / "jsb", X[0], U[0])
-    fdm["schedgen/hold"] = 0.0
-    fdm["schedgen/speed/command-0"] = 5.0
-    vt_jsb = [fdm["velocities/vt-fps"]]
-    while fdm.get_sim_time() < 8.0 - 1e-9:
-        fdm.run()
-        vt_jsb.append(fdm["velocities/vt-fps"])
-    vt_jsb = np.array(vt_jsb)
+    vt_jsb = _fly_jsbsim(fdm, "schedgen/speed/command-0", 5.0, 8.0)["vt"]
     assert vt_jsb.size == vt_ours.size
     rise_ours, rise_jsb = vt_ours - vt_ours[0], vt_jsb - vt_jsb[0]
     assert rise_ours[-1] > 0.6 * 5.0  # the hold acts (without the latch vt - vt_trim(vt) = 0: no response)

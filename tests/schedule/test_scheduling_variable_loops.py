@@ -24,7 +24,7 @@ import h5py
 import numpy as np
 import pytest
 import scipy.linalg
-from conftest import build_schedule, c_array, cli
+from conftest import PITCH_LOOP, build_schedule, c_array, cli
 
 from schedgen.export.c import export_c
 from schedgen.schedule import open_schedule
@@ -46,19 +46,6 @@ reference_model = { type = "first_order", time_constants = [5.0] }
 [design.weights]
 integral = [0.003]
 state = [0.003, 0.0001]
-input = [1.0]
-"""
-
-PITCH = """
-[[design]]
-name = "pitch"
-states = ["alpha", "q"]
-inputs = ["elevator"]
-outputs = ["nz"]
-reference_model = { type = "first_order", time_constants = [0.5] }
-[design.weights]
-integral = [10.0]
-state = [1000.0, 100.0]
 input = [1.0]
 """
 
@@ -155,7 +142,7 @@ int main(void)
 
 def test_speed_hold_flown_on_the_nonlinear_f16(tmp_path):
     # with the pitch loop holding nz (the phugoid would trade speed for height otherwise)
-    flight = SPEED + PITCH + """
+    flight = SPEED + PITCH_LOOP + """
 [[simulate]]
 name = "speed_step"
 where = "nodes"

@@ -21,7 +21,7 @@ import numpy as np
 
 from schedgen.analysis.simulate.integrate import PlantIntegrator
 from schedgen.analysis.simulate.metrics import compute_metrics
-from schedgen.models.base import scheduling_variables
+from schedgen.models.base import model_scheduling_variables
 from schedgen.schedule.controller import Actuators, ScheduledLaw
 
 __all__ = ["DIVERGENCE_BOUND", "VALIDITY_SLACK", "Flight", "ScenarioResult", "fly", "simulate_scenario"]
@@ -346,7 +346,7 @@ def simulate_scenario(scenario: Any, schedule: Any, model_for: Any, points: Any,
         idx = np.array(members)
         model = model_for(dict(zip(params_axes, key)))
         # by name, else the states the trim sets to the axes (a user model's 'V_true'); the scenario's own first
-        scheduling = {**scheduling_variables(model.states, model.outputs, model.trim, model.output_function), **scenario.scheduling}
+        scheduling = {**model_scheduling_variables(model), **scenario.scheduling}
         base = ScheduledLaw(schedule, model.states, model.inputs, model.outputs, loops=loops, scheduling=scheduling)
         act = Actuators(base.driven, {u: actuators[u] for u in base.driven if u in actuators},
                         {u: model.input_limits[u] for u in base.driven},
