@@ -7,8 +7,11 @@ A chunk file ``FILE.h5.partial/chunk_NNNNNN.npz`` is a NumPy ``.npz`` archive re
   ``tag`` and the ``tree``: the chunk's result as nested records whose leaves are JSON numbers,
   strings, or references to the arrays below. Records may only be dataclasses defined in
   ``schedgen`` (checked before anything is built);
-- ``a0``, ``a1``, ...: the numeric arrays (strings as fixed-width unicode arrays);
-- ``sha256``: the digest of ``meta`` and of every array's name, dtype, shape and bytes.
+- the arrays the tree refers to (``a0``, ``a1``, ...), packed: the numeric ones of each dtype
+  end to end in one 1-D member ``pK`` (a chunk holds ~130 arrays, and an archive member costs
+  ~90 us to write), found through ``meta``'s ``packed`` table ``{name: [member, offset,
+  shape]}``; strings as fixed-width unicode arrays, one member each;
+- ``sha256``: the digest of ``meta`` and of every member's name, dtype, shape and bytes.
 
 A file whose digest does not match, that cannot be read, or whose content is not a valid chunk
 is *damaged*: it is ignored, the chunk is recomputed and a note says so. The tag
@@ -37,7 +40,7 @@ from schedgen.run.chunks import Chunk, ChunkResult
 __all__ = ["ChunkStore", "check_fits", "work_tag", "model_source_digest", "encode", "decode", "STORE_FORMAT", "STORE_VERSION", "BASE_BYTES"]
 
 STORE_FORMAT = "schedgen-chunk"
-STORE_VERSION = 2
+STORE_VERSION = 3  # 3: numeric arrays packed by dtype
 #: Bytes of a chunk file beyond its per-point data (the JSON tree, names, array headers).
 BASE_BYTES = 4_000_000
 _SUFFIX = ".npz"
@@ -89,6 +92,10 @@ def work_tag(config: Any, stages: tuple[str, ...], chunk_points: int) -> str:
 # --------------------------------------------------------------------------- data-only codec
 
 
+#: Leaf types a list may hold to be stored as it is (exact types: ``np.float64`` is not one).
+_PLAIN = frozenset({str, int, float, bool, type(None)})
+
+
 def encode(obj: Any, arrays: dict[str, np.ndarray]) -> Any:
     """``obj`` as a JSON-able tree; numeric and string arrays go into ``arrays``."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
@@ -116,6 +123,8 @@ def encode(obj: Any, arrays: dict[str, np.ndarray]) -> Any:
     if isinstance(obj, tuple):
         return {"$tuple": [encode(v, arrays) for v in obj]}
     if isinstance(obj, list):
+        if all(type(v) in _PLAIN for v in obj):  # (reasons, methods: the tree as it is)
+            return obj
         return [encode(v, arrays) for v in obj]
     if isinstance(obj, dict):
         return {"$dict": [[k, encode(v, arrays)] for k, v in obj.items()]}
@@ -175,14 +184,58 @@ def _digest(meta: bytes, arrays: dict[str, np.ndarray]) -> str:
     return h.hexdigest()
 
 
+def _pack(arrays: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], dict[str, list[Any]]]:
+    """The archive's members and the ``packed`` table: numeric arrays of one dtype end to end
+    in one member (in the order they were met), strings as they are."""
+    members: dict[str, np.ndarray] = {}
+    table: dict[str, list[Any]] = {}
+    groups: dict[str, list[np.ndarray]] = {}
+    sizes: dict[str, int] = {}
+    for key, a in arrays.items():
+        if a.dtype.kind not in "biufc":
+            members[key] = a
+            continue
+        dt = a.dtype.str
+        if dt not in groups:
+            groups[dt], sizes[dt] = [], 0
+        table[key] = [f"p{list(groups).index(dt)}", sizes[dt], list(a.shape)]
+        groups[dt].append(a.ravel())
+        sizes[dt] += a.size
+    for k, parts in enumerate(groups.values()):
+        members[f"p{k}"] = np.concatenate(parts)
+    return members, table
+
+
+def _unpack(members: dict[str, np.ndarray], table: Any) -> dict[str, np.ndarray]:
+    """The arrays of :func:`_pack`'s table (raises :class:`DamagedChunk` on an entry that does
+    not fit its member)."""
+    if not isinstance(table, dict):
+        raise DamagedChunk("its packed table is not a table")
+    arrays = {k: v for k, v in members.items() if not k.startswith("p")}
+    for key, entry in table.items():
+        if not (isinstance(entry, list) and len(entry) == 3 and isinstance(entry[0], str)
+                and isinstance(entry[1], int) and isinstance(entry[2], list)
+                and all(isinstance(d, int) and d >= 0 for d in entry[2])):
+            raise DamagedChunk(f"packed entry {key!r} is not [member, offset, shape]")
+        name, offset, shape = entry
+        flat = members.get(name)
+        count = int(np.prod(shape, dtype=np.int64)) if shape else 1
+        if flat is None or flat.ndim != 1 or flat.dtype.kind not in "biufc" or not 0 <= offset <= flat.size - count:
+            raise DamagedChunk(f"packed entry {key!r} does not fit its member {name!r}")
+        arrays[key] = flat[offset : offset + count].reshape(shape)
+    return arrays
+
+
 def dumps(result: ChunkResult, tag: str) -> bytes:
     """The bytes of one chunk file."""
     arrays: dict[str, np.ndarray] = {}
     tree = encode(result, arrays)
-    meta = json.dumps({"format": STORE_FORMAT, "version": STORE_VERSION, "tag": tag, "tree": tree}).encode()
+    members, table = _pack(arrays)
+    meta = json.dumps({"format": STORE_FORMAT, "version": STORE_VERSION, "tag": tag, "packed": table,
+                       "tree": tree}).encode()
     buf = io.BytesIO()
     np.savez(buf, meta=np.frombuffer(meta, dtype=np.uint8),
-             sha256=np.frombuffer(_digest(meta, arrays).encode(), dtype=np.uint8), **arrays)
+             sha256=np.frombuffer(_digest(meta, members).encode(), dtype=np.uint8), **members)
     return buf.getvalue()
 
 
@@ -231,7 +284,7 @@ def loads(data: bytes) -> tuple[str, ChunkResult]:
         head = json.loads(meta)
         if head.get("format") != STORE_FORMAT or head.get("version") != STORE_VERSION:
             raise DamagedChunk(f"format {head.get('format')!r} version {head.get('version')!r}")
-        result = decode(head["tree"], members)
+        result = decode(head["tree"], _unpack(members, head.get("packed")))
     except DamagedChunk:
         raise
     except Exception as exc:  # noqa: BLE001 - a well-formed archive with a bad tree

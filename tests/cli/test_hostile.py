@@ -8,6 +8,7 @@ cases hold for root too.
 
 from __future__ import annotations
 
+import io
 import os
 import resource
 import shutil
@@ -424,8 +425,13 @@ def test_corrupt_chunk_is_detected_and_recomputed(tiny, tmp_path, damage):
     out = tmp_path / "o.h5"
     files = _partial_with_chunks(cfg, out)
     data = bytearray(files[0].read_bytes())
-    if damage == "flip one byte":
-        data[len(data) // 2] ^= 0x01
+    if damage == "flip one byte":  # in the middle of the largest member's stored bytes
+        import zipfile
+
+        info = max(zipfile.ZipFile(io.BytesIO(bytes(data))).infolist(), key=lambda i: i.file_size)
+        off = info.header_offset
+        start = off + 30 + int.from_bytes(data[off + 26 : off + 28], "little") + int.from_bytes(data[off + 28 : off + 30], "little")
+        data[start + info.file_size // 2] ^= 0x01
     elif damage == "garbage":
         data = bytearray(os.urandom(len(data)))
     else:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import shutil
 
 import h5py
@@ -514,3 +515,34 @@ def test_a_loop_given_twice_is_used_once(adaptive_2x2, tmp_path):
     code, _, err = cli("simulate", adaptive_2x2, "--scenario", "s")  # no scenarios stored: said "expected one of []"
     assert code == USER_ERROR
     one_line(err, "simulate: the config has no [[simulate]] tables; nothing to fly")
+
+
+def test_forged_packed_table_is_damaged(made_chunks):
+    """Chunk arrays are packed by dtype and found through meta's ``packed`` table: an entry
+    pointing past its member, into a member that does not exist, or of the wrong form is refused
+    (after the digest, which a forger can recompute), never read out of bounds."""
+    import io
+    import json
+
+    from schedgen.run import store
+
+    data = sorted((made_chunks / "made.partial").glob("chunk_*"))[0].read_bytes()
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        members = {k: z[k] for k in z.files}
+    head = json.loads(members.pop("meta").tobytes())
+    members.pop("sha256")
+    key = next(iter(head["packed"]))
+    name = head["packed"][key][0]
+    for entry, shown in [([name, int(members[name].size), [1]], "does not fit its member"),
+                         (["p99", 0, [1]], "does not fit its member"),
+                         ([name, -1, [1]], "does not fit its member"),
+                         ([name, 0, [-1]], "is not [member, offset, shape]"),
+                         ("a0", "is not [member, offset, shape]")]:
+        forged = dict(head, packed=dict(head["packed"], **{key: entry}))
+        meta = json.dumps(forged).encode()
+        buf = io.BytesIO()
+        np.savez(buf, meta=np.frombuffer(meta, np.uint8),
+                 sha256=np.frombuffer(store._digest(meta, members).encode(), np.uint8), **members)
+        with pytest.raises(store.DamagedChunk, match=re.escape(shown)):
+            store.loads(buf.getvalue())
+    store.loads(data)  # the intact file loads
