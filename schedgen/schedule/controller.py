@@ -532,8 +532,8 @@ class ScheduledLaw:
                 # the operating point of a scheduling variable: its value at engagement (latched by
                 # step; before that, the measurement: the deviation a first sample sees is zero)
                 now = np.concatenate([xl[:, L.engaged_states], yl[:, L.engaged_outputs]], axis=1)
-                held = state.engage.get(L.name, np.full_like(now, np.nan))
-                eng = np.where(np.isnan(held), now, held)
+                held = state.engage.get(L.name)
+                eng = now if held is None else np.where(np.isnan(held), now, held)
                 x_op, y_op = x_op.copy(), y_op.copy()
                 x_op[:, L.engaged_states], y_op[:, L.engaged_outputs] = eng[:, :ks], eng[:, ks:]
                 engage[L.name] = eng
