@@ -44,7 +44,8 @@ from schedgen.native import FLAGS, cache_dir, compile_into, enabled, start_detac
 from schedgen.native import compiler as _compiler
 from schedgen.native import prune as _prune
 
-__all__ = ["CACHE_KEEP", "cache_dir", "cached", "compiled", "compile_now", "enabled", "model_digest", "prune", "code_of"]
+__all__ = ["CACHE_KEEP", "cache_dir", "cached", "cached_library", "compiled", "compile_now", "enabled", "model_digest", "prune",
+           "code_of"]
 
 #: Compiled libraries kept in the cache (the most recently used).
 CACHE_KEEP = 64
@@ -166,12 +167,7 @@ def cached(name: str, parts: Sequence[str], build: Callable[[], ca.Function], ba
     """
     if not enabled():
         return build()
-    h = hashlib.sha256()
-    for part in parts:
-        h.update(part.encode())
-        h.update(b"\0")
-    h.update(_platform())
-    lib = cache_dir() / f"{name}-r{h.hexdigest()[:31]}.so"  # "-r": keyed by recipe, not by the function
+    lib = cached_library(name, parts)
     ext = _load(lib, name)
     if ext is not None:
         return ext
@@ -181,6 +177,17 @@ def cached(name: str, parts: Sequence[str], build: Callable[[], ca.Function], ba
     if background:
         _start_background(fn, lib)
     return fn
+
+
+def cached_library(name: str, parts: Sequence[str]) -> Path:
+    """The library :func:`cached` loads for ``name`` and ``parts`` (whether it exists or not):
+    what code that calls the compiled function directly (the trim kernel) opens."""
+    h = hashlib.sha256()
+    for part in parts:
+        h.update(part.encode())
+        h.update(b"\0")
+    h.update(_platform())
+    return cache_dir() / f"{name}-r{h.hexdigest()[:31]}.so"  # "-r": keyed by recipe, not by the function
 
 
 def compile_now(fn: ca.Function) -> ca.Function:

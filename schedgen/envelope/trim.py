@@ -120,7 +120,8 @@ class _Functions:
     """The CasADi functions one model's trims need, built once per model (not per chunk)."""
 
     def __init__(self, model: Model) -> None:
-        from schedgen.envelope.compiled import cached, model_digest, code_of
+        from schedgen.envelope import trim_kernel
+        from schedgen.envelope.compiled import cached, cached_library, code_of, model_digest
 
         made: list[ca.Function] = []
 
@@ -132,9 +133,12 @@ class _Functions:
         # generated C code when cached (bit-identical results, ~10x faster per evaluation),
         # found by how the functions are made and from which model: not built when found
         recipe = [code_of(residual_function), model_digest(model), str(len(CONDITION))]
-        self.evaluate = _Batched(cached("trim_residual", recipe, residual))
-        self.residual = _Batched(cached("trim_r", [*recipe, code_of(residual_only_function)],
-                                        lambda: residual_only_function(residual())))
+        recipe_r = [*recipe, code_of(residual_only_function)]
+        fe = cached("trim_residual", recipe, residual)
+        fr = cached("trim_r", recipe_r, lambda: residual_only_function(residual()))
+        self.evaluate, self.residual = _Batched(fe), _Batched(fr)
+        # the per-point solves in C, calling those libraries, when both are compiled (else None)
+        self.native = trim_kernel.bind(fe, cached_library("trim_residual", recipe), fr, cached_library("trim_r", recipe_r))
         self.build = _Batched(model.trim.build)
         self.outputs = _Batched(model.output_function)
 
@@ -237,9 +241,15 @@ def _bucket(n: int) -> int:
 
 
 def _newton(
-    evaluate: _Batched, residual: _Batched, z0: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float, max_iter: int
+    F: _Functions, z0: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float, max_iter: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Damped Newton on all rows at once. Returns z, max|r| and a converged mask."""
+    """Damped Newton on all rows at once (by the compiled kernel, :mod:`~schedgen.envelope.trim_kernel`,
+    when there is one). Returns z, max|r| and a converged mask."""
+    if F.native is not None and len(z0):
+        out = F.native.newton(z0, c, lo, hi, tol, max_iter)
+        if out is not None:
+            return out
+    evaluate, residual = F.evaluate, F.residual
     nz = z0.shape[1]
     z = np.clip(z0.copy(), lo, hi)
     active = np.ones(len(z), bool)
@@ -289,15 +299,19 @@ def _newton(
 
 
 def _bounded_lsq(
-    evaluate: _Batched, residual: _Batched, z0: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float,
-    max_iter: int = 60,
+    F: _Functions, z0: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float, max_iter: int = 60,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``min |r(z, c)|`` over the box ``[lo, hi]`` for every row at once (projected Levenberg-Marquardt).
 
     Variables at a bound whose gradient points out of the box are held there; the others take
     a damped Gauss-Newton step, clipped to the box, with backtracking. Each row's iterates depend
-    only on that row. Returns ``z`` and ``max|r|`` at it.
+    only on that row. Returns ``z`` and ``max|r|`` at it (by the compiled kernel when there is one).
     """
+    if F.native is not None and len(z0):
+        out = F.native.bounded_lsq(z0, c, lo, hi, tol, max_iter)
+        if out is not None:
+            return out
+    evaluate, residual = F.evaluate, F.residual
     n, nz = z0.shape
     z = np.clip(z0.copy(), lo, hi)
     mu = np.full(n, 1e-6)
@@ -576,12 +590,11 @@ def trim_grid(
     c = condition_matrix(np.asarray(altitudes, float), np.asarray(airspeeds, float), condition)
     n = len(c)
     F = functions(model)
-    evaluate, residual = F.evaluate, F.residual
     lo, hi = _search_box(model)
     tol, iters = options.tolerance, options.max_iterations
 
     # Pass 1: every point from the model's default guess, all at once.
-    z, res, ok = _newton(evaluate, residual, np.tile(tf.guess, (n, 1)), c, lo, hi, tol, iters)
+    z, res, ok = _newton(F, np.tile(tf.guess, (n, 1)), c, lo, hi, tol, iters)
     method = np.where(ok, "newton", "").astype(object)
     z_pass1 = z.copy()  # point-local: every row of pass 1 depends on its own point only
     if progress:
@@ -599,7 +612,7 @@ def trim_grid(
                     rows.append(int(k))
         if not rows:
             break
-        zr, rr, okr = _newton(evaluate, residual, np.array(starts), c[rows], lo, hi, tol, iters)
+        zr, rr, okr = _newton(F, np.array(starts), c[rows], lo, hi, tol, iters)
         progressed = False
         for q, k in enumerate(rows):
             if okr[q] and not ok[k]:
@@ -631,7 +644,7 @@ def trim_grid(
         e = np.flatnonzero(explain)
         blo, bhi = _real_box(model)
         starts = np.concatenate([np.tile(tf.guess, (e.size, 1)), z_pass1[e]])
-        zb, rb = _bounded_lsq(F.evaluate, F.residual, starts, np.concatenate([c[e], c[e]]), blo, bhi, tol)
+        zb, rb = _bounded_lsq(F, starts, np.concatenate([c[e], c[e]]), blo, bhi, tol)
         second = rb[e.size:] < rb[: e.size]
         zb = np.where(second[:, None], zb[e.size:], zb[: e.size])
         rb = np.where(second, rb[e.size:], rb[: e.size])

@@ -1,0 +1,227 @@
+"""The trim's compiled kernel (``trim_kernel.c``, loaded with ctypes): the per-point loops of
+:mod:`~schedgen.envelope.trim`'s Newton and bounded least-squares solves in C.
+
+Batched numpy spends most of those solves in per-call overhead: every Newton iteration or
+damping step is a dozen small array operations, gathers and scatters on the rows still active,
+around a CasADi evaluation of a few microseconds per row. ``trim_kernel.c`` runs the same
+iterations one point at a time and calls the model's CasADi-generated C functions directly
+(``trim_residual`` and ``trim_r``, from the libraries :mod:`schedgen.envelope.compiled` caches),
+with the same clipping, acceptance and stopping tests; it evaluates a backtracking or damping
+ladder in order up to the step numpy would take, where numpy evaluates the whole ladder at once.
+The linear solves are its own LU with partial pivoting (numpy's are LAPACK's), so trims differ
+from the numpy path's by rounding only: the numpy code stays the reference, the fallback and the
+tests' oracle (tests/envelope/test_trim_kernel.py).
+
+The library is built and cached like the margins kernel (:mod:`schedgen.analysis.margins.kernel`,
+:mod:`schedgen.native`): named by the SHA-256 of the C source, the compiler flags and the
+platform, compiled by a detached background process the first time it is missing. Whether the
+kernel is used is settled when this module is imported (:data:`LIB`), and per model by whether
+its trim functions are compiled libraries (:func:`bind`); otherwise (no compiler,
+``SCHEDGEN_COMPILE=0``, not built yet, a model CasADi cannot generate C for) numpy solves.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import platform
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from schedgen.native import FLAGS, cache_dir, compile_into, enabled, start_detached
+
+__all__ = ["LIB", "NZ_MAX", "SOURCE", "Native", "bind", "build", "library_path", "load"]
+
+#: The C source of the kernel.
+SOURCE = Path(__file__).with_name("trim_kernel.c")
+#: Free variables (and residuals) at most; larger formulations stay in numpy (``NZ_MAX`` in C).
+NZ_MAX = 16
+
+_dbl = np.ctypeslib.ndpointer(np.float64, flags="C_CONTIGUOUS")
+_u8 = np.ctypeslib.ndpointer(np.uint8, flags="C_CONTIGUOUS")
+_i64 = np.ctypeslib.ndpointer(np.int64, flags="C_CONTIGUOUS")
+
+
+class _Fns(ctypes.Structure):
+    """``TrimFns`` of trim_kernel.c."""
+
+    _fields_ = [("eval", ctypes.c_void_p), ("resid", ctypes.c_void_p), ("nz", ctypes.c_int64), ("nr", ctypes.c_int64),
+                ("jnnz", ctypes.c_int64), ("jlin", ctypes.c_void_p), ("sz_arg", ctypes.c_int64),
+                ("sz_res", ctypes.c_int64), ("sz_iw", ctypes.c_int64), ("sz_w", ctypes.c_int64)]
+
+
+def library_path() -> Path:
+    """Where the compiled kernel is cached (named by the digest of source, flags and platform)."""
+    h = hashlib.sha256(SOURCE.read_bytes())
+    h.update(f"|{' '.join(FLAGS)}|{platform.machine()}|{sys.platform}".encode())
+    return cache_dir() / f"trim_kernel-{h.hexdigest()[:32]}.so"
+
+
+def _bind(lib: ctypes.CDLL) -> ctypes.CDLL:
+    L, D, P = ctypes.c_int64, ctypes.c_double, ctypes.POINTER(_Fns)
+    lib.trim_newton.argtypes = [P, L, _dbl, _dbl, L, _dbl, _dbl, D, L, _dbl, _u8, _i64]
+    lib.trim_newton.restype = L
+    lib.trim_lsq.argtypes = [P, L, _dbl, _dbl, L, _dbl, _dbl, D, L, _dbl, _i64]
+    lib.trim_lsq.restype = L
+    return lib
+
+
+def load(background: bool = True) -> ctypes.CDLL | None:
+    """The kernel library if it is cached (else None, starting a background compile if allowed).
+
+    Parameters
+    ----------
+    background : bool
+        Start a detached compile when the library is missing (default) or not.
+
+    Returns
+    -------
+    ctypes.CDLL or None
+        None when compiling is disabled (``SCHEDGEN_COMPILE=0``, no compiler) or the library is
+        not built yet: the trim then solves with numpy.
+    """
+    if not enabled():
+        return None
+    lib = library_path()
+    if lib.is_file():
+        try:
+            out = _bind(ctypes.CDLL(str(lib)))
+        except (OSError, AttributeError):  # a damaged or foreign library: rebuild it
+            lib.unlink(missing_ok=True)
+        else:
+            try:
+                os.utime(lib)  # recently used: kept by prune()
+            except OSError:
+                pass
+            return out
+    if background:
+        start_detached(lib, lambda lock: [sys.executable, "-m", "schedgen.envelope.trim_kernel", str(lib), str(lock)])
+    return None
+
+
+def build(lib: Path | None = None) -> int:
+    """Compile the kernel into ``lib`` (default :func:`library_path`) in this process, atomically;
+    returns 0 on success."""
+    return compile_into(SOURCE, library_path() if lib is None else lib, FLAGS)
+
+
+class Native:
+    """A model's trim functions handed to the kernel: the entry points of their compiled
+    libraries, their sizes and the Jacobian's sparsity.
+
+    Parameters
+    ----------
+    lib : ctypes.CDLL
+        The kernel (:data:`LIB`).
+    evaluate, residual : tuple of (casadi.Function, pathlib.Path)
+        ``trim_residual`` ((z, c) -> (r, J)) and ``trim_r`` ((z, c) -> r), each loaded from the
+        compiled library at the path.
+
+    Attributes
+    ----------
+    stats : numpy.ndarray
+        Evaluations of ``trim_residual`` and ``trim_r`` the kernel has made (a count, for
+        measurements).
+    """
+
+    def __init__(self, lib: ctypes.CDLL, evaluate: tuple[Any, Path], residual: tuple[Any, Path]) -> None:
+        (fe, pe), (fr, pr) = evaluate, residual
+        self.lib = lib
+        self._dlls = [ctypes.CDLL(str(pe)), ctypes.CDLL(str(pr))]  # kept: the entry points live in them
+        entry = [ctypes.cast(getattr(d, fn.name()), ctypes.c_void_p).value for d, fn in zip(self._dlls, (fe, fr))]
+        self.nz, self.nr, self.nc = fe.size1_in(0), fe.size1_out(0), fe.size1_in(1)
+        sp = fe.sparsity_out(1)
+        rows, cols = sp.get_triplet()  # in the order of the nonzeros
+        self._jlin = np.asarray(rows, np.int64) * self.nz + np.asarray(cols, np.int64)
+        sizes = [max(f.sz_arg(), 2) for f in (fe, fr)], [max(f.sz_res(), 2) for f in (fe, fr)]
+        self._fns = _Fns(entry[0], entry[1], self.nz, self.nr, self._jlin.size, self._jlin.ctypes.data,
+                         max(sizes[0]), max(sizes[1]), max(fe.sz_iw(), fr.sz_iw()), max(fe.sz_w(), fr.sz_w()))
+        self._ref = ctypes.byref(self._fns)
+        self.stats = np.zeros(2, np.int64)
+
+    @staticmethod
+    def supports(evaluate: Any, residual: Any) -> bool:
+        """Whether the kernel takes these trim functions (their sizes and shapes)."""
+        nz, nr = evaluate.size1_in(0), evaluate.size1_out(0)
+        return (0 < nz <= NZ_MAX and 0 < nr <= NZ_MAX and evaluate.size2_in(0) == 1 and evaluate.size2_in(1) == 1
+                and evaluate.size_out(1) == (nr, nz) and residual.size_out(0) == (nr, 1)
+                and evaluate.sparsity_in(0).is_dense() and evaluate.sparsity_in(1).is_dense()
+                and evaluate.sparsity_out(0).is_dense() and residual.sparsity_out(0).is_dense())
+
+    def _args(self, z0: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, ...]:
+        z = np.array(z0, dtype=np.float64, order="C")  # a copy: the kernel iterates in it
+        return (z, np.ascontiguousarray(c, dtype=np.float64), np.ascontiguousarray(lo, dtype=np.float64),
+                np.ascontiguousarray(hi, dtype=np.float64))
+
+    def newton(self, z0: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float,
+               max_iter: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """trim.py's ``_newton`` by the kernel: ``z``, ``max|r|`` and the converged mask, or None
+        (a square residual only; a CasADi function failing: the caller uses numpy)."""
+        if self.nr != self.nz:
+            return None
+        z, c, lo, hi = self._args(z0, c, lo, hi)
+        n = len(z)
+        res, ok = np.empty(n), np.empty(n, np.uint8)
+        if self.lib.trim_newton(self._ref, n, z, c, c.shape[1], lo, hi, float(tol), int(max_iter), res, ok, self.stats):
+            return None
+        return z, res, ok.view(bool)
+
+    def bounded_lsq(self, z0: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float,
+                    max_iter: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """trim.py's ``_bounded_lsq`` by the kernel: ``z`` and ``max|r|``, or None (as :meth:`newton`)."""
+        z, c, lo, hi = self._args(z0, c, lo, hi)
+        res = np.empty(len(z))
+        if self.lib.trim_lsq(self._ref, len(z), z, c, c.shape[1], lo, hi, float(tol), int(max_iter), res, self.stats):
+            return None
+        return z, res
+
+
+def bind(evaluate: Any, evaluate_lib: Path, residual: Any, residual_lib: Path,
+         lib: ctypes.CDLL | None = None) -> Native | None:
+    """The kernel for a model's trim functions, or None (numpy solves).
+
+    Parameters
+    ----------
+    evaluate, residual : casadi.Function
+        ``trim_residual`` and ``trim_r`` as :func:`schedgen.envelope.compiled.cached` returned
+        them: compiled code loaded from ``evaluate_lib`` and ``residual_lib`` (anything else --
+        CasADi's virtual machine -- is left to numpy).
+    evaluate_lib, residual_lib : pathlib.Path
+    lib : ctypes.CDLL, optional
+        The kernel (default :data:`LIB`).
+
+    Returns
+    -------
+    Native or None
+        None without the kernel, without the compiled functions, or for a formulation the
+        kernel does not take (:meth:`Native.supports`).
+    """
+    lib = LIB if lib is None else lib
+    if lib is None or any(f.class_name() != "External" for f in (evaluate, residual)):
+        return None
+    if not Native.supports(evaluate, residual):
+        return None
+    try:
+        return Native(lib, (evaluate, evaluate_lib), (residual, residual_lib))
+    except (OSError, AttributeError):  # the library went (pruned) or lacks the entry point
+        return None
+
+
+#: The kernel for this process (None: numpy). Settled at import (module docstring).
+LIB: ctypes.CDLL | None = load() if __name__ != "__main__" else None
+
+
+if __name__ == "__main__":  # the background compile: python -m schedgen.envelope.trim_kernel LIB LOCK
+    _lib, _lock = (Path(a) for a in sys.argv[1:3])
+    try:
+        try:
+            os.nice(10)
+        except OSError:
+            pass
+        sys.exit(build(_lib))
+    finally:
+        _lock.unlink(missing_ok=True)
