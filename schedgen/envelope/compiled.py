@@ -44,7 +44,7 @@ from schedgen.native import FLAGS, cache_dir, compile_into, enabled, start_detac
 from schedgen.native import compiler as _compiler
 from schedgen.native import prune as _prune
 
-__all__ = ["CACHE_KEEP", "cache_dir", "cached", "cached_library", "compiled", "compile_now", "enabled", "model_digest", "prune",
+__all__ = ["CACHE_KEEP", "cache_dir", "cache_now", "cached", "cached_library", "compiled", "compile_now", "enabled", "model_digest", "prune",
            "code_of"]
 
 #: Compiled libraries kept in the cache (the most recently used).
@@ -190,6 +190,24 @@ def cached_library(name: str, parts: Sequence[str]) -> Path:
     return cache_dir() / f"{name}-r{h.hexdigest()[:31]}.so"  # "-r": keyed by recipe, not by the function
 
 
+def cache_now(name: str, parts: Sequence[str], build: Callable[[], ca.Function]) -> int:
+    """Compile ``build()`` into :func:`cached_library` ``(name, parts)`` in this process
+    (blocking) unless it is there; 0 on success (1: disabled, no compiler, or the compile failed)."""
+    if not enabled():
+        return 1
+    lib = cached_library(name, parts)
+    if lib.is_file():
+        return 0
+    fn = build()
+    if fn.name() != name:
+        raise ValueError(f"cache_now: build() made function '{fn.name()}', expected '{name}'")
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
+        src = Path(tmp) / "fn.casadi"
+        src.write_text(fn.serialize())
+        return _build(src, lib)
+
+
 def compile_now(fn: ca.Function) -> ca.Function:
     """Compile ``fn`` in this process (blocking) if needed; returns the compiled function, or
     ``fn`` when compiling is disabled or fails."""
@@ -205,6 +223,11 @@ def compile_now(fn: ca.Function) -> ca.Function:
     return compiled(fn, background=False)
 
 
+#: The environment of a background compile: one thread, and no compiles of its own (importing
+#: the package imports the trim kernel's module, which would start the kernel's compile).
+_QUIET_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "SCHEDGEN_COMPILE": "0"}
+
+
 def _start_background(fn: ca.Function, lib: Path) -> None:
     src = lib.with_suffix(".casadi")
 
@@ -214,7 +237,7 @@ def _start_background(fn: ca.Function, lib: Path) -> None:
         os.replace(tmp, src)
 
     start_detached(lib, lambda lock: [sys.executable, "-m", "schedgen.envelope.compiled", str(src), str(lib), str(lock)],
-                   env={**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}, prepare=write_source)
+                   env={**os.environ, **_QUIET_ENV}, prepare=write_source)
 
 
 def _build(src: Path, lib: Path) -> int:

@@ -23,6 +23,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from schedgen.envelope import trim_kernel
 from schedgen.envelope.conditions import Condition, TrimOptions
 from schedgen.models import CONDITION, Model
 from schedgen.models.base import is_throttle
@@ -116,29 +117,35 @@ def residual_only_function(fn: ca.Function) -> ca.Function:
     return ca.Function("trim_r", [zs, cs], [fn(zs, cs)[0]])
 
 
+def _recipes(model: Model) -> list[tuple[str, list[str], Callable[[], ca.Function]]]:
+    """``(name, parts, build)`` of the trim's two functions for :func:`~schedgen.envelope.compiled.cached`:
+    found in the cache by how they are made and from which model, built (once) only if missing."""
+    from schedgen.envelope.compiled import code_of, model_digest
+
+    made: list[ca.Function] = []
+
+    def residual() -> ca.Function:
+        if not made:
+            made.append(residual_function(model))
+        return made[0]
+
+    recipe = [code_of(residual_function), model_digest(model), str(len(CONDITION))]
+    return [("trim_residual", recipe, residual),
+            ("trim_r", [*recipe, code_of(residual_only_function)], lambda: residual_only_function(residual()))]
+
+
 class _Functions:
     """The CasADi functions one model's trims need, built once per model (not per chunk)."""
 
     def __init__(self, model: Model) -> None:
-        from schedgen.envelope import trim_kernel
-        from schedgen.envelope.compiled import cached, cached_library, code_of, model_digest
+        from schedgen.envelope.compiled import cached, cached_library
 
-        made: list[ca.Function] = []
-
-        def residual() -> ca.Function:  # built only if a library is missing, then once
-            if not made:
-                made.append(residual_function(model))
-            return made[0]
-
-        # generated C code when cached (bit-identical results, ~10x faster per evaluation),
-        # found by how the functions are made and from which model: not built when found
-        recipe = [code_of(residual_function), model_digest(model), str(len(CONDITION))]
-        recipe_r = [*recipe, code_of(residual_only_function)]
-        fe = cached("trim_residual", recipe, residual)
-        fr = cached("trim_r", recipe_r, lambda: residual_only_function(residual()))
+        # generated C code when cached (bit-identical results, ~10x faster per evaluation)
+        (ne, pe, be), (nr, pr, br) = _recipes(model)
+        fe, fr = cached(ne, pe, be), cached(nr, pr, br)
         self.evaluate, self.residual = _Batched(fe), _Batched(fr)
         # the per-point solves in C, calling those libraries, when both are compiled (else None)
-        self.native = trim_kernel.bind(fe, cached_library("trim_residual", recipe), fr, cached_library("trim_r", recipe_r))
+        self.native = trim_kernel.bind(fe, cached_library(ne, pe), fr, cached_library(nr, pr))
         self.build = _Batched(model.trim.build)
         self.outputs = _Batched(model.output_function)
 

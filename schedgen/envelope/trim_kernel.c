@@ -353,3 +353,11 @@ int64_t trim_lsq(const TrimFns *f, int64_t n, double *z, const double *c, int64_
     ctx_free(&x);
     return x.failed ? -1 : 0;
 }
+
+/* solve() by itself, for the tests: x = A^-1 b (A n x n row-major), or the minimum-norm least
+ * squares solution when A is exactly singular. Returns -1 for n out of range. */
+int64_t trim_solve(int64_t n, const double *A, const double *b, double *x) {
+    if (n < 1 || n > NZ_MAX) return -1;
+    solve((int)n, A, b, x);
+    return 0;
+}

@@ -34,7 +34,7 @@ import numpy as np
 
 from schedgen.native import FLAGS, cache_dir, compile_into, enabled, start_detached
 
-__all__ = ["LIB", "NZ_MAX", "SOURCE", "Native", "bind", "build", "library_path", "load"]
+__all__ = ["LIB", "NZ_MAX", "SOURCE", "Native", "bind", "build", "library_path", "load", "solve"]
 
 #: The C source of the kernel.
 SOURCE = Path(__file__).with_name("trim_kernel.c")
@@ -67,6 +67,8 @@ def _bind(lib: ctypes.CDLL) -> ctypes.CDLL:
     lib.trim_newton.restype = L
     lib.trim_lsq.argtypes = [P, L, _dbl, _dbl, L, _dbl, _dbl, D, L, _dbl, _i64]
     lib.trim_lsq.restype = L
+    lib.trim_solve.argtypes = [L, _dbl, _dbl, _dbl]
+    lib.trim_solve.restype = L
     return lib
 
 
@@ -99,7 +101,9 @@ def load(background: bool = True) -> ctypes.CDLL | None:
                 pass
             return out
     if background:
-        start_detached(lib, lambda lock: [sys.executable, "-m", "schedgen.envelope.trim_kernel", str(lib), str(lock)])
+        # SCHEDGEN_COMPILE=0: the compiling process (it imports the package) starts no compiles
+        start_detached(lib, lambda lock: [sys.executable, "-m", "schedgen.envelope.trim_kernel", str(lib), str(lock)],
+                       env={**os.environ, "SCHEDGEN_COMPILE": "0"})
     return None
 
 
@@ -107,6 +111,16 @@ def build(lib: Path | None = None) -> int:
     """Compile the kernel into ``lib`` (default :func:`library_path`) in this process, atomically;
     returns 0 on success."""
     return compile_into(SOURCE, library_path() if lib is None else lib, FLAGS)
+
+
+def solve(lib: ctypes.CDLL, A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The kernel's linear solve of ``A x = b`` (``A`` n x n; the minimum-norm least-squares
+    solution when ``A`` is exactly singular), for tests."""
+    A, b = np.ascontiguousarray(A, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64)
+    x = np.empty(len(b))
+    if lib.trim_solve(len(b), A, b, x):
+        raise ValueError(f"solve: A must be n x n with 1 <= n <= {NZ_MAX}, got {A.shape}")
+    return x
 
 
 class Native:
