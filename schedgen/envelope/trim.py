@@ -2,7 +2,9 @@
 
 Every point of an altitude x airspeed slice is solved at once: the residual and its Jacobian are
 one CasADi function mapped over the points (compiled C code when cached, see
-:mod:`schedgen.envelope.compiled`), and a damped Newton step is a batched linear solve. Points
+:mod:`schedgen.envelope.compiled`), and a damped Newton step is a batched linear solve. When that
+code is compiled, the Newton and bounded least-squares iterations run point by point in C instead
+(:mod:`schedgen.envelope.trim_kernel`: the same steps and tests; trims equal to rounding). Points
 the first pass misses are restarted from their solved grid neighbours (continuation). What has
 no trim inside the control limits then goes to a batched projected Levenberg-Marquardt solve of
 ``min |r|`` over the real limits from point-local starts (the model's guess and the first
