@@ -1,8 +1,9 @@
 """Compiled native code on disk: the cache directory, the compiler and its flags, and pruning.
 
-Shared by :mod:`schedgen.envelope.compiled` (CasADi-generated C of the models) and
-:mod:`schedgen.analysis.margins.kernel` (the margins' hand-written C); casadi-free, so the
-margins can use it without importing casadi.
+Shared by :mod:`schedgen.envelope.compiled` (CasADi-generated C of the models),
+:mod:`schedgen.analysis.margins.kernel` (the margins' hand-written C) and
+:mod:`schedgen.envelope.trim_kernel` (the trim's); casadi-free, so the margins can use it without
+importing casadi.
 
 Environment: ``SCHEDGEN_COMPILE`` (``0`` disables), ``SCHEDGEN_CACHE_DIR`` (default
 ``$XDG_CACHE_HOME/schedgen`` or ``~/.cache/schedgen``), ``CC`` (default ``cc``).

@@ -21,6 +21,8 @@ The pipeline's own functions (the trim residual and the linearization) are looke
 :func:`cached` instead: keyed by how they are made (the code of the function that builds them, :func:`code_of`)
 and from what (the serialized model functions, :func:`model_digest`), so that a run that finds
 its libraries neither builds those functions nor serializes them (~0.05 s of a short run).
+:func:`cached_library` names the library :func:`cached` loads, for the trim kernel
+(:mod:`schedgen.envelope.trim_kernel`), which calls the compiled trim functions directly.
 
 Environment: ``SCHEDGEN_COMPILE`` (``0`` disables), ``SCHEDGEN_CACHE_DIR`` (default
 ``$XDG_CACHE_HOME/schedgen`` or ``~/.cache/schedgen``), ``CC`` (default ``cc``).
