@@ -18,6 +18,10 @@ platform, compiled by a detached background process the first time it is missing
 kernel is used is settled when this module is imported (:data:`LIB`), and per model by whether
 its trim functions are compiled libraries (:func:`bind`); otherwise (no compiler,
 ``SCHEDGEN_COMPILE=0``, not built yet, a model CasADi cannot generate C for) numpy solves.
+Each point's trim depends on that point only, so chunks and workers give the same bits; but
+processes that decide differently -- a worker that finds a model's libraries that another did not
+find yet (the first run of a model, as its background compile ends), or a resumed run's saved
+chunks -- agree with each other to rounding only.
 """
 
 from __future__ import annotations
