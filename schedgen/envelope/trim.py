@@ -140,7 +140,7 @@ class _Functions:
     """The CasADi functions one model's trims need, built once per model (not per chunk)."""
 
     def __init__(self, model: Model) -> None:
-        from schedgen.envelope.compiled import cached, cached_library
+        from schedgen.envelope.compiled import cached, cached_library, model_digest
 
         # generated C code when cached (bit-identical results, ~10x faster per evaluation)
         (ne, pe, be), (nr, pr, br) = _recipes(model)
@@ -148,8 +148,11 @@ class _Functions:
         self.evaluate, self.residual = _Batched(fe), _Batched(fr)
         # the per-point solves in C, calling those libraries, when both are compiled (else None)
         self.native = trim_kernel.bind(fe, cached_library(ne, pe), fr, cached_library(nr, pr))
-        self.build = _Batched(model.trim.build)
-        self.outputs = _Batched(model.output_function)
+        # the model's own build and output functions compiled too (~5 ms of a 40 x 40 trim on
+        # the VM): keyed by which one and the model's digest, which covers both
+        digest = model_digest(model)
+        self.build, self.outputs = (_Batched(cached(fn.name(), [what, digest], lambda fn=fn: fn))
+                                    for what, fn in (("trim.build", model.trim.build), ("output_function", model.output_function)))
 
 
 _CACHE: dict[int, tuple[Model, _Functions]] = {}

@@ -47,6 +47,13 @@ def test_compiled_functions_equal_the_vm(cache, name, params):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     # a second process finds the library by the function's digest
     assert cc.compiled(jac, background=False) is not jac
+    # the trim's build and output functions (compiled by the trim too)
+    for fn, args in ((tf.build, (z.T, c.T)), (model.output_function, (x.T, u.T))):
+        fast = cc.compile_now(fn)
+        assert fast is not fn
+        ref, got = fn.map(n).call(list(args)), fast.map(n).call(list(args))
+        for a, b in zip(ref, got):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_without_a_compiler_the_vm_is_used(cache, monkeypatch):
