@@ -21,6 +21,8 @@ The pipeline's own functions (the trim residual and the linearization) are looke
 :func:`cached` instead: keyed by how they are made (the code of the function that builds them, :func:`code_of`)
 and from what (the serialized model functions, :func:`model_digest`), so that a run that finds
 its libraries neither builds those functions nor serializes them (~0.05 s of a short run).
+:func:`cached_library` names the library :func:`cached` loads, for the trim kernel
+(:mod:`schedgen.envelope.trim_kernel`), which calls the compiled trim functions directly.
 
 Environment: ``SCHEDGEN_COMPILE`` (``0`` disables), ``SCHEDGEN_CACHE_DIR`` (default
 ``$XDG_CACHE_HOME/schedgen`` or ``~/.cache/schedgen``), ``CC`` (default ``cc``).
@@ -44,7 +46,8 @@ from schedgen.native import FLAGS, cache_dir, compile_into, enabled, start_detac
 from schedgen.native import compiler as _compiler
 from schedgen.native import prune as _prune
 
-__all__ = ["CACHE_KEEP", "cache_dir", "cached", "compiled", "compile_now", "enabled", "model_digest", "prune", "code_of"]
+__all__ = ["CACHE_KEEP", "cache_dir", "cache_now", "cached", "cached_library", "compiled", "compile_now", "enabled", "model_digest", "prune",
+           "code_of"]
 
 #: Compiled libraries kept in the cache (the most recently used).
 CACHE_KEEP = 64
@@ -166,12 +169,7 @@ def cached(name: str, parts: Sequence[str], build: Callable[[], ca.Function], ba
     """
     if not enabled():
         return build()
-    h = hashlib.sha256()
-    for part in parts:
-        h.update(part.encode())
-        h.update(b"\0")
-    h.update(_platform())
-    lib = cache_dir() / f"{name}-r{h.hexdigest()[:31]}.so"  # "-r": keyed by recipe, not by the function
+    lib = cached_library(name, parts)
     ext = _load(lib, name)
     if ext is not None:
         return ext
@@ -181,6 +179,35 @@ def cached(name: str, parts: Sequence[str], build: Callable[[], ca.Function], ba
     if background:
         _start_background(fn, lib)
     return fn
+
+
+def cached_library(name: str, parts: Sequence[str]) -> Path:
+    """The library :func:`cached` loads for ``name`` and ``parts`` (whether it exists or not):
+    what code that calls the compiled function directly (the trim kernel) opens."""
+    h = hashlib.sha256()
+    for part in parts:
+        h.update(part.encode())
+        h.update(b"\0")
+    h.update(_platform())
+    return cache_dir() / f"{name}-r{h.hexdigest()[:31]}.so"  # "-r": keyed by recipe, not by the function
+
+
+def cache_now(name: str, parts: Sequence[str], build: Callable[[], ca.Function]) -> int:
+    """Compile ``build()`` into :func:`cached_library` ``(name, parts)`` in this process
+    (blocking) unless it is there; 0 on success (1: disabled, no compiler, or the compile failed)."""
+    if not enabled():
+        return 1
+    lib = cached_library(name, parts)
+    if lib.is_file():
+        return 0
+    fn = build()
+    if fn.name() != name:
+        raise ValueError(f"cache_now: build() made function '{fn.name()}', expected '{name}'")
+    lib.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
+        src = Path(tmp) / "fn.casadi"
+        src.write_text(fn.serialize())
+        return _build(src, lib)
 
 
 def compile_now(fn: ca.Function) -> ca.Function:
@@ -198,6 +225,11 @@ def compile_now(fn: ca.Function) -> ca.Function:
     return compiled(fn, background=False)
 
 
+#: The environment of a background compile: one thread, and no compiles of its own (importing
+#: the package imports the trim kernel's module, which would start the kernel's compile).
+_QUIET_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "SCHEDGEN_COMPILE": "0"}
+
+
 def _start_background(fn: ca.Function, lib: Path) -> None:
     src = lib.with_suffix(".casadi")
 
@@ -207,7 +239,7 @@ def _start_background(fn: ca.Function, lib: Path) -> None:
         os.replace(tmp, src)
 
     start_detached(lib, lambda lock: [sys.executable, "-m", "schedgen.envelope.compiled", str(src), str(lib), str(lock)],
-                   env={**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}, prepare=write_source)
+                   env={**os.environ, **_QUIET_ENV}, prepare=write_source)
 
 
 def _build(src: Path, lib: Path) -> int:

@@ -2,7 +2,9 @@
 
 Every point of an altitude x airspeed slice is solved at once: the residual and its Jacobian are
 one CasADi function mapped over the points (compiled C code when cached, see
-:mod:`schedgen.envelope.compiled`), and a damped Newton step is a batched linear solve. Points
+:mod:`schedgen.envelope.compiled`), and a damped Newton step is a batched linear solve. When that
+code is compiled, the Newton and bounded least-squares iterations run point by point in C instead
+(:mod:`schedgen.envelope.trim_kernel`: the same steps and tests; trims equal to rounding). Points
 the first pass misses are restarted from their solved grid neighbours (continuation). What has
 no trim inside the control limits then goes to a batched projected Levenberg-Marquardt solve of
 ``min |r|`` over the real limits from point-local starts (the model's guess and the first
@@ -23,6 +25,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from schedgen.envelope import trim_kernel
 from schedgen.envelope.conditions import Condition, TrimOptions
 from schedgen.models import CONDITION, Model
 from schedgen.models.base import is_throttle
@@ -116,27 +119,40 @@ def residual_only_function(fn: ca.Function) -> ca.Function:
     return ca.Function("trim_r", [zs, cs], [fn(zs, cs)[0]])
 
 
+def _recipes(model: Model) -> list[tuple[str, list[str], Callable[[], ca.Function]]]:
+    """``(name, parts, build)`` of the trim's two functions for :func:`~schedgen.envelope.compiled.cached`:
+    found in the cache by how they are made and from which model, built (once) only if missing."""
+    from schedgen.envelope.compiled import code_of, model_digest
+
+    made: list[ca.Function] = []
+
+    def residual() -> ca.Function:
+        if not made:
+            made.append(residual_function(model))
+        return made[0]
+
+    recipe = [code_of(residual_function), model_digest(model), str(len(CONDITION))]
+    return [("trim_residual", recipe, residual),
+            ("trim_r", [*recipe, code_of(residual_only_function)], lambda: residual_only_function(residual()))]
+
+
 class _Functions:
     """The CasADi functions one model's trims need, built once per model (not per chunk)."""
 
     def __init__(self, model: Model) -> None:
-        from schedgen.envelope.compiled import cached, model_digest, code_of
+        from schedgen.envelope.compiled import cached, cached_library, model_digest
 
-        made: list[ca.Function] = []
-
-        def residual() -> ca.Function:  # built only if a library is missing, then once
-            if not made:
-                made.append(residual_function(model))
-            return made[0]
-
-        # generated C code when cached (bit-identical results, ~10x faster per evaluation),
-        # found by how the functions are made and from which model: not built when found
-        recipe = [code_of(residual_function), model_digest(model), str(len(CONDITION))]
-        self.evaluate = _Batched(cached("trim_residual", recipe, residual))
-        self.residual = _Batched(cached("trim_r", [*recipe, code_of(residual_only_function)],
-                                        lambda: residual_only_function(residual())))
-        self.build = _Batched(model.trim.build)
-        self.outputs = _Batched(model.output_function)
+        # generated C code when cached (bit-identical results, ~10x faster per evaluation)
+        (ne, pe, be), (nr, pr, br) = _recipes(model)
+        fe, fr = cached(ne, pe, be), cached(nr, pr, br)
+        self.evaluate, self.residual = _Batched(fe), _Batched(fr)
+        # the per-point solves in C, calling those libraries, when both are compiled (else None)
+        self.native = trim_kernel.bind(fe, cached_library(ne, pe), fr, cached_library(nr, pr))
+        # the model's own build and output functions compiled too (~5 ms of a 40 x 40 trim on
+        # the VM): keyed by which one and the model's digest, which covers both
+        digest = model_digest(model)
+        self.build, self.outputs = (_Batched(cached(fn.name(), [what, digest], lambda fn=fn: fn))
+                                    for what, fn in (("trim.build", model.trim.build), ("output_function", model.output_function)))
 
 
 _CACHE: dict[int, tuple[Model, _Functions]] = {}
@@ -237,9 +253,15 @@ def _bucket(n: int) -> int:
 
 
 def _newton(
-    evaluate: _Batched, residual: _Batched, z0: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float, max_iter: int
+    F: _Functions, z0: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float, max_iter: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Damped Newton on all rows at once. Returns z, max|r| and a converged mask."""
+    """Damped Newton on all rows at once (by the compiled kernel, :mod:`~schedgen.envelope.trim_kernel`,
+    when there is one). Returns z, max|r| and a converged mask."""
+    if F.native is not None and len(z0):
+        out = F.native.newton(z0, c, lo, hi, tol, max_iter)
+        if out is not None:
+            return out
+    evaluate, residual = F.evaluate, F.residual
     nz = z0.shape[1]
     z = np.clip(z0.copy(), lo, hi)
     active = np.ones(len(z), bool)
@@ -289,15 +311,19 @@ def _newton(
 
 
 def _bounded_lsq(
-    evaluate: _Batched, residual: _Batched, z0: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float,
-    max_iter: int = 60,
+    F: _Functions, z0: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float, max_iter: int = 60,
 ) -> tuple[np.ndarray, np.ndarray]:
     """``min |r(z, c)|`` over the box ``[lo, hi]`` for every row at once (projected Levenberg-Marquardt).
 
     Variables at a bound whose gradient points out of the box are held there; the others take
     a damped Gauss-Newton step, clipped to the box, with backtracking. Each row's iterates depend
-    only on that row. Returns ``z`` and ``max|r|`` at it.
+    only on that row. Returns ``z`` and ``max|r|`` at it (by the compiled kernel when there is one).
     """
+    if F.native is not None and len(z0):
+        out = F.native.bounded_lsq(z0, c, lo, hi, tol, max_iter)
+        if out is not None:
+            return out
+    evaluate, residual = F.evaluate, F.residual
     n, nz = z0.shape
     z = np.clip(z0.copy(), lo, hi)
     mu = np.full(n, 1e-6)
@@ -576,12 +602,11 @@ def trim_grid(
     c = condition_matrix(np.asarray(altitudes, float), np.asarray(airspeeds, float), condition)
     n = len(c)
     F = functions(model)
-    evaluate, residual = F.evaluate, F.residual
     lo, hi = _search_box(model)
     tol, iters = options.tolerance, options.max_iterations
 
     # Pass 1: every point from the model's default guess, all at once.
-    z, res, ok = _newton(evaluate, residual, np.tile(tf.guess, (n, 1)), c, lo, hi, tol, iters)
+    z, res, ok = _newton(F, np.tile(tf.guess, (n, 1)), c, lo, hi, tol, iters)
     method = np.where(ok, "newton", "").astype(object)
     z_pass1 = z.copy()  # point-local: every row of pass 1 depends on its own point only
     if progress:
@@ -599,7 +624,7 @@ def trim_grid(
                     rows.append(int(k))
         if not rows:
             break
-        zr, rr, okr = _newton(evaluate, residual, np.array(starts), c[rows], lo, hi, tol, iters)
+        zr, rr, okr = _newton(F, np.array(starts), c[rows], lo, hi, tol, iters)
         progressed = False
         for q, k in enumerate(rows):
             if okr[q] and not ok[k]:
@@ -631,7 +656,7 @@ def trim_grid(
         e = np.flatnonzero(explain)
         blo, bhi = _real_box(model)
         starts = np.concatenate([np.tile(tf.guess, (e.size, 1)), z_pass1[e]])
-        zb, rb = _bounded_lsq(F.evaluate, F.residual, starts, np.concatenate([c[e], c[e]]), blo, bhi, tol)
+        zb, rb = _bounded_lsq(F, starts, np.concatenate([c[e], c[e]]), blo, bhi, tol)
         second = rb[e.size:] < rb[: e.size]
         zb = np.where(second[:, None], zb[e.size:], zb[: e.size])
         rb = np.where(second, rb[e.size:], rb[: e.size])
