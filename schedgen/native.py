@@ -17,7 +17,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["CACHE_KEEP", "FLAGS", "STALE_LOCK_S", "cache_dir", "compile_into", "compiler", "enabled", "prune", "start_detached"]
+__all__ = ["CACHE_KEEP", "FLAGS", "STALE_LOCK_S", "cache_dir", "compile_into", "compile_waiting", "compiler", "enabled", "prune", "start_detached"]
 
 #: Without fast-math and without floating-point contraction (no fused multiply-add): compiled
 #: code performs the source's operations in the source's order.
@@ -67,6 +67,43 @@ def compile_into(source: Path, lib: Path, flags: tuple[str, ...], keep_count: in
         os.replace(out, lib)
     prune(lib.parent, keep_count, keep=lib)
     return 0
+
+
+def compile_waiting(source: Path, lib: Path, flags: tuple[str, ...], wait_s: float = 60.0) -> bool:
+    """Make sure ``lib`` is built from ``source``, compiling it in this process (blocking) when
+    missing; True when ``lib`` is there afterwards.
+
+    One process compiles at a time (the lock of :func:`start_detached`); the others wait for its
+    library, up to ``wait_s`` (a lock older than :data:`STALE_LOCK_S` is taken for one that
+    died). Used for the hand-written kernels, small files that compile in well under a second:
+    every process of a machine then takes the same (compiled) path from its first run, so results
+    never differ by the path's rounding between a first and a second run."""
+    if lib.is_file():
+        return True
+    if compiler() is None:
+        return False
+    lock = lib.with_suffix(".lock")
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            lib.parent.mkdir(parents=True, exist_ok=True)
+            if lock.exists() and time.time() - lock.stat().st_mtime > STALE_LOCK_S:
+                lock.unlink(missing_ok=True)
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:  # another process compiles it: wait for its library
+            if lib.is_file():
+                return True
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.05)
+            continue
+        except OSError:  # the cache cannot be written
+            return False
+        try:
+            return lib.is_file() or compile_into(source, lib, flags) == 0
+        finally:
+            os.close(fd)
+            lock.unlink(missing_ok=True)
 
 
 def start_detached(lib: Path, args: Callable[[Path], list[str]], env: dict[str, str] | None = None,

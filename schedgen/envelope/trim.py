@@ -140,14 +140,18 @@ class _Functions:
     """The CasADi functions one model's trims need, built once per model (not per chunk)."""
 
     def __init__(self, model: Model) -> None:
-        from schedgen.envelope.compiled import cached, cached_library, model_digest
+        from schedgen.envelope.compiled import cached, cached_library, enabled, model_digest
 
         # generated C code when cached (bit-identical results, ~10x faster per evaluation)
         (ne, pe, be), (nr, pr, br) = _recipes(model)
         fe, fr = cached(ne, pe, be), cached(nr, pr, br)
         self.evaluate, self.residual = _Batched(fe), _Batched(fr)
-        # the per-point solves in C, calling those libraries, when both are compiled (else None)
-        self.native = trim_kernel.bind(fe, cached_library(ne, pe), fr, cached_library(nr, pr))
+        libs = cached_library(ne, pe), cached_library(nr, pr)
+        #: the libraries still to come (a compile running in the background): functions() looks
+        #: again, since the compiled code gives the same bits, only faster
+        self.missing = [lib for f, lib in zip((fe, fr), libs) if f.class_name() != "External"] if enabled() else []
+        # the per-point solves in C, calling those libraries or the VM functions (else None)
+        self.native = trim_kernel.bind(fe, libs[0], fr, libs[1])
         # the model's own build and output functions compiled too (~5 ms of a 40 x 40 trim on
         # the VM): keyed by which one and the model's digest, which covers both
         digest = model_digest(model)
@@ -161,7 +165,7 @@ _CACHE: dict[int, tuple[Model, _Functions]] = {}
 def functions(model: Model) -> _Functions:
     """The cached :class:`_Functions` of ``model`` (keyed by identity; the model is kept alive)."""
     hit = _CACHE.get(id(model))
-    if hit is None or hit[0] is not model:
+    if hit is None or hit[0] is not model or (hit[1].missing and all(lib.is_file() for lib in hit[1].missing)):
         if len(_CACHE) > 64:
             _CACHE.clear()
         hit = _CACHE[id(model)] = (model, _Functions(model))

@@ -14,14 +14,14 @@ tests' oracle (tests/envelope/test_trim_kernel.py).
 
 The library is built and cached like the margins kernel (:mod:`schedgen.analysis.margins.kernel`,
 :mod:`schedgen.native`): named by the SHA-256 of the C source, the compiler flags and the
-platform, compiled by a detached background process the first time it is missing. Whether the
-kernel is used is settled when this module is imported (:data:`LIB`), and per model by whether
-its trim functions are compiled libraries (:func:`bind`); otherwise (no compiler,
-``SCHEDGEN_COMPILE=0``, not built yet, a model CasADi cannot generate C for) numpy solves.
-Each point's trim depends on that point only, so chunks and workers give the same bits; but
-processes that decide differently -- a worker that finds a model's libraries that another did not
-find yet (the first run of a model, as its background compile ends), or a resumed run's saved
-chunks -- agree with each other to rounding only.
+platform, compiled by the first import that misses it (about half a second, once per machine).
+The kernel calls a model's trim functions through the CasADi C calling convention: the entry
+points of their compiled libraries when cached, otherwise a callback that evaluates the same
+function on CasADi's virtual machine (slower per call; the numbers are the same bits as the
+compiled code's). So a model's first run, while its code compiles in the background, and its
+later runs give the same trims, as do chunks, workers and resumed chunks. numpy solves only where
+the kernel is not used: ``SCHEDGEN_COMPILE=0``, no C compiler, a formulation the kernel does not
+take (:meth:`Native.supports`); its trims agree with the kernel's to rounding.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from schedgen.native import FLAGS, cache_dir, compile_into, enabled, start_detached
+from schedgen.native import FLAGS, cache_dir, compile_into, compile_waiting, enabled
 
 __all__ = ["LIB", "NZ_MAX", "SOURCE", "Native", "bind", "build", "library_path", "load", "solve"]
 
@@ -48,6 +48,9 @@ NZ_MAX = 16
 _dbl = np.ctypeslib.ndpointer(np.float64, flags="C_CONTIGUOUS")
 _u8 = np.ctypeslib.ndpointer(np.uint8, flags="C_CONTIGUOUS")
 _i64 = np.ctypeslib.ndpointer(np.int64, flags="C_CONTIGUOUS")
+#: ``int NAME(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem)``
+_CASADI_FN = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.POINTER(ctypes.c_void_p), ctypes.POINTER(ctypes.c_void_p),
+                              ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int)
 
 
 class _Fns(ctypes.Structure):
@@ -76,38 +79,39 @@ def _bind(lib: ctypes.CDLL) -> ctypes.CDLL:
     return lib
 
 
-def load(background: bool = True) -> ctypes.CDLL | None:
-    """The kernel library if it is cached (else None, starting a background compile if allowed).
+def load(build_missing: bool = True) -> ctypes.CDLL | None:
+    """The kernel library, compiled first (in this process, about half a second, once per
+    machine and kernel source) when it is missing and ``build_missing``.
 
     Parameters
     ----------
-    background : bool
-        Start a detached compile when the library is missing (default) or not.
+    build_missing : bool
+        Compile the library when it is not cached (default) or not.
 
     Returns
     -------
     ctypes.CDLL or None
-        None when compiling is disabled (``SCHEDGEN_COMPILE=0``, no compiler) or the library is
-        not built yet: the trim then solves with numpy.
+        None when compiling is disabled (``SCHEDGEN_COMPILE=0``, no compiler), the compile
+        failed, or the library is missing and not ``build_missing``: the trim then solves with numpy.
     """
     if not enabled():
         return None
     lib = library_path()
-    if lib.is_file():
+    for _ in range(2):  # a damaged or foreign library is removed and built once more
+        if build_missing and not compile_waiting(SOURCE, lib, FLAGS):
+            return None
+        if not lib.is_file():
+            return None
         try:
             out = _bind(ctypes.CDLL(str(lib)))
-        except (OSError, AttributeError):  # a damaged or foreign library: rebuild it
+        except (OSError, AttributeError):
             lib.unlink(missing_ok=True)
-        else:
-            try:
-                os.utime(lib)  # recently used: kept by prune()
-            except OSError:
-                pass
-            return out
-    if background:
-        # SCHEDGEN_COMPILE=0: the compiling process (it imports the package) starts no compiles
-        start_detached(lib, lambda lock: [sys.executable, "-m", "schedgen.envelope.trim_kernel", str(lib), str(lock)],
-                       env={**os.environ, "SCHEDGEN_COMPILE": "0"})
+            continue
+        try:
+            os.utime(lib)  # recently used: kept by prune()
+        except OSError:
+            pass
+        return out
     return None
 
 
@@ -146,11 +150,11 @@ class Native:
         measurements).
     """
 
-    def __init__(self, lib: ctypes.CDLL, evaluate: tuple[Any, Path], residual: tuple[Any, Path]) -> None:
+    def __init__(self, lib: ctypes.CDLL, evaluate: tuple[Any, Path | None], residual: tuple[Any, Path | None]) -> None:
         (fe, pe), (fr, pr) = evaluate, residual
         self.lib = lib
-        self._dlls = [ctypes.CDLL(str(pe)), ctypes.CDLL(str(pr))]  # kept: the entry points live in them
-        entry = [ctypes.cast(getattr(d, fn.name()), ctypes.c_void_p).value for d, fn in zip(self._dlls, (fe, fr))]
+        self._keep: list[Any] = []  # the libraries or callbacks the entry points live in
+        entry = [self._entry(fn, path) for fn, path in ((fe, pe), (fr, pr))]
         self.nz, self.nr, self.nc = fe.size1_in(0), fe.size1_out(0), fe.size1_in(1)
         sp = fe.sparsity_out(1)
         rows, cols = sp.get_triplet()  # in the order of the nonzeros
@@ -160,6 +164,41 @@ class Native:
                          max(sizes[0]), max(sizes[1]), max(fe.sz_iw(), fr.sz_iw()), max(fe.sz_w(), fr.sz_w()))
         self._ref = ctypes.byref(self._fns)
         self.stats = np.zeros(2, np.int64)
+
+    def _entry(self, fn: Any, path: Path | None) -> int:
+        """The address of ``fn`` in the CasADi C calling convention: its compiled library's entry
+        point (``path``), or a callback evaluating it on CasADi's virtual machine."""
+        if path is not None:
+            dll = ctypes.CDLL(str(path))
+            self._keep.append(dll)
+            return ctypes.cast(getattr(dll, fn.name()), ctypes.c_void_p).value
+        buf, run = fn.buffer()
+        ins = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        outs = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(ins):
+            buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(outs):
+            buf.set_res(i, memoryview(a))
+        plan = [(a.ctypes.data, 8 * a.size) for a in ins], [(a.ctypes.data, 8 * a.size) for a in outs]
+
+        def call(arg: Any, res: Any, iw: Any, w: Any, mem: int) -> int:
+            try:
+                for i, (addr, nbytes) in enumerate(plan[0]):
+                    if arg[i]:
+                        ctypes.memmove(addr, arg[i], nbytes)
+                    else:  # CasADi's convention: a null argument is zeros
+                        ctypes.memset(addr, 0, nbytes)
+                run()
+                for i, (addr, nbytes) in enumerate(plan[1]):
+                    if res[i]:
+                        ctypes.memmove(res[i], addr, nbytes)
+                return 0
+            except BaseException:  # noqa: BLE001 - the kernel reports the failure; numpy solves
+                return 1
+
+        cb = _CASADI_FN(call)
+        self._keep += [cb, buf, run, ins, outs]
+        return ctypes.cast(cb, ctypes.c_void_p).value
 
     @staticmethod
     def supports(evaluate: Any, residual: Any) -> bool:
@@ -206,8 +245,8 @@ def bind(evaluate: Any, evaluate_lib: Path, residual: Any, residual_lib: Path,
     ----------
     evaluate, residual : casadi.Function
         ``trim_residual`` and ``trim_r`` as :func:`schedgen.envelope.compiled.cached` returned
-        them: compiled code loaded from ``evaluate_lib`` and ``residual_lib`` (anything else --
-        CasADi's virtual machine -- is left to numpy).
+        them: compiled code loaded from ``evaluate_lib`` and ``residual_lib``, or functions on
+        CasADi's virtual machine (called back, module docstring).
     evaluate_lib, residual_lib : pathlib.Path
     lib : ctypes.CDLL, optional
         The kernel (default :data:`LIB`).
@@ -215,31 +254,18 @@ def bind(evaluate: Any, evaluate_lib: Path, residual: Any, residual_lib: Path,
     Returns
     -------
     Native or None
-        None without the kernel, without the compiled functions, or for a formulation the
-        kernel does not take (:meth:`Native.supports`).
+        None without the kernel or for a formulation the kernel does not take
+        (:meth:`Native.supports`).
     """
     lib = LIB if lib is None else lib
-    if lib is None or any(f.class_name() != "External" for f in (evaluate, residual)):
+    if lib is None or not Native.supports(evaluate, residual):
         return None
-    if not Native.supports(evaluate, residual):
-        return None
+    paths = [p if f.class_name() == "External" else None for f, p in ((evaluate, evaluate_lib), (residual, residual_lib))]
     try:
-        return Native(lib, (evaluate, evaluate_lib), (residual, residual_lib))
+        return Native(lib, (evaluate, paths[0]), (residual, paths[1]))
     except (OSError, AttributeError):  # the library went (pruned) or lacks the entry point
         return None
 
 
 #: The kernel for this process (None: numpy). Settled at import (module docstring).
-LIB: ctypes.CDLL | None = load() if __name__ != "__main__" else None
-
-
-if __name__ == "__main__":  # the background compile: python -m schedgen.envelope.trim_kernel LIB LOCK
-    _lib, _lock = (Path(a) for a in sys.argv[1:3])
-    try:
-        try:
-            os.nice(10)
-        except OSError:
-            pass
-        sys.exit(build(_lib))
-    finally:
-        _lock.unlink(missing_ok=True)
+LIB: ctypes.CDLL | None = load()

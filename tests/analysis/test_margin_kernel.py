@@ -153,6 +153,8 @@ def test_kernel_library_is_not_used_when_disabled_or_missing(tmp_path, monkeypat
     monkeypatch.delenv("CC")
     if native.compiler() is None:
         pytest.skip("no C compiler")
-    assert kernel.load(background=False) is None  # not built yet, no compile started
+    assert kernel.load(build_missing=False) is None  # not built yet, no compile started
     assert not kernel.library_path().with_suffix(".lock").exists()
-    assert kernel.build() == 0 and kernel.load(background=False) is not None
+    # the first load that misses it compiles it (every run of the machine then takes one path)
+    assert kernel.load() is not None and kernel.library_path().is_file()
+    assert not kernel.library_path().with_suffix(".lock").exists()

@@ -141,19 +141,34 @@ def test_kernel_solve_matches_numpy(kernel_functions):
         trim_kernel.solve(lib, np.eye(17), np.ones(17))
 
 
-def test_kernel_is_not_used_when_disabled_missing_or_on_the_vm(tmp_path, monkeypatch, kernel_functions):
+def test_kernel_is_not_used_when_disabled_or_missing(tmp_path, monkeypatch, kernel_functions):
     monkeypatch.setenv("SCHEDGEN_CACHE_DIR", str(tmp_path))
     monkeypatch.setenv("SCHEDGEN_COMPILE", "0")
     assert trim_kernel.load() is None and not list(tmp_path.iterdir())  # nothing built either
     monkeypatch.setenv("SCHEDGEN_COMPILE", "1")
-    assert trim_kernel.load(background=False) is None  # not built yet, no compile started
+    assert trim_kernel.load(build_missing=False) is None  # not built yet, no compile started
     assert not trim_kernel.library_path().with_suffix(".lock").exists()
-    # the model's functions on CasADi's virtual machine (not compiled): numpy solves
-    model = load("aerosonde")
-    fe = trim.residual_function(model)
-    fr = trim.residual_only_function(fe)
-    assert trim_kernel.bind(fe, tmp_path / "none.so", fr, tmp_path / "none.so", lib=kernel_functions[1]) is None
     # a formulation too large for the kernel
     big = ca.SX.sym("z", trim_kernel.NZ_MAX + 1)
     fn = ca.Function("f", [big, ca.SX.sym("c", 5)], [big, ca.jacobian(big, big)])
     assert not trim_kernel.Native.supports(fn, fn)
+
+
+def test_kernel_on_the_vm_gives_the_compiled_bits(kernel_functions, monkeypatch):
+    """Before a model's code is compiled the kernel calls its functions on CasADi's virtual
+    machine (a callback in the C calling convention): the same trims, bit for bit, as with the
+    compiled libraries, so a model's first run and its later runs agree exactly."""
+    for name, (model, F) in kernel_functions[0].items():
+        fe = trim.residual_function(model)
+        fr = trim.residual_only_function(fe)
+        vm = trim_kernel.bind(fe, None, fr, None, lib=kernel_functions[1])
+        assert vm is not None and not vm._keep[0].__class__.__name__ == "CDLL"
+        c = trim.condition_matrix(np.linspace(0.0, 40000.0 if name == "f16" else 6000.0, 6),
+                                  np.linspace(150.0, 900.0, 6) if name == "f16" else np.linspace(8.0, 45.0, 6), Condition())
+        lo, hi = trim._search_box(model)
+        z0 = np.tile(model.trim.guess, (len(c), 1))
+        for a, b in zip(vm.newton(z0, c, lo, hi, TOL, 40), F.native.newton(z0, c, lo, hi, TOL, 40)):
+            np.testing.assert_array_equal(a, b)
+        blo, bhi = trim._real_box(model)
+        for a, b in zip(vm.bounded_lsq(z0, c, blo, bhi, TOL, 60), F.native.bounded_lsq(z0, c, blo, bhi, TOL, 60)):
+            np.testing.assert_array_equal(a, b)

@@ -15,10 +15,12 @@ fallback, and the tests' oracle (tests/analysis/test_margin_kernel.py: margins w
 
 The library is built and cached like :mod:`schedgen.envelope.compiled`'s (:mod:`schedgen.native`):
 in its cache directory, named by the SHA-256 of the C source, the compiler flags and the
-platform, and compiled by a detached background process the first time it is missing (that run,
-and any run without a C compiler or with ``SCHEDGEN_COMPILE=0``, uses numpy). Whether the kernel
-is used is settled once, when this module is imported, so forked pipeline workers all take the
-same path as their parent.
+platform. The first import that misses it compiles it (in about half a second, once per machine
+and kernel source; other processes wait for that compile), so a machine's first run takes the
+path its later runs take and their results are the same bits. Runs without a C compiler or with
+``SCHEDGEN_COMPILE=0`` use numpy (margins equal to rounding). Whether the kernel is used is
+settled once, when this module is imported, so forked pipeline workers all take the same path as
+their parent.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from schedgen.native import cache_dir, compile_into, enabled, start_detached
+from schedgen.native import cache_dir, compile_into, compile_waiting, enabled
 
 __all__ = ["FLAGS", "LIB", "NZ_MAX", "SOURCE", "Modal", "build", "library_path", "load", "local_max", "mu3_polish", "mu3_upper", "peak_select", "sign_changes"]
 
@@ -88,36 +90,39 @@ def _bind(lib: ctypes.CDLL) -> ctypes.CDLL:
     return lib
 
 
-def load(background: bool = True) -> ctypes.CDLL | None:
-    """The kernel library if it is cached (else None, starting a background compile if allowed).
+def load(build_missing: bool = True) -> ctypes.CDLL | None:
+    """The kernel library, compiled first (in this process, about half a second, once per
+    machine and kernel source) when it is missing and ``build_missing``.
 
     Parameters
     ----------
-    background : bool
-        Start a detached compile when the library is missing (default) or not.
+    build_missing : bool
+        Compile the library when it is not cached (default) or not.
 
     Returns
     -------
     ctypes.CDLL or None
-        None when compiling is disabled (``SCHEDGEN_COMPILE=0``, no compiler) or the library is
-        not built yet: callers then use numpy.
+        None when compiling is disabled (``SCHEDGEN_COMPILE=0``, no compiler), the compile
+        failed, or the library is missing and not ``build_missing``: callers then use numpy.
     """
     if not enabled():
         return None
     lib = library_path()
-    if lib.is_file():
+    for _ in range(2):  # a damaged or foreign library is removed and built once more
+        if build_missing and not compile_waiting(SOURCE, lib, FLAGS):
+            return None
+        if not lib.is_file():
+            return None
         try:
             out = _bind(ctypes.CDLL(str(lib)))
-        except (OSError, AttributeError):  # a damaged or foreign library: rebuild it
+        except (OSError, AttributeError):
             lib.unlink(missing_ok=True)
-        else:
-            try:
-                os.utime(lib)  # recently used: kept by prune()
-            except OSError:
-                pass
-            return out
-    if background:
-        _start_background(lib)
+            continue
+        try:
+            os.utime(lib)  # recently used: kept by prune()
+        except OSError:
+            pass
+        return out
     return None
 
 
@@ -125,10 +130,6 @@ def build(lib: Path | None = None) -> int:
     """Compile the kernel into ``lib`` (default :func:`library_path`) in this process, atomically;
     returns 0 on success."""
     return compile_into(SOURCE, library_path() if lib is None else lib, FLAGS)
-
-
-def _start_background(lib: Path) -> None:
-    start_detached(lib, lambda lock: [sys.executable, "-m", "schedgen.analysis.margins.kernel", str(lib), str(lock)])
 
 
 def _ptr(a: np.ndarray | None) -> int | None:
@@ -281,16 +282,4 @@ def peak_select(lib: ctypes.CDLL, g: np.ndarray, jl: np.ndarray, jr: np.ndarray,
 
 
 #: The kernel for this process (None: numpy). Settled at import (module docstring).
-LIB: ctypes.CDLL | None = load() if __name__ != "__main__" else None
-
-
-if __name__ == "__main__":  # the background compile: python -m schedgen.analysis.margins.kernel LIB LOCK
-    _lib, _lock = (Path(a) for a in sys.argv[1:3])
-    try:
-        try:
-            os.nice(10)
-        except OSError:
-            pass
-        sys.exit(build(_lib))
-    finally:
-        _lock.unlink(missing_ok=True)
+LIB: ctypes.CDLL | None = load()
