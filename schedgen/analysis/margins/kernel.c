@@ -347,7 +347,7 @@ static double mu_osb(const cpx *M, int64_t q) {
 
 /* compute.py's coarse functions of a diagonal entry d = S_ii: the crossing functions log |L| and
  * Im L / |L| (L = 1 / d - 1), whether Re L < 0, and the disk peak function |d + cs| */
-static void crossing_parts(cpx d, double cs, double *fg, double *fp, unsigned char *neg, double *disk) {
+static inline void crossing_parts(cpx d, double cs, double *fg, double *fp, unsigned char *neg, double *disk) {
     /* 1 / d = conj(d) / |d|^2 and log |L| = log(|L|^2) / 2: equal to numpy's Smith division, hypot
        and log to rounding, with fewer divisions and no hypot (S_ii is of order one). The scans
        use log |L| only for its sign and within ln 10 of 0 (compute.py's near misses): outside
@@ -424,6 +424,34 @@ static void mu3_lanes(const cpx (*M)[9], double *out) {
     }
 }
 
+/* One break point's sensitivity S at one frequency from the residue matrices R (nz of q x q) and
+ * the resolvent r, its diagonal into d and crossing_parts, and S + cs I into S. Inlined with q a
+ * constant (m_coarse's switch) so that the loops over the q x q entries unroll; the arithmetic and
+ * its order are the generic loop's (the same bits). The diagonal is formed in registers and then
+ * stored: adding 1 to S's stored real part and reading the entry back as a pair stalled the
+ * store forwarding (a quarter of the sweep's time). */
+static inline __attribute__((always_inline)) void coarse_S(int64_t q, int64_t nz, const cpx *R, const cpx *r, double cs,
+                                                           cpx *S, cpx *d, double *fg, double *fp, unsigned char *neg,
+                                                           double *dk) {
+    int64_t qq = q * q;
+    double Sr[9] = {0.0}, Si[9] = {0.0};
+    for (int64_t k = 0; k < nz; k++) {
+        const cpx *Rk = R + k * qq;
+        double rr = r[k].re, ri = r[k].im;
+        for (int64_t ij = 0; ij < qq; ij++) {
+            Sr[ij] += rr * Rk[ij].re - ri * Rk[ij].im;
+            Si[ij] += rr * Rk[ij].im + ri * Rk[ij].re;
+        }
+    }
+    for (int64_t ij = 0; ij < qq; ij++) { S[ij].re = Sr[ij]; S[ij].im = Si[ij]; }
+    for (int64_t i = 0; i < q; i++) {
+        cpx di = {Sr[i * q + i] + 1.0, Si[i * q + i]};
+        d[i] = di;
+        crossing_parts(di, cs, fg + i, fp + i, neg + i, dk + i);
+        S[i * q + i].re = di.re + cs;
+    }
+}
+
 /* The coarse grid: S_I and S_O diagonals and Osborne bounds at P points' F frequencies each, and
  * each diagonal entry's crossing_parts (fg, fp, neg, disk: [0] input (P, F, m), [1] output). */
 void m_coarse(const modal_t *md, int64_t P, const int64_t *pts, int64_t F, const double *W, double *dIraw, double *dOraw,
@@ -449,25 +477,15 @@ void m_coarse(const modal_t *md, int64_t P, const int64_t *pts, int64_t F, const
             int64_t pf = a * F + f;
             resolvent(md, pts[a], W[pf], r);
             for (int which = 0; which < 2; which++) {
-                int64_t q = qof(md, which), qq = q * q;
-                double Sr[9] = {0.0}, Si[9] = {0.0};
-                for (int64_t k = 0; k < nz; k++) {
-                    const cpx *Rk = R[which] + k * qq;
-                    double rr = r[k].re, ri = r[k].im;
-                    for (int64_t ij = 0; ij < qq; ij++) {
-                        Sr[ij] += rr * Rk[ij].re - ri * Rk[ij].im;
-                        Si[ij] += rr * Rk[ij].im + ri * Rk[ij].re;
-                    }
-                }
-                for (int64_t ij = 0; ij < qq; ij++) { S[ij].re = Sr[ij]; S[ij].im = Si[ij]; }
+                int64_t q = qof(md, which);
                 cpx *d = which ? dO + pf * n : dI + pf * m;
                 int64_t o = pf * q;
-                for (int64_t i = 0; i < q; i++) {
-                    S[i * q + i].re += 1.0;
-                    d[i] = S[i * q + i];
-                    if (which) crossing_parts(d[i], md->cs, fgO + o + i, fpO + o + i, negO + o + i, dkO + o + i);
-                    else crossing_parts(d[i], md->cs, fgI + o + i, fpI + o + i, negI + o + i, dkI + o + i);
-                    S[i * q + i].re += md->cs;
+                double *fg = (which ? fgO : fgI) + o, *fp = (which ? fpO : fpI) + o, *dk = (which ? dkO : dkI) + o;
+                unsigned char *neg = (which ? negO : negI) + o;
+                switch (q) {
+                    case 1: coarse_S(1, nz, R[which], r, md->cs, S, d, fg, fp, neg, dk); break;
+                    case 2: coarse_S(2, nz, R[which], r, md->cs, S, d, fg, fp, neg, dk); break;
+                    default: coarse_S(3, nz, R[which], r, md->cs, S, d, fg, fp, neg, dk); break;
                 }
                 if (q != 3) {
                     (which ? muO : muI)[pf] = mu_osb(S, q);
