@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from schedgen.design.loops import DesignLoop
-from schedgen.design.lqr_pi import DesignResult, design_points
+from schedgen.design.lqr_pi import DesignResult, _design_points
 from schedgen.design.systems import cut_plant
 
 if TYPE_CHECKING:
@@ -82,6 +82,7 @@ def design_envelope(env: EnvelopeData, loops: list[DesignLoop]) -> list[LoopDesi
         for M in (A_p, B_p, C_p, D_p):
             M[infeasible] = np.nan  # infeasible points are holes, never designs
         tuned = None
+        cl_poles = None  # the servo closed loop's eigenvalues, for the adaptive design
         if loop.tune is not None:
             from schedgen.design.tune import (
                 tune_points,  # the tuner imports the margins stage
@@ -89,7 +90,7 @@ def design_envelope(env: EnvelopeData, loops: list[DesignLoop]) -> list[LoopDesi
 
             res, tuned = tune_points(A_p, B_p, C_p, D_p, loop)
         else:
-            res = design_points(A_p, B_p, C_p, D_p, loop)
+            res, cl_poles = _design_points(A_p, B_p, C_p, D_p, loop)
         reason = [f"trim infeasible: {trim_reason[k]}" if infeasible[k] else r for k, r in enumerate(res.reason)]
         res = dataclasses.replace(res, reason=reason)
         si = [env.states.index(s) for s in loop.states]
@@ -100,7 +101,7 @@ def design_envelope(env: EnvelopeData, loops: list[DesignLoop]) -> list[LoopDesi
         if getattr(loop, "adaptive", None) is not None:  # on the final (possibly tuned) baseline
             from schedgen.design.adaptive.grid import adaptive_points
 
-            ad = adaptive_points(A_p, B_p, C_p, D_p, res, loop.adaptive)
+            ad = adaptive_points(A_p, B_p, C_p, D_p, res, loop.adaptive, cl_poles)
         if tuned is not None:
             tuned = dataclasses.replace(tuned, tune_reason=np.array(
                 [f"trim infeasible: {trim_reason[k]}" if infeasible[k] else r for k, r in enumerate(tuned.tune_reason)], dtype=object))

@@ -344,6 +344,14 @@ def design_points(
     ``K = R^-1 B~^T P`` (30.26, 30.37) partitioned as (30.39). A CARE failure, a non-stabilizing
     solution or a residual above :data:`RESIDUAL_TOL` gives ``designed = 0`` with the reason.
     """
+    return _design_points(A_p, B_p, C_p, D_p, loop)[0]
+
+
+def _design_points(
+    A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarray, loop: DesignLoop
+) -> tuple[DesignResult, np.ndarray]:
+    """:func:`design_points` and the ``(N, p + n_p)`` eigenvalues of its ``A_cl`` (unsorted, as
+    computed; NaN where not designed), which the adaptive design needs again."""
     A_p, B_p, C_p, D_p = (np.asarray(a, dtype=float) for a in (A_p, B_p, C_p, D_p))
     n_p, m, p = len(loop.states), len(loop.inputs), len(loop.outputs)
     for label, a, tail in (("A_p", A_p, (n_p, n_p)), ("B_p", B_p, (n_p, m)), ("C_p", C_p, (p, n_p)), ("D_p", D_p, (p, m))):
@@ -490,6 +498,7 @@ def design_points(
     bad = ~ok
     K[bad] = nan
     poles[bad] = nan
+    eig_cl[bad] = nan
     res[bad] = nan
     K_servo[bad] = nan
     A_cl[bad] = nan
@@ -516,4 +525,4 @@ def design_points(
         loop_inputs=tuple(loop.inputs),
         loop_outputs=tuple(loop.outputs),
         ref_states=loop.ref_states,
-    )
+    ), eig_cl

@@ -341,6 +341,8 @@ def adaptive_design(
     D_p: np.ndarray,
     K_servo: np.ndarray,
     spec: AdaptiveSpec,
+    *,
+    cl_poles: np.ndarray | None = None,
 ) -> AdaptiveDesign:
     """Adaptive design data (30.63), (30.96)-(30.98), Table 30.3, (30.72) of one loop at ``N`` points.
 
@@ -353,6 +355,10 @@ def adaptive_design(
         x``. NaN where the baseline was not designed.
     spec : AdaptiveSpec
         Mode, weights, regressor, rates and bounds.
+    cl_poles : numpy.ndarray, optional
+        ``(N, p + n_p)`` eigenvalues of ``A_cl = A - B K_servo`` where the caller has them (the
+        baseline design's servo closed-loop poles, computed from the same matrix); rows with a
+        non-finite entry are computed here.
 
     Returns
     -------
@@ -397,9 +403,15 @@ def adaptive_design(
     A, B, B_c = servo_system(*clean[:4])
     K = clean[4]
     A_cl = A - B @ K
-    # stable placeholder where not finite keeps every batched solve well posed
+    # stable placeholder where not finite (never solved: kept for the stored A_cl's NaN rows)
     A_cl = np.where(finite[:, None, None], A_cl, -np.eye(n))
-    a_cl_max = np.linalg.eigvals(A_cl).real.max(axis=1)
+    a_cl_max = np.full(N, -1.0)
+    known = np.zeros(N, bool) if cl_poles is None else finite & np.isfinite(cl_poles).all(axis=1)
+    if known.any():
+        a_cl_max[known] = np.asarray(cl_poles)[known].real.max(axis=1)
+    todo = finite & ~known
+    if todo.any():
+        a_cl_max[todo] = np.linalg.eigvals(A_cl[todo]).real.max(axis=1)
     tol = HURWITZ_TOL * np.maximum(1.0, np.linalg.norm(A_cl, axis=(1, 2)))
     for i in np.flatnonzero(ok & ~(a_cl_max < -tol)):
         ok[i] = False
@@ -409,50 +421,67 @@ def adaptive_design(
         )
     A_cl = np.where(ok[:, None, None], A_cl, -np.eye(n))
 
+    # Every equation below is solved only at the points still designed (idx): each point's
+    # numbers are its own (batched LAPACK factors each matrix on its own), the others are NaN.
+    idx = np.flatnonzero(ok)
+    Ni = idx.size
+    Ac, Bi = A_cl[idx], B[idx]
+
     # --- (30.63): A_cl^T P + P A_cl = -Q ---
-    At = np.swapaxes(A_cl, -1, -2)
-    P = _sym(lyap_sym(A_cl, -np.broadcast_to(Q, (N, n, n))))
-    AtP, PA = At @ P, P @ A_cl
+    At = np.swapaxes(Ac, -1, -2)
+    Qi = np.broadcast_to(Q, (Ni, n, n))
+    P = _sym(lyap_sym(Ac, -Qi)) if Ni else np.zeros((0, n, n))
+    AtP, PA = At @ P, P @ Ac
     # backward-error scale ||A'P|| + ||PA|| + ||Q||: the sum A'P + PA cancels to -Q, so scaling by it
     # would flag well-solved points whose P is large (ill-conditioned closed-loop eigenvectors)
-    lyap_res = _rel(AtP + PA + Q, AtP, PA, np.broadcast_to(Q, (N, n, n)))
+    lyap_res = _rel(AtP + PA + Q, AtP, PA, Qi)
 
     # --- (30.97)-(30.98) ---
     r = nu / (nu + 1.0)
     Q_nu = Q0 + (nu + 1.0) / nu * np.eye(n)
-    P_nu, ric_res = _dual_are(A_cl, Q_nu, r)
+    P_nu, ric_res = _dual_are(Ac, Q_nu, r) if Ni else (np.zeros((0, n, n)), np.zeros(0))
     P_nu = np.nan_to_num(P_nu)
     L_nu = (1.0 + 1.0 / nu) * P_nu
-    A_nu = A_cl - L_nu
-    a_nu_max = np.linalg.eigvals(A_nu).real.max(axis=1)
-    p_min = np.linalg.eigvalsh(P)[:, 0]
-    p_nu_min = np.linalg.eigvalsh(P_nu)[:, 0]
-    PB = P @ B
+    A_nu = Ac - L_nu
+    a_nu_max = np.linalg.eigvals(A_nu).real.max(axis=1) if Ni else np.zeros(0)
+    p_min = np.linalg.eigvalsh(P)[:, 0] if Ni else np.zeros(0)
+    p_nu_min = np.linalg.eigvalsh(P_nu)[:, 0] if Ni else np.zeros(0)
+    PB = P @ Bi
     safe = np.where((p_nu_min > 0)[:, None, None], P_nu, np.eye(n))
-    Pnu_inv_B = np.linalg.solve(safe, B)
-    inv_res = np.linalg.norm(safe @ Pnu_inv_B - B, axis=(1, 2)) / np.maximum(1.0, np.linalg.norm(B, axis=(1, 2)))
+    Pnu_inv_B = np.linalg.solve(safe, Bi)
+    inv_res = np.linalg.norm(safe @ Pnu_inv_B - Bi, axis=(1, 2)) / np.maximum(1.0, np.linalg.norm(Bi, axis=(1, 2)))
     Pt = np.linalg.inv(safe)
     obs_terms = np.swapaxes(A_nu, -1, -2) @ Pt + Pt @ A_nu
     obs_q = np.eye(n) / r + Pt @ Q_nu @ Pt
     obs_res = _rel(obs_terms + obs_q, obs_terms, obs_q)
 
     checks = (
-        (lyap_res <= RESIDUAL_TOL, lambda i: f"Lyapunov equation (30.63) residual {lyap_res[i]:.2g} > {RESIDUAL_TOL:g}"),
-        (p_min > 0, lambda i: f"P of (30.63) not positive definite (min eig {p_min[i]:.3g})"),
-        (ric_res <= RESIDUAL_TOL, lambda i: f"Riccati equation (30.97) residual {ric_res[i]:.2g} > {RESIDUAL_TOL:g} (nu = {nu:g})"),
-        (p_nu_min > 0, lambda i: f"P_nu of (30.97) not positive definite (min eig {p_nu_min[i]:.3g})"),
-        (a_nu_max < 0, lambda i: f"A_cl - L_nu not Hurwitz (max Re eig {a_nu_max[i]:.3g}), contradicting (30.102)"),
+        (lyap_res <= RESIDUAL_TOL, lambda j: f"Lyapunov equation (30.63) residual {lyap_res[j]:.2g} > {RESIDUAL_TOL:g}"),
+        (p_min > 0, lambda j: f"P of (30.63) not positive definite (min eig {p_min[j]:.3g})"),
+        (ric_res <= RESIDUAL_TOL, lambda j: f"Riccati equation (30.97) residual {ric_res[j]:.2g} > {RESIDUAL_TOL:g} (nu = {nu:g})"),
+        (p_nu_min > 0, lambda j: f"P_nu of (30.97) not positive definite (min eig {p_nu_min[j]:.3g})"),
+        (a_nu_max < 0, lambda j: f"A_cl - L_nu not Hurwitz (max Re eig {a_nu_max[j]:.3g}), contradicting (30.102)"),
     )
     for passed, why in checks:
-        for i in np.flatnonzero(ok & ~passed):
-            ok[i] = False
-            reason[i] = why(i)
+        for j in np.flatnonzero(ok[idx] & ~passed):
+            ok[idx[j]] = False
+            reason[idx[j]] = why(j)
 
-    W, A_m = (P, A_cl) if spec.mode == "mrac" else (Pt, A_nu)
+    W, A_m = (P, Ac) if spec.mode == "mrac" else (Pt, A_nu)
     if spec.deadzone_e0 is not None:
-        e0 = np.full(N, float(spec.deadzone_e0))
+        e0_i = np.full(Ni, float(spec.deadzone_e0))
     else:
-        e0 = dead_zone_radius(W, A_m, spec.noise_bound, spec.deadzone_delta)
+        e0_i = dead_zone_radius(W, A_m, spec.noise_bound, spec.deadzone_delta) if Ni else np.zeros(0)
+
+    def full(a: np.ndarray) -> np.ndarray:
+        """``a`` at the points ``idx`` into an ``(N, ...)`` array, NaN at the others."""
+        out = np.full((N,) + a.shape[1:], np.nan)
+        out[idx] = a
+        return out
+
+    P, P_nu, L_nu, PB, Pnu_inv_B, e0 = (full(a) for a in (P, P_nu, L_nu, PB, Pnu_inv_B, e0_i))
+    lyap_res, ric_res, obs_res, inv_res, p_min, p_nu_min, a_nu_max = (
+        full(a) for a in (lyap_res, ric_res, obs_res, inv_res, p_min, p_nu_min, a_nu_max))
     th_max = theta_max_bound(K, reg, spec.lambda_min, spec.uncertainty_bound, spec.projection_epsilon)
     # a value no file may serve (schedgen.limits.MAX_TABLE_VALUE): every reader would refuse the file
     for name, arr in (("P", P), ("P_nu", P_nu), ("L_nu", L_nu), ("PB", PB), ("Pnu_inv_B", Pnu_inv_B), ("theta_max", th_max),

@@ -38,7 +38,7 @@ class AdaptiveGrid:
 
 
 def adaptive_points(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarray, result: Any,
-                    spec: AdaptiveSpec) -> AdaptiveGrid:
+                    spec: AdaptiveSpec, cl_poles: np.ndarray | None = None) -> AdaptiveGrid:
     """Adaptive design data at every point of a loop's baseline design.
 
     Parameters
@@ -49,6 +49,9 @@ def adaptive_points(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.n
         The baseline design at the same points (``K_servo``, ``designed``, ``reason``).
     spec : AdaptiveSpec
         The loop's ``[design.adaptive]`` table.
+    cl_poles : numpy.ndarray, optional
+        ``(N, p + n_p)`` eigenvalues of the baseline's ``A_cl`` where known (NaN rows: computed
+        here; :func:`~schedgen.design.adaptive.adaptive_design`).
 
     Returns
     -------
@@ -57,7 +60,7 @@ def adaptive_points(A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.n
     """
     base_ok = np.asarray(result.designed).astype(bool)
     K = np.where(base_ok[:, None, None], np.asarray(result.K_servo, dtype=float), np.nan)
-    des = adaptive_design(A_p, B_p, C_p, D_p, K, spec)
+    des = adaptive_design(A_p, B_p, C_p, D_p, K, spec, cl_poles=cl_poles)
     reason = list(des.reason)
     for i in np.flatnonzero(~base_ok):
         reason[i] = f"no baseline design: {result.reason[i]}" if result.reason[i] else "no baseline design"
