@@ -192,11 +192,9 @@ class _ClosedLoop:
     """Modal form of the delay-free closed loop: ``C V``, ``V^-1 B`` for both break points."""
 
     def __init__(self, lam: np.ndarray, V: np.ndarray, Bo, Co, Bm, Cm, cond_limit: float = 1e6) -> None:
-        cond = np.linalg.cond(V)
-        self.good = cond < cond_limit
+        self.good, Vi = _well_conditioned(V, cond_limit)
         V = np.where(self.good[:, None, None], V, np.eye(V.shape[-1]))
         self.lam = lam
-        Vi = np.linalg.inv(V)
         self.CV = (Co @ V, Cm @ V)
         self.VB = (Vi @ Bo, Vi @ Bm)
 
@@ -247,6 +245,31 @@ class _ClosedLoop:
         if bi.size:
             out[bi] = slow(idx[bi], w[bi], ch[bi])
         return out
+
+
+def _well_conditioned(V: np.ndarray, limit: float) -> tuple[np.ndarray, np.ndarray]:
+    """Where ``cond_2(V) < limit`` (the 2-norm condition number, by the SVD), and ``V^-1`` there
+    (the identity elsewhere), batched.
+
+    ``kappa = ||V||_F ||V^-1||_F`` bounds it from both sides, ``cond_2 <= kappa <= nz cond_2``,
+    from the inverse that is needed anyway: only where ``kappa`` falls between ``limit / 2`` and
+    ``2 nz limit`` does the SVD decide (the factors of 2 put the rounding of either estimate,
+    ``eps cond`` relative, beyond doubt), so the outcome is the SVD test's at every point and
+    ``V^-1`` is the inverse of each good ``V`` bit for bit.
+    """
+    nz = V.shape[-1]
+    eye = np.eye(nz)
+    try:
+        Vi = np.linalg.inv(V)
+    except np.linalg.LinAlgError:  # an exactly singular V somewhere: the SVD test everywhere
+        good = np.linalg.cond(V) < limit
+        return good, np.linalg.inv(np.where(good[:, None, None], V, eye))
+    kappa = np.linalg.norm(V, axis=(1, 2)) * np.linalg.norm(Vi, axis=(1, 2))
+    good = kappa < 0.5 * limit
+    unsure = ~good & ~(kappa > 2.0 * nz * limit)  # (NaN: unsure)
+    if unsure.any():
+        good[unsure] = np.linalg.cond(V[unsure]) < limit
+    return good, np.where(good[:, None, None], Vi, eye)
 
 
 #: Sampled extrema of the crossing functions refined for a crossing hidden between two grid
@@ -849,7 +872,6 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
             # delay ripples the response into many similar maxima at high frequency)
             other = other[_highest_per_group(pt_[other] * C + ch_[other], P[pt_[other], j[other], ch_[other]], _PEAK_OTHERS)]
             opt, oj, och = pt_[other], j[other], ch_[other]
-        P = np.where(np.isfinite(P), P, -np.inf)
         pt_ = np.concatenate([np.repeat(np.arange(Ns), C), opt])
         j = np.concatenate([top.ravel(), oj])
         ch_ = np.concatenate([np.tile(np.arange(C), Ns), och])
@@ -859,7 +881,8 @@ def _compute(out, vidx, Ap, Bp, Cp, Dp, KI, KPx, input_names, state_names, spec,
         sel_pt.append(pt_)
         sel_ch.append(ch_)
         xs.append(logWs[pt_[:, None], jj])
-        fs.append(P[pt_[:, None], jj, ch_[:, None]])
+        fv_ = P[pt_[:, None], jj, ch_[:, None]]
+        fs.append(np.where(np.isfinite(fv_), fv_, -np.inf))
     dk, dpt, dch = np.concatenate(sel_kind), np.concatenate(sel_pt), np.concatenate(sel_ch)
     xs, fs = np.concatenate(xs), np.concatenate(fs)
     edge = (xs[:, 0] >= xs[:, 1]) | (xs[:, 1] >= xs[:, 2])  # peak at a grid end: nothing to refine

@@ -169,6 +169,14 @@ def _f(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.float64)
 
 
+def _as_u8(a: np.ndarray | None) -> np.ndarray | None:
+    """``a`` as contiguous uint8; a bool array is viewed, not converted (the same bytes)."""
+    if a is None:
+        return None
+    a = np.ascontiguousarray(a)
+    return a.view(np.uint8) if a.dtype == np.bool_ else a.astype(np.uint8)
+
+
 class Modal:
     """The closed loop's modal form (compute.py's ``_ClosedLoop``) handed to the kernel, and the
     coarse grid and the searches of the margins on it (one point, or one bracket, at a time).
@@ -251,7 +259,7 @@ def local_max(lib: ctypes.CDLL, f: np.ndarray, jl: np.ndarray, jr: np.ndarray, s
     ``extra``). Returns ``(pt, k, ch)`` in ``np.nonzero``'s order."""
     f = _f(f)
     P, F, C = f.shape
-    u8 = [None if a is None else np.ascontiguousarray(a, dtype=np.uint8) for a in (extra, keep)]
+    u8 = [_as_u8(a) for a in (extra, keep)]
     out = [np.empty(max(P * max(F - 2, 0) * C, 1), np.int64) for _ in range(3)]
     cnt = lib.m_local_max(P, F, C, f, float(sign), float(limit), _ptr(u8[0]), _ptr(u8[1]), _i(jl), _i(jr), *out)
     return out[0][:cnt], out[1][:cnt], out[2][:cnt]
@@ -262,7 +270,7 @@ def sign_changes(lib: ctypes.CDLL, f: np.ndarray, neg: np.ndarray | None) -> tup
     from sample ``k`` to ``k + 1``, both finite (and, with ``neg``, ``neg`` at one of them)."""
     f = _f(f)
     P, F, C = f.shape
-    negc = None if neg is None else np.ascontiguousarray(neg, dtype=np.uint8)
+    negc = _as_u8(neg)
     out = [np.empty(max(P * max(F - 1, 0) * C, 1), np.int64) for _ in range(3)]
     cnt = lib.m_sign_changes(P, F, C, f, _ptr(negc), *out)
     return out[0][:cnt], out[1][:cnt], out[2][:cnt]
