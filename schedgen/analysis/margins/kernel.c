@@ -345,26 +345,6 @@ static double mu_osb(const cpx *M, int64_t q) {
     return sigma3_e(M, e);
 }
 
-/* compute.py's coarse functions of a diagonal entry d = S_ii: the crossing functions log |L| and
- * Im L / |L| (L = 1 / d - 1), whether Re L < 0, and the disk peak function |d + cs| */
-static inline void crossing_parts(cpx d, double cs, double *fg, double *fp, unsigned char *neg, double *disk) {
-    /* 1 / d = conj(d) / |d|^2 and log |L| = log(|L|^2) / 2: equal to numpy's Smith division, hypot
-       and log to rounding, with fewer divisions and no hypot (S_ii is of order one). The scans
-       use log |L| only for its sign and within ln 10 of 0 (compute.py's near misses): outside
-       1e-2 < |L| < 1e2 (ln 100 from 0) it is written as +-1000 (its sign kept, finite), and
-       compute.py recomputes the values it reads there. */
-    double inv = 1.0 / (d.re * d.re + d.im * d.im);
-    cpx L = {d.re * inv - 1.0, -d.im * inv};
-    double mag2 = L.re * L.re + L.im * L.im;
-    if (mag2 > 1e-4 && mag2 < 1e4) *fg = 0.5 * log(mag2);
-    else if (isfinite(mag2) && mag2 > 0.0) *fg = mag2 > 1.0 ? 1000.0 : -1000.0;
-    else *fg = 0.5 * log(mag2); /* 0, inf, NaN: as numpy */
-    *fp = L.im / sqrt(mag2);
-    *neg = L.re < 0;
-    double re = d.re + cs;
-    *disk = sqrt(re * re + d.im * d.im);
-}
-
 /* mu_osb for 3 x 3 on LANES matrices at once: the same operations, interleaved, so that the
  * long dependency chains of Osborne's sweeps (a division and a square root per step) of
  * independent matrices overlap in the pipeline. */
@@ -424,15 +404,21 @@ static void mu3_lanes(const cpx (*M)[9], double *out) {
     }
 }
 
+/* The coarse sweep runs over blocks of CB frequencies of a point, stage by stage: the
+ * sensitivities of the block, then the crossing functions of all its diagonal entries, then the
+ * Osborne bounds. Each stage is a short loop of independent iterations, so the latency chains
+ * of one frequency (a division, square roots, a logarithm) overlap with the next frequency's
+ * (one frequency's whole chain at a time left the pipeline waiting). Every value is computed by
+ * the same operations in the same order as before: the same bits. */
+#define CB 8
+
 /* One break point's sensitivity S at one frequency from the residue matrices R (nz of q x q) and
- * the resolvent r, its diagonal into d and crossing_parts, and S + cs I into S. Inlined with q a
- * constant (m_coarse's switch) so that the loops over the q x q entries unroll; the arithmetic and
- * its order are the generic loop's (the same bits). The diagonal is formed in registers and then
- * stored: adding 1 to S's stored real part and reading the entry back as a pair stalled the
- * store forwarding (a quarter of the sweep's time). */
+ * the resolvent r; the diagonal S_ii into d and S + cs I into S. Inlined with q a constant
+ * (m_coarse's switch) so that the loops over the q x q entries unroll. The diagonal is formed in
+ * registers and then stored (adding 1 to S's stored real part and reading the entry back as a
+ * pair stalled the store forwarding). */
 static inline __attribute__((always_inline)) void coarse_S(int64_t q, int64_t nz, const cpx *R, const cpx *r, double cs,
-                                                           cpx *S, cpx *d, double *fg, double *fp, unsigned char *neg,
-                                                           double *dk) {
+                                                           cpx *S, cpx *d) {
     int64_t qq = q * q;
     double Sr[9] = {0.0}, Si[9] = {0.0};
     for (int64_t k = 0; k < nz; k++) {
@@ -447,8 +433,36 @@ static inline __attribute__((always_inline)) void coarse_S(int64_t q, int64_t nz
     for (int64_t i = 0; i < q; i++) {
         cpx di = {Sr[i * q + i] + 1.0, Si[i * q + i]};
         d[i] = di;
-        crossing_parts(di, cs, fg + i, fp + i, neg + i, dk + i);
         S[i * q + i].re = di.re + cs;
+    }
+}
+
+/* compute.py's coarse functions of cnt consecutive diagonal entries d = S_ii: the crossing
+ * functions log |L| and Im L / |L| (L = 1 / d - 1), whether Re L < 0, and the disk peak function
+ * |d + cs|; in two passes, the arithmetic, then the logarithms.
+ *
+ * 1 / d = conj(d) / |d|^2 and log |L| = log(|L|^2) / 2: equal to numpy's Smith division, hypot
+ * and log to rounding, with fewer divisions and no hypot (S_ii is of order one). The scans use
+ * log |L| only for its sign and within ln 10 of 0 (compute.py's near misses): outside
+ * 1e-2 < |L| < 1e2 (ln 100 from 0) it is written as +-1000 (its sign kept, finite), and
+ * compute.py recomputes the values it reads there. */
+static void crossing_parts(int64_t cnt, const cpx *d, double cs, double *fg, double *fp, unsigned char *neg, double *disk) {
+    double mag2v[CB * 3];
+    for (int64_t t = 0; t < cnt; t++) {
+        double inv = 1.0 / (d[t].re * d[t].re + d[t].im * d[t].im);
+        double Lre = d[t].re * inv - 1.0, Lim = -d[t].im * inv;
+        double mag2 = Lre * Lre + Lim * Lim;
+        mag2v[t] = mag2;
+        fp[t] = Lim / sqrt(mag2);
+        neg[t] = Lre < 0;
+        double re = d[t].re + cs;
+        disk[t] = sqrt(re * re + d[t].im * d[t].im);
+    }
+    for (int64_t t = 0; t < cnt; t++) {
+        double mag2 = mag2v[t];
+        if (mag2 > 1e-4 && mag2 < 1e4) fg[t] = 0.5 * log(mag2);
+        else if (isfinite(mag2) && mag2 > 0.0) fg[t] = mag2 > 1.0 ? 1000.0 : -1000.0;
+        else fg[t] = 0.5 * log(mag2); /* 0, inf, NaN: as numpy */
     }
 }
 
@@ -460,7 +474,7 @@ void m_coarse(const modal_t *md, int64_t P, const int64_t *pts, int64_t F, const
     cpx *dI = (cpx *)dIraw, *dO = (cpx *)dOraw;
     int64_t m = md->m, n = md->n;
     int64_t nz = md->nz;
-    cpx r[NZ_MAX], S[9], R[2][NZ_MAX * 9];
+    cpx r[NZ_MAX], R[2][NZ_MAX * 9], Sb[2][CB][9];
     cpx lane[2][LANES][9];
     double *lane_out[2][LANES], lane_val[LANES];
     int nl[2] = {0, 0};
@@ -473,30 +487,39 @@ void m_coarse(const modal_t *md, int64_t P, const int64_t *pts, int64_t F, const
                 for (int64_t i = 0; i < q; i++)
                     for (int64_t j = 0; j < q; j++) R[which][(k * q + i) * q + j] = cmul(CV[i * nz + k], VB[k * q + j]);
         }
-        for (int64_t f = 0; f < F; f++) {
-            int64_t pf = a * F + f;
-            resolvent(md, pts[a], W[pf], r);
+        for (int64_t f0 = 0; f0 < F; f0 += CB) {
+            int64_t nb = F - f0 < CB ? F - f0 : CB, pf0 = a * F + f0;
+            for (int64_t l = 0; l < nb; l++) {
+                resolvent(md, pts[a], W[pf0 + l], r);
+                cpx *d0 = dI + (pf0 + l) * m, *d1 = dO + (pf0 + l) * n;
+                switch (m) {
+                    case 1: coarse_S(1, nz, R[0], r, md->cs, Sb[0][l], d0); break;
+                    case 2: coarse_S(2, nz, R[0], r, md->cs, Sb[0][l], d0); break;
+                    default: coarse_S(3, nz, R[0], r, md->cs, Sb[0][l], d0); break;
+                }
+                switch (n) {
+                    case 1: coarse_S(1, nz, R[1], r, md->cs, Sb[1][l], d1); break;
+                    case 2: coarse_S(2, nz, R[1], r, md->cs, Sb[1][l], d1); break;
+                    default: coarse_S(3, nz, R[1], r, md->cs, Sb[1][l], d1); break;
+                }
+            }
+            crossing_parts(nb * m, dI + pf0 * m, md->cs, fgI + pf0 * m, fpI + pf0 * m, negI + pf0 * m, dkI + pf0 * m);
+            crossing_parts(nb * n, dO + pf0 * n, md->cs, fgO + pf0 * n, fpO + pf0 * n, negO + pf0 * n, dkO + pf0 * n);
             for (int which = 0; which < 2; which++) {
                 int64_t q = qof(md, which);
-                cpx *d = which ? dO + pf * n : dI + pf * m;
-                int64_t o = pf * q;
-                double *fg = (which ? fgO : fgI) + o, *fp = (which ? fpO : fpI) + o, *dk = (which ? dkO : dkI) + o;
-                unsigned char *neg = (which ? negO : negI) + o;
-                switch (q) {
-                    case 1: coarse_S(1, nz, R[which], r, md->cs, S, d, fg, fp, neg, dk); break;
-                    case 2: coarse_S(2, nz, R[which], r, md->cs, S, d, fg, fp, neg, dk); break;
-                    default: coarse_S(3, nz, R[which], r, md->cs, S, d, fg, fp, neg, dk); break;
-                }
+                double *mu = (which ? muO : muI) + pf0;
                 if (q != 3) {
-                    (which ? muO : muI)[pf] = mu_osb(S, q);
+                    for (int64_t l = 0; l < nb; l++) mu[l] = mu_osb(Sb[which][l], q);
                     continue;
                 }
-                for (int t = 0; t < 9; t++) lane[which][nl[which]][t] = S[t];
-                lane_out[which][nl[which]] = (which ? muO : muI) + pf;
-                if (++nl[which] == LANES) {
-                    mu3_lanes((const cpx (*)[9])lane[which], lane_val);
-                    for (int l = 0; l < LANES; l++) *lane_out[which][l] = lane_val[l];
-                    nl[which] = 0;
+                for (int64_t l = 0; l < nb; l++) {
+                    for (int t = 0; t < 9; t++) lane[which][nl[which]][t] = Sb[which][l][t];
+                    lane_out[which][nl[which]] = mu + l;
+                    if (++nl[which] == LANES) {
+                        mu3_lanes((const cpx (*)[9])lane[which], lane_val);
+                        for (int k = 0; k < LANES; k++) *lane_out[which][k] = lane_val[k];
+                        nl[which] = 0;
+                    }
                 }
             }
         }
