@@ -178,6 +178,38 @@ def _stabilizability(A_p: np.ndarray, B_p: np.ndarray, states: Sequence[str], in
     return ""
 
 
+def _full_row_rank(M: np.ndarray, where: np.ndarray) -> np.ndarray:
+    """The rank test of (30.83), ``sigma_min(M) > EXISTENCE_TOL sigma_max(M)`` by the SVD, at the
+    points ``where`` (False elsewhere); ``M`` is ``(N, k, l)`` with ``k <= l`` (full row rank).
+
+    With ``G = M M^T`` (``M`` itself when square), ``(sigma_min / sigma_max)^2 >= 1 / (||M||_F^2
+    ||G^-1||_F)`` (``sigma_min^2 = lambda_min(G) >= 1 / ||G^-1||_F``, ``sigma_max <= ||M||_F``):
+    where that bound, from one batched inverse, exceeds the threshold 100 times the test passes
+    for certain (the rounding of either computation is ``eps cond(M)^2 < 1e-4`` relative there),
+    and the SVD decides only at the other points. The outcome is the SVD test's at every point.
+    """
+    N, k, l = M.shape
+    full = np.zeros(N, bool)
+    idx = np.flatnonzero(where)
+    Mi = M[idx]
+    try:
+        with np.errstate(all="ignore"):
+            if k == l:
+                bound = 1.0 / (np.linalg.norm(Mi, axis=(1, 2)) * np.linalg.norm(np.linalg.inv(Mi), axis=(1, 2)))
+            else:
+                G_inv = np.linalg.inv(Mi @ Mi.transpose(0, 2, 1))
+                bound = np.sqrt(1.0 / (np.linalg.norm(Mi, axis=(1, 2)) ** 2 * np.linalg.norm(G_inv, axis=(1, 2))))
+        sure = bound > 100.0 * EXISTENCE_TOL  # (NaN: not sure)
+    except np.linalg.LinAlgError:  # an exactly singular M among them: the SVD everywhere
+        sure = np.zeros(idx.size, bool)
+    full[idx[sure]] = True
+    rest = idx[~sure]
+    if rest.size:
+        sv = np.linalg.svd(M[rest], compute_uv=False)
+        full[rest] = sv[:, -1] > EXISTENCE_TOL * sv[:, 0]
+    return full
+
+
 def _rank_reason(M: np.ndarray, s: np.ndarray, n_p: int, outputs: Sequence[str], inputs: Sequence[str]) -> str:
     rank = int((s > EXISTENCE_TOL * s[0]).sum()) if s[0] > 0 else 0
     need = M.shape[0]
@@ -395,11 +427,9 @@ def _design_points(
             reason[i] = why
     # --- existence: rank condition (30.83) ---
     M = np.concatenate([np.concatenate([Ap, Bp], axis=2), np.concatenate([Cp, Dp], axis=2)], axis=1)
-    sv = np.linalg.svd(M, compute_uv=False)
-    full = sv[:, -1] > EXISTENCE_TOL * sv[:, 0]  # M is (n_p + p) x (n_p + m), p <= m: full row rank
-    for i in np.flatnonzero(~full & ok):
+    for i in np.flatnonzero(~_full_row_rank(M, ok) & ok):
         ok[i] = False
-        reason[i] = _rank_reason(M[i], sv[i], n_p, loop.outputs, loop.inputs)
+        reason[i] = _rank_reason(M[i], np.linalg.svd(M[i], compute_uv=False), n_p, loop.outputs, loop.inputs)
 
     # --- servomechanism CARE, one per point ---
     At_s, Bt_s = servo_system(Ap, Bp, Cp, Dp)
