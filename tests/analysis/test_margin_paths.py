@@ -109,3 +109,35 @@ def test_points_with_ill_conditioned_modes_take_the_return_difference(monkeypatc
             fin = np.isfinite(x)
             np.testing.assert_array_equal(np.isfinite(y), fin, err_msg=field)
             np.testing.assert_allclose(y[fin], x[fin], rtol=1e-8, atol=1e-12, err_msg=field)
+
+
+def _with_singular_values(rng, s, complex_=True):
+    """A (len(s) x len(s)) matrix U diag(s) W^H with Haar-like unitary U, W (from QR)."""
+    k = len(s)
+    def unitary():
+        Z = rng.normal(size=(k, k)) + (1j * rng.normal(size=(k, k)) if complex_ else 0.0)
+        return np.linalg.qr(Z)[0]
+    return unitary() @ np.diag(s) @ unitary().conj().T
+
+
+def test_modal_condition_test_matches_the_svd():
+    """compute._well_conditioned against numpy's SVD condition number (the oracle): the same
+    good/bad split for condition numbers from 1 to 1e9, straddling the limit within 0.1 %
+    (where only the SVD can decide) and an exactly singular matrix in the batch; and the
+    inverse of each good matrix bit for bit, the identity elsewhere."""
+    rng = np.random.default_rng(3)
+    nz, limit = 7, 1e6
+    conds = np.r_[np.geomspace(1.0, 1e9, 40), limit * np.array([0.999, 1.001, 0.5, 2.0, 14.0, 0.49])]
+    V = np.stack([_with_singular_values(rng, np.geomspace(1.0, 1.0 / c, nz)) for c in conds])
+    good, Vi = margins_compute._well_conditioned(V, limit)
+    expected = np.linalg.cond(V) < limit
+    np.testing.assert_array_equal(good, expected)
+    assert expected.any() and (~expected).any()
+    np.testing.assert_array_equal(Vi[good], np.linalg.inv(V[good]))
+    np.testing.assert_array_equal(Vi[~good], np.broadcast_to(np.eye(nz), Vi[~good].shape))
+    # an exactly singular matrix makes the batched inverse fail: the SVD decides everywhere
+    Vs = V.copy()
+    Vs[0] = 0.0
+    good_s, Vi_s = margins_compute._well_conditioned(Vs, limit)
+    np.testing.assert_array_equal(good_s, np.linalg.cond(Vs) < limit)
+    np.testing.assert_array_equal(Vi_s[good_s], np.linalg.inv(Vs[good_s]))

@@ -925,3 +925,24 @@ def test_missing_required_keys():
             ad.parse_adaptive(table, W, LATERAL)
     with pytest.raises(ConfigError, match="^" + re.escape(f"{W}: got")):
         ad.parse_adaptive([1, 2], W, LATERAL)
+
+
+def test_closed_loop_poles_given_by_the_caller(f16_lateral):
+    """cl_poles (the baseline design's eigenvalues of A_cl): a_cl_max_real is their largest real
+    part (oracle: LAPACK on the stored A_cl, independently of the adaptive code), rows with NaN
+    are computed, and a pole the caller says is unstable makes the point undesigned."""
+    d = f16_lateral
+    ok = d.ok
+    lam = np.full((len(ok), d.A_cl.shape[-1]), np.nan, complex)
+    lam[ok] = np.linalg.eigvals(d.A_cl[ok])
+    lam[np.flatnonzero(ok)[::2]] = np.nan  # half of them left to the adaptive design
+    spec = spec_for()
+    des = ad.adaptive_design(d.A_p, d.B_p, d.C_p, d.D_p, d.K_servo, spec, cl_poles=lam)
+    assert (des.designed == ok).all()
+    np.testing.assert_allclose(des.a_cl_max_real[ok], np.linalg.eigvals(d.A_cl[ok]).real.max(axis=1), rtol=1e-12)
+    bad = lam.copy()
+    i = np.flatnonzero(ok)[1]
+    bad[i, 0] = 0.5  # an unstable pole
+    des = ad.adaptive_design(d.A_p, d.B_p, d.C_p, d.D_p, d.K_servo, spec, cl_poles=bad)
+    assert des.designed[i] == 0 and "not Hurwitz" in des.reason[i]
+    assert (des.designed[ok] == 1).sum() == ok.sum() - 1

@@ -155,3 +155,30 @@ def test_dual_are_matches_scipy_and_does_not_depend_on_the_batch():
         assert np.linalg.norm(X[k] - ref) <= 1e-10 * np.linalg.norm(ref)
         Xk, relk = _dual_are(A[k : k + 1], Q, r)
         assert np.array_equal(Xk[0], X[k]) and relk[0] == rel[k]
+
+
+def test_rank_condition_screen_matches_the_svd_test():
+    """lqr_pi._full_row_rank against the SVD test it replaces (sigma_min > EXISTENCE_TOL
+    sigma_max, numpy's SVD as the oracle), square and wide matrices with sigma_min / sigma_max
+    from 1 to 1e-12 (straddling the threshold within 1 %, where the bound cannot decide), an
+    exactly singular one (the batched inverse fails) and points left out."""
+    from schedgen.design.lqr_pi import EXISTENCE_TOL, _full_row_rank
+
+    rng = np.random.default_rng(5)
+    ratios = np.r_[np.geomspace(1.0, 1e-12, 30), EXISTENCE_TOL * np.array([0.99, 1.01, 50.0, 200.0])]
+    for k, l in ((5, 5), (3, 4), (4, 6)):
+        M = []
+        for r in ratios:
+            U = np.linalg.qr(rng.normal(size=(k, k)))[0]
+            W = np.linalg.qr(rng.normal(size=(l, l)))[0][:k]
+            M.append(U @ np.diag(np.geomspace(3.0, 3.0 * r, k)) @ W)
+        M = np.stack(M + [np.zeros((k, l))])
+        sv = np.linalg.svd(M, compute_uv=False)
+        expected = sv[:, -1] > EXISTENCE_TOL * sv[:, 0]
+        where = np.ones(len(M), bool)
+        where[3] = False
+        got = _full_row_rank(M, where)
+        np.testing.assert_array_equal(got, expected & where)
+        assert (expected & where).any() and (~expected).any()
+        got_ns = _full_row_rank(M[:-1], where[:-1])  # no singular matrix: the bound screens
+        np.testing.assert_array_equal(got_ns, expected[:-1] & where[:-1])
