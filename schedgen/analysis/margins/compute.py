@@ -332,11 +332,11 @@ def _near_misses(f: np.ndarray, jl: np.ndarray, jr: np.ndarray, limit: float,
     maximum of ``sign * f`` pointing up to zero.
     """
     found = []
-    for sign in (1.0, -1.0):
-        if _kernel.LIB is not None:  # the same scan, compiled
-            pt, k, ch = _kernel.local_max(_kernel.LIB, f, jl, jr, sign, limit, extra)
+    if _kernel.LIB is not None:  # the same scans, compiled, both signs in one pass
+        for sign, (pt, k, ch) in zip((1.0, -1.0), _kernel.near_misses(_kernel.LIB, f, jl, jr, limit, extra)):
             found.append((pt, k, ch, np.full(pt.size, sign)))
-            continue
+        return tuple(np.concatenate(x) for x in zip(*found))
+    for sign in (1.0, -1.0):
         g = sign * f
         keep = (g < 0) & (g > -limit)
         if extra is not None:

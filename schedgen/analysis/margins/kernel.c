@@ -705,6 +705,40 @@ int64_t m_local_max(int64_t P, int64_t F, int64_t C, const double *f, double sig
     return cnt;
 }
 
+/* compute.py's _near_misses, both signs in one pass: m_local_max's scan of sign * f with
+ * _near_misses' keep, for sign = +1 (a maximum below zero: x < 0) into (pt0, k0, c0) and sign = -1
+ * (a minimum above zero: x > 0) into (pt1, k1, c1), each in np.nonzero's order; a sample is on at
+ * most one side. Returns the count of the first list, *n1 that of the second. */
+int64_t m_near_misses(int64_t P, int64_t F, int64_t C, const double *f, double limit, const unsigned char *extra,
+                      const int64_t *jl, const int64_t *jr, int64_t *pt0, int64_t *k0, int64_t *c0,
+                      int64_t *pt1, int64_t *k1, int64_t *c1, int64_t *n1) {
+    int64_t cnt[2] = {0, 0};
+    int64_t *opt[2] = {pt0, pt1}, *ok_[2] = {k0, k1}, *och[2] = {c0, c1};
+    for (int64_t p = 0; p < P; p++)
+        for (int64_t k = 1; k < F - 1; k++) {
+            int64_t left = jl[p * F + k], right = jr[p * F + k];
+            for (int64_t c = 0; c < C; c++) {
+                int64_t i = (p * F + k) * C + c;
+                double x = f[i];
+                int s;
+                if (x < 0) s = 0;
+                else if (x > 0) s = 1;
+                else continue;
+                double sign = s ? -1.0 : 1.0, v = sign * x; /* v < 0 */
+                if (!(v > -limit) || (extra && !extra[i])) continue;
+                if (!(v >= sign * f[i - C] && v >= sign * f[i + C])) continue;
+                if (!(left == k - 1 && left >= 0 && right < F)) continue;
+                double vl = sign * f[(p * F + (left > 0 ? left : 0)) * C + c];
+                double vr = sign * f[(p * F + (right < F - 1 ? right : F - 1)) * C + c];
+                if (v >= vl && v >= vr && (v > vl || v > vr)) {
+                    opt[s][cnt[s]] = p; ok_[s][cnt[s]] = k; och[s][cnt[s]] = c; cnt[s]++;
+                }
+            }
+        }
+    *n1 = cnt[1];
+    return cnt[0];
+}
+
 /* compute.py's bracket scan: (pt, k, ch) where f changes sign between samples k and k + 1, both
  * finite (and, with neg, Re L < 0 at one of them), in np.nonzero's order; returns the count */
 int64_t m_sign_changes(int64_t P, int64_t F, int64_t C, const double *f, const unsigned char *neg, int64_t *opt, int64_t *ok_, int64_t *och) {

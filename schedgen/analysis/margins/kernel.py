@@ -35,7 +35,7 @@ import numpy as np
 
 from schedgen.native import cache_dir, compile_into, enabled, start_detached
 
-__all__ = ["FLAGS", "LIB", "NZ_MAX", "SOURCE", "Modal", "build", "library_path", "load", "local_max", "mu3_polish", "mu3_upper", "peak_select", "sign_changes"]
+__all__ = ["FLAGS", "LIB", "NZ_MAX", "SOURCE", "Modal", "build", "library_path", "load", "local_max", "mu3_polish", "mu3_upper", "near_misses", "peak_select", "sign_changes"]
 
 #: The C source of the kernel.
 SOURCE = Path(__file__).with_name("kernel.c")
@@ -76,6 +76,8 @@ def _bind(lib: ctypes.CDLL) -> ctypes.CDLL:
         f.restype = None
     lib.m_local_max.argtypes = [L, L, L, _dbl, D, D, _dbl_or_null, _dbl_or_null, _i64, _i64, _i64, _i64, _i64]
     lib.m_local_max.restype = L
+    lib.m_near_misses.argtypes = [L, L, L, _dbl, D, _dbl_or_null, _i64, _i64, *[_i64] * 6, _i64]
+    lib.m_near_misses.restype = L
     lib.m_sign_changes.argtypes = [L, L, L, _dbl, _dbl_or_null, _i64, _i64, _i64]
     lib.m_sign_changes.restype = L
     lib.m_peak_select.argtypes = [L, L, L, _dbl, _i64, _i64, D, L, _i64, _i64, _i64, _i64]
@@ -263,6 +265,20 @@ def local_max(lib: ctypes.CDLL, f: np.ndarray, jl: np.ndarray, jr: np.ndarray, s
     out = [np.empty(max(P * max(F - 2, 0) * C, 1), np.int64) for _ in range(3)]
     cnt = lib.m_local_max(P, F, C, f, float(sign), float(limit), _ptr(u8[0]), _ptr(u8[1]), _i(jl), _i(jr), *out)
     return out[0][:cnt], out[1][:cnt], out[2][:cnt]
+
+
+def near_misses(lib: ctypes.CDLL, f: np.ndarray, jl: np.ndarray, jr: np.ndarray, limit: float,
+                extra: np.ndarray | None = None) -> tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]:
+    """:func:`local_max` with ``_near_misses``' keep for ``sign = +1`` and ``-1`` in one pass:
+    ``((pt, k, ch) for +1, (pt, k, ch) for -1)``, each in ``np.nonzero``'s order."""
+    f = _f(f)
+    P, F, C = f.shape
+    size = max(P * max(F - 2, 0) * C, 1)
+    out = [np.empty(size, np.int64) for _ in range(6)]
+    n1 = np.zeros(1, np.int64)
+    n0 = lib.m_near_misses(P, F, C, f, float(limit), _ptr(_as_u8(extra)), _i(jl), _i(jr), *out, n1)
+    n1 = int(n1[0])
+    return (out[0][:n0], out[1][:n0], out[2][:n0]), (out[3][:n1], out[4][:n1], out[5][:n1])
 
 
 def sign_changes(lib: ctypes.CDLL, f: np.ndarray, neg: np.ndarray | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
