@@ -6,6 +6,11 @@ Each function here is what one CLI command does, usable from a notebook just the
     cfg = pipeline.load_config("configs/f16.toml")
     env = pipeline.trim_envelope(cfg)
     pipeline.write_trim(env, "f16.h5")
+
+:func:`design_envelope` and :func:`margins_envelope` run with BLAS on one thread, as every chunk
+of :func:`run` does (:mod:`schedgen.run.parallel`): their matrices are tiny, and the few products
+large enough for OpenBLAS to thread (the Lyapunov operators of the design's Newton steps) only
+spin the other threads: 1.5x the CPU time and more wall time on two cores.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from schedgen.analysis.margins.grid import margins_envelope as margins_grid
 from schedgen.analysis.margins.results import FIELDS as MARGIN_FIELDS
@@ -181,7 +187,8 @@ def design_envelope(env: EnvelopeData, loops: list[DesignLoop], timings: list[St
         One per loop, in order; arrays flattened over the grid (C order).
     """
     t0 = time.perf_counter()
-    out = design_grid(env, loops)
+    with threadpool_limits(limits=1, user_api="blas"):  # as the pipeline's chunks run (module note)
+        out = design_grid(env, loops)
     if timings is not None:
         n = int((np.asarray(env.feasible) != 0).sum())
         timings.append(StageTiming("design", time.perf_counter() - t0, n * len(loops), {"loops": len(loops)}))
@@ -236,7 +243,8 @@ def margins_envelope(designs: list[LoopDesign], spec: MarginsSpec, timings: list
         One per loop, in the order of ``designs``.
     """
     t0 = time.perf_counter()
-    out = margins_grid(designs, spec)
+    with threadpool_limits(limits=1, user_api="blas"):  # as the pipeline's chunks run (module note)
+        out = margins_grid(designs, spec)
     if timings is not None:
         timings.append(StageTiming("margins", time.perf_counter() - t0, sum(int(d.result.designed.sum()) for d in designs),
                                    {"loops": len(designs)}))
