@@ -16,8 +16,9 @@ import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
-__all__ = ["CACHE_KEEP", "FLAGS", "STALE_LOCK_S", "cache_dir", "compile_into", "compile_waiting", "compiler", "enabled", "prune", "start_detached"]
+__all__ = ["CACHE_KEEP", "FLAGS", "STALE_LOCK_S", "cache_dir", "compile_into", "compile_waiting", "compiler", "enabled", "load_kernel", "prune", "start_detached"]
 
 #: Without fast-math and without floating-point contraction (no fused multiply-add): compiled
 #: code performs the source's operations in the source's order.
@@ -104,6 +105,35 @@ def compile_waiting(source: Path, lib: Path, flags: tuple[str, ...], wait_s: flo
         finally:
             os.close(fd)
             lock.unlink(missing_ok=True)
+
+
+def load_kernel(source: Path, lib: Path, flags: tuple[str, ...], bind: Callable[[Any], Any],
+                build_missing: bool = True) -> Any:
+    """A hand-written kernel's library, loaded with ctypes and given its signatures by ``bind``;
+    compiled first from ``source`` (:func:`compile_waiting`) when missing and ``build_missing``.
+    None when compiling is disabled, the compile fails, or the library is missing and not
+    ``build_missing``. A library that does not load (damaged, foreign) is removed and built once
+    more."""
+    import ctypes
+
+    if not enabled():
+        return None
+    for _ in range(2):
+        if build_missing and not compile_waiting(source, lib, flags):
+            return None
+        if not lib.is_file():
+            return None
+        try:
+            out = bind(ctypes.CDLL(str(lib)))
+        except (OSError, AttributeError):
+            lib.unlink(missing_ok=True)
+            continue
+        try:
+            os.utime(lib)  # recently used: kept by prune()
+        except OSError:
+            pass
+        return out
+    return None
 
 
 def start_detached(lib: Path, args: Callable[[Path], list[str]], env: dict[str, str] | None = None,

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
-import os
 import platform
 import sys
 from pathlib import Path
@@ -35,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from schedgen.native import cache_dir, compile_into, compile_waiting, enabled
+from schedgen.native import cache_dir, compile_into, load_kernel
 
 __all__ = ["FLAGS", "LIB", "NZ_MAX", "SOURCE", "Modal", "build", "library_path", "load", "local_max", "mu3_polish", "mu3_upper", "near_misses", "peak_select", "sign_changes"]
 
@@ -93,39 +92,10 @@ def _bind(lib: ctypes.CDLL) -> ctypes.CDLL:
 
 
 def load(build_missing: bool = True) -> ctypes.CDLL | None:
-    """The kernel library, compiled first (in this process, about half a second, once per
-    machine and kernel source) when it is missing and ``build_missing``.
-
-    Parameters
-    ----------
-    build_missing : bool
-        Compile the library when it is not cached (default) or not.
-
-    Returns
-    -------
-    ctypes.CDLL or None
-        None when compiling is disabled (``SCHEDGEN_COMPILE=0``, no compiler), the compile
-        failed, or the library is missing and not ``build_missing``: callers then use numpy.
-    """
-    if not enabled():
-        return None
-    lib = library_path()
-    for _ in range(2):  # a damaged or foreign library is removed and built once more
-        if build_missing and not compile_waiting(SOURCE, lib, FLAGS):
-            return None
-        if not lib.is_file():
-            return None
-        try:
-            out = _bind(ctypes.CDLL(str(lib)))
-        except (OSError, AttributeError):
-            lib.unlink(missing_ok=True)
-            continue
-        try:
-            os.utime(lib)  # recently used: kept by prune()
-        except OSError:
-            pass
-        return out
-    return None
+    """The kernel library (:func:`schedgen.native.load_kernel`): compiled first, in this process
+    (about half a second, once per machine and kernel source), when missing and
+    ``build_missing``; None without it (callers then use numpy)."""
+    return load_kernel(SOURCE, library_path(), FLAGS, _bind, build_missing)
 
 
 def build(lib: Path | None = None) -> int:
