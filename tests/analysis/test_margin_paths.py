@@ -23,18 +23,25 @@ from schedgen.analysis.margins.results import FIELDS
 from schedgen.run import pipeline
 
 
-def _margins(cfg, modal, monkeypatch):
-    monkeypatch.setattr(margins_compute, "MODAL", modal)
-    env = pipeline.trim_envelope(cfg)
-    designs = pipeline.design_envelope(env, cfg.design)
-    return pipeline.margins_envelope(designs, cfg.margins)
+_DESIGNED: dict = {}
+
+
+def _designed(name):
+    """(config, designs, margins on the default path) of a bundled config, made once per module:
+    the tests compare margin paths on the same designs."""
+    if name not in _DESIGNED:
+        cfg = pipeline.load_config(ROOT / "configs" / name)
+        designs = pipeline.design_envelope(pipeline.trim_envelope(cfg), cfg.design)
+        _DESIGNED[name] = cfg, designs, pipeline.margins_envelope(designs, cfg.margins)
+    return _DESIGNED[name]
 
 
 @pytest.mark.parametrize("name", ["f16.toml", "aerosonde.toml"])
 def test_modal_sensitivities_match_return_difference(name, monkeypatch):
-    cfg = pipeline.load_config(ROOT / "configs" / name)
-    fast = _margins(cfg, True, monkeypatch)
-    slow = _margins(cfg, False, monkeypatch)
+    assert margins_compute.MODAL  # the default path is the modal one
+    cfg, designs, fast = _designed(name)
+    monkeypatch.setattr(margins_compute, "MODAL", False)
+    slow = pipeline.margins_envelope(designs, cfg.margins)
     for a, b in zip(fast, slow):
         np.testing.assert_array_equal(a.stable, b.stable)
         np.testing.assert_array_equal(a.meets_requirements, b.meets_requirements)
@@ -91,10 +98,7 @@ def test_mu_polish_below_a_threshold_stops_under_it():
 def test_points_with_ill_conditioned_modes_take_the_return_difference(monkeypatch):
     """Mixed batches: every other point flagged as ill-conditioned (as a defective closed loop
     would be) is evaluated by the return difference inside the modal path; same margins."""
-    cfg = pipeline.load_config(ROOT / "configs" / "f16.toml")
-    env = pipeline.trim_envelope(cfg)
-    designs = pipeline.design_envelope(env, cfg.design)
-    plain = pipeline.margins_envelope(designs, cfg.margins)
+    cfg, designs, plain = _designed("f16.toml")
     init = margins_compute._ClosedLoop.__init__
 
     def flagged(self, *args, **kwargs):

@@ -135,7 +135,6 @@ def test_against_python_control(plant, lag):
     res = run(plant, spec)
     assert res.stable[0] == 1
     L_in, L_out = ct_loops(plant, lag)
-    w = np.logspace(-5, 3, 40001)  # down to ~DC: some disk-margin suprema sit at w -> 0
     for pre, L, q in (("input", L_in, 2), ("output", L_out, 3)):
         for i in range(q):
             Li = loop_at_a_time(L, i)
@@ -146,12 +145,27 @@ def test_against_python_control(plant, lag):
             assert getattr(res, f"{pre}_pm_deg")[0, i] == pytest.approx(pm, rel=1e-6)
             assert getattr(res, f"{pre}_crossover_rad_s")[0, i] == pytest.approx(wgc, rel=1e-6)
             assert getattr(res, f"{pre}_delay_margin_s")[0, i] == pytest.approx(delay, rel=1e-6)
-            # disk_margins samples the given grid (5000 points per decade): the peak is flat to
-            # second order, so the sampled minimum is within ~1e-6 of the true one
-            dm, dgm, dpm = ct.disk_margins(Li, w)
+            # disk_margins samples the given grid (~50,000 points per decade at the peak): the
+            # peak is flat to second order, so the sampled minimum is within ~1e-8 of the true one
+            dm, dgm, dpm = ct.disk_margins(Li, _disk_peak_grid(Li))
             assert getattr(res, f"{pre}_disk_margin")[0, i] == pytest.approx(dm, rel=1e-5)
             assert getattr(res, f"{pre}_disk_gm_db")[0, i] == pytest.approx(dgm, rel=1e-5)
             assert getattr(res, f"{pre}_disk_pm_deg")[0, i] == pytest.approx(dpm, rel=1e-5)
+
+
+def _disk_peak_grid(Li, lo=-5.0, hi=3.0):
+    """Frequencies for python-control's ``disk_margins`` of the SISO loop ``Li``: 100 per decade
+    over 10^lo..10^hi rad/s (down to ~DC: some disk-margin suprema sit at w -> 0), and 4,001 over
+    the two coarse steps either side of the highest ``|1/(1 + L) - 1/2|`` (the balanced disk
+    margin's peak, located here only: the margin itself is python-control's on this grid). A
+    peak the locator misses gives python-control a larger margin than the true one, which fails
+    the comparison: it cannot pass wrongly. As dense at the peak as 50,000 points per decade
+    everywhere, at 1/8 of the 40,001-point cost."""
+    w = np.logspace(lo, hi, int(100 * (hi - lo)) + 1)
+    L = np.asarray(Li(1j * w)).reshape(-1)
+    k = int(np.argmax(np.abs(1.0 / (1.0 + L) - 0.5)))
+    a, b = np.log10(w[max(k - 2, 0)]), np.log10(w[min(k + 2, len(w) - 1)])
+    return np.union1d(w, np.logspace(a, b, 4001))
 
 
 def test_multiloop_input_matches_brute_force_mu(plant):
@@ -192,7 +206,14 @@ def test_multiloop_output_bounds(plant):
         f = lambda x: np.linalg.norm(np.diag(np.exp(np.r_[0, x])) @ Mk @ np.diag(np.exp(-np.r_[0, x])), 2)
         return minimize(f, np.zeros(2), method="Nelder-Mead", options={"xatol": 1e-8, "fatol": 1e-12}).fun
 
-    peak_opt = max(bound(Mk) for Mk in M)
+    # the optimized bound is at most the unscaled norm (D = I): samples are optimized from the
+    # highest norm down, and those whose norm is below the best bound so far cannot raise the peak
+    norms = np.linalg.norm(M, 2, axis=(1, 2))
+    peak_opt = 0.0
+    for k in np.argsort(-norms):
+        if norms[k] <= peak_opt:
+            break
+        peak_opt = max(peak_opt, bound(M[k]))
     ours = 1 / res.multiloop_output_disk_margin[0]
     assert ours >= np.abs(np.diagonal(M, axis1=1, axis2=2)).max()
     # the 300-point test grid samples the peak, so it may sit below it by ~1e-3
