@@ -3,6 +3,7 @@ for 2-D and 3-D grids, and at one flight condition (--at); a missing matplotlib 
 
 from __future__ import annotations
 
+import shutil
 import sys
 
 import pytest
@@ -25,13 +26,36 @@ aileron = { type = "first_order", time_constant = 0.0495 }
 
 
 @pytest.fixture(scope="module")
-def with_margins(tmp_path_factory):
-    path = build_schedule(tmp_path_factory.mktemp("plot"), SMALL + MARGINS)
+def schedules(tmp_path_factory):
+    """The SMALL schedule with /margins, and its copy before the margins stage (the same name in
+    another directory, for the tests that need no margin figure, the costliest to draw)."""
+    d = tmp_path_factory.mktemp("plot")
+    path = build_schedule(d, SMALL + MARGINS)
+    (d / "no_margins").mkdir()
+    shutil.copyfile(path, d / "no_margins" / path.name)
     env = pipeline.read_envelope(path)
     loops, spec = pipeline.parse_analysis(env.config_text, env)
     designs = pipeline.read_designs(path, env, loops)
     pipeline.write_margins(path, env, designs, pipeline.margins_envelope(designs, spec), spec)
-    return path
+    return path, d / "no_margins" / path.name
+
+
+@pytest.fixture(scope="module")
+def with_margins(schedules):
+    return schedules[0]
+
+
+@pytest.fixture(scope="module")
+def no_margins(schedules):
+    return schedules[1]
+
+
+@pytest.fixture(scope="module")
+def plotted(with_margins, tmp_path_factory):
+    """Every figure of ``with_margins``, drawn once (by forked workers on a multi-core machine)."""
+    from schedgen.export.plot import plot_schedule
+
+    return plot_schedule(with_margins, tmp_path_factory.mktemp("plots"))
 
 
 def _png(p):
@@ -39,29 +63,28 @@ def _png(p):
     assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_plots_written(with_margins, tmp_path):
-    from schedgen.export.plot import plot_schedule
-
-    out = tmp_path / "plots"
-    written = plot_schedule(with_margins, out)
-    names = sorted(p.name for p in written)
+def test_plots_written(plotted):
+    names = sorted(p.name for p in plotted)
     assert names == ["envelope.png", "gains_lateral.png", "gains_pitch.png", "margins_lateral.png", "margins_pitch.png"]
-    for p in written:
+    for p in plotted:
         _png(p)
 
 
-def test_figures_drawn_in_parallel_equal_serial_ones(with_margins, tmp_path, monkeypatch):
+def test_figures_drawn_in_parallel_equal_serial_ones(with_margins, no_margins, plotted, tmp_path, monkeypatch):
     """Forked workers draw the same bytes as this process, in the same order; a job's error reaches
     the caller as itself (render_all's contract: the jobs are independent)."""
     from schedgen.export import plot as plot_mod
     from schedgen.export.figures import render_all
 
-    par = plot_mod.plot_schedule(with_margins, tmp_path / "par", loops=["pitch"])
+    loops = list(plot_mod._File(with_margins).loops)
+    assert [p.name for p in plotted] == ["envelope.png"] + [f"{k}_{n}.png" for n in loops for k in ("gains", "margins")]
     monkeypatch.setattr(plot_mod, "render_all", lambda jobs: [job() for job in jobs])
-    ser = plot_mod.plot_schedule(with_margins, tmp_path / "ser", loops=["pitch"])
-    assert [p.name for p in par] == [p.name for p in ser] == ["envelope.png", "gains_pitch.png", "margins_pitch.png"]
-    for a, b in zip(par, ser):
-        assert a.read_bytes() == b.read_bytes(), a.name
+    # drawn serially: the cheaper loop, from the copy without margins (the same envelope and gains)
+    ser = plot_mod.plot_schedule(no_margins, tmp_path / "ser", loops=["pitch"])
+    assert [p.name for p in ser] == ["envelope.png", "gains_pitch.png"]
+    par = {p.name: p for p in plotted}
+    for b in ser:
+        assert par[b.name].read_bytes() == b.read_bytes(), b.name
 
     def bad():
         raise SchedgenError("plot: job 2 failed")
@@ -103,18 +126,18 @@ def test_missing_matplotlib(with_margins, tmp_path, monkeypatch):
     assert r.exit_code == 1 and r.output.strip() == "error: plot: matplotlib is not installed; pip install schedgen[plot]"
 
 
-def test_plot_at_flight_condition(with_margins, tmp_path):
+def test_plot_at_flight_condition(no_margins, tmp_path):
+    """--at adds the point plots to the schedule's (a file without /margins: no margin map)."""
     out = tmp_path / "at"
-    r = runner.invoke(app, ["plot", str(with_margins), "-o", str(out), "--loop", "lateral",
+    r = runner.invoke(app, ["plot", str(no_margins), "-o", str(out), "--loop", "pitch",
                             "--at", "altitude=10000,airspeed=450"])
     assert r.exit_code == 0, r.output
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["bode_lateral.png", "envelope.png", "gains_lateral.png", "margins_lateral.png",
-                     "nichols_lateral.png", "step_lateral.png"]
+    assert names == ["bode_pitch.png", "envelope.png", "gains_pitch.png", "nichols_pitch.png", "step_pitch.png"]
     for p in out.iterdir():
         _png(p)
     # a hole: the CLI suggests its own option, not the Python keyword
-    r = runner.invoke(app, ["plot", str(with_margins), "-o", str(out), "--at", "altitude=40000,airspeed=150"])
+    r = runner.invoke(app, ["plot", str(no_margins), "-o", str(out), "--at", "altitude=40000,airspeed=150"])
     assert r.exit_code == 1 and "--holes nearest" in r.output and "holes='nearest'" not in r.output
     assert "Traceback" not in r.output
     assert sorted(p.name for p in out.iterdir()) == names  # nothing drawn for the failing point
@@ -145,7 +168,7 @@ def test_plot_point_simulator_hook(with_margins, tmp_path):
     assert calls == [0, 1] and {p.name for p in written} == {"bode_lateral.png", "nichols_lateral.png", "step_lateral.png"}
 
 
-def test_plots_are_written_atomically(with_margins, tmp_path, monkeypatch):
+def test_plots_are_written_atomically(no_margins, tmp_path, monkeypatch):
     """A failure while rendering leaves neither a partial PNG nor a temporary file."""
     from matplotlib.figure import Figure
 
@@ -157,7 +180,7 @@ def test_plots_are_written_atomically(with_margins, tmp_path, monkeypatch):
     monkeypatch.setattr(Figure, "savefig", boom)
     out = tmp_path / "atomic"
     with pytest.raises(RuntimeError):
-        plot_schedule(with_margins, out)
+        plot_schedule(no_margins, out)
     assert list(out.iterdir()) == []
 
 
