@@ -88,6 +88,18 @@ def built(tmp_path_factory):
     return cfg, env, path
 
 
+@pytest.fixture(scope="module")
+def simulated(built, tmp_path_factory):
+    """``built`` flown by ``schedgen simulate`` (every scenario, one extra history): (file, output)."""
+    import shutil
+
+    p = tmp_path_factory.mktemp("simulated") / "s.h5"
+    shutil.copy(built[2], p)
+    res = runner.invoke(app, ["simulate", str(p), "--histories", "altitude=20000,airspeed=500"])
+    assert res.exit_code == 0, res.output  # without --strict a requirement miss (roll) is reported, not an error
+    return p, res.output
+
+
 def _scenario(cfg, name, **kw):
     sc = next(s for s in cfg.simulate if s.name == name)
     return dataclasses.replace(sc, **kw)
@@ -269,15 +281,9 @@ def test_zero_command_stays_at_trim(built):
     assert np.abs(fl.u - u0[:, None, :]).max() <= 1e-6
 
 
-def test_cli_writes_simulation(built, tmp_path):
-    import shutil
-
-    cfg, env, path = built
-    p = tmp_path / "s.h5"
-    shutil.copy(path, p)
-    res = runner.invoke(app, ["simulate", str(p), "--histories", "altitude=20000,airspeed=500"])
-    assert res.exit_code == 0, res.output
-    assert "simulate 'roll'" in res.output and "simulate 'pull'" in res.output
+def test_cli_writes_simulation(simulated):
+    p, output = simulated
+    assert "simulate 'roll'" in output and "simulate 'pull'" in output
     xr = pytest.importorskip("xarray")
     ds = xr.open_dataset(p, engine="h5netcdf", group="simulation/roll")
     assert ds["rise_time"].dims == ("altitude", "airspeed", "regulated_output")
@@ -466,6 +472,8 @@ tracking_error = 0.1
     pytest.importorskip("matplotlib")
     from schedgen.export.plot import plot_schedule
 
+    with h5py.File(out, "r+") as f:  # the margin map, the costliest figure, is not what is tested here
+        del f["margins"]
     names = [p.name for p in plot_schedule(out, tmp_path / "png", loops=["pitch"])]  # one loop: half the figures
     assert "simulation_pitch_maps.png" in names and "simulation_pitch_point0.png" in names
     assert (tmp_path / "png" / "simulation_pitch_point0.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -590,13 +598,11 @@ def test_too_long_a_flight_is_a_config_error():
         pipeline.parse_config(GRID + LOOPS + "[[simulate]]\nname='a'\nwhere='nodes'\nduration=1e6\nrate=100.0\n")
 
 
-def test_scenario_option_keeps_the_others(built, tmp_path):
+def test_scenario_option_keeps_the_others(simulated, tmp_path):
     import shutil
 
-    cfg, env, path = built
     p = tmp_path / "s.h5"
-    shutil.copy(path, p)
-    assert runner.invoke(app, ["simulate", str(p)]).exit_code == 0
+    shutil.copy(simulated[0], p)  # every scenario flown
     res = runner.invoke(app, ["simulate", str(p), "--scenario", "pull"])
     assert res.exit_code == 0 and "simulate 'roll'" not in res.output
     with h5py.File(p) as f:
@@ -625,7 +631,7 @@ def test_shipped_configs_parse_with_their_scenarios():
     assert parsed.simulate[0].name == "roll" and parsed.rate_limits == {"elevator": 60.0}
 
 
-def test_cli_strict_exit_code(built, tmp_path):
+def test_cli_strict_exit_code(built, simulated, tmp_path):
     """``--strict``: exit 3 when a flown point misses its scenario's requirements (file still written), else 0."""
     import shutil
 
@@ -634,8 +640,9 @@ def test_cli_strict_exit_code(built, tmp_path):
     shutil.copy(path, p)
     res = runner.invoke(app, ["simulate", str(p), "--scenario", "pull", "--strict", "-q"])
     assert res.exit_code == 0, res.output  # no requirements: nothing to miss
-    res = runner.invoke(app, ["simulate", str(p), "--scenario", "roll", "-q"])
-    assert res.exit_code == 0, res.output  # without --strict a miss is reported, not an error
+    # without --strict a miss is reported, not an error (the fixture's run exited 0)
+    with h5py.File(simulated[0]) as f:
+        assert len(f["simulation/roll/failures"]) > 0
     res = runner.invoke(app, ["simulate", str(p), "--scenario", "roll", "--strict", "-q"])
     assert res.exit_code == 3 and "strict:" in res.output
     with h5py.File(p) as f:

@@ -171,6 +171,8 @@ def test_full_disk_leaves_the_previous_file_intact(tiny, copy, tmp_path):
 def test_plot_is_atomic_and_refuses_bad_targets(copy, tmp_path):
     pytest.importorskip("matplotlib")
     s = copy()
+    with h5py.File(s, "r+") as f:  # no margin map (the costliest figure): the envelope and gains show it
+        del f["margins"]
     out = tmp_path / "png"
     assert cli("plot", s, "-o", out, "--loop", "pitch")[0] == 0
     env = out / "envelope.png"

@@ -40,7 +40,7 @@ def report(tmp_path_factory):
     designs = pipeline.read_designs(path, env, loops)
     pipeline.write_margins(path, env, designs, pipeline.margins_envelope(designs, spec), spec)
     out = d / "report.html"
-    r = runner.invoke(app, ["report", str(path), "-o", str(out), "--loop", "lateral", "--at", "altitude=10000,airspeed=450"])
+    r = runner.invoke(app, ["report", str(path), "-o", str(out), "--loop", "pitch", "--at", "altitude=10000,airspeed=450"])
     assert r.exit_code == 0, r.output
     return path, out
 
