@@ -102,7 +102,8 @@ def schedule(tmp_path_factory):
     cfg = d / "c.toml"
     cfg.write_text(text)
     out = d / "c172x.h5"
-    res = CliRunner().invoke(app, ["run", str(cfg), "-o", str(out), "--quiet"])
+    # one worker: the 9 points do not pay for a second process building the JSBSim model again
+    res = CliRunner().invoke(app, ["run", str(cfg), "-o", str(out), "--quiet", "-j", "1"])
     assert res.exit_code == 0, res.output
     return out
 

@@ -65,7 +65,7 @@ def simulate_envelope(config: Any, env: Any, schedule: Any, scenarios: Sequence[
 
     out = []
     for sc0 in (config.simulate if scenarios is None else scenarios):
-        pts = scenario_points(sc0, config, env, schedule, names)
+        pts = scenario_points(sc0, config, env, schedule, names, model_for)
         for sc in per_controller(sc0):  # baseline in <name>, adaptive in <name>_adaptive
             out.append(simulate_scenario(sc, schedule, model_for, pts, actuators, config.rate_limits, names,
                                          list(histories or []), progress))

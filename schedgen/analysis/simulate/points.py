@@ -101,7 +101,8 @@ def _trim_centres(config: Any, model_for: Any, axes: list[tuple[str, np.ndarray,
     return coords, x0.reshape(-1, model.nx), u0.reshape(-1, model.nu), ok.ravel(), list(reason.ravel())
 
 
-def scenario_points(scenario: Any, config: Any, env: Any, schedule: Any, loops: list[str]) -> ScenarioPoints:
+def scenario_points(scenario: Any, config: Any, env: Any, schedule: Any, loops: list[str],
+                    model_for: Any = None) -> ScenarioPoints:
     """The start points of ``scenario``.
 
     Parameters
@@ -114,6 +115,10 @@ def scenario_points(scenario: Any, config: Any, env: Any, schedule: Any, loops: 
     schedule : Schedule
     loops : list of str
         Loops flown together.
+    model_for : callable, optional
+        ``model_for(params)``: the model at these parameter-axis values (the others at their
+        first breakpoint); default: loaded on every call. The simulation stage passes its cache
+        (a JSBSim aircraft takes about 0.25 s to build).
 
     Returns
     -------
@@ -121,9 +126,10 @@ def scenario_points(scenario: Any, config: Any, env: Any, schedule: Any, loops: 
     """
     axes = [(a, schedule.breakpoints[a], schedule.axis_units[a]) for a in schedule.axes]
 
-    def model_for(params: dict[str, float]) -> Any:
-        fixed = {a: float(v[0]) for a, v, _ in axes[2:]}
-        return config.model(**{**fixed, **params})
+    if model_for is None:
+        def model_for(params: dict[str, float]) -> Any:
+            fixed = {a: float(v[0]) for a, v, _ in axes[2:]}
+            return config.model(**{**fixed, **params})
 
     if scenario.where == "nodes":
         shape = schedule.shape
