@@ -551,5 +551,6 @@ def test_a_dollar_in_a_unit_or_name_does_not_break_plot_or_report(copy, tmp_path
     with h5py.File(copy, "r+") as f:
         f["altitude"].attrs["units"] = "$x^$"
         _rename_state(f, "q", "q$^")
+        del f["margins"]  # mathtext is off for the whole command (plain_text): the cheaper figures show it
     code, _, err = cli("plot", copy, "-o", tmp_path / "png", "--loop", "pitch")  # report draws the same figures
     assert code == 0, err

@@ -18,8 +18,8 @@ CONFIG = """
 [model]
 name = "f16"
 [grid]
-altitude = { start = 0.0, stop = 40000.0, num = 4 }
-airspeed = { start = 150.0, stop = 900.0, num = 5 }
+altitude = { start = 0.0, stop = 40000.0, num = 3 }
+airspeed = { start = 150.0, stop = 900.0, num = 4 }
 xcg = [0.3, 0.38]
 """
 SECTIONS = DESIGN_SECTIONS.replace("phase_margin_deg = 45.0", "phase_margin_deg = 60.0")  # some points fail
@@ -56,7 +56,7 @@ def test_streamed_file_equals_assembled_file(tmp_path, which):
     cfg = pipeline.parse_config(text, base_dir=ROOT / "configs")
     plain = pipeline.run(cfg, tmp_path / "plain.h5", chunk_points=5, stream=False)
     streamed = pipeline.run(cfg, tmp_path / "streamed.h5", chunk_points=5, stream=True, workers=2)
-    assert (plain.env.feasible == 0).any()
+    assert (plain.env.feasible == 0).any() and plain.chunks >= 2  # holes; chunks written one after another
     if which == "plain":
         assert sum(len(m.failures) for m in plain.margins) > 0
     a, b = contents(tmp_path / "plain.h5"), contents(tmp_path / "streamed.h5")
