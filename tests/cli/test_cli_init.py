@@ -4,6 +4,7 @@ the built-in models and a user model (the README's example, from another directo
 from __future__ import annotations
 
 import importlib.util
+import re
 import shutil
 
 import h5py
@@ -23,7 +24,7 @@ JSBSIM = pytest.param("jsbsim:737", marks=pytest.mark.skipif(importlib.util.find
 
 
 @pytest.mark.parametrize("model", ["f16", "aerosonde", "user", "schedgen.models.aerosonde:build", JSBSIM])
-def test_init_then_run(tmp_path, model):
+def test_init_then_run(tmp_path, model, monkeypatch):
     """``schedgen.models.aerosonde:build`` is a 6-DoF model given by reference (not by built-in
     name): its loop is chosen from the linearization, as for any user model. The 737's parameters
     are JSBSim property names (``propulsion/tank/contents-lbs``), which TOML must quote."""
@@ -47,11 +48,18 @@ def test_init_then_run(tmp_path, model):
     if model == "user":
         assert 'name = "../models/light.py:build"' in text  # relative to the config file
     # the written parameters are the model's own, every one by its name
-    written = load_config(cfg).model_parameters
+    config = load_config(cfg)
+    written = config.model_parameters
     assert written.keys() == m.parameters.keys()
     assert all(written[k] == pytest.approx(v, rel=1e-6) for k, v in m.parameters.items())  # 6 digits written
+    assert all(sc.duration >= 5.0 for sc in config.simulate)  # long enough for a reference rise time or two
+    # run as written, its flights 1 s long: that they fly is tested here, not their metrics (the
+    # 5-8 s flights at every node were most of the test's time)
+    run_cfg = tmp_path / "cfg" / "run.toml"
+    run_cfg.write_text(re.sub(r"^duration = \S+", "duration = 1.0", text, flags=re.M))
     out = tmp_path / "my.h5"
-    r = runner.invoke(app, ["run", str(cfg), "-o", str(out), "--quiet", "--workers", "1"])
+    monkeypatch.setenv("SCHEDGEN_NO_JIT", "1")  # 100 samples: CasADi's VM beats a 1.5 s JIT compile
+    r = runner.invoke(app, ["run", str(run_cfg), "-o", str(out), "--quiet", "--workers", "1"])
     assert r.exit_code == 0, r.output
     with h5py.File(out) as f:
         feasible = f["trim/feasible"][()]
