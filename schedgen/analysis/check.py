@@ -118,6 +118,22 @@ class LoopCheck:
         return sum(c.status == status for c in self.cells)
 
     @property
+    def evaluated(self) -> int:
+        """Cells whose interpolated loop was actually analysed (trimmed centre, every corner
+        designed): ``ok``, ``unstable`` or ``margins``."""
+        return sum(c.status != "untrimmable" for c in self.cells)
+
+    def why_unchecked(self) -> str:
+        """Why no cell was analysed (empty when some was): the cell counts by cause."""
+        if self.evaluated:
+            return ""
+        n = self.skipped + len(self.cells)
+        parts = [f"{self.skipped} with a corner that has no design"] if self.skipped else []
+        if self.cells:
+            parts.append(f"{len(self.cells)} whose centre cannot be trimmed")
+        return f"{n} cell(s): " + ", ".join(parts) if n else "the grid has no cell"
+
+    @property
     def failing(self) -> list[CellCheck]:
         """Cells that fail (unstable or missing the input-margin requirement)."""
         return [c for c in self.cells if c.failing]
@@ -148,6 +164,25 @@ class CheckResult:
     def ok(self) -> bool:
         """True when no checked cell of any loop fails (adaptive Lyapunov inequality included)."""
         return not any(lc.failing for lc in self.loops) and not any(a.failing for a in self.adaptive)
+
+    @property
+    def unchecked(self) -> list[LoopCheck]:
+        """Loops of which no cell was analysed: the check shows nothing about them (a vacuous pass)."""
+        return [lc for lc in self.loops if not lc.evaluated]
+
+    @property
+    def passed(self) -> bool:
+        """True when no cell fails *and* every loop had a cell analysed (``schedgen check`` exit 0)."""
+        return self.ok and not self.unchecked
+
+    def unchecked_message(self) -> str:
+        """One line naming every loop of which no cell was analysed, and why (empty when none)."""
+        if not self.unchecked:
+            return ""
+        why = "; ".join(f"loop '{lc.loop}': {lc.why_unchecked()}" for lc in self.unchecked)
+        return (f"check: no cell could be checked for {len(self.unchecked)} loop(s) ({why}); nothing shows the "
+                "interpolated gains meet the requirement there: expected at least one cell with all corners "
+                "designed and a trimmable centre (exit code 3)")
 
     def loop(self, name: str) -> LoopCheck:
         """The check of loop ``name``."""
@@ -419,5 +454,10 @@ def format_report(result: CheckResult, limit: int = 30) -> list[str]:
 
     lines += format_adaptive(result.adaptive, result.axes, u, limit)
     bad = sum(len(lc.failing) for lc in result.loops) + sum(len(a.failing) for a in result.adaptive)
-    lines.append("check: all checked cells pass" if bad == 0 else f"check: {bad} cell(s) fail")
+    if bad:
+        lines.append(f"check: {bad} cell(s) fail")
+    elif result.unchecked:  # not "all pass": nothing was checked there
+        lines.append(f"check: no failing cell, but no cell checked for {[lc.loop for lc in result.unchecked]}")
+    else:
+        lines.append("check: all checked cells pass")
     return lines

@@ -243,7 +243,9 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Check the schedule between grid points: re-trim at cell centres, apply the interpolated gains, report stability and input margins.
 
-        Exit code 0 when every checked cell passes, 3 when some cell fails, 1 on an error.
+        Exit code 0 when every checked cell passes, 3 when some cell fails or a loop has no cell
+        that could be checked (every cell has a corner without a design or an untrimmable centre:
+        nothing was shown), 1 on an error.
         """
         from schedgen.analysis.check import check_schedule, format_report
         from schedgen.noise import capture_stderr, note
@@ -253,13 +255,14 @@ def register(app: typer.Typer) -> None:
                 result = check_schedule(schedule_file, config, _once(loop))
         except SchedgenError as exc:
             _fail(exc)
-        if quiet:  # the exit code says whether every cell passed
-            raise typer.Exit(0 if result.ok else CHECK_FAILED_EXIT)
-        for line in format_report(result, limit=limit):
-            typer.echo(line)
-        if note(noise.count, noise.first):
-            typer.echo(note(noise.count, noise.first), err=True)
-        if not result.ok:
+        if not quiet:
+            for line in format_report(result, limit=limit):
+                typer.echo(line)
+            if note(noise.count, noise.first):
+                typer.echo(note(noise.count, noise.first), err=True)
+        if result.unchecked:  # a vacuous pass is no pass: say why, also with -q (as --strict's line)
+            typer.echo(result.unchecked_message(), err=True)
+        if not result.passed:  # with -q the exit code alone says whether every cell passed
             raise typer.Exit(CHECK_FAILED_EXIT)
 
     @app.command()

@@ -6,7 +6,8 @@
 1     user error: bad config, bad or damaged file, unwritable output, a model that fails
       to load, out of memory -- always one line ``error: ...`` on stderr
 2     usage error: unknown option, missing argument, bad option value (typer/click)
-3     requirements not met: ``check`` found failing cells; ``run``/``margins`` (and
+3     requirements not met: ``check`` found failing cells (or a loop with no cell it could
+      check: no pass without a check); ``run``/``margins`` (and
       ``simulate``) with ``--strict`` found points that miss the requirement
 130   interrupted by Ctrl-C (SIGINT); finished chunks of ``run`` are kept
 143   terminated by SIGTERM; same as 130 otherwise

@@ -625,11 +625,15 @@ def run(
         timings = _chunk_timings(results, ("trim", "linearize", *(("design", "margins") if designs else ())))
         timings.append(StageTiming("compute (wall)", t_compute, n))
         simulations: list[Any] = []
+        flight_error: SchedgenError | None = None
         if designs and config.simulate and simulate:
             from schedgen.schedule.lookup import schedule_from_design
 
-            simulations = simulate_envelope(config, env, schedule_from_design(env, designs, CONTROL_LAW), timings=timings,
-                                            progress=simulate_progress)
+            try:
+                simulations = simulate_envelope(config, env, schedule_from_design(env, designs, CONTROL_LAW),
+                                                timings=timings, progress=simulate_progress)
+            except SchedgenError as exc:  # found after the whole design: keep the schedule, then report it
+                flight_error = exc
         t0 = time.perf_counter()
         with atomic_new_file(path) as f:
             write_envelope(f, env)
@@ -647,5 +651,8 @@ def run(
                 validate_schedule(f, path)
         timings.append(StageTiming("write", time.perf_counter() - t0, n))
         store.clear()
+        if flight_error is not None:
+            raise type(flight_error)(f"{flight_error}; the schedule (without /simulation) was written to '{path}': "
+                                     f"fly it with 'schedgen simulate {path}' once the cause is fixed") from None
         notes = store.notes() + [m for m in [messages_note(results)] if m]
         return RunResult(env, designs, margins, timings, path, simulations, len(chunks), resumed, workers, notes)

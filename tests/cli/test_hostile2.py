@@ -264,9 +264,10 @@ def test_simulating_a_loop_designed_nowhere_names_the_loop(tmp_path):
     cfg.write_text(CONFIG.replace('inputs = ["elevator"]', 'inputs = ["throttle"]'))  # nz by throttle: rank fails
     code, _, err = cli("run", cfg, "-o", tmp_path / "o.h5", "-q", "-j", "1")
     assert code == USER_ERROR
-    one_line(err, "simulate: loop 'pitch' has no designed point", "rank condition", "--no-simulate")
-    code, _, err = cli("run", cfg, "-o", tmp_path / "o.h5", "-q", "-j", "1", "--no-simulate")
-    assert code == 0, err
+    one_line(err, "simulate: loop 'pitch' has no designed point", "rank condition", "--no-simulate",
+             f"the schedule (without /simulation) was written to '{tmp_path / 'o.h5'}'")
+    with h5py.File(tmp_path / "o.h5") as f:  # the whole design is kept (hostile6 checks it against a clean run)
+        assert "design" in f and "simulation" not in f
 
 
 def test_python_lookup_refuses_a_broadcast_that_would_exhaust_memory(sched):

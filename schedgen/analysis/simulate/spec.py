@@ -30,7 +30,8 @@ from schedgen._validate import (
 )
 from schedgen.errors import ConfigError
 
-__all__ = ["MAX_SAMPLES", "MAX_SUBSTEPS", "MAX_RK4_STEPS", "MAX_SIGNAL", "MIN_AMPLITUDE", "MAX_TIME", "RATE_RANGE", "RATE_LIMIT_RANGE", "SIGNAL_TYPES", "SCENARIO_TYPES", "Signal", "Requirements", "Scenario", "parse_simulate", "parse_rate_limits"]
+__all__ = ["MAX_SAMPLES", "MAX_SUBSTEPS", "MAX_RK4_STEPS", "MAX_FLIGHT_STEPS", "RISE_TIME_RATIO_RANGE",
+           "TRACKING_ERROR_RANGE", "MAX_SIGNAL", "MIN_AMPLITUDE", "MAX_TIME", "RATE_RANGE", "RATE_LIMIT_RANGE", "SIGNAL_TYPES", "SCENARIO_TYPES", "Signal", "Requirements", "Scenario", "parse_simulate", "parse_rate_limits"]
 
 #: Command / input signal forms.
 SIGNAL_TYPES: tuple[str, ...] = ("step", "pulse", "doublet", "ramp", "table")
@@ -43,6 +44,22 @@ MAX_SAMPLES: int = 200_000
 MAX_SUBSTEPS: int = 1000
 #: Largest number of RK4 steps of one flight (samples x steps per period): beyond it a flight runs for hours.
 MAX_RK4_STEPS: int = 20_000_000
+#: Largest total work of a config's flights: RK4 steps summed over every point flown, every scenario
+#: and controller (points x samples x steps per period). A point-step costs about 5 us of CPU with
+#: the law (the README's 708 F-16 flights of 2,000 steps: 7.4 s), so 1e9 is about 1.5 h of CPU,
+#: as long as the largest grid a run accepts by default; ``where = "nodes"`` on a 20,000-point grid
+#: flying 10 s at 100 Hz is 4e8. Beyond it a typo (``rate``, ``duration``, ``max_step``, a huge grid)
+#: would start a flight stage of days after the whole design.
+MAX_FLIGHT_STEPS: float = 1e9
+#: CPU seconds per RK4 point-step (with the law), for the estimate in the refusal.
+_SECONDS_PER_STEP: float = 5.2e-6
+#: Accepted ``requirements.rise_time_ratio``: a rise time 100 x faster or slower than the reference
+#: model's is no model following (1e-300 or 1e300 would pass or fail every point vacuously).
+RISE_TIME_RATIO_RANGE: tuple[float, float] = (1e-2, 1e2)
+#: Accepted ``requirements.tracking_error`` (peak error / |amplitude|): below 1e-6 of the step the
+#: error is the trim's and integration's rounding, above 1e3 x the step it bounds nothing a flight
+#: that completed can reach.
+TRACKING_ERROR_RANGE: tuple[float, float] = (1e-6, 1e3)
 #: Largest magnitude of a command or input signal (``amplitude``, table ``values``): a deviation
 #: from trim, in the variable's unit. 1e6 is beyond any flight command in any unit system (1e6 deg/s,
 #: 1e6 g, 1e6 ft); a 1e300 step overflowed the law's errors and integrators (the flight stopped 'not finite').
@@ -346,6 +363,10 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
             raise ConfigError(f"{w}.duration: {duration:g} s at {rate:g} Hz is {duration * rate:.3g} controller samples; "
                               f"expected at most {MAX_SAMPLES:,} (shorten the flight or lower the rate)")
         max_step = as_float(t.get("max_step", 0.005), f"{w}.max_step", positive=True)
+        if "max_step" in t and max_step > (1.0 + 1e-9) / rate:  # the default 0.005 s is one step per period above 200 Hz
+            raise ConfigError(f"{w}.max_step: got {max_step:g} s, expected at most the controller period {1.0 / rate:g} s "
+                              f"(rate {rate:g} Hz): the plant takes at least one RK4 step per period, so a longer step "
+                              "is never taken")
         n_sub = max(1, math.ceil(1.0 / (rate * max_step) - 1e-9))
         if n_sub > MAX_SUBSTEPS:
             raise ConfigError(f"{w}.max_step: {max_step:g} s at {rate:g} Hz is {n_sub:,} RK4 steps per controller period; "
@@ -374,10 +395,12 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
             inputs[u] = _signals(val, f"{w}.inputs.{u}", duration, 1.0 / rate)
         req_t = as_table(t.get("requirements", {}), f"{w}.requirements")
         check_keys(req_t, ["rise_time_ratio", "tracking_error"], f"{w}.requirements")
-        req = Requirements(
-            as_float(req_t["rise_time_ratio"], f"{w}.requirements.rise_time_ratio", positive=True) if "rise_time_ratio" in req_t else None,
-            as_float(req_t["tracking_error"], f"{w}.requirements.tracking_error", positive=True) if "tracking_error" in req_t else None,
-        )
+        req = Requirements(*(
+            within(as_float(req_t[k], f"{w}.requirements.{k}", positive=True), f"{w}.requirements.{k}", *bounds,
+                   hint=hint) if k in req_t else None
+            for k, bounds, hint in (
+                ("rise_time_ratio", RISE_TIME_RATIO_RANGE, "the largest rise time over the reference model's"),
+                ("tracking_error", TRACKING_ERROR_RANGE, "the peak |y - y_ref| over the command's |amplitude|"))))
         hist_raw = t.get("histories", [0] if kind == "manoeuvre" else [])
         if not isinstance(hist_raw, list):
             raise ConfigError(f"{w}.histories: got {hist_raw!r}, expected a list of point indices or points")
@@ -413,12 +436,37 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
         controllers = tuple(dict.fromkeys(as_str(c, f"{w}.controllers[{k}]", CONTROLLERS) for k, c in enumerate(ctl_raw)))
         out.append(Scenario(name, kind, where, duration, rate, commands, inputs, req, tuple(histories), max_step, holes,
                             method, scheduling, unc, controllers))
+    _check_flight_work(out, axes)
     names = {sc.name for sc in out}
     for k, sc in enumerate(out):
         if "adaptive" in sc.controllers and f"{sc.name}_adaptive" in names:
             raise ConfigError(f"simulate[{k}].controllers: the adaptive results of '{sc.name}' go to '{sc.name}_adaptive', "
                               "which is another scenario's name; expected distinct names")
     return out
+
+
+def _check_flight_work(scenarios: Sequence[Scenario], axes: Mapping[str, tuple]) -> None:
+    """Refuse scenarios whose RK4 steps over every point flown exceed :data:`MAX_FLIGHT_STEPS`
+    (when the point counts are known: listed points, or the grid's breakpoint counts)."""
+    work = []
+    for k, sc in enumerate(scenarios):
+        n_points = _point_count(sc.where, axes)
+        if n_points is None:
+            continue
+        n_sub = max(1, math.ceil(1.0 / (sc.rate * sc.max_step) - 1e-9))
+        work.append((float(n_points) * sc.n_samples * n_sub * len(sc.controllers), k, sc, n_points, n_sub))
+    total = sum(w[0] for w in work)
+    if total <= MAX_FLIGHT_STEPS:
+        return
+    steps, k, sc, n_points, n_sub = max(work, key=lambda w: w[0])
+    where = sc.where if isinstance(sc.where, str) else "the listed points"
+    ctl = f" x {len(sc.controllers)} controllers" if len(sc.controllers) > 1 else ""
+    hours = total * _SECONDS_PER_STEP / 3600
+    raise ConfigError(
+        f"simulate[{k}]: '{sc.name}' flies {n_points:,} points ({where}) x {sc.n_samples:,} samples x {n_sub:,} RK4 steps "
+        f"per period{ctl} = {steps:.3g} point-steps ({total:.3g} for all {len(scenarios)} scenario(s), about {hours:.2g} h "
+        f"of CPU); expected at most {MAX_FLIGHT_STEPS:,.0f}: fly listed points or cell_centres of a coarser grid, "
+        "shorten the flight, lower the rate or raise max_step")
 
 
 def parse_rate_limits(raw: Any, model: Any) -> dict[str, float]:
