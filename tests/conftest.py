@@ -4,7 +4,12 @@ import hashlib
 import os
 from pathlib import Path
 
-import numpy as np
+# One BLAS thread (set before numpy loads; subprocesses inherit it): the suite's matrices are at
+# most a few dozen wide, where OpenBLAS's second thread only spins (test_adaptive: 19 s of CPU
+# with it, 14 s without, the same wall time) and competes with the tests' own worker processes.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 import pytest
 
 # The suite never starts background compiles of model code (tests/envelope/test_compiled.py
