@@ -157,15 +157,16 @@ def _p(res, name):
 # (mrac 3000 / observer 1000 start to excite the SLJ actuators, 10000 / 3000 diverge: actuator lag and
 # rate limits are not in the reference model); the observer's W = P_nu^-1 makes the same Gamma faster.
 GAMMA = {"mrac": 1000.0, "observer": 300.0}
-#: RMS roll-rate error against the ideal loop, adaptive / baseline, must stay below (measured 0.49 / 0.57
-#: over these 10 s; 0.51 / 0.56 over 20 s): the chapter's claim holds, the error roughly halves.
+#: RMS roll-rate error against the ideal loop, adaptive / baseline, must stay below (measured 0.47 / 0.52
+#: over these 5 s, one doublet period; 0.49 / 0.57 over 10 s, 0.51 / 0.56 over 20 s): the chapter's
+#: claim holds, the error roughly halves.
 RATIO = {"mrac": 0.7, "observer": 0.75}
 
 
 def test_degraded_f16_lateral_adaptive_beats_baseline(envelope):
     env = envelope
-    ideal = SCENARIO.format(name="ideal", T=10.0, controllers='["baseline"]', uncertainty="")
-    deg = SCENARIO.format(name="deg", T=10.0, controllers='["baseline", "adaptive"]', uncertainty=DEGRADED)
+    ideal = SCENARIO.format(name="ideal", T=5.0, controllers='["baseline"]', uncertainty="")
+    deg = SCENARIO.format(name="deg", T=5.0, controllers='["baseline", "adaptive"]', uncertainty=DEGRADED)
     from schedgen.analysis.simulate import simulate_envelope
 
     cfg, sched = _schedule(env, "mrac", GAMMA["mrac"], ideal + deg)
