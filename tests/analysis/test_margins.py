@@ -541,14 +541,25 @@ def test_multiloop_input_peak_off_the_coarse_maximum(lateral):
     res = compute_margins(*(x[i : i + 1] for x in mats), inputs, states, spec)
     L_in, _ = ct_loops_lagged(*(x[i] for x in mats))
     S = ct.feedback(ct.ss([], [], [], np.eye(2)), L_in)
-    w = np.logspace(-2, 2, 8001)
-    M = np.moveaxis(S(1j * w), -1, 0) - 0.5 * np.eye(2)
     Q = np.exp(1j * np.linspace(0, 2 * np.pi, 1441))
-    tr = M[:, None, 0, 0] + M[:, None, 1, 1] * Q
-    det = (M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0])[:, None] * Q
-    disc = np.sqrt(tr**2 - 4 * det)
-    mu = (np.maximum(np.abs(tr + disc), np.abs(tr - disc)) / 2).max()
+
+    def brute_mu(w):  # max over theta of rho(M diag(1, e^{j theta})), per frequency
+        M = np.moveaxis(S(1j * w), -1, 0) - 0.5 * np.eye(2)
+        tr = M[:, None, 0, 0] + M[:, None, 1, 1] * Q
+        det = (M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0])[:, None] * Q
+        disc = np.sqrt(tr**2 - 4 * det)
+        return (np.maximum(np.abs(tr + disc), np.abs(tr - disc)) / 2).max(axis=1)
+
+    # 200/decade, then 4,000/decade over two coarse steps either side of every local maximum
+    # within 10 % of the highest (as dense there as 8,001 points over the four decades)
+    w = np.logspace(-2, 2, 801)
+    coarse = brute_mu(w)
+    peaks = [k for k in range(1, len(w) - 1) if coarse[k] >= coarse[k - 1] and coarse[k] >= coarse[k + 1]
+             and coarse[k] >= 0.9 * coarse.max()]
+    assert len(peaks) >= 2  # the case: more than one candidate peak
+    mu = max(coarse.max(), *(brute_mu(np.logspace(np.log10(w[k - 2]), np.log10(w[min(k + 2, len(w) - 1)]), 81)).max()
+                             for k in peaks))
     ours = 1.0 / res.multiloop_input_disk_margin[0]
-    # Osborne is exact for 2 x 2; the sampled brute force (2000/decade, 0.25 deg) sits below
+    # Osborne is exact for 2 x 2; the sampled brute force (4000/decade at the peaks, 0.25 deg) sits below
     assert ours >= mu * (1 - 1e-9)
     assert ours == pytest.approx(mu, rel=1e-5)
