@@ -551,7 +551,7 @@ def test_multiloop_input_peak_off_the_coarse_maximum(lateral):
         return (np.maximum(np.abs(tr + disc), np.abs(tr - disc)) / 2).max(axis=1)
 
     # 200/decade, then 4,000/decade over two coarse steps either side of every local maximum
-    # within 10 % of the highest (as dense there as 8,001 points over the four decades)
+    # within 10 % of the highest (denser there than the 8,001 points over four decades it replaces)
     w = np.logspace(-2, 2, 801)
     coarse = brute_mu(w)
     peaks = [k for k in range(1, len(w) - 1) if coarse[k] >= coarse[k - 1] and coarse[k] >= coarse[k + 1]
