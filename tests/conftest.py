@@ -18,6 +18,10 @@ os.environ.setdefault("SCHEDGEN_COMPILE", "0")
 # Nor does it read every schedule once in a forked child before opening it (~0.1 s a file, about
 # 20 s of the suite): the tests of that probe (test_hostile5) switch it on.
 os.environ.setdefault("SCHEDGEN_PROBE", "0")
+# Nor JIT-compiles its flights' RK4 steps (gcc, about 1.5 s a model): its flights are a few points
+# for a second or two, faster on CasADi's virtual machine. test_simulate's
+# test_jit_flies_as_the_virtual_machine switches it on and compares.
+os.environ.setdefault("SCHEDGEN_NO_JIT", "1")
 
 from hypothesis import settings
 

@@ -281,6 +281,33 @@ def test_zero_command_stays_at_trim(built):
     assert np.abs(fl.u - u0[:, None, :]).max() <= 1e-6
 
 
+def test_jit_flies_as_the_virtual_machine(built, monkeypatch):
+    """The suite flies on CasADi's virtual machine (conftest: SCHEDGEN_NO_JIT=1, a JIT compile costs
+    more than its small flights); the JIT-compiled RK4 (gcc -O1, the same expression graph) flies the
+    same: every state within 1e-9 of its range over 1 s of roll steps at the six nodes (measured:
+    identical to the bit; the bound leaves room for another compiler's rounding)."""
+    from schedgen.analysis.simulate.integrate import jit_available
+
+    cfg, env, path = built
+    sched = open_schedule(path)
+    model = cfg.model()
+    sc = dataclasses.replace(_scenario(cfg, "roll"), duration=1.0)
+    law = ScheduledLaw(sched, model.states, model.inputs, model.outputs, input_limits=model.input_limits)
+    act = Actuators(law.driven, {}, {u: model.input_limits[u] for u in law.driven}, {})
+    x0, u0 = env.x.reshape(-1, 13), env.u.reshape(-1, 4)
+    monkeypatch.setenv("SCHEDGEN_NO_JIT", "0")
+    if not jit_available():
+        pytest.skip("no C compiler: the JIT is not used")
+    jit = fly(sc, law, model, act, x0, u0)
+    monkeypatch.setenv("SCHEDGEN_NO_JIT", "1")
+    vm = fly(sc, law, model, act, x0, u0)
+    assert jit.completed.all() and vm.completed.all()
+    scale = np.ptp(vm.x, axis=(0, 1)) + np.abs(vm.x).max(axis=(0, 1)) * 1e-6
+    print(f"\nJIT vs VM: largest state difference {(np.abs(jit.x - vm.x).max(axis=(0, 1)) / scale).max():.2g} of its range")
+    assert (np.abs(jit.x - vm.x).max(axis=(0, 1)) <= 1e-9 * scale).all()
+    assert np.abs(vm.x[:, :, model.states.index("p")]).max() > 0.05  # it rolled
+
+
 def test_cli_writes_simulation(simulated):
     p, output = simulated
     assert "simulate 'roll'" in output and "simulate 'pull'" in output
