@@ -166,6 +166,18 @@ def adaptive_2x2(tmp_path_factory) -> Path:
     return d / "s.h5"
 
 
+@pytest.fixture(scope="session")
+def small_schedule(tmp_path_factory) -> Path:
+    """:data:`SMALL` trimmed and designed once per session (no margins); copy it before changing it."""
+    return build_schedule(tmp_path_factory.mktemp("small"), SMALL)
+
+
+@pytest.fixture(scope="session")
+def small_3d_schedule(tmp_path_factory) -> Path:
+    """:data:`SMALL_3D` trimmed and designed once per session (no margins); copy it before changing it."""
+    return build_schedule(tmp_path_factory.mktemp("small_3d"), SMALL_3D)
+
+
 def build_schedule(directory: Path, text: str, name: str = "sched.h5") -> Path:
     """Trim and design ``text`` into ``directory/name`` with the real pipeline."""
     cfg_path = directory / (name + ".toml")

@@ -7,7 +7,6 @@ import shutil
 
 import h5py
 import pytest
-from conftest import SMALL, build_schedule
 from typer.testing import CliRunner
 
 from schedgen.analysis.check import check_schedule, format_report
@@ -18,8 +17,8 @@ runner = CliRunner()
 
 
 @pytest.fixture(scope="module")
-def small(tmp_path_factory):
-    return build_schedule(tmp_path_factory.mktemp("check"), SMALL)
+def small(small_schedule):
+    return small_schedule  # read only here (copied where changed)
 
 
 @pytest.fixture

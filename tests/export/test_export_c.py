@@ -17,7 +17,6 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import SMALL, SMALL_3D, build_schedule
 from typer.testing import CliRunner
 
 from schedgen.cli import app
@@ -103,8 +102,8 @@ def _agree(tmp_path, path, n=400):
             at += w
 
 
-def test_header_matches_python_2d(tmp_path):
-    path = build_schedule(tmp_path, SMALL)
+def test_header_matches_python_2d(small_schedule, tmp_path):
+    path = small_schedule
     export_c(path, tmp_path / "gains.h")
     text = (tmp_path / "gains.h").read_text()
     assert "config sha256" in text and open_schedule(path).config_sha256 in text
@@ -113,8 +112,8 @@ def test_header_matches_python_2d(tmp_path):
     _agree(tmp_path, path)
 
 
-def test_header_matches_python_3d_cli(tmp_path):
-    path = build_schedule(tmp_path, SMALL_3D)
+def test_header_matches_python_3d_cli(small_3d_schedule, tmp_path):
+    path = small_3d_schedule
     r = runner.invoke(app, ["export-c", str(path), "-o", str(tmp_path / "gains.h"), "--loop", "lateral"])
     assert r.exit_code == 0, r.output
     text = (tmp_path / "gains.h").read_text()
@@ -143,12 +142,12 @@ def test_export_errors(tmp_path):
     assert r.exit_code == 1 and r.output.startswith("error: schedule:") and "Traceback" not in r.output
 
 
-def test_a_query_within_rounding_of_a_node_next_to_a_hole_is_that_node(tmp_path):
+def test_a_query_within_rounding_of_a_node_next_to_a_hole_is_that_node(small_schedule, tmp_path):
     """An aircraft trimmed at a designed node next to a hole reads its airspeed back a few ulp off
     (the Aerosonde's sqrt(u^2 + v^2 + w^2): 3.6e-15 m/s): Python and C take the node itself (no
     filled hole, no ``holes="error"``), values exactly the stored node's. A query 1e-9 of a cell
     toward the hole does touch it (the snap is only rounding's width, tables.NODE_SNAP)."""
-    path = build_schedule(tmp_path, SMALL)
+    path = small_schedule
     sched = open_schedule(path)
     loop = "pitch"
     L = sched.loop(loop)

@@ -7,7 +7,7 @@ import shutil
 import sys
 
 import pytest
-from conftest import SMALL, SMALL_3D, build_schedule
+from conftest import SMALL, build_schedule
 from typer.testing import CliRunner
 
 from schedgen.cli import app
@@ -94,8 +94,8 @@ def test_figures_drawn_in_parallel_equal_serial_ones(with_margins, no_margins, p
         render_all([lambda: 1, bad, lambda: 3], workers=2)
 
 
-def test_plots_3d_slice_and_cli(tmp_path):
-    path = build_schedule(tmp_path, SMALL_3D)
+def test_plots_3d_slice_and_cli(small_3d_schedule, tmp_path):
+    path = small_3d_schedule
     r = runner.invoke(app, ["plot", str(path), "-o", str(tmp_path / "p3"), "--loop", "pitch"])
     assert r.exit_code == 0, r.output
     assert sorted(p.name for p in (tmp_path / "p3").iterdir()) == ["envelope.png", "gains_pitch.png"]

@@ -12,15 +12,14 @@ import h5py
 import numpy as np
 import pytest
 import scipy.linalg
-from conftest import SMALL, build_schedule
 
 from schedgen.errors import LookupError_
 from schedgen.schedule.lookup import open_schedule
 
 
 @pytest.fixture(scope="module")
-def sched(tmp_path_factory):
-    return open_schedule(build_schedule(tmp_path_factory.mktemp("ctl"), SMALL))
+def sched(small_schedule):
+    return open_schedule(small_schedule)
 
 
 def _expm_step(A, B, C, D, t):

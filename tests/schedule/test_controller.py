@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import SMALL, build_schedule
 
 from schedgen.analysis.simulate import Signal
 from schedgen.errors import ConfigError
@@ -20,9 +19,8 @@ from schedgen.schedule.controller import ScheduledLaw
 
 
 @pytest.fixture(scope="module")
-def sched_env(tmp_path_factory):
-    path = build_schedule(tmp_path_factory.mktemp("law"), SMALL)
-    return open_schedule(path), pipeline.read_envelope(path)
+def sched_env(small_schedule):
+    return open_schedule(small_schedule), pipeline.read_envelope(small_schedule)
 
 
 def _law(sched, **kw):

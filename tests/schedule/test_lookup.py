@@ -15,7 +15,6 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
-from conftest import SMALL, SMALL_3D, build_schedule
 from scipy.interpolate import RegularGridInterpolator
 
 from schedgen.errors import LookupError_, ScheduleFileError
@@ -24,13 +23,13 @@ from schedgen.schedule.file import FORMAT, ensure_scale, write_variable
 
 
 @pytest.fixture(scope="module")
-def small(tmp_path_factory) -> Path:
-    return build_schedule(tmp_path_factory.mktemp("lookup"), SMALL)
+def small(small_schedule) -> Path:
+    return small_schedule  # read only here (copied where changed)
 
 
 @pytest.fixture(scope="module")
-def small3d(tmp_path_factory) -> Path:
-    return build_schedule(tmp_path_factory.mktemp("lookup3d"), SMALL_3D)
+def small3d(small_3d_schedule) -> Path:
+    return small_3d_schedule
 
 
 def synthetic(path: Path, axes: dict[str, np.ndarray], fn, designed: np.ndarray | None = None) -> Path:
