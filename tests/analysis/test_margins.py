@@ -478,24 +478,26 @@ def _optimized_bound_peaks(S, lo: float, hi: float, q: int = 3, samples: int = 1
 
     x = [np.zeros(q - 1)]
 
-    def bound(w: float) -> float:
+    def bound(w: float, tol: tuple[float, float] = (1e-10, 1e-14)) -> float:
         Mk = S(1j * w) - 0.5 * np.eye(q)
 
         def f(y):
             d = np.exp(np.r_[0.0, y])
             return np.linalg.norm(d[:, None] * Mk / d[None, :], 2)
 
-        r = minimize(f, x[0], method="Nelder-Mead", options={"xatol": 1e-10, "fatol": 1e-14, "maxiter": 8000})
+        r = minimize(f, x[0], method="Nelder-Mead", options={"xatol": tol[0], "fatol": tol[1], "maxiter": 8000})
         x[0] = r.x
         return float(r.fun)
 
+    # the samples only locate the local maxima (to ~1e-8 relative, far inside the gaps between
+    # them); every peak's value is then found at the full tolerances
     t = np.linspace(np.log(lo), np.log(hi), samples)
-    vals = np.array([bound(np.exp(tk)) for tk in t])
+    vals = np.array([bound(np.exp(tk), (1e-5, 1e-9)) for tk in t])
     peaks = []
     for k in np.nonzero((vals[1:-1] > vals[:-2]) & (vals[1:-1] > vals[2:]))[0] + 1:
         r = minimize_scalar(lambda tt: -bound(np.exp(tt)), bounds=(t[k - 1], t[k + 1]), method="bounded",
                             options={"xatol": 1e-9})
-        peaks.append(max(-r.fun, vals[k]))
+        peaks.append(max(-r.fun, bound(np.exp(t[k]))))
     return peaks
 
 
