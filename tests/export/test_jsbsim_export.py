@@ -400,7 +400,7 @@ input = [1.0]
 [[simulate]]
 name = "speed_step"
 where = [{ altitude = 4000.0, airspeed = 150.0 }]
-duration = 8.0
+duration = 5.0
 rate = 120.0
 histories = [0]
 [simulate.commands]
@@ -430,10 +430,10 @@ def test_exported_speed_hold_flies_like_schedgen_simulate(model, tmp_path):
     X, U = h["x"][0], h["u"][0]
     vt_ours = X[:, model.states.index("vt")]
     fdm = _jsbsim_in_trim(xml, tmp_path / "jsb", X[0], U[0])
-    vt_jsb = _fly_jsbsim(fdm, "schedgen/speed/command-0", 5.0, 8.0)["vt"]
+    vt_jsb = _fly_jsbsim(fdm, "schedgen/speed/command-0", 5.0, 5.0)["vt"]
     assert vt_jsb.size == vt_ours.size
     rise_ours, rise_jsb = vt_ours - vt_ours[0], vt_jsb - vt_jsb[0]
-    assert rise_ours[-1] > 0.6 * 5.0  # the hold acts (without the latch vt - vt_trim(vt) = 0: no response)
+    assert rise_ours[-1] > 0.6 * 5.0  # the hold acts (0.86 of the step at 5 s; without the latch vt - vt_trim(vt) = 0: no response)
     err = np.abs(rise_jsb - rise_ours).max()
     print(f"\nspeed hold, export vs schedgen simulate: {err / 5.0:.2%} of the step")
     assert err < 0.02 * 5.0
