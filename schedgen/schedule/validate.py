@@ -225,55 +225,86 @@ class _Checker:
         axes = {n: i for i, n in enumerate(names)}
         scale_names: dict[Any, str] = {}
         self._scale_mismatch: tuple[str, int, str] | None = None
+        # h5py's low-level API: the high-level Dataset, dims and name objects the walk would make
+        # for every dataset were half the cost of opening a schedule (0.19 s for a 2 x 2 file)
+        from h5py import h5d, h5ds, h5i, h5o
 
-        def scale_of(ds: h5py.Dataset, i: int) -> str:
-            dim = ds.dims[i]
-            if not len(dim):
+        def text(raw: bytes) -> str:  # as h5py names objects: UTF-8, else the bytes' repr
+            try:
+                return raw.decode("utf-8")
+            except UnicodeDecodeError:
+                return str(raw)
+
+        def scale_of(dsid: Any, i: int) -> str:
+            if not h5ds.get_num_scales(dsid, i):
                 return ""
-            sc = dim[0]
-            if sc.id not in scale_names:
-                scale_names[sc.id] = sc.name
-            return scale_names[sc.id]
+            found: list[Any] = []
+            h5ds.iterate(dsid, i, found.append, 0)
+            sc = found[0]
+            if sc not in scale_names:
+                scale_names[sc] = text(h5i.get_name(sc))
+            return scale_names[sc]
 
-        def visit(name: str, obj: object) -> None:
-            if isinstance(obj, h5py.Dataset) and self._scale_mismatch is None and name.rsplit("/", 1)[-1] not in axes:
+        def visit(raw: bytes, info: Any) -> tuple[str, str] | None:
+            if info.type != h5o.TYPE_DATASET:
+                return None
+            name = text(raw)
+            dsid = h5d.open(self.f.id, raw)
+            shape = dsid.shape  # None for an empty (null) dataspace
+            size = 0 if shape is None else int(np.prod(shape, dtype=np.float64))
+            if self._scale_mismatch is None and name.rsplit("/", 1)[-1] not in axes:
                 # (an axis: each stage group holds a copy of the axes as its scales)
-                for i in range(min(obj.ndim, len(names))):
+                for i in range(min(dsid.rank, len(names))):
                     try:
-                        scale = scale_of(obj, i)
+                        scale = scale_of(dsid, i)
                     except (RuntimeError, OSError, KeyError, ValueError):  # a scale replaced by a plain dataset:
                         continue  # the label checks name it
                     base = scale.rsplit("/", 1)[-1]
                     if base in axes and axes[base] != i:
                         self._scale_mismatch = (name, i, scale)
                         break
-            if isinstance(obj, h5py.Dataset) and file_bytes is not None:
-                declared = int(np.prod(obj.shape, dtype=np.float64) * obj.dtype.itemsize) if obj.shape else obj.dtype.itemsize
+            if file_bytes is not None:
+                itemsize = dsid.dtype.itemsize
+                declared = int(np.prod(shape, dtype=np.float64) * itemsize) if shape else itemsize
                 if declared > limit:
-                    self.fail(f"/{name}", f"declares {obj.shape} values ({declared / 1e9:.3g} GB), more than the "
-                                          f"{file_bytes / 1e6:.3g} MB file holds (compressed or unallocated storage)")
-                if obj.size and obj.id.get_storage_size() == 0:  # h5py create_dataset(shape=...) never written
-                    self.fail(f"/{name}", "was never written (no storage allocated: it would read as its fill value, "
-                                          "e.g. zero gains at designed nodes)")
+                    return (f"/{name}", f"declares {shape} values ({declared / 1e9:.3g} GB), more than the "
+                                        f"{file_bytes / 1e6:.3g} MB file holds (compressed or unallocated storage)")
+                if size and dsid.get_storage_size() == 0:  # h5py create_dataset(shape=...) never written
+                    return (f"/{name}", "was never written (no storage allocated: it would read as its fill value, "
+                                        "e.g. zero gains at designed nodes)")
+            return None
 
-        self.f.visititems(visit)
+        def guarded(raw: bytes, info: Any) -> Any:
+            try:
+                return visit(raw, info)
+            except Exception as exc:  # noqa: BLE001 - re-raised below, outside HDF5
+                return exc
+
+        # a problem stops the walk and is raised outside HDF5's callback (an exception raised in
+        # one reaches the caller as a SystemError)
+        problem = h5o.visit(self.f.id, guarded, info=True)
+        if isinstance(problem, Exception):
+            raise problem
+        if problem is not None:
+            self.fail(*problem)
 
     def links(self) -> None:
         """No external link: a schedule is one self-contained file. HDF5 would follow one into
         any other file (serving its data as this file's, or blocking on a FIFO)."""
-        groups, seen = [self.f], {self.f.id}
-        while groups:
-            g = groups.pop()
-            for key in g:
-                link = g.get(key, getlink=True)
-                if isinstance(link, h5py.ExternalLink):
-                    self.fail(f"{g.name.rstrip('/')}/{key}", f"is an external link to '{link.filename}' "
-                                                            f"{link.path}; expected data in this file")
-                if isinstance(link, h5py.HardLink):
-                    child = g[key]
-                    if isinstance(child, h5py.Group) and child.id not in seen:  # a group linked twice: once
-                        seen.add(child.id)
-                        groups.append(child)
+        from h5py import h5l
+
+        def visit(raw: bytes, info: Any) -> bytes | None:
+            # H5Lvisit: every link once, into each group once (a group linked twice is walked once),
+            # never through a soft or external link; nothing is opened. The first external link
+            # stops the walk (it is read and reported outside HDF5's callback)
+            return raw if info.type == h5l.TYPE_EXTERNAL else None
+
+        raw = self.f.id.links.visit(visit, info=True)
+        if raw is not None:
+            filename, path = (x.decode("utf-8", "replace") if isinstance(x, bytes) else str(x)
+                              for x in self.f.id.links.get_val(raw))
+            self.fail(f"/{raw.decode('utf-8', 'replace')}", f"is an external link to '{filename}' {path}; "
+                                                            "expected data in this file")
 
     # -- the parts ----------------------------------------------------------------------------
 
