@@ -4,7 +4,12 @@ import hashlib
 import os
 from pathlib import Path
 
-import numpy as np
+# One BLAS thread (set before numpy loads; subprocesses inherit it): the suite's matrices are at
+# most a few dozen wide, where OpenBLAS's second thread only spins (test_adaptive: 19 s of CPU
+# with it, 14 s without, the same wall time) and competes with the tests' own worker processes.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
 import pytest
 
 # The suite never starts background compiles of model code (tests/envelope/test_compiled.py
@@ -13,6 +18,10 @@ os.environ.setdefault("SCHEDGEN_COMPILE", "0")
 # Nor does it read every schedule once in a forked child before opening it (~0.1 s a file, about
 # 20 s of the suite): the tests of that probe (test_hostile5) switch it on.
 os.environ.setdefault("SCHEDGEN_PROBE", "0")
+# Nor JIT-compiles its flights' RK4 steps (gcc, about 1.5 s a model): its flights are a few points
+# for a second or two, faster on CasADi's virtual machine. test_simulate's
+# test_jit_flies_as_the_virtual_machine switches it on and compares.
+os.environ.setdefault("SCHEDGEN_NO_JIT", "1")
 
 from hypothesis import settings
 
@@ -155,6 +164,18 @@ def adaptive_2x2(tmp_path_factory) -> Path:
     code, _, err = cli("run", d / "c.toml", "-o", d / "s.h5", "-q", "-j", "1", "--no-simulate")
     assert code == 0, err
     return d / "s.h5"
+
+
+@pytest.fixture(scope="session")
+def small_schedule(tmp_path_factory) -> Path:
+    """:data:`SMALL` trimmed and designed once per session (no margins); copy it before changing it."""
+    return build_schedule(tmp_path_factory.mktemp("small"), SMALL)
+
+
+@pytest.fixture(scope="session")
+def small_3d_schedule(tmp_path_factory) -> Path:
+    """:data:`SMALL_3D` trimmed and designed once per session (no margins); copy it before changing it."""
+    return build_schedule(tmp_path_factory.mktemp("small_3d"), SMALL_3D)
 
 
 def build_schedule(directory: Path, text: str, name: str = "sched.h5") -> Path:
