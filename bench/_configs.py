@@ -34,11 +34,11 @@ def f16_grid(n_altitude: int, n_airspeed: int | None = None, airspeed: tuple[flo
     A 1-point grid is the pair of range starts.
     """
     n_airspeed = n_altitude if n_airspeed is None else n_airspeed
-    grid = (
-        "[grid]\n"
-        f"altitude = {{ start = {altitude[0]}, stop = {altitude[1]}, num = {n_altitude} }}     # ft\n"
-        f"airspeed = {{ start = {airspeed[0]}, stop = {airspeed[1]}, num = {n_airspeed} }}     # ft/s\n\n"
-    )
+
+    def axis(span: tuple[float, float], num: int) -> str:  # one point: a list (num = 1 keeps only start)
+        return f"[{span[0]}]" if num == 1 else f"{{ start = {span[0]}, stop = {span[1]}, num = {num} }}"
+
+    grid = f"[grid]\naltitude = {axis(altitude, n_altitude)}     # ft\nairspeed = {axis(airspeed, n_airspeed)}     # ft/s\n\n"
     text, count = re.subn(r"^\[grid\]\n.*?(?=^\[)", grid, F16.read_text(), count=1, flags=re.S | re.M)
     if count != 1:
         raise SystemExit(f"{F16}: no [grid] section to replace")
