@@ -50,7 +50,7 @@ class TrimResult:
     residual : numpy.ndarray
         (N,) largest absolute trim residual at the returned solution (NaN if none).
     method : list of str
-        ``"newton"``, ``"continuation"``, ``"bounded"`` or ``""`` per point.
+        ``"newton"``, ``"continuation"`` or ``"bounded"`` per feasible point, ``""`` elsewhere.
     """
 
     x: np.ndarray
@@ -698,6 +698,9 @@ def trim_grid(
         reason[k] = text
     feasible = np.array([ok[k] and not reason[k] for k in range(n)], dtype=np.int8)
     bad = feasible == 0
+    # the solver of a trim, where there is one: what continuation finds at a point without a
+    # trim depends on which neighbours its chunk holds, and nothing of it is kept
+    method[bad] = ""
     x[bad], u[bad], y[bad] = np.nan, np.nan, np.nan
     res = np.where(np.isfinite(res), res, np.nan)
     return TrimResult(x=x, u=u, y=y, feasible=feasible, reason=reason, residual=res, method=list(method))

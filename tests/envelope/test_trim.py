@@ -148,7 +148,10 @@ def test_compose_by_names_places_each_role():
 
 def test_reasons_do_not_depend_on_chunking_and_quote_no_search_box_values():
     """Infeasibility reasons are a property of the point: the same with 1, 2 or 6 altitude rows
-    per chunk (continuation sees different neighbours), and no control deflection is quoted
+    per chunk (continuation sees different neighbours), as are the solver labels and residuals
+    (a point without a trim has no solver: what continuation reached there depended on the
+    chunk, e.g. 'continuation' at 15,172 ft, 150 ft/s of a 30 x 30 grid in chunks of 512 and ''
+    in chunks of 64), and no control deflection is quoted
     beyond its limits (the values Newton's widened search box allows are not a trim)."""
     import re
 
@@ -168,5 +171,8 @@ xcg = [0.35, 0.38]
     for env in envs[1:]:
         np.testing.assert_array_equal(env.feasible, envs[0].feasible)
         np.testing.assert_array_equal(env.reason, envs[0].reason)
+        np.testing.assert_array_equal(env.method, envs[0].method)  # a solver only where a trim is
+        np.testing.assert_array_equal(env.residual, envs[0].residual)
+    assert set(envs[0].method[envs[0].feasible == 0].ravel()) == {""}
     for reason in envs[0].reason.ravel():
         assert not re.search(r"(elevator|aileron|rudder) -?[\d.]+ deg (above|below) limits", reason), reason
