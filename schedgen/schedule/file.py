@@ -730,25 +730,45 @@ def _read_everything(path: str | Path) -> str:
     error"`` of the first that cannot be read, ``""`` if all can. A file HDF5 cannot open raises
     (the readers report that)."""
     limit = 2 * os.stat(path).st_size + 65536
+    # on h5py's low-level API (a high-level object per dataset cost ~0.3 ms: 0.2 s for a
+    # schedule of 600 datasets, paid by every command that opens one)
     with h5py.File(path, "r") as f:
         found: list[str] = []
 
-        def visit(name: str, obj: Any) -> Any:
+        def attributes(oid: Any, values: bool) -> None:
+            for k in range(h5py.h5a.get_num_attrs(oid)):
+                attr = h5py.h5a.open(oid, index=k)  # its header: the name, type and space
+                try:
+                    if values and attr.shape is not None:  # (None: an empty attribute, no value)
+                        out = np.empty(attr.shape, dtype=attr.dtype)
+                        attr.read(out)
+                finally:
+                    attr.close()
+
+        def visit(name: bytes) -> Any:
             try:
-                if isinstance(obj, h5py.Dataset):
-                    list(obj.attrs)  # the names walk every attribute header; the values are units and
-                    if obj.size * obj.dtype.itemsize <= limit:  # scale references, 80 % of the cost
-                        obj[()]
-                else:
-                    list(obj.attrs.items())  # a group's attributes: the provenance, the config text
+                oid = h5py.h5o.open(f.id, name)
+                try:
+                    if isinstance(oid, h5py.h5d.DatasetID):
+                        attributes(oid, False)  # the names walk every attribute header; the values
+                        dtype = oid.dtype       # are units and scale references, 80 % of the cost
+                        shape = oid.shape  # (None: an empty dataset, no values)
+                        if shape is not None and int(np.prod(shape, dtype=np.int64)) * dtype.itemsize <= limit:
+                            out = np.empty(shape, dtype=dtype)
+                            if out.size:
+                                oid.read(h5py.h5s.ALL, h5py.h5s.ALL, out)
+                    elif isinstance(oid, h5py.h5g.GroupID):
+                        attributes(oid, True)  # a group's attributes: the provenance, the config text
+                finally:
+                    oid.close()
             except Exception as exc:  # noqa: BLE001 - HDF5's errors of a damaged object
-                found.append(f"/{name}: {type(exc).__name__}: {' '.join(str(exc).split())[:300]}")
+                found.append(f"/{name.decode(errors='replace')}: {type(exc).__name__}: {' '.join(str(exc).split())[:300]}")
                 return True  # stop the walk
             return None
 
         try:
-            list(f.attrs.items())
-            f.visititems(visit)
+            attributes(f.id, True)
+            h5py.h5o.visit(f.id, visit)
         except Exception as exc:  # noqa: BLE001 - a damaged group met by the walk itself
             found.append(f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}")
         return found[0] if found else ""

@@ -159,13 +159,19 @@ def stencil_vector(ax: Axis, q: np.ndarray, method: str, extrapolate: str) -> tu
     return s, w, outside
 
 
+#: (hole, designed node) pairs up to which :func:`nearest_source` measures every pair.
+BRUTE_PAIRS = 4_000_000
+
+
 def nearest_source(designed: np.ndarray) -> np.ndarray:
     """Flat index of the nearest designed node of every node (grid-index Euclidean distance).
 
-    Ties go to the lowest C-order index. A k-d tree over the designed nodes answers every hole
-    at once (O(N log N), not O(holes x designed)); squared distances are integers, so they are
-    compared exactly, and where all ``k`` returned candidates are equally near (ties may go on
-    beyond them) every node at that distance is collected and the lowest index taken.
+    Ties go to the lowest C-order index. Squared distances are integers, so they are compared
+    exactly. Up to :data:`BRUTE_PAIRS` (hole, designed node) pairs every pair is measured (in
+    blocks; ~10 ms at the limit, and no scipy import, which costs a lookup's start ~0.4 s);
+    beyond, a k-d tree over the designed nodes answers every hole at once (O(N log N), not
+    O(holes x designed)), and where all ``k`` returned candidates are equally near (ties may go
+    on beyond them) every node at that distance is collected and the lowest index taken.
     """
     shape = designed.shape
     flat = np.asarray(designed).ravel() != 0
@@ -176,9 +182,17 @@ def nearest_source(designed: np.ndarray) -> np.ndarray:
         return np.full(shape, -1, dtype=np.intp)
     if holes.size == 0:
         return src.reshape(shape)
-    from scipy.spatial import cKDTree  # only when there are holes to fill
-
     coords = np.indices(shape).reshape(len(shape), -1).T  # (N, D) integer grid indices
+    if holes.size * good.size <= BRUTE_PAIRS:
+        gc = coords[good]
+        step = max(1, (1 << 20) // good.size)  # about a million pairs per block
+        for a in range(0, holes.size, step):
+            hs = holes[a : a + step]
+            d2 = ((coords[hs][:, None, :] - gc[None, :, :]) ** 2).sum(axis=2)
+            src[hs] = good[np.argmin(d2, axis=1)]  # the first minimum: the lowest index (good is sorted)
+        return src.reshape(shape)
+    from scipy.spatial import cKDTree  # only for many holes on a large grid
+
     tree = cKDTree(coords[good].astype(float))
     k = min(good.size, 8)
     hc = coords[holes]

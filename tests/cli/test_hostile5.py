@@ -546,3 +546,56 @@ def test_forged_packed_table_is_damaged(made_chunks):
         with pytest.raises(store.DamagedChunk, match=re.escape(shown)):
             store.loads(buf.getvalue())
     store.loads(data)  # the intact file loads
+
+
+def _child_outcome(fn, path) -> str:
+    """``fn(path)`` in a forked child: 'crash' (a signal), 'error' (it raised or returned a
+    problem) or 'ok'."""
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child
+        code = 0
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), 2)
+            code = 3 if fn(path) else 0
+        except BaseException:  # noqa: BLE001
+            code = 3
+        os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    return "crash" if os.WIFSIGNALED(status) else ("error" if os.WEXITSTATUS(status) else "ok")
+
+
+def _read_high_level(path) -> str:
+    """The probe's read as h5py's high-level objects do it (every dataset whole, every attribute
+    name, the groups' attribute values): an independent reading of the same file."""
+    with h5py.File(path, "r") as f:
+        list(f.attrs.items())
+
+        def visit(name, obj):
+            list(obj.attrs) if isinstance(obj, h5py.Dataset) else list(obj.attrs.items())
+            if isinstance(obj, h5py.Dataset):
+                obj[()]
+        f.visititems(visit)
+    return ""
+
+
+def test_the_probe_finds_what_a_full_read_meets(adaptive_2x2, tmp_path):
+    """The probe reads on h5py's low-level API (0.2 -> 0.13 s for a 600-dataset schedule): on
+    damaged copies (one byte flipped in each, 20 places over the file), wherever a full read with
+    h5py's high-level objects crashes or fails, the probe's read does too, and it reads an intact
+    file without complaint."""
+    from schedgen.schedule.file import _read_everything
+
+    data = adaptive_2x2.read_bytes()
+    assert _read_everything(adaptive_2x2) == ""
+    rng = np.random.default_rng(11)
+    met = 0
+    for k, pos in enumerate(rng.choice(len(data), 20, replace=False)):
+        damaged = bytearray(data)
+        damaged[pos] ^= 0x10
+        path = tmp_path / f"d{k}.h5"
+        path.write_bytes(bytes(damaged))
+        oracle = _child_outcome(_read_high_level, path)
+        if oracle != "ok":
+            met += 1
+            assert _child_outcome(_read_everything, path) != "ok", (pos, oracle)
+    assert met >= 3  # the flips did damage what a read meets

@@ -1,4 +1,6 @@
-"""Hole filling: the k-d tree nearest-designed-node search against a brute-force oracle.
+"""Hole filling: the nearest-designed-node search (both of its paths: every pair measured in
+blocks, and the k-d tree of large grids, forced here by ``BRUTE_PAIRS = 0``) against a
+brute-force oracle.
 
 Oracle: for every hole, all designed nodes are scanned (squared grid-index distances, integers,
 so exact) and the lowest C-order index among the nearest is taken, the rule the lookup documents.
@@ -8,6 +10,7 @@ Exact equality is required: the answer is an index.
 import numpy as np
 import pytest
 
+from schedgen.schedule import tables
 from schedgen.schedule.tables import nearest_source
 
 
@@ -25,7 +28,14 @@ def brute_force(designed: np.ndarray) -> np.ndarray:
     return src.reshape(shape)
 
 
-@pytest.mark.parametrize("shape", [(1, 1), (5, 7), (30, 1), (17, 23), (3, 4, 5), (4, 3, 2, 3)])
+@pytest.fixture(params=["pairs", "kdtree"], autouse=True)
+def path(request, monkeypatch):
+    if request.param == "kdtree":
+        monkeypatch.setattr(tables, "BRUTE_PAIRS", 0)
+    return request.param
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (5, 7), (30, 1), (17, 23), (3, 4, 5), (4, 3, 2, 3), (60, 60)])  # 60 x 60: several blocks
 @pytest.mark.parametrize("fraction", [0.0, 0.03, 0.3, 0.8, 1.0])
 def test_nearest_source_matches_brute_force(shape, fraction):
     rng = np.random.default_rng(hash((shape, fraction)) % 2**32)
