@@ -27,6 +27,8 @@ FLAGS = ("-O2", "-fPIC", "-shared", "-ffp-contract=off", "-fno-fast-math")
 STALE_LOCK_S = 600.0
 #: Compiled libraries kept in the cache (the most recently used).
 CACHE_KEEP = 64
+#: A compile taking longer is given up (the caller falls back to numpy or CasADi's VM).
+COMPILE_TIMEOUT_S = 300.0
 
 
 def cache_dir() -> Path:
@@ -61,8 +63,11 @@ def compile_into(source: Path, lib: Path, flags: tuple[str, ...], keep_count: in
     lib.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=lib.parent) as tmp:
         out = Path(tmp) / "lib.so"
-        done = subprocess.run([cc, *flags, str(source), "-o", str(out), "-lm"], check=False,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:  # (bounded: a compiler that hangs must not hang a run waiting for it)
+            done = subprocess.run([cc, *flags, str(source), "-o", str(out), "-lm"], check=False,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=COMPILE_TIMEOUT_S)
+        except (OSError, subprocess.TimeoutExpired):
+            return 1
         if done.returncode != 0 or not out.is_file():
             return 1
         os.replace(out, lib)
@@ -74,11 +79,12 @@ def compile_waiting(source: Path, lib: Path, flags: tuple[str, ...], wait_s: flo
     """Make sure ``lib`` is built from ``source``, compiling it in this process (blocking) when
     missing; True when ``lib`` is there afterwards.
 
-    One process compiles at a time (the lock of :func:`start_detached`); the others wait for its
-    library, up to ``wait_s`` (a lock older than :data:`STALE_LOCK_S` is taken for one that
-    died). Used for the hand-written kernels, small files that compile in well under a second:
-    every process of a machine then takes the same (compiled) path from its first run, so results
-    never differ by the path's rounding between a first and a second run."""
+    One process compiles at a time (the lock of :func:`start_detached`, holding the compiling
+    process's id); the others wait for its library, up to ``wait_s``. A lock whose process is
+    gone (killed while compiling) or older than :data:`STALE_LOCK_S` is taken over. Used for the
+    hand-written kernels, small files that compile in well under a second: every process of a
+    machine then takes the same (compiled) path from its first run, so results never differ by
+    the path's rounding between a first and a second run."""
     if lib.is_file():
         return True
     if compiler() is None:
@@ -88,7 +94,7 @@ def compile_waiting(source: Path, lib: Path, flags: tuple[str, ...], wait_s: flo
     while True:
         try:
             lib.parent.mkdir(parents=True, exist_ok=True)
-            if lock.exists() and time.time() - lock.stat().st_mtime > STALE_LOCK_S:
+            if lock.exists() and (time.time() - lock.stat().st_mtime > STALE_LOCK_S or not _holder_alive(lock)):
                 lock.unlink(missing_ok=True)
             fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
         except FileExistsError:  # another process compiles it: wait for its library
@@ -101,10 +107,31 @@ def compile_waiting(source: Path, lib: Path, flags: tuple[str, ...], wait_s: flo
         except OSError:  # the cache cannot be written
             return False
         try:
+            os.write(fd, str(os.getpid()).encode())
             return lib.is_file() or compile_into(source, lib, flags) == 0
+        except OSError:
+            return False
         finally:
             os.close(fd)
             lock.unlink(missing_ok=True)
+
+
+def _holder_alive(lock: Path) -> bool:
+    """Whether the process whose id a lock holds still runs (True when the lock holds no id yet,
+    or one of another machine's or user's processes this one cannot tell)."""
+    try:
+        text = lock.read_text().strip()
+    except OSError:
+        return True
+    if not text.isdigit():
+        return True  # just created, the id not written yet (or a background compile's lock)
+    try:
+        os.kill(int(text), 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # (permission: someone else's process)
+        return True
+    return True
 
 
 def load_kernel(source: Path, lib: Path, flags: tuple[str, ...], bind: Callable[[Any], Any],
