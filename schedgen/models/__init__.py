@@ -212,16 +212,26 @@ def load(name: str, base_dir: Path | None = None, **parameters: float) -> Model:
 
 @contextlib.contextmanager
 def _quiet(name: str) -> Iterator[None]:
-    """Count what a model prints on stdout/stderr while it loads; one warning line instead."""
+    """Count what a model prints on stdout/stderr while it loads; one warning line instead.
+
+    Python warnings the model issues (e.g. the JSBSim import's note on an engine that cannot make
+    its rated power) are not printed lines: they are passed on whole, each distinct one once.
+    """
     buf = io.StringIO()
     try:
-        with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
+        with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf), warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
             yield
     finally:
         lines = [line for line in buf.getvalue().splitlines() if line.strip()]
         if lines:
             warnings.warn(f"model '{name}' printed {len(lines):,} line(s) while loading, suppressed "
                           f"(first: {' '.join(lines[0].split())[:120]})", stacklevel=3)
+        seen = set()
+        for w in caught:
+            if (w.category, str(w.message)) not in seen:
+                seen.add((w.category, str(w.message)))
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
 
 
 #: Built-in models already built in this process (models are immutable), by name and parameters.

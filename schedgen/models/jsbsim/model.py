@@ -81,6 +81,7 @@ from schedgen.models.jsbsim.mass import (
     structural_to_body,
 )
 from schedgen.models.jsbsim.propulsion import (
+    MAXMP_UNBOOSTED,
     EngineDef,
     Flight,
     engine_forces,
@@ -267,8 +268,7 @@ def _parse(path: Path) -> Aircraft:
             ref = eng.attrib.get("file", "")
             if ref and not any((d / f"{ref}.xml").is_file() or (d / ref).is_file() for d in dirs):
                 raise eng.error(f"engine file '{ref}.xml' not found in {[str(d) for d in dirs]}")
-        engine_dir = next((d for d in dirs if any((d / f"{e.attrib.get('file', '')}.xml").is_file() for e in prop.find_all("engine"))), dirs[0] if dirs else path.parent)
-        engines = load_engines(prop, engine_dir)
+        engines = load_engines(prop, dirs or [path.parent])
         for t in prop.find_all("tank"):
             contents = t.child_value("contents", "LBS", 0.0)
             capacity = t.child_value("capacity", "LBS", 0.0)
@@ -437,6 +437,7 @@ def _equations(
     thrust_total: ca.SX = ca.SX(0.0)
     state_dots: list[ca.SX] = []
     index = {n: i for i, n in enumerate(states)}
+    warned: set[Path] = set()
     for e in ac.engines:
         for f in e.engine.find_all("function"):
             fname = f.attrib.get("name", "")
@@ -455,6 +456,9 @@ def _equations(
             blade_key = normalize(f"propulsion/engine[{e.index}]/blade-angle")
             blade = used[blade_key] = float(params.get(blade_key, e.thruster.child_value("minpitch", None, 0.0)))
         fb, mb, dots, thrust = engine_forces(e, flight, props, own, reverser, advance, blade)
+        if e.kind == "piston_engine" and e.params["maxmp"] > MAXMP_UNBOOSTED and e.engine.file not in warned:
+            warned.add(e.engine.file)  # once per engine file, not per engine
+            _warn_capped_manifold(e, x, u, [index[n] for n, eng, _ in engine_states if eng is e])
         f_prop, m_prop = f_prop + fb, m_prop + mb
         thrust_total = thrust_total + thrust
         props.known[normalize(f"propulsion/engine[{e.index}]/thrust-lbs")] = thrust
@@ -542,6 +546,45 @@ def _equations(
         p * ca.cos(alpha) + r * ca.sin(alpha), r * ca.cos(alpha) - p * ca.sin(alpha), mach, qbar, gamma, thrust_s,
     )  # fmt: skip
     return x, u, states, xdot, y, diagnostics, used, ranges, mp
+
+
+class EnginePowerWarning(UserWarning):
+    """An engine of the aircraft makes much less than its rated power, as it does in JSBSim."""
+
+
+def _warn_capped_manifold(e: EngineDef, x: ca.SX, u: ca.SX, own: list[int]) -> None:
+    """Warn of a piston engine whose ``<maxmp>`` needs a supercharger it does not define.
+
+    JSBSim's ``FGPiston`` sizes the fuel consumption (ISFC) for ``<maxmp>`` and then limits the
+    manifold pressure to 29.9 inHg, so such an engine makes about ``29.9 / maxmp`` of the power
+    its ``<maxhp>`` promises (the B-17's R-1820-97: 48 inHg, 626 of 1200 hp at sea level); the
+    import reproduces it, and the aircraft may trim nowhere ('insufficient thrust'). The warning
+    gives the full-throttle power at sea level and maxrpm, and what to change.
+    """
+    import warnings
+
+    maxrpm = e.engine.child_value("maxrpm", None, 2800.0)
+    gear = max(e.thruster.child_value("gearratio", None, 1.0), 0.001)
+    x0 = np.zeros(x.numel())
+    x0[0] = 1.0  # ft/s: static, but a finite airspeed for the air data
+    x0[own[0]] = maxrpm / gear
+    if len(own) > 1:
+        x0[own[1]] = e.thruster.child_value("minpitch", None, 0.0)
+    u0 = np.zeros(u.numel())
+    u0[0] = 1.0
+    hp = float(ca.Function("sl_power", [x, u], [e.outputs["power-hp"]])(x0, u0))
+    file = e.engine.file.name
+    maxhp = e.engine.child_value("maxhp", "HP", 200.0)
+    warnings.warn(
+        f"jsbsim: {file}: <maxmp> {e.params['maxmp']:g} inHg needs a supercharger the engine does not define "
+        f"(<numboostspeeds>): JSBSim sizes its fuel consumption for {e.params['maxmp']:g} inHg and limits the manifold "
+        f"pressure to {MAXMP_UNBOOSTED} inHg: at full throttle, sea level and {maxrpm:g} rpm it makes {hp:.0f} of its "
+        f"<maxhp> {maxhp:g} hp, as in JSBSim, and less aloft, so the aircraft may trim nowhere ('insufficient thrust'); "
+        f"for its rated power use a copy of the aircraft XML with a copy of {file} at <maxmp> {MAXMP_UNBOOSTED} in "
+        "Engines/ beside it (README: JSBSim aircraft)",
+        EnginePowerWarning,
+        stacklevel=2,
+    )
 
 
 def _solve2(A: ca.SX, b: ca.SX) -> ca.SX:

@@ -41,7 +41,7 @@ from schedgen.models.jsbsim.functions import Properties
 from schedgen.models.jsbsim.mass import structural_to_body
 from schedgen.models.jsbsim.xmlfile import Element, parse_file
 
-__all__ = ["ENGINE_KINDS", "EngineDef", "Flight", "engine_forces", "load_engines"]
+__all__ = ["ENGINE_KINDS", "MAXMP_UNBOOSTED", "EngineDef", "Flight", "engine_forces", "load_engines"]
 
 #: Engine element names the import understands.
 ENGINE_KINDS = ("turbine_engine", "piston_engine")
@@ -96,22 +96,30 @@ class EngineDef:
         return ["rpm", "pitch"] if self.constant_speed else ["rpm"]
 
 
-def _load_ref(el: Element, directory: Path, what: str) -> Element:
-    """The element a ``file=`` attribute names (``directory/file.xml``), or ``el`` itself if inline."""
+def _load_ref(el: Element, directories: Path | list[Path], what: str) -> Element:
+    """The element a ``file=`` attribute names (``file.xml`` in the first of ``directories`` that
+    has it, each file looked up on its own as JSBSim's ``FGPropulsion::FindFullPathName`` does),
+    or ``el`` itself if inline."""
     ref = el.attrib.get("file")
     if ref is None:
         kids = [c for c in el.children if c.name not in ("location", "orient", "feed", "thruster", "sense", "p_factor", "pointing")]
         if len(kids) != 1:
             raise el.error(f"expected a 'file' attribute or one inline {what} definition")
         return kids[0]
-    path = directory / (ref if ref.endswith(".xml") else ref + ".xml")
-    if not path.is_file():
-        raise el.error(f"{what} file '{path}' does not exist")
+    dirs = [directories] if isinstance(directories, Path) else list(directories)
+    name = ref if ref.endswith(".xml") else ref + ".xml"
+    path = next((d / name for d in dirs if (d / name).is_file()), None)
+    if path is None:
+        raise el.error(f"{what} file '{name}' does not exist in {', '.join(str(d) for d in dirs)}")
     return parse_file(path)
 
 
-def load_engines(propulsion: Element, engine_dir: Path) -> list[EngineDef]:
+def load_engines(propulsion: Element, engine_dir: Path | list[Path]) -> list[EngineDef]:
     """Parse the ``<engine>`` elements of ``<propulsion>`` and their engine/thruster files.
+
+    ``engine_dir`` is the directory, or the directories in search order, of the engine and
+    thruster files; each file is taken from the first directory that has it (an aircraft's own
+    ``Engines/`` may hold a modified engine file and leave its propeller to the package's).
 
     Raises
     ------
@@ -152,10 +160,18 @@ def _check_turbine(d: EngineDef) -> None:
             raise e.error(f"turbine without a '{needed}' function")
 
 
+#: FGPiston's limit on ``<maxmp>`` of an engine without supercharger (inHg)
+MAXMP_UNBOOSTED = 29.9
+
+
 def _check_piston(d: EngineDef) -> None:
     e, t = d.engine, d.thruster
     if e.find("numboostspeeds") is not None and e.child_value("numboostspeeds") > 0:
         raise e.error("boosted (supercharged) piston engines are not supported")
+    # JSBSim sizes the fuel consumption (ISFC) for <maxmp> and then caps <maxmp> at 29.9 inHg: an
+    # engine whose rated manifold pressure needs a supercharger it does not define (the B-17's
+    # turbocharged R-1820-97: 48 inHg) makes only part of its <maxhp>, in JSBSim as here
+    d.params["maxmp"] = e.child_value("maxmp", "INHG", 28.5)
     for tab in e.find_all("table"):
         if tab.attrib.get("name") not in ("MIXTURE", "COMBUSTION"):
             raise tab.error(f"unknown piston engine table '{tab.attrib.get('name')}'")
@@ -340,7 +356,7 @@ def _piston_propeller(
         fmep0 = fmep_dyn * rated_mps * _FT_M + fmep_static
         hp_loss = (pmep0 + fmep0) * displacement_si * maxrpm / (cycles * 22371)
         isfc = (1.1 * displacement * maxrpm * ve * (maxmp / 29.92)) / (9411 * (maxhp + hp_loss - friction_hp))
-    maxmp = min(maxmp, 29.9)
+    maxmp = min(maxmp, MAXMP_UNBOOSTED)
     min_map, max_map = minmp * _INHG_PA, maxmp * _INHG_PA
     if z_airbox < 0.0:
         ze0 = peak_mps / rated_mps
