@@ -182,3 +182,26 @@ def test_body_axis_model_schedules_on_the_outputs_its_trim_sets(work):
     (work / "body_bad.toml").write_text(text.replace('outputs = ["nz"]', 'outputs = ["Vinf"]'))
     code, _, err = cli("run", work / "body_bad.toml", "-o", work / "body_bad.h5", "-q", "--no-simulate")  # a speed hold on an output
     assert code == 0, err
+
+
+def test_a_models_warnings_while_loading_are_passed_on_whole(work):
+    """What a model prints while it loads is counted in one warning; a Python warning it issues
+    (the JSBSim import's note on an engine that cannot make its rated power) is its own message,
+    whole and once, not a truncated 'printed' line."""
+    import warnings
+
+    from schedgen.models import load
+
+    long = "the model's own note " + "x" * 200
+    (work / "noisy.py").write_text(
+        "import importlib.util, warnings\n\n\ndef build():\n    print('hello')\n"
+        f"    for _ in range(3):\n        warnings.warn({long!r})\n"
+        f"    spec = importlib.util.spec_from_file_location('noisy_bizjet', {str(work / 'bizjet.py')!r})\n"
+        "    mod = importlib.util.module_from_spec(spec)\n    spec.loader.exec_module(mod)\n    return mod.build()\n"
+    )
+    with warnings.catch_warnings(record=True) as got:
+        warnings.simplefilter("always")
+        load(f"{work / 'noisy.py'}:build")
+    texts = [str(w.message) for w in got]
+    assert texts.count(long) == 1, texts
+    assert [t for t in texts if t != long] == ["model '%s' printed 1 line(s) while loading, suppressed (first: hello)" % f"{work / 'noisy.py'}:build"]

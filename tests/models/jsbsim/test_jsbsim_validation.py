@@ -133,6 +133,7 @@ T38_SCALES = {"fcs/elevator-pos-norm/per-deg": 1 / 20, "fcs/left-aileron-pos-nor
               "fcs/right-aileron-pos-norm/per-deg": 1 / 20, "fcs/rudder-pos-norm/per-deg": 1 / 30}  # fmt: skip
 
 
+@pytest.mark.filterwarnings("ignore::schedgen.models.jsbsim.model.EnginePowerWarning")  # the B17's, see test_jsbsim_b17
 @pytest.mark.parametrize(
     "name",
     # airliners with 2 and 4 turbines (thrust reversers, inactive water injection), automatic
