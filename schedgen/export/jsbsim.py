@@ -255,6 +255,9 @@ def fcs_xml(schedule: str | Path, loops: Sequence[str], parameters: dict[str, fl
             surf = "rudder" if "rudder" in prop else "aileron" if ("aileron" in prop or "elevon" in prop) else "elevator"
             scaled.setdefault(surf, {})[prop] = (-1.0 if "right-aileron" in prop else 1.0) * float(value)
     for name in inputs:
+        if name == "throttle" and name not in driven and n_engines >= 1:
+            _pilot_throttle(hold, n_engines, model.input_limits["throttle"])
+            continue
         loop_prop = f"schedgen/{driven[name]}/{name}" if name in driven else f"schedgen/trim/{name}"
         _write_input(hold, name, loop_prop, aero_text, n_engines, scaled.get(name, {}))
     for name, value in sorted(parameters.items()):
@@ -300,6 +303,31 @@ def _latch(ch: ET.Element, prop: str, source: str) -> str:
     test = ET.SubElement(sw, "test", logic="AND", value=source)
     test.text = f"\n{HOLD} lt 0.0\n"
     return prop
+
+
+def _pilot_throttle(ch: ET.Element, n_engines: int, limits: tuple[float, float]) -> None:
+    """The undriven throttle with the pilot's lever passed through as a change from engagement:
+    ``fcs/throttle-pos-norm[k] = clip(trim + (lever_k - lever_k at engagement))`` for every engine
+    ``k``, the lever ``fcs/throttle-cmd-norm[k]`` (JSBSim's, kept by FGFCS without the aircraft's
+    FCS) and its engagement value latched as the trim is (:func:`_latch`). With the lever untouched
+    the difference is exactly 0.0, so the engine sees the latched trim bit for bit."""
+    lo, hi = (float(v) for v in limits)
+    for k in range(n_engines):
+        lever = f"fcs/throttle-cmd-norm[{k}]"
+        engaged = _latch(ch, f"schedgen/pilot/throttle-cmd-engage-{k}", lever)
+        body = ET.Element("sum")
+        body.append(_Writer.prop("schedgen/trim/throttle"))
+        change = ET.SubElement(body, "difference")
+        change.append(_Writer.prop(lever))
+        change.append(_Writer.prop(engaged))
+        _function(ch, f"schedgen/pilot/throttle-{k}-unlimited", body)
+        clipped = ET.SubElement(ch, "pure_gain", name=f"schedgen/pilot/throttle-{k}")
+        ET.SubElement(clipped, "input").text = f"schedgen/pilot/throttle-{k}-unlimited"
+        ET.SubElement(clipped, "gain").text = "1.0"
+        clip = ET.SubElement(clipped, "clipto")
+        ET.SubElement(clip, "min").text = repr(lo)
+        ET.SubElement(clip, "max").text = repr(hi)
+        ET.SubElement(clipped, "output").text = f"fcs/throttle-pos-norm[{k}]"
 
 
 def _loop_channel(ch: ET.Element, w: _Writer, loop: str, d: dict[str, Any], ok: np.ndarray,

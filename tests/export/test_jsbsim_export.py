@@ -437,3 +437,39 @@ def test_exported_speed_hold_flies_like_schedgen_simulate(model, tmp_path):
     err = np.abs(rise_jsb - rise_ours).max()
     print(f"\nspeed hold, export vs schedgen simulate: {err / 5.0:.2%} of the step")
     assert err < 0.02 * 5.0
+
+
+def test_pilot_throttle_passes_through_as_a_change(schedule, simulated, model, tmp_path):
+    """The undriven throttle (pitch and lateral loops: no speed loop) with the pilot's lever
+    ``fcs/throttle-cmd-norm[0]``: the engine's ``fcs/throttle-pos-norm[0]`` is the trim latched at
+    engagement plus the lever's change since engagement, clipped to the throttle's limits. The
+    oracle is arithmetic (1e-9: a sum and a difference of doubles near 1); with the lever untouched
+    the difference is exactly 0.0, so the engine sees the latched trim bit for bit (==), as before
+    the pass-through, and a lever moved before engagement changes nothing."""
+    h = simulated["nz_step"]
+    x0, u0 = h["x"][0, 0], h["u"][0, 0]
+    fdm = _jsbsim_in_trim(fcs_xml(schedule, LOOPS), tmp_path, x0, u0)
+    lever, pos = "fcs/throttle-cmd-norm[0]", "fcs/throttle-pos-norm[0]"
+    fdm[lever] = 0.3  # before engagement: followed by the engagement latch, no change
+    fdm.run()
+    assert fdm[pos] == fdm["schedgen/trim/throttle-scheduled"]
+    assert fdm[pos] == pytest.approx(u0[model.inputs.index("throttle")], abs=1e-9)  # the grid node's trim
+    fdm["schedgen/hold"] = 0.0
+    seen, trim = [], []
+    for _ in range(30):  # untouched: the latched trim, bit for bit
+        fdm.run()
+        seen.append(fdm[pos])
+        trim.append(fdm["schedgen/trim/throttle"])
+    assert seen == trim and len(set(trim)) == 1
+    latched, rpm0 = trim[0], fdm["propulsion/engine/propeller-rpm"]
+    fdm[lever] = 0.3 + 0.1
+    for _ in range(30):
+        fdm.run()
+        assert fdm[pos] == pytest.approx(latched + 0.1, abs=1e-9)
+    assert fdm["propulsion/engine/propeller-rpm"] > rpm0 + 10.0  # the engine takes it (0.25 s)
+    lo, hi = model.input_limits["throttle"]
+    for to, expected in ((0.3 + 2.0, hi), (0.3 - 2.0, lo), (0.3, latched)):
+        fdm[lever] = to
+        fdm.run()
+        assert fdm[pos] == expected  # clipped to the limits; back to the engagement lever: the trim exactly
+    print(f"\npilot throttle: trim {latched:.6f}, +0.1 lever -> {latched + 0.1:.6f}, rpm {rpm0:.1f} -> up; clipped to [{lo:g}, {hi:g}]")
