@@ -33,7 +33,13 @@ lookup) and holds the edge values outside it. Grid points without a design are f
 nearest designed point (listed in a comment of the file). Inputs no exported loop drives are held
 at their trim at engagement (the scheduled trim while ``schedgen/hold`` is negative, then held, as
 ``schedgen simulate`` holds them at its start trim), and the fixed parameters of the imported model (flaps, mixture
-law, ...) are written too, so the system **replaces the aircraft's own FCS** (load it as the
+law, ...) are written too. The pilot's throttle lever still reaches an undriven throttle, as a
+change from engagement: ``fcs/throttle-pos-norm[k] = clip(trim at engagement + fcs/throttle-cmd-norm[k]
+- its value at engagement)`` for every engine (exactly the latched trim while the lever is not
+moved). Undriven surfaces stay latched: a normalized stick command becomes degrees through the
+bypassed FCS's own scaling (c172x: elevator -28..23 deg for -1..1, ailerons -20..15 deg per side,
+differential, then clipped by the actuators), of which the model keeps only the resulting travel
+(elevator +-19.5 deg): no unambiguous gain. The system **replaces the aircraft's own FCS** (load it as the
 aircraft's only ``<flight_control>``/``<system>``, as the import bypasses the original FCS).
 
 Measured signals: model states and outputs map to JSBSim properties (:data:`SIGNALS`); ``nz`` is

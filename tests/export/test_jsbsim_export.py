@@ -466,10 +466,11 @@ def test_pilot_throttle_passes_through_as_a_change(schedule, simulated, model, t
     for _ in range(30):
         fdm.run()
         assert fdm[pos] == pytest.approx(latched + 0.1, abs=1e-9)
-    assert fdm["propulsion/engine/propeller-rpm"] > rpm0 + 10.0  # the engine takes it (0.25 s)
+    rpm1 = fdm["propulsion/engine/propeller-rpm"]
+    assert rpm1 > rpm0 + 10.0  # the engine takes it (0.25 s)
     lo, hi = model.input_limits["throttle"]
     for to, expected in ((0.3 + 2.0, hi), (0.3 - 2.0, lo), (0.3, latched)):
         fdm[lever] = to
         fdm.run()
         assert fdm[pos] == expected  # clipped to the limits; back to the engagement lever: the trim exactly
-    print(f"\npilot throttle: trim {latched:.6f}, +0.1 lever -> {latched + 0.1:.6f}, rpm {rpm0:.1f} -> up; clipped to [{lo:g}, {hi:g}]")
+    print(f"\npilot throttle: trim {latched:.6f}, +0.1 lever -> {latched + 0.1:.6f}, rpm {rpm0:.1f} -> {rpm1:.1f} after 0.25 s; clipped to [{lo:g}, {hi:g}]")
