@@ -148,7 +148,11 @@ class _Loop:
         """``(S_I, S_O, I - K H)`` at flat (point, w) pairs."""
         a = channel_response(*self.act, w, delays)
         s = channel_response(*self.sens, w, delays)
-        H = s[:, :, None] * self.plant(idx, w) * a[:, None, :]
+        # complex products in a fixed operand order whatever the batch size: numpy evaluates
+        # ``x * f()`` in place as ``f() * x`` when ``f()``'s temporary is 256 KiB or more
+        # (temporary elision), and the swapped complex product can round differently
+        P = self.plant(idx, w)
+        H = s[:, :, None] * P * a[:, None, :]
         Kc = self.ctrl(idx, w)
         m = H.shape[2]
         # return difference I + L_I (u_c -> actuators -> plant and D_p -> u_c); with this R,

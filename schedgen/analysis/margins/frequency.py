@@ -64,7 +64,12 @@ def channel_response(coef: np.ndarray, tau: np.ndarray, w: np.ndarray, delays: b
     jw = 1j * w[:, None]
     h = coef[:, 0] / (coef[:, 0] + coef[:, 1] * jw + coef[:, 2] * jw * jw)
     if delays and tau.any():
-        h = h * np.exp(-jw * tau)
+        # named, not a temporary: numpy would compute ``h * <temporary>`` in the temporary's
+        # buffer as ``<temporary> * h`` once it is 256 KiB or more, and complex products round
+        # differently with the operands swapped; a point's response would then depend on how
+        # many (point, w) pairs share its batch (see ``_Loop.responses``)
+        e = np.exp(-jw * tau)
+        h = h * e
     return h
 
 
