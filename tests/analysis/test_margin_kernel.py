@@ -19,7 +19,7 @@ into a temporary cache.
 
 import numpy as np
 import pytest
-import scipy.linalg as sla
+from random_loops import loops
 
 from schedgen import native
 from schedgen.analysis.margins import Dynamics, MarginsSpec, compute_margins, kernel
@@ -35,36 +35,6 @@ def lib(tmp_path_factory):
     path = tmp_path_factory.mktemp("kernel") / "kernel.so"
     assert kernel.build(path) == 0
     return kernel._bind(__import__("ctypes").CDLL(str(path)))
-
-
-def _lqr_pi(A, B, C):
-    n, m = B.shape
-    p = C.shape[0]
-    At = np.block([[A, np.zeros((n, p))], [C, np.zeros((p, p))]])
-    Bt = np.vstack([B, np.zeros((p, m))])
-    P = sla.solve_continuous_are(At, Bt, np.diag(np.r_[np.ones(n), 10.0 * np.ones(p)]), np.eye(m))
-    K = Bt.T @ P
-    return K[:, n:], K[:, :n]
-
-
-def _loops(N, seed):
-    """Random lateral-like (3 states, 2 inputs) and pitch-like (2 states, 1 input) loops."""
-    rng = np.random.default_rng(seed)
-    lat, lon = [], []
-    for _ in range(N):
-        s = rng.uniform(0.5, 2.0)
-        A = np.array([[-0.3 * s, 0.05, -1.0], [-8.0 * s, -2.0 * s, 0.6], [3.0 * s, -0.05, -0.4 * s]])
-        A += 0.1 * rng.normal(size=A.shape)
-        B = np.array([[0.0, 0.03], [-10.0 * s, 1.5], [-0.5, -4.0 * s]]) * rng.uniform(0.5, 2.0, (1, 2))
-        C = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
-        D = np.zeros((2, 2))
-        lat.append((A, B, C, D, *_lqr_pi(A, B, C)))
-        A = np.array([[-1.0 * s, 0.95], [-5.0 * s * rng.uniform(0.5, 1.5), -1.5 * s]])
-        B = np.array([[-0.1], [-12.0 * s]])
-        C = np.array([[rng.uniform(-1, 1), 1.0]])
-        D = rng.uniform(-0.1, 0.1, (1, 1))  # a regulated output with feedthrough
-        lon.append((A, B, C, D, *_lqr_pi(A, B, C)))
-    return [np.stack(x) for x in zip(*lat)], [np.stack(x) for x in zip(*lon)]
 
 
 _SPEC = {"actuators": {"aileron": Dynamics("second_order", natural_frequency=40.0, damping=0.5),
@@ -89,7 +59,7 @@ def _assert_close(a, b, rtol, what):
 @pytest.mark.parametrize("skew", [1.0, 0.5])
 def test_kernel_margins_match_numpy_and_return_difference(lib, skew, monkeypatch):
     spec = MarginsSpec(disk_skew=skew, **_SPEC)
-    for (label, inputs, states), arrs in zip(_CASES, _loops(24, seed=5)):
+    for (label, inputs, states), arrs in zip(_CASES, loops(24, seed=5)):
         names = (inputs, states)
         monkeypatch.setattr(kernel, "LIB", lib)
         fast = _run(arrs, names, spec)
@@ -106,7 +76,7 @@ def test_kernel_margins_match_numpy_and_return_difference(lib, skew, monkeypatch
 def test_kernel_results_do_not_depend_on_batching(lib, monkeypatch):
     monkeypatch.setattr(kernel, "LIB", lib)
     spec = MarginsSpec(**_SPEC)
-    (_, inputs, states), arrs = _CASES[0], _loops(12, seed=9)[0]
+    (_, inputs, states), arrs = _CASES[0], loops(12, seed=9)[0]
     whole = _run(arrs, (inputs, states), spec)
     parts = [_run([a[sl] for a in arrs], (inputs, states), spec) for sl in (slice(0, 5), slice(5, 12))]
     for field in (*FIELDS, "stable"):

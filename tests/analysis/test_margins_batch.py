@@ -11,35 +11,11 @@ equal bit for bit, no tolerance.
 """
 
 import numpy as np
-import scipy.linalg as sla
+from random_loops import loops
 
 from schedgen.analysis.margins import Dynamics, MarginsSpec, compute_margins
 from schedgen.analysis.margins.frequency import channel_response
 from schedgen.analysis.margins.results import FIELDS
-
-
-def _lqr_pi(A, B, C):
-    n, m = B.shape
-    p = C.shape[0]
-    At = np.block([[A, np.zeros((n, p))], [C, np.zeros((p, p))]])
-    Bt = np.vstack([B, np.zeros((p, m))])
-    P = sla.solve_continuous_are(At, Bt, np.diag(np.r_[np.ones(n), 10.0 * np.ones(p)]), np.eye(m))
-    K = Bt.T @ P
-    return K[:, n:], K[:, :n]
-
-
-def _lateral(N, seed):
-    """Random lateral-like loops (3 states, 2 inputs), as tests/analysis/test_margin_kernel.py."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(N):
-        s = rng.uniform(0.5, 2.0)
-        A = np.array([[-0.3 * s, 0.05, -1.0], [-8.0 * s, -2.0 * s, 0.6], [3.0 * s, -0.05, -0.4 * s]])
-        A += 0.1 * rng.normal(size=A.shape)
-        B = np.array([[0.0, 0.03], [-10.0 * s, 1.5], [-0.5, -4.0 * s]]) * rng.uniform(0.5, 2.0, (1, 2))
-        C = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
-        out.append((A, B, C, np.zeros((2, 2)), *_lqr_pi(A, B, C)))
-    return [np.stack(x) for x in zip(*out)]
 
 
 def test_channel_response_does_not_depend_on_the_batch_length():
@@ -53,7 +29,7 @@ def test_channel_response_does_not_depend_on_the_batch_length():
 
 def test_delay_margins_of_a_batch_are_those_of_each_point_alone():
     N = 40  # ~240 frequencies a point: the batch's flat arrays exceed the elision size, one point's do not
-    arrs = _lateral(N, seed=3)
+    arrs = loops(N, seed=3, pitch=False)[0]
     spec = MarginsSpec(actuators={"aileron": Dynamics("second_order", natural_frequency=40.0, damping=0.5),
                                   "rudder": Dynamics("first_order", time_constant=0.05)},
                        delays={"aileron": 0.02, "rudder": 0.02})
