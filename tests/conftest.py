@@ -217,6 +217,21 @@ def one_line(err: str, *needles: str) -> str:
     return lines[0]
 
 
+def refused(text: str, *shown: str) -> str:
+    """Assert the config ``text`` is refused when parsed (a ConfigError) in one line with every
+    ``shown`` in it; return the line."""
+    from schedgen.config import parse_config
+    from schedgen.errors import ConfigError
+
+    with pytest.raises(ConfigError) as exc:
+        parse_config(text)
+    line = str(exc.value)
+    assert "\n" not in line, line
+    for s in shown:
+        assert s in line, (s, line)
+    return line
+
+
 def messages(err: str) -> str:
     """The error, warning and note lines of ``err`` (a command run without ``-q``: its progress
     lines dropped); asserts there is no traceback."""

@@ -12,11 +12,19 @@ import zipfile
 import h5py
 import numpy as np
 import pytest
-from conftest import ADAPTIVE_2X2, DESIGN_LOOPS, F16_2X2, cli, digest, messages, one_line
+from conftest import (
+    ADAPTIVE_2X2,
+    DESIGN_LOOPS,
+    F16_2X2,
+    cli,
+    digest,
+    messages,
+    one_line,
+    refused,
+)
 
 from schedgen.cli.exit_codes import USAGE_ERROR, USER_ERROR
 from schedgen.config import parse_config
-from schedgen.errors import ConfigError
 
 # 2 x 2 F-16, the pitch loop and an adaptive (observer) lateral loop
 CONFIG = ADAPTIVE_2X2
@@ -44,15 +52,6 @@ def copy(sched, tmp_path):
     return dst
 
 
-def _refused(text: str, *shown: str) -> str:
-    with pytest.raises(ConfigError) as exc:
-        parse_config(text)
-    line = str(exc.value)
-    for s in shown:
-        assert s in line, (s, line)
-    return line
-
-
 # ================================================================================ leftovers of the third sweep
 
 
@@ -60,9 +59,9 @@ def _refused(text: str, *shown: str) -> str:
     ("1e-300", "rate_limits.elevator: got 1e-300 deg/s, expected a value between 1e-06 and 1e+06 deg/s"),
     ("1e300", "got 1e+300 deg/s"),
 ])
-def test_absurd_rate_limits_are_refused(value, shown):
+def test_absurd_rate_limits_arerefused(value, shown):
     """A 1e-300 deg/s rate limit (a surface frozen at trim) and 1e300 (no limit) were accepted."""
-    line = _refused(CONFIG + SCENARIO + f"[rate_limits]\nelevator = {value}\n", shown)
+    line = refused(CONFIG + SCENARIO + f"[rate_limits]\nelevator = {value}\n", shown)
     assert "omit the entry for no rate limit" in line
     parse_config(CONFIG + SCENARIO + "[rate_limits]\nelevator = 60.0\nthrottle = 1e-6\n")  # within the bound
 
@@ -75,9 +74,9 @@ def test_absurd_rate_limits_are_refused(value, shown):
      "repeat: got 0.03 s, expected at least two controller periods (0.04 s)"),
     ('{ type = "pulse", amplitude = 0.3, start = 0.2, width = 0.5, repeat = 0.2 }', "repeat: got 0.2, expected a period >= the pulse's length"),
 ])
-def test_sub_period_pulses_and_repeats_are_refused(signal, shown):
+def test_sub_period_pulses_and_repeats_arerefused(signal, shown):
     text = CONFIG + SCENARIO.replace('{ type = "step", amplitude = 0.3, start = 0.2 }', signal)
-    _refused(text, "simulate[0].commands.p_stab.", shown)
+    refused(text, "simulate[0].commands.p_stab.", shown)
     ok = SCENARIO.replace('{ type = "step", amplitude = 0.3, start = 0.2 }',
                           '{ type = "pulse", amplitude = 0.3, start = 0.2, width = 0.02, repeat = 0.04 }')
     parse_config(CONFIG + ok)  # one period wide, two periods apart: what the law can fly
@@ -88,8 +87,8 @@ def test_sub_period_pulses_and_repeats_are_refused(signal, shown):
     ('matched = { aileron = { beta = 1e300 } }', "simulate[0].uncertainty.matched.aileron.beta: got 1e+300, expected a coefficient"),
     ('matched = { aileron = { "abs(beta)*p" = -1e7 } }', "of magnitude at most 1e+06"),
 ])
-def test_absurd_uncertainty_is_refused(table, shown):
-    _refused(CONFIG + SCENARIO + f"[simulate.uncertainty]\n{table}\n", shown)
+def test_absurd_uncertainty_isrefused(table, shown):
+    refused(CONFIG + SCENARIO + f"[simulate.uncertainty]\n{table}\n", shown)
 
 
 @pytest.mark.parametrize("args, shown", [
@@ -204,9 +203,9 @@ def test_a_chunk_file_cannot_be_a_compression_bomb(tmp_path):
 def test_integers_beyond_the_float_range_are_config_errors():
     """An axis value of 401 digits was 'internal error: OverflowError'; one of 5001 digits a raw
     ValueError from tomllib (Python's int-string limit)."""
-    _refused(F16_2X2.replace("[0.0, 20000.0]", "[0, 1" + "0" * 400 + "]"),
+    refused(F16_2X2.replace("[0.0, 20000.0]", "[0, 1" + "0" * 400 + "]"),
              "grid.altitude[1]: got an integer of about 401 digits, expected a finite number")
-    _refused(F16_2X2.replace("xcg = 0.35", "xcg = 1" + "0" * 5000), "config: not valid TOML: an integer literal too long")
+    refused(F16_2X2.replace("xcg = 0.35", "xcg = 1" + "0" * 5000), "config: not valid TOML: an integer literal too long")
     assert parse_config(F16_2X2.replace("[0.0, 20000.0]", "[0, 20000]")).shape == (2, 2)  # small ints are numbers
 
 
@@ -225,7 +224,7 @@ def _unwritten(f):
     (_external, "/design/pitch/K_Px: is an external link to"),
     (_unwritten, "/design/pitch/K_I: was never written (no storage allocated"),
 ])
-def test_external_links_and_unwritten_datasets_are_refused(copy, sched, tmp_path, tamper, shown):
+def test_external_links_and_unwritten_datasets_arerefused(copy, sched, tmp_path, tamper, shown):
     """An external link made every reader serve another file's data as this file's (and would
     block on a FIFO); a dataset created but never written read as zeros: zero gains at designed
     nodes, served by lookup and export-c."""
@@ -289,7 +288,7 @@ def test_contradicting_run_options_are_usage_errors(tmp_path, extra, shown):
     assert not (tmp_path / "o.h5").exists()
 
 
-def test_an_edited_axes_order_is_refused(copy):
+def test_an_edited_axes_order_isrefused(copy):
     """'axes' = 'airspeed,altitude' on the 2 x 2 grid passed every shape check: lookup read the
     altitude breakpoints as airspeeds and served the gains of other nodes."""
     with h5py.File(copy, "r+") as f:
@@ -395,7 +394,7 @@ def test_a_broken_stored_config_is_named_as_the_files(copy):
     assert digest(copy) == before
 
 
-def test_bode_ticks_are_numbers_and_plots_outside_the_grid_are_refused(sched, tmp_path, monkeypatch):
+def test_bode_ticks_are_numbers_and_plots_outside_the_grid_arerefused(sched, tmp_path, monkeypatch):
     """With mathtext off (third sweep) every Bode plot's frequency axis read '$\\mathdefault{10^{-2}}$';
     'plot --at altitude=1e9' drew the clamped grid edge under the title 'altitude 1e+09 ft'."""
     pytest.importorskip("matplotlib")

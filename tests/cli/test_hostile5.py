@@ -15,11 +15,10 @@ import shutil
 import h5py
 import numpy as np
 import pytest
-from conftest import ADAPTIVE_2X2, F16_2X2, cli, digest, one_line
+from conftest import ADAPTIVE_2X2, F16_2X2, cli, digest, one_line, refused
 
 from schedgen.cli.exit_codes import USER_ERROR
 from schedgen.config import parse_config
-from schedgen.errors import ConfigError
 
 CONFIG = ADAPTIVE_2X2  # 2 x 2 F-16, the pitch loop and an adaptive (observer) lateral loop
 
@@ -47,15 +46,6 @@ def simulated(adaptive_2x2, tmp_path_factory):
     return path
 
 
-def _refused(text: str, *shown: str) -> str:
-    with pytest.raises(ConfigError) as exc:
-        parse_config(text)
-    line = str(exc.value)
-    for s in shown:
-        assert s in line, (s, line)
-    return line
-
-
 # ================================================================================ 1. the float contract
 
 
@@ -78,7 +68,7 @@ def _shown(name, dtype):
     return f"/{name}: has dtype {np.dtype(dtype)}, expected floating-point numbers (float64, as schedgen writes)"
 
 
-def test_integer_and_boolean_tables_are_refused(simulated):
+def test_integer_and_boolean_tables_arerefused(simulated):
     """Integer or boolean gains, models, trims, margins, metrics and axes were accepted by every
     reader (an integer table has no NaN for a hole; a bool K_Px served gains of 0 and 1). Each
     table retyped in an in-memory copy, validated as every reader does."""
@@ -137,7 +127,7 @@ def test_absurd_scenario_numbers_are_refused_when_parsed(old, new, shown):
     """A 1e300 command overflowed the law's integrators (the flight stopped 'not finite'); times
     of 1e300 s and a 1e-300 Hz law sampled once over 1e300 s were accepted."""
     assert old in SCENARIO
-    _refused(CONFIG + SCENARIO.replace(old, new), shown)
+    refused(CONFIG + SCENARIO.replace(old, new), shown)
     edge = SCENARIO.replace("amplitude = 0.3", "amplitude = -1e6").replace("rate = 50.0", "rate = 1.0").replace(
         "duration = 0.1", "duration = 2.0")
     parse_config(CONFIG + edge)  # on the bounds: accepted
@@ -385,16 +375,16 @@ def test_forged_resume_chunks_are_recomputed_never_merged(made_chunks, tmp_path,
 # ================================================================================ found by this sweep
 
 
-def test_a_one_point_range_that_drops_its_stop_is_refused():
+def test_a_one_point_range_that_drops_its_stop_isrefused():
     """{ start = 0, stop = 20000, num = 1 } silently gave the one-point axis [0]."""
-    _refused(F16_2X2.replace("altitude = [0.0, 20000.0]", "altitude = { start = 0.0, stop = 20000.0, num = 1 }"),
+    refused(F16_2X2.replace("altitude = [0.0, 20000.0]", "altitude = { start = 0.0, stop = 20000.0, num = 1 }"),
              "grid.altitude: num = 1 with start 0 and stop 20000 would keep only the start; expected num >= 2")
     assert parse_config(F16_2X2.replace("altitude = [0.0, 20000.0]", "altitude = { start = 5.0, stop = 5.0, num = 1 }")).shape == (1, 2)
 
 
-def test_a_command_below_the_trims_resolution_is_refused():
+def test_a_command_below_the_trims_resolution_isrefused():
     """A 1e-300 step flew and reported a peak tracking error of 5e292 x amplitude."""
-    _refused(CONFIG + SCENARIO.replace("amplitude = 0.3", "amplitude = 1e-300"),
+    refused(CONFIG + SCENARIO.replace("amplitude = 0.3", "amplitude = 1e-300"),
              "simulate[0].commands.p_stab.amplitude: got 1e-300, expected 0 or a magnitude of at least 1e-09")
     parse_config(CONFIG + SCENARIO.replace("amplitude = 0.3", "amplitude = 0.0"))  # no command: a trim hold
 

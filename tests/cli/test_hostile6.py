@@ -10,12 +10,15 @@ from __future__ import annotations
 import h5py
 import numpy as np
 import pytest
-from conftest import DESIGN_LOOPS, DESIGN_SECTIONS, F16_2X2, cli, one_line
+from conftest import DESIGN_LOOPS, DESIGN_SECTIONS, F16_2X2, cli, one_line, refused
 
-from schedgen.analysis.simulate.spec import MAX_FLIGHT_STEPS, RISE_TIME_RATIO_RANGE, TRACKING_ERROR_RANGE
+from schedgen.analysis.simulate.spec import (
+    MAX_FLIGHT_STEPS,
+    RISE_TIME_RATIO_RANGE,
+    TRACKING_ERROR_RANGE,
+)
 from schedgen.cli.exit_codes import REQUIREMENTS_NOT_MET, USER_ERROR
 from schedgen.config import parse_config
-from schedgen.errors import ConfigError
 
 SCENARIO = """
 [[simulate]]
@@ -27,16 +30,6 @@ rate = 50.0
 p_stab = { type = "step", amplitude = 0.3, start = 0.02 }
 """
 CONFIG = F16_2X2 + DESIGN_LOOPS
-
-
-def _refused(text: str, *shown: str) -> str:
-    with pytest.raises(ConfigError) as exc:
-        parse_config(text)
-    line = str(exc.value)
-    assert "\n" not in line
-    for s in shown:
-        assert s in line, (s, line)
-    return line
 
 
 # ================================================================================ 1. a vacuous check
@@ -139,14 +132,14 @@ def test_flight_work_beyond_the_bound_is_refused_before_any_work(tmp_path):
     nodes = SCENARIO.replace('where = [{ altitude = 10000.0, airspeed = 500.0 }]', 'where = "nodes"') \
         .replace("rate = 50.0", "rate = 100.0")  # the default max_step 0.005 s: 2 RK4 steps per period
     big = nodes.replace("duration = 0.1", "duration = 200.0")
-    _refused(grid + DESIGN_LOOPS + big,
+    refused(grid + DESIGN_LOOPS + big,
              "simulate[0]: 's' flies 40,000 points (nodes) x 20,000 samples x 2 RK4 steps per period = 1.6e+09 "
              "point-steps (1.6e+09 for all 1 scenario(s), about 2.3 h of CPU)",
              f"expected at most {MAX_FLIGHT_STEPS:,.0f}", "fly listed points or cell_centres of a coarser grid")
     # 8e8 and 7.9e8 (199 x 199 cell centres): under the bound each, above it together
     half = nodes.replace("duration = 0.1", "duration = 100.0")
     centres = half.replace('name = "s"', 'name = "t"').replace('where = "nodes"', 'where = "cell_centres"')
-    _refused(grid + DESIGN_LOOPS + half + centres, "simulate[0]: 's' flies 40,000 points", "1.59e+09 for all 2 scenario(s)")
+    refused(grid + DESIGN_LOOPS + half + centres, "simulate[0]: 's' flies 40,000 points", "1.59e+09 for all 2 scenario(s)")
     parse_config(grid + DESIGN_LOOPS + half)
     parse_config(grid + DESIGN_LOOPS + centres)
     cfg = tmp_path / "c.toml"
@@ -160,11 +153,11 @@ def test_flight_work_beyond_the_bound_is_refused_before_any_work(tmp_path):
 # ================================================================================ 4. simulate numbers still accepted
 
 
-def test_a_max_step_beyond_the_period_is_refused():
+def test_a_max_step_beyond_the_period_isrefused():
     """max_step = 10 s at 50 Hz was taken as one step per period without a word."""
-    _refused(CONFIG + SCENARIO.replace("rate = 50.0", "rate = 50.0\nmax_step = 10.0"),
+    refused(CONFIG + SCENARIO.replace("rate = 50.0", "rate = 50.0\nmax_step = 10.0"),
              "simulate[0].max_step: got 10 s, expected at most the controller period 0.02 s (rate 50 Hz)")
-    _refused(CONFIG + SCENARIO.replace("rate = 50.0", "rate = 50.0\nmax_step = 0.0201"), "got 0.0201 s")
+    refused(CONFIG + SCENARIO.replace("rate = 50.0", "rate = 50.0\nmax_step = 0.0201"), "got 0.0201 s")
     sc = parse_config(CONFIG + SCENARIO.replace("rate = 50.0", "rate = 50.0\nmax_step = 0.02")).simulate[0]
     assert sc.max_step == 0.02  # the period itself: one step
     # the default (0.005 s) is not refused at rates above 200 Hz: it is then one step per period
@@ -173,11 +166,11 @@ def test_a_max_step_beyond_the_period_is_refused():
 
 @pytest.mark.parametrize("field, bounds", [("rise_time_ratio", RISE_TIME_RATIO_RANGE), ("tracking_error", TRACKING_ERROR_RANGE)])
 @pytest.mark.parametrize("value", ["1e300", "1e-300"])
-def test_absurd_requirement_ratios_are_refused(field, bounds, value):
+def test_absurd_requirement_ratios_arerefused(field, bounds, value):
     """A ratio of 1e300 passed every point, 1e-300 failed every one: neither is a requirement."""
     text = CONFIG + SCENARIO + f"[simulate.requirements]\n{field} = {value}\n"
     lo, hi = bounds
-    _refused(text, f"simulate[0].requirements.{field}: got {float(value):g}, expected a value between {lo:g} and {hi:g}")
+    refused(text, f"simulate[0].requirements.{field}: got {float(value):g}, expected a value between {lo:g} and {hi:g}")
     for ok in (lo, hi):
         sc = parse_config(text.replace(value, repr(ok))).simulate[0]
         assert getattr(sc.requirements, field) == ok
