@@ -18,7 +18,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["CACHE_KEEP", "FLAGS", "STALE_LOCK_S", "cache_dir", "compile_into", "compile_waiting", "compiler", "enabled", "load_kernel", "prune", "start_detached"]
+__all__ = ["CACHE_KEEP", "FLAGS", "STALE_LOCK_S", "cache_dir", "compile_into", "compile_waiting", "compiler", "enabled", "kernel_library", "load_kernel", "prune", "start_detached"]
 
 #: Without fast-math and without floating-point contraction (no fused multiply-add): compiled
 #: code performs the source's operations in the source's order.
@@ -132,6 +132,19 @@ def _holder_alive(lock: Path) -> bool:
     except OSError:  # (permission: someone else's process)
         return True
     return True
+
+
+def kernel_library(name: str, source: Path, flags: tuple[str, ...]) -> Path:
+    """Where a hand-written kernel ``source`` compiled with ``flags`` is cached:
+    ``NAME-<digest>.so``, named by the SHA-256 of the source, the flags and the platform (a
+    changed source or flag is another library, never a stale one)."""
+    import hashlib
+    import platform
+    import sys
+
+    h = hashlib.sha256(source.read_bytes())
+    h.update(f"|{' '.join(flags)}|{platform.machine()}|{sys.platform}".encode())
+    return cache_dir() / f"{name}-{h.hexdigest()[:32]}.so"
 
 
 def load_kernel(source: Path, lib: Path, flags: tuple[str, ...], bind: Callable[[Any], Any],

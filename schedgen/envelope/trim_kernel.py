@@ -27,15 +27,12 @@ take (:meth:`Native.supports`); its trims agree with the kernel's to rounding.
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import platform
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from schedgen.native import FLAGS, cache_dir, compile_into, load_kernel
+from schedgen.native import FLAGS, compile_into, kernel_library, load_kernel
 
 __all__ = ["LIB", "NZ_MAX", "SOURCE", "Native", "bind", "build", "library_path", "load", "solve"]
 
@@ -62,9 +59,7 @@ class _Fns(ctypes.Structure):
 
 def library_path() -> Path:
     """Where the compiled kernel is cached (named by the digest of source, flags and platform)."""
-    h = hashlib.sha256(SOURCE.read_bytes())
-    h.update(f"|{' '.join(FLAGS)}|{platform.machine()}|{sys.platform}".encode())
-    return cache_dir() / f"trim_kernel-{h.hexdigest()[:32]}.so"
+    return kernel_library("trim_kernel", SOURCE, FLAGS)
 
 
 def _bind(lib: ctypes.CDLL) -> ctypes.CDLL:

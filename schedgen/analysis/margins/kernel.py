@@ -26,15 +26,12 @@ their parent.
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import platform
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from schedgen.native import cache_dir, compile_into, load_kernel
+from schedgen.native import compile_into, kernel_library, load_kernel
 
 __all__ = ["FLAGS", "LIB", "NZ_MAX", "SOURCE", "Modal", "build", "library_path", "load", "local_max", "mu3_polish", "mu3_upper", "near_misses", "peak_select", "sign_changes"]
 
@@ -51,9 +48,7 @@ _dbl_or_null = ctypes.c_void_p
 
 def library_path() -> Path:
     """Where the compiled kernel is cached (named by the digest of source, flags and platform)."""
-    h = hashlib.sha256(SOURCE.read_bytes())
-    h.update(f"|{' '.join(FLAGS)}|{platform.machine()}|{sys.platform}".encode())
-    return cache_dir() / f"margins_kernel-{h.hexdigest()[:32]}.so"
+    return kernel_library("margins_kernel", SOURCE, FLAGS)
 
 
 class _ModalStruct(ctypes.Structure):
