@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from schedgen.design.loops import DesignLoop
-from schedgen.design.lqr_pi import DesignResult, _design_points
+from schedgen.design.lqr_pi import DesignResult, design_points_with_servo_poles
 from schedgen.design.systems import cut_plant
 
 if TYPE_CHECKING:
@@ -90,7 +90,7 @@ def design_envelope(env: EnvelopeData, loops: list[DesignLoop]) -> list[LoopDesi
 
             res, tuned = tune_points(A_p, B_p, C_p, D_p, loop)
         else:
-            res, cl_poles = _design_points(A_p, B_p, C_p, D_p, loop)
+            res, cl_poles = design_points_with_servo_poles(A_p, B_p, C_p, D_p, loop)
         reason = [f"trim infeasible: {trim_reason[k]}" if infeasible[k] else r for k, r in enumerate(res.reason)]
         res = dataclasses.replace(res, reason=reason)
         si = [env.states.index(s) for s in loop.states]

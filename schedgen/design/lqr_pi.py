@@ -56,6 +56,7 @@ __all__ = [
     "RESIDUAL_TOL",
     "DesignResult",
     "design_points",
+    "design_points_with_servo_poles",
 ]
 
 #: The control law and sign convention of the stored gains (30.27, 30.38, 30.18).
@@ -376,10 +377,10 @@ def design_points(
     ``K = R^-1 B~^T P`` (30.26, 30.37) partitioned as (30.39). A CARE failure, a non-stabilizing
     solution or a residual above :data:`RESIDUAL_TOL` gives ``designed = 0`` with the reason.
     """
-    return _design_points(A_p, B_p, C_p, D_p, loop)[0]
+    return design_points_with_servo_poles(A_p, B_p, C_p, D_p, loop)[0]
 
 
-def _design_points(
+def design_points_with_servo_poles(
     A_p: np.ndarray, B_p: np.ndarray, C_p: np.ndarray, D_p: np.ndarray, loop: DesignLoop
 ) -> tuple[DesignResult, np.ndarray]:
     """:func:`design_points` and the ``(N, p + n_p)`` eigenvalues of its ``A_cl`` (unsorted, as
