@@ -211,6 +211,16 @@ class Scenario:
         """Controller samples (the last one at ``duration``)."""
         return int(round(self.duration * self.rate))
 
+    @property
+    def n_substeps(self) -> int:
+        """RK4 steps per controller period (:func:`_substeps`)."""
+        return _substeps(self.rate, self.max_step)
+
+
+def _substeps(rate: float, max_step: float) -> int:
+    """RK4 steps per controller period at ``rate`` Hz with steps of at most ``max_step`` s."""
+    return max(1, math.ceil(1.0 / (rate * max_step) - 1e-9))
+
 
 def _amplitude(value: float, where: str, nonzero_at_least: float = 0.0) -> float:
     if value != 0 and abs(value) < nonzero_at_least:
@@ -367,7 +377,7 @@ def parse_simulate(raw: Any, model: Any, regulated: Mapping[str, str], axes: Map
             raise ConfigError(f"{w}.max_step: got {max_step:g} s, expected at most the controller period {1.0 / rate:g} s "
                               f"(rate {rate:g} Hz): the plant takes at least one RK4 step per period, so a longer step "
                               "is never taken")
-        n_sub = max(1, math.ceil(1.0 / (rate * max_step) - 1e-9))
+        n_sub = _substeps(rate, max_step)
         if n_sub > MAX_SUBSTEPS:
             raise ConfigError(f"{w}.max_step: {max_step:g} s at {rate:g} Hz is {n_sub:,} RK4 steps per controller period; "
                               f"expected at most {MAX_SUBSTEPS:,} (max_step >= {1.0 / (rate * MAX_SUBSTEPS):.3g} s)")
@@ -453,7 +463,7 @@ def _check_flight_work(scenarios: Sequence[Scenario], axes: Mapping[str, tuple])
         n_points = _point_count(sc.where, axes)
         if n_points is None:
             continue
-        n_sub = max(1, math.ceil(1.0 / (sc.rate * sc.max_step) - 1e-9))
+        n_sub = sc.n_substeps
         work.append((float(n_points) * sc.n_samples * n_sub * len(sc.controllers), k, sc, n_points, n_sub))
     total = sum(w[0] for w in work)
     if total <= MAX_FLIGHT_STEPS:
