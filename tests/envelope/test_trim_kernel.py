@@ -162,7 +162,7 @@ def test_kernel_on_the_vm_gives_the_compiled_bits(kernel_functions, monkeypatch)
         fe = trim.residual_function(model)
         fr = trim.residual_only_function(fe)
         vm = trim_kernel.bind(fe, None, fr, None, lib=kernel_functions[1])
-        assert vm is not None and not vm._keep[0].__class__.__name__ == "CDLL"
+        assert vm is not None and not isinstance(vm._keep[0], ctypes.CDLL)  # a callback, no library
         c = trim.condition_matrix(np.linspace(0.0, 40000.0 if name == "f16" else 6000.0, 6),
                                   np.linspace(150.0, 900.0, 6) if name == "f16" else np.linspace(8.0, 45.0, 6), Condition())
         lo, hi = trim._search_box(model)
